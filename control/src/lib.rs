@@ -1,0 +1,15 @@
+//! cavity-control: pure linear-systems code with no fluid in it.
+//!
+//! State-space models, Markov parameters, OKID/OCID, ERA, Riccati, LQG,
+//! spectra, forcing signals and the nu-gap, following Illingworth, Morgans
+//! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
+
+pub mod error;
+pub mod lti;
+pub mod model_io;
+pub mod plant;
+pub mod timeseries;
+
+pub use error::{ControlError, Result};
+pub use lti::StateSpace;
+pub use timeseries::TimeSeries;

@@ -1,0 +1,543 @@
+//! Sampled input-output records and their files (the project's data contract).
+//!
+//! HDF5: root attribute `dt` (f64); root datasets `time` (N), `y` (N x q),
+//! `u` (N x p); closed-loop records also carry `uw` and `uf` (N x p) with
+//! u = uw - uf. A 1-D dataset is one channel. Any other root attributes that
+//! are strings (units, case TOML, program version) are kept in `attrs`.
+//!
+//! CSV: a header row naming the columns `time`, `u` (or `uw`, `uf`), `y`;
+//! several channels are `y0, y1, ...`, `u0, u1, ...`.
+
+use crate::error::{ControlError, Result};
+use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeSeries {
+    /// Sampling interval (seconds, or nondimensional time for the cavity).
+    pub dt: f64,
+    pub time: Array1<f64>,
+    /// Outputs, N x q.
+    pub y: Array2<f64>,
+    /// Plant input, N x p (u = uw - uf in closed loop).
+    pub u: Array2<f64>,
+    /// External forcing, N x p (closed-loop records only).
+    pub uw: Option<Array2<f64>>,
+    /// Feedback controller output, N x p (closed-loop records only).
+    pub uf: Option<Array2<f64>>,
+    /// String attributes carried with the record (units, case, version, ...).
+    pub attrs: BTreeMap<String, String>,
+}
+
+impl TimeSeries {
+    /// An open-loop record; time is k * dt.
+    pub fn new(dt: f64, y: Array2<f64>, u: Array2<f64>) -> Result<Self> {
+        let n = y.nrows();
+        let ts = TimeSeries {
+            dt,
+            time: Array1::from_shape_fn(n, |k| k as f64 * dt),
+            y,
+            u,
+            uw: None,
+            uf: None,
+            attrs: BTreeMap::new(),
+        };
+        ts.validate()?;
+        Ok(ts)
+    }
+
+    /// A closed-loop record: u is formed as uw - uf.
+    pub fn closed_loop(dt: f64, y: Array2<f64>, uw: Array2<f64>, uf: Array2<f64>) -> Result<Self> {
+        if uw.dim() != uf.dim() {
+            return Err(ControlError::invalid(format!(
+                "uw is {:?} but uf is {:?}: they must have the same shape",
+                uw.dim(),
+                uf.dim()
+            )));
+        }
+        let u = &uw - &uf;
+        let mut ts = TimeSeries::new(dt, y, u)?;
+        ts.uw = Some(uw);
+        ts.uf = Some(uf);
+        ts.validate()?;
+        Ok(ts)
+    }
+
+    pub fn len(&self) -> usize {
+        self.y.nrows()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn n_outputs(&self) -> usize {
+        self.y.ncols()
+    }
+    pub fn n_inputs(&self) -> usize {
+        self.u.ncols()
+    }
+    pub fn is_closed_loop(&self) -> bool {
+        self.uw.is_some() && self.uf.is_some()
+    }
+
+    /// Checks shapes, finiteness and dt. Messages name the offending dataset.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(ControlError::invalid(format!(
+                "dt = {} but it must be a positive finite number",
+                self.dt
+            )));
+        }
+        let n = self.len();
+        if n == 0 {
+            return Err(ControlError::invalid("the record has no samples"));
+        }
+        if self.time.len() != n {
+            return Err(ControlError::invalid(format!(
+                "mismatched lengths: time has {} samples but y has {n}",
+                self.time.len()
+            )));
+        }
+        let mut chans: Vec<(&str, &Array2<f64>)> = vec![("u", &self.u)];
+        if let Some(uw) = &self.uw {
+            chans.push(("uw", uw));
+        }
+        if let Some(uf) = &self.uf {
+            chans.push(("uf", uf));
+        }
+        for (name, a) in &chans {
+            if a.nrows() != n {
+                return Err(ControlError::invalid(format!(
+                    "mismatched lengths: {name} has {} samples but y has {n}",
+                    a.nrows()
+                )));
+            }
+            if a.ncols() != self.u.ncols() {
+                return Err(ControlError::invalid(format!(
+                    "{name} has {} channels but u has {}",
+                    a.ncols(),
+                    self.u.ncols()
+                )));
+            }
+        }
+        chans.push(("y", &self.y));
+        for (name, a) in chans {
+            if let Some((k, j)) = first_non_finite(a) {
+                return Err(ControlError::invalid(format!(
+                    "{name}[{k}, {j}] = {} : the data must be finite (no NaN or Inf)",
+                    a[[k, j]]
+                )));
+            }
+        }
+        if let Some(k) = self.time.iter().position(|t| !t.is_finite()) {
+            return Err(ControlError::invalid(format!(
+                "time[{k}] = {} : the data must be finite (no NaN or Inf)",
+                self.time[k]
+            )));
+        }
+        Ok(())
+    }
+
+    /// Reads .h5/.hdf5 or .csv, chosen by extension, and validates.
+    pub fn read(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        let ts = match ext.as_str() {
+            "h5" | "hdf5" | "he5" => Self::read_h5(path)?,
+            "csv" => Self::read_csv(path)?,
+            _ => {
+                return Err(ControlError::file(
+                    path,
+                    "unknown data format: expected a .h5 or .csv file",
+                ));
+            }
+        };
+        ts.validate()
+            .map_err(|e| ControlError::file(path, e.to_string()))?;
+        Ok(ts)
+    }
+
+    pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let f = hdf5::File::open(path).map_err(|e| ControlError::file(path, e.to_string()))?;
+        let dt = f
+            .attr("dt")
+            .and_then(|a| a.read_scalar::<f64>())
+            .map_err(|_| ControlError::file(path, "missing root attribute 'dt' (f64)"))?;
+        let y = read_channels(&f, path, "y")?
+            .ok_or_else(|| ControlError::file(path, "missing dataset 'y' (N x q)"))?;
+        let u = read_channels(&f, path, "u")?;
+        let uw = read_channels(&f, path, "uw")?;
+        let uf = read_channels(&f, path, "uf")?;
+        let n = y.nrows();
+        let time = if f.link_exists("time") {
+            f.dataset("time")
+                .and_then(|d| d.read_1d::<f64>())
+                .map_err(|e| ControlError::file(path, format!("dataset 'time': {e}")))?
+        } else {
+            Array1::from_shape_fn(n, |k| k as f64 * dt)
+        };
+        let u = match (u, &uw, &uf) {
+            (Some(u), _, _) => u,
+            (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
+            _ => {
+                return Err(ControlError::file(
+                    path,
+                    "missing dataset 'u' (N x p), or 'uw' and 'uf'",
+                ));
+            }
+        };
+        if uw.is_some() != uf.is_some() {
+            return Err(ControlError::file(
+                path,
+                "a closed-loop record needs both 'uw' and 'uf'",
+            ));
+        }
+        let mut attrs = BTreeMap::new();
+        for name in f.attr_names().unwrap_or_default() {
+            if let Ok(v) = f
+                .attr(&name)
+                .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
+            {
+                attrs.insert(name, v.as_str().to_string());
+            }
+        }
+        let ts = TimeSeries {
+            dt,
+            time,
+            y,
+            u,
+            uw,
+            uf,
+            attrs,
+        };
+        ts.validate()
+            .map_err(|e| ControlError::file(path, e.to_string()))?;
+        Ok(ts)
+    }
+
+    /// Writes the record atomically: a temporary file beside the target,
+    /// renamed into place, so a failure never leaves a half-written file.
+    pub fn write_h5(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        atomic_write(path, |tmp| {
+            let f = hdf5::File::create(tmp)?;
+            f.new_attr::<f64>().create("dt")?.write_scalar(&self.dt)?;
+            f.new_dataset_builder()
+                .with_data(&self.time)
+                .create("time")?;
+            f.new_dataset_builder().with_data(&self.y).create("y")?;
+            f.new_dataset_builder().with_data(&self.u).create("u")?;
+            if let Some(uw) = &self.uw {
+                f.new_dataset_builder().with_data(uw).create("uw")?;
+            }
+            if let Some(uf) = &self.uf {
+                f.new_dataset_builder().with_data(uf).create("uf")?;
+            }
+            for (k, v) in &self.attrs {
+                write_str_attr(&f, k, v)?;
+            }
+            Ok(())
+        })
+    }
+
+    pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| ControlError::file(path, e.to_string()))?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines
+            .next()
+            .ok_or_else(|| ControlError::file(path, "empty CSV file: expected a header row"))?;
+        let names: Vec<String> = header
+            .split(',')
+            .map(|s| s.trim().to_ascii_lowercase())
+            .collect();
+        let mut cols: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        let mut time_col = None;
+        for (i, name) in names.iter().enumerate() {
+            if name == "time" || name == "t" {
+                time_col = Some(i);
+                continue;
+            }
+            let base = name.trim_end_matches(|c: char| c.is_ascii_digit());
+            if !matches!(base, "y" | "u" | "uw" | "uf") {
+                return Err(ControlError::file(
+                    path,
+                    format!(
+                        "bad CSV header: column {} is '{name}'; expected time, u (or uw, uf), y, \
+                         with channel numbers for several channels (y0, y1, u0, ...)",
+                        i + 1
+                    ),
+                ));
+            }
+            cols.entry(base.to_string()).or_default().push(i);
+        }
+        let mut rows: Vec<Vec<f64>> = Vec::new();
+        for (ln, line) in lines {
+            let vals: std::result::Result<Vec<f64>, _> =
+                line.split(',').map(|s| s.trim().parse::<f64>()).collect();
+            let vals = vals.map_err(|e| {
+                ControlError::file(path, format!("line {}: {e}: expected numbers", ln + 1))
+            })?;
+            if vals.len() != names.len() {
+                return Err(ControlError::file(
+                    path,
+                    format!(
+                        "line {}: {} values but the header names {} columns",
+                        ln + 1,
+                        vals.len(),
+                        names.len()
+                    ),
+                ));
+            }
+            rows.push(vals);
+        }
+        let n = rows.len();
+        if n < 2 {
+            return Err(ControlError::file(
+                path,
+                "the CSV holds fewer than two samples",
+            ));
+        }
+        let gather =
+            |idx: &[usize]| Array2::from_shape_fn((n, idx.len()), |(k, j)| rows[k][idx[j]]);
+        let y = cols
+            .get("y")
+            .map(|c| gather(c))
+            .ok_or_else(|| ControlError::file(path, "bad CSV header: no 'y' column"))?;
+        let uw = cols.get("uw").map(|c| gather(c));
+        let uf = cols.get("uf").map(|c| gather(c));
+        let u = match (cols.get("u"), &uw, &uf) {
+            (Some(c), _, _) => gather(c),
+            (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
+            _ => {
+                return Err(ControlError::file(
+                    path,
+                    "bad CSV header: no 'u' column (or 'uw' and 'uf' columns)",
+                ));
+            }
+        };
+        let time = match time_col {
+            Some(i) => Array1::from_shape_fn(n, |k| rows[k][i]),
+            None => {
+                return Err(ControlError::file(path, "bad CSV header: no 'time' column"));
+            }
+        };
+        let dt = (time[n - 1] - time[0]) / (n - 1) as f64;
+        let ts = TimeSeries {
+            dt,
+            time,
+            y,
+            u,
+            uw,
+            uf,
+            attrs: BTreeMap::new(),
+        };
+        ts.validate()
+            .map_err(|e| ControlError::file(path, e.to_string()))?;
+        Ok(ts)
+    }
+
+    pub fn write_csv(&self, path: impl AsRef<Path>) -> Result<()> {
+        use std::fmt::Write as _;
+        let chan = |base: &str, m: usize| -> Vec<String> {
+            if m == 1 {
+                vec![base.to_string()]
+            } else {
+                (0..m).map(|j| format!("{base}{j}")).collect()
+            }
+        };
+        let mut header = vec!["time".to_string()];
+        header.extend(chan("y", self.n_outputs()));
+        let mut blocks: Vec<&Array2<f64>> = vec![&self.y];
+        if let (Some(uw), Some(uf)) = (&self.uw, &self.uf) {
+            header.extend(chan("uw", self.n_inputs()));
+            header.extend(chan("uf", self.n_inputs()));
+            blocks.push(uw);
+            blocks.push(uf);
+        } else {
+            header.extend(chan("u", self.n_inputs()));
+            blocks.push(&self.u);
+        }
+        let mut s = header.join(",");
+        s.push('\n');
+        for k in 0..self.len() {
+            write!(s, "{:e}", self.time[k]).unwrap();
+            for b in &blocks {
+                for v in b.row(k) {
+                    write!(s, ",{v:e}").unwrap();
+                }
+            }
+            s.push('\n');
+        }
+        let path = path.as_ref();
+        atomic_write(path, |tmp| {
+            std::fs::write(tmp, &s)?;
+            Ok(())
+        })
+    }
+}
+
+fn first_non_finite(a: &Array2<f64>) -> Option<(usize, usize)> {
+    a.indexed_iter()
+        .find(|(_, v)| !v.is_finite())
+        .map(|(ij, _)| ij)
+}
+
+/// Reads a root dataset as N x m; a 1-D dataset is one channel. None if absent.
+fn read_channels(f: &hdf5::File, path: &Path, name: &str) -> Result<Option<Array2<f64>>> {
+    if !f.link_exists(name) {
+        return Ok(None);
+    }
+    let a: ArrayD<f64> = f
+        .dataset(name)
+        .and_then(|d| d.read_dyn::<f64>())
+        .map_err(|e| ControlError::file(path, format!("dataset '{name}': {e}")))?;
+    match a.ndim() {
+        1 => {
+            let a = a.into_dimensionality::<Ix1>().expect("ndim checked");
+            Ok(Some(a.insert_axis(Axis(1))))
+        }
+        2 => Ok(Some(a.into_dimensionality::<Ix2>().expect("ndim checked"))),
+        d => Err(ControlError::file(
+            path,
+            format!("dataset '{name}' has {d} dimensions; expected N or N x channels"),
+        )),
+    }
+}
+
+/// Writes a string attribute on an HDF5 location (file or group or dataset).
+pub fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
+    let v: hdf5::types::VarLenUnicode = value
+        .parse()
+        .map_err(|e| hdf5::Error::from(format!("attribute {name}: {e:?}")))?;
+    loc.new_attr::<hdf5::types::VarLenUnicode>()
+        .create(name)?
+        .write_scalar(&v)
+}
+
+/// Runs `write` on a temporary path beside `path` and renames it into place.
+/// On any error the temporary file is removed and `path` is left untouched.
+pub fn atomic_write<F>(path: &Path, write: F) -> Result<()>
+where
+    F: FnOnce(&Path) -> std::result::Result<(), Box<dyn std::error::Error>>,
+{
+    let tmp = tmp_path(path);
+    let res = write(&tmp);
+    match res {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            ControlError::file(
+                path,
+                format!("cannot move the written file into place: {e}"),
+            )
+        }),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(ControlError::file(path, format!("cannot write: {e}")))
+        }
+    }
+}
+
+/// The temporary sibling used by [`atomic_write`]: `.name.tmp-PID`.
+pub fn tmp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn sample() -> TimeSeries {
+        let y = array![[0.0, 1.0], [0.5, 2.0], [1.0, 3.0]];
+        let uw = array![[1.0], [0.0], [0.0]];
+        let uf = array![[0.1], [0.2], [0.3]];
+        let mut ts = TimeSeries::closed_loop(0.01, y, uw, uf).unwrap();
+        ts.attrs.insert("units".into(), "test".into());
+        ts
+    }
+
+    #[test]
+    fn h5_round_trip_keeps_everything() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.h5");
+        let ts = sample();
+        ts.write_h5(&p).unwrap();
+        let back = TimeSeries::read(&p).unwrap();
+        assert_eq!(back, ts);
+        assert!(
+            (&back.u - &array![[0.9], [-0.2], [-0.3]])
+                .iter()
+                .all(|v| v.abs() < 1e-15)
+        );
+    }
+
+    #[test]
+    fn csv_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.csv");
+        let mut ts = sample();
+        ts.attrs.clear();
+        ts.write_csv(&p).unwrap();
+        let back = TimeSeries::read(&p).unwrap();
+        assert_eq!(back.y, ts.y);
+        assert_eq!(back.uf, ts.uf);
+        assert!((back.dt - ts.dt).abs() < 1e-15);
+    }
+
+    #[test]
+    fn bad_csv_header_names_the_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.csv");
+        std::fs::write(&p, "time,pressure,u\n0,1,2\n1,2,3\n").unwrap();
+        let e = TimeSeries::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("bad CSV header") && e.contains("pressure"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn nan_and_length_mismatch_are_rejected() {
+        let e = TimeSeries::new(0.1, array![[0.0], [f64::NAN]], array![[1.0], [0.0]])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("y[1, 0]") && e.contains("NaN"), "{e}");
+        let e = TimeSeries::new(0.1, array![[0.0], [1.0]], array![[1.0]])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mismatched lengths"), "{e}");
+    }
+
+    #[test]
+    fn missing_dt_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("nodt.h5");
+        {
+            let f = hdf5::File::create(&p).unwrap();
+            f.new_dataset_builder()
+                .with_data(&array![1.0, 2.0])
+                .create("y")
+                .unwrap();
+            f.new_dataset_builder()
+                .with_data(&array![1.0, 2.0])
+                .create("u")
+                .unwrap();
+        }
+        let e = TimeSeries::read(&p).unwrap_err().to_string();
+        assert!(e.contains("'dt'"), "{e}");
+    }
+}

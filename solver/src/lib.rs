@@ -1,0 +1,4 @@
+//! cavity-solver: finite-difference 2D compressible Navier-Stokes over an open
+//! cavity (a cavity block and an upper block joined at the mouth), with a
+//! shear-layer body-force actuator and wall pressure probes; plus the other
+//! plants the control loop drives.

@@ -1,0 +1,9 @@
+//! One module per subcommand: its arguments and its driver.
+
+pub mod bench;
+pub mod check;
+pub mod design;
+pub mod identify;
+pub mod run;
+pub mod spectrum;
+pub mod validate;

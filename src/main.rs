@@ -1,0 +1,52 @@
+//! `cavity`: simulate, identify, design and validate feedback control of
+//! flow resonances. Only this binary prints and exits; the crates return errors.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "cavity",
+    version,
+    about = "Feedback control of flow resonances: cavity DNS, OCID/ERA models, LQG regulators"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a case (DNS or other plant) and write its probe record.
+    Run(cli::run::Args),
+    /// Validate a case file and print its derived quantities.
+    Check(cli::check::Args),
+    /// Strouhal numbers and levels of the strongest peaks of a probe record.
+    Spectrum(cli::spectrum::Args),
+    /// OKID/OCID + ERA: a balanced state-space model from an input-output record.
+    Identify(cli::identify::Args),
+    /// LQG regulator design on an identified model.
+    Design(cli::design::Args),
+    /// Model frequency response against the spectral estimate of a record.
+    Validate(cli::validate::Args),
+    /// Benchmarks of the hot loops (solver right-hand side, control algorithms).
+    Bench(cli::bench::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let res = match cli.cmd {
+        Cmd::Run(a) => cli::run::run(a),
+        Cmd::Check(a) => cli::check::run(a),
+        Cmd::Spectrum(a) => cli::spectrum::run(a),
+        Cmd::Identify(a) => cli::identify::run(a),
+        Cmd::Design(a) => cli::design::run(a),
+        Cmd::Validate(a) => cli::validate::run(a),
+        Cmd::Bench(a) => cli::bench::run(a),
+    };
+    if let Err(e) = res {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
