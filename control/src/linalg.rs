@@ -1,0 +1,295 @@
+//! ndarray <-> faer glue: the dense factorizations the rest of the crate uses.
+//!
+//! ndarray holds the data everywhere in the crate (it is what HDF5 reads and
+//! writes); faer does the factorizations. Each function copies in and out,
+//! which costs O(n^2) next to the O(n^3) factorization.
+
+use crate::error::{ControlError, Result};
+use faer::prelude::*;
+use ndarray::{Array1, Array2};
+use num_complex::Complex64;
+
+/// Copies an ndarray matrix into a faer matrix.
+pub fn to_faer(a: &Array2<f64>) -> Mat<f64> {
+    Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[[i, j]])
+}
+
+/// Copies a faer matrix (view) into an ndarray matrix.
+pub fn from_faer(m: MatRef<'_, f64>) -> Array2<f64> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)])
+}
+
+fn check_finite(a: &Array2<f64>, what: &str) -> Result<()> {
+    if a.iter().any(|v| !v.is_finite()) {
+        return Err(ControlError::invalid(format!(
+            "{what}: matrix holds NaN or Inf"
+        )));
+    }
+    Ok(())
+}
+
+/// Thin SVD a = U diag(s) V^T with s descending. Returns (U, s, V), V not V^T.
+pub fn svd(a: &Array2<f64>) -> Result<(Array2<f64>, Array1<f64>, Array2<f64>)> {
+    check_finite(a, "svd")?;
+    let (m, n) = a.dim();
+    let k = m.min(n);
+    if k == 0 {
+        return Ok((
+            Array2::zeros((m, 0)),
+            Array1::zeros(0),
+            Array2::zeros((n, 0)),
+        ));
+    }
+    let f = to_faer(a);
+    let s = f
+        .thin_svd()
+        .map_err(|e| ControlError::Numerical(format!("SVD did not converge: {e:?}")))?;
+    let sv = s.S().column_vector();
+    let sing = Array1::from_shape_fn(k, |i| sv[i]);
+    Ok((from_faer(s.U()), sing, from_faer(s.V())))
+}
+
+/// Eigenvalues of a square matrix (complex, in faer's order).
+pub fn eigvals(a: &Array2<f64>) -> Result<Vec<Complex64>> {
+    square(a, "eigvals")?;
+    check_finite(a, "eigvals")?;
+    if a.nrows() == 0 {
+        return Ok(Vec::new());
+    }
+    let f = to_faer(a);
+    let ev = f
+        .eigenvalues()
+        .map_err(|e| ControlError::Numerical(format!("eigenvalues did not converge: {e:?}")))?;
+    Ok(ev.into_iter().map(|c| Complex64::new(c.re, c.im)).collect())
+}
+
+fn square(a: &Array2<f64>, what: &str) -> Result<()> {
+    if a.nrows() != a.ncols() {
+        return Err(ControlError::Dimension(format!(
+            "{what}: matrix is {:?}; it must be square",
+            a.dim()
+        )));
+    }
+    Ok(())
+}
+
+/// Solves a x = b by LU with partial pivoting. A singular (to working
+/// precision) or non-square `a` is an error, not a vector of Infs.
+pub fn solve(a: &Array2<f64>, b: &Array2<f64>) -> Result<Array2<f64>> {
+    square(a, "solve")?;
+    if b.nrows() != a.nrows() {
+        return Err(ControlError::Dimension(format!(
+            "solve: A is {:?} but b has {} rows",
+            a.dim(),
+            b.nrows()
+        )));
+    }
+    check_finite(a, "solve")?;
+    check_finite(b, "solve")?;
+    let n = a.nrows();
+    if n == 0 {
+        return Ok(Array2::zeros((0, b.ncols())));
+    }
+    let f = to_faer(a);
+    let lu = f.partial_piv_lu();
+    // Partial pivoting keeps |L| <= 1, so a tiny pivot relative to the largest
+    // entry of A means A is singular to working precision.
+    let u = lu.U();
+    let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let umin = (0..n).fold(f64::INFINITY, |m, i| m.min(u[(i, i)].abs()));
+    if amax == 0.0 || umin <= amax * (n as f64) * f64::EPSILON {
+        return Err(ControlError::Numerical(format!(
+            "solve: the {n} x {n} matrix is singular to working precision \
+             (smallest pivot {umin:.3e}, largest entry {amax:.3e})"
+        )));
+    }
+    let x = lu.solve(to_faer(b));
+    let x = from_faer(x.as_ref());
+    check_finite(&x, "solve result")?;
+    Ok(x)
+}
+
+/// Inverse of a square nonsingular matrix.
+pub fn inv(a: &Array2<f64>) -> Result<Array2<f64>> {
+    solve(a, &Array2::eye(a.nrows()))
+}
+
+/// Minimal-norm least-squares solution of a x ~ b via the SVD: singular
+/// values below max(m, n) eps s_max are treated as zero, so rank-deficient
+/// regressions give the minimal-norm solution instead of noise.
+pub fn lstsq(a: &Array2<f64>, b: &Array2<f64>) -> Result<Array2<f64>> {
+    if b.nrows() != a.nrows() {
+        return Err(ControlError::Dimension(format!(
+            "lstsq: A is {:?} but b has {} rows",
+            a.dim(),
+            b.nrows()
+        )));
+    }
+    check_finite(b, "lstsq")?;
+    let (u, s, v) = svd(a)?;
+    let (m, n) = a.dim();
+    let tol = s.first().copied().unwrap_or(0.0) * (m.max(n) as f64) * f64::EPSILON;
+    let utb = u.t().dot(b);
+    let mut scaled = utb;
+    for (i, mut row) in scaled.rows_mut().into_iter().enumerate() {
+        let si = s[i];
+        let inv = if si > tol { 1.0 / si } else { 0.0 };
+        row.mapv_inplace(|x| x * inv);
+    }
+    Ok(v.dot(&scaled))
+}
+
+/// Matrix 1-norm (largest column sum).
+pub fn norm1(a: &Array2<f64>) -> f64 {
+    a.columns()
+        .into_iter()
+        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+}
+
+/// Frobenius norm.
+pub fn norm_fro(a: &Array2<f64>) -> f64 {
+    a.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// Matrix exponential by scaling and squaring with the degree-13 Pade
+/// approximant (Higham 2005, theta_13 = 5.37).
+pub fn expm(a: &Array2<f64>) -> Result<Array2<f64>> {
+    square(a, "expm")?;
+    check_finite(a, "expm")?;
+    let n = a.nrows();
+    const B: [f64; 14] = [
+        64764752532480000.0,
+        32382376266240000.0,
+        7771770303897600.0,
+        1187353796428800.0,
+        129060195264000.0,
+        10559470521600.0,
+        670442572800.0,
+        33522128640.0,
+        1323241920.0,
+        40840800.0,
+        960960.0,
+        16380.0,
+        182.0,
+        1.0,
+    ];
+    let nrm = norm1(a);
+    let s = if nrm > 5.37 {
+        (nrm / 5.37).log2().ceil() as i32
+    } else {
+        0
+    };
+    let a = a * 2f64.powi(-s);
+    let id = Array2::<f64>::eye(n);
+    let a2 = a.dot(&a);
+    let a4 = a2.dot(&a2);
+    let a6 = a4.dot(&a2);
+    let inner_u = &a6 * B[13] + &a4 * B[11] + &a2 * B[9];
+    let u = a.dot(&(a6.dot(&inner_u) + &a6 * B[7] + &a4 * B[5] + &a2 * B[3] + &id * B[1]));
+    let inner_v = &a6 * B[12] + &a4 * B[10] + &a2 * B[8];
+    let v = a6.dot(&inner_v) + &a6 * B[6] + &a4 * B[4] + &a2 * B[2] + &id * B[0];
+    let mut r = solve(&(&v - &u), &(&v + &u))?;
+    for _ in 0..s {
+        r = r.dot(&r);
+    }
+    Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn max_abs_diff(a: &Array2<f64>, b: &Array2<f64>) -> f64 {
+        (a - b).iter().fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
+    #[test]
+    fn faer_round_trip() {
+        let a = array![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let f = to_faer(&a);
+        assert_eq!(f.nrows(), 2);
+        assert_eq!(f[(1, 2)], 6.0);
+        assert_eq!(from_faer(f.as_ref()), a);
+    }
+
+    #[test]
+    fn svd_reconstructs_and_sorts() {
+        let a = array![[3.0, 1.0], [1.0, 3.0], [0.0, 2.0]];
+        let (u, s, v) = svd(&a).unwrap();
+        assert_eq!(u.dim(), (3, 2));
+        assert_eq!(v.dim(), (2, 2));
+        assert!(s[0] >= s[1]);
+        let rec = u.dot(&Array2::from_diag(&s)).dot(&v.t());
+        // Backward-stable SVD: reconstruction error ~ a few eps * ||A||.
+        assert!(max_abs_diff(&rec, &a) < 1e-13);
+        // Diagonal matrix: singular values are the absolute values.
+        let (_, s2, _) = svd(&array![[0.0, 0.0], [0.0, -5.0]]).unwrap();
+        assert!((s2[0] - 5.0).abs() < 1e-14 && s2[1].abs() < 1e-14);
+    }
+
+    #[test]
+    fn eigvals_of_rotation_and_triangular() {
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        let mut ev = eigvals(&array![[0.9 * c, -0.9 * s], [0.9 * s, 0.9 * c]]).unwrap();
+        ev.sort_by(|a, b| a.im.partial_cmp(&b.im).unwrap());
+        assert!((ev[1] - Complex64::from_polar(0.9, 0.3)).norm() < 1e-14);
+        assert!((ev[0] - Complex64::from_polar(0.9, -0.3)).norm() < 1e-14);
+        let mut ev = eigvals(&array![[2.0, 1.0, 0.0], [0.0, -1.0, 5.0], [0.0, 0.0, 0.5]]).unwrap();
+        ev.sort_by(|a, b| a.re.partial_cmp(&b.re).unwrap());
+        for (e, t) in ev.iter().zip([-1.0, 0.5, 2.0]) {
+            assert!((e.re - t).abs() < 1e-13 && e.im.abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn solve_inv_and_singular() {
+        let a = array![[4.0, 1.0], [2.0, 3.0]];
+        let b = array![[1.0], [2.0]];
+        let x = solve(&a, &b).unwrap();
+        assert!(max_abs_diff(&a.dot(&x), &b) < 1e-14);
+        let ai = inv(&a).unwrap();
+        assert!(max_abs_diff(&a.dot(&ai), &Array2::eye(2)) < 1e-14);
+        let sing = array![[1.0, 2.0], [2.0, 4.0]];
+        assert!(matches!(solve(&sing, &b), Err(ControlError::Numerical(_))));
+        assert!(matches!(
+            solve(&array![[1.0, 2.0]], &b),
+            Err(ControlError::Dimension(_))
+        ));
+    }
+
+    #[test]
+    fn lstsq_overdetermined_and_rank_deficient() {
+        // Fit y = 1 + 2 t exactly.
+        let t = [0.0, 1.0, 2.0, 3.0];
+        let a = Array2::from_shape_fn((4, 2), |(i, j)| if j == 0 { 1.0 } else { t[i] });
+        let b = Array2::from_shape_fn((4, 1), |(i, _)| 1.0 + 2.0 * t[i]);
+        let x = lstsq(&a, &b).unwrap();
+        assert!((x[[0, 0]] - 1.0).abs() < 1e-13 && (x[[1, 0]] - 2.0).abs() < 1e-13);
+        // Two identical columns: the minimal-norm solution splits the weight.
+        let a = array![[1.0, 1.0], [2.0, 2.0]];
+        let b = array![[2.0], [4.0]];
+        let x = lstsq(&a, &b).unwrap();
+        assert!((x[[0, 0]] - 1.0).abs() < 1e-13 && (x[[1, 0]] - 1.0).abs() < 1e-13);
+    }
+
+    #[test]
+    fn expm_known_cases() {
+        // Rotation generator: exp([[0, -w], [w, 0]] t) is a rotation.
+        let w = 7.0;
+        let e = expm(&array![[0.0, -w], [w, 0.0]]).unwrap();
+        let exact = array![[w.cos(), -w.sin()], [w.sin(), w.cos()]];
+        // Norm 7 forces one squaring; measured error ~1e-15.
+        assert!(max_abs_diff(&e, &exact) < 1e-13);
+        // Nilpotent Jordan block: exp(N) = I + N + N^2/2.
+        let e = expm(&array![[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]).unwrap();
+        let exact = array![[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]];
+        assert!(max_abs_diff(&e, &exact) < 1e-14);
+        // Large diagonal: many squarings, relative accuracy must hold.
+        let e = expm(&array![[-30.0, 0.0], [0.0, 10.0]]).unwrap();
+        assert!(((e[[0, 0]] - (-30f64).exp()) / (-30f64).exp()).abs() < 1e-12);
+        assert!(((e[[1, 1]] - 10f64.exp()) / 10f64.exp()).abs() < 1e-12);
+        assert!(e[[0, 1]].abs() < 1e-12);
+    }
+}
