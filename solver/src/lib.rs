@@ -2,3 +2,5 @@
 //! cavity (a cavity block and an upper block joined at the mouth), with a
 //! shear-layer body-force actuator and wall pressure probes; plus the other
 //! plants the control loop drives.
+
+pub mod blasius;
