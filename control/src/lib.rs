@@ -9,6 +9,7 @@ pub mod linalg;
 pub mod lti;
 pub mod model_io;
 pub mod plant;
+pub mod riccati;
 pub mod timeseries;
 
 pub use error::{ControlError, Result};
