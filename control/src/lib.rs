@@ -6,6 +6,7 @@
 
 pub mod error;
 pub mod linalg;
+pub mod lqg;
 pub mod lti;
 pub mod model_io;
 pub mod plant;
