@@ -5,6 +5,7 @@
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
 pub mod error;
+pub mod filters;
 pub mod linalg;
 pub mod lqg;
 pub mod lti;
