@@ -9,6 +9,7 @@ pub mod filters;
 pub mod linalg;
 pub mod lqg;
 pub mod lti;
+pub mod margins;
 pub mod model_io;
 pub mod plant;
 pub mod riccati;
