@@ -4,3 +4,4 @@
 //! plants the control loop drives.
 
 pub mod blasius;
+pub mod rijke;

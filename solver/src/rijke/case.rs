@@ -1,0 +1,260 @@
+//! The Rijke tube case file: a flat TOML table with `plant = "rijke"`.
+//!
+//! Every key is required (the case files in `cases/` spell out every number),
+//! units are SI except lengths along the tube, which are in mm as on the rig.
+
+use super::RijkeError;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RijkeCase {
+    /// Must be "rijke": tells a Rijke case from a cavity case.
+    pub plant: String,
+    /// Tube length, mm (the rig: 750 to 1030).
+    pub length_mm: f64,
+    /// Flame (grid) height above the lower end, mm (the rig: 210).
+    pub flame_mm: f64,
+    /// Microphone tapping height above the lower end, mm (the rig: 410).
+    pub mic_mm: f64,
+    /// Loudspeaker height above the lower end, mm ("close to the lower end").
+    pub speaker_mm: f64,
+    /// Number of Galerkin acoustic modes, 1..=64.
+    pub n_modes: usize,
+    /// Sound speed of the cold gas below the flame, m/s.
+    pub cold_sound_speed_m_s: f64,
+    /// Sound speed of the hot gas above the flame, m/s.
+    pub hot_sound_speed_m_s: f64,
+    /// Damping ratio of mode j is damping_c1 * j + damping_c2 / sqrt(j)
+    /// (dimensionless): c1 grows with frequency like end radiation, c2 like
+    /// the wall boundary layers.
+    pub damping_c1: f64,
+    /// See `damping_c1` (dimensionless).
+    pub damping_c2: f64,
+    /// Mean flow velocity at the flame, m/s; the King's-law velocity scale.
+    pub mean_velocity_m_s: f64,
+    /// Heat-release gain, W/m^2 of tube cross-section: the heat release
+    /// fluctuation is gain * (sqrt(|1/3 + u_f/U|) - sqrt(1/3)).
+    pub flame_gain_w_m2: f64,
+    /// Flame time delay between the velocity and the heat release, s.
+    pub delay_s: f64,
+    /// Combustion noise: standard deviation of the heat-release noise
+    /// averaged over one sampling interval, W/m^2 (white, seeded).
+    pub combustion_noise_w_m2: f64,
+    /// Sensor noise added to each filtered microphone sample, Pa (white, seeded).
+    pub sensor_noise_pa: f64,
+    /// Seed of the combustion noise.
+    pub process_seed: u64,
+    /// Seed of the sensor noise.
+    pub sensor_seed: u64,
+    /// Loudspeaker strength, Pa/V: one volt injects a volume velocity whose
+    /// plane waves in an endless tube would total this pressure (half each way).
+    pub speaker_gain_pa_per_v: f64,
+    /// Loudspeaker voltage saturation, V (the rig: 4.5); inputs are clipped to +/- this.
+    pub saturation_v: f64,
+    /// Control sampling rate, Hz (the rig: 5000).
+    pub sample_rate_hz: f64,
+    /// RK4 substeps per sampling interval (the microphone filter also runs at
+    /// this rate, as the analogue filter it stands for).
+    pub substeps: usize,
+    /// Microphone band-pass lower edge, Hz (the rig: 50).
+    pub filter_low_hz: f64,
+    /// Microphone band-pass upper edge, Hz (the rig: 2000).
+    pub filter_high_hz: f64,
+    /// Butterworth prototype order of the band-pass (4 gives the rig's 8th-order filter).
+    pub filter_prototype_order: usize,
+    /// Initial amplitude of the first mode's pressure, Pa (seeds the growth).
+    pub initial_pressure_pa: f64,
+    /// Length of an open-loop run, s.
+    pub t_end_s: f64,
+}
+
+impl RijkeCase {
+    /// The calibrated rig at a given length (see the module docs for the
+    /// numbers and the calibration table). The case files hold the same values.
+    pub fn calibrated(length_mm: f64) -> Self {
+        Self {
+            plant: "rijke".into(),
+            length_mm,
+            flame_mm: 210.0,
+            mic_mm: 410.0,
+            speaker_mm: 50.0,
+            n_modes: 10,
+            cold_sound_speed_m_s: 347.2,
+            hot_sound_speed_m_s: 425.7,
+            damping_c1: 0.004,
+            damping_c2: 0.006,
+            mean_velocity_m_s: 0.5,
+            flame_gain_w_m2: 32000.0,
+            delay_s: 1.1e-3,
+            combustion_noise_w_m2: 200.0,
+            sensor_noise_pa: 0.02,
+            process_seed: 1,
+            sensor_seed: 2,
+            speaker_gain_pa_per_v: 30.0,
+            saturation_v: 4.5,
+            sample_rate_hz: 5000.0,
+            substeps: 8,
+            filter_low_hz: 50.0,
+            filter_high_hz: 2000.0,
+            filter_prototype_order: 4,
+            initial_pressure_pa: 1.0,
+            t_end_s: 1.0,
+        }
+    }
+
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RijkeError> {
+        let case: RijkeCase = toml::from_str(text).map_err(|e| RijkeError::Parse {
+            origin: origin.to_string(),
+            msg: e.to_string(),
+        })?;
+        case.validate(origin)?;
+        Ok(case)
+    }
+
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, RijkeError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| RijkeError::Io {
+            path: path.display().to_string(),
+            msg: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every key; the error names `origin` (file), the key and what was expected.
+    pub fn validate(&self, origin: &str) -> Result<(), RijkeError> {
+        let bad = |key: &'static str, msg: String| RijkeError::Case {
+            origin: origin.to_string(),
+            key,
+            msg,
+        };
+        let positive = |key: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("{v}: expected a positive finite number")))
+            }
+        };
+        let nonneg = |key: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("{v}: expected a finite number >= 0")))
+            }
+        };
+        if self.plant != "rijke" {
+            return Err(bad(
+                "plant",
+                format!("\"{}\": expected \"rijke\"", self.plant),
+            ));
+        }
+        positive("length_mm", self.length_mm)?;
+        for (key, v) in [
+            ("flame_mm", self.flame_mm),
+            ("mic_mm", self.mic_mm),
+            ("speaker_mm", self.speaker_mm),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < self.length_mm) {
+                return Err(bad(
+                    key,
+                    format!(
+                        "{v} mm: expected a position strictly inside the tube (0, {} mm)",
+                        self.length_mm
+                    ),
+                ));
+            }
+        }
+        if !(1..=64).contains(&self.n_modes) {
+            return Err(bad(
+                "n_modes",
+                format!("{}: expected 1 to 64", self.n_modes),
+            ));
+        }
+        positive("cold_sound_speed_m_s", self.cold_sound_speed_m_s)?;
+        positive("hot_sound_speed_m_s", self.hot_sound_speed_m_s)?;
+        nonneg("damping_c1", self.damping_c1)?;
+        nonneg("damping_c2", self.damping_c2)?;
+        positive("mean_velocity_m_s", self.mean_velocity_m_s)?;
+        nonneg("flame_gain_w_m2", self.flame_gain_w_m2)?;
+        nonneg("combustion_noise_w_m2", self.combustion_noise_w_m2)?;
+        nonneg("sensor_noise_pa", self.sensor_noise_pa)?;
+        nonneg("speaker_gain_pa_per_v", self.speaker_gain_pa_per_v)?;
+        positive("saturation_v", self.saturation_v)?;
+        positive("sample_rate_hz", self.sample_rate_hz)?;
+        if !(1..=1000).contains(&self.substeps) {
+            return Err(bad(
+                "substeps",
+                format!("{}: expected 1 to 1000", self.substeps),
+            ));
+        }
+        let h = 1.0 / (self.sample_rate_hz * self.substeps as f64);
+        // The delayed velocity must already be on the history buffer at every
+        // RK4 stage, which reaches one substep ahead.
+        if !(self.delay_s.is_finite() && self.delay_s >= h) {
+            return Err(bad(
+                "delay_s",
+                format!(
+                    "{} s: expected at least one RK4 substep ({h} s)",
+                    self.delay_s
+                ),
+            ));
+        }
+        // Explicit RK4 is stable for |omega h| < 2.8; keep the highest mode
+        // well inside, so its phase error stays small too.
+        let c_max = self.cold_sound_speed_m_s.max(self.hot_sound_speed_m_s);
+        let w_max = self.n_modes as f64 * std::f64::consts::PI * c_max / (self.length_mm * 1e-3);
+        if w_max * h > 1.0 {
+            return Err(bad(
+                "substeps",
+                format!(
+                    "{}: the highest mode has omega h = {:.2}; expected below 1, use at least {} substeps",
+                    self.substeps,
+                    w_max * h,
+                    (w_max / self.sample_rate_hz).ceil()
+                ),
+            ));
+        }
+        if !(1..=16).contains(&self.filter_prototype_order) {
+            return Err(bad(
+                "filter_prototype_order",
+                format!("{}: expected 1 to 16", self.filter_prototype_order),
+            ));
+        }
+        let nyq = 0.5 / h;
+        if !(self.filter_low_hz.is_finite()
+            && self.filter_low_hz > 0.0
+            && self.filter_low_hz < self.filter_high_hz)
+        {
+            return Err(bad(
+                "filter_low_hz",
+                format!(
+                    "{} Hz: expected a positive frequency below filter_high_hz ({} Hz)",
+                    self.filter_low_hz, self.filter_high_hz
+                ),
+            ));
+        }
+        if !(self.filter_high_hz.is_finite() && self.filter_high_hz < nyq) {
+            return Err(bad(
+                "filter_high_hz",
+                format!(
+                    "{} Hz: expected below the filter's Nyquist frequency {nyq} Hz",
+                    self.filter_high_hz
+                ),
+            ));
+        }
+        if !self.initial_pressure_pa.is_finite() {
+            return Err(bad(
+                "initial_pressure_pa",
+                "expected a finite number".into(),
+            ));
+        }
+        positive("t_end_s", self.t_end_s)?;
+        Ok(())
+    }
+
+    /// Samples in an open-loop run of `t_end_s`.
+    pub fn n_samples(&self) -> usize {
+        (self.t_end_s * self.sample_rate_hz).round() as usize
+    }
+}

@@ -1,0 +1,218 @@
+use super::*;
+use cavity_control::plant::Plant;
+
+/// Growth rate (1/s) and frequency (Hz) of a growing or decaying
+/// oscillation sampled every dt, from the upward zero crossings
+/// (frequency) and a least-squares line through log(x^2 + (x'/omega)^2)
+/// (growth; the ripple at twice the frequency averages out).
+pub(crate) fn fit_growth_frequency(x: &[f64], dt: f64) -> (f64, f64) {
+    let mut ups = Vec::new();
+    for k in 1..x.len() {
+        if x[k - 1] < 0.0 && x[k] >= 0.0 {
+            ups.push((k - 1) as f64 + x[k - 1] / (x[k - 1] - x[k]));
+        }
+    }
+    assert!(ups.len() > 4, "too few zero crossings to fit");
+    let periods = (ups.len() - 1) as f64;
+    let f = periods / ((ups[ups.len() - 1] - ups[0]) * dt);
+    let w = 2.0 * std::f64::consts::PI * f;
+    // Energy-like envelope between the first and last crossings.
+    let (k0, k1) = (ups[0].ceil() as usize, ups[ups.len() - 1].floor() as usize);
+    let pts: Vec<(f64, f64)> = (k0.max(1)..k1.min(x.len() - 1))
+        .map(|k| {
+            let dx = (x[k + 1] - x[k - 1]) / (2.0 * dt * w);
+            (k as f64 * dt, (x[k] * x[k] + dx * dx).ln())
+        })
+        .collect();
+    let n = pts.len() as f64;
+    let (mt, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
+    (0.5 * sxy / sxx, f)
+}
+
+fn quiet(length_mm: f64) -> RijkeCase {
+    let mut c = RijkeCase::calibrated(length_mm);
+    c.combustion_noise_w_m2 = 0.0;
+    c.sensor_noise_pa = 0.0;
+    c
+}
+
+/// Small-amplitude noise-free run: first-mode pressure amplitude sampled at 5 kHz.
+fn small_amplitude_fit(case: &RijkeCase, t0: f64, t1: f64) -> (f64, f64) {
+    let mut plant = RijkePlant::new(case).unwrap();
+    let n = plant.modal().n_modes();
+    let (k0, k1) = (
+        (t0 * case.sample_rate_hz) as usize,
+        (t1 * case.sample_rate_hz) as usize,
+    );
+    let mut p1 = Vec::new();
+    for k in 0..k1 {
+        if k >= k0 {
+            p1.push(plant.modal_state()[n]);
+        }
+        plant.step_volts(0.0).unwrap();
+    }
+    fit_growth_frequency(&p1, 1.0 / case.sample_rate_hz)
+}
+
+#[test]
+fn linearization_matches_small_amplitude_simulation() {
+    for length in [750.0, 890.0, 1030.0] {
+        let mut case = quiet(length);
+        case.initial_pressure_pa = 1e-6;
+        let lin = linear_modes(&Modal::new(&case)).unwrap()[0];
+        // From 0.15 s the stable roots have decayed by e^-5 relative to the
+        // growing one; by 0.5 s the amplitude is still 1e-3 Pa (linear).
+        let (sigma, f) = small_amplitude_fit(&case, 0.15, 0.5);
+        println!(
+            "L = {length} mm: linear {:.4} Hz {:.4}/s; simulated {f:.4} Hz {sigma:.4}/s",
+            lin.frequency_hz(),
+            lin.growth_rate()
+        );
+        // Measured agreement: 4e-4 Hz and 2e-4 /s at all three lengths; the
+        // bounds leave room for the zero-crossing and envelope fits.
+        assert!(
+            (f - lin.frequency_hz()).abs() < 0.01,
+            "{f} vs {}",
+            lin.frequency_hz()
+        );
+        assert!(
+            (sigma - lin.growth_rate()).abs() < 0.01,
+            "{sigma} vs {}",
+            lin.growth_rate()
+        );
+    }
+}
+
+#[test]
+fn substep_refinement_does_not_move_the_growth_rate() {
+    let mut case = quiet(890.0);
+    case.initial_pressure_pa = 1e-6;
+    let (s8, f8) = small_amplitude_fit(&case, 0.15, 0.4);
+    case.substeps = 32;
+    let (s32, f32) = small_amplitude_fit(&case, 0.15, 0.4);
+    // RK4 at 25 us is converged: measured differences 1e-4 Hz and 1e-3 /s.
+    assert!(
+        (f8 - f32).abs() < 0.01 && (s8 - s32).abs() < 0.05,
+        "{f8} {f32} {s8} {s32}"
+    );
+}
+
+#[test]
+fn unstable_across_the_length_range_and_frequency_falls() {
+    let mut last_f = f64::INFINITY;
+    for k in 0..=28 {
+        let length = 750.0 + 10.0 * k as f64;
+        let modes = linear_modes(&Modal::new(&quiet(length))).unwrap();
+        let m1 = modes[0];
+        assert!(
+            m1.growth_rate() > 5.0,
+            "{length} mm: growth {}",
+            m1.growth_rate()
+        );
+        assert!(
+            m1.frequency_hz() < last_f,
+            "{length} mm: frequency not falling"
+        );
+        last_f = m1.frequency_hz();
+        // Only the fundamental is unstable (the identification expects one
+        // unstable mode); the second is damped by at least 15 /s.
+        for m in &modes[1..] {
+            assert!(
+                m.growth_rate() < -15.0,
+                "{length} mm mode {}: {}",
+                m.mode,
+                m.growth_rate()
+            );
+        }
+    }
+    let f890 = linear_modes(&Modal::new(&quiet(890.0))).unwrap()[0].frequency_hz();
+    assert!((f890 - 227.0).abs() < 1.0, "890 mm: {f890} Hz");
+}
+
+#[test]
+fn frequency_follows_the_hot_half_wave_law() {
+    // f L against L: for a uniform tube f L would be constant; the fixed cold
+    // section makes the travel time 2 (x_f / c_c + (L - x_f) / c_h) and the
+    // product f L grow with L. The linear eigenfrequency follows it within
+    // the flame's small pull (measured below 0.4 %).
+    let case = quiet(890.0);
+    for length in [750.0, 890.0, 1030.0] {
+        let l = length * 1e-3;
+        let xf = case.flame_mm * 1e-3;
+        let half_wave =
+            0.5 / (xf / case.cold_sound_speed_m_s + (l - xf) / case.hot_sound_speed_m_s);
+        let f = linear_modes(&Modal::new(&quiet(length))).unwrap()[0].frequency_hz();
+        assert!(
+            (f / half_wave - 1.0).abs() < 0.01,
+            "{length}: {f} vs {half_wave}"
+        );
+    }
+}
+
+fn limit_cycle_rms(case: &RijkeCase, t_settle: f64, t_avg: f64) -> (f64, f64) {
+    let mut plant = RijkePlant::new(case).unwrap();
+    let n0 = (t_settle * case.sample_rate_hz) as usize;
+    let n1 = (t_avg * case.sample_rate_hz) as usize;
+    for _ in 0..n0 {
+        plant.step_volts(0.0).unwrap();
+    }
+    let mut s2 = 0.0;
+    let mut peak = 0.0f64;
+    for _ in 0..n1 {
+        let y = plant.measure()[0];
+        s2 += y * y;
+        peak = peak.max(y.abs());
+        plant.step_volts(0.0).unwrap();
+    }
+    ((s2 / n1 as f64).sqrt(), peak)
+}
+
+#[test]
+fn limit_cycle_is_bounded_and_independent_of_the_seed() {
+    let mut rms = Vec::new();
+    for seed in [1u64, 7, 12345] {
+        let mut case = RijkeCase::calibrated(890.0);
+        case.process_seed = seed;
+        case.sensor_seed = seed + 100;
+        let (r, peak) = limit_cycle_rms(&case, 1.2, 0.4);
+        println!("seed {seed}: limit-cycle rms {r:.2} Pa, peak {peak:.2} Pa");
+        assert!(r.is_finite() && peak < 2000.0);
+        rms.push(r);
+    }
+    let mean = rms.iter().sum::<f64>() / 3.0;
+    assert!(mean > 50.0, "no limit cycle: rms {mean}");
+    for r in &rms {
+        // Measured spread 0.1 %; the noise is 50 dB below the cycle.
+        assert!((r / mean - 1.0).abs() < 0.01, "{rms:?}");
+    }
+}
+
+#[test]
+fn same_seed_same_record() {
+    let case = RijkeCase::calibrated(890.0);
+    let run = || {
+        let mut p = RijkePlant::new(&case).unwrap();
+        let mut y = Vec::new();
+        for k in 0..500 {
+            y.push(p.measure()[0]);
+            p.advance(&[((k as f64) * 0.37).sin()]).unwrap();
+        }
+        y
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b);
+    let mut other = case.clone();
+    other.process_seed = 99;
+    let mut p = RijkePlant::new(&other).unwrap();
+    let mut c = Vec::new();
+    for k in 0..500 {
+        c.push(p.measure()[0]);
+        p.advance(&[((k as f64) * 0.37).sin()]).unwrap();
+    }
+    assert_ne!(a, c);
+}
