@@ -11,6 +11,7 @@ pub mod lqg;
 pub mod lti;
 pub mod margins;
 pub mod model_io;
+pub mod nugap;
 pub mod plant;
 pub mod riccati;
 pub mod timeseries;
