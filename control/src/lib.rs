@@ -4,6 +4,7 @@
 //! spectra, forcing signals and the nu-gap, following Illingworth, Morgans
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
+pub mod controller_io;
 pub mod error;
 pub mod filters;
 pub mod linalg;
