@@ -4,4 +4,6 @@
 //! plants the control loop drives.
 
 pub mod blasius;
+pub mod case;
+pub mod grid;
 pub mod rijke;
