@@ -1,11 +1,142 @@
+//! `cavity check CASE.toml`: validate a case and print what follows from it.
+
+use anyhow::Result;
+use cavity_solver::blasius::{WallThermal, compressible_blasius};
+use cavity_solver::case::{Kind, Wall};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Case file (TOML).
     pub case: PathBuf,
+    /// Override a case key, e.g. `--set flow.mach=0.5` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print one JSON object on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity check` is not implemented yet (issue 3)")
+/// Doubles held per grid point by the solver: 4 conserved variables in the
+/// state, the RK stage copy, the stage derivative and the sponge target (16),
+/// primitives and temperature (5), velocity and temperature gradients (6),
+/// grid metrics (4), sponge and actuator profiles (2), viscous fluxes and
+/// filter scratch (8). An estimate, not a measurement: `cavity bench` reports
+/// the resident size.
+const DOUBLES_PER_POINT: usize = 41;
+
+pub fn run(args: Args) -> Result<()> {
+    let (case, _text) = super::caseload::load_case(&args.case, &args.set)?;
+    let d = case.derived()?;
+    let g = &case.geometry;
+    let gr = &case.grid;
+    let nx = gr.nx_upstream + gr.nx_cavity + gr.nx_downstream;
+    let cavity_block = (case.geometry.kind == Kind::Cavity).then_some((gr.nx_cavity, gr.ny_cavity));
+    // Where the inflow profile's virtual leading edge lies: the Blasius layer
+    // grows to theta at x = 0, so it starts at x = -x_le.
+    let wall = match case.flow.wall {
+        Wall::Adiabatic => WallThermal::Adiabatic,
+        Wall::Isothermal | Wall::Slip => WallThermal::Isothermal {
+            t_wall_over_t_edge: 1.0,
+        },
+    };
+    let bl = compressible_blasius(
+        case.flow.mach,
+        case.flow.gamma,
+        case.flow.prandtl,
+        case.flow.viscosity_exponent,
+        wall,
+    )?;
+    // Lengths are in D and U = M, so U/nu_inf per unit length is Re_D.
+    let x_le = bl.x_for_theta(d.theta, d.re_d);
+    let plate_at_inflow = x_le + g.x_in;
+    let memory_mib = (d.points * DOUBLES_PER_POINT * 8) as f64 / (1024.0 * 1024.0);
+    let samples = (case.time.t_end / case.time.sample_dt).round() as u64 + 1;
+    if args.json {
+        let v = serde_json::json!({
+            "case": args.case.display().to_string(),
+            "derived": d,
+            "grid": {"upper": [nx, gr.ny_upper], "cavity": cavity_block},
+            "leading_edge_distance": x_le,
+            "plate_length_at_inflow": plate_at_inflow,
+            "samples": samples,
+            "memory_estimate_mib": memory_mib,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let line = |k: &str, v: String| println!("  {k:<34} {v}");
+        println!("{}: valid case", args.case.display());
+        line("kind", format!("{:?}", case.geometry.kind));
+        line(
+            "M, L/D, Re_theta, L/theta",
+            format!(
+                "{}, {}, {}, {}",
+                case.flow.mach, g.l_over_d, case.flow.re_theta, case.flow.l_over_theta
+            ),
+        );
+        line("Re_D = U D / nu", format!("{:.2}", d.re_d));
+        line("a D / nu", format!("{:.2}", d.re_a));
+        line("theta at the leading edge (D)", format!("{:.6}", d.theta));
+        line("x of the inflow plane (D)", format!("{}", d.x_in));
+        line(
+            "Blasius origin upstream of x=0 (D)",
+            format!("{x_le:.4} (plate length at the inflow plane {plate_at_inflow:.4})"),
+        );
+        line(
+            "upper block (nx x ny)",
+            format!(
+                "{nx} x {} over x in [{}, {}], y in [0, {}]",
+                gr.ny_upper, g.x_in, g.x_out, g.y_top
+            ),
+        );
+        if let Some((cx, cy)) = cavity_block {
+            line(
+                "cavity block (nx x ny)",
+                format!("{cx} x {cy} over x in [0, {}], y in [-1, 0]", g.l_over_d),
+            );
+        }
+        line("grid points", format!("{}", d.points));
+        line(
+            "smallest dx, dy (D)",
+            format!("{:.3e}, {:.3e}", d.dx_min, d.dy_min),
+        );
+        line(
+            "points per theta (wall-normal)",
+            format!("{:.2}", d.points_per_theta),
+        );
+        line(
+            "dt (D/a), stable limit",
+            format!("{:.4e}, {:.4e}", d.dt, d.dt_stable),
+        );
+        line(
+            "control sample interval (D/a)",
+            format!("{}", case.time.sample_dt),
+        );
+        line(
+            "steps per control sample",
+            format!("{}", d.steps_per_sample),
+        );
+        line(
+            "t_end (D/a), steps, samples",
+            format!("{}, {}, {samples}", case.time.t_end, d.steps_total),
+        );
+        line("memory estimate (MiB)", format!("{memory_mib:.1}"));
+        if plate_at_inflow <= 0.0 {
+            println!(
+                "  warning: the inflow plane x_in = {} lies upstream of the Blasius virtual leading \
+                 edge (x = {:.4}); move it downstream or the inflow profile is undefined",
+                g.x_in, -x_le
+            );
+        }
+    }
+    if plate_at_inflow <= 0.0 {
+        anyhow::bail!(
+            "{}: geometry.x_in = {}: expected an inflow plane downstream of the Blasius virtual \
+             leading edge at x = {:.4} (theta grows from zero there)",
+            args.case.display(),
+            g.x_in,
+            -x_le
+        );
+    }
+    Ok(())
 }

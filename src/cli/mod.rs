@@ -1,6 +1,7 @@
 //! One module per subcommand: its arguments and its driver.
 
 pub mod bench;
+pub mod caseload;
 pub mod check;
 pub mod design;
 pub mod identify;

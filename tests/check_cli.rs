@@ -1,0 +1,147 @@
+//! `cavity check`: the shipped cases validate, and every broken case in
+//! tests/bad_cases/ fails with the message written in its `# expect:` line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn cavity(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .output()
+        .expect("the cavity binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn shipped_cases_are_valid() {
+    for name in ["tiny", "default", "medium", "paper-m06"] {
+        let p = root().join("cases").join(format!("{name}.toml"));
+        let out = cavity(&["check", p.to_str().unwrap()]);
+        assert!(out.status.success(), "{name}: {}", text(&out.stderr));
+        let s = text(&out.stdout);
+        for key in [
+            "Re_D",
+            "theta",
+            "dt (D/a)",
+            "points per theta",
+            "x of the inflow plane",
+            "steps per control sample",
+            "memory estimate",
+        ] {
+            assert!(s.contains(key), "{name}: summary lacks {key}:\n{s}");
+        }
+    }
+}
+
+#[test]
+fn paper_case_has_the_paper_numbers() {
+    let p = root().join("cases/paper-m06.toml");
+    let out = cavity(&["check", "--json", p.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = &v["derived"];
+    // theta = L / (L/theta) = 2 / 52.8 and Re_D = Re_theta / theta.
+    assert!((d["theta"].as_f64().unwrap() - 2.0 / 52.8).abs() < 1e-12);
+    assert!((d["re_d"].as_f64().unwrap() - 56.8 * 52.8 / 2.0).abs() < 1e-9);
+    // The paper's grid: 1008 x 384 above the cavity, 240 x 96 inside.
+    assert_eq!(v["grid"]["upper"], serde_json::json!([1008, 384]));
+    assert_eq!(v["grid"]["cavity"], serde_json::json!([240, 96]));
+    let spp = d["steps_per_sample"].as_u64().unwrap() as f64;
+    assert!((d["dt"].as_f64().unwrap() * spp - 0.1).abs() < 1e-12);
+}
+
+#[test]
+fn set_overrides_a_key_and_is_validated() {
+    let p = root().join("cases/tiny.toml");
+    let p = p.to_str().unwrap();
+    let out = cavity(&["check", "--json", p, "--set", "flow.re_theta=113.6"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // doubling Re_theta doubles Re_D
+    assert!((v["derived"]["re_d"].as_f64().unwrap() - 2.0 * 56.8 * 52.8 / 2.0).abs() < 1e-9);
+    let out = cavity(&["check", p, "--set", "flow.mach=1.5"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("flow.mach"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = cavity(&["check", p, "--set", "flow.no_such_key=1"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("no_such_key"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = cavity(&["check", p, "--set", "flow.mach"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("KEY=VALUE"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn missing_file_is_named() {
+    let out = cavity(&["check", "no/such/case.toml"]);
+    assert!(!out.status.success());
+    let e = text(&out.stderr);
+    assert!(e.contains("no/such/case.toml"), "{e}");
+}
+
+/// The expected-message alternatives are `|`-separated; all must appear.
+fn expectations(p: &Path) -> Vec<String> {
+    let s = std::fs::read_to_string(p).unwrap();
+    let line = s
+        .lines()
+        .find_map(|l| l.strip_prefix("# expect:"))
+        .unwrap_or_else(|| panic!("{} has no '# expect:' line", p.display()));
+    line.split('|').map(|t| t.trim().to_string()).collect()
+}
+
+#[test]
+fn every_bad_case_fails_with_its_message() {
+    let dir = root().join("tests/bad_cases");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            let out = cavity(&["check", p.to_str().unwrap()]);
+            let e = text(&out.stderr);
+            assert!(!out.status.success(), "{} was accepted", p.display());
+            assert!(out.stdout.is_empty(), "{}: printed a summary", p.display());
+            let fname = p.file_name().unwrap().to_str().unwrap();
+            assert!(
+                e.contains(fname),
+                "{fname}: the message does not name the file: {e}"
+            );
+            for want in expectations(&p) {
+                assert!(e.contains(&want), "{fname}: message {e:?} lacks {want:?}");
+            }
+            names.push(p.file_stem().unwrap().to_str().unwrap().to_string());
+        }
+    }
+    // The list of broken cases, each present.
+    for want in [
+        "unknown_key",
+        "wrong_type",
+        "mach_supersonic",
+        "negative_re",
+        "grid_too_small",
+        "sponge_too_wide",
+        "sample_dt_too_short",
+    ] {
+        assert!(
+            names.iter().any(|n| n == want),
+            "tests/bad_cases/{want}.toml is missing"
+        );
+    }
+}
