@@ -1,3 +1,13 @@
+//! `cavity design MODEL.h5 --qu Q --noise-var V [--process-var W]
+//! [--actuator WN,ZETA,K] [--out CTRL.h5] [--json] [--png FILE]`:
+//! the LQG regulator of Section 3.2 on an identified model.
+
+use anyhow::{Context, Result, bail};
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::lqg::{self, Actuator, LqgOptions};
+use cavity_control::margins::{self, Margins};
+use cavity_control::model_io::ModelFile;
+use serde_json::json;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -22,8 +32,160 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Bode magnitudes of C, P (with actuator) and the loop gain CP (Fig. 6).
+    #[arg(long)]
+    pub png: Option<PathBuf>,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity design` is not implemented yet (issue 2)")
+/// Parses "WN,ZETA,K" (natural frequency in rad per model time unit,
+/// damping ratio, static gain).
+pub fn parse_actuator(s: &str) -> Result<Actuator> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        bail!(
+            "--actuator '{s}': expected three comma-separated numbers WN,ZETA,K (e.g. 6.28,0.3,1)"
+        );
+    }
+    let mut v = [0.0; 3];
+    for (i, (p, name)) in parts.iter().zip(["WN", "ZETA", "K"]).enumerate() {
+        v[i] = p
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .with_context(|| format!("--actuator '{s}': {name} = '{p}' is not a finite number"))?;
+    }
+    let [wn, zeta, k] = v;
+    if wn <= 0.0 {
+        bail!("--actuator '{s}': WN = {wn} must be positive");
+    }
+    if zeta < 0.0 {
+        bail!("--actuator '{s}': ZETA = {zeta} must not be negative");
+    }
+    if k == 0.0 {
+        bail!("--actuator '{s}': K must not be zero");
+    }
+    Ok(Actuator { wn, zeta, k })
+}
+
+/// JSON has no infinity: an infinite margin (nothing to cross) becomes null.
+fn finite(x: f64) -> serde_json::Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
+    let opt = LqgOptions {
+        qu: args.qu,
+        noise_var: args.noise_var,
+        process_var: args.process_var,
+        actuator,
+    };
+    if let Some(out) = args.out.as_ref().filter(|o| o.is_dir()) {
+        bail!("--out {}: is a directory; give a file name", out.display());
+    }
+    let model = ModelFile::read(&args.model).context("cannot read the model")?;
+    let lqg = lqg::design(&model.sys, &opt).with_context(|| {
+        format!(
+            "cannot design an LQG regulator for {}",
+            args.model.display()
+        )
+    })?;
+    let poles = lqg.closed_loop_poles()?;
+    let radius = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    if radius >= 1.0 {
+        // Cannot happen for an exact LQG design; guard against round-off.
+        bail!("the designed closed loop is unstable (spectral radius {radius})");
+    }
+    let siso = lqg.plant.n_inputs() == 1 && lqg.plant.n_outputs() == 1;
+    let m: Option<Margins> = if siso {
+        Some(margins::margins(&lqg.controller, &lqg.plant)?)
+    } else {
+        None
+    };
+    let residual = lqg.control_residual.max(lqg.filter_residual);
+
+    if let Some(png) = &args.png {
+        write_png(png, &lqg)?;
+    }
+    if let Some(out) = &args.out {
+        let cf = ControllerFile::from_design(&lqg, &opt, args.model.display().to_string());
+        if let Err(e) = cf.write(out) {
+            if let Some(png) = &args.png {
+                let _ = std::fs::remove_file(png);
+            }
+            return Err(e).context("cannot write the controller");
+        }
+    }
+
+    if args.json {
+        let pm = m.as_ref();
+        let obj = json!({
+            "model": args.model.display().to_string(),
+            "dt": lqg.plant.dt,
+            "plant_states": lqg.plant.n_states(),
+            "controller_states": lqg.controller.n_states(),
+            "qu": opt.qu,
+            "noise_var": opt.noise_var,
+            "process_var": opt.process_var,
+            "actuator": actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
+            "closed_loop_poles": poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
+            "closed_loop_spectral_radius": radius,
+            "closed_loop_stable": radius < 1.0,
+            "open_loop_unstable_poles": lqg.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
+            "gain_margin_db": pm.map(|m| finite(m.gain_margin_db)),
+            "upper_gain_margin_db": pm.map(|m| finite(m.upper_gain_margin_db)),
+            "lower_gain_margin_db": pm.map(|m| finite(m.lower_gain_margin_db)),
+            "phase_margin_deg": pm.map(|m| finite(m.phase_margin_deg)),
+            "phase_margin_freq": pm.and_then(|m| m.phase_margin_hz),
+            "gain_crossover_freqs": pm.map(|m| m.gain_crossover_hz.clone()),
+            "phase_crossover_freqs": pm.map(|m| m.phase_crossover_hz.clone()),
+            "riccati_residual": residual,
+            "control_riccati_residual": lqg.control_residual,
+            "filter_riccati_residual": lqg.filter_residual,
+            "out": args.out.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{}", serde_json::to_string_pretty(&obj)?);
+    } else {
+        println!(
+            "LQG regulator: {} states (plant {}{}), dt = {}",
+            lqg.controller.n_states(),
+            model.sys.n_states(),
+            if actuator.is_some() {
+                " + 2 actuator"
+            } else {
+                ""
+            },
+            lqg.plant.dt
+        );
+        println!("closed-loop spectral radius {radius:.6} (stable)");
+        println!(
+            "Riccati relative residuals: control {:.2e}, filter {:.2e}",
+            lqg.control_residual, lqg.filter_residual
+        );
+        match &m {
+            Some(m) => {
+                println!(
+                    "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB)",
+                    m.gain_margin_db, m.lower_gain_margin_db, m.upper_gain_margin_db
+                );
+                println!("phase margin {:.2} deg", m.phase_margin_deg);
+            }
+            None => println!("margins: only computed for single-input single-output loops"),
+        }
+        if let Some(out) = &args.out {
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
+/// up to the Nyquist frequency, as in Fig. 6 of the paper.
+fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
+    let _ = (path, lqg);
+    bail!("--png: plotting is not available in this build yet")
 }

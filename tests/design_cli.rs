@@ -1,0 +1,239 @@
+//! End-to-end tests of `cavity design`: model file in, controller file and
+//! JSON out; bad input gives a non-zero exit and leaves no output behind.
+
+use cavity_control::StateSpace;
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::model_io::ModelFile;
+use ndarray::{Array1, Array2, Array3, array, s};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn cavity(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .output()
+        .expect("cannot run the cavity binary")
+}
+
+/// An open-loop unstable plant like the cavity's: a growing lightly damped
+/// mode (|z| = 1.02) and a stable one.
+fn unstable_plant() -> StateSpace {
+    let blk = |r: f64, w: f64| array![[r * w.cos(), -r * w.sin()], [r * w.sin(), r * w.cos()]];
+    let mut a = Array2::zeros((4, 4));
+    a.slice_mut(s![..2, ..2]).assign(&blk(1.02, 0.4));
+    a.slice_mut(s![2.., 2..]).assign(&blk(0.95, 1.1));
+    StateSpace::new(
+        a,
+        array![[1.0], [0.2], [0.5], [-0.3]],
+        array![[0.3, 1.0, 0.4, 0.1]],
+        array![[0.0]],
+        0.1,
+    )
+    .unwrap()
+}
+
+fn write_model(path: &Path, sys: StateSpace) {
+    ModelFile {
+        sys,
+        hankel_singular_values: Array1::from(vec![1.0, 0.5, 0.2, 0.1]),
+        markov: Array3::zeros((3, 1, 1)),
+        attrs: Default::default(),
+    }
+    .write(path)
+    .unwrap();
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn design_writes_a_stabilizing_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    let ctrl = dir.path().join("ctrl.h5");
+    write_model(&model, unstable_plant());
+    let out = cavity(&[
+        "design",
+        model.to_str().unwrap(),
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "0.01",
+        "--out",
+        ctrl.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let poles = j["closed_loop_poles"].as_array().unwrap();
+    assert_eq!(poles.len(), 8);
+    for p in poles {
+        let (re, im) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+        assert!(re.hypot(im) < 1.0, "unstable closed-loop pole {re} {im}");
+    }
+    // Measured ~1e-16 for this 4-state plant.
+    assert!(j["riccati_residual"].as_f64().unwrap() < 1e-10);
+    // The plant has one unstable pair, so the gain can neither drop nor
+    // rise without limit: both gain margins are finite.
+    let gm = j["gain_margin_db"].as_f64().unwrap();
+    let lower = j["lower_gain_margin_db"].as_f64().unwrap();
+    let upper = j["upper_gain_margin_db"].as_f64().unwrap();
+    assert!(gm > 0.0 && lower < 0.0 && upper > 0.0 && gm == upper.min(-lower));
+    assert!(j["phase_margin_deg"].as_f64().unwrap() > 0.0);
+    assert_eq!(j["open_loop_unstable_poles"], 2);
+
+    // The file holds the same regulator; it stabilizes the plant with u = uw - uf.
+    let cf = ControllerFile::read(&ctrl).unwrap();
+    assert_eq!(cf.controller.n_states(), 4);
+    assert_eq!(cf.options.qu, 0.1);
+    assert_eq!(cf.options.process_var, 1.0);
+    let cl = unstable_plant().feedback(&cf.controller, -1.0).unwrap();
+    assert!(cl.is_stable().unwrap());
+    assert_eq!(files_in(dir.path()), vec!["ctrl.h5", "model.h5"]);
+}
+
+#[test]
+#[allow(clippy::approx_constant)] // 6.28 is the paper's wL, not 2 pi
+fn design_with_the_paper_actuator() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    let ctrl = dir.path().join("ctrl.h5");
+    write_model(&model, unstable_plant());
+    let out = cavity(&[
+        "design",
+        model.to_str().unwrap(),
+        "--qu",
+        "2.5e-3",
+        "--noise-var",
+        "7.5e-7",
+        "--actuator",
+        "6.28,0.3,1.0",
+        "--out",
+        ctrl.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["controller_states"], 6);
+    assert_eq!(j["closed_loop_poles"].as_array().unwrap().len(), 12);
+    assert!(j["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0);
+    assert!(j["riccati_residual"].as_f64().unwrap() < 1e-10);
+    let cf = ControllerFile::read(&ctrl).unwrap();
+    let act = cf.options.actuator.unwrap();
+    assert_eq!((act.wn, act.zeta, act.k), (6.28, 0.3, 1.0));
+    // The controller drives the actuator, which drives the plant.
+    let plant = StateSpace::actuator(6.28, 0.3, 1.0, 0.1)
+        .unwrap()
+        .series(&unstable_plant())
+        .unwrap();
+    assert!(
+        plant
+            .feedback(&cf.controller, -1.0)
+            .unwrap()
+            .is_stable()
+            .unwrap()
+    );
+}
+
+#[test]
+fn bad_inputs_fail_cleanly_without_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    let ctrl = dir.path().join("ctrl.h5");
+    write_model(&model, unstable_plant());
+    // Unstable mode the input cannot reach.
+    let bad_model = dir.path().join("unstabilizable.h5");
+    write_model(
+        &bad_model,
+        StateSpace::new(
+            array![[1.5, 0.0], [0.0, 0.5]],
+            array![[0.0], [1.0]],
+            array![[1.0, 1.0]],
+            array![[0.0]],
+            0.1,
+        )
+        .unwrap(),
+    );
+    let m = model.to_str().unwrap();
+    let c = ctrl.to_str().unwrap();
+    let missing = dir.path().join("nope.h5");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![
+                m,
+                "--qu",
+                "1",
+                "--noise-var",
+                "0.1",
+                "--actuator",
+                "6.28,0.3",
+            ],
+            "three",
+        ),
+        (
+            vec![
+                m,
+                "--qu",
+                "1",
+                "--noise-var",
+                "0.1",
+                "--actuator",
+                "a,0.3,1",
+            ],
+            "WN",
+        ),
+        (
+            vec![m, "--qu", "1", "--noise-var", "0.1", "--actuator=-1,0.3,1"],
+            "positive",
+        ),
+        (vec![m, "--qu=-1", "--noise-var", "0.1"], "qu"),
+        (vec![m, "--qu", "1", "--noise-var", "0"], "noise variance"),
+        (
+            vec![missing.to_str().unwrap(), "--qu", "1", "--noise-var", "0.1"],
+            "nope.h5",
+        ),
+        (
+            vec![
+                bad_model.to_str().unwrap(),
+                "--qu",
+                "1",
+                "--noise-var",
+                "0.1",
+            ],
+            "not stabilizable",
+        ),
+    ];
+    for (args, needle) in cases {
+        let mut full = vec!["design"];
+        full.extend(&args);
+        full.extend(["--out", c, "--json"]);
+        let out = cavity(&full);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert!(
+            err.contains(needle),
+            "{args:?}: stderr lacks '{needle}': {err}"
+        );
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+        assert!(out.stdout.is_empty(), "{args:?} printed output");
+        assert_eq!(
+            files_in(dir.path()),
+            vec!["model.h5", "unstabilizable.h5"],
+            "{args:?}"
+        );
+    }
+}
