@@ -32,8 +32,8 @@
 //! The paper gives no heat-release gain, delay or damping for its rig; they
 //! were chosen against the facts it does give:
 //! - c_cold = 347.2 m/s (300 K); c_hot = 425.7 m/s (451 K) puts the
-//!   linear eigenfrequency at 890 mm on 227 Hz (226.9 Hz with the flame's own
-//!   small frequency pull).
+//!   linear eigenfrequency at 890 mm on 227.1 Hz (the travel-time half-wave
+//!   frequency is 227.0 Hz; the flame pulls it by 0.1 Hz).
 //! - tau = 1.1 ms makes omega tau close to pi/2 at 227 Hz, the phase at which
 //!   the flame drives the fundamental hardest (Rayleigh), and keeps
 //!   sin(omega tau) > 0.9 over 197-266 Hz, so the whole 750-1030 mm range is
@@ -42,15 +42,37 @@
 //! - c1 = 0.004, c2 = 0.006: zeta_1 = 1.0 %, zeta_2 = 1.2 %, zeta_10 = 4.2 %.
 //! - U = 0.5 m/s, Q = 32 kW/m^2 (49 W of heat-release fluctuation
 //!   amplitude scale on the 44 mm tube): linear growth rates 16-22 /s.
-//! - Speaker at 50 mm with G = 30 Pa/V: a saturated +/- 4.5 V phase-shift
-//!   controller still quenches the limit cycle (tested below).
+//! - Speaker at 50 mm with G = 30 Pa/V: at the limit cycle (about 190 Pa
+//!   peak at the microphone) a minimum-energy stabilizing gain asks for a few
+//!   volts, close to the 4.5 V limit. A saturated phase-shift controller
+//!   quenches the cycle by 54-58 dB at 750, 890 and 1030 mm; with G = 5 Pa/V
+//!   it still does at 750 and 890 mm but not at 1030 mm, and with 3 Pa/V at
+//!   none, so 30 Pa/V leaves a factor of about 4 of authority.
+//! - Noise: 200 W/m^2 combustion noise and 0.02 Pa sensor noise leave the
+//!   quenched tube at about 0.2 Pa rms, 57 dB below the limit cycle.
 //!
-//! Calibration table (linear eigenvalue of the first mode; from
-//! `scripts/rijke-calibrate`; simulated values in the tests):
+//! Calibration table, from `scripts/rijke-calibrate` (the `calibration_table`
+//! test): linear = roots of the exact characteristic equation
+//! ([`linear::linear_modes`]); simulated = fitted to a noise-free
+//! small-amplitude run of the nonlinear model; limit cycle = filtered
+//! microphone with the case's noise, after 1.2 s.
 //!
-//! | L (mm) | f1 (Hz) | growth (1/s) |
-//! |---|---|---|
-//! | see `scripts/rijke-calibrate` | | |
+//! | L (mm) | f1 linear (Hz) | growth (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms) |
+//! |---|---|---|---|---|---|---|---|
+//! | 750 | 265.19 | 21.67 | 265.19 | 21.67 | 535.87 | -33.08 | 149.7 |
+//! | 790 | 253.03 | 21.93 | 253.03 | 21.93 | 509.45 | -36.28 | 144.5 |
+//! | 830 | 241.97 | 21.58 | 241.97 | 21.58 | 485.33 | -37.03 | 139.7 |
+//! | 870 | 231.84 | 20.80 | 231.84 | 20.80 | 463.33 | -35.92 | 135.2 |
+//! | 890 | 227.08 | 20.29 | 227.08 | 20.29 | 453.06 | -34.86 | 132.5 |
+//! | 910 | 222.51 | 19.74 | 222.51 | 19.74 | 443.25 | -33.57 | 130.0 |
+//! | 950 | 213.89 | 18.54 | 213.89 | 18.54 | 424.90 | -30.51 | 124.7 |
+//! | 990 | 205.91 | 17.26 | 205.91 | 17.26 | 408.08 | -27.14 | 120.6 |
+//! | 1030 | 198.49 | 15.97 | 198.49 | 15.97 | 392.62 | -23.71 | 117.3 |
+//!
+//! # Timing of a sample
+//! `measure()` at t_k returns the filtered microphone at t_k plus that
+//! sample's sensor noise; `advance(&[v])` holds v (clipped) from t_k to
+//! t_{k+1}. The plant's time is in seconds.
 
 pub mod case;
 pub mod linear;

@@ -216,3 +216,148 @@ fn same_seed_same_record() {
     }
     assert_ne!(a, c);
 }
+
+/// A hand-tuned phase-shift controller: a narrow band-pass around the
+/// fundamental (its phase is near zero there, and it keeps the gain off the
+/// third mode, which the speaker and microphone see with opposite signs)
+/// and a negative gain, so the speaker volume velocity opposes the pressure.
+fn quench(case: &RijkeCase, gain_v_per_pa: f64) -> (f64, f64, f64, f64) {
+    let mut plant = RijkePlant::new(case).unwrap();
+    let fs = case.sample_rate_hz;
+    for _ in 0..(1.2 * fs) as usize {
+        plant.step_volts(0.0).unwrap();
+    }
+    let mut lc = 0.0;
+    let n_lc = (0.2 * fs) as usize;
+    for _ in 0..n_lc {
+        lc += plant.measure()[0].powi(2);
+        plant.step_volts(0.0).unwrap();
+    }
+    let lc = (lc / n_lc as f64).sqrt();
+    let mut bp = cavity_control::filters::butter_bandpass(1, 150.0, 350.0, fs).unwrap();
+    let (mut vmax, mut sat_samples, mut tail) = (0.0f64, 0usize, 0.0);
+    let n_on = (0.6 * fs) as usize;
+    let n_tail = (0.2 * fs) as usize;
+    for k in 0..n_on {
+        let y = plant.measure()[0];
+        let v = -gain_v_per_pa * bp.process(y);
+        plant.advance(&[v]).unwrap();
+        vmax = vmax.max(plant.applied_voltage().abs());
+        if v.abs() > case.saturation_v {
+            sat_samples += 1;
+        }
+        if k >= n_on - n_tail {
+            tail += plant.measure()[0].powi(2);
+        }
+    }
+    (
+        lc,
+        (tail / n_tail as f64).sqrt(),
+        vmax,
+        sat_samples as f64 / fs,
+    )
+}
+
+#[test]
+fn saturated_speaker_can_quench_the_limit_cycle() {
+    for length in [750.0, 890.0, 1030.0] {
+        let case = RijkeCase::calibrated(length);
+        let (lc, after, vmax, t_sat) = quench(&case, 0.05);
+        let db = 20.0 * (lc / after).log10();
+        println!(
+            "L = {length} mm: limit cycle {lc:.1} Pa rms, controlled {after:.3} Pa rms ({db:.1} dB), max {vmax:.2} V, saturated {t_sat:.3} s"
+        );
+        assert!(db > 30.0, "{length} mm: only {db} dB");
+        // The controller starts saturated: the cycle is larger than the
+        // speaker's linear range, yet the clipped speaker still wins.
+        assert!(vmax == case.saturation_v && t_sat > 0.0);
+    }
+}
+
+fn case_path(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../cases")
+        .join(name)
+}
+
+#[test]
+fn case_files_hold_the_calibrated_rig() {
+    for length in [750.0, 890.0, 1030.0] {
+        let path = case_path(&format!("rijke-{length}.toml"));
+        let case = RijkeCase::from_file(&path).unwrap();
+        assert_eq!(case, RijkeCase::calibrated(length), "{}", path.display());
+        assert_eq!(case.n_samples(), 5000);
+    }
+}
+
+#[test]
+fn bad_cases_name_the_file_and_the_key() {
+    let good = std::fs::read_to_string(case_path("rijke-890.toml")).unwrap();
+    let err = |text: &str| {
+        RijkeCase::from_toml_str(text, "tube.toml")
+            .unwrap_err()
+            .to_string()
+    };
+    let e = err(&good.replace("mic_mm = 410.0", "mic_mm = 990.0"));
+    assert!(
+        e.contains("tube.toml") && e.contains("mic_mm") && e.contains("inside the tube"),
+        "{e}"
+    );
+    let e = err(&good.replace("plant = \"rijke\"", "plant = \"cavity\""));
+    assert!(e.contains("`plant`") && e.contains("rijke"), "{e}");
+    let e = err(&format!("{good}\nflame_gain = 3.0\n"));
+    assert!(e.contains("tube.toml") && e.contains("flame_gain"), "{e}");
+    let e = err(&good.replace("delay_s = 0.0011\n", ""));
+    assert!(e.contains("delay_s"), "{e}");
+    let e = err(&good.replace("delay_s = 0.0011", "delay_s = 1e-6"));
+    assert!(e.contains("delay_s") && e.contains("substep"), "{e}");
+    let e = err(&good.replace("substeps = 8", "substeps = 1"));
+    assert!(e.contains("substeps") && e.contains("omega h"), "{e}");
+    let e = err(&good.replace("filter_high_hz = 2000.0", "filter_high_hz = 30.0"));
+    assert!(e.contains("filter_low_hz"), "{e}");
+    let e = RijkeCase::from_file("/nonexistent/rijke.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/nonexistent/rijke.toml"), "{e}");
+}
+
+#[test]
+fn plant_interface() {
+    let case = RijkeCase::calibrated(890.0);
+    let mut p = RijkePlant::new(&case).unwrap();
+    assert_eq!((p.n_inputs(), p.n_outputs()), (1, 1));
+    assert!((p.sample_dt() - 2e-4).abs() < 1e-15);
+    p.advance(&[100.0]).unwrap();
+    assert_eq!(p.applied_voltage(), 4.5);
+    p.advance(&[-7.0]).unwrap();
+    assert_eq!(p.applied_voltage(), -4.5);
+    assert!((p.time() - 4e-4).abs() < 1e-15);
+    assert!(p.advance(&[1.0, 2.0]).is_err());
+    assert!(p.advance(&[f64::NAN]).is_err());
+}
+
+/// The calibration table: `scripts/rijke-calibrate` runs this with --nocapture.
+#[test]
+fn calibration_table() {
+    println!(
+        "| L (mm) | f1 linear (Hz) | growth linear (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms, filtered mic) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for length in [
+        750.0, 790.0, 830.0, 870.0, 890.0, 910.0, 950.0, 990.0, 1030.0,
+    ] {
+        let mut case = quiet(length);
+        let modes = linear_modes(&Modal::new(&case)).unwrap();
+        case.initial_pressure_pa = 1e-6;
+        let (s, f) = small_amplitude_fit(&case, 0.15, 0.5);
+        let (lc, _) = limit_cycle_rms(&RijkeCase::calibrated(length), 1.2, 0.2);
+        println!(
+            "| {length:.0} | {:.2} | {:.2} | {f:.2} | {s:.2} | {:.2} | {:.2} | {lc:.1} |",
+            modes[0].frequency_hz(),
+            modes[0].growth_rate(),
+            modes[1].frequency_hz(),
+            modes[1].growth_rate()
+        );
+        assert!((f - modes[0].frequency_hz()).abs() < 0.01);
+    }
+}
