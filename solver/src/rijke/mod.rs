@@ -33,7 +33,8 @@
 //! were chosen against the facts it does give:
 //! - c_cold = 347.2 m/s (300 K); c_hot = 425.7 m/s (451 K) puts the
 //!   linear eigenfrequency at 890 mm on 227.1 Hz (the travel-time half-wave
-//!   frequency is 227.0 Hz; the flame pulls it by 0.1 Hz).
+//!   frequency is 227.0 Hz; the flame pulls it by 0.1 Hz) and the limit
+//!   cycle on 226.9 Hz.
 //! - tau = 1.1 ms makes omega tau close to pi/2 at 227 Hz, the phase at which
 //!   the flame drives the fundamental hardest (Rayleigh), and keeps
 //!   sin(omega tau) > 0.9 over 197-266 Hz, so the whole 750-1030 mm range is
@@ -55,19 +56,19 @@
 //! test): linear = roots of the exact characteristic equation
 //! ([`linear::linear_modes`]); simulated = fitted to a noise-free
 //! small-amplitude run of the nonlinear model; limit cycle = filtered
-//! microphone with the case's noise, after 1.2 s.
+//! microphone with the case's noise, 1.2-1.4 s, rms and zero-crossing frequency.
 //!
-//! | L (mm) | f1 linear (Hz) | growth (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms) |
-//! |---|---|---|---|---|---|---|---|
-//! | 750 | 265.19 | 21.67 | 265.19 | 21.67 | 535.87 | -33.08 | 149.7 |
-//! | 790 | 253.03 | 21.93 | 253.03 | 21.93 | 509.45 | -36.28 | 144.5 |
-//! | 830 | 241.97 | 21.58 | 241.97 | 21.58 | 485.33 | -37.03 | 139.7 |
-//! | 870 | 231.84 | 20.80 | 231.84 | 20.80 | 463.33 | -35.92 | 135.2 |
-//! | 890 | 227.08 | 20.29 | 227.08 | 20.29 | 453.06 | -34.86 | 132.5 |
-//! | 910 | 222.51 | 19.74 | 222.51 | 19.74 | 443.25 | -33.57 | 130.0 |
-//! | 950 | 213.89 | 18.54 | 213.89 | 18.54 | 424.90 | -30.51 | 124.7 |
-//! | 990 | 205.91 | 17.26 | 205.91 | 17.26 | 408.08 | -27.14 | 120.6 |
-//! | 1030 | 198.49 | 15.97 | 198.49 | 15.97 | 392.62 | -23.71 | 117.3 |
+//! | L (mm) | f1 linear (Hz) | growth linear (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms) | limit cycle (Hz) |
+//! |---|---|---|---|---|---|---|---|---|
+//! | 750 | 265.19 | 21.67 | 265.19 | 21.67 | 535.87 | -33.08 | 149.7 | 266.22 |
+//! | 790 | 253.03 | 21.93 | 253.03 | 21.93 | 509.45 | -36.28 | 144.5 | 253.63 |
+//! | 830 | 241.97 | 21.58 | 241.97 | 21.58 | 485.33 | -37.03 | 139.7 | 242.23 |
+//! | 870 | 231.84 | 20.80 | 231.84 | 20.80 | 463.33 | -35.92 | 135.2 | 231.82 |
+//! | 890 | 227.08 | 20.29 | 227.08 | 20.29 | 453.06 | -34.86 | 132.5 | 226.95 |
+//! | 910 | 222.51 | 19.74 | 222.51 | 19.74 | 443.25 | -33.57 | 130.0 | 222.28 |
+//! | 950 | 213.89 | 18.54 | 213.89 | 18.54 | 424.90 | -30.51 | 124.7 | 213.46 |
+//! | 990 | 205.91 | 17.26 | 205.91 | 17.26 | 408.08 | -27.14 | 120.6 | 205.30 |
+//! | 1030 | 198.49 | 15.97 | 198.49 | 15.97 | 392.62 | -23.71 | 117.3 | 197.71 |
 //!
 //! # Timing of a sample
 //! `measure()` at t_k returns the filtered microphone at t_k plus that

@@ -154,22 +154,24 @@ fn frequency_follows_the_hot_half_wave_law() {
     }
 }
 
-fn limit_cycle_rms(case: &RijkeCase, t_settle: f64, t_avg: f64) -> (f64, f64) {
+/// Settles on the limit cycle, then returns the rms and peak of the measured
+/// signal and its frequency from zero crossings.
+fn limit_cycle_rms(case: &RijkeCase, t_settle: f64, t_avg: f64) -> (f64, f64, f64) {
     let mut plant = RijkePlant::new(case).unwrap();
     let n0 = (t_settle * case.sample_rate_hz) as usize;
     let n1 = (t_avg * case.sample_rate_hz) as usize;
     for _ in 0..n0 {
         plant.step_volts(0.0).unwrap();
     }
-    let mut s2 = 0.0;
-    let mut peak = 0.0f64;
+    let mut y = Vec::with_capacity(n1);
     for _ in 0..n1 {
-        let y = plant.measure()[0];
-        s2 += y * y;
-        peak = peak.max(y.abs());
+        y.push(plant.measure()[0]);
         plant.step_volts(0.0).unwrap();
     }
-    ((s2 / n1 as f64).sqrt(), peak)
+    let rms = (y.iter().map(|v| v * v).sum::<f64>() / n1 as f64).sqrt();
+    let peak = y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let (_, f) = fit_growth_frequency(&y, 1.0 / case.sample_rate_hz);
+    (rms, peak, f)
 }
 
 #[test]
@@ -179,9 +181,11 @@ fn limit_cycle_is_bounded_and_independent_of_the_seed() {
         let mut case = RijkeCase::calibrated(890.0);
         case.process_seed = seed;
         case.sensor_seed = seed + 100;
-        let (r, peak) = limit_cycle_rms(&case, 1.2, 0.4);
-        println!("seed {seed}: limit-cycle rms {r:.2} Pa, peak {peak:.2} Pa");
+        let (r, peak, f) = limit_cycle_rms(&case, 1.2, 0.4);
+        println!("seed {seed}: limit-cycle rms {r:.2} Pa, peak {peak:.2} Pa, {f:.3} Hz");
         assert!(r.is_finite() && peak < 2000.0);
+        // The paper's rig oscillates at 227 Hz at 890 mm; measured 226.94 Hz.
+        assert!((f - 227.0).abs() < 1.0, "limit cycle at {f} Hz");
         rms.push(r);
     }
     let mean = rms.iter().sum::<f64>() / 3.0;
@@ -340,9 +344,9 @@ fn plant_interface() {
 #[test]
 fn calibration_table() {
     println!(
-        "| L (mm) | f1 linear (Hz) | growth linear (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms, filtered mic) |"
+        "| L (mm) | f1 linear (Hz) | growth linear (1/s) | f1 simulated (Hz) | growth simulated (1/s) | f2 (Hz) | growth2 (1/s) | limit cycle (Pa rms, filtered mic) | limit cycle (Hz) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for length in [
         750.0, 790.0, 830.0, 870.0, 890.0, 910.0, 950.0, 990.0, 1030.0,
     ] {
@@ -350,9 +354,9 @@ fn calibration_table() {
         let modes = linear_modes(&Modal::new(&case)).unwrap();
         case.initial_pressure_pa = 1e-6;
         let (s, f) = small_amplitude_fit(&case, 0.15, 0.5);
-        let (lc, _) = limit_cycle_rms(&RijkeCase::calibrated(length), 1.2, 0.2);
+        let (lc, _, flc) = limit_cycle_rms(&RijkeCase::calibrated(length), 1.2, 0.2);
         println!(
-            "| {length:.0} | {:.2} | {:.2} | {f:.2} | {s:.2} | {:.2} | {:.2} | {lc:.1} |",
+            "| {length:.0} | {:.2} | {:.2} | {f:.2} | {s:.2} | {:.2} | {:.2} | {lc:.1} | {flc:.2} |",
             modes[0].frequency_hz(),
             modes[0].growth_rate(),
             modes[1].frequency_hz(),
@@ -360,4 +364,28 @@ fn calibration_table() {
         );
         assert!((f - modes[0].frequency_hz()).abs() < 0.01);
     }
+}
+
+#[test]
+fn combustion_noise_level_does_not_depend_on_the_substep_count() {
+    // Flame gain 0: the tube is stable and the microphone shows the noise
+    // response of the damped modes alone. The noise is scaled so its
+    // spectrum is set per sampling interval, not per substep.
+    let rms = |substeps: usize, seed: u64| {
+        let mut case = RijkeCase::calibrated(890.0);
+        case.flame_gain_w_m2 = 0.0;
+        case.sensor_noise_pa = 0.0;
+        case.initial_pressure_pa = 0.0;
+        case.substeps = substeps;
+        case.process_seed = seed;
+        let mut p = RijkePlant::new(&case).unwrap();
+        let y = p.run_open_loop(25_000).unwrap();
+        (y[2500..].iter().map(|v| v * v).sum::<f64>() / 22_500.0).sqrt()
+    };
+    let (a, b) = (rms(8, 3), rms(32, 4));
+    println!("noise-driven rms: {a:.4} Pa (8 substeps), {b:.4} Pa (32 substeps)");
+    // 4.5 s against a 70 ms correlation time of the first mode: about 10 %
+    // statistical spread (measured 0.265 against 0.258 Pa); a per-substep scaling error
+    // would show as a factor of 2.
+    assert!((a / b - 1.0).abs() < 0.25, "{a} vs {b}");
 }
