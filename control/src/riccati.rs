@@ -14,7 +14,7 @@
 
 use crate::error::{ControlError, Result};
 use crate::linalg::{self, norm_fro};
-use ndarray::{Array2, s};
+use ndarray::Array2;
 use num_complex::Complex64;
 
 /// The stabilizing solution of a DARE.
@@ -285,41 +285,46 @@ fn min_sym_eig(m: &Array2<f64>) -> Result<f64> {
 }
 
 /// sigma_min of [A - lambda I, M] (M beside: n x m) or, with `stack`, of
-/// [A - lambda I; M] (M below: m x n), in real arithmetic.
+/// [A - lambda I; M] (M below: m x n), in complex arithmetic (singular
+/// values only, which is much cheaper than a full SVD).
 fn pbh_sigma(
     a: &Array2<f64>,
     mmat: ndarray::ArrayView2<f64>,
     lam: Complex64,
     stack: bool,
 ) -> Result<f64> {
+    use faer::Mat;
     let n = a.nrows();
-    let ar = a - &(Array2::<f64>::eye(n) * lam.re);
-    let ai = Array2::<f64>::eye(n) * (-lam.im);
-    // Complex matrix X = Xr + i Xi; real form [[Xr, -Xi], [Xi, Xr]].
-    let (xr, xi) = if stack {
-        let mut xr = Array2::zeros((n + mmat.nrows(), n));
-        xr.slice_mut(s![..n, ..]).assign(&ar);
-        xr.slice_mut(s![n.., ..]).assign(&mmat);
-        let mut xi = Array2::zeros((n + mmat.nrows(), n));
-        xi.slice_mut(s![..n, ..]).assign(&ai);
-        (xr, xi)
-    } else {
-        let mut xr = Array2::zeros((n, n + mmat.ncols()));
-        xr.slice_mut(s![.., ..n]).assign(&ar);
-        xr.slice_mut(s![.., n..]).assign(&mmat);
-        let mut xi = Array2::zeros((n, n + mmat.ncols()));
-        xi.slice_mut(s![.., ..n]).assign(&ai);
-        (xr, xi)
+    let c = |v: f64| Complex64::new(v, 0.0);
+    let entry = |i: usize, j: usize| {
+        if i == j {
+            c(a[[i, j]]) - lam
+        } else {
+            c(a[[i, j]])
+        }
     };
-    let (r, c) = xr.dim();
-    let mut big = Array2::zeros((2 * r, 2 * c));
-    big.slice_mut(s![..r, ..c]).assign(&xr);
-    big.slice_mut(s![..r, c..]).assign(&(-&xi));
-    big.slice_mut(s![r.., ..c]).assign(&xi);
-    big.slice_mut(s![r.., c..]).assign(&xr);
-    let (_, sv, _) = linalg::svd(&big)?;
-    // Rank of the complex matrix is n when the real form has rank 2n.
-    Ok(sv.get(2 * n - 1).copied().unwrap_or(0.0))
+    let m: Mat<Complex64> = if stack {
+        Mat::from_fn(n + mmat.nrows(), n, |i, j| {
+            if i < n {
+                entry(i, j)
+            } else {
+                c(mmat[[i - n, j]])
+            }
+        })
+    } else {
+        Mat::from_fn(n, n + mmat.ncols(), |i, j| {
+            if j < n {
+                entry(i, j)
+            } else {
+                c(mmat[[i, j - n]])
+            }
+        })
+    };
+    let sv = m
+        .singular_values()
+        .map_err(|e| ControlError::Numerical(format!("PBH test: SVD failed: {e:?}")))?;
+    // The matrix has rank n exactly when its n-th singular value is nonzero.
+    Ok(sv.get(n - 1).copied().unwrap_or(0.0))
 }
 
 fn check_pbh(
