@@ -116,6 +116,8 @@ pub struct RijkePlant {
     filter: SosFilter,
     /// Filter output at the last substep, Pa.
     last_filtered: f64,
+    /// RK4 stage scratch (5 state-sized blocks).
+    work: Vec<f64>,
     /// Filtered microphone signal plus sensor noise at the current sample, Pa.
     y: f64,
     voltage: f64,
@@ -153,6 +155,7 @@ impl RijkePlant {
             samples: 0,
             filter,
             last_filtered: 0.0,
+            work: Vec::new(),
             y: 0.0,
             voltage: 0.0,
             // Held over a substep, std sigma sqrt(substeps) gives the sample-
@@ -163,8 +166,8 @@ impl RijkePlant {
             sensor_rng: ChaCha8Rng::seed_from_u64(case.sensor_seed),
         };
         plant.record_node();
-        let raw = plant.filter.process(plant.mic_pressure());
-        plant.y = raw + plant.sensor_noise();
+        plant.last_filtered = plant.filter.process(plant.mic_pressure());
+        plant.y = plant.last_filtered + plant.sensor_noise();
         Ok(plant)
     }
 
@@ -198,6 +201,12 @@ impl RijkePlant {
     /// Normalized acoustic velocity at the flame, u_f / U.
     pub fn flame_velocity(&self) -> f64 {
         self.flame_u(&self.x)
+    }
+
+    /// The band-passed microphone pressure at the current sample without the
+    /// sensor noise, Pa.
+    pub fn filtered_mic(&self) -> f64 {
+        self.last_filtered
     }
 
     /// Loudspeaker voltage applied over the last interval (after saturation), V.
@@ -268,8 +277,7 @@ impl RijkePlant {
             + (t3 - t2) * h * d1
     }
 
-    fn rhs(&self, x: &[f64], q: f64, v: f64, dx: &mut [f64]) {
-        let m = &self.modal;
+    fn rhs(m: &Modal, x: &[f64], q: f64, v: f64, dx: &mut [f64]) {
         let n = m.n_modes();
         for j in 0..n {
             let (w, p) = (x[j], x[n + j]);
@@ -292,27 +300,32 @@ impl RijkePlant {
         let q1 = self.modal.heat_release(self.delayed_u(1.0)) + noise;
         let nn = self.x.len();
         let h = self.h;
-        let mut k1 = vec![0.0; nn];
-        let mut k2 = vec![0.0; nn];
-        let mut k3 = vec![0.0; nn];
-        let mut k4 = vec![0.0; nn];
-        let mut tmp = vec![0.0; nn];
-        self.rhs(&self.x, q0, v, &mut k1);
+        // Scratch taken out of self so rhs can borrow the modal data.
+        let mut work = std::mem::take(&mut self.work);
+        work.resize(5 * nn, 0.0);
+        let (k1, rest) = work.split_at_mut(nn);
+        let (k2, rest) = rest.split_at_mut(nn);
+        let (k3, rest) = rest.split_at_mut(nn);
+        let (k4, tmp) = rest.split_at_mut(nn);
+        let m = &self.modal;
+        let x = &mut self.x;
+        Self::rhs(m, x, q0, v, k1);
         for i in 0..nn {
-            tmp[i] = self.x[i] + 0.5 * h * k1[i];
+            tmp[i] = x[i] + 0.5 * h * k1[i];
         }
-        self.rhs(&tmp, qh, v, &mut k2);
+        Self::rhs(m, tmp, qh, v, k2);
         for i in 0..nn {
-            tmp[i] = self.x[i] + 0.5 * h * k2[i];
+            tmp[i] = x[i] + 0.5 * h * k2[i];
         }
-        self.rhs(&tmp, qh, v, &mut k3);
+        Self::rhs(m, tmp, qh, v, k3);
         for i in 0..nn {
-            tmp[i] = self.x[i] + h * k3[i];
+            tmp[i] = x[i] + h * k3[i];
         }
-        self.rhs(&tmp, q1, v, &mut k4);
+        Self::rhs(m, tmp, q1, v, k4);
         for i in 0..nn {
-            self.x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
+        self.work = work;
         self.node += 1;
         self.record_node();
         let p = self.mic_pressure();

@@ -1,5 +1,6 @@
 use super::*;
 use cavity_control::plant::Plant;
+use num_complex::Complex64;
 
 /// Growth rate (1/s) and frequency (Hz) of a growing or decaying
 /// oscillation sampled every dt, from the upward zero crossings
@@ -388,4 +389,61 @@ fn combustion_noise_level_does_not_depend_on_the_substep_count() {
     // statistical spread (measured 0.265 against 0.258 Pa); a per-substep scaling error
     // would show as a factor of 2.
     assert!((a / b - 1.0).abs() < 0.25, "{a} vs {b}");
+}
+
+/// Zeros of D(s) in the right half plane by the argument principle: D has
+/// its poles at the damped duct modes (left half plane) and tends to 1 on the
+/// large right semicircle, so the change of arg D(i w) up the imaginary axis
+/// counts the unstable eigenvalues, whichever root Newton tracked.
+fn unstable_count(m: &Modal) -> i64 {
+    let w_max = 4.0 * m.omega[m.n_modes() - 1];
+    // Resonance half-widths are at least zeta_1 omega_1 (14 /s); a 0.5 rad/s
+    // step resolves them.
+    let n = (2.0 * w_max / 0.5) as usize;
+    let mut total = 0.0;
+    let mut prev = linear::characteristic(m, Complex64::new(0.0, -w_max));
+    for k in 1..=n {
+        let w = -w_max + 2.0 * w_max * k as f64 / n as f64;
+        let d = linear::characteristic(m, Complex64::new(0.0, w));
+        total += (d / prev).arg();
+        prev = d;
+    }
+    // Up the imaginary axis the right half plane is on the right: clockwise.
+    (-total / (2.0 * std::f64::consts::PI)).round() as i64
+}
+
+#[test]
+fn argument_principle_finds_exactly_one_unstable_pair() {
+    for length in [750.0, 820.0, 890.0, 960.0, 1030.0] {
+        assert_eq!(
+            unstable_count(&Modal::new(&quiet(length))),
+            2,
+            "{length} mm"
+        );
+    }
+    // A weak flame cannot beat the damping: no unstable roots at all.
+    let mut weak = quiet(890.0);
+    weak.flame_gain_w_m2 = 5000.0;
+    assert!(linear_modes(&Modal::new(&weak)).unwrap()[0].growth_rate() < 0.0);
+    assert_eq!(unstable_count(&Modal::new(&weak)), 0);
+}
+
+#[test]
+fn filtered_mic_is_the_measurement_without_sensor_noise() {
+    let mut case = RijkeCase::calibrated(890.0);
+    case.sensor_noise_pa = 0.0;
+    let mut a = RijkePlant::new(&case).unwrap();
+    case.sensor_noise_pa = 0.5;
+    let mut b = RijkePlant::new(&case).unwrap();
+    let mut diff2 = 0.0;
+    for _ in 0..2000 {
+        assert_eq!(a.measure()[0], a.filtered_mic());
+        assert_eq!(a.filtered_mic(), b.filtered_mic());
+        diff2 += (b.measure()[0] - b.filtered_mic()).powi(2);
+        a.step_volts(0.0).unwrap();
+        b.step_volts(0.0).unwrap();
+    }
+    // Sample std of 2000 draws of N(0, 0.5^2): within 5 % (3.2 sigma).
+    let std = (diff2 / 2000.0).sqrt();
+    assert!((std / 0.5 - 1.0).abs() < 0.05, "{std}");
 }
