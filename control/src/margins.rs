@@ -283,4 +283,40 @@ mod tests {
         let m = margins(&c, &first_order(1.0, 0.0)).unwrap();
         assert!((m.upper_gain_margin_db - 6.0206).abs() < 1e-4);
     }
+
+    #[test]
+    fn lqg_loop_margins_bracket_the_stable_gain_interval() {
+        // An LQG loop on an open-loop unstable plant: check the reported gain
+        // margins against closed-loop poles just inside and just outside.
+        let blk = |r: f64, w: f64| array![[r * w.cos(), -r * w.sin()], [r * w.sin(), r * w.cos()]];
+        let mut a = ndarray::Array2::zeros((4, 4));
+        a.slice_mut(ndarray::s![..2, ..2]).assign(&blk(1.02, 0.4));
+        a.slice_mut(ndarray::s![2.., 2..]).assign(&blk(0.95, 1.1));
+        let plant = StateSpace::new(
+            a,
+            array![[1.0], [0.2], [0.5], [-0.3]],
+            array![[0.3, 1.0, 0.4, 0.1]],
+            array![[0.0]],
+            0.1,
+        )
+        .unwrap();
+        let lqg = crate::lqg::design(&plant, &crate::lqg::LqgOptions::new(0.1, 0.01)).unwrap();
+        let l = plant.series(&lqg.controller).unwrap();
+        let m = loop_margins(&l).unwrap();
+        println!(
+            "LQG loop: GM {:.3} dB (lower {:.3}, upper {:.3}), PM {:.3} deg",
+            m.gain_margin_db, m.lower_gain_margin_db, m.upper_gain_margin_db, m.phase_margin_deg
+        );
+        assert!(m.closed_loop_stable);
+        let k_hi = 10f64.powf(m.upper_gain_margin_db / 20.0);
+        let k_lo = 10f64.powf(m.lower_gain_margin_db / 20.0);
+        assert!(k_lo > 0.0 && k_lo < 1.0 && k_hi > 1.0 && k_hi.is_finite());
+        // Bisection puts the crossings to ~1e-12 in frequency; 1e-6 in gain
+        // is far outside that and far inside the pole motion.
+        assert!(closed_loop_radius(&l, k_hi * (1.0 - 1e-6)).unwrap() < 1.0);
+        assert!(closed_loop_radius(&l, k_hi * (1.0 + 1e-6)).unwrap() > 1.0);
+        assert!(closed_loop_radius(&l, k_lo * (1.0 + 1e-6)).unwrap() < 1.0);
+        assert!(closed_loop_radius(&l, k_lo * (1.0 - 1e-6)).unwrap() > 1.0);
+        assert!(m.phase_margin_deg > 0.0 && m.phase_margin_deg < 180.0);
+    }
 }
