@@ -258,3 +258,10 @@ impl RijkeCase {
         (self.t_end_s * self.sample_rate_hz).round() as usize
     }
 }
+
+/// The top-level `plant` key of a case file's text, if there is one
+/// ("rijke" for these cases); lets the binary pick the parser to use.
+pub fn plant_of(text: &str) -> Option<String> {
+    let table: toml::Table = text.parse().ok()?;
+    table.get("plant")?.as_str().map(str::to_string)
+}

@@ -79,7 +79,7 @@ pub mod case;
 pub mod linear;
 pub mod model;
 
-pub use case::RijkeCase;
+pub use case::{RijkeCase, plant_of};
 pub use linear::{LinearMode, linear_modes};
 pub use model::{Modal, RijkePlant};
 

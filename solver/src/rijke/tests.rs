@@ -320,6 +320,8 @@ fn bad_cases_name_the_file_and_the_key() {
     assert!(e.contains("substeps") && e.contains("omega h"), "{e}");
     let e = err(&good.replace("filter_high_hz = 2000.0", "filter_high_hz = 30.0"));
     assert!(e.contains("filter_low_hz"), "{e}");
+    assert_eq!(case::plant_of(&good).as_deref(), Some("rijke"));
+    assert_eq!(case::plant_of("mach = 0.6\n"), None);
     let e = RijkeCase::from_file("/nonexistent/rijke.toml")
         .unwrap_err()
         .to_string();
