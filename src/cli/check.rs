@@ -17,13 +17,15 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Doubles held per grid point by the solver: 4 conserved variables in the
-/// state, the RK stage copy, the stage derivative and the sponge target (16),
-/// primitives and temperature (5), velocity and temperature gradients (6),
-/// grid metrics (4), sponge and actuator profiles (2), viscous fluxes and
-/// filter scratch (8). An estimate, not a measurement: `cavity bench` reports
-/// the resident size.
-const DOUBLES_PER_POINT: usize = 41;
+/// Doubles held per grid point by the solver's blocks: state, RK copy,
+/// accumulator, stage derivative and sponge target of the 4 conserved
+/// variables (20); u, v, T, p, mu (5); six gradients; x and y fluxes (8);
+/// scratch, sponge rate and actuator profile (3), on every row including
+/// the ghost rows (GHOST above and below each block). An estimate from the layout, not a measurement: `cavity bench`
+/// reports the resident size.
+const DOUBLES_PER_POINT: usize = 42;
+/// Ghost rows on each side of a block (the solver's 8th-order filter stencil).
+const GHOST: usize = 4;
 
 pub fn run(args: Args) -> Result<()> {
     let (case, _text) = super::caseload::load_case(&args.case, &args.set)?;
@@ -50,7 +52,9 @@ pub fn run(args: Args) -> Result<()> {
     // Lengths are in D and U = M, so U/nu_inf per unit length is Re_D.
     let x_le = bl.x_for_theta(d.theta, d.re_d);
     let plate_at_inflow = x_le + g.x_in;
-    let memory_mib = (d.points * DOUBLES_PER_POINT * 8) as f64 / (1024.0 * 1024.0);
+    let stored =
+        nx * (gr.ny_upper + 2 * GHOST) + cavity_block.map_or(0, |(cx, cy)| cx * (cy + 2 * GHOST));
+    let memory_mib = (stored * DOUBLES_PER_POINT * 8) as f64 / (1024.0 * 1024.0);
     let samples = (case.time.t_end / case.time.sample_dt).round() as u64 + 1;
     if args.json {
         let v = serde_json::json!({
