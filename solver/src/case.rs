@@ -49,6 +49,10 @@ pub enum Kind {
     /// A closed rectangle x_in <= x <= x_out, 0 <= y <= y_top with walls on
     /// all four sides, gas at rest, no sponge (tests).
     Box,
+    /// The same rectangle with far-field (characteristic and sponge)
+    /// conditions on all four sides, gas at rest; the bottom sponge has the
+    /// top's width (tests: acoustic pulse).
+    OpenBox,
 }
 
 /// Thermal (and slip) condition at solid walls.

@@ -4,6 +4,14 @@
 //! plants the control loop drives.
 
 pub mod blasius;
+pub mod bc;
+pub mod block;
 pub mod case;
 pub mod grid;
+pub mod ops;
+pub mod rhs;
+pub mod solver;
 pub mod rijke;
+
+#[cfg(test)]
+mod dns_tests;

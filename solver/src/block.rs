@@ -1,0 +1,204 @@
+//! One structured block: coordinates, metrics, edge types and the
+//! structure-of-arrays fields (each nx * (ny + 2G) contiguous, rows along x,
+//! G ghost rows below and above for interfaces).
+
+use crate::ops::{self, Cols, End, G};
+
+/// What a physical edge of a block is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EdgeKind {
+    /// Solid wall (condition from the case's `flow.wall`).
+    Wall,
+    /// Far field: characteristic condition towards the target state.
+    Far,
+}
+
+/// Physical edge kinds. `bottom`/`top` apply to the columns outside the
+/// block's interface ranges.
+#[derive(Debug, Clone, Copy)]
+pub struct Edges {
+    pub left: EdgeKind,
+    pub right: EdgeKind,
+    pub bottom: EdgeKind,
+    pub top: EdgeKind,
+}
+
+/// A wall point: flat index and whether its wall is horizontal (normal in
+/// y) and/or vertical (normal in x).
+#[derive(Debug, Clone, Copy)]
+pub struct WallPoint {
+    pub idx: usize,
+    pub horizontal: bool,
+    pub vertical: bool,
+}
+
+/// A field with ghost rows.
+pub type Field = Vec<f64>;
+
+pub struct Block {
+    pub name: &'static str,
+    pub nx: usize,
+    pub ny: usize,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub inv_xxi: Vec<f64>,
+    /// 1 / y_eta for boundary-closure columns and for interface columns.
+    pub inv_yeta_b: Vec<f64>,
+    pub inv_yeta_i: Vec<f64>,
+    /// Columns [a, b) whose bottom / top edge is an interface.
+    pub bot: Cols,
+    pub top: Cols,
+    pub edges: Edges,
+    /// Whether row ny-1 is a copy of another block's row (not owned).
+    pub top_row_shared: bool,
+    pub walls: Vec<WallPoint>,
+    // State and RK storage (rho, rho u, rho v, rho E).
+    pub q: [Field; 4],
+    pub q0: [Field; 4],
+    pub acc: [Field; 4],
+    pub k: [Field; 4],
+    // Primitives and viscosity.
+    pub u: Field,
+    pub v: Field,
+    pub t: Field,
+    pub p: Field,
+    pub mu: Field,
+    // Gradients.
+    pub ux: Field,
+    pub uy: Field,
+    pub vx: Field,
+    pub vy: Field,
+    pub tx: Field,
+    pub ty: Field,
+    // Total (inviscid minus viscous) fluxes in x and y.
+    pub fx: [Field; 4],
+    pub fy: [Field; 4],
+    pub scratch: Field,
+    pub target: [Field; 4],
+    pub sigma: Field,
+    pub act: Field,
+    pub any_sponge: bool,
+}
+
+impl Block {
+    /// `y_ext` holds the y coordinates of rows -G..ny+G (ghost coordinates
+    /// from the neighbour at interfaces; anything monotone elsewhere).
+    pub fn new(
+        name: &'static str,
+        x: Vec<f64>,
+        y_ext: &[f64],
+        bot: Cols,
+        top: Cols,
+        edges: Edges,
+        top_row_shared: bool,
+    ) -> Block {
+        let nx = x.len();
+        let ny = y_ext.len() - 2 * G;
+        let y = y_ext[G..G + ny].to_vec();
+        let ones = vec![1.0; nx];
+        let mut inv_xxi = vec![0.0; nx];
+        ops::dx_row(&x, &ones, &mut inv_xxi);
+        for v in inv_xxi.iter_mut() {
+            *v = 1.0 / *v;
+        }
+        let lo_i = if bot.is_some() {
+            End::Ghost
+        } else {
+            End::Boundary
+        };
+        let hi_i = if top.is_some() {
+            End::Ghost
+        } else {
+            End::Boundary
+        };
+        let yf = |m: isize| y_ext[(m + G as isize) as usize];
+        let inv_yeta_b: Vec<f64> = (0..ny)
+            .map(|j| 1.0 / ops::d1_at(yf, j, ny, End::Boundary, End::Boundary))
+            .collect();
+        let inv_yeta_i: Vec<f64> = (0..ny)
+            .map(|j| 1.0 / ops::d1_at(yf, j, ny, lo_i, hi_i))
+            .collect();
+        let n = nx * (ny + 2 * G);
+        let z = || vec![0.0; n];
+        let z4 = || [z(), z(), z(), z()];
+        let in_range = |r: Cols, i: usize| r.is_some_and(|(a, b)| i >= a && i < b);
+        let mut walls = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                // Interface columns' corner points (first and last column of
+                // a range that meets a wall) stay walls: the mouth corners.
+                let bot_wall = j == 0
+                    && edges.bottom == EdgeKind::Wall
+                    && (!in_range(bot, i)
+                        || bot.is_some_and(|(a, b)| (i == a && a > 0) || (i + 1 == b && b < nx)));
+                let top_wall = j == ny - 1 && edges.top == EdgeKind::Wall && !in_range(top, i);
+                let horizontal = bot_wall || top_wall;
+                let vertical = (i == 0 && edges.left == EdgeKind::Wall)
+                    || (i == nx - 1 && edges.right == EdgeKind::Wall);
+                if (horizontal || vertical) && !(top_row_shared && j == ny - 1) {
+                    walls.push(WallPoint {
+                        idx: (j + G) * nx + i,
+                        horizontal,
+                        vertical,
+                    });
+                }
+            }
+        }
+        Block {
+            name,
+            nx,
+            ny,
+            x,
+            y,
+            inv_xxi,
+            inv_yeta_b,
+            inv_yeta_i,
+            bot,
+            top,
+            edges,
+            top_row_shared,
+            walls,
+            q: z4(),
+            q0: z4(),
+            acc: z4(),
+            k: z4(),
+            u: z(),
+            v: z(),
+            t: z(),
+            p: z(),
+            mu: z(),
+            ux: z(),
+            uy: z(),
+            vx: z(),
+            vy: z(),
+            tx: z(),
+            ty: z(),
+            fx: z4(),
+            fy: z4(),
+            scratch: z(),
+            target: z4(),
+            sigma: z(),
+            act: z(),
+            any_sponge: false,
+        }
+    }
+
+    /// Flat index of owned point (i, j); j may be a ghost row (-G..ny+G).
+    #[inline]
+    pub fn idx(&self, i: usize, j: isize) -> usize {
+        ((j + G as isize) as usize) * self.nx + i
+    }
+
+    /// Rows whose values this block owns (computes and reports).
+    pub fn owned_rows(&self) -> usize {
+        if self.top_row_shared {
+            self.ny - 1
+        } else {
+            self.ny
+        }
+    }
+
+    pub fn points(&self) -> usize {
+        self.nx * self.owned_rows()
+    }
+}
