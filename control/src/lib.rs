@@ -15,6 +15,8 @@ pub mod model_io;
 pub mod nugap;
 pub mod plant;
 pub mod riccati;
+pub mod signals;
+pub mod spectral;
 pub mod timeseries;
 
 pub use error::{ControlError, Result};

@@ -1,0 +1,491 @@
+//! Spectral estimates: Welch PSD/CSD (Hann window, overlap, mean removal),
+//! transfer-function estimates for open- and closed-loop records, coherence,
+//! peak finding and peak reduction in dB.
+//!
+//! Conventions: spectra are one-sided densities per unit frequency, so the
+//! integral of a PSD over 0..1/(2 dt) equals the variance. The cross spectrum
+//! is S_xy = E[conj(X) Y] (scipy's convention), so that the transfer function
+//! from x to y is S_xy / S_xx.
+
+use crate::error::{ControlError, Result};
+use num_complex::Complex64;
+use rustfft::FftPlanner;
+
+/// Welch averaging parameters. The window is always Hann.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WelchOptions {
+    /// Samples per segment; clamped to the record length if the record is shorter.
+    pub segment_len: usize,
+    /// Fraction of a segment shared with the next one, in [0, 1).
+    pub overlap: f64,
+    /// Subtract each segment's mean before windowing.
+    pub remove_mean: bool,
+}
+
+impl Default for WelchOptions {
+    fn default() -> Self {
+        WelchOptions {
+            segment_len: 1024,
+            overlap: 0.5,
+            remove_mean: true,
+        }
+    }
+}
+
+/// A one-sided real spectrum: `value[i]` at `freq[i]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spectrum {
+    pub freq: Vec<f64>,
+    pub value: Vec<f64>,
+}
+
+/// A transfer-function estimate with the coherence that says where to trust it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TfEstimate {
+    pub freq: Vec<f64>,
+    pub h: Vec<Complex64>,
+    /// Magnitude-squared coherence in [0, 1] (see the estimator for which pair).
+    pub coherence: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    pub index: usize,
+    pub freq: f64,
+    pub value: f64,
+}
+
+/// Peak reduction between an open-loop and a closed-loop record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeakReduction {
+    /// Frequency of the strongest open-loop peak.
+    pub freq: f64,
+    /// Open-loop PSD there, dB relative to unity.
+    pub open_db: f64,
+    /// Closed-loop PSD at the same frequency, dB relative to unity.
+    pub closed_db: f64,
+    /// open_db - closed_db.
+    pub reduction_db: f64,
+}
+
+/// 10 log10(power): dB relative to unity (the paper's Figs. 9 and 15).
+pub fn to_db(power: f64) -> f64 {
+    10.0 * power.log10()
+}
+
+/// Welch estimate of the one-sided power spectral density of `x`.
+pub fn psd(x: &[f64], dt: f64, opt: &WelchOptions) -> Result<Spectrum> {
+    let w = Welch::new(&[x], dt, opt)?;
+    let (freq, s) = w.cross(0, 0);
+    Ok(Spectrum {
+        freq,
+        value: s.iter().map(|c| c.re).collect(),
+    })
+}
+
+/// Welch estimate of the one-sided cross spectral density S_xy = E[conj(X) Y].
+pub fn csd(
+    x: &[f64],
+    y: &[f64],
+    dt: f64,
+    opt: &WelchOptions,
+) -> Result<(Vec<f64>, Vec<Complex64>)> {
+    let w = Welch::new(&[x, y], dt, opt)?;
+    Ok(w.cross(0, 1))
+}
+
+/// Magnitude-squared coherence |S_xy|^2 / (S_xx S_yy).
+pub fn coherence(x: &[f64], y: &[f64], dt: f64, opt: &WelchOptions) -> Result<Spectrum> {
+    let w = Welch::new(&[x, y], dt, opt)?;
+    let (freq, sxy) = w.cross(0, 1);
+    let (_, sxx) = w.cross(0, 0);
+    let (_, syy) = w.cross(1, 1);
+    Ok(Spectrum {
+        freq,
+        value: coh(&sxy, &sxx, &syy),
+    })
+}
+
+/// Open-loop estimate H1 = S_uy / S_uu, with the u-y coherence.
+/// Biased when y's noise reaches u (closed loop): use [`tf_closed_loop`] then.
+pub fn tf_h1(u: &[f64], y: &[f64], dt: f64, opt: &WelchOptions) -> Result<TfEstimate> {
+    check_constant("u", u)?;
+    let w = Welch::new(&[u, y], dt, opt)?;
+    let (freq, suy) = w.cross(0, 1);
+    let (_, suu) = w.cross(0, 0);
+    let (_, syy) = w.cross(1, 1);
+    let h = suy.iter().zip(&suu).map(|(a, b)| a / b.re).collect();
+    Ok(TfEstimate {
+        freq,
+        h,
+        coherence: coh(&suy, &suu, &syy),
+    })
+}
+
+/// Closed-loop (indirect) estimate of the plant from u to y through the
+/// external forcing: P = S(uw, y) / S(uw, u). Noise on y that is fed back
+/// into u is uncorrelated with uw, so it averages out of both spectra.
+/// The coherence returned is that of y with uw.
+pub fn tf_closed_loop(
+    uw: &[f64],
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opt: &WelchOptions,
+) -> Result<TfEstimate> {
+    check_constant("uw", uw)?;
+    let w = Welch::new(&[uw, u, y], dt, opt)?;
+    let (freq, swy) = w.cross(0, 2);
+    let (_, swu) = w.cross(0, 1);
+    let (_, sww) = w.cross(0, 0);
+    let (_, syy) = w.cross(2, 2);
+    let h = swy.iter().zip(&swu).map(|(a, b)| a / b).collect();
+    Ok(TfEstimate {
+        freq,
+        h,
+        coherence: coh(&swy, &sww, &syy),
+    })
+}
+
+/// Local maxima of `value` (strongest first, at most `max_peaks`), ignoring
+/// f = 0 and the end points, which have only one neighbour.
+pub fn find_peaks(freq: &[f64], value: &[f64], max_peaks: usize) -> Vec<Peak> {
+    let n = freq.len().min(value.len());
+    let mut peaks: Vec<Peak> = (1..n.saturating_sub(1))
+        .filter(|&i| freq[i] != 0.0 && value[i] > value[i - 1] && value[i] >= value[i + 1])
+        .map(|i| Peak {
+            index: i,
+            freq: freq[i],
+            value: value[i],
+        })
+        .collect();
+    peaks.sort_by(|a, b| b.value.total_cmp(&a.value));
+    peaks.truncate(max_peaks);
+    peaks
+}
+
+/// Peak reduction in dB: the open-loop PSD at its strongest peak against the
+/// closed-loop PSD at the same frequency (same Welch options for both).
+pub fn peak_reduction_db(
+    open: &[f64],
+    closed: &[f64],
+    dt: f64,
+    opt: &WelchOptions,
+) -> Result<PeakReduction> {
+    // Both records use the same segment length so the frequency grids agree.
+    let seg = opt.segment_len.min(open.len()).min(closed.len());
+    let o = WelchOptions {
+        segment_len: seg,
+        ..opt.clone()
+    };
+    let so = psd(open, dt, &o)?;
+    let sc = psd(closed, dt, &o)?;
+    let p = find_peaks(&so.freq, &so.value, 1)
+        .into_iter()
+        .next()
+        .ok_or_else(|| ControlError::invalid("the open-loop spectrum has no peak"))?;
+    let open_db = to_db(so.value[p.index]);
+    let closed_db = to_db(sc.value[p.index]);
+    Ok(PeakReduction {
+        freq: p.freq,
+        open_db,
+        closed_db,
+        reduction_db: open_db - closed_db,
+    })
+}
+
+fn coh(sxy: &[Complex64], sxx: &[Complex64], syy: &[Complex64]) -> Vec<f64> {
+    sxy.iter()
+        .zip(sxx.iter().zip(syy))
+        .map(|(xy, (xx, yy))| {
+            let d = xx.re * yy.re;
+            if d > 0.0 {
+                (xy.norm_sqr() / d).min(1.0)
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+fn check_constant(name: &str, x: &[f64]) -> Result<()> {
+    let first = x.first().copied().unwrap_or(0.0);
+    if x.iter().all(|&v| v == first) {
+        return Err(ControlError::invalid(format!(
+            "{name} is constant: a transfer-function estimate needs an input that varies"
+        )));
+    }
+    Ok(())
+}
+
+/// Windowed, scaled segment FFTs of several equally long signals.
+struct Welch {
+    /// ffts[channel][segment][bin], one-sided bins 0..=nseg/2.
+    ffts: Vec<Vec<Vec<Complex64>>>,
+    nseg: usize,
+    dt: f64,
+    /// dt / sum(w^2): turns |X|^2 into a two-sided density.
+    scale: f64,
+}
+
+impl Welch {
+    fn new(signals: &[&[f64]], dt: f64, opt: &WelchOptions) -> Result<Self> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ControlError::invalid(format!(
+                "dt = {dt}: it must be positive and finite"
+            )));
+        }
+        if !(0.0..1.0).contains(&opt.overlap) {
+            return Err(ControlError::invalid(format!(
+                "overlap = {}: it must be a fraction in [0, 1)",
+                opt.overlap
+            )));
+        }
+        let n = signals[0].len();
+        for (i, s) in signals.iter().enumerate() {
+            if s.len() != n {
+                return Err(ControlError::invalid(format!(
+                    "mismatched lengths: signal {i} has {} samples but signal 0 has {n}",
+                    s.len()
+                )));
+            }
+            if let Some(k) = s.iter().position(|v| !v.is_finite()) {
+                return Err(ControlError::invalid(format!(
+                    "signal {i} sample {k} is {}: spectra need finite data",
+                    s[k]
+                )));
+            }
+        }
+        let nseg = opt.segment_len.min(n);
+        if nseg < 4 {
+            return Err(ControlError::invalid(format!(
+                "a spectrum needs segments of at least 4 samples; got {nseg} \
+                 (record length {n}, segment_len {})",
+                opt.segment_len
+            )));
+        }
+        let step = (((1.0 - opt.overlap) * nseg as f64).round() as usize).max(1);
+        // Periodic Hann window (as scipy's default), the usual choice for Welch.
+        let win: Vec<f64> = (0..nseg)
+            .map(|k| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * k as f64 / nseg as f64).cos())
+            .collect();
+        let wss: f64 = win.iter().map(|w| w * w).sum();
+        let fft = FftPlanner::<f64>::new().plan_fft_forward(nseg);
+        let nbin = nseg / 2 + 1;
+        let mut ffts = Vec::with_capacity(signals.len());
+        for s in signals {
+            let mut segs = Vec::new();
+            let mut start = 0;
+            while start + nseg <= n {
+                let seg = &s[start..start + nseg];
+                let mean = if opt.remove_mean {
+                    seg.iter().sum::<f64>() / nseg as f64
+                } else {
+                    0.0
+                };
+                let mut buf: Vec<Complex64> = seg
+                    .iter()
+                    .zip(&win)
+                    .map(|(v, w)| Complex64::new((v - mean) * w, 0.0))
+                    .collect();
+                fft.process(&mut buf);
+                buf.truncate(nbin);
+                segs.push(buf);
+                start += step;
+            }
+            ffts.push(segs);
+        }
+        Ok(Welch {
+            ffts,
+            nseg,
+            dt,
+            scale: dt / wss,
+        })
+    }
+
+    /// One-sided averaged cross spectrum of channels i and j: E[conj(X_i) X_j].
+    fn cross(&self, i: usize, j: usize) -> (Vec<f64>, Vec<Complex64>) {
+        let nbin = self.nseg / 2 + 1;
+        let nsegs = self.ffts[i].len() as f64;
+        let df = 1.0 / (self.nseg as f64 * self.dt);
+        let freq = (0..nbin).map(|k| k as f64 * df).collect();
+        let mut s = vec![Complex64::new(0.0, 0.0); nbin];
+        for (a, b) in self.ffts[i].iter().zip(&self.ffts[j]) {
+            for k in 0..nbin {
+                s[k] += a[k].conj() * b[k];
+            }
+        }
+        for (k, v) in s.iter_mut().enumerate() {
+            // Fold negative frequencies onto positive ones, except DC and Nyquist.
+            let fold = if k == 0 || (self.nseg.is_multiple_of(2) && k == nbin - 1) {
+                1.0
+            } else {
+                2.0
+            };
+            *v *= fold * self.scale / nsegs;
+        }
+        (freq, s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    fn noise(n: usize, std: f64, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let d = Normal::new(0.0, std).unwrap();
+        (0..n).map(|_| d.sample(&mut rng)).collect()
+    }
+
+    #[test]
+    fn white_noise_psd_is_flat_at_two_var_dt() {
+        let (std, dt) = (0.7, 2e-3);
+        let x = noise(1 << 18, std, 1);
+        let s = psd(&x, dt, &WelchOptions::default()).unwrap();
+        let level = 2.0 * std * std * dt;
+        // Skip DC (mean removal empties it) and Nyquist (not folded).
+        let inner = &s.value[1..s.value.len() - 1];
+        let mean = inner.iter().sum::<f64>() / inner.len() as f64;
+        let worst = inner
+            .iter()
+            .map(|v| (v / level - 1.0).abs())
+            .fold(0.0, f64::max);
+        // 511 segments at 50% overlap: each bin's relative std is about
+        // 1/sqrt(511 * ~0.9) = 4.6%; the worst of 511 bins measured 15%.
+        assert!((mean / level - 1.0).abs() < 0.01, "mean {mean} vs {level}");
+        assert!(worst < 0.25, "worst bin off by {worst}");
+        // Parseval: the integral of the PSD is the variance.
+        let df = s.freq[1];
+        let integral: f64 = s.value.iter().sum::<f64>() * df;
+        assert!((integral / (std * std) - 1.0).abs() < 0.01, "{integral}");
+    }
+
+    #[test]
+    fn sine_peak_is_at_its_frequency() {
+        let dt = 1e-3;
+        let f0 = 123.0;
+        let x: Vec<f64> = (0..20000)
+            .map(|k| 2.0 * (2.0 * std::f64::consts::PI * f0 * k as f64 * dt).sin())
+            .zip(noise(20000, 0.1, 2))
+            .map(|(a, b)| a + b)
+            .collect();
+        let opt = WelchOptions {
+            segment_len: 2000,
+            ..Default::default()
+        };
+        let s = psd(&x, dt, &opt).unwrap();
+        let p = find_peaks(&s.freq, &s.value, 3);
+        assert_eq!(p.len(), 3);
+        // Bin spacing is 0.5 Hz; 123 Hz is on a bin.
+        assert!((p[0].freq - f0).abs() < 0.5 + 1e-9, "{:?}", p[0]);
+        assert!(p[0].value > 1000.0 * p[1].value);
+        // Power of the sine (amplitude^2 / 2 = 2) is recovered by the integral.
+        let df = s.freq[1];
+        let power: f64 = s.value[p[0].index - 3..=p[0].index + 3].iter().sum::<f64>() * df;
+        assert!((power - 2.0).abs() < 0.05, "{power}");
+    }
+
+    /// Plant y[k+1] = a y[k] + b u[k] + sensor noise n on y; controller
+    /// uf = g (y + n); u = uw - uf. H1 drifts toward -1/g where the noise
+    /// dominates; the closed-loop estimator does not.
+    #[test]
+    fn closed_loop_estimator_removes_h1_bias() {
+        let (a, b, g, dt) = (0.9, 0.5, 1.2, 1.0);
+        let n = 1 << 17;
+        let uw = noise(n, 1.0, 3);
+        let nz = noise(n, 0.5, 4);
+        let (mut x, mut u, mut ym) = (0.0, vec![0.0; n], vec![0.0; n]);
+        let mut yv = vec![0.0; n];
+        for k in 0..n {
+            yv[k] = x;
+            ym[k] = x + nz[k];
+            u[k] = uw[k] - g * ym[k];
+            x = a * x + b * u[k];
+        }
+        let opt = WelchOptions {
+            segment_len: 256,
+            ..Default::default()
+        };
+        // Measured output is the noisy one, as a DAQ would record it.
+        let h1 = tf_h1(&u, &ym, dt, &opt).unwrap();
+        let cl = tf_closed_loop(&uw, &u, &ym, dt, &opt).unwrap();
+        let truth = |f: f64| {
+            let z = Complex64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * dt);
+            b / (z - a)
+        };
+        let rel = |e: &TfEstimate| {
+            e.freq
+                .iter()
+                .zip(&e.h)
+                .skip(1)
+                .map(|(&f, h)| ((h - truth(f)) / truth(f)).norm())
+                .fold(0.0, f64::max)
+        };
+        let (e1, ec) = (rel(&h1), rel(&cl));
+        eprintln!("H1 max rel err {e1:.3}, closed-loop {ec:.3}");
+        // Measured: H1 off by 0.60 at worst (it drifts to -1/g where the noise
+        // dominates), the closed-loop estimate by 0.08 (variance at coherence ~0.1).
+        assert!(e1 > 0.4, "H1 should be visibly biased, max rel err {e1}");
+        assert!(ec < 0.12, "closed-loop estimate max rel err {ec}");
+        assert!(cl.coherence.iter().all(|c| (0.0..=1.0).contains(c)));
+    }
+
+    #[test]
+    fn h1_open_loop_and_coherence() {
+        let n = 1 << 16;
+        let u = noise(n, 1.0, 5);
+        let mut y = vec![0.0; n];
+        for k in 1..n {
+            y[k] = 0.5 * y[k - 1] + u[k - 1];
+        }
+        let est = tf_h1(&u, &y, 1.0, &WelchOptions::default()).unwrap();
+        for (f, h) in est.freq.iter().zip(&est.h).skip(1) {
+            let z = Complex64::from_polar(1.0, 2.0 * std::f64::consts::PI * f);
+            let t = 1.0 / (z - 0.5);
+            // Noise-free: only window leakage bias, measured below 1%.
+            assert!(((h - t) / t).norm() < 0.02, "f {f}: {h} vs {t}");
+        }
+        assert!(est.coherence[1..].iter().all(|&c| c > 0.99));
+        let c = coherence(&u, &noise(n, 1.0, 6), 1.0, &WelchOptions::default()).unwrap();
+        let mean = c.value.iter().sum::<f64>() / c.value.len() as f64;
+        // Independent signals: expected coherence ~ 1/segments = 1/127.
+        assert!(mean < 0.03, "{mean}");
+    }
+
+    #[test]
+    fn peak_reduction_of_a_scaled_sine() {
+        let dt = 0.01;
+        let mk = |amp: f64, seed| -> Vec<f64> {
+            (0..16384)
+                .map(|k| amp * (2.0 * std::f64::consts::PI * 5.0 * k as f64 * dt).sin())
+                .zip(noise(16384, 1e-3, seed))
+                .map(|(a, b)| a + b)
+                .collect()
+        };
+        let r = peak_reduction_db(&mk(1.0, 7), &mk(0.01, 8), dt, &WelchOptions::default()).unwrap();
+        // Amplitude ratio 100 is 40 dB; the noise floor adds under 0.1 dB.
+        assert!((r.reduction_db - 40.0).abs() < 0.2, "{r:?}");
+        assert!((r.freq - 5.0).abs() < 0.1);
+        assert!((to_db(100.0) - 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_input_is_named() {
+        let o = WelchOptions::default();
+        let e = psd(&[1.0, f64::NAN, 0.0, 1.0, 2.0], 1.0, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("NaN"), "{e}");
+        let e = csd(&[1.0; 10], &[1.0; 9], 1.0, &o).unwrap_err().to_string();
+        assert!(e.contains("mismatched lengths"), "{e}");
+        let e = tf_h1(&[1.0; 100], &[0.0; 100], 1.0, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("constant"), "{e}");
+        assert!(psd(&[1.0, 2.0], 1.0, &o).is_err());
+    }
+}
