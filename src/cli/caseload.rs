@@ -32,7 +32,7 @@ pub fn load_case(path: &Path, sets: &[String]) -> Result<(Case, String)> {
 
 /// `a.b.c=value`: value is read as a TOML value (number, boolean, string,
 /// array); a bare word that is not valid TOML is taken as a string.
-fn apply_set(table: &mut toml::Table, set: &str) -> Result<()> {
+pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<()> {
     let Some((key, raw)) = set.split_once('=') else {
         bail!("--set {set}: expected KEY=VALUE, e.g. --set flow.mach=0.5");
     };

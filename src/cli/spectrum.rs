@@ -1,8 +1,15 @@
+//! `cavity spectrum DATA.h5`: Welch PSD of the sensor signal and the Strouhal
+//! numbers St = f L / U and levels of its strongest peaks.
+
+use crate::plot;
+use anyhow::{Context, Result, bail};
+use cavity_control::TimeSeries;
+use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Probe record (.h5).
+    /// Probe record (.h5 or .csv).
     pub data: PathBuf,
     /// Print one JSON object on stdout.
     #[arg(long)]
@@ -10,8 +17,269 @@ pub struct Args {
     /// Plot of the spectrum.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Discard the record before this time (the initial transient; units of
+    /// D/a_inf), or `auto`: from the limit-cycle time (see --window).
+    #[arg(long, default_value = "0", value_parser = parse_skip)]
+    pub skip: Skip,
+    /// Window (units of D/a_inf) of the moving RMS that dates the limit cycle:
+    /// the first window whose RMS reaches 90% of the last window's.
+    #[arg(long, default_value_t = 20.0)]
+    pub window: f64,
+    /// Output channel to analyse (0 = the sensor).
+    #[arg(long, default_value_t = 0)]
+    pub channel: usize,
+    /// Free-stream Mach number (U = M); default: from the record's case attribute.
+    #[arg(long)]
+    pub mach: Option<f64>,
+    /// Cavity length over depth; default: from the record's case attribute.
+    #[arg(long)]
+    pub l_over_d: Option<f64>,
+    /// Welch segment length in samples (default: the largest power of two
+    /// giving at least 3 half-overlapping segments, at most 8192).
+    #[arg(long)]
+    pub segment: Option<usize>,
+    /// Number of peaks to report.
+    #[arg(long, default_value_t = 4)]
+    pub peaks: usize,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity spectrum` is not implemented yet (issue 3)")
+#[derive(Debug, Clone, Copy)]
+pub enum Skip {
+    Time(f64),
+    Auto,
+}
+
+fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
+    if s == "auto" {
+        return Ok(Skip::Auto);
+    }
+    match s.parse::<f64>() {
+        Ok(t) if t >= 0.0 && t.is_finite() => Ok(Skip::Time(t)),
+        _ => Err(format!("'{s}': expected a non-negative time or 'auto'")),
+    }
+}
+
+/// End time of the first moving-RMS window whose RMS reaches 90% of the
+/// last window's: when the oscillation has saturated. None if the record is
+/// shorter than two windows.
+fn limit_cycle_time(time: &[f64], x: &[f64], window: usize) -> Option<f64> {
+    let n = x.len();
+    if window < 2 || n < 2 * window {
+        return None;
+    }
+    let rms = |a: &[f64]| {
+        let m = a.iter().sum::<f64>() / a.len() as f64;
+        (a.iter().map(|v| (v - m).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+    };
+    let last = rms(&x[n - window..]);
+    // Step by a tenth of a window: the date is only as sharp as the window.
+    let stride = (window / 10).max(1);
+    (0..=n - window)
+        .step_by(stride)
+        .find(|&k| rms(&x[k..k + window]) >= 0.9 * last)
+        .map(|k| time[k + window - 1])
+}
+
+/// Peak frequency refined by a parabola through the dB levels of the peak
+/// bin and its neighbours (for a Hann window the error is a small fraction of
+/// a bin, against up to half a bin for the bin centre).
+fn refined_freq(freq: &[f64], value: &[f64], i: usize) -> f64 {
+    if i == 0 || i + 1 >= value.len() {
+        return freq[i];
+    }
+    let (a, b, c) = (to_db(value[i - 1]), to_db(value[i]), to_db(value[i + 1]));
+    let den = a - 2.0 * b + c;
+    if !(den.is_finite() && den < 0.0) {
+        return freq[i];
+    }
+    let d = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
+    freq[i] + d * (freq[i + 1] - freq[i])
+}
+
+/// A number from the embedded case TOML, e.g. ("flow", "mach").
+fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
+    let text = ts.attrs.get("case")?;
+    // The text may start with an override comment; TOML ignores it.
+    let t: toml::Table = text.parse().ok()?;
+    let v = t.get(table)?.get(key)?;
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+/// Largest power of two with at least 3 half-overlapping segments
+/// (n >= 2 seg): a limit cycle is nearly periodic, so frequency resolution
+/// matters more than many averages.
+fn default_segment(n: usize) -> usize {
+    let mut seg = 8192usize;
+    while seg > 16 && 2 * seg > n {
+        seg /= 2;
+    }
+    seg
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let ts = TimeSeries::read(&args.data)?;
+    let name = args.data.display();
+    if args.channel >= ts.n_outputs() {
+        bail!(
+            "{name}: --channel {}: the record has {} output channels",
+            args.channel,
+            ts.n_outputs()
+        );
+    }
+    // A Rijke record (plant = "rijke" in its case) has no Strouhal number:
+    // frequencies stay in Hz.
+    let rijke = args.mach.is_none()
+        && args.l_over_d.is_none()
+        && ts
+            .attrs
+            .get("case")
+            .and_then(|c| c.parse::<toml::Table>().ok())
+            .and_then(|t| {
+                t.get("plant")
+                    .and_then(|p| p.as_str())
+                    .map(|p| p == "rijke")
+            })
+            .unwrap_or(false);
+    let scale = if rijke {
+        None
+    } else {
+        let mach = args
+            .mach
+            .or_else(|| case_number(&ts, "flow", "mach"))
+            .with_context(|| format!("{name}: no case attribute with flow.mach; pass --mach"))?;
+        let l_over_d = args
+            .l_over_d
+            .or_else(|| case_number(&ts, "geometry", "l_over_d"))
+            .with_context(|| {
+                format!("{name}: no case attribute with geometry.l_over_d; pass --l-over-d")
+            })?;
+        if !(mach > 0.0 && l_over_d > 0.0) {
+            bail!("M = {mach} and L/D = {l_over_d}: expected positive numbers");
+        }
+        Some((mach, l_over_d))
+    };
+    let all: Vec<f64> = ts.y.column(args.channel).to_vec();
+    let window = (args.window / ts.dt).round() as usize;
+    let t_lc = limit_cycle_time(ts.time.as_slice().expect("contiguous"), &all, window);
+    let skip = match args.skip {
+        Skip::Time(t) => t,
+        Skip::Auto => t_lc.map(|t| t - ts.time[0]).with_context(|| {
+            format!(
+                "{name}: --skip auto: the record ({} samples) is shorter than two --window {} windows",
+                all.len(),
+                args.window
+            )
+        })?,
+    };
+    let t0 = ts.time[0] + skip;
+    let x: Vec<f64> = ts
+        .time
+        .iter()
+        .zip(ts.y.column(args.channel))
+        .filter(|(t, _)| **t >= t0 - 1e-9 * ts.dt)
+        .map(|(_, v)| *v)
+        .collect();
+    if x.len() < 32 {
+        bail!(
+            "{name}: {} samples after --skip {skip}: expected at least 32 (the record ends at t = {})",
+            x.len(),
+            ts.time[ts.len() - 1]
+        );
+    }
+    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+    let opt = WelchOptions {
+        segment_len: args.segment.unwrap_or_else(|| default_segment(x.len())),
+        ..WelchOptions::default()
+    };
+    let spec = psd(&x, ts.dt, &opt)?;
+    // St = f L / U with f in a_inf/D, L in D and U = M a_inf.
+    let st_per_f = scale.map(|(m, l)| l / m);
+    let st = |f: f64| st_per_f.map(|k| f * k);
+    let peaks = find_peaks(&spec.freq, &spec.value, args.peaks);
+    let fpk: Vec<f64> = peaks
+        .iter()
+        .map(|p| refined_freq(&spec.freq, &spec.value, p.index))
+        .collect();
+    let df = spec.freq.get(1).copied().unwrap_or(0.0);
+    if args.json {
+        let v = serde_json::json!({
+            "file": name.to_string(),
+            "mach": scale.map(|s| s.0),
+            "l_over_d": scale.map(|s| s.1),
+            "dt": ts.dt,
+            "skip": skip,
+            "t_limit_cycle": t_lc,
+            "record_end": ts.time[ts.len() - 1],
+            "samples": x.len(),
+            "segment_len": opt.segment_len,
+            "freq_resolution": df,
+            "strouhal_resolution": st(df),
+            "mean": mean,
+            "rms": rms,
+            "peaks": peaks.iter().zip(&fpk).map(|(p, f)| serde_json::json!({
+                "freq": f,
+                "freq_bin": p.freq,
+                "strouhal": st(*f),
+                "psd": p.value,
+                "level_db": to_db(p.value),
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let flow = match scale {
+            Some((m, l)) => format!("M = {m}, L/D = {l}"),
+            None => "Rijke tube (SI: f in Hz)".into(),
+        };
+        println!(
+            "{name}: channel {}, {} samples after t = {t0}, dt = {}, {flow}",
+            args.channel,
+            x.len(),
+            ts.dt
+        );
+        match t_lc {
+            Some(t) => {
+                println!("  limit cycle (moving RMS at 90% of the last window's) from t = {t:.2}")
+            }
+            None => println!("  limit cycle: record shorter than two --window windows"),
+        }
+        println!(
+            "  mean {mean:.6e}, rms {rms:.6e}; Welch segments of {} samples (resolution {df:.4e}{})",
+            opt.segment_len,
+            st(df).map_or(String::new(), |r| format!(", St {r:.4}"))
+        );
+        let funit = if scale.is_some() { "f (a/D)" } else { "f (Hz)" };
+        println!(
+            "  {:>4} {:>10} {:>10} {:>14}",
+            "peak", funit, "St = fL/U", "PSD (dB re 1)"
+        );
+        for (k, (p, f)) in peaks.iter().zip(&fpk).enumerate() {
+            let stv = st(*f).map_or("-".to_string(), |v| format!("{v:.4}"));
+            println!(
+                "  {:>4} {:>10.5} {:>10} {:>14.2}",
+                k + 1,
+                f,
+                stv,
+                to_db(p.value)
+            );
+        }
+    }
+    if let Some(png) = &args.png {
+        let xs: Vec<f64> = spec.freq.iter().map(|&f| st(f).unwrap_or(f)).collect();
+        let db: Vec<f64> = spec.value.iter().map(|&v| to_db(v.max(1e-300))).collect();
+        plot::lines(
+            png,
+            &format!("{} channel {}", name, args.channel),
+            if scale.is_some() {
+                "St = f L / U"
+            } else {
+                "f (Hz)"
+            },
+            "PSD (dB re 1)",
+            false,
+            false,
+            &[plot::Curve::new("Welch PSD", xs, db)],
+        )?;
+    }
+    Ok(())
 }
