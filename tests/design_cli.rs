@@ -108,10 +108,13 @@ fn design_with_the_paper_actuator() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("model.h5");
     let ctrl = dir.path().join("ctrl.h5");
+    let png = dir.path().join("loop.png");
     write_model(&model, unstable_plant());
     let out = cavity(&[
         "design",
         model.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
         "--qu",
         "2.5e-3",
         "--noise-var",
@@ -132,6 +135,9 @@ fn design_with_the_paper_actuator() {
     assert_eq!(j["closed_loop_poles"].as_array().unwrap().len(), 12);
     assert!(j["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0);
     assert!(j["riccati_residual"].as_f64().unwrap() < 1e-10);
+    // Fig. 6: Bode plot of C, P and CP.
+    let png = std::fs::read(&png).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     let cf = ControllerFile::read(&ctrl).unwrap();
     let act = cf.options.actuator.unwrap();
     assert_eq!((act.wn, act.zeta, act.k), (6.28, 0.3, 1.0));

@@ -186,6 +186,42 @@ pub fn run(args: Args) -> Result<()> {
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
 /// up to the Nyquist frequency, as in Fig. 6 of the paper.
 fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
-    let _ = (path, lqg);
-    bail!("--png: plotting is not available in this build yet")
+    use crate::plot::{Curve, bode};
+    let dt = lqg.plant.dt;
+    let nyquist = 0.5 / dt;
+    let n = 600;
+    let freqs: Vec<f64> = (0..n)
+        .map(|i| nyquist * 10f64.powf(-3.0 + 3.0 * i as f64 / (n - 1) as f64))
+        .collect();
+    let lg = lqg.plant.series(&lqg.controller)?;
+    let mut mags = Vec::new();
+    let mut phases = Vec::new();
+    for (label, sys) in [
+        ("C (regulator)", &lqg.controller),
+        ("P (plant incl. actuator)", &lqg.plant),
+        ("CP (loop gain)", &lg),
+    ] {
+        let g: Vec<_> = sys.freqresp(&freqs)?.iter().map(|m| m[[0, 0]]).collect();
+        let mag = g.iter().map(|v| 20.0 * v.norm().log10()).collect();
+        // Unwrapped phase: continuous across the grid.
+        let mut ph = Vec::with_capacity(g.len());
+        let mut prev = 0.0f64;
+        for (i, v) in g.iter().enumerate() {
+            let mut p = v.arg().to_degrees();
+            if i > 0 {
+                p += 360.0 * ((prev - p) / 360.0).round();
+            }
+            ph.push(p);
+            prev = p;
+        }
+        mags.push(Curve::new(label, freqs.clone(), mag));
+        phases.push(Curve::new(label, freqs.clone(), ph));
+    }
+    bode(
+        path,
+        "LQG regulator C, plant P and loop gain CP",
+        "frequency (cycles per unit time)",
+        &mags,
+        &phases,
+    )
 }
