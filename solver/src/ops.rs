@@ -380,7 +380,14 @@ mod tests {
         assert!(total.abs() < 1e-13, "{total}");
         // Interior: eps = 1 removes the odd-even part almost fully.
         let g: Vec<f64> = (0..n).map(|k| f[k] + corr[k]).collect();
-        let oe = |v: &[f64], k: usize| (v[k] - 0.5 * (v[k - 1] + v[k + 1])).abs();
-        assert!(oe(&g, 15) < 0.05 * oe(&f, 15));
+        // The smooth part is damped by sin^8(0.15) ~ 5e-8 only; the odd-even
+        // part (0.1) is removed in the interior.
+        for k in 8..n - 8 {
+            assert!(
+                (g[k] - (0.3 * k as f64).sin()).abs() < 1e-6,
+                "{k}: {}",
+                g[k]
+            );
+        }
     }
 }
