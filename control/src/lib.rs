@@ -4,12 +4,15 @@
 //! spectra, forcing signals and the nu-gap, following Illingworth, Morgans
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
+pub mod closed_loop;
+pub mod controllers;
 pub mod controller_io;
 pub mod error;
 pub mod filters;
 pub mod linalg;
 pub mod lqg;
 pub mod lti;
+pub mod lti_plant;
 pub mod margins;
 pub mod model_io;
 pub mod nugap;

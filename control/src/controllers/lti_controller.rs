@@ -1,0 +1,86 @@
+//! A discrete linear controller mapping the measurement y to uf:
+//! xc[k+1] = A xc[k] + B y[k],  uf[k] = C xc[k] + D y[k].
+//!
+//! This is the convention of the controller files `cavity design` writes
+//! (an LQG regulator u = -K xhat is uf = K xhat, with u = uw - uf). Its
+//! sampling interval must equal the plant's; the loop checks it.
+
+use super::{Controller, check_state_len};
+use crate::error::Result;
+use crate::lti::StateSpace;
+use ndarray::Array1;
+
+#[derive(Debug, Clone)]
+pub struct LtiController {
+    sys: StateSpace,
+    x: Array1<f64>,
+}
+
+impl LtiController {
+    pub fn new(sys: StateSpace) -> Self {
+        let n = sys.n_states();
+        LtiController {
+            sys,
+            x: Array1::zeros(n),
+        }
+    }
+    pub fn system(&self) -> &StateSpace {
+        &self.sys
+    }
+}
+
+impl Controller for LtiController {
+    fn n_inputs(&self) -> usize {
+        self.sys.n_inputs()
+    }
+    fn n_outputs(&self) -> usize {
+        self.sys.n_outputs()
+    }
+    fn sample_dt(&self) -> Option<f64> {
+        Some(self.sys.dt)
+    }
+    fn output(&mut self, _t: f64, y: &[f64]) -> Vec<f64> {
+        let y = Array1::from(y[..self.sys.n_inputs()].to_vec());
+        let uf = self.sys.c.dot(&self.x) + self.sys.d.dot(&y);
+        self.x = self.sys.a.dot(&self.x) + self.sys.b.dot(&y);
+        uf.to_vec()
+    }
+    fn reset(&mut self) {
+        self.x.fill(0.0);
+    }
+    fn state(&self) -> Vec<f64> {
+        self.x.to_vec()
+    }
+    fn set_state(&mut self, s: &[f64]) -> Result<()> {
+        check_state_len("LTI controller", s, self.x.len())?;
+        self.x = Array1::from(s.to_vec());
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn integrator_with_feedthrough() {
+        // xc[k+1] = xc + y, uf = xc + 0.5 y: a discrete PI.
+        let sys = StateSpace::new(
+            array![[1.0]],
+            array![[1.0]],
+            array![[1.0]],
+            array![[0.5]],
+            0.1,
+        )
+        .unwrap();
+        let mut c = LtiController::new(sys);
+        let out: Vec<f64> = (0..4).map(|_| c.output(0.0, &[2.0])[0]).collect();
+        assert_eq!(out, vec![1.0, 3.0, 5.0, 7.0]);
+        assert_eq!(c.state(), vec![8.0]);
+        c.reset();
+        assert_eq!(c.output(0.0, &[2.0]), vec![1.0]);
+        assert!(c.set_state(&[1.0, 2.0]).is_err());
+        assert_eq!(c.sample_dt(), Some(0.1));
+    }
+}

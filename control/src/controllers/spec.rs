@@ -1,0 +1,194 @@
+//! Feedback controllers as configured in a case file, and their builder.
+//!
+//! TOML, e.g.
+//! ```toml
+//! [control.feedback]
+//! kind = "dynamic_phasor"
+//! t_on = 20.0
+//! modes = [{ freq = 0.2, gain = 0.5, phase_deg = -40.0 }]
+//! ```
+//! or `kind = "phase_shift"` with `gain` and `delay` (samples), or
+//! `kind = "lti"` with `file` (a controller file written by `cavity design`,
+//! relative paths taken from the case file's directory). `t_on` (plant time
+//! units, default 0) is the switch-on time; `warm_start` (default false)
+//! runs the controller before t_on with its output discarded.
+
+use super::{Controller, DynamicPhasor, LtiController, PhaseShift, PhasorMode, SwitchOn};
+use crate::controller_io::ControllerFile;
+use crate::error::{ControlError, Result};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FeedbackSpec {
+    PhaseShift {
+        gain: f64,
+        /// Delay in samples (fractional allowed).
+        delay: f64,
+        #[serde(default)]
+        t_on: f64,
+        #[serde(default)]
+        warm_start: bool,
+    },
+    DynamicPhasor {
+        modes: Vec<PhasorMode>,
+        #[serde(default)]
+        t_on: f64,
+        #[serde(default)]
+        warm_start: bool,
+    },
+    Lti {
+        file: PathBuf,
+        #[serde(default)]
+        t_on: f64,
+        #[serde(default)]
+        warm_start: bool,
+    },
+}
+
+impl FeedbackSpec {
+    pub fn t_on(&self) -> f64 {
+        match self {
+            FeedbackSpec::PhaseShift { t_on, .. }
+            | FeedbackSpec::DynamicPhasor { t_on, .. }
+            | FeedbackSpec::Lti { t_on, .. } => *t_on,
+        }
+    }
+
+    fn warm_start(&self) -> bool {
+        match self {
+            FeedbackSpec::PhaseShift { warm_start, .. }
+            | FeedbackSpec::DynamicPhasor { warm_start, .. }
+            | FeedbackSpec::Lti { warm_start, .. } => *warm_start,
+        }
+    }
+
+    /// Builds the controller for a plant sampled every `dt` with `n_inputs`
+    /// actuators and `n_outputs` sensors; `base_dir` resolves a relative
+    /// controller file. A controller file whose dt or sizes do not fit gets
+    /// an error naming the file, before any run starts.
+    pub fn build(
+        &self,
+        dt: f64,
+        n_inputs: usize,
+        n_outputs: usize,
+        base_dir: &Path,
+    ) -> Result<Box<dyn Controller>> {
+        let t_on = self.t_on();
+        if !t_on.is_finite() {
+            return Err(ControlError::invalid(format!(
+                "feedback t_on = {t_on}: it must be finite"
+            )));
+        }
+        let wrap = |c: Box<dyn Controller>| -> Box<dyn Controller> {
+            let mut s = SwitchOn::new(c, t_on);
+            s.warm_start = self.warm_start();
+            Box::new(s)
+        };
+        let siso = |what: &str| -> Result<()> {
+            if n_inputs != 1 || n_outputs < 1 {
+                return Err(ControlError::invalid(format!(
+                    "{what} feedback is single-input single-output, but the plant has \
+                     {n_inputs} input(s) and {n_outputs} output(s)"
+                )));
+            }
+            Ok(())
+        };
+        match self {
+            FeedbackSpec::PhaseShift { gain, delay, .. } => {
+                siso("phase-shift")?;
+                Ok(wrap(Box::new(PhaseShift::new(*gain, *delay)?)))
+            }
+            FeedbackSpec::DynamicPhasor { modes, .. } => {
+                siso("dynamic-phasor")?;
+                Ok(wrap(Box::new(DynamicPhasor::new(modes.clone(), dt)?)))
+            }
+            FeedbackSpec::Lti { file, .. } => {
+                let path = if file.is_absolute() {
+                    file.clone()
+                } else {
+                    base_dir.join(file)
+                };
+                let cf = ControllerFile::read(&path)?;
+                let sys = cf.controller;
+                if (sys.dt - dt).abs() > 1e-9 * dt.abs() {
+                    return Err(ControlError::file(
+                        &path,
+                        format!(
+                            "the controller was designed for sampling interval dt = {} but the \
+                             case samples the plant every {dt}",
+                            sys.dt
+                        ),
+                    ));
+                }
+                if sys.n_outputs() != n_inputs || sys.n_inputs() > n_outputs {
+                    return Err(ControlError::file(
+                        &path,
+                        format!(
+                            "the controller reads {} sensor(s) and drives {} actuator(s), but the \
+                             plant has {n_outputs} output(s) and {n_inputs} input(s)",
+                            sys.n_inputs(),
+                            sys.n_outputs()
+                        ),
+                    ));
+                }
+                Ok(wrap(Box::new(LtiController::new(sys))))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lqg::{self, LqgOptions};
+    use crate::lti::StateSpace;
+    use ndarray::array;
+
+    #[test]
+    fn builds_each_kind_and_checks_the_file() {
+        let spec: FeedbackSpec = serde_json::from_str(
+            r#"{"kind": "dynamic_phasor", "t_on": 1.0,
+                "modes": [{"freq": 0.5, "gain": 1.0, "phase_deg": 10.0}]}"#,
+        )
+        .unwrap();
+        let mut c = spec.build(0.1, 1, 1, Path::new(".")).unwrap();
+        assert_eq!(c.output(0.5, &[1.0]), vec![0.0], "off before t_on");
+        assert!(c.output(1.0, &[1.0])[0] != 0.0);
+        let spec: FeedbackSpec =
+            serde_json::from_str(r#"{"kind": "phase_shift", "gain": 2.0, "delay": 0}"#).unwrap();
+        let mut c = spec.build(0.1, 1, 3, Path::new(".")).unwrap();
+        assert_eq!(c.output(0.0, &[1.5, 9.0, 9.0]), vec![3.0]);
+        assert!(spec.build(0.1, 2, 1, Path::new(".")).is_err());
+        let e = serde_json::from_str::<FeedbackSpec>(r#"{"kind": "pid", "gain": 1}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pid"), "{e}");
+
+        // An LQG controller file at dt = 0.1 against a case at dt = 0.05.
+        let dir = tempfile::tempdir().unwrap();
+        let model = StateSpace::new(
+            array![[0.9, 0.3], [-0.3, 0.9]],
+            array![[0.0], [1.0]],
+            array![[1.0, 0.0]],
+            array![[0.0]],
+            0.1,
+        )
+        .unwrap();
+        let opt = LqgOptions::new(1e-2, 1e-3);
+        let design = lqg::design(&model, &opt).unwrap();
+        ControllerFile::from_design(&design, &opt, "model.h5")
+            .write(dir.path().join("ctrl.h5"))
+            .unwrap();
+        let spec: FeedbackSpec =
+            serde_json::from_str(r#"{"kind": "lti", "file": "ctrl.h5", "t_on": 76.0}"#).unwrap();
+        let c = spec.build(0.1, 1, 1, dir.path()).unwrap();
+        assert_eq!(c.sample_dt(), Some(0.1));
+        let err = |r: Result<Box<dyn Controller>>| r.err().expect("must fail").to_string();
+        let e = err(spec.build(0.05, 1, 1, dir.path()));
+        assert!(e.contains("ctrl.h5") && e.contains("dt = 0.1"), "{e}");
+        let e = err(spec.build(0.1, 2, 1, dir.path()));
+        assert!(e.contains("ctrl.h5") && e.contains("2 input(s)"), "{e}");
+    }
+}
