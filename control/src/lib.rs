@@ -7,6 +7,7 @@
 pub mod closed_loop;
 pub mod controllers;
 pub mod controller_io;
+pub mod era;
 pub mod error;
 pub mod filters;
 pub mod linalg;
@@ -14,8 +15,10 @@ pub mod lqg;
 pub mod lti;
 pub mod lti_plant;
 pub mod margins;
+pub mod markov;
 pub mod model_io;
 pub mod nugap;
+pub mod okid;
 pub mod plant;
 pub mod riccati;
 pub mod signals;
