@@ -225,3 +225,264 @@ fn bench_paper_grid() {
         t1 / t2
     );
 }
+
+/// Value and gradient, for exact derivatives of the fluxes (forward-mode
+/// differentiation to first order of expressions built from exact jets).
+#[derive(Clone, Copy)]
+struct J(f64, f64, f64);
+impl std::ops::Add for J {
+    type Output = J;
+    fn add(self, o: J) -> J {
+        J(self.0 + o.0, self.1 + o.1, self.2 + o.2)
+    }
+}
+impl std::ops::Sub for J {
+    type Output = J;
+    fn sub(self, o: J) -> J {
+        J(self.0 - o.0, self.1 - o.1, self.2 - o.2)
+    }
+}
+impl std::ops::Mul for J {
+    type Output = J;
+    fn mul(self, o: J) -> J {
+        J(
+            self.0 * o.0,
+            self.1 * o.0 + self.0 * o.1,
+            self.2 * o.0 + self.0 * o.2,
+        )
+    }
+}
+impl std::ops::Div for J {
+    type Output = J;
+    fn div(self, o: J) -> J {
+        let q = self.0 / o.0;
+        J(q, (self.1 - q * o.1) / o.0, (self.2 - q * o.2) / o.0)
+    }
+}
+impl J {
+    fn c(v: f64) -> J {
+        J(v, 0.0, 0.0)
+    }
+    fn s(self, k: f64) -> J {
+        J(self.0 * k, self.1 * k, self.2 * k)
+    }
+    fn powf(self, n: f64) -> J {
+        let v = self.0.powf(n);
+        let d = n * self.0.powf(n - 1.0);
+        J(v, d * self.1, d * self.2)
+    }
+}
+
+/// c + A X(kx x + a) Y(ky y + b), X and Y sin or cos: the field's jet and
+/// the jets of its x and y derivatives.
+struct Mf {
+    c: f64,
+    amp: f64,
+    kx: f64,
+    a: f64,
+    xsin: bool,
+    ky: f64,
+    b: f64,
+    ysin: bool,
+}
+fn trig(sin: bool, z: f64) -> (f64, f64, f64) {
+    if sin {
+        (z.sin(), z.cos(), -z.sin())
+    } else {
+        (z.cos(), -z.sin(), -z.cos())
+    }
+}
+impl Mf {
+    fn eval(&self, x: f64, y: f64) -> (J, J, J) {
+        let (x0, x1, x2) = trig(self.xsin, self.kx * x + self.a);
+        let (y0, y1, y2) = trig(self.ysin, self.ky * y + self.b);
+        let (kx, ky, a) = (self.kx, self.ky, self.amp);
+        let f = J(self.c + a * x0 * y0, a * kx * x1 * y0, a * ky * x0 * y1);
+        let fx = J(
+            a * kx * x1 * y0,
+            a * kx * kx * x2 * y0,
+            a * kx * ky * x1 * y1,
+        );
+        let fy = J(
+            a * ky * x0 * y1,
+            a * kx * ky * x1 * y1,
+            a * ky * ky * x0 * y2,
+        );
+        (f, fx, fy)
+    }
+}
+
+const MMS: [Mf; 4] = [
+    Mf {
+        c: 1.0,
+        amp: 0.1,
+        kx: 1.3,
+        a: 0.4,
+        xsin: true,
+        ky: 0.9,
+        b: 0.2,
+        ysin: false,
+    },
+    Mf {
+        c: 0.3,
+        amp: 0.1,
+        kx: 1.1,
+        a: 0.0,
+        xsin: false,
+        ky: 1.2,
+        b: 0.5,
+        ysin: true,
+    },
+    Mf {
+        c: 0.0,
+        amp: 0.05,
+        kx: 0.8,
+        a: 0.3,
+        xsin: true,
+        ky: 1.4,
+        b: 0.0,
+        ysin: true,
+    },
+    Mf {
+        c: 1.0 / 1.4,
+        amp: 0.07,
+        kx: 0.7,
+        a: 0.1,
+        xsin: false,
+        ky: 1.1,
+        b: 0.0,
+        ysin: false,
+    },
+];
+
+/// Exact dq/dt of the Navier-Stokes operator for the manufactured fields.
+fn exact_rhs(x: f64, y: f64, gamma: f64, pr: f64, mu_inf: f64, n: f64) -> [f64; 4] {
+    let (r, rx, ry) = MMS[0].eval(x, y);
+    let (u, ux, uy) = MMS[1].eval(x, y);
+    let (v, vx, vy) = MMS[2].eval(x, y);
+    let (p, px, py) = MMS[3].eval(x, y);
+    let g = J::c(gamma);
+    let t = g * p / r;
+    let tx = g * (px / r - p * rx / (r * r));
+    let ty = g * (py / r - p * ry / (r * r));
+    let mu = t.powf(n).s(mu_inf);
+    let div = ux + vy;
+    let txx = mu * (ux.s(2.0) - div.s(2.0 / 3.0));
+    let tyy = mu * (vy.s(2.0) - div.s(2.0 / 3.0));
+    let txy = mu * (uy + vx);
+    let kap = mu.s(1.0 / ((gamma - 1.0) * pr));
+    let re = p.s(1.0 / (gamma - 1.0)) + (r * (u * u + v * v)).s(0.5);
+    let h = re + p;
+    let f = [
+        r * u,
+        r * u * u + p - txx,
+        r * u * v - txy,
+        u * h - u * txx - v * txy - kap * tx,
+    ];
+    let gg = [
+        r * v,
+        r * u * v - txy,
+        r * v * v + p - tyy,
+        v * h - u * txy - v * tyy - kap * ty,
+    ];
+    [
+        -(f[0].1 + gg[0].2),
+        -(f[1].1 + gg[1].2),
+        -(f[2].1 + gg[2].2),
+        -(f[3].1 + gg[3].2),
+    ]
+}
+
+/// Manufactured solution for the whole viscous operator (inviscid fluxes,
+/// viscous stresses, heat conduction, mu ~ T^0.76) on a stretched grid
+/// refined three times with the same mapping: the discrete right-hand side
+/// against the exact one. Far-field penalties vanish (target = exact state)
+/// and the sponge is off, so the operator alone is measured.
+#[test]
+fn manufactured_solution_orders() {
+    let mut errs = Vec::new();
+    for lvl in 0..3 {
+        let f = 1usize << lvl;
+        let text = case_text(
+            "open_box",
+            "isothermal",
+            20 * f + 1,
+            10 * f,
+            20 * f,
+            12,
+            20 * f + 1,
+            "",
+        )
+        .replace("re_theta = 56.8", "re_theta = 1.0")
+        .replace(
+            "dx_corner = 0.03",
+            &format!("dx_corner = {}", 0.06 / f as f64),
+        )
+        .replace("dy_wall = 0.02", &format!("dy_wall = {}", 0.08 / f as f64))
+        .replace("strength = 2.0", "strength = 0.0")
+        .replace("sample_dt = 0.05", "sample_dt = 0.5");
+        let case = Case::from_toml_str(&text, "mms").unwrap();
+        let (gamma, pr, n) = (
+            case.flow.gamma,
+            case.flow.prandtl,
+            case.flow.viscosity_exponent,
+        );
+        let mu_inf = case.mu_inf();
+        let mut s = Solver::new(&case).unwrap();
+        s.set_state(|x, y| {
+            [
+                MMS[0].eval(x, y).0.0,
+                MMS[1].eval(x, y).0.0,
+                MMS[2].eval(x, y).0.0,
+                MMS[3].eval(x, y).0.0,
+            ]
+        });
+        s.set_target_to_state();
+        s.eval_rhs();
+        let b = &s.blocks()[0];
+        let (mut linf, mut l2, mut cnt, mut l2i, mut cnti) = (0.0_f64, 0.0, 0.0, 0.0, 0.0);
+        for j in 0..b.ny {
+            for i in 0..b.nx {
+                let ex = exact_rhs(b.x[i], b.y[j], gamma, pr, mu_inf, n);
+                let k = b.idx(i, j as isize);
+                let e = (0..4)
+                    .map(|c| (b.k[c][k] - ex[c]).abs())
+                    .fold(0.0, f64::max);
+                linf = linf.max(e);
+                l2 += e * e;
+                cnt += 1.0;
+                // Interior: away from the 6 boundary-closure rows/columns.
+                if i >= 6 && i + 6 < b.nx && j >= 6 && j + 6 < b.ny {
+                    l2i += e * e;
+                    cnti += 1.0;
+                }
+            }
+        }
+        errs.push((
+            linf,
+            (l2 / cnt).sqrt(),
+            (l2i / cnti).sqrt(),
+            b.nx,
+            b.ny,
+        ));
+    }
+    for w in errs.windows(2) {
+        let o = |a: f64, b: f64| (a / b).log2();
+        eprintln!(
+            "MMS {}x{} -> {}x{}: Linf {:.3e}->{:.3e} (order {:.2}), L2 {:.3e}->{:.3e} (order {:.2}), interior L2 order {:.2}",
+            w[0].3,
+            w[0].4,
+            w[1].3,
+            w[1].4,
+            w[0].0,
+            w[1].0,
+            o(w[0].0, w[1].0),
+            w[0].1,
+            w[1].1,
+            o(w[0].1, w[1].1),
+            o(w[0].2, w[1].2)
+        );
+    }
+    let last = (errs[1].2 / errs[2].2).log2();
+    assert!(last >= 3.5, "interior L2 order {last}");
+}
