@@ -1,3 +1,9 @@
+use anyhow::{Context, Result, bail};
+use cavity_control::TimeSeries;
+use cavity_control::era::{EraOptions, Order, era};
+use cavity_control::model_io::ModelFile;
+use cavity_control::okid::{OkidOptions, ocid, okid};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -19,8 +25,130 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Choose the order as the smallest n holding this fraction of the sum
+    /// of the Hankel singular values (instead of --order).
+    #[arg(long)]
+    pub energy: Option<f64>,
+    /// Plot of the Hankel singular values.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity identify` is not implemented yet (issue 2)")
+pub fn run(args: Args) -> Result<()> {
+    let order = match (args.order, args.energy) {
+        (Some(n), None) => Order::Fixed(n),
+        (None, Some(f)) => Order::Energy(f),
+        (Some(_), Some(_)) => bail!("give either --order or --energy, not both"),
+        (None, None) => bail!("the model order is missing: give --order N (or --energy FRACTION)"),
+    };
+    let ts = TimeSeries::read(&args.data)
+        .with_context(|| format!("cannot read the record {}", args.data.display()))?;
+    let n_hint = match order {
+        Order::Fixed(n) => n,
+        Order::Energy(_) => 10,
+    };
+    // Defaults: observer horizon a few times the order; K enough for a
+    // square Hankel matrix with room for the requested order.
+    let big_p = args.observer_order.unwrap_or((4 * n_hint).max(10));
+    let k = args.markov.unwrap_or((4 * n_hint).max(2 * big_p).max(20));
+    let opt = OkidOptions {
+        observer_order: big_p,
+        n_markov: k,
+        remove_mean: true,
+    };
+    let (method, markov, rel_res, ctrl) = if let (Some(uw), Some(uf)) = (&ts.uw, &ts.uf) {
+        let r = ocid(&ts.y, uw, uf, &opt)
+            .with_context(|| format!("OCID on {}", args.data.display()))?;
+        (
+            "ocid",
+            r.plant.markov,
+            r.plant.relative_residual,
+            Some(r.controller_markov),
+        )
+    } else {
+        let r =
+            okid(&ts.u, &ts.y, &opt).with_context(|| format!("OKID on {}", args.data.display()))?;
+        ("okid", r.markov, r.relative_residual, None)
+    };
+    let res = era(
+        &markov,
+        ts.dt,
+        &EraOptions {
+            block_rows: None,
+            block_cols: None,
+            order,
+        },
+    )
+    .context("ERA")?;
+    let poles = res.sys.poles().context("model poles")?;
+    if let Some(path) = &args.png {
+        crate::plot::bars_log(
+            path,
+            &format!(
+                "Hankel singular values ({method}, order {})",
+                res.sys.n_states()
+            ),
+            res.hankel_singular_values.as_slice().unwrap_or(&[]),
+        )?;
+    }
+    if let Some(out) = &args.out {
+        let mut attrs = BTreeMap::new();
+        attrs.insert("method".to_string(), method.to_string());
+        attrs.insert("source".to_string(), args.data.display().to_string());
+        attrs.insert("observer_order".to_string(), big_p.to_string());
+        attrs.insert("hinf_bound".to_string(), format!("{:e}", res.hinf_bound));
+        attrs.insert(
+            "program".to_string(),
+            format!("cavity {}", env!("CARGO_PKG_VERSION")),
+        );
+        ModelFile {
+            sys: res.sys.clone(),
+            hankel_singular_values: res.hankel_singular_values.clone(),
+            markov: markov.clone(),
+            attrs,
+        }
+        .write(out)
+        .with_context(|| format!("cannot write the model {}", out.display()))?;
+    }
+    let n = res.sys.n_states();
+    if args.json {
+        let j = serde_json::json!({
+            "method": method,
+            "order": n,
+            "dt": ts.dt,
+            "n_markov": k,
+            "observer_order": big_p,
+            "hankel_singular_values": res.hankel_singular_values.to_vec(),
+            "poles": poles.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>(),
+            "hinf_bound": res.hinf_bound,
+            "relative_residual": rel_res,
+            "controller_markov": ctrl.as_ref().map(|c| c.iter().copied().collect::<Vec<f64>>()),
+            "out": args.out.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{j}");
+    } else {
+        println!(
+            "{method}: {} samples, dt = {}, K = {k}, observer order {big_p}, relative residual {rel_res:.3e}",
+            ts.len(),
+            ts.dt
+        );
+        println!(
+            "order {n}, H-infinity error bound 2 x tail = {:.4e}",
+            res.hinf_bound
+        );
+        let hsv: Vec<String> = res
+            .hankel_singular_values
+            .iter()
+            .take(n + 5)
+            .map(|v| format!("{v:.4e}"))
+            .collect();
+        println!("Hankel singular values: {}", hsv.join(" "));
+        for z in &poles {
+            println!("pole {:+.6} {:+.6}i  |z| = {:.6}", z.re, z.im, z.norm());
+        }
+        if let Some(out) = &args.out {
+            println!("model written to {}", out.display());
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,216 @@
+//! End-to-end tests of `cavity identify` on records the tests generate.
+
+use cavity_control::TimeSeries;
+use ndarray::Array2;
+use std::path::Path;
+use std::process::Command;
+
+fn cavity(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Closed loop: unstable plant x+ = 1.1 x + u (plus a stable mode), y = x,
+/// controller uf = 0.4 xc, xc+ = 0.3 xc + y; u = uw - uf.
+fn closed_loop_record(n: usize) -> TimeSeries {
+    let uw = cavity_control::signals::white_noise(n, 1.0, None, 0.01, 3);
+    let nz = cavity_control::signals::white_noise(n, 0.01, None, 0.01, 4);
+    let (mut x1, mut x2, mut xc) = (0.0, 0.0, 0.0);
+    let mut y = Array2::zeros((n, 1));
+    let mut uwm = Array2::zeros((n, 1));
+    let mut ufm = Array2::zeros((n, 1));
+    for k in 0..n {
+        let yk = x1 + 0.3 * x2 + nz[k];
+        let uf = 0.4 * xc;
+        let u = uw[k] - uf;
+        y[[k, 0]] = yk;
+        uwm[[k, 0]] = uw[k];
+        ufm[[k, 0]] = uf;
+        xc = 0.3 * xc + yk;
+        x1 = 1.1 * x1 + u;
+        x2 = 0.5 * x2 + u;
+    }
+    TimeSeries::closed_loop(0.01, y, uwm, ufm).unwrap()
+}
+
+#[test]
+fn ocid_finds_the_unstable_pole_and_writes_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("cl.h5");
+    closed_loop_record(8000).write_h5(&data).unwrap();
+    let model = dir.path().join("m.h5");
+    let png = dir.path().join("hsv.png");
+    let (ok, out, err) = cavity(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--order",
+        "2",
+        "--observer-order",
+        "30",
+        "--markov",
+        "60",
+        "--out",
+        model.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(j["order"], 2);
+    assert_eq!(j["method"], "ocid");
+    assert!((j["dt"].as_f64().unwrap() - 0.01).abs() < 1e-15);
+    let poles: Vec<(f64, f64)> = j["poles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    let best = |z: f64| {
+        poles
+            .iter()
+            .map(|p| ((p.0 - z).powi(2) + p.1.powi(2)).sqrt())
+            .fold(f64::MAX, f64::min)
+    };
+    assert!(best(1.1) < 0.011 && best(0.5) < 0.005, "{poles:?}");
+    assert!(j["hinf_bound"].as_f64().unwrap() >= 0.0);
+    assert!(j["hankel_singular_values"].as_array().unwrap().len() > 2);
+    let m = cavity_control::model_io::ModelFile::read(&model).unwrap();
+    assert_eq!(m.sys.n_states(), 2);
+    assert_eq!(m.markov.dim(), (61, 1, 1));
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+}
+
+fn expect_error(dir: &Path, data: &Path, extra: &[&str], needle: &str) {
+    let model = dir.join("never.h5");
+    let mut args = vec![
+        "identify",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (ok, _, err) = cavity(&args);
+    assert!(!ok, "should fail: {args:?}");
+    assert!(err.contains(needle), "expected '{needle}' in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!model.exists(), "no output file may be left behind");
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_and_no_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let good = closed_loop_record(3000);
+
+    let mut nan = good.clone();
+    nan.y[[17, 0]] = f64::NAN;
+    let p = d.join("nan.h5");
+    // write_h5 does not validate, so a file with a NaN can be made.
+    nan.write_h5(&p).unwrap();
+    expect_error(d, &p, &["--order", "2"], "NaN");
+
+    // Mismatched lengths: y shorter than u.
+    let p = d.join("short_y.h5");
+    {
+        let f = hdf5::File::create(&p).unwrap();
+        f.new_attr::<f64>()
+            .create("dt")
+            .unwrap()
+            .write_scalar(&0.01)
+            .unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::<f64>::zeros(100))
+            .create("y")
+            .unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::<f64>::ones(90))
+            .create("u")
+            .unwrap();
+    }
+    expect_error(d, &p, &["--order", "2"], "mismatched lengths");
+
+    let p = d.join("short.h5");
+    closed_loop_record(100).write_h5(&p).unwrap();
+    expect_error(
+        d,
+        &p,
+        &["--order", "2", "--observer-order", "60"],
+        "too short",
+    );
+
+    let p = d.join("const.h5");
+    let n = 500;
+    TimeSeries::new(
+        0.01,
+        Array2::from_shape_fn((n, 1), |(k, _)| (k as f64).sin()),
+        Array2::from_elem((n, 1), 1.5),
+    )
+    .unwrap()
+    .write_h5(&p)
+    .unwrap();
+    expect_error(d, &p, &["--order", "2"], "constant");
+
+    // Order above the numerical rank: a noise-free first-order system.
+    let p = d.join("first.h5");
+    let u = cavity_control::signals::white_noise(n, 1.0, None, 0.01, 9);
+    let mut y = Array2::zeros((n, 1));
+    let mut x = 0.0;
+    for k in 0..n {
+        y[[k, 0]] = x;
+        x = 0.5 * x + u[k];
+    }
+    TimeSeries::new(0.01, y, Array2::from_shape_vec((n, 1), u).unwrap())
+        .unwrap()
+        .write_h5(&p)
+        .unwrap();
+    expect_error(
+        d,
+        &p,
+        &["--order", "8", "--observer-order", "10", "--markov", "40"],
+        "numerical rank",
+    );
+
+    let p = d.join("nodt.h5");
+    {
+        let f = hdf5::File::create(&p).unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::<f64>::zeros(10))
+            .create("y")
+            .unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::<f64>::ones(10))
+            .create("u")
+            .unwrap();
+    }
+    expect_error(d, &p, &["--order", "2"], "'dt'");
+    let p = d.join("noy.h5");
+    {
+        let f = hdf5::File::create(&p).unwrap();
+        f.new_attr::<f64>()
+            .create("dt")
+            .unwrap()
+            .write_scalar(&0.01)
+            .unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::<f64>::ones(10))
+            .create("u")
+            .unwrap();
+    }
+    expect_error(d, &p, &["--order", "2"], "'y'");
+
+    let p = d.join("bad.csv");
+    std::fs::write(&p, "time,pressure,u\n0,1,2\n1,2,3\n").unwrap();
+    expect_error(d, &p, &["--order", "2"], "bad CSV header");
+
+    let p = d.join("ok.h5");
+    good.write_h5(&p).unwrap();
+    expect_error(d, &p, &[], "--order");
+}
