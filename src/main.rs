@@ -33,6 +33,8 @@ enum Cmd {
     Validate(cli::validate::Args),
     /// Benchmarks of the hot loops (solver right-hand side, control algorithms).
     Bench(cli::bench::Args),
+    /// Export a controller file as a C header (double and float step functions) or JSON.
+    Export(cli::export::Args),
 }
 
 fn main() {
@@ -45,6 +47,7 @@ fn main() {
         Cmd::Design(a) => cli::design::run(a),
         Cmd::Validate(a) => cli::validate::run(a),
         Cmd::Bench(a) => cli::bench::run(a),
+        Cmd::Export(a) => cli::export::run(a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

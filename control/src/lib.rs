@@ -9,6 +9,7 @@ pub mod controllers;
 pub mod controller_io;
 pub mod era;
 pub mod error;
+pub mod export;
 pub mod filters;
 pub mod linalg;
 pub mod lqg;

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod caseload;
 pub mod check;
 pub mod design;
+pub mod export;
 pub mod identify;
 pub mod run;
 pub mod spectrum;
