@@ -458,13 +458,7 @@ fn manufactured_solution_orders() {
                 }
             }
         }
-        errs.push((
-            linf,
-            (l2 / cnt).sqrt(),
-            (l2i / cnti).sqrt(),
-            b.nx,
-            b.ny,
-        ));
+        errs.push((linf, (l2 / cnt).sqrt(), (l2i / cnti).sqrt(), b.nx, b.ny));
     }
     for w in errs.windows(2) {
         let o = |a: f64, b: f64| (a / b).log2();
@@ -485,4 +479,60 @@ fn manufactured_solution_orders() {
     }
     let last = (errs[1].2 / errs[2].2).log2();
     assert!(last >= 3.5, "interior L2 order {last}");
+}
+
+/// Section 3.1's checks on the small cavity over a short horizon: the
+/// sensor response to small forcing (baseline removed) is additive and
+/// homogeneous.
+#[test]
+fn small_forcing_is_linear() {
+    // A probe just downstream of the actuator: within 60 steps the forcing
+    // has not yet reached the wall sensor.
+    let extra = "[[probes]]\nname = \"shear\"\nx = 0.4\ny = 0.05\n";
+    let case = Case::from_toml_str(
+        &case_text("cavity", "isothermal", 40, 20, 30, 24, 40, extra),
+        "lin",
+    )
+    .unwrap();
+    let n = 60;
+    let u1: Vec<f64> = (0..n).map(|k| 1e-3 * (0.3 * k as f64).sin()).collect();
+    let u2: Vec<f64> = (0..n).map(|k| if k < 10 { 1e-3 } else { 0.0 }).collect();
+    let run = |u: &dyn Fn(usize) -> f64| {
+        let mut s = Solver::new(&case).unwrap();
+        let mut y = Vec::with_capacity(n);
+        for k in 0..n {
+            s.set_actuation(u(k));
+            s.step().unwrap();
+            y.push(s.probe_values()[1]);
+        }
+        y
+    };
+    let y0 = run(&|_| 0.0);
+    let ya = run(&|k| u1[k]);
+    let yb = run(&|k| u2[k]);
+    let yab = run(&|k| u1[k] + u2[k]);
+    let y2a = run(&|k| 2.0 * u1[k]);
+    let d = |y: &[f64]| y.iter().zip(&y0).map(|(a, b)| a - b).collect::<Vec<f64>>();
+    let (da, db, dab, d2a) = (d(&ya), d(&yb), d(&yab), d(&y2a));
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let add_err = norm(
+        &dab.iter()
+            .zip(da.iter().zip(&db))
+            .map(|(s, (a, b))| s - a - b)
+            .collect::<Vec<_>>(),
+    ) / norm(&dab);
+    let hom_err = norm(
+        &d2a.iter()
+            .zip(&da)
+            .map(|(s, a)| s - 2.0 * a)
+            .collect::<Vec<_>>(),
+    ) / norm(&d2a);
+    eprintln!(
+        "linearity: additivity error {add_err:e}, homogeneity error {hom_err:e}, response norm {:e}",
+        norm(&dab)
+    );
+    assert!(norm(&dab) > 0.0);
+    // Measured 1.5e-5 and 1.2e-5 (nonlinear terms, relative size ~ the
+    // forcing amplitude times the short horizon); 1e-3 leaves margin.
+    assert!(add_err < 1e-3 && hom_err < 1e-3, "{add_err} {hom_err}");
 }
