@@ -536,3 +536,39 @@ fn small_forcing_is_linear() {
     // forcing amplitude times the short horizon); 1e-3 leaves margin.
     assert!(add_err < 1e-3 && hom_err < 1e-3, "{add_err} {hom_err}");
 }
+
+/// An acoustic pulse in gas at rest in an open box (characteristic edges
+/// and sponges on all sides): the pressure disturbance left once the pulse
+/// has left, relative to its initial peak.
+#[test]
+fn acoustic_pulse_leaves_the_open_box() {
+    let text = case_text("open_box", "isothermal", 41, 30, 60, 12, 61, "")
+        .replace("dx_corner = 0.03", "dx_corner = 0.05")
+        .replace("dy_wall = 0.02", "dy_wall = 0.05")
+        .replace("outflow_width = 1.5", "outflow_width = 1.0")
+        .replace("top_width = 1.0", "top_width = 0.8")
+        .replace("inflow_width = 0.0", "")
+        .replace("[sponge]", "[sponge]\ninflow_width = 0.8");
+    let case = Case::from_toml_str(&text, "pulse").unwrap();
+    let mut s = Solver::new(&case).unwrap();
+    let amp = 1e-3;
+    s.set_state(|x, y| {
+        let b = amp * (-((x - 1.5).powi(2) + (y - 1.5).powi(2)) / 0.08).exp();
+        [1.0 + b, 0.0, 0.0, (1.0 + 1.4 * b) / 1.4]
+    });
+    let p0 = max_pressure_dev(&s);
+    // Sound crosses the 6.5 x 3 box in about 6.5 D/a; run to t = 10.
+    let steps = (10.0 / s.dt()).ceil() as usize;
+    for _ in 0..steps {
+        s.step().unwrap();
+    }
+    let left = max_pressure_dev(&s) / p0;
+    eprintln!(
+        "acoustic pulse: peak {p0:e}; max disturbance left at t = {:.2}: {:.3e} of the peak",
+        s.time(),
+        left
+    );
+    // Measured 6.1e-4 of the peak (aim: under 1%); 3e-3 leaves margin for
+    // platform round-off while still catching a reflecting edge (~1e-1).
+    assert!(left < 3e-3, "{left}");
+}
