@@ -12,6 +12,7 @@ pub mod error;
 pub mod export;
 pub mod filters;
 pub mod linalg;
+pub mod linearity;
 pub mod lqg;
 pub mod lti;
 pub mod lti_plant;
