@@ -1,3 +1,7 @@
+use anyhow::{Context, Result, bail};
+use cavity_control::TimeSeries;
+use cavity_control::model_io::ModelFile;
+use cavity_control::spectral::{WelchOptions, tf_closed_loop, tf_h1};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -12,8 +16,83 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Welch segment length (samples).
+    #[arg(long, default_value_t = 1024)]
+    pub segment: usize,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity validate` is not implemented yet (issue 2)")
+pub fn run(args: Args) -> Result<()> {
+    let m = ModelFile::read(&args.model)
+        .with_context(|| format!("cannot read the model {}", args.model.display()))?;
+    let ts = TimeSeries::read(&args.data)
+        .with_context(|| format!("cannot read the record {}", args.data.display()))?;
+    if ts.n_inputs() != 1 || ts.n_outputs() != 1 || m.sys.n_inputs() != 1 || m.sys.n_outputs() != 1
+    {
+        bail!("validate handles single-input single-output models and records only");
+    }
+    if (m.sys.dt - ts.dt).abs() > 1e-9 * ts.dt {
+        bail!(
+            "the model's dt = {} differs from the record's dt = {}",
+            m.sys.dt,
+            ts.dt
+        );
+    }
+    let opt = WelchOptions {
+        segment_len: args.segment,
+        ..Default::default()
+    };
+    let y = ts.y.column(0).to_vec();
+    let u = ts.u.column(0).to_vec();
+    let (est, kind) = match &ts.uw {
+        Some(uw) => (
+            tf_closed_loop(&uw.column(0).to_vec(), &u, &y, ts.dt, &opt)?,
+            "closed-loop S(y,uw)/S(u,uw)",
+        ),
+        None => (tf_h1(&u, &y, ts.dt, &opt)?, "H1 S(u,y)/S(u,u)"),
+    };
+    let f: Vec<f64> = est.freq[1..].to_vec();
+    let g = m.sys.freqresp(&f)?;
+    let db = |c: num_complex::Complex64| 20.0 * c.norm().log10();
+    let deg = |c: num_complex::Complex64| c.arg().to_degrees();
+    let mm: Vec<f64> = g.iter().map(|x| db(x[[0, 0]])).collect();
+    let mp: Vec<f64> = g.iter().map(|x| deg(x[[0, 0]])).collect();
+    let em: Vec<f64> = est.h[1..].iter().map(|&c| db(c)).collect();
+    let ep: Vec<f64> = est.h[1..].iter().map(|&c| deg(c)).collect();
+    let coh = est.coherence[1..].to_vec();
+    if let Some(p) = &args.png {
+        use crate::plot::{Curve, bode};
+        bode(
+            p,
+            &format!("model vs {kind}"),
+            "frequency",
+            &[
+                Curve::new("model", f.clone(), mm.clone()),
+                Curve::new("estimate", f.clone(), em.clone()),
+            ],
+            &[
+                Curve::new("model", f.clone(), mp.clone()),
+                Curve::new("estimate", f.clone(), ep.clone()),
+            ],
+        )?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "estimator": kind, "frequencies": f, "model_mag_db": mm, "model_phase_deg": mp,
+                "estimate_mag_db": em, "estimate_phase_deg": ep, "coherence": coh,
+            })
+        );
+    } else {
+        let good: Vec<usize> = (0..f.len()).filter(|&i| coh[i] > 0.5).collect();
+        let rms = (good.iter().map(|&i| (mm[i] - em[i]).powi(2)).sum::<f64>()
+            / good.len().max(1) as f64)
+            .sqrt();
+        println!(
+            "{kind}: {} frequencies, {} with coherence > 0.5; RMS magnitude difference there {rms:.2} dB",
+            f.len(),
+            good.len()
+        );
+    }
+    Ok(())
 }
