@@ -5,8 +5,8 @@
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
 pub mod closed_loop;
-pub mod controllers;
 pub mod controller_io;
+pub mod controllers;
 pub mod era;
 pub mod error;
 pub mod export;

@@ -3,15 +3,15 @@
 //! shear-layer body-force actuator and wall pressure probes; plus the other
 //! plants the control loop drives.
 
-pub mod blasius;
 pub mod bc;
+pub mod blasius;
 pub mod block;
 pub mod case;
 pub mod grid;
 pub mod ops;
 pub mod rhs;
-pub mod solver;
 pub mod rijke;
+pub mod solver;
 
 #[cfg(test)]
 mod dns_tests;
