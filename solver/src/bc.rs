@@ -12,9 +12,11 @@
 //! - sponge: dq/dt -= sigma (q - q_target) in the zones set in the case;
 //! - walls: no slip (momentum held at zero), isothermal (rho E follows rho
 //!   at T = T_wall) or adiabatic (zero heat flux, set in the fluxes), or
-//!   slip (normal momentum held).
+//!   slip (normal momentum held). The bottom wall (row 0, corners with side
+//!   walls excluded) may slide in x at `Gas::wall_velocity` (box and flat
+//!   plate only, checked by the case); every other wall is at rest.
 
-use crate::block::{Block, EdgeKind};
+use crate::block::{Block, EdgeKind, WallPoint};
 use crate::case::Wall;
 use crate::ops::{self, G};
 use crate::rhs::Gas;
@@ -100,11 +102,22 @@ pub fn far_field_and_sponge(b: &mut Block, gas: &Gas) {
     }
 }
 
+/// x velocity of a wall point: the sliding bottom wall's, or 0.
+#[inline]
+fn wall_u(b: &Block, w: &WallPoint, gas: &Gas) -> f64 {
+    if w.horizontal && !w.vertical && w.idx < (G + 1) * b.nx {
+        gas.wall_velocity
+    } else {
+        0.0
+    }
+}
+
 /// Wall conditions on the right-hand side.
 pub fn walls_rhs(b: &mut Block, gas: &Gas) {
     let e_factor = gas.cv() * gas.t_wall;
     for w in &b.walls {
         let i = w.idx;
+        let uw = wall_u(b, w, gas);
         match gas.wall {
             Wall::Slip => {
                 if w.horizontal {
@@ -115,13 +128,13 @@ pub fn walls_rhs(b: &mut Block, gas: &Gas) {
                 }
             }
             Wall::Adiabatic => {
-                b.k[1][i] = 0.0;
+                b.k[1][i] = b.k[0][i] * uw;
                 b.k[2][i] = 0.0;
             }
             Wall::Isothermal => {
-                b.k[1][i] = 0.0;
+                b.k[1][i] = b.k[0][i] * uw;
                 b.k[2][i] = 0.0;
-                b.k[3][i] = b.k[0][i] * e_factor;
+                b.k[3][i] = b.k[0][i] * (e_factor + 0.5 * uw * uw);
             }
         }
     }
@@ -134,16 +147,17 @@ pub fn walls_state(b: &mut Block, gas: &Gas) {
     let e_factor = gas.cv() * gas.t_wall;
     for w in &b.walls {
         let i = w.idx;
+        let uw = wall_u(b, w, gas);
         match gas.wall {
             Wall::Slip => {}
             Wall::Adiabatic => {
-                b.q[1][i] = 0.0;
+                b.q[1][i] = b.q[0][i] * uw;
                 b.q[2][i] = 0.0;
             }
             Wall::Isothermal => {
-                b.q[1][i] = 0.0;
+                b.q[1][i] = b.q[0][i] * uw;
                 b.q[2][i] = 0.0;
-                b.q[3][i] = b.q[0][i] * e_factor;
+                b.q[3][i] = b.q[0][i] * (e_factor + 0.5 * uw * uw);
             }
         }
     }

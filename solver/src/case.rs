@@ -94,6 +94,12 @@ pub struct Flow {
     /// "isothermal" (T = T_inf, no slip), "adiabatic" (no slip) or "slip".
     #[serde(default)]
     pub wall: Wall,
+    /// Tangential (x) velocity of the bottom wall y = 0, in units of a_inf
+    /// (so a Mach number); only for geometry "box" or "flat_plate", whose
+    /// bottom wall is one straight plate; its corners with the side walls
+    /// stay at rest. Default 0 (tests: Stokes' first problem).
+    #[serde(default)]
+    pub wall_velocity: f64,
 }
 
 fn default_prandtl() -> f64 {
@@ -407,6 +413,22 @@ impl Case {
             ));
         }
         let g = &self.geometry;
+        if !(f.wall_velocity.is_finite() && f.wall_velocity.abs() < 1.0) {
+            return Err(self.invalid(
+                "flow.wall_velocity",
+                f.wall_velocity,
+                "|wall_velocity| < 1 (units of a_inf)",
+            ));
+        }
+        if f.wall_velocity != 0.0
+            && (!matches!(g.kind, Kind::Box | Kind::FlatPlate) || f.wall == Wall::Slip)
+        {
+            return Err(self.invalid(
+                "flow.wall_velocity",
+                f.wall_velocity,
+                "0 unless geometry.kind is \"box\" or \"flat_plate\" with a no-slip wall",
+            ));
+        }
         pos("geometry.l_over_d", g.l_over_d)?;
         pos("geometry.y_top", g.y_top)?;
         if !(g.x_in < 0.0 && g.x_in.is_finite()) {

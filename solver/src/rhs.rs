@@ -26,6 +26,8 @@ pub struct Gas {
     pub wall: Wall,
     /// Wall temperature (isothermal walls).
     pub t_wall: f64,
+    /// x velocity of the bottom wall (row 0, side-wall corners excluded).
+    pub wall_velocity: f64,
 }
 
 impl Gas {

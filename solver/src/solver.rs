@@ -111,6 +111,7 @@ impl Solver {
             visc_exp: f.viscosity_exponent,
             wall: f.wall,
             t_wall: 1.0,
+            wall_velocity: f.wall_velocity,
         };
         let far = |b: bool| if b { EdgeKind::Far } else { EdgeKind::Wall };
         let kind = case.geometry.kind;
