@@ -138,14 +138,11 @@ fn stokes_first_problem_matches_erfc() {
 #[test]
 fn wall_velocity_is_validated() {
     let text = stokes_case_text(30, 0.01, 0.0).replace("kind = \"box\"", "kind = \"cavity\"");
-    let err = Case::from_toml_str(&text, "stokes")
-        .err()
-        .expect("a sliding cavity wall must be refused");
+    let err =
+        Case::from_toml_str(&text, "stokes").expect_err("a sliding cavity wall must be refused");
     assert!(err.to_string().contains("flow.wall_velocity"), "{err}");
     let text =
         stokes_case_text(30, 0.01, 0.0).replace("wall_velocity = 0.05", "wall_velocity = 1.5");
-    let err = Case::from_toml_str(&text, "stokes")
-        .err()
-        .expect("|M_w| >= 1 must be refused");
+    let err = Case::from_toml_str(&text, "stokes").expect_err("|M_w| >= 1 must be refused");
     assert!(err.to_string().contains("flow.wall_velocity"), "{err}");
 }
