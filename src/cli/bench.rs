@@ -1,3 +1,13 @@
+use anyhow::{Result, bail};
+use cavity_control::era::{EraOptions, era};
+use cavity_control::lti::StateSpace;
+use cavity_control::markov::of_system;
+use cavity_control::okid::{OkidOptions, ocid};
+use cavity_control::riccati::dare;
+use cavity_control::signals::white_noise;
+use ndarray::{Array1, Array2};
+use std::time::Instant;
+
 #[derive(clap::Args)]
 pub struct Args {
     /// What to benchmark: `solver` (default) or `control`.
@@ -8,6 +18,155 @@ pub struct Args {
     pub json: bool,
 }
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`cavity bench` is not implemented yet (issues 2 and 4)")
+pub fn run(args: Args) -> Result<()> {
+    match args.what.as_str() {
+        "control" => control(args.json),
+        "solver" => bail!("`cavity bench solver` is not implemented yet (issue 4)"),
+        other => bail!("unknown benchmark '{other}': use `solver` or `control`"),
+    }
+}
+
+/// Best wall time of `reps` runs of `f` (the first run warms caches too).
+fn best_of<T>(reps: usize, mut f: impl FnMut() -> Result<T>) -> Result<(f64, T)> {
+    let mut best = f64::INFINITY;
+    let mut last = None;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let v = f()?;
+        best = best.min(t.elapsed().as_secs_f64());
+        last = Some(v);
+    }
+    Ok((best, last.expect("reps >= 1")))
+}
+
+/// Block-diagonal SISO system of n/2 lightly damped modes (radius 0.996,
+/// angles spread over (0, pi)), so its Hankel matrix has full rank n with
+/// slowly decaying singular values, like a resonant flow's.
+fn modal_system(n: usize, radius: f64, dt: f64) -> Result<StateSpace> {
+    let m = n / 2;
+    let mut a = Array2::zeros((n, n));
+    let mut b = Array2::zeros((n, 1));
+    let mut c = Array2::zeros((1, n));
+    for i in 0..m {
+        let th = std::f64::consts::PI * (i as f64 + 0.5) / (m as f64 + 0.5);
+        let (s, co) = th.sin_cos();
+        let j = 2 * i;
+        a[[j, j]] = radius * co;
+        a[[j, j + 1]] = -radius * s;
+        a[[j + 1, j]] = radius * s;
+        a[[j + 1, j + 1]] = radius * co;
+        b[[j, 0]] = 1.0;
+        c[[0, j]] = 1.0 / (1.0 + i as f64).sqrt();
+        c[[0, j + 1]] = 0.3;
+    }
+    Ok(StateSpace::new(a, b, c, Array2::zeros((1, 1)), dt)?)
+}
+
+/// Seeded closed-loop record: the 8-state modal plant with one unstable
+/// mode stabilized by a static output feedback uf = g y (g chosen on a grid
+/// for the smallest closed-loop spectral radius), forced by white uw, with 1%
+/// measurement noise.
+fn closed_loop(n: usize) -> Result<(Array2<f64>, Array2<f64>, Array2<f64>)> {
+    let mut p = modal_system(8, 0.95, 1.0)?;
+    p.a[[0, 0]] = 1.05; // an unstable real mode in the first block
+    p.a[[0, 1]] = 0.0;
+    p.a[[1, 0]] = 0.0;
+    let mut best = (f64::INFINITY, 0.0);
+    for i in 1..=40 {
+        let g = 0.05 * i as f64;
+        let a_cl = &p.a - &(p.b.dot(&p.c) * g);
+        let r =
+            StateSpace::new(a_cl, p.b.clone(), p.c.clone(), p.d.clone(), 1.0)?.spectral_radius()?;
+        if r < best.0 {
+            best = (r, g);
+        }
+    }
+    if best.0 >= 1.0 {
+        bail!("no static gain stabilizes the benchmark plant (a bug in the benchmark)");
+    }
+    let g = best.1;
+    let uw = white_noise(n, 1.0, None, 1.0, 11);
+    let nz = white_noise(n, 0.01, None, 1.0, 12);
+    let mut x = Array1::<f64>::zeros(8);
+    let (mut y, mut uwm, mut ufm) = (
+        Array2::zeros((n, 1)),
+        Array2::zeros((n, 1)),
+        Array2::zeros((n, 1)),
+    );
+    for k in 0..n {
+        let yk = p.c.row(0).dot(&x) + nz[k];
+        let uf = g * yk;
+        x = p.a.dot(&x) + &(&p.b.column(0) * (uw[k] - uf));
+        y[[k, 0]] = yk;
+        uwm[[k, 0]] = uw[k];
+        ufm[[k, 0]] = uf;
+    }
+    if !y.iter().all(|v| v.is_finite() && v.abs() < 1e6) {
+        bail!("the benchmark's closed loop is unstable (a bug in the benchmark)");
+    }
+    Ok((y, uwm, ufm))
+}
+
+fn control(json: bool) -> Result<()> {
+    let mut runs: Vec<(String, f64, String)> = Vec::new();
+
+    // (a) ERA: 1000 x 1000 Hankel of a SISO record needs Y_0..Y_2000.
+    let sys = modal_system(140, 0.996, 1.0)?;
+    let markov = of_system(&sys, 2000);
+    let opt = EraOptions {
+        block_rows: Some(1000),
+        block_cols: Some(1000),
+        ..EraOptions::order(140)
+    };
+    let (t, r) = best_of(2, || Ok(era(&markov, 1.0, &opt)?))?;
+    runs.push((
+        "era_140_from_1000x1000".into(),
+        t,
+        format!(
+            "sigma_140/sigma_1 = {:.2e}",
+            r.hankel_singular_values[139] / r.hankel_singular_values[0]
+        ),
+    ));
+
+    // (b) OCID on 100,000 closed-loop samples.
+    let (y, uw, uf) = closed_loop(100_000)?;
+    let oopt = OkidOptions {
+        observer_order: 40,
+        n_markov: 100,
+        remove_mean: true,
+    };
+    let (t, r) = best_of(2, || Ok(ocid(&y, &uw, &uf, &oopt)?))?;
+    runs.push((
+        "ocid_100000_samples_p40".into(),
+        t,
+        format!("relative residual {:.2e}", r.plant.relative_residual),
+    ));
+
+    // (c) DARE with 150 states: the modal system (stable, lightly damped),
+    // Qx = C^T C + 1e-3 I, R = 1.
+    let s150 = modal_system(150, 0.996, 1.0)?;
+    let q = s150.c.t().dot(&s150.c) + &(Array2::<f64>::eye(150) * 1e-3);
+    let r1 = Array2::<f64>::eye(1);
+    let (t, d) = best_of(3, || Ok(dare(&s150.a, &s150.b, &q, &r1)?))?;
+    runs.push((
+        "dare_150_states".into(),
+        t,
+        format!(
+            "relative residual {:.2e}, {} doubling steps",
+            d.residual, d.iterations
+        ),
+    ));
+
+    if json {
+        let v: Vec<_> = runs
+            .iter()
+            .map(|(n, s, _)| serde_json::json!({"name": n, "seconds": s}))
+            .collect();
+        println!("{}", serde_json::json!({ "runs": v }));
+    } else {
+        for (n, s, note) in &runs {
+            println!("{n:<28} {s:>9.4} s   ({note})");
+        }
+    }
+    Ok(())
 }
