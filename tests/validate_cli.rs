@@ -87,6 +87,8 @@ struct Cmp {
     model: Vec<f64>,
     est: Vec<f64>,
     coh: Vec<f64>,
+    model_ph: Vec<f64>,
+    est_ph: Vec<f64>,
 }
 
 fn run_json(model: &Path, data: &Path) -> Cmp {
@@ -110,6 +112,8 @@ fn run_json(model: &Path, data: &Path) -> Cmp {
         model: get("model_mag_db"),
         est: get("estimate_mag_db"),
         coh: get("coherence"),
+        model_ph: get("model_phase_deg"),
+        est_ph: get("estimate_phase_deg"),
     };
     assert_eq!(c.f.len(), c.model.len());
     assert_eq!(c.f.len(), c.est.len());
@@ -130,6 +134,18 @@ fn max_err_db(c: &Cmp) -> (f64, usize) {
     (e, idx.len())
 }
 
+/// Largest wrapped |model - estimate| phase difference (degrees) where
+/// coherence > 0.9.
+fn max_phase_err_deg(c: &Cmp) -> f64 {
+    (0..c.f.len())
+        .filter(|&i| c.coh[i] > 0.9)
+        .map(|i| {
+            let d = (c.model_ph[i] - c.est_ph[i]).rem_euclid(360.0);
+            d.min(360.0 - d)
+        })
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn open_loop_true_model_agrees_and_wrong_model_does_not() {
     let dir = tempfile::tempdir().unwrap();
@@ -146,6 +162,10 @@ fn open_loop_true_model_agrees_and_wrong_model_does_not() {
     // transient; measured 0.12 dB over 512 frequencies (seed 5), so 0.5 dB.
     assert!(n > 100, "only {n} frequencies with coherence > 0.9");
     assert!(e < 0.5, "true model off by {e} dB");
+    let ph = max_phase_err_deg(&c);
+    eprintln!("open loop, true model: max phase error {ph:.3} deg");
+    // Measured 0.92 degrees (leakage at the resonance), so 3 degrees.
+    assert!(ph < 3.0, "true model's phase off by {ph} degrees");
 
     // Shift the first resonance's pole radius 0.97 -> 0.92: the peak drops.
     let wrong = dir.path().join("wrong.h5");
