@@ -295,7 +295,7 @@ impl StateSpace {
         for &i in cand.iter().take(8) {
             let lo = grid[i.saturating_sub(1)];
             let hi = grid[(i + 1).min(grid.len() - 1)];
-            let (w, g) = golden_max(&gain, lo, hi)?;
+            let (w, g) = golden_max(&gain, lo, hi, 1e-14)?;
             if g > best {
                 best = g;
                 wbest = w;
@@ -305,14 +305,20 @@ impl StateSpace {
     }
 }
 
-/// Golden-section search for a maximum of f on [lo, hi].
-fn golden_max(f: &dyn Fn(f64) -> Result<f64>, mut lo: f64, mut hi: f64) -> Result<(f64, f64)> {
+/// Golden-section search for a maximum of f on [lo, hi], to a relative
+/// interval width `rel_tol`. Returns (argmax, max) of the last bracket.
+pub(crate) fn golden_max(
+    f: &dyn Fn(f64) -> Result<f64>,
+    mut lo: f64,
+    mut hi: f64,
+    rel_tol: f64,
+) -> Result<(f64, f64)> {
     let r = (5f64.sqrt() - 1.0) / 2.0;
     let mut x1 = hi - r * (hi - lo);
     let mut x2 = lo + r * (hi - lo);
     let (mut f1, mut f2) = (f(x1)?, f(x2)?);
-    for _ in 0..80 {
-        if hi - lo <= 1e-14 * hi.abs().max(1e-300) {
+    for _ in 0..100 {
+        if hi - lo <= rel_tol * hi.abs().max(1e-300) {
             break;
         }
         if f1 > f2 {

@@ -180,31 +180,10 @@ fn arg_change(
         + arg_change(g, wm, gm, w1, g1, depth + 1, zero)?)
 }
 
-fn golden_max(f: &dyn Fn(f64) -> Result<f64>, mut lo: f64, mut hi: f64) -> Result<(f64, f64)> {
-    let r = (5f64.sqrt() - 1.0) / 2.0;
-    let mut x1 = hi - r * (hi - lo);
-    let mut x2 = lo + r * (hi - lo);
-    let (mut f1, mut f2) = (f(x1)?, f(x2)?);
-    for _ in 0..100 {
-        if hi - lo <= 1e-15 * hi.abs().max(1e-300) {
-            break;
-        }
-        if f1 > f2 {
-            hi = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = hi - r * (hi - lo);
-            f1 = f(x1)?;
-        } else {
-            lo = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = lo + r * (hi - lo);
-            f2 = f(x2)?;
-        }
-    }
-    // The end points can beat the interior (a maximum at w = 0 or pi).
-    let mut best = if f1 > f2 { (x1, f1) } else { (x2, f2) };
+/// Golden-section maximum (shared with the H-infinity norm), plus the bracket
+/// ends themselves: the chordal distance can peak at w = 0 or pi.
+fn golden_max(f: &dyn Fn(f64) -> Result<f64>, lo: f64, hi: f64) -> Result<(f64, f64)> {
+    let mut best = crate::lti::golden_max(f, lo, hi, 1e-15)?;
     for w in [lo, hi] {
         let v = f(w)?;
         if v > best.1 {
