@@ -12,7 +12,9 @@ pub trait Plant {
     fn sample_dt(&self) -> f64;
     /// Current time of the plant.
     fn time(&self) -> f64;
-    /// The sensor reading at the current sampling instant (no noise added).
+    /// The sensor reading at the current sampling instant. The loop adds its own
+    /// measurement noise on top; a plant that models its sensor (the Rijke
+    /// tube) may already include that sensor's noise.
     fn measure(&self) -> Vec<f64>;
     /// Advances one sampling interval with `u` held constant.
     fn advance(&mut self, u: &[f64]) -> Result<()>;
