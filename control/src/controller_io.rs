@@ -11,7 +11,7 @@
 use crate::error::{ControlError, Result};
 use crate::lqg::{Actuator, Lqg, LqgOptions};
 use crate::lti::StateSpace;
-use crate::timeseries::{atomic_write, write_str_attr};
+use crate::timeseries::{atomic_write, read_str_attrs, write_str_attr};
 use ndarray::Array2;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -138,15 +138,7 @@ impl ControllerFile {
             process_var: scalar("process_var")?,
             actuator,
         };
-        let mut attrs = BTreeMap::new();
-        for name in f.attr_names().unwrap_or_default() {
-            if let Ok(v) = f
-                .attr(&name)
-                .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
-            {
-                attrs.insert(name, v.as_str().to_string());
-            }
-        }
+        let mut attrs = read_str_attrs(&f);
         let model_file = attrs.remove("model_file").unwrap_or_default();
         attrs.remove("sign_convention");
         Ok(ControllerFile {

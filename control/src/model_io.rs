@@ -3,7 +3,7 @@
 
 use crate::error::{ControlError, Result};
 use crate::lti::StateSpace;
-use crate::timeseries::{atomic_write, write_str_attr};
+use crate::timeseries::{atomic_write, read_str_attrs, write_str_attr};
 use ndarray::{Array1, Array2, Array3};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -68,15 +68,7 @@ impl ModelFile {
             .dataset("markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
-        let mut attrs = BTreeMap::new();
-        for name in f.attr_names().unwrap_or_default() {
-            if let Ok(v) = f
-                .attr(&name)
-                .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
-            {
-                attrs.insert(name, v.as_str().to_string());
-            }
-        }
+        let attrs = read_str_attrs(&f);
         Ok(ModelFile {
             sys,
             hankel_singular_values,

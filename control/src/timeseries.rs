@@ -197,15 +197,7 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
-        let mut attrs = BTreeMap::new();
-        for name in f.attr_names().unwrap_or_default() {
-            if let Ok(v) = f
-                .attr(&name)
-                .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
-            {
-                attrs.insert(name, v.as_str().to_string());
-            }
-        }
+        let attrs = read_str_attrs(&f);
         let ts = TimeSeries {
             dt,
             time,
@@ -422,6 +414,20 @@ pub fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Re
     loc.new_attr::<hdf5::types::VarLenUnicode>()
         .create(name)?
         .write_scalar(&v)
+}
+
+/// Every string attribute of an HDF5 location (others are skipped).
+pub fn read_str_attrs(loc: &hdf5::Location) -> BTreeMap<String, String> {
+    let mut attrs = BTreeMap::new();
+    for name in loc.attr_names().unwrap_or_default() {
+        if let Ok(v) = loc
+            .attr(&name)
+            .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
+        {
+            attrs.insert(name, v.as_str().to_string());
+        }
+    }
+    attrs
 }
 
 /// Runs `write` on a temporary path beside `path` and renames it into place.
