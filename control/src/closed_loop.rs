@@ -10,8 +10,10 @@
 //!    `controllers::actuator`), and advances one sampling interval.
 //!
 //! The record holds t, y (clean), ym, uw, uf, u and the plant input; as a
-//! `TimeSeries` it is the closed-loop layout (y, uw, uf, u = uw - uf) that
-//! `cavity identify` reads.
+//! `TimeSeries` it is the closed-loop layout (y = ym, uw, uf, u = uw - uf)
+//! that `cavity identify` reads. The file's y is the measured sensor (what
+//! the controller saw and what a rig records), so OCID's controller fit
+//! uf <- ym is exact rather than disturbed by the noise it never saw.
 //!
 //! The measurement noise of sample k comes from its own ChaCha stream
 //! (seed, k), so the random state is the sample index: the loop's whole
@@ -103,8 +105,9 @@ impl Record {
         self.samples.is_empty()
     }
 
-    /// The closed-loop time series (y clean, uw, uf, u = uw - uf), with the
-    /// recorded times and the noise settings in its attributes.
+    /// The closed-loop time series (y measured, i.e. with the measurement
+    /// noise; uw, uf, u = uw - uf), with the recorded times and the noise
+    /// settings in its attributes.
     pub fn to_timeseries(&self, dt: f64, noise: &MeasurementNoise) -> Result<TimeSeries> {
         let n = self.samples.len();
         if n == 0 {
@@ -112,7 +115,7 @@ impl Record {
         }
         let q = self.samples[0].y.len();
         let p = self.samples[0].u.len();
-        let y = Array2::from_shape_fn((n, q), |(k, j)| self.samples[k].y[j]);
+        let y = Array2::from_shape_fn((n, q), |(k, j)| self.samples[k].y_measured[j]);
         let uw = Array2::from_shape_fn((n, p), |(k, j)| self.samples[k].uw[j]);
         let uf = Array2::from_shape_fn((n, p), |(k, j)| self.samples[k].uf[j]);
         let mut ts = TimeSeries::closed_loop(dt, y, uw, uf)?;
@@ -121,7 +124,7 @@ impl Record {
         }
         ts.attrs.insert(
             "y".into(),
-            "sensor output without the measurement noise the controller saw".into(),
+            "measured sensor output: the plant output plus the measurement noise, as the controller saw it".into(),
         );
         ts.attrs.insert(
             "measurement_noise_variance".into(),
@@ -630,10 +633,45 @@ mod tests {
         let c = noisy_run(1, 4);
         assert!(a.y != b.y && a.uw == b.uw, "measurement noise seed");
         assert!(a.uw != c.uw, "forcing seed");
-        // Noise reaches the controller, not the recorded y: with no forcing
-        // and a zero start, the only excitation is the measurement noise.
         assert!(a.y.iter().all(|v| v.is_finite()));
         assert_eq!(a.attrs["measurement_noise_variance"], "1e-4");
+        assert!(a.attrs["y"].starts_with("measured"), "{}", a.attrs["y"]);
+    }
+
+    #[test]
+    fn recorded_y_is_what_the_controller_saw() {
+        // The recorded y is the measured sensor: the controller re-run on
+        // it reproduces the recorded uf (what OCID's controller fit needs).
+        let sys = unstable_plant();
+        let ctrl_sys = observer_controller(&sys);
+        let ts = noisy_run(1, 2);
+        let uf = ctrl_sys.simulate(&ts.y, None).unwrap();
+        let rec_uf = ts.uf.as_ref().unwrap();
+        let err = (&uf - rec_uf).iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let peak = rec_uf.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // Same arithmetic up to the order of additions (measured 0).
+        assert!(err <= 1e-12 * peak, "{err} vs peak {peak}");
+        // And it differs from the clean output by exactly the seeded noise.
+        let mut l = Loop::new(
+            noise_forcing(0.1, 2, 20.0, sys.dt),
+            Some(Box::new(LtiController::new(ctrl_sys))),
+            MeasurementNoise {
+                variance: 1e-4,
+                seed: 1,
+            },
+            None,
+        )
+        .unwrap();
+        let mut plant = LtiPlant::new(sys.clone()).unwrap();
+        for _ in 0..300 {
+            l.step(&mut plant).unwrap();
+        }
+        let noise = *l.noise();
+        let ts2 = l.record().to_timeseries(sys.dt, &noise).unwrap();
+        assert_eq!(ts2, ts);
+        for (k, smp) in l.record().samples.iter().enumerate() {
+            assert_eq!(ts.y[[k, 0]], smp.y[0] + noise.sample(k as u64, 1)[0]);
+        }
     }
 
     #[test]
@@ -828,7 +866,8 @@ mod tests {
         let (g, b) = (rms(&good[n - 500..]), rms(&bad[n - 500..]));
         eprintln!("floor {floor:e} good {g:e} bad {b:e}");
         // Right phase: from amplitude 1 down to the noise level
-        // (measured: floor 4.61e-4, good 4.61e-4, ratio 1.000).
+        // (measured on the recorded, i.e. measured, y: floor 4.77e-4,
+        // good 4.77e-4, ratio 1.000).
         assert!(floor < 2e-3 && g < 1.2 * floor, "floor {floor}, good {g}");
         // Opposite phase: the pole moves out to ~1.018 and y grows
         // (measured 1.9e8).
@@ -877,7 +916,7 @@ mod tests {
         // Locked within 1% of the true frequency, where it froze when |A|
         // fell below min_amplitude (measured 1.0071 from 0.95); from rms 1.2
         // at switch-on down to about the noise level of the tuned test
-        // (4.6e-4 there; measured 7.5e-4 here).
+        // (4.8e-4 there; measured 7.5e-4 here).
         assert!((f_est - f).abs() < 1e-2, "{f_est}");
         assert!(at_on > 0.5 && tail < 1e-3, "{at_on} {tail}");
     }
@@ -898,7 +937,7 @@ mod tests {
         let only_first = phasor_run(&sys, vec![PhasorMode::new(f1, 0.03, ph(f1))], x0, n);
         let (yb, y1) = (rms(&y[n - 500..]), rms(&only_first[n - 500..]));
         eprintln!("both {yb:e} first only {y1:e}");
-        // Both modes controlled: noise level (measured 7.1e-4); one mode
+        // Both modes controlled: noise level (measured 7.2e-4); one mode
         // left alone grows like 1.002^k (measured 68).
         assert!(yb < 3e-3, "{yb}");
         assert!(y1 > 10.0, "{y1}");
