@@ -11,6 +11,7 @@
 //! exact below 2^53).
 
 pub mod actuator;
+pub mod config;
 pub mod dynamic_phasor;
 pub mod forcing;
 pub mod lti_controller;
@@ -18,6 +19,7 @@ pub mod phase_shift;
 pub mod spec;
 
 pub use actuator::{Actuator, ActuatorParams, DiscreteActuator};
+pub use config::ControlConfig;
 pub use dynamic_phasor::{DynamicPhasor, PhasorMode, Tracking};
 pub use forcing::{Forcing, ForcingComponent, ForcingSpec};
 pub use lti_controller::LtiController;
