@@ -35,6 +35,7 @@ pub struct WallPoint {
 /// A field with ghost rows.
 pub type Field = Vec<f64>;
 
+#[derive(Clone)]
 pub struct Block {
     pub name: &'static str,
     pub nx: usize,

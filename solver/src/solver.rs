@@ -56,6 +56,7 @@ struct ProbeLoc {
     wy: f64,
 }
 
+#[derive(Clone)]
 pub struct Solver {
     pub case: Case,
     gas: Gas,

@@ -393,6 +393,121 @@ mod tests {
         assert!(b.state().iter().skip(2).take(6).all(|v| *v == 0.0));
     }
 
+    /// One lightly unstable mode sampled with a zero-order hold:
+    /// x' = (sigma + i w) x + b e^{i beta} u, y = Re x (a real 2-state
+    /// system), advanced exactly over each sampling interval.
+    struct Mode {
+        x: Complex64,
+        lam: Complex64,
+        bin: Complex64,
+    }
+
+    impl Mode {
+        fn new(f: f64, sigma: f64, b: f64, beta_deg: f64, x0: f64) -> Self {
+            Mode {
+                x: Complex64::new(x0, 0.0),
+                lam: Complex64::new(sigma, TAU * f),
+                bin: Complex64::from_polar(b, beta_deg.to_radians()),
+            }
+        }
+        fn advance(&mut self, u: f64, dt: f64) {
+            let e = (self.lam * dt).exp();
+            self.x = e * self.x + (e - 1.0) / self.lam * self.bin * u;
+        }
+    }
+
+    /// Runs the mode uncontrolled for `t_on`, with the phasor warm, then
+    /// closed loop (u = -uf) until `t_end`; returns |x| at t_on and at the
+    /// end and the RMS of y over the last 50 time units. `noise_sd` is added
+    /// to the sensor (seeded).
+    fn closed_loop(
+        mode_freq: f64,
+        cfg: PhasorMode,
+        beta_deg: f64,
+        noise_sd: f64,
+        t_end: f64,
+    ) -> (f64, f64, f64) {
+        use rand::{Rng, SeedableRng};
+        let dt = 0.1; // the fast default's sampling interval
+        let (t_on, sigma, b) = (30.0, 0.03, 0.05);
+        let mut p = Mode::new(mode_freq, sigma, b, beta_deg, 0.01);
+        let mut c =
+            super::super::SwitchOn::new(DynamicPhasor::new(vec![cfg], dt).unwrap(), t_on).warm();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = (t_end / dt).round() as usize;
+        let (mut a_on, mut tail) = (0.0, vec![]);
+        for k in 0..n {
+            let t = k as f64 * dt;
+            if k == (t_on / dt).round() as usize {
+                a_on = p.x.norm();
+            }
+            let y = p.x.re;
+            let ym = y + noise_sd * rng.sample::<f64, _>(rand_distr::StandardNormal);
+            let uf = c.output(t, &[ym])[0];
+            p.advance(-uf, dt);
+            if t >= t_end - 50.0 {
+                tail.push(p.x.re);
+            }
+        }
+        let rms = (tail.iter().map(|v| v * v).sum::<f64>() / tail.len() as f64).sqrt();
+        (a_on, p.x.norm(), rms)
+    }
+
+    #[test]
+    fn stabilizes_an_unstable_mode_with_the_compensating_phase() {
+        // The design rule of the module docs: phase_deg = -beta. The mode
+        // grows at 0.03 per time unit; gain 5 gives the envelope a decay
+        // rate of at most g b / 2 - sigma = 0.095 (the low-pass lag lowers it).
+        let (f, beta) = (0.2127, 70.0);
+        let (a_on, a_end, _) = closed_loop(f, PhasorMode::new(f, 5.0, -beta), beta, 0.0, 300.0);
+        eprintln!("phase -beta: |x| {a_on:e} at switch-on, {a_end:e} at the end");
+        // Measured 1.33e-7 of a_on after 270 time units (decay rate 0.059).
+        assert!(a_end < 1e-6 * a_on, "{a_end} vs {a_on}");
+        // The phase margin is narrow: the gain's imaginary part shifts the
+        // closed-loop frequency, and the low-pass lags the phasor at that
+        // offset. Measured |x| after 270 time units relative to switch-on:
+        // +30 deg 8.6e-3, -30 deg 0.23, +-45 deg 8.4 and 107, +-60 deg 3.2e3
+        // and 1.9e4, +-120 deg ~1.4e10, 180 deg 1.3e12.
+        for off in [30.0, -30.0] {
+            let (a_on, a_end, _) =
+                closed_loop(f, PhasorMode::new(f, 5.0, -beta + off), beta, 0.0, 300.0);
+            assert!(a_end < 0.5 * a_on, "{off}: {a_end} vs {a_on}");
+        }
+        for off in [60.0, -60.0, 120.0, -120.0, 180.0] {
+            let (a_on, a_end, _) =
+                closed_loop(f, PhasorMode::new(f, 5.0, -beta + off), beta, 0.0, 300.0);
+            assert!(a_end > 100.0 * a_on, "{off}: {a_end} vs {a_on}");
+        }
+    }
+
+    #[test]
+    fn drives_a_detuned_mode_to_the_noise_level() {
+        // The DNS demonstration in miniature: measurement noise of the
+        // paper's variance, and a mode 4 % above the controller's frequency.
+        let sd = 7.5e-7f64.sqrt();
+        let (f, beta) = (0.2127, -30.0);
+        let mut m = PhasorMode::new(f / 1.04, 5.0, -beta);
+        let (a_on, _, rms) = closed_loop(f, m.clone(), beta, sd, 400.0);
+        eprintln!("fixed frequency: |x| {a_on:e} at switch-on, tail rms {rms:e} (noise sd {sd:e})");
+        // From 2.5e-2 to below the noise the controller sees: the detuning
+        // costs some phase (the phasor rotates at the offset and the filter
+        // lags it) but gain 5 still damps. Measured tail rms 0.15 sd.
+        assert!(rms < 0.5 * sd, "{rms}");
+        // Tracking locks on while the mode is large but, once the mode is
+        // down, the frequency estimate wanders with the noise above
+        // min_amplitude and the phase with it: measured tail rms 1.52 sd.
+        // Why the DNS demonstration does not track.
+        m.tracking = Some(Tracking {
+            rate: 0.02,
+            f_min: 0.15,
+            f_max: 0.3,
+            min_amplitude: 3.0 * sd,
+        });
+        let (_, _, rms_tracked) = closed_loop(f, m, beta, sd, 400.0);
+        eprintln!("tracked: tail rms {rms_tracked:e}");
+        assert!(rms_tracked < 2.0 * sd, "{rms_tracked}");
+    }
+
     #[test]
     fn bad_configuration_is_named() {
         let e = DynamicPhasor::new(vec![PhasorMode::new(30.0, 1.0, 0.0)], 0.05)
