@@ -147,10 +147,22 @@ fn wall_velocity_is_validated() {
     assert!(err.to_string().contains("flow.wall_velocity"), "{err}");
 }
 
-/// The open box of the pulse test (uniform spacing 0.05, characteristic
-/// edges and sponges on all sides), widened by `w` on every side with the
-/// same spacing (w a multiple of 0.05), so its points over the small box
-/// coincide with the small box's, shifted by w in y (the box starts at y = 0).
+/// The open box of the pulse test: uniform spacing 0.05, characteristic
+/// edges and sponges SPONGE_W wide on all four sides around the compared
+/// interior -0.7 <= x <= 4, SPONGE_W <= y <= SPONGE_W + 1.4; widened by `w`
+/// on every side with the same spacing (w a multiple of 0.05), so its points
+/// over the small box coincide with the small box's, shifted by w in y (the
+/// box starts at y = 0).
+/// Sponge width (D) of the pulse test: the cavity cases use 2.5-3 D with
+/// the same strength 2 and cubic ramp. Measured reflection (max |p - p_ref|
+/// over the interior, relative to the pulse amplitude; 2.6 D larger
+/// reference): 1.87e-2 with 0.8 D, 5.2e-3 with 1.6 D, 2.94e-3 with 2.0 D,
+/// 1.73e-3 with 2.5 D. Stronger sponges reflect more at their own onset
+/// (0.8 D wide: 1.77e-2 with strength 0, 2.1e-2 with 6, 3.5e-2 with 20,
+/// quadratic ramp): the pulse's wavelength (~1 D) needs a ramp wider than
+/// itself.
+const SPONGE_W: f64 = 2.0;
+
 fn open_box(w: f64) -> Case {
     let n = (w / 0.05).round() as usize;
     let text = format!(
@@ -175,20 +187,21 @@ ny_upper = {nyu}
 dx_corner = 0.05
 dy_wall = 0.05
 [sponge]
-inflow_width = 0.8
-outflow_width = 1.0
-top_width = 0.8
+inflow_width = {sw}
+outflow_width = {sw}
+top_width = {sw}
 strength = 2.0
 [time]
 t_end = 1.0
 sample_dt = 0.05
 "#,
-        x_in = -1.5 - w,
-        x_out = 5.0 + w,
-        y_top = 3.0 + 2.0 * w,
-        nup = 30 + n,
-        ndn = 60 + n,
-        nyu = 61 + 2 * n,
+        sw = SPONGE_W,
+        x_in = -0.7 - SPONGE_W - w,
+        x_out = 4.0 + SPONGE_W + w,
+        y_top = 1.4 + 2.0 * SPONGE_W + 2.0 * w,
+        nup = ((0.7 + SPONGE_W) / 0.05).round() as usize + n,
+        ndn = ((2.0 + SPONGE_W) / 0.05).round() as usize + n,
+        nyu = ((1.4 + 2.0 * SPONGE_W) / 0.05).round() as usize + 1 + 2 * n,
     );
     Case::from_toml_str(&text, "pulse").unwrap()
 }
@@ -201,13 +214,13 @@ fn pressure(b: &cavity_solver::block::Block, i: usize, j: usize) -> f64 {
 
 /// The pulse in the open box against the same pulse in a box 2.6 D larger
 /// on every side, compared at every step over the small box's unsponged
-/// interior -0.7 <= x <= 4, 0.8 <= y <= 2.2, up to t = 5. Any difference
-/// there is what the small box's edges and sponges send back. The large
-/// box's own reflection cannot be back by then: the pulse (half-width
-/// 0.74 D, where exp(-r^2/0.08) < 1e-3) starts 0.7 D from where the large
-/// box's bottom and top sponges would be in the small box; its front
-/// reaches the large box's sponges after 0.7 + 2.6 - 0.74 and needs 2.6 more
-/// to come back to the compared region: t ~ 5.16 > 5.
+/// interior -0.7 <= x <= 4, W <= y <= W + 1.4 (W = SPONGE_W), up to t = 5.
+/// Any difference there is what the small box's edges and sponges send
+/// back. The large box's own reflection cannot be back by then: the pulse
+/// (half-width 0.74 D, where exp(-r^2/0.08) < 1e-3) starts 0.7 D from the
+/// compared region's bottom and top; its front reaches the large box's
+/// sponges (2.6 D beyond the region) after 0.7 + 2.6 - 0.74 and needs 2.6
+/// more to come back to the compared region: t ~ 5.16 > 5.
 #[test]
 fn acoustic_pulse_matches_larger_domain() {
     let w = 2.6;
@@ -216,7 +229,7 @@ fn acoustic_pulse_matches_larger_domain() {
     assert_eq!(small.dt(), big.dt(), "same spacing must give the same dt");
     let amp = 1e-3;
     let pulse = |x: f64, y: f64| {
-        let b = amp * (-((x - 1.5).powi(2) + (y - 1.5).powi(2)) / 0.08).exp();
+        let b = amp * (-((x - 1.5).powi(2) + (y - 0.7 - SPONGE_W).powi(2)) / 0.08).exp();
         [1.0 + b, 0.0, 0.0, (1.0 + 1.4 * b) / 1.4]
     };
     small.set_state(pulse);
@@ -227,7 +240,7 @@ fn acoustic_pulse_matches_larger_domain() {
         .filter(|&i| bs.x[i] >= -0.7 - 1e-9 && bs.x[i] <= 4.0 + 1e-9)
         .collect();
     let rows: Vec<usize> = (0..bs.ny)
-        .filter(|&j| bs.y[j] >= 0.8 - 1e-9 && bs.y[j] <= 2.2 + 1e-9)
+        .filter(|&j| bs.y[j] >= SPONGE_W - 1e-9 && bs.y[j] <= SPONGE_W + 1.4 + 1e-9)
         .collect();
     for &i in &cols {
         assert!(
@@ -263,12 +276,13 @@ fn acoustic_pulse_matches_larger_domain() {
         "acoustic pulse vs {w} D larger domain up to t = {:.2} ({steps} steps): max |p - p_ref| in the interior = {rel:.3e} of the pulse amplitude (at t = {t_worst:.2})",
         small.time()
     );
-    // Measured 1.765e-2 of the amplitude (max at t = 4.17); the same with a
-    // 3.5 D margin (so the reference is free of its own reflection), and
-    // 2.41e-1 when the small box is closed by walls instead (kind = "box").
-    // So the far-field conditions send back under 2% of the initial peak,
-    // above the issue's 1% aim: the sponges (strength 2, 0.8-1 D wide) are
-    // what would need strengthening. 2.5e-2 (1.4x the measurement) fails if
-    // the characteristic condition or the sponge is broken.
-    assert!(rel < 2.5e-2, "{rel}");
+    // Measured 2.94e-3 of the amplitude with 2 D sponges (max at the end,
+    // t = 5, as the pulse's 2D tail drains through the edges); 2.51e-3 with
+    // the sponge strength at 0: at 2.7 D from the pulse the characteristic
+    // edge condition alone sends back a quarter of a percent, and the
+    // sponge (there for the vortices leaving the cavity cases) neither helps
+    // nor harms the acoustics. Closed by walls instead (kind = "box"):
+    // 7.2e-2. The aim is under 1%; 5e-3 (1.7x the measurement) fails for a
+    // reflecting edge.
+    assert!(rel < 5e-3, "{rel}");
 }
