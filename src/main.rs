@@ -35,6 +35,8 @@ enum Cmd {
     Bench(cli::bench::Args),
     /// Export a controller file as a C header (double and float step functions) or JSON.
     Export(cli::export::Args),
+    /// Sweep a case key (e.g. --mach 0.4,0.5): one run per value, resumable, with a summary.
+    Sweep(cli::sweep::Args),
 }
 
 fn main() {
@@ -48,6 +50,7 @@ fn main() {
         Cmd::Validate(a) => cli::validate::run(a),
         Cmd::Bench(a) => cli::bench::run(a),
         Cmd::Export(a) => cli::export::run(a),
+        Cmd::Sweep(a) => cli::sweep::run(a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -8,4 +8,5 @@ pub mod export;
 pub mod identify;
 pub mod run;
 pub mod spectrum;
+pub mod sweep;
 pub mod validate;

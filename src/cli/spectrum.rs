@@ -49,7 +49,7 @@ pub enum Skip {
     Auto,
 }
 
-fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
+pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
     if s == "auto" {
         return Ok(Skip::Auto);
     }
@@ -62,7 +62,7 @@ fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
 /// End time of the first moving-RMS window whose RMS reaches 90% of the
 /// last window's: when the oscillation has saturated. None if the record is
 /// shorter than two windows.
-fn limit_cycle_time(time: &[f64], x: &[f64], window: usize) -> Option<f64> {
+pub(crate) fn limit_cycle_time(time: &[f64], x: &[f64], window: usize) -> Option<f64> {
     let n = x.len();
     if window < 2 || n < 2 * window {
         return None;
@@ -83,7 +83,7 @@ fn limit_cycle_time(time: &[f64], x: &[f64], window: usize) -> Option<f64> {
 /// Peak frequency refined by a parabola through the dB levels of the peak
 /// bin and its neighbours (for a Hann window the error is a small fraction of
 /// a bin, against up to half a bin for the bin centre).
-fn refined_freq(freq: &[f64], value: &[f64], i: usize) -> f64 {
+pub(crate) fn refined_freq(freq: &[f64], value: &[f64], i: usize) -> f64 {
     if i == 0 || i + 1 >= value.len() {
         return freq[i];
     }
@@ -97,7 +97,7 @@ fn refined_freq(freq: &[f64], value: &[f64], i: usize) -> f64 {
 }
 
 /// A number from the embedded case TOML, e.g. ("flow", "mach").
-fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
+pub(crate) fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
     let text = ts.attrs.get("case")?;
     // The text may start with an override comment; TOML ignores it.
     let t: toml::Table = text.parse().ok()?;
@@ -108,7 +108,7 @@ fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
 /// Largest power of two with at least 3 half-overlapping segments
 /// (n >= 2 seg): a limit cycle is nearly periodic, so frequency resolution
 /// matters more than many averages.
-fn default_segment(n: usize) -> usize {
+pub(crate) fn default_segment(n: usize) -> usize {
     let mut seg = 8192usize;
     while seg > 16 && 2 * seg > n {
         seg /= 2;

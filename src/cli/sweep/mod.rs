@@ -1,0 +1,506 @@
+//! `cavity sweep CASE.toml --mach 0.4,0.5 | --key K --values V1,V2 ...`:
+//! one `cavity run` per value, each in DIR/<key>=<value>/, J at a time, as
+//! child processes of this executable; resumable; summary in DIR/summary.*.
+
+mod plan;
+mod slurm;
+mod summary;
+
+use crate::cli::spectrum::{Skip, parse_skip};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use plan::{Plan, Point};
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use summary::Row;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Base case file (TOML).
+    pub case: PathBuf,
+    /// Mach numbers to sweep, e.g. 0.4,0.5,0.6 (shorthand for --key flow.mach --values ...).
+    #[arg(long, value_name = "LIST", conflicts_with_all = ["key", "values"], required_unless_present = "key")]
+    pub mach: Option<String>,
+    /// Case key to sweep, e.g. geometry.l_over_d (with --values).
+    #[arg(long, requires = "values")]
+    pub key: Option<String>,
+    /// Values of --key, comma-separated numbers, e.g. 1.5,2,2.5.
+    #[arg(long, value_name = "LIST", requires = "key")]
+    pub values: Option<String>,
+    /// Points run at the same time (DNS children get RAYON_NUM_THREADS = cores / J).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Sweep directory (default: runs/<case name>-<key>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Solver steps per point (DNS: written into each point's case as
+    /// time.t_end = N dt, so a restart runs to the same end).
+    #[arg(long, value_name = "N")]
+    pub steps: Option<u64>,
+    /// Override a case key in every point, e.g. `--set grid.nx_cavity=48` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Transient discarded before the spectrum: a time (D/a_inf) or `auto`
+    /// (the limit-cycle time as in `cavity spectrum --skip auto`; the first
+    /// half of a record shorter than two --window windows).
+    #[arg(long, default_value = "auto", value_parser = parse_skip)]
+    pub skip: Skip,
+    /// Moving-RMS window (D/a_inf) for --skip auto.
+    #[arg(long, default_value_t = 20.0)]
+    pub window: f64,
+    /// Write a Slurm job-array script (DIR/sweep.sbatch, DIR/commands.txt,
+    /// DIR/summarize.sh) and the points' case files instead of running.
+    #[arg(long, value_name = "DIR")]
+    pub emit_slurm: Option<PathBuf>,
+    /// Slurm --time of each array task.
+    #[arg(long, default_value = "24:00:00")]
+    pub slurm_time: String,
+    /// Slurm --cpus-per-task (the task's RAYON_NUM_THREADS).
+    #[arg(long, default_value_t = 2)]
+    pub slurm_cpus: usize,
+    /// Slurm partition (none: the cluster's default).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
+    /// Only (re)write the summary from the points' records; run nothing.
+    #[arg(long)]
+    pub summarize_only: bool,
+}
+
+/// What a point directory holds.
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    Complete,
+    /// A checkpoint to restart from.
+    Restart(PathBuf),
+    /// Nothing usable: run from the start (with the record's status, if any).
+    Fresh(Option<String>),
+}
+
+/// The `status` root attribute of DIR/probes.h5, or None if the file is
+/// missing; Some("") if it has no status (a record written before status
+/// existed, which `cavity run` only left without one at a normal end).
+fn record_status(dir: &Path) -> Option<String> {
+    let path = dir.join("probes.h5");
+    if !path.exists() {
+        return None;
+    }
+    // Opened and closed here, in the one thread that spawns children, so no
+    // child inherits an open HDF5 file (and its lock).
+    let f = hdf5::File::open(&path).ok()?;
+    let attrs = cavity_control::timeseries::read_str_attrs(&f);
+    Some(attrs.get("status").cloned().unwrap_or_default())
+}
+
+fn is_complete(status: &str) -> bool {
+    status == "complete" || status.is_empty()
+}
+
+fn state(p: &Point) -> State {
+    let st = record_status(&p.dir);
+    if st.as_deref().is_some_and(is_complete) {
+        return State::Complete;
+    }
+    let ckpt = p.dir.join("checkpoint.h5");
+    if ckpt.exists() {
+        return State::Restart(ckpt);
+    }
+    State::Fresh(st)
+}
+
+/// Progress of finished points: a bar on a terminal, log lines otherwise.
+struct Progress {
+    bar: Option<ProgressBar>,
+    done: usize,
+    total: usize,
+}
+
+impl Progress {
+    fn new(total: usize) -> Progress {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(total as u64);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{elapsed_precise} [{wide_bar}] {pos}/{len} points ETA {eta} {msg}",
+                )
+                .expect("the template is valid"),
+            );
+            b
+        });
+        Progress {
+            bar,
+            done: 0,
+            total,
+        }
+    }
+
+    fn line(&self, msg: &str) {
+        match &self.bar {
+            Some(b) => b.println(msg),
+            None => eprintln!("{msg}"),
+        }
+    }
+
+    fn finished(&mut self, msg: &str) {
+        self.done += 1;
+        match &self.bar {
+            Some(b) => {
+                b.inc(1);
+                b.println(format!("sweep: {msg}"));
+            }
+            None => eprintln!("sweep: [{}/{}] {msg}", self.done, self.total),
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn default_out(args: &Args, key: &str) -> PathBuf {
+    if let Some(d) = &args.emit_slurm {
+        return d.clone();
+    }
+    let stem = args
+        .case
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "case".into());
+    PathBuf::from("runs").join(format!("{stem}-{key}"))
+}
+
+/// An absolute form of a path that may not exist yet.
+fn absolute(p: &Path) -> Result<PathBuf> {
+    std::path::absolute(p).with_context(|| format!("cannot resolve {}", p.display()))
+}
+
+/// Threads per DNS child: the cores shared by the J children, unless the
+/// user chose RAYON_NUM_THREADS (results do not depend on it).
+fn child_threads(jobs: usize) -> Option<String> {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return None;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    Some((cores / jobs).max(1).to_string())
+}
+
+/// The last non-empty line of a point's log (the child's error).
+fn last_log_line(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("log.txt"))
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        })
+        .unwrap_or_default()
+}
+
+fn spawn(
+    exe: &Path,
+    plan: &Plan,
+    p: &Point,
+    st: &State,
+    steps: Option<u64>,
+    threads: &Option<String>,
+) -> Result<Child> {
+    let log_path = p.dir.join("log.txt");
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("run")
+        .arg(p.dir.join("case.toml"))
+        .arg("--out")
+        .arg(&p.dir);
+    if let State::Restart(ck) = st {
+        cmd.arg("--restart").arg(ck);
+    }
+    if let (true, Some(n)) = (plan.rijke, steps) {
+        cmd.arg("--steps").arg(n.to_string());
+    }
+    writeln!(log, "# cavity sweep: {cmd:?}")?;
+    if let Some(t) = threads {
+        cmd.env("RAYON_NUM_THREADS", t);
+    }
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("cannot start {}", exe.display()))?;
+    Ok(child)
+}
+
+/// The row of a point from what its directory holds now.
+fn row(p: &Point, plan: &Plan, args: &Args, action: &str, wall: Option<f64>) -> Row {
+    let st = record_status(&p.dir);
+    let status = match &st {
+        Some(s) if is_complete(s) => "complete".to_string(),
+        Some(s) => format!("incomplete: {s}"),
+        None => "pending".to_string(),
+    };
+    let (analysis, analysis_error) = if status == "complete" {
+        match summary::analyze(&p.dir.join("probes.h5"), args.skip, args.window) {
+            Ok(a) => (Some(a), None),
+            Err(e) => (None, Some(format!("{e:#}"))),
+        }
+    } else {
+        (None, None)
+    };
+    Row {
+        label: p.label.clone(),
+        value: p.value,
+        dir: p
+            .dir
+            .strip_prefix(&plan.out)
+            .unwrap_or(&p.dir)
+            .display()
+            .to_string(),
+        status,
+        action: action.to_string(),
+        wall_s: wall,
+        analysis,
+        analysis_error,
+    }
+}
+
+/// The command that rebuilds the summary (for the Slurm route).
+fn summarize_command(args: &Args, plan: &Plan, exe: &Path) -> String {
+    use slurm::quote;
+    let values: Vec<&str> = plan.points.iter().map(|p| p.raw.as_str()).collect();
+    let mut c = format!(
+        "{} sweep {} --key {} --values {} --out {}",
+        quote(&exe.display().to_string()),
+        quote(&plan.base.display().to_string()),
+        quote(&plan.key),
+        quote(&values.join(",")),
+        quote(&plan.out.display().to_string())
+    );
+    if let Some(n) = args.steps {
+        c.push_str(&format!(" --steps {n}"));
+    }
+    for s in &args.set {
+        c.push_str(&format!(" --set {}", quote(s)));
+    }
+    match args.skip {
+        Skip::Auto => c.push_str(&format!(" --window {}", args.window)),
+        Skip::Time(t) => c.push_str(&format!(" --skip {t}")),
+    }
+    c.push_str(" --summarize-only");
+    c
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let (key, list, flag) = match (&args.mach, &args.key, &args.values) {
+        (Some(m), None, None) => ("flow.mach".to_string(), m.clone(), "--mach"),
+        (None, Some(k), Some(v)) => (k.clone(), v.clone(), "--values"),
+        _ => bail!("give --mach LIST, or --key KEY with --values LIST"),
+    };
+    if args.jobs == 0 {
+        bail!("--jobs 0: expected at least 1");
+    }
+    if !(args.window.is_finite() && args.window > 0.0) {
+        bail!("--window {}: expected a positive time", args.window);
+    }
+    let values = plan::parse_values(flag, &list)?;
+    let out = absolute(&args.out.clone().unwrap_or_else(|| default_out(&args, &key)))?;
+    // Everything is checked before anything is written.
+    let plan = plan::build(&args.case, &key, &values, &args.set, args.steps, &out)?;
+    let exe = std::env::current_exe().context("cannot find this executable")?;
+
+    if let Some(dir) = &args.emit_slurm {
+        if args.slurm_cpus == 0 {
+            bail!("--slurm-cpus 0: expected at least 1");
+        }
+        for p in &plan.points {
+            plan::prepare(p)?;
+        }
+        let stem = args
+            .case
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "case".into());
+        let opt = slurm::SlurmOptions {
+            time: args.slurm_time.clone(),
+            cpus: args.slurm_cpus,
+            partition: args.slurm_partition.clone(),
+            job_name: format!("cavity-{stem}-{key}"),
+        };
+        let commands = slurm::run_commands(&plan, &exe, args.steps);
+        let summarize = summarize_command(&args, &plan, &exe);
+        slurm::emit(dir, &plan, &commands, &summarize, &opt)?;
+        let dir = std::fs::canonicalize(dir)?;
+        println!(
+            "{} points of {key} prepared in {}\nsubmit:     sbatch {}\nafterwards: bash {}",
+            plan.points.len(),
+            plan.out.display(),
+            dir.join("sweep.sbatch").display(),
+            dir.join("summarize.sh").display()
+        );
+        return Ok(());
+    }
+
+    if args.summarize_only {
+        let rows: Vec<Row> = plan
+            .points
+            .iter()
+            .map(|p| row(p, &plan, &args, "not run", None))
+            .collect();
+        std::fs::create_dir_all(&plan.out)
+            .with_context(|| format!("cannot create {}", plan.out.display()))?;
+        summary::write(&plan, &rows, args.steps)?;
+        print!("{}", summary::markdown(&plan, &rows));
+        let missing: Vec<String> = plan
+            .points
+            .iter()
+            .zip(&rows)
+            .enumerate()
+            .filter(|(_, (_, r))| r.status != "complete")
+            .map(|(i, _)| i.to_string())
+            .collect();
+        if !missing.is_empty() {
+            bail!(
+                "{} of {} points are not complete (array indices {}; rerun them with sbatch --array={} ...)",
+                missing.len(),
+                rows.len(),
+                missing.join(","),
+                missing.join(",")
+            );
+        }
+        return Ok(());
+    }
+
+    for p in &plan.points {
+        plan::prepare(p)?;
+    }
+    let states: Vec<State> = plan.points.iter().map(state).collect();
+    let mut rows: Vec<Row> = plan
+        .points
+        .iter()
+        .zip(&states)
+        .map(|(p, s)| {
+            if *s == State::Complete {
+                row(p, &plan, &args, "skipped (complete)", None)
+            } else {
+                let mut r = row(p, &plan, &args, "not run", None);
+                r.status = "pending".into();
+                r
+            }
+        })
+        .collect();
+    summary::write(&plan, &rows, args.steps)?;
+    let todo: Vec<usize> = (0..plan.points.len())
+        .filter(|&i| states[i] != State::Complete)
+        .collect();
+    let mut progress = Progress::new(todo.len());
+    for (p, s) in plan.points.iter().zip(&states) {
+        if *s == State::Complete {
+            progress.line(&format!("sweep: {} skipped (complete)", p.label));
+        }
+    }
+    let threads = if plan.rijke {
+        None
+    } else {
+        child_threads(args.jobs)
+    };
+    let mut queue = todo.into_iter();
+    let mut running: Vec<(usize, Child, Instant)> = Vec::new();
+    let mut failed: Vec<String> = Vec::new();
+    loop {
+        while running.len() < args.jobs {
+            let Some(i) = queue.next() else { break };
+            let p = &plan.points[i];
+            let child = spawn(&exe, &plan, p, &states[i], args.steps, &threads)?;
+            let what = match &states[i] {
+                State::Restart(_) => "restarted from its checkpoint",
+                State::Fresh(Some(_)) => "started again (no checkpoint)",
+                _ => "started",
+            };
+            progress.line(&format!("sweep: {} {what}", p.label));
+            rows[i].status = "running".into();
+            running.push((i, child, Instant::now()));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        let mut k = 0;
+        while k < running.len() {
+            let Some(exit) = running[k].1.try_wait()? else {
+                k += 1;
+                continue;
+            };
+            let (i, _, started) = running.swap_remove(k);
+            let p = &plan.points[i];
+            let wall = started.elapsed().as_secs_f64();
+            let action = match states[i] {
+                State::Restart(_) => "restarted",
+                _ => "ran",
+            };
+            let mut r = row(p, &plan, &args, action, Some(wall));
+            // A zero exit with a record that is not complete is a failure too.
+            let ok = exit.success() && r.status == "complete";
+            if !ok {
+                r.status = format!(
+                    "failed ({exit}): {}",
+                    match r.status.strip_prefix("incomplete: ") {
+                        Some(s) if !s.is_empty() => s.to_string(),
+                        _ => last_log_line(&p.dir),
+                    }
+                );
+                r.analysis = None;
+                r.analysis_error = None;
+            }
+            let msg = format!(
+                "{} {} in {wall:.1} s{}",
+                p.label,
+                if ok { "finished" } else { "FAILED" },
+                r.analysis.as_ref().map_or(String::new(), |a| {
+                    let st: Vec<String> = a
+                        .peaks
+                        .iter()
+                        .map(|k| {
+                            k.strouhal
+                                .map_or(format!("{:.2} Hz", k.freq), |s| format!("St {s:.3}"))
+                        })
+                        .collect();
+                    format!(" ({}; rms {:.3e})", st.join(", "), a.rms)
+                })
+            );
+            if !ok {
+                failed.push(format!(
+                    "{}: {} (log: {})",
+                    p.label,
+                    r.status,
+                    p.dir.join("log.txt").display()
+                ));
+            }
+            rows[i] = r;
+            summary::write(&plan, &rows, args.steps)?;
+            progress.finished(&msg);
+        }
+    }
+    progress.finish();
+    print!("{}", summary::markdown(&plan, &rows));
+    eprintln!(
+        "sweep: summary in {} and {}",
+        plan.out.join("summary.json").display(),
+        plan.out.join("summary.md").display()
+    );
+    if !failed.is_empty() {
+        bail!(
+            "{} of {} points failed:\n  {}",
+            failed.len(),
+            plan.points.len(),
+            failed.join("\n  ")
+        );
+    }
+    Ok(())
+}

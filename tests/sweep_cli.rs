@@ -1,0 +1,330 @@
+//! `cavity sweep` on the tiny case: points run as child processes, the
+//! summary, resuming (skip complete, rerun unfinished), failures, bad input,
+//! and a dry run of the emitted Slurm job array.
+
+use cavity_control::TimeSeries;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tiny() -> String {
+    root().join("cases/tiny.toml").display().to_string()
+}
+
+fn cavity(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .output()
+        .expect("the cavity binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let s = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    serde_json::from_str(&s).unwrap()
+}
+
+/// 200 steps sampled every 2 steps: 101 samples, about 1 s per point here.
+const STEPS: &str = "200";
+const SAMPLE: &str = "time.sample_dt=0.02";
+
+fn sweep(out: &Path, extra: &[&str]) -> Output {
+    let t = tiny();
+    let mut a = vec![
+        "sweep",
+        t.as_str(),
+        "--steps",
+        STEPS,
+        "--set",
+        SAMPLE,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    cavity(&a)
+}
+
+#[test]
+fn mach_sweep_runs_summarizes_and_skips_on_rerun() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let r = sweep(&out, &["--mach", "0.5,0.6", "--jobs", "2"]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let s = summary(&out);
+    let pts = s["points"].as_array().unwrap();
+    assert_eq!(pts.len(), 2);
+    for (p, m) in pts.iter().zip([0.5, 0.6]) {
+        assert_eq!(p["value"], m);
+        assert_eq!(p["label"], format!("flow.mach={m}"));
+        assert_eq!(p["status"], "complete", "{p}");
+        assert_eq!(p["action"], "ran");
+        let a = &p["analysis"];
+        // 101 samples, the first half discarded (the record is shorter than
+        // two 20-unit windows): 51 from t = 1.
+        assert_eq!(a["samples"], 51, "{a}");
+        assert!((a["skip"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+        assert!(a["rms"].as_f64().unwrap() > 0.0);
+        let peaks = a["peaks"].as_array().unwrap();
+        assert!(!peaks.is_empty());
+        for k in peaks {
+            // St = f L / U with L = 2 D, U = M.
+            let (f, st) = (k["freq"].as_f64().unwrap(), k["strouhal"].as_f64().unwrap());
+            assert!((st - f * 2.0 / m).abs() < 1e-9 * st, "{k}");
+            assert!(k["level_db"].as_f64().unwrap().is_finite());
+        }
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("| 0.5 | complete |"), "{md}");
+    assert!(md.contains("| 0.6 | complete |"), "{md}");
+
+    // The point ran exactly the case a direct `cavity run` with the same
+    // overrides runs: the records are bit-identical.
+    let direct = dir.path().join("direct");
+    let t = tiny();
+    let r = cavity(&[
+        "run",
+        &t,
+        "--set",
+        "flow.mach=0.5",
+        "--set",
+        SAMPLE,
+        "--steps",
+        STEPS,
+        "--out",
+        direct.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let a = TimeSeries::read(direct.join("probes.h5")).unwrap();
+    let b = TimeSeries::read(out.join("flow.mach=0.5/probes.h5")).unwrap();
+    assert_eq!(a.len(), 101);
+    assert_eq!(a.y, b.y);
+    assert_eq!(a.time, b.time);
+    let case = std::fs::read_to_string(out.join("flow.mach=0.5/case.toml")).unwrap();
+    assert!(case.contains("mach = 0.5"), "{case}");
+    assert!(case.contains("sample_dt = 0.02"), "{case}");
+
+    // Rerun: both points are complete and skipped, their files untouched.
+    let stamp = |p: &str| std::fs::metadata(out.join(p)).unwrap().modified().unwrap();
+    let before = (
+        stamp("flow.mach=0.5/probes.h5"),
+        stamp("flow.mach=0.6/log.txt"),
+    );
+    let r = sweep(&out, &["--mach", "0.5,0.6"]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let err = text(&r.stderr);
+    assert_eq!(err.matches("skipped (complete)").count(), 2, "{err}");
+    assert!(!err.contains("started"), "{err}");
+    assert_eq!(
+        before,
+        (
+            stamp("flow.mach=0.5/probes.h5"),
+            stamp("flow.mach=0.6/log.txt")
+        )
+    );
+    let s = summary(&out);
+    for p in s["points"].as_array().unwrap() {
+        assert_eq!(p["action"], "skipped (complete)");
+        assert_eq!(p["status"], "complete");
+        assert!(p["analysis"]["rms"].as_f64().unwrap() > 0.0);
+    }
+
+    // The same directory with a different case is refused.
+    let r = cavity(&[
+        "sweep",
+        &t,
+        "--mach",
+        "0.5",
+        "--steps",
+        "100",
+        "--set",
+        SAMPLE,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!r.status.success());
+    let err = text(&r.stderr);
+    assert!(
+        err.contains("holds a different case (time.t_end differs"),
+        "{err}"
+    );
+}
+
+#[test]
+fn unfinished_point_runs_again_and_failed_point_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let r = sweep(&out, &["--key", "geometry.l_over_d", "--values", "2,2.5"]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    // Point 2 marked unfinished (as a killed run leaves it), without a
+    // checkpoint: it runs again from the start; point 2.5 is skipped.
+    let p = out.join("geometry.l_over_d=2/probes.h5");
+    let mut ts = TimeSeries::read(&p).unwrap();
+    let full = ts.y.clone();
+    ts.attrs
+        .insert("status".into(), "interrupted at step 100".into());
+    ts.write_h5(&p).unwrap();
+    let _ = std::fs::remove_file(out.join("geometry.l_over_d=2/checkpoint.h5"));
+    // Point 3 fails: its record path is taken by a directory.
+    std::fs::create_dir_all(out.join("geometry.l_over_d=3/probes.h5")).unwrap();
+    let r = sweep(&out, &["--key", "geometry.l_over_d", "--values", "2,2.5,3"]);
+    let err = text(&r.stderr);
+    assert!(!r.status.success(), "{err}");
+    assert!(err.contains("geometry.l_over_d=2 started again"), "{err}");
+    assert!(
+        err.contains("geometry.l_over_d=2.5 skipped (complete)"),
+        "{err}"
+    );
+    assert!(err.contains("1 of 3 points failed"), "{err}");
+    assert!(err.contains("geometry.l_over_d=3: failed"), "{err}");
+    let ts = TimeSeries::read(&p).unwrap();
+    assert_eq!(ts.y, full);
+    let s = summary(&out);
+    let pts = s["points"].as_array().unwrap();
+    assert_eq!(pts[0]["status"], "complete");
+    assert_eq!(pts[0]["action"], "ran");
+    assert_eq!(pts[1]["action"], "skipped (complete)");
+    assert!(
+        pts[2]["status"].as_str().unwrap().starts_with("failed"),
+        "{}",
+        pts[2]
+    );
+    assert!(pts[2]["analysis"].is_null());
+    // St scales with L/D at fixed frequency units: St = f L / M.
+    let k = &pts[1]["analysis"]["peaks"][0];
+    let st = k["strouhal"].as_f64().unwrap();
+    assert!((st - k["freq"].as_f64().unwrap() * 2.5 / 0.6).abs() < 1e-9 * st);
+}
+
+#[test]
+fn bad_input_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let o = out.to_str().unwrap();
+    let t = tiny();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--key", "flow.mahc", "--values", "1,2"], "mahc"),
+        (&["--key", "geometry", "--values", "1,2"], "is a table"),
+        (&["--key", "flow.wall", "--values", "1,2"], "is a string"),
+        (&["--mach", "0.4,abc"], "'abc' is not a finite number"),
+        (&["--mach", ""], "expected a comma-separated list"),
+        (&["--mach", "0.4,,0.5"], "an empty item"),
+        (&["--mach", "0.4,0.40"], "repeats the value"),
+        (&["--mach", "0.5,1.2"], "flow.mach"),
+        (
+            &["--mach", "0.5", "--key", "flow.re_theta"],
+            "cannot be used with",
+        ),
+        (&["--key", "flow.re_theta"], "--values"),
+        (&[], "--mach"),
+        (&["--mach", "0.5", "--jobs", "0"], "--jobs 0"),
+        (
+            &["--mach", "0.5", "--set", "flow.mach=0.3"],
+            "cannot also be set",
+        ),
+        (&["--mach", "0.5", "--steps", "0"], "--steps 0"),
+    ];
+    for (extra, want) in cases {
+        let mut a = vec!["sweep", t.as_str(), "--out", o];
+        a.extend_from_slice(extra);
+        let r = cavity(&a);
+        let err = text(&r.stderr);
+        assert!(!r.status.success(), "{extra:?} succeeded");
+        assert!(err.contains(want), "{extra:?}: expected '{want}' in: {err}");
+        assert!(!out.exists(), "{extra:?} wrote {}", out.display());
+    }
+    let r = cavity(&[
+        "sweep",
+        "/nonexistent/case.toml",
+        "--mach",
+        "0.5",
+        "--out",
+        o,
+    ]);
+    assert!(!r.status.success());
+    assert!(text(&r.stderr).contains("/nonexistent/case.toml"));
+    assert!(!out.exists());
+}
+
+#[test]
+fn emitted_slurm_array_runs_its_tasks_and_summarizes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let sl = dir.path().join("slurm");
+    let r = sweep(
+        &out,
+        &[
+            "--mach",
+            "0.5,0.6",
+            "--emit-slurm",
+            sl.to_str().unwrap(),
+            "--slurm-cpus",
+            "4",
+            "--slurm-time",
+            "01:30:00",
+        ],
+    );
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let script = std::fs::read_to_string(sl.join("sweep.sbatch")).unwrap();
+    for line in [
+        "#SBATCH --array=0-1",
+        "#SBATCH --cpus-per-task=4",
+        "#SBATCH --time=01:30:00",
+        "#SBATCH --job-name=cavity-tiny-flow.mach",
+        "#SBATCH --output=",
+    ] {
+        assert!(script.contains(line), "{line} missing in:\n{script}");
+    }
+    let cmds = std::fs::read_to_string(sl.join("commands.txt")).unwrap();
+    assert_eq!(cmds.lines().count(), 2);
+    assert!(cmds.lines().all(|l| l.contains(" run ")), "{cmds}");
+    // Prepared, not run.
+    assert!(out.join("flow.mach=0.6/case.toml").exists());
+    assert!(!out.join("flow.mach=0.6/probes.h5").exists());
+
+    let task = |id: &str| {
+        Command::new("bash")
+            .arg(sl.join("sweep.sbatch"))
+            .env("SLURM_ARRAY_TASK_ID", id)
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .output()
+            .unwrap()
+    };
+    let summarize = || {
+        Command::new("bash")
+            .arg(sl.join("summarize.sh"))
+            .output()
+            .unwrap()
+    };
+    let r = task("0");
+    assert!(r.status.success(), "{}{}", text(&r.stdout), text(&r.stderr));
+    // Before task 1 has run, the summary says which index is missing.
+    let r = summarize();
+    assert!(!r.status.success());
+    assert!(
+        text(&r.stderr).contains("array indices 1"),
+        "{}",
+        text(&r.stderr)
+    );
+    let r = task("1");
+    assert!(r.status.success(), "{}{}", text(&r.stdout), text(&r.stderr));
+    let r = task("2");
+    assert!(!r.status.success());
+    assert!(text(&r.stderr).contains("no command for array task 2"));
+    let r = summarize();
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let s = summary(&out);
+    let pts = s["points"].as_array().unwrap();
+    assert_eq!(pts.len(), 2);
+    assert!(pts.iter().all(|p| p["status"] == "complete"), "{s}");
+    // The array task ran the same point as a local sweep would: 101 samples.
+    let ts = TimeSeries::read(out.join("flow.mach=0.6/probes.h5")).unwrap();
+    assert_eq!(ts.len(), 101);
+    let log = std::fs::read_to_string(out.join("flow.mach=0.6/log.txt")).unwrap();
+    assert!(log.contains("# slurm task 1:"), "{log}");
+}
