@@ -35,6 +35,24 @@
 //! the same sensor signal and their uf add. The cut-off must be below the
 //! spacing of the modes' frequencies so each filter rejects the others.
 //!
+//! Choosing gain and phase. For a mode x' = (sigma + i w) x + b e^{i beta} u,
+//! y = Re x (beta: the plant's phase from u to the sensor at the mode,
+//! zero-order hold included), the phasor follows x, and dropping the term
+//! at -2w the loop u = -uf leaves the envelope with
+//!   A' = (sigma - (g b / 2) e^{i (beta + phase)} H) A,
+//! H the low-pass seen by the slow envelope. So phase = -beta damps it
+//! (fastest), the gain must exceed 2 sigma / b, and the damping is
+//! proportional to cos(beta + phase). The phase margin is narrower than
+//! that +-90 degrees: the imaginary part of the loop term shifts the
+//! closed-loop frequency, and H lags the envelope at that offset. On a
+//! mode with sigma = 0.03, g b / 2 = 0.125, cut-off 0.2 w, sampled at 0.1
+//! (the unit tests), +-30 degrees still damps and +-45 degrees does not.
+//! On a plant whose b and beta are unknown (the DNS), beta is measured by
+//! switching the phasor on with a moderate gain at a few phases and
+//! comparing the mode's amplitude with an uncontrolled continuation from
+//! the same state: the log amplitude ratio is c0 + c1 cos(phase + beta)
+//! (examples/phasor_tune.rs).
+//!
 //! Frequencies are in cycles per plant time unit (Hz for SI plants); phases
 //! in degrees in the configuration.
 
