@@ -57,7 +57,14 @@ fn tiny_run_writes_the_probe_record() {
     assert!(ts.attrs["units"].contains("lengths by D"));
     assert!(ts.attrs["case"].contains("re_theta = 56.8"));
     assert!(ts.attrs["program"].starts_with("cavity "));
-    assert!(!ts.attrs.contains_key("status"));
+    assert_eq!(ts.attrs["status"], "complete");
+    // No [control] table: the open-loop layout, no uw / uf.
+    assert!(!ts.is_closed_loop());
+    // The effective case is written beside the record, and a checkpoint of
+    // the final state.
+    let case_text = std::fs::read_to_string(out_dir.join("case.toml")).unwrap();
+    assert_eq!(case_text, std::fs::read_to_string(&case).unwrap());
+    assert!(out_dir.join("checkpoint.h5").exists());
 }
 
 #[test]

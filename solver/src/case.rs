@@ -9,9 +9,15 @@
 
 use std::path::Path;
 
+/// The units of every cavity output file (its `units` attribute).
+pub const UNITS: &str = "nondimensional: lengths by D, velocities by ambient sound speed a_inf, \
+                         density by ambient density rho_inf, pressure by rho_inf a_inf^2, \
+                         temperature by T_inf, time by D/a_inf";
+
 use serde::{Deserialize, Serialize};
 
 use crate::grid::{self, GridError};
+use cavity_control::controllers::ControlConfig;
 
 /// Everything that can be wrong with a case. The message names the origin
 /// (file name), the key and what was expected.
@@ -251,7 +257,9 @@ pub struct Probe {
 pub struct Output {
     /// Interval between field snapshots (units of D/a_inf; none if absent).
     pub snapshot_dt: Option<f64>,
-    /// Interval between checkpoints (units of D/a_inf; none if absent).
+    /// Interval between checkpoints (units of D/a_inf). Default t_end / 20;
+    /// a checkpoint is also written at the end of a run and on SIGINT or
+    /// SIGTERM.
     pub checkpoint_dt: Option<f64>,
     /// Solver steps between NaN / negative density or pressure checks.
     #[serde(default = "default_check_every")]
@@ -259,6 +267,13 @@ pub struct Output {
 }
 fn default_check_every() -> usize {
     10
+}
+
+impl Output {
+    /// The checkpoint interval (units of D/a_inf) of a run to `t_end`.
+    pub fn checkpoint_interval(&self, t_end: f64) -> f64 {
+        self.checkpoint_dt.unwrap_or(t_end / 20.0)
+    }
 }
 
 impl Default for Output {
@@ -288,6 +303,16 @@ pub struct Case {
     pub probes: Vec<Probe>,
     #[serde(default)]
     pub output: Output,
+    /// `[control]`: measurement noise, actuator dynamics, forcing and
+    /// feedback in the sampled-data loop (all optional; none = open loop,
+    /// u = 0). Units: times (t_on, t_start, duration) in D/a_inf,
+    /// frequencies in cycles per D/a_inf, actuator omega in rad per D/a_inf,
+    /// noise variance in (rho_inf a_inf^2)^2 (the probes' pressure units),
+    /// u in the body-force amplitude a(t) of `[actuator]`. The schema is
+    /// `cavity_control::controllers::ControlConfig`. Not serialized (the
+    /// effective case text is kept verbatim in every output file instead).
+    #[serde(default, skip_serializing)]
+    pub control: ControlConfig,
     /// Where the case came from (file name), for error messages.
     #[serde(skip)]
     pub origin: String,
@@ -525,6 +550,14 @@ impl Case {
         pos("time.t_end", self.time.t_end)?;
         pos("time.sample_dt", self.time.sample_dt)?;
         pos("actuator.width", self.actuator.width)?;
+        for (key, v) in [
+            ("output.snapshot_dt", self.output.snapshot_dt),
+            ("output.checkpoint_dt", self.output.checkpoint_dt),
+        ] {
+            if let Some(v) = v {
+                pos(key, v)?;
+            }
+        }
         if self.output.check_every == 0 {
             return Err(self.invalid("output.check_every", 0, "at least 1 step"));
         }
@@ -537,6 +570,14 @@ impl Case {
                 ));
             }
         }
+        // One input (the body force); one output per probe, the sensor first.
+        // A controller file is checked when the run builds its loop.
+        self.control
+            .validate(self.time.sample_dt, 1, 1 + self.probes.len())
+            .map_err(|e| CaseError::Parse {
+                origin: self.origin.clone(),
+                message: e.to_string(),
+            })?;
         // The grid must build (stretching solvable) before dt can be derived.
         let grids = grid::build(self).map_err(|e| self.grid_error(e))?;
         let (dt_stable, _) = grids.stable_dt(self);

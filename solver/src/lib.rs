@@ -7,10 +7,12 @@ pub mod bc;
 pub mod blasius;
 pub mod block;
 pub mod case;
+pub mod checkpoint;
 pub mod grid;
 pub mod ops;
 pub mod rhs;
 pub mod rijke;
+pub mod snapshot;
 pub mod solver;
 
 #[cfg(test)]

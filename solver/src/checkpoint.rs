@@ -1,0 +1,346 @@
+//! Checkpoints: the solver's full state in one HDF5 file, written atomically
+//! (temporary file beside the target, then rename), so a restart continues
+//! bit for bit.
+//!
+//! Layout: per block a group `/<block name>` with the conserved variables
+//! `rho`, `rho_u`, `rho_v`, `rho_E` as 1-D datasets of the block's whole
+//! storage (nx * (ny + 2G) values, ghost rows included: restoring them is
+//! what makes the next step identical) and attributes `nx`, `ny`; root
+//! attributes `step` (u64), `time`, `actuation` (f64: the held body-force
+//! amplitude), and the strings `case` (TOML text), `program`, `units`,
+//! `loop_state` (the control loop's state as JSON) and `record_len` (rows of
+//! the probe record that belong to this state). Everything else the solver
+//! holds (metrics, sponge, target, actuator shape) follows from the case.
+
+use std::path::{Path, PathBuf};
+
+use crate::solver::Solver;
+
+/// The conserved variables, by dataset name.
+const VARS: [&str; 4] = ["rho", "rho_u", "rho_v", "rho_E"];
+
+/// Errors of the output writers and readers (checkpoints, snapshots); the
+/// message names the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {msg}")]
+pub struct OutputError {
+    pub path: PathBuf,
+    pub msg: String,
+}
+
+impl OutputError {
+    pub fn new(path: &Path, msg: impl ToString) -> Self {
+        OutputError {
+            path: path.to_path_buf(),
+            msg: msg.to_string(),
+        }
+    }
+}
+
+/// What a checkpoint holds besides the fields.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointMeta {
+    /// The effective case TOML text.
+    pub case: String,
+    /// "cavity <version>".
+    pub program: String,
+    /// The control loop's state (`cavity_control::closed_loop::LoopState` as JSON).
+    pub loop_state: String,
+    /// Rows of the probe record written up to this state.
+    pub record_len: u64,
+}
+
+/// A checkpoint read back (fields are applied by [`Solver::restore`]).
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    pub path: PathBuf,
+    pub step: u64,
+    pub time: f64,
+    pub actuation: f64,
+    pub meta: CheckpointMeta,
+    /// Per block: name, nx, ny, the four conserved variables.
+    blocks: Vec<(String, usize, usize, [Vec<f64>; 4])>,
+}
+
+pub(crate) fn write_str(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
+    cavity_control::timeseries::write_str_attr(loc, name, value)
+}
+
+fn read_str(loc: &hdf5::Location, name: &str) -> hdf5::Result<String> {
+    Ok(loc
+        .attr(name)?
+        .read_scalar::<hdf5::types::VarLenUnicode>()?
+        .as_str()
+        .to_string())
+}
+
+/// Runs `write` on a temporary sibling of `path` and renames it into place
+/// (the previous file stays whole until the rename).
+pub(crate) fn atomic(
+    path: &Path,
+    write: impl FnOnce(&Path) -> hdf5::Result<()>,
+) -> Result<(), OutputError> {
+    cavity_control::timeseries::atomic_write(path, |tmp| write(tmp).map_err(|e| e.into())).map_err(
+        |e| {
+            OutputError::new(
+                path,
+                e.to_string()
+                    .trim_start_matches(&format!("{}: ", path.display())),
+            )
+        },
+    )
+}
+
+impl Solver {
+    /// Writes the full state to `path` atomically.
+    pub fn write_checkpoint(&self, path: &Path, meta: &CheckpointMeta) -> Result<(), OutputError> {
+        atomic(path, |tmp| {
+            let f = hdf5::File::create(tmp)?;
+            f.new_attr::<u64>()
+                .create("step")?
+                .write_scalar(&self.step)?;
+            f.new_attr::<f64>()
+                .create("time")?
+                .write_scalar(&self.time)?;
+            f.new_attr::<f64>()
+                .create("actuation")?
+                .write_scalar(&self.actuation())?;
+            write_str(&f, "kind", "cavity checkpoint")?;
+            write_str(&f, "case", &meta.case)?;
+            write_str(&f, "program", &meta.program)?;
+            write_str(&f, "units", crate::case::UNITS)?;
+            write_str(&f, "loop_state", &meta.loop_state)?;
+            write_str(&f, "record_len", &meta.record_len.to_string())?;
+            for b in self.blocks() {
+                let g = f.create_group(b.name)?;
+                g.new_attr::<u64>()
+                    .create("nx")?
+                    .write_scalar(&(b.nx as u64))?;
+                g.new_attr::<u64>()
+                    .create("ny")?
+                    .write_scalar(&(b.ny as u64))?;
+                for (c, name) in VARS.iter().enumerate() {
+                    g.new_dataset_builder()
+                        .with_data(b.q[c].as_slice())
+                        .create(*name)?;
+                }
+            }
+            f.flush()?;
+            Ok(())
+        })
+    }
+
+    /// Applies a checkpoint's fields, step, time and actuation. The solver
+    /// must have been built from the same case (see [`same_physics`]); the
+    /// block names and sizes are checked here.
+    pub fn restore(&mut self, ck: &Checkpoint) -> Result<(), OutputError> {
+        let names: Vec<&str> = self.blocks().iter().map(|b| b.name).collect();
+        let saved: Vec<&str> = ck.blocks.iter().map(|b| b.0.as_str()).collect();
+        if names != saved {
+            return Err(OutputError::new(
+                &ck.path,
+                format!("the checkpoint holds blocks {saved:?} but this case has {names:?}"),
+            ));
+        }
+        for (b, (name, nx, ny, q)) in self.blocks_mut().iter_mut().zip(&ck.blocks) {
+            if (b.nx, b.ny) != (*nx, *ny) || q.iter().any(|v| v.len() != b.q[0].len()) {
+                return Err(OutputError::new(
+                    &ck.path,
+                    format!(
+                        "block {name} is {nx} x {ny} in the checkpoint but {} x {} in this case",
+                        b.nx, b.ny
+                    ),
+                ));
+            }
+            for (dst, src) in b.q.iter_mut().zip(q) {
+                dst.copy_from_slice(src);
+            }
+        }
+        self.step = ck.step;
+        self.time = ck.time;
+        self.set_actuation(ck.actuation);
+        Ok(())
+    }
+}
+
+impl Checkpoint {
+    pub fn read(path: &Path) -> Result<Checkpoint, OutputError> {
+        let err =
+            |e: hdf5::Error| OutputError::new(path, format!("not a readable checkpoint: {e}"));
+        let f = hdf5::File::open(path).map_err(err)?;
+        if read_str(&f, "kind").ok().as_deref() != Some("cavity checkpoint") {
+            return Err(OutputError::new(
+                path,
+                "not a cavity checkpoint (no root attribute kind = \"cavity checkpoint\")",
+            ));
+        }
+        let step = f
+            .attr("step")
+            .and_then(|a| a.read_scalar::<u64>())
+            .map_err(err)?;
+        let time = f
+            .attr("time")
+            .and_then(|a| a.read_scalar::<f64>())
+            .map_err(err)?;
+        let actuation = f
+            .attr("actuation")
+            .and_then(|a| a.read_scalar::<f64>())
+            .map_err(err)?;
+        let record_len = read_str(&f, "record_len")
+            .map_err(err)?
+            .parse::<u64>()
+            .map_err(|e| OutputError::new(path, format!("attribute record_len: {e}")))?;
+        let meta = CheckpointMeta {
+            case: read_str(&f, "case").map_err(err)?,
+            program: read_str(&f, "program").map_err(err)?,
+            loop_state: read_str(&f, "loop_state").map_err(err)?,
+            record_len,
+        };
+        let mut blocks = Vec::new();
+        for g in f.groups().map_err(err)? {
+            let name = g.name().trim_start_matches('/').to_string();
+            let nx = g
+                .attr("nx")
+                .and_then(|a| a.read_scalar::<u64>())
+                .map_err(err)? as usize;
+            let ny = g
+                .attr("ny")
+                .and_then(|a| a.read_scalar::<u64>())
+                .map_err(err)? as usize;
+            let mut q: [Vec<f64>; 4] = Default::default();
+            for (c, v) in VARS.iter().enumerate() {
+                q[c] = g
+                    .dataset(v)
+                    .and_then(|d| d.read_raw::<f64>())
+                    .map_err(err)?;
+            }
+            blocks.push((name, nx, ny, q));
+        }
+        // HDF5 lists groups by name; the solver's order is upper first.
+        blocks.sort_by_key(|b| (b.0 != "upper", b.0.clone()));
+        Ok(Checkpoint {
+            path: path.to_path_buf(),
+            step,
+            time,
+            actuation,
+            meta,
+            blocks,
+        })
+    }
+}
+
+/// The parts of a case that decide the solution: everything but `[output]`
+/// and `time.t_end` (a run may be extended or its output cadence changed on
+/// restart). Comments and formatting do not matter.
+fn physics(text: &str) -> Result<toml::Table, String> {
+    let mut t: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    t.remove("output");
+    if let Some(toml::Value::Table(time)) = t.get_mut("time") {
+        time.remove("t_end");
+    }
+    Ok(t)
+}
+
+/// Whether two case texts describe the same simulation (see `physics`);
+/// the error says which top-level table differs.
+pub fn same_physics(saved: &str, current: &str) -> Result<(), String> {
+    let a = physics(saved).map_err(|e| format!("the checkpoint's case does not parse: {e}"))?;
+    let b = physics(current)?;
+    if a == b {
+        return Ok(());
+    }
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let differ: Vec<String> = keys
+        .into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| format!("[{k}]"))
+        .collect();
+    Err(format!(
+        "the checkpoint was written for a different case: {} differ (only [output] and \
+         time.t_end may change on restart)",
+        differ.join(", ")
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::Case;
+
+    fn tiny() -> (Case, String) {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../cases/tiny.toml"))
+                .unwrap();
+        (Case::from_toml_str(&text, "tiny.toml").unwrap(), text)
+    }
+
+    #[test]
+    fn restore_continues_bit_for_bit() {
+        let (case, text) = tiny();
+        let mut a = Solver::new(&case).unwrap();
+        a.set_actuation(0.3);
+        for _ in 0..7 {
+            a.step().unwrap();
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("ck.h5");
+        let meta = CheckpointMeta {
+            case: text.clone(),
+            program: "cavity test".into(),
+            loop_state: "{}".into(),
+            record_len: 3,
+        };
+        a.write_checkpoint(&p, &meta).unwrap();
+        let ck = Checkpoint::read(&p).unwrap();
+        assert_eq!(ck.meta, meta);
+        assert_eq!((ck.step, ck.time, ck.actuation), (7, a.time(), 0.3));
+        let mut b = Solver::new(&case).unwrap();
+        b.restore(&ck).unwrap();
+        for _ in 0..6 {
+            a.step().unwrap();
+            b.step().unwrap();
+        }
+        assert_eq!(a.step_index(), b.step_index());
+        assert_eq!(a.time().to_bits(), b.time().to_bits());
+        for (x, y) in a.blocks().iter().zip(b.blocks()) {
+            for c in 0..4 {
+                assert!(
+                    x.q[c]
+                        .iter()
+                        .zip(&y.q[c])
+                        .all(|(u, v)| u.to_bits() == v.to_bits())
+                );
+            }
+        }
+        assert_eq!(a.probe_values(), b.probe_values());
+        // No temporary file is left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_different_case_is_named() {
+        let (_, text) = tiny();
+        let extended = text
+            .replace("t_end = 2.0", "t_end = 9.0")
+            .replace("check_every = 10", "check_every = 5");
+        same_physics(&text, &format!("# a comment\n{extended}")).unwrap();
+        let e = same_physics(&text, &text.replace("mach = 0.6", "mach = 0.5")).unwrap_err();
+        assert!(e.contains("[flow]") && e.contains("different case"), "{e}");
+        let e = same_physics(
+            &text,
+            &format!("{text}\n[control.noise]\nvariance = 1e-6\nseed = 1\n"),
+        )
+        .unwrap_err();
+        assert!(e.contains("[control]"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("not.h5");
+        hdf5::File::create(&p).unwrap();
+        let e = Checkpoint::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("not.h5") && e.contains("not a cavity checkpoint"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,193 @@
+//! The probe record `probes.h5`, written incrementally: extendable chunked
+//! datasets that grow at each flush, so a killed run keeps its record up to
+//! the last flush and a restart appends to it.
+//!
+//! Layout (the control crate's time-series contract, read by `cavity
+//! identify`): root attribute `dt`; datasets `time` (N), `y` (N x q, the
+//! measured probes: with the loop's measurement noise when one is set), `u`
+//! (N x 1, u = uw - uf); with a `[control]` table also `uw`, `uf` (N x 1);
+//! with noise `y_clean` (N x q, the probes without it); with an actuator
+//! model `a` (N x 1, the body-force amplitude held over each interval).
+//! String attributes: `units`, `case`, `program`, `probe_names`, `status`
+//! and the meaning of the datasets.
+//!
+//! Rows are buffered in memory and written only at a flush (then the file
+//! is flushed), so between flushes the file is never touched.
+
+use anyhow::{Context, Result, bail};
+use cavity_control::closed_loop::Sample;
+use cavity_control::timeseries::write_str_attr;
+use ndarray::{Array1, Array2, s};
+use std::path::{Path, PathBuf};
+
+/// Which optional datasets a record has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Layout {
+    pub q: usize,
+    pub closed_loop: bool,
+    pub noisy: bool,
+    pub actuator: bool,
+}
+
+pub struct ProbeFile {
+    path: PathBuf,
+    file: hdf5::File,
+    layout: Layout,
+    /// Rows in the file.
+    written: usize,
+    pending: Vec<Sample>,
+}
+
+const CHUNK_ROWS: usize = 512;
+
+impl ProbeFile {
+    /// Creates the file (replacing an old one) with its attributes.
+    pub fn create(path: &Path, dt: f64, layout: Layout, attrs: &[(&str, String)]) -> Result<Self> {
+        let err = || format!("{}: cannot create the probe record", path.display());
+        let file = hdf5::File::create(path).with_context(err)?;
+        (|| -> hdf5::Result<()> {
+            file.new_attr::<f64>().create("dt")?.write_scalar(&dt)?;
+            let two = |name: &str, cols: usize| -> hdf5::Result<()> {
+                file.new_dataset::<f64>()
+                    .chunk((CHUNK_ROWS, cols))
+                    .shape((0.., cols))
+                    .create(name)?;
+                Ok(())
+            };
+            file.new_dataset::<f64>()
+                .chunk(CHUNK_ROWS)
+                .shape(0..)
+                .create("time")?;
+            two("y", layout.q)?;
+            two("u", 1)?;
+            if layout.closed_loop {
+                two("uw", 1)?;
+                two("uf", 1)?;
+            }
+            if layout.noisy {
+                two("y_clean", layout.q)?;
+            }
+            if layout.actuator {
+                two("a", 1)?;
+            }
+            for (k, v) in attrs {
+                write_str_attr(&file, k, v)?;
+            }
+            write_str_attr(&file, "status", "running")?;
+            file.flush()
+        })()
+        .with_context(err)?;
+        Ok(ProbeFile {
+            path: path.to_path_buf(),
+            file,
+            layout,
+            written: 0,
+            pending: Vec::new(),
+        })
+    }
+
+    /// Opens an existing record to append to, keeping its first `keep` rows
+    /// (those that belong to the checkpoint restarted from).
+    pub fn append(path: &Path, layout: Layout, keep: usize) -> Result<Self> {
+        let file = hdf5::File::open_rw(path).with_context(|| {
+            format!("{}: cannot open the probe record to append", path.display())
+        })?;
+        let mut names = vec!["time", "y", "u"];
+        if layout.closed_loop {
+            names.extend(["uw", "uf"]);
+        }
+        if layout.noisy {
+            names.push("y_clean");
+        }
+        if layout.actuator {
+            names.push("a");
+        }
+        for name in names {
+            let ds = file.dataset(name).with_context(|| {
+                format!(
+                    "{}: no dataset '{name}': the record was not written by this case's run",
+                    path.display()
+                )
+            })?;
+            let shape = ds.shape();
+            if shape[0] < keep {
+                bail!(
+                    "{}: dataset '{name}' has {} rows but the checkpoint needs {keep}",
+                    path.display(),
+                    shape[0]
+                );
+            }
+            let res = if shape.len() == 1 {
+                ds.resize(keep)
+            } else {
+                ds.resize((keep, shape[1]))
+            };
+            res.with_context(|| format!("{}: cannot truncate '{name}'", path.display()))?;
+        }
+        let mut pf = ProbeFile {
+            path: path.to_path_buf(),
+            file,
+            layout,
+            written: keep,
+            pending: Vec::new(),
+        };
+        pf.flush("running")?;
+        Ok(pf)
+    }
+
+    pub fn push(&mut self, samples: Vec<Sample>) {
+        self.pending.extend(samples);
+    }
+
+    /// Rows written or buffered.
+    pub fn len(&self) -> usize {
+        self.written + self.pending.len()
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the buffered rows, sets `status` and flushes the file.
+    pub fn flush(&mut self, status: &str) -> Result<()> {
+        let (n0, m) = (self.written, self.pending.len());
+        let n = n0 + m;
+        let p = &self.pending;
+        let q = self.layout.q;
+        let grow =
+            |name: &str, cols: usize, f: &dyn Fn(&Sample, usize) -> f64| -> hdf5::Result<()> {
+                let ds = self.file.dataset(name)?;
+                ds.resize((n, cols))?;
+                let a = Array2::from_shape_fn((m, cols), |(k, j)| f(&p[k], j));
+                ds.write_slice(&a, s![n0..n, ..])
+            };
+        (|| -> hdf5::Result<()> {
+            if m > 0 {
+                let ds = self.file.dataset("time")?;
+                ds.resize(n)?;
+                ds.write_slice(&Array1::from_iter(p.iter().map(|s| s.t)), s![n0..n])?;
+                grow("y", q, &|s, j| s.y_measured[j])?;
+                grow("u", 1, &|s, _| s.u[0])?;
+                if self.layout.closed_loop {
+                    grow("uw", 1, &|s, _| s.uw[0])?;
+                    grow("uf", 1, &|s, _| s.uf[0])?;
+                }
+                if self.layout.noisy {
+                    grow("y_clean", q, &|s, j| s.y[j])?;
+                }
+                if self.layout.actuator {
+                    grow("a", 1, &|s, _| s.plant_input[0])?;
+                }
+            }
+            if self.file.attr_names()?.iter().any(|a| a == "status") {
+                self.file.delete_attr("status")?;
+            }
+            write_str_attr(&self.file, "status", status)?;
+            self.file.flush()
+        })()
+        .with_context(|| format!("{}: cannot write the probe record", self.path.display()))?;
+        self.written = n;
+        self.pending.clear();
+        Ok(())
+    }
+}
