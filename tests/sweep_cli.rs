@@ -79,6 +79,29 @@ fn mach_sweep_runs_summarizes_and_skips_on_rerun() {
             assert!(k["level_db"].as_f64().unwrap().is_finite());
         }
     }
+    // The summary's spectrum is `cavity spectrum` with the same skip.
+    let a = &pts[1]["analysis"];
+    let skip = a["skip"].as_f64().unwrap().to_string();
+    let rec = out.join("flow.mach=0.6/probes.h5");
+    let r = cavity(&[
+        "spectrum",
+        rec.to_str().unwrap(),
+        "--json",
+        "--peaks",
+        "2",
+        "--skip",
+        &skip,
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let sp: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(sp["rms"], a["rms"]);
+    assert_eq!(sp["samples"], a["samples"]);
+    let (p1, p2) = (&sp["peaks"], &a["peaks"]);
+    assert_eq!(p1.as_array().unwrap().len(), p2.as_array().unwrap().len());
+    for (x, y) in p1.as_array().unwrap().iter().zip(p2.as_array().unwrap()) {
+        assert_eq!(x["strouhal"], y["strouhal"]);
+        assert_eq!(x["level_db"], y["level_db"]);
+    }
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("| 0.5 | complete |"), "{md}");
     assert!(md.contains("| 0.6 | complete |"), "{md}");

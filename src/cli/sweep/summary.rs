@@ -55,8 +55,9 @@ pub struct Row {
 
 /// Spectrum of channel 0 of a probe record after the transient. `Skip::Auto`
 /// is `cavity spectrum --skip auto` (the limit-cycle time: the first moving-RMS
-/// window of `window` time units reaching 90% of the last one's); a record
-/// shorter than two windows has its first half discarded instead.
+/// window of `window` time units reaching 90% of the last one's), but at
+/// most half the record: a record shorter than two windows, or one still
+/// growing at half its length, has its first half discarded instead.
 pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
     let ts = TimeSeries::read(path)?;
     let name = path.display();
@@ -89,14 +90,28 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
         Skip::Time(t) => (t, format!("--skip {t}")),
         Skip::Auto => {
             let w = (window / ts.dt).round() as usize;
+            let half = 0.5 * (t_end - time[0]);
             match limit_cycle_time(time, &all, w) {
-                Some(t) => (
+                Some(t) if t - time[0] <= half => (
                     t - time[0],
-                    format!("auto: limit cycle (moving RMS over {window} at 90% of the last)"),
+                    format!(
+                        "auto: from the limit cycle (moving RMS over {window} at 90% of the last)"
+                    ),
+                ),
+                // A record still growing after half its length has no limit
+                // cycle yet; its second half is the closest thing to one.
+                Some(t) => (
+                    half,
+                    format!(
+                        "auto: first half discarded (the moving RMS reaches 90% of the last only at \
+                         t = {t:.2}: not saturated)"
+                    ),
                 ),
                 None => (
                     0.5 * (t_end - time[0]),
-                    format!("auto: first half (record shorter than two {window} windows)"),
+                    format!(
+                        "auto: first half discarded (record shorter than two {window} windows)"
+                    ),
                 ),
             }
         }
@@ -184,6 +199,19 @@ pub fn markdown(plan: &Plan, rows: &[Row]) -> String {
             "| {} | {status} | {s1} | {d1} | {s2} | {d2} | {rms} | {skip} | {n} |\n",
             r.raw_value()
         ));
+    }
+    let rules: Vec<String> = rows
+        .iter()
+        .filter_map(|r| {
+            r.analysis
+                .as_ref()
+                .map(|a| format!("- {}: skip {:.3}, {}", r.label, a.skip, a.skip_rule))
+        })
+        .collect();
+    if !rules.is_empty() {
+        s.push_str("\nTransient discarded:\n");
+        s.push_str(&rules.join("\n"));
+        s.push('\n');
     }
     let notes: Vec<String> = rows
         .iter()
