@@ -37,6 +37,8 @@ enum Cmd {
     Export(cli::export::Args),
     /// Sweep a case key (e.g. --mach 0.4,0.5): one run per value, resumable, with a summary.
     Sweep(cli::sweep::Args),
+    /// A paper section end to end as resumable stages (the Rijke tube: Section 5).
+    Reproduce(cli::reproduce::Args),
 }
 
 fn main() {
@@ -51,6 +53,7 @@ fn main() {
         Cmd::Bench(a) => cli::bench::run(a),
         Cmd::Export(a) => cli::export::run(a),
         Cmd::Sweep(a) => cli::sweep::run(a),
+        Cmd::Reproduce(a) => cli::reproduce::run(a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -6,6 +6,7 @@ pub mod check;
 pub mod design;
 pub mod export;
 pub mod identify;
+pub mod reproduce;
 pub mod run;
 pub mod spectrum;
 pub mod sweep;
