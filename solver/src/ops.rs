@@ -152,15 +152,34 @@ pub fn d1_at(f: impl Fn(isize) -> f64, k: usize, n: usize, lo: End, hi: End) -> 
 /// the inverse metric: out[i] = inv[i] * (D f)_i.
 pub fn dx_row(f: &[f64], inv: &[f64], out: &mut [f64]) {
     let n = f.len();
+    let (inv, out) = (&inv[..n], &mut out[..n]);
     for k in 0..6 {
         out[k] = inv[k] * d1_at(|m| f[m as usize], k, n, End::Boundary, End::Boundary);
         let r = n - 1 - k;
         out[r] = inv[r] * d1_at(|m| f[m as usize], r, n, End::Boundary, End::Boundary);
     }
+    // Interior on equal-length shifted slices, so the loop has no bounds
+    // checks and vectorizes; same arithmetic order as `d1_at`.
     let (a, b, c) = (C6[0], C6[1], C6[2]);
-    for i in 6..n - 6 {
-        out[i] = inv[i]
-            * (a * (f[i + 1] - f[i - 1]) + b * (f[i + 2] - f[i - 2]) + c * (f[i + 3] - f[i - 3]));
+    let m = n - 12;
+    let (fm3, fm2, fm1) = (&f[3..3 + m], &f[4..4 + m], &f[5..5 + m]);
+    let (fp1, fp2, fp3) = (&f[7..7 + m], &f[8..8 + m], &f[9..9 + m]);
+    let (inv, out) = (&inv[6..6 + m], &mut out[6..6 + m]);
+    for i in 0..m {
+        out[i] = inv[i] * (a * (fp1[i] - fm1[i]) + b * (fp2[i] - fm2[i]) + c * (fp3[i] - fm3[i]));
+    }
+}
+
+/// The centred y-derivative of one row from the rows at offsets -3..3
+/// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`; the sum runs in
+/// the order of `dy_row`'s general path, so both give identical bits.
+#[inline]
+fn dy_centred(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
+    let n = out.len();
+    let [r0, r1, r2, r3, r4, r5] = r.map(|x| &x[..n]);
+    let (a, b, c) = (C6[0], C6[1], C6[2]);
+    for i in 0..n {
+        out[i] = (-c * r0[i] + -b * r1[i] + -a * r2[i] + a * r3[i] + b * r4[i] + c * r5[i]) * inv;
     }
 }
 
@@ -224,6 +243,12 @@ pub fn dy_row(
     let near_top = ny - 1 - j < 6;
     let row =
         |r: isize| &field[((r + G as isize) as usize) * nx..((r + G as isize) as usize + 1) * nx];
+    if !(near_bot || near_top) {
+        let j = j as isize;
+        let rows = [-3, -2, -1, 1, 2, 3].map(|o| row(j + o));
+        dy_centred(rows, inv_b, &mut out[..nx]);
+        return;
+    }
     // Split the columns into runs with one stencil each.
     let mut runs: [(usize, usize, End, End); 3] = [(0, nx, End::Boundary, End::Boundary); 3];
     let mut nruns = 1;

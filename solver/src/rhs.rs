@@ -10,6 +10,8 @@
 //! Nondimensional (see `case`): p = rho T / gamma, e = T / (gamma (gamma-1)),
 //! mu = mu_inf T^n, heat conductivity mu / ((gamma - 1) Pr).
 
+use std::cell::RefCell;
+
 use rayon::prelude::*;
 
 use crate::block::{Block, Field};
@@ -36,11 +38,45 @@ impl Gas {
     }
 }
 
-fn rows_mut(f: &mut Field, nx: usize, ny: usize) -> rayon::slice::ChunksMut<'_, f64> {
-    f[G * nx..(G + ny) * nx].par_chunks_mut(nx)
+/// Rows per parallel task: enough work per task (4 rows of the paper's
+/// upper block are ~4000 points) and consecutive rows in one task, so the
+/// y-stencils' neighbouring rows are still in cache.
+pub const ROWS: usize = 4;
+
+thread_local! {
+    /// Per-thread row buffers of the fused loops (allocated once per thread,
+    /// so a step allocates nothing).
+    static SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
 
-/// Phase 1. `inviscid` skips the viscous terms (for tests).
+/// Runs `f` on a per-thread scratch slice of `len` values.
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
+    SCRATCH.with(|s| {
+        let mut s = s.borrow_mut();
+        if s.len() < len {
+            s.resize(len, 0.0);
+        }
+        f(&mut s[..len])
+    })
+}
+
+/// The owned rows of a field in tasks of `ROWS` rows.
+fn row_tasks(f: &mut Field, nx: usize, ny: usize) -> rayon::slice::ChunksMut<'_, f64> {
+    f[G * nx..(G + ny) * nx].par_chunks_mut(ROWS * nx)
+}
+
+/// mu = mu_inf T^n.
+#[inline(always)]
+fn viscosity(t: f64, mu_inf: f64, n: f64) -> f64 {
+    if n == 0.0 { mu_inf } else { mu_inf * t.powf(n) }
+}
+
+/// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
+/// y-stencils at interfaces read), then in one fused pass per row the
+/// velocity and temperature gradients (in per-thread row buffers), the wall
+/// conditions on them, the total fluxes, G = G_inv - G_visc into `b.fy`
+/// and the x-derivative of F = F_inv - F_visc into `b.k` (its y-derivative
+/// and sign are added by `divergence`, after the y-flux exchange).
 pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
     let nx = b.nx;
     let ny = b.ny;
@@ -49,138 +85,184 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
     let (mu_inf, n) = (gas.mu_inf, gas.visc_exp);
     {
         let [r, ru, rv, re] = &b.q;
-        b.u.par_chunks_mut(nx)
-            .zip(b.v.par_chunks_mut(nx))
-            .zip(b.t.par_chunks_mut(nx))
-            .zip(b.p.par_chunks_mut(nx))
-            .zip(b.mu.par_chunks_mut(nx))
+        let lo = (G - 3) * nx;
+        let hi = (G + ny + 3) * nx;
+        b.u[lo..hi]
+            .par_chunks_mut(ROWS * nx)
+            .zip(b.v[lo..hi].par_chunks_mut(ROWS * nx))
+            .zip(b.t[lo..hi].par_chunks_mut(ROWS * nx))
+            .zip(b.p[lo..hi].par_chunks_mut(ROWS * nx))
             .enumerate()
-            .for_each(|(row, ((((u, v), t), p), mu))| {
-                let o = row * nx;
-                for i in 0..nx {
-                    let rho = r[o + i];
+            .for_each(|(task, (((u, v), t), p))| {
+                let o = lo + task * ROWS * nx;
+                let m = u.len();
+                let (r, ru, rv, re) = (&r[o..o + m], &ru[o..o + m], &rv[o..o + m], &re[o..o + m]);
+                let (v, t, p) = (&mut v[..m], &mut t[..m], &mut p[..m]);
+                for i in 0..m {
+                    let rho = r[i];
                     let inv = 1.0 / rho;
-                    let uu = ru[o + i] * inv;
-                    let vv = rv[o + i] * inv;
-                    let pp = gm1 * (re[o + i] - 0.5 * rho * (uu * uu + vv * vv));
-                    let tt = gamma * pp * inv;
+                    let uu = ru[i] * inv;
+                    let vv = rv[i] * inv;
+                    let pp = gm1 * (re[i] - 0.5 * rho * (uu * uu + vv * vv));
                     u[i] = uu;
                     v[i] = vv;
                     p[i] = pp;
-                    t[i] = tt;
-                    mu[i] = if n == 0.0 {
-                        mu_inf
-                    } else {
-                        mu_inf * tt.powf(n)
-                    };
+                    t[i] = gamma * pp * inv;
                 }
             });
     }
-    // Gradients on the block's rows.
     let (bot, top) = (b.bot, b.top);
-    for (src, dx, dy) in [
-        (&b.u, &mut b.ux, &mut b.uy),
-        (&b.v, &mut b.vx, &mut b.vy),
-        (&b.t, &mut b.tx, &mut b.ty),
-    ] {
-        let inv_x = &b.inv_xxi;
-        rows_mut(dx, nx, ny).enumerate().for_each(|(j, out)| {
-            let o = (j + G) * nx;
-            ops::dx_row(&src[o..o + nx], inv_x, out);
-        });
-        let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
-        rows_mut(dy, nx, ny).enumerate().for_each(|(j, out)| {
-            ops::dy_row(src, nx, ny, j, bot, top, ib[j], ii[j], out);
-        });
-    }
-    // Wall conditions on the viscous fluxes: zero normal heat flux at
-    // adiabatic and slip walls, zero shear stress at slip walls.
-    if gas.wall != Wall::Isothermal {
-        for w in &b.walls {
-            if w.horizontal {
-                b.ty[w.idx] = 0.0;
-            }
-            if w.vertical {
-                b.tx[w.idx] = 0.0;
-            }
-            if gas.wall == Wall::Slip {
-                b.uy[w.idx] = 0.0;
-                b.vx[w.idx] = 0.0;
-            }
-        }
-    }
     let kappa_f = 1.0 / (gm1 * gas.prandtl);
-    let [r, ru, rv, re] = &b.q;
-    let (u, v, p, mu) = (&b.u, &b.v, &b.p, &b.mu);
-    let (ux, uy, vx, vy, tx, ty) = (&b.ux, &b.uy, &b.vx, &b.vy, &b.tx, &b.ty);
-    let [f0, f1, f2, f3] = &mut b.fx;
+    let wall = gas.wall;
+    let walls = &b.walls;
+    let [_, ru, rv, re] = &b.q;
+    let (u, v, t, p) = (&b.u, &b.v, &b.t, &b.p);
+    let (ix, ib, ii) = (&b.inv_xxi, &b.inv_yeta_b, &b.inv_yeta_i);
     let [g0, g1, g2, g3] = &mut b.fy;
-    rows_mut(f0, nx, ny)
-        .zip(rows_mut(f1, nx, ny))
-        .zip(rows_mut(f2, nx, ny))
-        .zip(rows_mut(f3, nx, ny))
-        .zip(rows_mut(g0, nx, ny))
-        .zip(rows_mut(g1, nx, ny))
-        .zip(rows_mut(g2, nx, ny))
-        .zip(rows_mut(g3, nx, ny))
+    let [k0, k1, k2, k3] = &mut b.k;
+    row_tasks(g0, nx, ny)
+        .zip(row_tasks(g1, nx, ny))
+        .zip(row_tasks(g2, nx, ny))
+        .zip(row_tasks(g3, nx, ny))
+        .zip(row_tasks(k0, nx, ny))
+        .zip(row_tasks(k1, nx, ny))
+        .zip(row_tasks(k2, nx, ny))
+        .zip(row_tasks(k3, nx, ny))
+        .zip(row_tasks(&mut b.mu, nx, ny))
         .enumerate()
-        .for_each(|(j, (((((((f0, f1), f2), f3), g0), g1), g2), g3))| {
-            let o = (j + G) * nx;
-            for i in 0..nx {
-                let k = o + i;
-                let m = mu[k];
-                let div = ux[k] + vy[k];
-                let txx = m * (2.0 * ux[k] - (2.0 / 3.0) * div);
-                let tyy = m * (2.0 * vy[k] - (2.0 / 3.0) * div);
-                let txy = m * (uy[k] + vx[k]);
-                let kap = m * kappa_f;
-                let (uu, vv, pp) = (u[k], v[k], p[k]);
-                let h = re[k] + pp;
-                f0[i] = ru[k];
-                f1[i] = ru[k] * uu + pp - txx;
-                f2[i] = ru[k] * vv - txy;
-                f3[i] = uu * h - uu * txx - vv * txy - kap * tx[k];
-                g0[i] = rv[k];
-                g1[i] = rv[k] * uu - txy;
-                g2[i] = rv[k] * vv + pp - tyy;
-                g3[i] = vv * h - uu * txy - vv * tyy - kap * ty[k];
-                let _ = r;
-            }
-        });
+        .for_each(
+            |(task, ((((((((g0, g1), g2), g3), k0), k1), k2), k3), mu))| {
+                with_scratch(10 * nx, |buf| {
+                    let (grads, fx) = buf.split_at_mut(6 * nx);
+                    let mut gr = grads.chunks_exact_mut(nx);
+                    let [ux, uy, vx, vy, tx, ty] =
+                        std::array::from_fn(|_| gr.next().expect("6 rows"));
+                    let mut fr = fx.chunks_exact_mut(nx);
+                    let [f0, f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("4 rows"));
+                    for (jl, o_loc) in (0..g0.len() / nx).map(|jl| (jl, jl * nx)) {
+                        let j = task * ROWS + jl;
+                        let o = (j + G) * nx;
+                        for (src, dx, dy) in [
+                            (u, &mut *ux, &mut *uy),
+                            (v, &mut *vx, &mut *vy),
+                            (t, &mut *tx, &mut *ty),
+                        ] {
+                            ops::dx_row(&src[o..o + nx], ix, dx);
+                            ops::dy_row(src, nx, ny, j, bot, top, ib[j], ii[j], dy);
+                        }
+                        // Wall conditions on the viscous fluxes: zero normal heat
+                        // flux at adiabatic and slip walls, zero shear stress at
+                        // slip walls (`walls` is sorted by index).
+                        if wall != Wall::Isothermal {
+                            let w0 = walls.partition_point(|w| w.idx < o);
+                            for w in walls[w0..].iter().take_while(|w| w.idx < o + nx) {
+                                let i = w.idx - o;
+                                if w.horizontal {
+                                    ty[i] = 0.0;
+                                }
+                                if w.vertical {
+                                    tx[i] = 0.0;
+                                }
+                                if wall == Wall::Slip {
+                                    uy[i] = 0.0;
+                                    vx[i] = 0.0;
+                                }
+                            }
+                        }
+                        let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
+                        let (u, v, t, p) =
+                            (&u[o..o + nx], &v[o..o + nx], &t[o..o + nx], &p[o..o + nx]);
+                        let r = o_loc..o_loc + nx;
+                        let (g0, g1, g2, g3) = (
+                            &mut g0[r.clone()],
+                            &mut g1[r.clone()],
+                            &mut g2[r.clone()],
+                            &mut g3[r.clone()],
+                        );
+                        let mu = &mut mu[r];
+                        let (ux, uy, vx, vy, tx, ty) = (
+                            &ux[..nx],
+                            &uy[..nx],
+                            &vx[..nx],
+                            &vy[..nx],
+                            &tx[..nx],
+                            &ty[..nx],
+                        );
+                        let (f0, f1, f2, f3) =
+                            (&mut f0[..nx], &mut f1[..nx], &mut f2[..nx], &mut f3[..nx]);
+                        for i in 0..nx {
+                            let m = viscosity(t[i], mu_inf, n);
+                            mu[i] = m;
+                            let div = ux[i] + vy[i];
+                            let txx = m * (2.0 * ux[i] - (2.0 / 3.0) * div);
+                            let tyy = m * (2.0 * vy[i] - (2.0 / 3.0) * div);
+                            let txy = m * (uy[i] + vx[i]);
+                            let kap = m * kappa_f;
+                            let (uu, vv, pp) = (u[i], v[i], p[i]);
+                            let h = re[i] + pp;
+                            f0[i] = ru[i];
+                            f1[i] = ru[i] * uu + pp - txx;
+                            f2[i] = ru[i] * vv - txy;
+                            f3[i] = uu * h - uu * txx - vv * txy - kap * tx[i];
+                            g0[i] = rv[i];
+                            g1[i] = rv[i] * uu - txy;
+                            g2[i] = rv[i] * vv + pp - tyy;
+                            g3[i] = vv * h - uu * txy - vv * tyy - kap * ty[i];
+                        }
+                        let r = o_loc..o_loc + nx;
+                        ops::dx_row(f0, ix, &mut k0[r.clone()]);
+                        ops::dx_row(f1, ix, &mut k1[r.clone()]);
+                        ops::dx_row(f2, ix, &mut k2[r.clone()]);
+                        ops::dx_row(f3, ix, &mut k3[r]);
+                    }
+                })
+            },
+        );
 }
 
-/// Phase 2: the flux divergence and the actuator source into `b.k`.
+/// Phase 2: dq/dt = -(x-derivative of F, left in `b.k` by phase 1) - the
+/// y-derivative of G, plus the actuator source, into `b.k`.
 pub fn divergence(b: &mut Block, a: f64) {
     let nx = b.nx;
     let ny = b.ny;
     let (bot, top) = (b.bot, b.top);
-    let (ib, ii, ix) = (&b.inv_yeta_b, &b.inv_yeta_i, &b.inv_xxi);
-    let (fx, fy) = (&b.fx, &b.fy);
+    let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
+    let fy = &b.fy;
     let (rho, v, act) = (&b.q[0], &b.v, &b.act);
     let [k0, k1, k2, k3] = &mut b.k;
-    rows_mut(k0, nx, ny)
-        .zip(rows_mut(k1, nx, ny))
-        .zip(rows_mut(k2, nx, ny))
-        .zip(rows_mut(k3, nx, ny))
-        .zip(rows_mut(&mut b.scratch, nx, ny))
+    row_tasks(k0, nx, ny)
+        .zip(row_tasks(k1, nx, ny))
+        .zip(row_tasks(k2, nx, ny))
+        .zip(row_tasks(k3, nx, ny))
         .enumerate()
-        .for_each(|(j, ((((k0, k1), k2), k3), tmp))| {
-            let o = (j + G) * nx;
-            for (c, out) in [k0, k1, k2, k3].into_iter().enumerate() {
-                ops::dx_row(&fx[c][o..o + nx], ix, out);
-                ops::dy_row(&fy[c], nx, ny, j, bot, top, ib[j], ii[j], tmp);
-                for i in 0..nx {
-                    out[i] = -out[i] - tmp[i];
-                }
-                if a != 0.0 && (c == 2 || c == 3) {
-                    for i in 0..nx {
-                        let g = act[o + i];
-                        if g > 1e-14 {
-                            let f = rho[o + i] * a * g;
-                            out[i] += if c == 2 { f } else { f * v[o + i] };
+        .for_each(|(task, (((k0, k1), k2), k3))| {
+            with_scratch(nx, |tmp| {
+                let mut ks = [k0, k1, k2, k3];
+                for jl in 0..ks[0].len() / nx {
+                    let j = task * ROWS + jl;
+                    let o = (j + G) * nx;
+                    let r = jl * nx..(jl + 1) * nx;
+                    for (c, kc) in ks.iter_mut().enumerate() {
+                        ops::dy_row(&fy[c], nx, ny, j, bot, top, ib[j], ii[j], tmp);
+                        let out = &mut kc[r.clone()];
+                        for (oi, ti) in out.iter_mut().zip(tmp.iter()) {
+                            *oi = -*oi - ti;
+                        }
+                    }
+                    if a != 0.0 {
+                        let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
+                        let [_, _, k2, k3] = &mut ks;
+                        let (k2, k3) = (&mut k2[r.clone()], &mut k3[r]);
+                        for i in 0..nx {
+                            let g = act[i];
+                            if g > 1e-14 {
+                                let f = rho[i] * a * g;
+                                k2[i] += f;
+                                k3[i] += f * v[i];
+                            }
                         }
                     }
                 }
-            }
+            })
         });
 }

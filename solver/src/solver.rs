@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::bc;
 use crate::blasius::{self, WallThermal};
-use crate::block::{Block, EdgeKind, Edges};
+use crate::block::{Block, EdgeKind, Edges, Field};
 use crate::case::{Case, CaseError, Kind, Wall};
 use crate::grid;
 use crate::ops::{self, End, G};
@@ -483,11 +483,6 @@ impl Solver {
     /// `output.check_every` steps.
     pub fn step(&mut self) -> Result<(), SolverError> {
         let dt = self.dt;
-        for b in self.blocks.iter_mut() {
-            for c in 0..4 {
-                b.q0[c].copy_from_slice(&b.q[c]);
-            }
-        }
         for stage in 0..4 {
             self.eval_rhs();
             let (w_acc, w_q) = match stage {
@@ -497,36 +492,7 @@ impl Solver {
                 _ => (1.0 / 6.0, dt),
             };
             for b in self.blocks.iter_mut() {
-                let nx = b.nx;
-                for c in 0..4 {
-                    let (q, q0, acc, k) = (&mut b.q[c], &b.q0[c], &mut b.acc[c], &b.k[c]);
-                    q.par_chunks_mut(nx)
-                        .zip(acc.par_chunks_mut(nx))
-                        .enumerate()
-                        .for_each(|(r, (q, acc))| {
-                            let o = r * nx;
-                            let (q0, k) = (&q0[o..o + nx], &k[o..o + nx]);
-                            match stage {
-                                0 => {
-                                    for i in 0..nx {
-                                        acc[i] = w_acc * k[i];
-                                        q[i] = q0[i] + w_q * k[i];
-                                    }
-                                }
-                                1 | 2 => {
-                                    for i in 0..nx {
-                                        acc[i] += w_acc * k[i];
-                                        q[i] = q0[i] + w_q * k[i];
-                                    }
-                                }
-                                _ => {
-                                    for i in 0..nx {
-                                        q[i] = q0[i] + dt * (acc[i] + w_acc * k[i]);
-                                    }
-                                }
-                            }
-                        });
-                }
+                rk_update(b, stage, w_acc, w_q, dt);
             }
         }
         let eps = self.case.numerics.filter;
@@ -699,32 +665,106 @@ fn copy_rows(
     }
 }
 
-/// The filter of `ops` in x and y (from the same state), into q.
+/// Rows `own` of a field in parallel tasks of `rhs::ROWS` rows.
+fn row_tasks(
+    f: &mut Field,
+    own: std::ops::Range<usize>,
+    nx: usize,
+) -> rayon::slice::ChunksMut<'_, f64> {
+    f[own].par_chunks_mut(rhs::ROWS * nx)
+}
+
+/// One RK4 stage's update of the owned rows, all four variables in one
+/// pass: stage 0 also saves the state in q0 (the ghost rows by a plain copy,
+/// so q0 is a full copy of q).
+fn rk_update(b: &mut Block, stage: usize, w_acc: f64, w_q: f64, dt: f64) {
+    let (nx, ny) = (b.nx, b.ny);
+    let own = G * nx..(G + ny) * nx;
+    if stage == 0 {
+        for c in 0..4 {
+            let (q, q0) = (&b.q[c], &mut b.q0[c]);
+            q0[..own.start].copy_from_slice(&q[..own.start]);
+            q0[own.end..].copy_from_slice(&q[own.end..]);
+        }
+    }
+    let tasks = |f| row_tasks(f, own.clone(), nx);
+    let [q_0, q_1, q_2, q_3] = &mut b.q;
+    let [s_0, s_1, s_2, s_3] = &mut b.q0;
+    let [a_0, a_1, a_2, a_3] = &mut b.acc;
+    let k = &b.k;
+    let (qs, ss, accs) = (
+        tasks(q_0).zip(tasks(q_1)).zip(tasks(q_2)).zip(tasks(q_3)),
+        tasks(s_0).zip(tasks(s_1)).zip(tasks(s_2)).zip(tasks(s_3)),
+        tasks(a_0).zip(tasks(a_1)).zip(tasks(a_2)).zip(tasks(a_3)),
+    );
+    qs.zip(ss).zip(accs).enumerate().for_each(
+        |(task, (((((q0, q1), q2), q3), (((s0, s1), s2), s3)), (((a0, a1), a2), a3)))| {
+            let o = own.start + task * rhs::ROWS * nx;
+            for (c, (q, (q0, acc))) in [q0, q1, q2, q3]
+                .into_iter()
+                .zip([s0, s1, s2, s3].into_iter().zip([a0, a1, a2, a3]))
+                .enumerate()
+            {
+                let m = q.len();
+                let (k, q0, acc) = (&k[c][o..o + m], &mut q0[..m], &mut acc[..m]);
+                match stage {
+                    0 => {
+                        for i in 0..m {
+                            q0[i] = q[i];
+                            acc[i] = w_acc * k[i];
+                            q[i] = q0[i] + w_q * k[i];
+                        }
+                    }
+                    1 | 2 => {
+                        for i in 0..m {
+                            acc[i] += w_acc * k[i];
+                            q[i] = q0[i] + w_q * k[i];
+                        }
+                    }
+                    _ => {
+                        for i in 0..m {
+                            q[i] = q0[i] + dt * (acc[i] + w_acc * k[i]);
+                        }
+                    }
+                }
+            }
+        },
+    );
+}
+
+/// The filter of `ops` in x and y (from the same state) of the owned rows
+/// of q, into q0 (then swapped into q). One pass over rows does all four
+/// variables; rows and columns away from physical ends take the plain
+/// 9-point stencil (vectorized), the others `ops::filter_at`.
 fn filter_block(b: &mut Block, eps: f64) {
     let (nx, ny) = (b.nx, b.ny);
     let (bot, top) = (b.bot, b.top);
     let in_range = |r: ops::Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
     const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
     let s8 = -eps / 256.0;
-    for c in 0..4 {
-        let q = &b.q[c];
-        let out = &mut b.q0[c];
-        out[G * nx..(G + ny) * nx]
-            .par_chunks_mut(nx)
-            .enumerate()
-            .for_each(|(j, o)| {
+    let own = G * nx..(G + ny) * nx;
+    let [o0, o1, o2, o3] = &mut b.q0;
+    let q = &b.q;
+    let tasks = |f| row_tasks(f, own.clone(), nx);
+    tasks(o0)
+        .zip(tasks(o1))
+        .zip(tasks(o2))
+        .zip(tasks(o3))
+        .enumerate()
+        .for_each(|(task, (((o0, o1), o2), o3))| {
+            let mut outs = [o0, o1, o2, o3];
+            for jl in 0..outs[0].len() / nx {
+                let j = task * rhs::ROWS + jl;
                 let row = |r: isize| (r + G as isize) as usize * nx;
                 let rj = row(j as isize);
-                let qr = &q[rj..rj + nx];
-                for i in 0..nx {
-                    o[i] = if i >= 6 && i + 7 <= nx {
-                        let mut s = 0.0;
-                        for (t, ct) in C8.iter().enumerate() {
-                            s += ct * qr[i + t - 4];
-                        }
-                        qr[i] + s8 * s
-                    } else {
-                        qr[i]
+                // Rows far from both ends in y for every column.
+                let y_plain = j >= 6 && j + 7 <= ny;
+                for (c, out) in outs.iter_mut().enumerate() {
+                    let q = &q[c];
+                    let o = &mut out[jl * nx..(jl + 1) * nx];
+                    let qr = &q[rj..rj + nx];
+                    for i in (0..6).chain(nx - 6..nx) {
+                        o[i] = qr[i]
                             + ops::filter_at(
                                 |m| qr[m as usize],
                                 i,
@@ -732,38 +772,62 @@ fn filter_block(b: &mut Block, eps: f64) {
                                 End::Boundary,
                                 End::Boundary,
                                 eps,
-                            )
-                    };
-                }
-                // y: the 9-point stencil where every end is far, else per column.
-                let j_i = j as isize;
-                for i in 0..nx {
-                    let lo = if in_range(bot, i) {
-                        End::Ghost
-                    } else {
-                        End::Boundary
-                    };
-                    let hi = if in_range(top, i) {
-                        End::Ghost
-                    } else {
-                        End::Boundary
-                    };
-                    if (lo == End::Ghost || j >= 6) && (hi == End::Ghost || j + 7 <= ny) {
-                        let mut s = 0.0;
-                        for (t, ct) in C8.iter().enumerate() {
-                            s += ct * q[row(j_i + t as isize - 4) + i];
+                            );
+                    }
+                    {
+                        let m = nx - 12;
+                        let w: [&[f64]; 9] = std::array::from_fn(|t| &qr[2 + t..2 + t + m]);
+                        let (oi, qi) = (&mut o[6..6 + m], &qr[6..6 + m]);
+                        for i in 0..m {
+                            let mut s = 0.0;
+                            for (t, ct) in C8.iter().enumerate() {
+                                s += ct * w[t][i];
+                            }
+                            oi[i] = qi[i] + s8 * s;
                         }
-                        o[i] += s8 * s;
-                    } else {
-                        o[i] += ops::filter_at(|m| q[row(m) + i], j, ny, lo, hi, eps);
+                    }
+                    let j_i = j as isize;
+                    if y_plain {
+                        let w: [&[f64]; 9] = std::array::from_fn(|t| {
+                            let r = row(j_i + t as isize - 4);
+                            &q[r..r + nx]
+                        });
+                        for i in 0..nx {
+                            let mut s = 0.0;
+                            for (t, ct) in C8.iter().enumerate() {
+                                s += ct * w[t][i];
+                            }
+                            o[i] += s8 * s;
+                        }
+                        continue;
+                    }
+                    for i in 0..nx {
+                        let lo = if in_range(bot, i) {
+                            End::Ghost
+                        } else {
+                            End::Boundary
+                        };
+                        let hi = if in_range(top, i) {
+                            End::Ghost
+                        } else {
+                            End::Boundary
+                        };
+                        if (lo == End::Ghost || j >= 6) && (hi == End::Ghost || j + 7 <= ny) {
+                            let mut s = 0.0;
+                            for (t, ct) in C8.iter().enumerate() {
+                                s += ct * q[row(j_i + t as isize - 4) + i];
+                            }
+                            o[i] += s8 * s;
+                        } else {
+                            o[i] += ops::filter_at(|m| q[row(m) + i], j, ny, lo, hi, eps);
+                        }
                     }
                 }
-            });
-    }
-    for c in 0..4 {
-        let (q, q0) = (&mut b.q[c], &b.q0[c]);
-        q[G * nx..(G + ny) * nx].copy_from_slice(&q0[G * nx..(G + ny) * nx]);
-    }
+            }
+        });
+    // q0 now holds the filtered owned rows and (from stage 0) q's ghost
+    // rows; it becomes the state and q the next step's scratch.
+    std::mem::swap(&mut b.q, &mut b.q0);
 }
 
 impl cavity_control::plant::Plant for Solver {
@@ -792,10 +856,26 @@ impl cavity_control::plant::Plant for Solver {
     }
 }
 
+/// One benchmark measurement (see `bench`).
+#[derive(Debug, Clone, Copy)]
+pub struct BenchResult {
+    /// Grid points (each shared point counted once).
+    pub points: usize,
+    /// Steps timed (4 RK stages each).
+    pub steps: usize,
+    pub ns_per_point_stage: f64,
+}
+
 /// Nanoseconds per grid point per RK stage of full steps (RHS, boundaries,
-/// exchange, update and the once-per-step filter) on `threads` threads,
-/// timing `stages` stages (rounded up to whole steps) after one warm-up step.
-pub fn bench_rhs(case: &Case, threads: usize, stages: usize) -> Result<f64, SolverError> {
+/// exchange, update and the once-per-step filter) on `threads` threads:
+/// one warm-up step, then whole steps until at least `min_seconds` have
+/// passed (at least `min_steps`).
+pub fn bench(
+    case: &Case,
+    threads: usize,
+    min_steps: usize,
+    min_seconds: f64,
+) -> Result<BenchResult, SolverError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .build()
@@ -803,12 +883,22 @@ pub fn bench_rhs(case: &Case, threads: usize, stages: usize) -> Result<f64, Solv
     pool.install(|| {
         let mut s = Solver::new(case)?;
         s.step()?;
-        let steps = stages.div_ceil(4).max(1);
         let t0 = std::time::Instant::now();
-        for _ in 0..steps {
+        let mut steps = 0;
+        while steps < min_steps.max(1) || t0.elapsed().as_secs_f64() < min_seconds {
             s.step()?;
+            steps += 1;
         }
         let ns = t0.elapsed().as_nanos() as f64;
-        Ok(ns / (steps as f64 * 4.0 * s.points() as f64))
+        Ok(BenchResult {
+            points: s.points(),
+            steps,
+            ns_per_point_stage: ns / (steps as f64 * 4.0 * s.points() as f64),
+        })
     })
+}
+
+/// `bench` timing `stages` stages (rounded up to whole steps).
+pub fn bench_rhs(case: &Case, threads: usize, stages: usize) -> Result<f64, SolverError> {
+    Ok(bench(case, threads, stages.div_ceil(4).max(1), 0.0)?.ns_per_point_stage)
 }
