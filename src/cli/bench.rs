@@ -16,14 +16,143 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Solver grids, comma-separated: tiny, default, medium, paper (the
+    /// cases/ files of those names, built into the binary).
+    #[arg(long, default_value = "default,paper")]
+    pub grid: String,
+    /// Thread counts, comma-separated.
+    #[arg(long, default_value = "1,2")]
+    pub threads: String,
+    /// Minimum timed wall time per configuration, in seconds.
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// Internal: run one configuration in this process and print its JSON
+    /// (the parent runs each configuration in a child so that each peak RSS
+    /// belongs to one grid: VmHWM only grows).
+    #[arg(long, hide = true)]
+    pub child: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
     match args.what.as_str() {
         "control" => control(args.json),
-        "solver" => bail!("`cavity bench solver` is not implemented yet (issue 4)"),
+        "solver" => solver(&args),
         other => bail!("unknown benchmark '{other}': use `solver` or `control`"),
     }
+}
+
+/// The benchmark grids: the case files themselves, so the numbers are those
+/// of the cases users run.
+fn grid_case(name: &str) -> Result<cavity_solver::case::Case> {
+    let text = match name {
+        "tiny" => include_str!("../../cases/tiny.toml"),
+        "default" => include_str!("../../cases/default.toml"),
+        "medium" => include_str!("../../cases/medium.toml"),
+        "paper" => include_str!("../../cases/paper-m06.toml"),
+        other => bail!("--grid: unknown grid '{other}': expected tiny, default, medium or paper"),
+    };
+    let origin = format!(
+        "cases/{}.toml (built in)",
+        if name == "paper" { "paper-m06" } else { name }
+    );
+    Ok(cavity_solver::case::Case::from_toml_str(text, &origin)?)
+}
+
+/// Peak resident set size of this process (VmHWM), MiB.
+fn peak_rss_mib() -> Result<f64> {
+    let s = std::fs::read_to_string("/proc/self/status")?;
+    let line = s
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .ok_or_else(|| anyhow::anyhow!("no VmHWM in /proc/self/status"))?;
+    let kib: f64 = line
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| anyhow::anyhow!("unreadable VmHWM line '{line}'"))?;
+    Ok(kib / 1024.0)
+}
+
+fn list<T: std::str::FromStr>(flag: &str, s: &str) -> Result<Vec<T>> {
+    s.split(',')
+        .map(|v| {
+            v.trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("{flag}: cannot read '{v}' in '{s}'"))
+        })
+        .collect()
+}
+
+fn solver(args: &Args) -> Result<()> {
+    let grids: Vec<String> = list("--grid", &args.grid)?;
+    let threads: Vec<usize> = list("--threads", &args.threads)?;
+    if threads.contains(&0) {
+        bail!("--threads: thread counts must be at least 1");
+    }
+    for g in &grids {
+        grid_case(g)?;
+    }
+    if args.child {
+        let [grid] = grids.as_slice() else {
+            bail!("--child takes one grid");
+        };
+        let [t] = threads.as_slice() else {
+            bail!("--child takes one thread count");
+        };
+        let r = cavity_solver::solver::bench(&grid_case(grid)?, *t, 2, args.seconds)?;
+        let v = serde_json::json!({
+            "grid": grid,
+            "points": r.points,
+            "threads": t,
+            "ns_per_point_stage": r.ns_per_point_stage,
+            "peak_rss_mib": peak_rss_mib()?,
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    let exe = std::env::current_exe()?;
+    let mut runs = Vec::new();
+    if !args.json {
+        println!(
+            "{:<8} {:>9} {:>7} {:>16} {:>13}",
+            "grid", "points", "threads", "ns/point/stage", "peak RSS MiB"
+        );
+    }
+    for g in &grids {
+        for t in &threads {
+            let out = std::process::Command::new(&exe)
+                .args(["bench", "solver", "--child", "--json", "--grid", g])
+                .args([
+                    "--threads",
+                    &t.to_string(),
+                    "--seconds",
+                    &args.seconds.to_string(),
+                ])
+                .output()?;
+            if !out.status.success() {
+                bail!(
+                    "benchmark of grid {g} on {t} threads failed: {}",
+                    String::from_utf8_lossy(&out.stderr).trim()
+                );
+            }
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+            if !args.json {
+                println!(
+                    "{:<8} {:>9} {:>7} {:>16.1} {:>13.0}",
+                    g,
+                    v["points"],
+                    t,
+                    v["ns_per_point_stage"].as_f64().unwrap_or(f64::NAN),
+                    v["peak_rss_mib"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+            runs.push(v);
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::json!({ "runs": runs }));
+    }
+    Ok(())
 }
 
 /// Best wall time of `reps` runs of `f` (the first run warms caches too).
