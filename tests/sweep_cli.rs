@@ -351,3 +351,91 @@ fn emitted_slurm_array_runs_its_tasks_and_summarizes() {
     let log = std::fs::read_to_string(out.join("flow.mach=0.6/log.txt")).unwrap();
     assert!(log.contains("# slurm task 1:"), "{log}");
 }
+
+/// The children of a process (Linux /proc).
+fn children(pid: u32) -> Vec<u32> {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect()
+}
+
+#[test]
+fn a_killed_point_restarts_from_its_checkpoint_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let t = tiny();
+    // 1500 steps (about 5 s here), a checkpoint every 20 steps.
+    let args = [
+        "sweep",
+        t.as_str(),
+        "--mach",
+        "0.6",
+        "--steps",
+        "1500",
+        "--set",
+        "output.checkpoint_dt=0.2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let sweep = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let point = out.join("flow.mach=0.6");
+    let t0 = std::time::Instant::now();
+    while !point.join("checkpoint.h5").exists() && t0.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    // Kill the point's run, not the sweep: the sweep reports it.
+    let kids = children(sweep.id());
+    assert_eq!(kids.len(), 1, "the sweep runs one child: {kids:?}");
+    let kill = Command::new("kill")
+        .args(["-TERM", &kids[0].to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let r = sweep.wait_with_output().unwrap();
+    let err = text(&r.stderr);
+    assert!(!r.status.success(), "{err}");
+    assert!(err.contains("1 of 1 points failed"), "{err}");
+    assert!(err.contains("interrupted at step"), "{err}");
+    let s = summary(&out);
+    let st = s["points"][0]["status"].as_str().unwrap().to_string();
+    assert!(
+        st.starts_with("failed") && st.contains("interrupted at step"),
+        "{st}"
+    );
+
+    // The rerun restarts the point from its checkpoint and finishes it.
+    let r = cavity(&args);
+    let err = text(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("flow.mach=0.6 restarted from its checkpoint"),
+        "{err}"
+    );
+    let s = summary(&out);
+    assert_eq!(s["points"][0]["status"], "complete");
+    assert_eq!(s["points"][0]["action"], "restarted");
+    let log = std::fs::read_to_string(point.join("log.txt")).unwrap();
+    assert!(log.contains("--restart"), "{log}");
+
+    // Killed + restarted equals one uninterrupted run of the same case.
+    let direct = dir.path().join("direct");
+    let r = cavity(&[
+        "run",
+        point.join("case.toml").to_str().unwrap(),
+        "--out",
+        direct.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let a = TimeSeries::read(direct.join("probes.h5")).unwrap();
+    let b = TimeSeries::read(point.join("probes.h5")).unwrap();
+    assert_eq!(a.len(), 1500 / 5 + 1);
+    assert_eq!(a.y, b.y);
+    assert_eq!(a.time, b.time);
+}
