@@ -53,14 +53,14 @@
 //! the same state: the log amplitude ratio is c0 + c1 cos(phase + beta)
 //! (examples/phasor_tune.rs).
 //!
-//! On the fast default DNS (M = 0.6) this is not yet enough: scans on the
-//! limit cycle give -34 deg for the St 0.709 mode and -8 deg for the St 0.402
-//! mode (gain 5), and with both phasors on the St 0.40 mode decays but the
-//! St 0.7 mode does not: its frequency is pulled down (to f = 0.199 at gain
-//! 10, 0.208 at gain 4, from 0.2127) and it persists (gain 4) or grows
-//! (gain 10). The scans measured the phase in the nonlinear, two-mode limit
-//! cycle, which need not be the phase the small-amplitude mode sees; see
-//! README for the runs.
+//! On the fast default DNS (M = 0.6) a scan on the limit cycle gives the
+//! St 0.40 mode's phase (-8 deg at gain 5) but not the St 0.71 mode's: the
+//! scan's -34 deg fed that mode once the St 0.40 mode was down, pulling its
+//! frequency down (to f = 0.199 at gain 10, 0.208 at gain 4, from 0.2127).
+//! That pull says Im and Re of the loop term: sin(beta + phase) > 0 and
+//! cos(beta + phase) < 0, so the phase was moved by -116 deg, to -150 deg;
+//! with gains 4 and 6 the sensor RMS then falls from 1.17e-2 to the noise
+//! level (README, cases/default-phasor.toml).
 //!
 //! Frequencies are in cycles per plant time unit (Hz for SI plants); phases
 //! in degrees in the configuration.
