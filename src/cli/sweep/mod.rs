@@ -79,8 +79,9 @@ enum State {
 }
 
 /// The `status` root attribute of DIR/probes.h5, or None if the file is
-/// missing; Some("") if it has no status (a record written before status
-/// existed, which `cavity run` only left without one at a normal end).
+/// missing; Some("") if it has no status: a Rijke record (written once, at
+/// the end of its run) or a DNS record from before the status attribute,
+/// both complete when present.
 fn record_status(dir: &Path) -> Option<String> {
     let path = dir.join("probes.h5");
     if !path.exists() {

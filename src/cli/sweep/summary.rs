@@ -172,12 +172,19 @@ fn fmt_peak(a: Option<&Analysis>, k: usize) -> (String, String) {
 
 /// The markdown table (also printed at the end of a sweep).
 pub fn markdown(plan: &Plan, rows: &[Row]) -> String {
+    let (units, col) = if plan.rijke {
+        ("f in Hz; levels are Welch PSD in dB re 1 Pa^2/Hz", "f")
+    } else {
+        (
+            "St = f L / U; levels are Welch PSD in dB re 1 (pressure in rho_inf a_inf^2)",
+            "St",
+        )
+    };
     let mut s = format!(
         "# Sweep of {} over {}\n\n\
-         Sensor = probe 0. St = f L / U; levels are Welch PSD in dB re 1 \
-         (pressure in rho_inf a_inf^2); RMS of the sensor pressure about its mean, \
+         Sensor = probe 0. {units}; RMS of the sensor pressure about its mean, \
          both after the transient (skip).\n\n\
-         | {} | status | St 1 | dB 1 | St 2 | dB 2 | probe RMS | skip | samples |\n\
+         | {} | status | {col} 1 | dB 1 | {col} 2 | dB 2 | probe RMS | skip | samples |\n\
          |---|---|---|---|---|---|---|---|---|\n",
         plan.key,
         plan.base.display(),
