@@ -19,7 +19,8 @@
 use crate::block::{Block, EdgeKind, WallPoint};
 use crate::case::Wall;
 use crate::ops::{self, G};
-use crate::rhs::Gas;
+use crate::rhs::{Gas, ROWS};
+use rayon::prelude::*;
 
 #[allow(clippy::too_many_arguments)]
 #[inline]
@@ -91,14 +92,30 @@ pub fn far_field_and_sponge(b: &mut Block, gas: &Gas) {
         }
     }
     if b.any_sponge {
-        for c in 0..4 {
-            let (k, q, t, s) = (&mut b.k[c], &b.q[c], &b.target[c], &b.sigma);
-            for idx in G * nx..(G + ny) * nx {
-                if s[idx] > 0.0 {
-                    k[idx] -= s[idx] * (q[idx] - t[idx]);
+        // In parallel tasks of rows (the sponges cover a quarter of the
+        // paper grid's points), after the penalties as before.
+        let own = G * nx..(G + ny) * nx;
+        let (q, tg, sg) = (&b.q, &b.target, &b.sigma);
+        let [k0, k1, k2, k3] = &mut b.k;
+        k0[own.clone()]
+            .par_chunks_mut(ROWS * nx)
+            .zip(k1[own.clone()].par_chunks_mut(ROWS * nx))
+            .zip(k2[own.clone()].par_chunks_mut(ROWS * nx))
+            .zip(k3[own.clone()].par_chunks_mut(ROWS * nx))
+            .enumerate()
+            .for_each(|(task, (((k0, k1), k2), k3))| {
+                let o = own.start + task * ROWS * nx;
+                let m = k0.len();
+                let s = &sg[o..o + m];
+                for (c, k) in [k0, k1, k2, k3].into_iter().enumerate() {
+                    let (q, t) = (&q[c][o..o + m], &tg[c][o..o + m]);
+                    for i in 0..m {
+                        if s[i] > 0.0 {
+                            k[i] -= s[i] * (q[i] - t[i]);
+                        }
+                    }
                 }
-            }
-        }
+            });
     }
 }
 
