@@ -87,7 +87,11 @@ impl ControllerFile {
                 ("X", &self.x),
                 ("Y", &self.y),
             ] {
-                f.new_dataset_builder().with_data(m).create(name)?;
+                // Designs can hand back transposed (column-major) views, which
+                // hdf5 refuses: write them in row-major order.
+                f.new_dataset_builder()
+                    .with_data(&m.as_standard_layout())
+                    .create(name)?;
             }
             Ok(())
         })

@@ -24,10 +24,18 @@ impl ModelFile {
             f.new_attr::<f64>()
                 .create("dt")?
                 .write_scalar(&self.sys.dt)?;
-            f.new_dataset_builder().with_data(&self.sys.a).create("A")?;
-            f.new_dataset_builder().with_data(&self.sys.b).create("B")?;
-            f.new_dataset_builder().with_data(&self.sys.c).create("C")?;
-            f.new_dataset_builder().with_data(&self.sys.d).create("D")?;
+            f.new_dataset_builder()
+                .with_data(&self.sys.a.as_standard_layout())
+                .create("A")?;
+            f.new_dataset_builder()
+                .with_data(&self.sys.b.as_standard_layout())
+                .create("B")?;
+            f.new_dataset_builder()
+                .with_data(&self.sys.c.as_standard_layout())
+                .create("C")?;
+            f.new_dataset_builder()
+                .with_data(&self.sys.d.as_standard_layout())
+                .create("D")?;
             f.new_dataset_builder()
                 .with_data(&self.hankel_singular_values)
                 .create("hankel_singular_values")?;

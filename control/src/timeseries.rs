@@ -222,13 +222,22 @@ impl TimeSeries {
             f.new_dataset_builder()
                 .with_data(&self.time)
                 .create("time")?;
-            f.new_dataset_builder().with_data(&self.y).create("y")?;
-            f.new_dataset_builder().with_data(&self.u).create("u")?;
+            // Row-major copies of any transposed input (hdf5 refuses other layouts).
+            f.new_dataset_builder()
+                .with_data(&self.y.as_standard_layout())
+                .create("y")?;
+            f.new_dataset_builder()
+                .with_data(&self.u.as_standard_layout())
+                .create("u")?;
             if let Some(uw) = &self.uw {
-                f.new_dataset_builder().with_data(uw).create("uw")?;
+                f.new_dataset_builder()
+                    .with_data(&uw.as_standard_layout())
+                    .create("uw")?;
             }
             if let Some(uf) = &self.uf {
-                f.new_dataset_builder().with_data(uf).create("uf")?;
+                f.new_dataset_builder()
+                    .with_data(&uf.as_standard_layout())
+                    .create("uf")?;
             }
             for (k, v) in &self.attrs {
                 write_str_attr(&f, k, v)?;
@@ -489,6 +498,20 @@ mod tests {
                 .iter()
                 .all(|v| v.abs() < 1e-15)
         );
+    }
+
+    /// A transposed (column-major) y is written in row-major order and
+    /// reads back as the same matrix (hdf5 alone refuses such arrays).
+    #[test]
+    fn h5_writes_transposed_arrays() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.h5");
+        let mut ts = sample();
+        ts.y = array![[0.0, 0.5, 1.0], [1.0, 2.0, 3.0]].reversed_axes();
+        assert!(!ts.y.is_standard_layout());
+        ts.write_h5(&p).unwrap();
+        let back = TimeSeries::read(&p).unwrap();
+        assert_eq!(back.y, sample().y);
     }
 
     #[test]
