@@ -199,6 +199,8 @@ delay = 2
 t_on = 0.5
 "#;
 
+    // 6.28 is the paper's printed actuator frequency, not 2 pi.
+    #[allow(clippy::approx_constant)]
     #[test]
     fn parses_the_documented_schema_and_builds() {
         let c = parse(FULL).unwrap();
