@@ -66,6 +66,18 @@ pub(crate) fn write_str(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::
     cavity_control::timeseries::write_str_attr(loc, name, value)
 }
 
+/// The step and time root attributes that checkpoints and snapshots carry.
+pub(crate) fn write_stamp(f: &hdf5::File, step: u64, time: f64) -> hdf5::Result<()> {
+    f.new_attr::<u64>().create("step")?.write_scalar(&step)?;
+    f.new_attr::<f64>().create("time")?.write_scalar(&time)
+}
+
+pub(crate) fn read_stamp(f: &hdf5::File) -> hdf5::Result<(u64, f64)> {
+    let step = f.attr("step")?.read_scalar::<u64>()?;
+    let time = f.attr("time")?.read_scalar::<f64>()?;
+    Ok((step, time))
+}
+
 fn read_str(loc: &hdf5::Location, name: &str) -> hdf5::Result<String> {
     Ok(loc
         .attr(name)?
@@ -96,12 +108,7 @@ impl Solver {
     pub fn write_checkpoint(&self, path: &Path, meta: &CheckpointMeta) -> Result<(), OutputError> {
         atomic(path, |tmp| {
             let f = hdf5::File::create(tmp)?;
-            f.new_attr::<u64>()
-                .create("step")?
-                .write_scalar(&self.step)?;
-            f.new_attr::<f64>()
-                .create("time")?
-                .write_scalar(&self.time)?;
+            write_stamp(&f, self.step, self.time)?;
             f.new_attr::<f64>()
                 .create("actuation")?
                 .write_scalar(&self.actuation())?;
@@ -174,14 +181,7 @@ impl Checkpoint {
                 "not a cavity checkpoint (no root attribute kind = \"cavity checkpoint\")",
             ));
         }
-        let step = f
-            .attr("step")
-            .and_then(|a| a.read_scalar::<u64>())
-            .map_err(err)?;
-        let time = f
-            .attr("time")
-            .and_then(|a| a.read_scalar::<f64>())
-            .map_err(err)?;
+        let (step, time) = read_stamp(&f).map_err(err)?;
         let actuation = f
             .attr("actuation")
             .and_then(|a| a.read_scalar::<f64>())

@@ -17,7 +17,7 @@ use std::path::Path;
 
 use ndarray::Array2;
 
-use crate::checkpoint::{OutputError, atomic, write_str};
+use crate::checkpoint::{OutputError, atomic, read_stamp, write_stamp, write_str};
 use crate::solver::Solver;
 
 /// One snapshot in the XDMF index.
@@ -122,12 +122,7 @@ impl Solver {
         let fields = self.snapshot_fields();
         atomic(path, |tmp| {
             let f = hdf5::File::create(tmp)?;
-            f.new_attr::<f64>()
-                .create("time")?
-                .write_scalar(&self.time())?;
-            f.new_attr::<u64>()
-                .create("step")?
-                .write_scalar(&self.step_index())?;
+            write_stamp(&f, self.step_index(), self.time())?;
             write_str(&f, "units", crate::case::UNITS)?;
             write_str(&f, "case", case)?;
             write_str(&f, "program", program)?;
@@ -218,15 +213,7 @@ impl Solver {
 pub fn read_snapshot_stamp(path: &Path) -> Result<(u64, f64), OutputError> {
     let err = |e: hdf5::Error| OutputError::new(path, format!("not a readable snapshot: {e}"));
     let f = hdf5::File::open(path).map_err(err)?;
-    let step = f
-        .attr("step")
-        .and_then(|a| a.read_scalar::<u64>())
-        .map_err(err)?;
-    let time = f
-        .attr("time")
-        .and_then(|a| a.read_scalar::<f64>())
-        .map_err(err)?;
-    Ok((step, time))
+    read_stamp(&f).map_err(err)
 }
 
 #[cfg(test)]
