@@ -1,23 +1,10 @@
 //! `cavity check`: the shipped cases validate, and every broken case in
 //! tests/bad_cases/ fails with the message written in its `# expect:` line.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("the cavity binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+mod common;
+use common::{cavity, root, text};
 
 #[test]
 fn shipped_cases_are_valid() {

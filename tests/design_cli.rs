@@ -6,14 +6,9 @@ use cavity_control::controller_io::ControllerFile;
 use cavity_control::model_io::ModelFile;
 use ndarray::{Array1, Array2, Array3, array, s};
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("cannot run the cavity binary")
-}
+mod common;
+use common::cavity;
 
 /// An open-loop unstable plant like the cavity's: a growing lightly damped
 /// mode (|z| = 1.02) and a stable one.

@@ -6,14 +6,9 @@
 
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("cannot run the cavity binary")
-}
+mod common;
+use common::cavity;
 
 fn case(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -4,22 +4,10 @@
 
 use cavity_control::TimeSeries;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("the cavity binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+mod common;
+use common::{cavity, root, text};
 
 /// The tiny case with everything in the loop: noise, actuator, band-limited
 /// noise forcing and a phase-shift feedback switched on at t = 0.5.

@@ -3,23 +3,9 @@
 
 use cavity_control::TimeSeries;
 use ndarray::Array2;
-use std::path::PathBuf;
-use std::process::{Command, Output};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("the cavity binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+mod common;
+use common::{cavity, root, text};
 
 #[test]
 fn tiny_run_writes_the_probe_record() {

@@ -3,26 +3,14 @@
 //! and a dry run of the emitted Slurm job array.
 
 use cavity_control::TimeSeries;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+use common::{cavity, root, text};
 
 fn tiny() -> String {
     root().join("cases/tiny.toml").display().to_string()
-}
-
-fn cavity(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        .output()
-        .expect("the cavity binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
 }
 
 fn summary(dir: &Path) -> serde_json::Value {
