@@ -313,6 +313,10 @@ pub struct Case {
     /// effective case text is kept verbatim in every output file instead).
     #[serde(default, skip_serializing)]
     pub control: ControlConfig,
+    /// `[reproduce]`: the settings of `cavity reproduce` (its stage chain;
+    /// see src/cli/reproduce/cavity.rs). The solver ignores them.
+    #[serde(default, skip_serializing)]
+    pub reproduce: Option<toml::Table>,
     /// Where the case came from (file name), for error messages.
     #[serde(skip)]
     pub origin: String,

@@ -168,6 +168,18 @@ impl Solver {
         self.set_actuation(ck.actuation);
         Ok(())
     }
+
+    /// Starts a new run from the flow of a checkpoint: the fields only, at
+    /// step 0 and t = 0 with no actuation (the new run's loop starts
+    /// afresh). The solver has no explicit time dependence, so a branch
+    /// from a limit cycle is the limit cycle with a new time origin.
+    pub fn restore_initial(&mut self, ck: &Checkpoint) -> Result<(), OutputError> {
+        self.restore(ck)?;
+        self.step = 0;
+        self.time = 0.0;
+        self.set_actuation(0.0);
+        Ok(())
+    }
 }
 
 impl Checkpoint {
@@ -239,6 +251,37 @@ fn physics(text: &str) -> Result<toml::Table, String> {
         time.remove("t_end");
     }
     Ok(t)
+}
+
+/// Whether the flow of a checkpoint of case `saved` can start a run of
+/// case `current`: the same flow, geometry, grid and sponges (everything but
+/// `[control]`, `[time]`, `[output]` and the probes may differ).
+pub fn same_flow(saved: &str, current: &str) -> Result<(), String> {
+    let strip = |text: &str| -> Result<toml::Table, String> {
+        let mut t: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        for k in ["control", "time", "output", "probes"] {
+            t.remove(k);
+        }
+        Ok(t)
+    };
+    let a = strip(saved).map_err(|e| format!("the checkpoint's case does not parse: {e}"))?;
+    let b = strip(current)?;
+    if a == b {
+        return Ok(());
+    }
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let differ: Vec<String> = keys
+        .into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| format!("[{k}]"))
+        .collect();
+    Err(format!(
+        "the checkpoint holds another flow: {} differ (an initial state may differ from the case \
+         only in [control], [time], [output] and the probes)",
+        differ.join(", ")
+    ))
 }
 
 /// Whether two case texts describe the same simulation (see `physics`);

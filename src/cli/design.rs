@@ -112,7 +112,13 @@ pub fn run(args: Args) -> Result<()> {
         write_png(png, &lqg)?;
     }
     if let Some(out) = &args.out {
-        let cf = ControllerFile::from_design(&lqg, &opt, args.model.display().to_string());
+        let mut cf = ControllerFile::from_design(&lqg, &opt, args.model.display().to_string());
+        // The model's operating point: the loop subtracts it from the
+        // sensor before the regulator sees it (the model was fitted to the
+        // fluctuations only).
+        if let Some(m) = model.attrs.get("y_mean") {
+            cf.attrs.insert("y_offset".into(), m.clone());
+        }
         if let Err(e) = cf.write(out) {
             if let Some(png) = &args.png {
                 let _ = std::fs::remove_file(png);

@@ -32,6 +32,53 @@ pub struct Args {
     /// Plot of the Hankel singular values.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Sensor columns of `y` to fit, 0-based, comma-separated (default:
+    /// all; a cavity record's sensor is column 0, the other probes follow).
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub outputs: Vec<usize>,
+    /// Leave out the first T time units of the record (a switch-on
+    /// transient); T in the record's time unit.
+    #[arg(long, value_name = "T")]
+    pub skip: Option<f64>,
+}
+
+/// The part of the record to fit: rows from `skip` on, the chosen columns.
+fn select(ts: TimeSeries, args: &Args) -> Result<TimeSeries> {
+    use ndarray::{Axis, s};
+    let n = ts.y.nrows();
+    let first = match args.skip {
+        None => 0,
+        Some(t) if !(t >= 0.0 && t.is_finite()) => {
+            bail!("--skip {t}: expected a time >= 0")
+        }
+        Some(t) => ((t / ts.dt).ceil() as usize).min(n),
+    };
+    let q = ts.y.ncols();
+    let cols: Vec<usize> = if args.outputs.is_empty() {
+        (0..q).collect()
+    } else {
+        args.outputs.clone()
+    };
+    if let Some(&c) = cols.iter().find(|&&c| c >= q) {
+        bail!(
+            "--outputs: column {c} does not exist: {} has {q} output column(s) (0..{})",
+            args.data.display(),
+            q.saturating_sub(1)
+        );
+    }
+    let rows = |a: &ndarray::Array2<f64>| a.slice(s![first.., ..]).to_owned();
+    let y = rows(&ts.y).select(Axis(1), &cols);
+    let mut out = TimeSeries {
+        dt: ts.dt,
+        time: ts.time.slice(s![first..]).to_owned(),
+        y,
+        u: rows(&ts.u),
+        uw: ts.uw.as_ref().map(rows),
+        uf: ts.uf.as_ref().map(rows),
+        attrs: ts.attrs,
+    };
+    out.attrs.insert("outputs".into(), format!("{cols:?}"));
+    Ok(out)
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -43,6 +90,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let ts = TimeSeries::read(&args.data)
         .with_context(|| format!("cannot read the record {}", args.data.display()))?;
+    let ts = select(ts, &args)?;
     let n_hint = match order {
         Order::Fixed(n) => n,
         Order::Energy(_) => 10,
@@ -97,6 +145,16 @@ pub fn run(args: Args) -> Result<()> {
         attrs.insert("source".to_string(), args.data.display().to_string());
         attrs.insert("observer_order".to_string(), big_p.to_string());
         attrs.insert("hinf_bound".to_string(), format!("{:e}", res.hinf_bound));
+        // The operating point OCID/OKID removed: a controller designed on
+        // this model must see the sensor minus this mean (`cavity design`
+        // passes it on as the controller's y_offset).
+        let mean = ts.y.mean_axis(ndarray::Axis(0)).expect("non-empty record");
+        attrs.insert(
+            "y_mean".to_string(),
+            join_f64(mean.as_slice().unwrap_or(&[])),
+        );
+        attrs.insert("outputs".to_string(), ts.attrs["outputs"].clone());
+        attrs.insert("skip".to_string(), format!("{}", args.skip.unwrap_or(0.0)));
         attrs.insert(
             "program".to_string(),
             format!("cavity {}", env!("CARGO_PKG_VERSION")),
@@ -151,4 +209,12 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Comma-separated shortest round-trip decimals.
+pub fn join_f64(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:e}"))
+        .collect::<Vec<_>>()
+        .join(",")
 }

@@ -14,15 +14,32 @@ use ndarray::Array1;
 pub struct LtiController {
     sys: StateSpace,
     x: Array1<f64>,
+    /// Operating point subtracted from the sensors (the mean the model's
+    /// identification removed).
+    y_offset: Array1<f64>,
 }
 
 impl LtiController {
     pub fn new(sys: StateSpace) -> Self {
         let n = sys.n_states();
+        let q = sys.n_inputs();
         LtiController {
             sys,
             x: Array1::zeros(n),
+            y_offset: Array1::zeros(q),
         }
+    }
+    /// The controller acting on y - offset.
+    pub fn with_offset(mut self, offset: &[f64]) -> Result<Self> {
+        if offset.len() != self.sys.n_inputs() {
+            return Err(crate::error::ControlError::invalid(format!(
+                "y_offset has {} value(s) but the controller reads {} sensor(s)",
+                offset.len(),
+                self.sys.n_inputs()
+            )));
+        }
+        self.y_offset = Array1::from(offset.to_vec());
+        Ok(self)
     }
     pub fn system(&self) -> &StateSpace {
         &self.sys
@@ -40,7 +57,7 @@ impl Controller for LtiController {
         Some(self.sys.dt)
     }
     fn output(&mut self, _t: f64, y: &[f64]) -> Vec<f64> {
-        let y = Array1::from(y[..self.sys.n_inputs()].to_vec());
+        let y = Array1::from(y[..self.sys.n_inputs()].to_vec()) - &self.y_offset;
         let uf = self.sys.c.dot(&self.x) + self.sys.d.dot(&y);
         self.x = self.sys.a.dot(&self.x) + self.sys.b.dot(&y);
         uf.to_vec()

@@ -19,6 +19,17 @@ use crate::error::{ControlError, Result};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
+/// A comma-separated list of numbers.
+fn parse_list(text: &str) -> std::result::Result<Vec<f64>, String> {
+    text.split(',')
+        .map(|s| {
+            s.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("expected comma-separated numbers, got {text:?}"))
+        })
+        .collect()
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FeedbackSpec {
@@ -40,6 +51,11 @@ pub enum FeedbackSpec {
     },
     Lti {
         file: PathBuf,
+        /// Operating point subtracted from the sensors; default: the
+        /// controller file's `y_offset` attribute (the identified model's
+        /// mean), else zero.
+        #[serde(default)]
+        y_offset: Option<Vec<f64>>,
         #[serde(default)]
         t_on: f64,
         #[serde(default)]
@@ -104,7 +120,7 @@ impl FeedbackSpec {
                 siso("dynamic-phasor")?;
                 Ok(wrap(Box::new(DynamicPhasor::new(modes.clone(), dt)?)))
             }
-            FeedbackSpec::Lti { file, .. } => {
+            FeedbackSpec::Lti { file, y_offset, .. } => {
                 let path = if file.is_absolute() {
                     file.clone()
                 } else {
@@ -133,7 +149,19 @@ impl FeedbackSpec {
                         ),
                     ));
                 }
-                Ok(wrap(Box::new(LtiController::new(sys))))
+                let offset = match y_offset {
+                    Some(v) => v.clone(),
+                    None => match cf.attrs.get("y_offset") {
+                        Some(text) => parse_list(text).map_err(|e| {
+                            ControlError::file(&path, format!("attribute y_offset: {e}"))
+                        })?,
+                        None => vec![0.0; sys.n_inputs()],
+                    },
+                };
+                let ctrl = LtiController::new(sys)
+                    .with_offset(&offset)
+                    .map_err(|e| ControlError::file(&path, e.to_string()))?;
+                Ok(wrap(Box::new(ctrl)))
             }
         }
     }

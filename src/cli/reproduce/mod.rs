@@ -22,6 +22,7 @@
 //!   a rerun with a different case or settings into the same DIR is refused
 //!   rather than mixing two reproductions.
 
+pub mod cavity;
 pub mod rijke;
 
 use anyhow::{Context, Result, bail};
@@ -45,8 +46,8 @@ pub struct Args {
     /// Rerun this stage and all later ones even if done (repeatable).
     #[arg(long)]
     pub redo: Vec<String>,
-    /// LQG control weight qu (J = sum y^2 + qu u^2); default: the paper's
-    /// value for the chain (Rijke: 5e5).
+    /// LQG control weight qu (J = sum y^2 + qu u^2); default: the chain's
+    /// setting (cavity: the paper's 2.5e-3; Rijke: 1e4, see README).
     #[arg(long)]
     pub qu: Option<f64>,
 }
@@ -84,12 +85,13 @@ pub fn run(args: Args) -> Result<()> {
         run_stages(&chain, &args.out, &input, &rijke::stages(), &args.redo)?;
         return Ok(());
     }
-    bail!(
-        "{origin}: `cavity reproduce` runs the Rijke tube chain (cases with plant = \"rijke\") only; \
-         the cavity DNS chain (issue 5: uncontrolled run, dynamic phasor, forcing, OCID/ERA, LQG, \
-         Mach sweep) is not built yet. Run its steps by hand with `cavity run`, `cavity identify` \
-         and `cavity design`."
-    )
+    let mut chain = cavity::Chain::load(&args.case, &text, &args.set, args.quick)?;
+    if let Some(qu) = args.qu {
+        chain.s.qu = qu;
+    }
+    let input = json!({ "case": chain.case_text, "settings": chain.settings_json() });
+    run_stages(&chain, &args.out, &input, &cavity::stages(), &args.redo)?;
+    Ok(())
 }
 
 fn marker_path(dir: &Path, i: usize, name: &str) -> PathBuf {

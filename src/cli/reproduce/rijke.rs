@@ -338,11 +338,11 @@ pub fn stages() -> Vec<Stage<Chain>> {
     ]
 }
 
-fn rms(v: &[f64]) -> f64 {
+pub(super) fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
 
-fn col(ts: &TimeSeries, name: &str) -> Vec<f64> {
+pub(super) fn col(ts: &TimeSeries, name: &str) -> Vec<f64> {
     match name {
         "y" => ts.y.column(0).to_vec(),
         "u" => ts.u.column(0).to_vec(),
@@ -677,7 +677,7 @@ fn white_component(std: f64, seed: u64, secs: f64) -> ForcingComponent {
     }
 }
 
-fn read_json(path: &Path) -> Result<Value> {
+pub(super) fn read_json(path: &Path) -> Result<Value> {
     serde_json::from_str(
         &std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?,
@@ -692,7 +692,7 @@ fn forcing_std(dir: &Path) -> Result<f64> {
 }
 
 /// Markov parameters of the plant from a closed-loop record (OCID).
-fn markov_of(
+pub(super) fn markov_of(
     ts: &TimeSeries,
     observer_order: usize,
     n_markov: usize,
@@ -711,17 +711,17 @@ fn markov_of(
     Ok((r.plant.markov, r.plant.relative_residual))
 }
 
-fn log_freqs(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+pub(super) fn log_freqs(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     (0..n)
         .map(|i| lo * (hi / lo).powf(i as f64 / (n - 1) as f64))
         .collect()
 }
 
-fn siso(sys: &StateSpace, f: &[f64]) -> Result<Vec<num_complex::Complex64>> {
+pub(super) fn siso(sys: &StateSpace, f: &[f64]) -> Result<Vec<num_complex::Complex64>> {
     Ok(sys.freqresp(f)?.iter().map(|m| m[[0, 0]]).collect())
 }
 
-fn unwrap_deg(g: &[num_complex::Complex64]) -> Vec<f64> {
+pub(super) fn unwrap_deg(g: &[num_complex::Complex64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(g.len());
     let mut prev = 0.0f64;
     for (i, v) in g.iter().enumerate() {
@@ -904,7 +904,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })
 }
 
-fn median(v: &[f64]) -> f64 {
+pub(super) fn median(v: &[f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -1015,7 +1015,7 @@ fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
 /// b = min over frequency of |1 + P C| / sqrt((1 + |P|^2)(1 + |C|^2)) for a
 /// stable loop (SISO), on a fine grid up to Nyquist. A plant P1 with
 /// nu-gap(P, P1) < b is stabilized by C too.
-fn stability_margin(p: &StateSpace, c: &StateSpace) -> Result<f64> {
+pub(super) fn stability_margin(p: &StateSpace, c: &StateSpace) -> Result<f64> {
     let nyq = 0.5 / p.dt;
     let f: Vec<f64> = (1..20000).map(|i| nyq * i as f64 / 20000.0).collect();
     let gp = siso(p, &f)?;

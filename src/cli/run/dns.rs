@@ -138,6 +138,16 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
         }
         None => None,
     };
+    let initial = match &args.initial {
+        Some(p) => {
+            let ck = Checkpoint::read(p)?;
+            cavity_solver::checkpoint::same_flow(&ck.meta.case, &case_text)
+                .map_err(|e| anyhow!("{}: {e}", p.display()))?;
+            solver.restore_initial(&ck)?;
+            Some((p.clone(), ck.time))
+        }
+        None => None,
+    };
     let start = solver.step_index();
     let total = match args.steps {
         Some(0) if ckpt.is_none() => bail!("--steps 0: expected at least one step"),
@@ -215,6 +225,10 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
                 ),
                 ("measurement_noise_seed", noise.seed.to_string()),
             ];
+            if let Some((p, t0)) = &initial {
+                attrs.push(("initial_state", p.display().to_string()));
+                attrs.push(("initial_time", format!("{t0:e}")));
+            }
             if layout.noisy {
                 attrs.push((
                     "y_clean",

@@ -20,6 +20,11 @@ pub struct Args {
     /// the same case), bit for bit, appending to DIR/probes.h5.
     #[arg(long, value_name = "CKPT")]
     pub restart: Option<PathBuf>,
+    /// Start a new run (t = 0, a fresh loop and record) from the flow of a
+    /// checkpoint of a case with the same flow, geometry, grid and sponges:
+    /// e.g. a controller switched on at the limit cycle of an open-loop run.
+    #[arg(long, value_name = "CKPT", conflicts_with = "restart")]
+    pub initial: Option<PathBuf>,
     /// Run exactly N solver steps from the start or the restart point,
     /// whatever the case's t_end.
     #[arg(long, value_name = "N")]
@@ -109,8 +114,10 @@ pub fn run(args: Args) -> Result<()> {
     if let Ok(text) = std::fs::read_to_string(&args.case)
         && cavity_solver::rijke::plant_of(&text).as_deref() == Some("rijke")
     {
-        if args.restart.is_some() {
-            bail!("--restart: the Rijke-tube model runs in seconds and has no checkpoints");
+        if args.restart.is_some() || args.initial.is_some() {
+            bail!(
+                "--restart/--initial: the Rijke-tube model runs in seconds and has no checkpoints"
+            );
         }
         return run_rijke(&args, &text);
     }

@@ -82,7 +82,7 @@ enum State {
 /// missing; Some("") if it has no status: a Rijke record (written once, at
 /// the end of its run) or a DNS record from before the status attribute,
 /// both complete when present.
-fn record_status(dir: &Path) -> Option<String> {
+pub(crate) fn record_status(dir: &Path) -> Option<String> {
     let path = dir.join("probes.h5");
     if !path.exists() {
         return None;
@@ -94,7 +94,7 @@ fn record_status(dir: &Path) -> Option<String> {
     Some(attrs.get("status").cloned().unwrap_or_default())
 }
 
-fn is_complete(status: &str) -> bool {
+pub(crate) fn is_complete(status: &str) -> bool {
     status == "complete" || status.is_empty()
 }
 
