@@ -214,3 +214,117 @@ fn bad_input_gets_a_clear_error_and_no_file() {
     good.write_h5(&p).unwrap();
     expect_error(d, &p, &[], "--order");
 }
+
+/// `--outputs` picks the sensor column of a many-probe record and `--skip`
+/// leaves out a start transient; the model records the mean it removed
+/// (`y_mean`), and `cavity design` hands it on as the controller's
+/// `y_offset`, which the loop subtracts (a cavity sensor reads the absolute
+/// pressure, about 1/gamma).
+#[test]
+fn outputs_and_skip_select_the_fit_and_the_operating_point_reaches_the_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = closed_loop_record(8000);
+    let n = base.y.nrows();
+    let mut y = Array2::zeros((n, 2));
+    for k in 0..n {
+        // Column 0: a second probe (junk); column 1: the sensor + 0.7.
+        y[[k, 0]] = (k as f64 * 0.37).sin();
+        y[[k, 1]] = base.y[[k, 0]] + 0.7;
+    }
+    // A wild start the fit must not see.
+    for k in 0..50 {
+        y[[k, 1]] += 100.0;
+    }
+    let two = TimeSeries::closed_loop(0.01, y, base.uw.clone().unwrap(), base.uf.clone().unwrap())
+        .unwrap();
+    let data = dir.path().join("two.h5");
+    two.write_h5(&data).unwrap();
+    let model = dir.path().join("m.h5");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "identify",
+            data.to_str().unwrap(),
+            "--order",
+            "2",
+            "--observer-order",
+            "30",
+            "--markov",
+            "60",
+            "--json",
+        ];
+        a.extend_from_slice(extra);
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let run = |extra: &[&str]| {
+        let a = args(extra);
+        let r: Vec<&str> = a.iter().map(String::as_str).collect();
+        cavity(&r)
+    };
+    let (ok, out, err) = run(&[
+        "--outputs",
+        "1",
+        "--skip",
+        "0.5",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let near_unstable = j["poles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|p| (p[0].as_f64().unwrap() - 1.1).abs() < 0.011);
+    assert!(near_unstable, "{j}");
+    let m = cavity_control::model_io::ModelFile::read(&model).unwrap();
+    assert_eq!(m.sys.n_outputs(), 1);
+    let y_mean: f64 = m.attrs["y_mean"].parse().unwrap();
+    let tail: Vec<f64> = (50..n).map(|k| base.y[[k, 0]] + 0.7).collect();
+    let expect = tail.iter().sum::<f64>() / tail.len() as f64;
+    assert!((y_mean - expect).abs() < 1e-12, "{y_mean} vs {expect}");
+    // Without --skip the wild start ruins the fit's mean (the check can fail).
+    let (ok, _, err) = run(&[
+        "--outputs",
+        "1",
+        "--out",
+        dir.path().join("m2.h5").to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let m2 = cavity_control::model_io::ModelFile::read(dir.path().join("m2.h5")).unwrap();
+    let y2: f64 = m2.attrs["y_mean"].parse().unwrap();
+    assert!((y2 - expect).abs() > 0.5, "{y2}");
+
+    let ctrl = dir.path().join("c.h5");
+    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args([
+            "design",
+            model.to_str().unwrap(),
+            "--qu",
+            "0.1",
+            "--noise-var",
+            "0.01",
+            "--out",
+            ctrl.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cf = cavity_control::controller_io::ControllerFile::read(&ctrl).unwrap();
+    let off: f64 = cf.attrs["y_offset"].parse().unwrap();
+    assert_eq!(off.to_bits(), y_mean.to_bits());
+
+    // A column that does not exist.
+    let (ok, _, err) = run(&["--outputs", "2"]);
+    assert!(!ok);
+    assert!(
+        err.contains("--outputs") && err.contains("column 2"),
+        "{err}"
+    );
+    let (ok, _, err) = run(&["--skip=-1"]);
+    assert!(!ok);
+    assert!(err.contains("--skip"), "{err}");
+}

@@ -498,3 +498,109 @@ fn controller_files_that_do_not_fit_are_refused_before_the_run() {
     let ts = TimeSeries::read(o.join("probes.h5")).unwrap();
     assert!(ts.uf.unwrap().iter().any(|v| *v != 0.0));
 }
+
+/// `--initial CKPT`: a new run (t = 0, fresh loop and record) from another
+/// run's flow. The solver has no explicit time dependence, so without a
+/// controller the branch must reproduce the restarted run's probe record
+/// bit for bit (shifted in time); with another [control] it is accepted,
+/// with another flow refused before anything is written.
+#[test]
+fn initial_starts_a_new_run_from_another_runs_flow() {
+    let dir = tempfile::tempdir().unwrap();
+    let plain = case_with(dir.path(), "[output]\ncheck_every = 10\n");
+    let p = plain.to_str().unwrap();
+    let a = dir.path().join("a");
+    run_ok(&["run", p, "--out", a.to_str().unwrap(), "--steps", "100"]);
+    let ck = a.join("checkpoint.h5");
+    let b = dir.path().join("b");
+    run_ok(&[
+        "run",
+        p,
+        "--out",
+        b.to_str().unwrap(),
+        "--initial",
+        ck.to_str().unwrap(),
+        "--steps",
+        "60",
+    ]);
+    let ta = TimeSeries::read(a.join("probes.h5")).unwrap();
+    let t0 = ta.time[ta.time.len() - 1];
+    // Continue run a itself by 60 steps: the reference.
+    run_ok(&[
+        "run",
+        p,
+        "--out",
+        a.to_str().unwrap(),
+        "--restart",
+        ck.to_str().unwrap(),
+        "--steps",
+        "60",
+    ]);
+    let ta = TimeSeries::read(a.join("probes.h5")).unwrap();
+    let tb = TimeSeries::read(b.join("probes.h5")).unwrap();
+    assert_eq!(tb.time[0], 0.0);
+    assert_eq!(tb.y.nrows(), 13, "60 steps of 5 per sample, both ends");
+    let first = ta.y.nrows() - tb.y.nrows();
+    for k in 0..tb.y.nrows() {
+        assert_eq!(
+            tb.y[[k, 0]].to_bits(),
+            ta.y[[first + k, 0]].to_bits(),
+            "sample {k}"
+        );
+        assert!((tb.time[k] + t0 - ta.time[first + k]).abs() < 1e-9);
+    }
+    let t0_attr: f64 = tb.attrs["initial_time"].parse().unwrap();
+    assert!((t0_attr - t0).abs() < 1e-12, "{t0_attr} vs {t0}");
+    assert!(tb.attrs["initial_state"].ends_with("checkpoint.h5"));
+
+    // Another [control] is a new run from the same flow: accepted.
+    std::fs::create_dir_all(dir.path().join("c")).unwrap();
+    let looped = case_with(dir.path().join("c").as_path(), LOOP);
+    let c = dir.path().join("c-out");
+    run_ok(&[
+        "run",
+        looped.to_str().unwrap(),
+        "--out",
+        c.to_str().unwrap(),
+        "--initial",
+        ck.to_str().unwrap(),
+        "--steps",
+        "10",
+    ]);
+    // Another flow is refused, and nothing is written.
+    let d = dir.path().join("d");
+    let out = cavity(&[
+        "run",
+        p,
+        "--out",
+        d.to_str().unwrap(),
+        "--initial",
+        ck.to_str().unwrap(),
+        "--set",
+        "flow.mach=0.5",
+    ]);
+    assert!(!out.status.success());
+    let e = text(&out.stderr);
+    assert!(
+        e.contains("checkpoint.h5") && e.contains("another flow") && e.contains("[flow]"),
+        "{e}"
+    );
+    assert!(!d.exists());
+    // --initial and --restart exclude each other.
+    let out = cavity(&[
+        "run",
+        p,
+        "--out",
+        d.to_str().unwrap(),
+        "--initial",
+        ck.to_str().unwrap(),
+        "--restart",
+        ck.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--initial"),
+        "{}",
+        text(&out.stderr)
+    );
+}

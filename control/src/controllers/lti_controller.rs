@@ -100,4 +100,27 @@ mod tests {
         assert!(c.set_state(&[1.0, 2.0]).is_err());
         assert_eq!(c.sample_dt(), Some(0.1));
     }
+
+    #[test]
+    fn the_operating_point_is_subtracted() {
+        let sys = StateSpace::new(
+            array![[1.0]],
+            array![[1.0]],
+            array![[1.0]],
+            array![[0.5]],
+            0.1,
+        )
+        .unwrap();
+        let mut c = LtiController::new(sys.clone()).with_offset(&[0.7]).unwrap();
+        // y = 2.7 with the offset 0.7 is the y = 2 of the test above.
+        let out: Vec<f64> = (0..4).map(|_| c.output(0.0, &[2.7])[0]).collect();
+        let expect = [1.0, 3.0, 5.0, 7.0];
+        for (o, e) in out.iter().zip(expect) {
+            assert!((o - e).abs() < 1e-12, "{out:?}");
+        }
+        // At the operating point the regulator does nothing.
+        let mut c = LtiController::new(sys.clone()).with_offset(&[0.7]).unwrap();
+        assert_eq!(c.output(0.0, &[0.7]), vec![0.0]);
+        assert!(LtiController::new(sys).with_offset(&[0.7, 0.1]).is_err());
+    }
 }

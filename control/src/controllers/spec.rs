@@ -218,5 +218,40 @@ mod tests {
         assert!(e.contains("ctrl.h5") && e.contains("dt = 0.1"), "{e}");
         let e = err(spec.build(0.1, 2, 1, dir.path()));
         assert!(e.contains("ctrl.h5") && e.contains("2 input(s)"), "{e}");
+
+        // The operating point: the file's y_offset, unless the case gives one.
+        let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
+        cf.attrs.insert("y_offset".into(), "7.0e-1".into());
+        cf.write(dir.path().join("off.h5")).unwrap();
+        let first = |json: &str, y: f64| {
+            let spec: FeedbackSpec = serde_json::from_str(json).unwrap();
+            let mut c = spec.build(0.1, 1, 1, dir.path()).unwrap();
+            // The regulator starts at rest: uf = D (y - offset) = 0 for a
+            // strictly proper LQG, so look at the second output.
+            c.output(0.0, &[y]);
+            c.output(0.1, &[y])[0]
+        };
+        let plain = first(r#"{"kind": "lti", "file": "ctrl.h5"}"#, 0.3);
+        assert!(plain != 0.0);
+        let shifted = first(r#"{"kind": "lti", "file": "off.h5"}"#, 1.0);
+        assert!(
+            (shifted - plain).abs() < 1e-12 * plain.abs(),
+            "{shifted} vs {plain}"
+        );
+        let over = first(
+            r#"{"kind": "lti", "file": "off.h5", "y_offset": [0.5]}"#,
+            0.8,
+        );
+        assert!(
+            (over - plain).abs() < 1e-12 * plain.abs(),
+            "{over} vs {plain}"
+        );
+        let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
+        cf.attrs.insert("y_offset".into(), "0.7, x".into());
+        cf.write(dir.path().join("bad.h5")).unwrap();
+        let spec: FeedbackSpec =
+            serde_json::from_str(r#"{"kind": "lti", "file": "bad.h5"}"#).unwrap();
+        let e = err(spec.build(0.1, 1, 1, dir.path()));
+        assert!(e.contains("bad.h5") && e.contains("y_offset"), "{e}");
     }
 }
