@@ -472,10 +472,21 @@ fn controller_files_that_do_not_fit_are_refused_before_the_run() {
         let out = cavity(&["run", case.to_str().unwrap(), "--out", o.to_str().unwrap()]);
         let err = text(&out.stderr);
         assert!(!out.status.success(), "{} was accepted", src.display());
-        for w in expect {
-            assert!(err.contains(&w), "{}: {err:?} lacks {w:?}", src.display());
+        for w in expect.iter() {
+            assert!(err.contains(w), "{}: {err:?} lacks {w:?}", src.display());
         }
         assert!(!o.exists(), "a refused run left output");
+        // `cavity check` opens the controller file too.
+        let out = cavity(&["check", case.to_str().unwrap()]);
+        let err = text(&out.stderr);
+        assert!(!out.status.success(), "check accepted {}", src.display());
+        for w in expect.iter() {
+            assert!(
+                err.contains(w),
+                "check {}: {err:?} lacks {w:?}",
+                src.display()
+            );
+        }
         seen += 1;
     }
     assert!(seen >= 2);

@@ -30,6 +30,17 @@ const GHOST: usize = 4;
 pub fn run(args: Args) -> Result<()> {
     let (case, _text) = super::caseload::load_case(&args.case, &args.set)?;
     let d = case.derived()?;
+    // The loop as `cavity run` builds it: controller files are opened and
+    // their sampling interval and sizes checked against the case (the
+    // sensor is output 0, the case's probes follow).
+    let case_dir = args
+        .case
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), std::path::Path::to_path_buf);
+    case.control
+        .build_loop(case.time.sample_dt, 1, 1 + case.probes.len(), 1, &case_dir)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.case.display()))?;
     let g = &case.geometry;
     let gr = &case.grid;
     let nx = gr.nx_upstream + gr.nx_cavity + gr.nx_downstream;

@@ -741,10 +741,14 @@ fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 &dir.join("open_loop_trace.png"),
                 &format!("Uncontrolled sensor pressure, M = {m}"),
                 "t (D/a_inf)",
-                "p at (L, -D/2) (rho_inf a_inf^2)",
+                "p - mean at (L, -D/2) (rho_inf a_inf^2)",
                 false,
                 false,
-                &[Curve::new("p", ol.ts.time.to_vec(), y.clone())],
+                &[Curve::new(
+                    "p - mean",
+                    ol.ts.time.to_vec(),
+                    y.iter().map(|v| v - mean).collect(),
+                )],
             )?;
         }
         rows.push(row);
@@ -860,12 +864,15 @@ fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut y_all = col(&ol, "y");
     t_all.extend(shifted_time(&ts));
     y_all.extend(&y);
+    // Fluctuations about the limit cycle's mean (the sensor reads p).
+    let p_mean = y_all.iter().sum::<f64>() / y_all.len() as f64;
+    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
     let t_on_abs = ch.s.open_t + ch.s.phasor_t_on;
     lines(
         &dir.join("phasor_trace.png"),
         &format!("Dynamic phasor switched on at t = {t_on_abs} (M = {m})"),
         "t (D/a_inf)",
-        "measured p (rho_inf a_inf^2)",
+        "measured p - mean (rho_inf a_inf^2)",
         false,
         false,
         &[
@@ -1470,6 +1477,9 @@ fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(String, Curv
     let mut y_all = yo.clone();
     t_all.extend(shifted_time(&ts));
     y_all.extend(&y);
+    // Fluctuations about the open-loop limit cycle's mean (the sensor reads p).
+    let p_mean = xo.iter().sum::<f64>() / xo.len() as f64;
+    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
     let curves = vec![
         (
             "trace".to_string(),
@@ -1521,7 +1531,7 @@ fn closed_design(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &dir.join("closed_loop_design.png"),
         &format!("Fig. 7: LQG switched on at t = {t_on}, M = {m}"),
         "t (D/a_inf)",
-        "measured p (rho_inf a_inf^2)",
+        "measured p - mean (rho_inf a_inf^2)",
         false,
         false,
         &[trace],
@@ -1568,7 +1578,7 @@ fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ch.s.open_t + ch.s.lqg_t_on
         ),
         "t (D/a_inf)",
-        "measured p (rho_inf a_inf^2)",
+        "measured p - mean (rho_inf a_inf^2)",
         false,
         false,
         &traces,
