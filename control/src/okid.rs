@@ -187,6 +187,77 @@ pub fn ocid(
     })
 }
 
+/// OCID through the closed loop (the indirect route): OKID from the
+/// external forcing uw to the stacked [y; u] gives the closed-loop Markov
+/// parameters Gy_k (uw -> y) and Gu_k (uw -> u), and the plant is
+/// P = Gy Gu^-1, by deconvolution:
+/// Y_k = (Gy_k - sum_{i<k} Y_i Gu_(k-i)) Gu_0^-1.
+///
+/// Why a second route: [`ocid`] regresses y on the measured u = uw - uf.
+/// When the stabilizer's output uf is a noise-free function of past y and
+/// much larger than uw (a high-gain dynamic phasor on the cavity: uf std
+/// 0.14 against uw std 0.01), the part of u that past y does not explain is
+/// only uw, the regressor is nearly collinear (condition number 1e15 at
+/// horizon 30) and the recovered Markov parameters overflow. Here the
+/// regressor is the exogenous uw and past [y; u]: well posed, since uw is
+/// independent of the measurement noise. The closed loop is stable, so a
+/// short horizon suffices; the deconvolution restores the unstable plant.
+/// The controller part is [`ocid`]'s (y -> uf).
+pub fn ocid_indirect(
+    y: &Array2<f64>,
+    uw: &Array2<f64>,
+    uf: &Array2<f64>,
+    opt: &OkidOptions,
+) -> Result<OcidResult> {
+    if uw.dim() != uf.dim() {
+        return Err(ControlError::invalid(format!(
+            "uw is {:?} but uf is {:?}: they must have the same shape",
+            uw.dim(),
+            uf.dim()
+        )));
+    }
+    check_record(uw, y, "the closed-loop record (uw)")?;
+    let (q, p) = (y.ncols(), uw.ncols());
+    let u = uw - uf;
+    let stacked = ndarray::concatenate(Axis(1), &[y.view(), u.view()])
+        .map_err(|e| ControlError::invalid(e.to_string()))?;
+    let cl = okid(uw, &stacked, opt)?;
+    let kk = opt.n_markov;
+    let gu0 = cl.markov.slice(s![0, q.., ..]).to_owned();
+    let gu0_inv = linalg::inv(&gu0)?;
+    let mut markov = Array3::zeros((kk + 1, q, p));
+    for k in 0..=kk {
+        let mut acc = cl.markov.slice(s![k, ..q, ..]).to_owned();
+        for i in 0..k {
+            acc = acc
+                - markov
+                    .slice(s![i, .., ..])
+                    .dot(&cl.markov.slice(s![k - i, q.., ..]));
+        }
+        markov.slice_mut(s![k, .., ..]).assign(&acc.dot(&gu0_inv));
+    }
+    if markov.iter().any(|v| !v.is_finite()) {
+        return Err(ControlError::Numerical(
+            "the deconvolution of the closed-loop Markov parameters overflowed; lower the \
+             number of Markov parameters"
+                .into(),
+        ));
+    }
+    let ctrl = if uf.iter().all(|&v| v == uf[[0, 0]]) {
+        Array3::zeros((opt.n_markov + 1, uf.ncols(), y.ncols()))
+    } else {
+        okid(y, uf, opt)?.markov
+    };
+    Ok(OcidResult {
+        plant: OkidResult {
+            markov,
+            observer_markov: Array3::zeros((kk, q, q)),
+            relative_residual: cl.relative_residual,
+        },
+        controller_markov: ctrl,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,6 +367,13 @@ mod tests {
             n_markov: 80,
             remove_mean: true,
         };
+        // The indirect route on the same record.
+        let ri = ocid_indirect(&ym, &uwm, &ufv, &opt).unwrap();
+        let mi = era(&ri.plant.markov, 1.0, &EraOptions::order(3)).unwrap();
+        let ei = pole_rel_err(&plant.poles().unwrap(), &mi.sys.poles().unwrap());
+        eprintln!("indirect OCID plant pole rel err {ei:.2e}");
+        // Measured 1.4e-4 (seed 31/32), as the direct route; its 1% bound.
+        assert!(ei < 0.01, "{ei}");
         let r = ocid(&ym, &uwm, &ufv, &opt).unwrap();
         let model = era(&r.plant.markov, 1.0, &EraOptions::order(3)).unwrap();
         let e = pole_rel_err(&plant.poles().unwrap(), &model.sys.poles().unwrap());

@@ -2,7 +2,7 @@ use anyhow::{Context, Result, bail};
 use cavity_control::TimeSeries;
 use cavity_control::era::{EraOptions, Order, era};
 use cavity_control::model_io::ModelFile;
-use cavity_control::okid::{OkidOptions, ocid, okid};
+use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -36,6 +36,11 @@ pub struct Args {
     /// all; a cavity record's sensor is column 0, the other probes follow).
     #[arg(long, value_delimiter = ',', value_name = "LIST")]
     pub outputs: Vec<usize>,
+    /// Closed-loop records: `indirect` (default) identifies the closed loop
+    /// from the forcing uw and deconvolves the plant (robust with a
+    /// high-gain stabilizer); `direct` regresses y on the measured u.
+    #[arg(long, value_name = "ROUTE", default_value = "indirect", value_parser = ["indirect", "direct"])]
+    pub ocid: String,
     /// Leave out the first T time units of the record (a switch-on
     /// transient); T in the record's time unit.
     #[arg(long, value_name = "T")]
@@ -105,8 +110,12 @@ pub fn run(args: Args) -> Result<()> {
         remove_mean: true,
     };
     let (method, markov, rel_res, ctrl) = if let (Some(uw), Some(uf)) = (&ts.uw, &ts.uf) {
-        let r = ocid(&ts.y, uw, uf, &opt)
-            .with_context(|| format!("OCID on {}", args.data.display()))?;
+        let r = if args.ocid == "direct" {
+            ocid(&ts.y, uw, uf, &opt)
+        } else {
+            ocid_indirect(&ts.y, uw, uf, &opt)
+        }
+        .with_context(|| format!("OCID on {}", args.data.display()))?;
         (
             "ocid",
             r.plant.markov,

@@ -57,7 +57,7 @@ use cavity_control::lqg::{self, Actuator, LqgOptions};
 use cavity_control::margins;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap::nu_gap;
-use cavity_control::okid::{OkidOptions, okid};
+use cavity_control::okid::{OkidOptions, ocid_indirect, okid};
 use cavity_control::spectral::{self, WelchOptions, find_peaks, psd, to_db};
 use cavity_control::{StateSpace, TimeSeries};
 use serde::{Deserialize, Serialize};
@@ -92,9 +92,18 @@ pub struct Settings {
     pub phasor_t_on: f64,
     /// Phasor branch length.
     pub phasor_t: f64,
-    /// White-noise forcing std (body-force amplitude) and band (a_inf/D).
+    /// White-noise forcing std (body-force amplitude) and optional band
+    /// (a_inf/D; default: white up to the Nyquist frequency). OKID/OCID
+    /// need broadband input: with a band-limited forcing the Markov
+    /// parameters are undetermined out of band (measured: the 8-state model
+    /// then sits at St 14, outside a [0.02, 1] band).
     pub forcing_std: f64,
-    pub forcing_band: [f64; 2],
+    pub forcing_band: Option<[f64; 2]>,
+    /// Where models and the spectral estimate are compared (a_inf/D).
+    pub fit_band: [f64; 2],
+    /// OCID route: "indirect" (through the closed loop from uw,
+    /// `okid::ocid_indirect`) or "direct" (y on the measured u).
+    pub ocid: String,
     /// Length of each linearity run, and the largest relative error accepted.
     pub lin_t: f64,
     pub lin_tol: f64,
@@ -140,8 +149,10 @@ impl Default for Settings {
             phasor_modes: Vec::new(),
             phasor_t_on: 20.0,
             phasor_t: 100.0,
-            forcing_std: 4e-3,
-            forcing_band: [0.02, 1.0],
+            forcing_std: 2e-2,
+            forcing_band: None,
+            fit_band: [0.02, 1.0],
+            ocid: "indirect".into(),
             lin_t: 40.0,
             lin_tol: 0.1,
             lin_tries: 3,
@@ -279,6 +290,12 @@ impl Chain {
                  id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
                  large >= small >= 1, segment >= 16)",
                 errs.join(", ")
+            );
+        }
+        if !matches!(s.ocid.as_str(), "indirect" | "direct") {
+            bail!(
+                "{origin}: [reproduce]: ocid = {:?}: expected \"indirect\" or \"direct\"",
+                s.ocid
             );
         }
         match s.stabilizer.as_str() {
@@ -435,13 +452,12 @@ impl Chain {
                 let mut c = toml::Table::new();
                 c.insert("kind".into(), "white_noise".into());
                 c.insert("std".into(), std.into());
-                c.insert(
-                    "band".into(),
-                    toml::Value::Array(vec![
-                        self.s.forcing_band[0].into(),
-                        self.s.forcing_band[1].into(),
-                    ]),
-                );
+                if let Some([lo, hi]) = self.s.forcing_band {
+                    c.insert(
+                        "band".into(),
+                        toml::Value::Array(vec![lo.into(), hi.into()]),
+                    );
+                }
                 c.insert("seed".into(), (seed as i64).into());
                 c.insert("t_start".into(), 0.0.into());
                 c.insert("duration".into(), duration.into());
@@ -1011,12 +1027,13 @@ fn linearity_stage(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "tried": tried,
         }}}),
         markdown: format!(
-            "Band-limited white-noise forcing uw (std {std:e}, band {:?} a_inf/D) of the \
+            "White-noise forcing uw (std {std:e}, band {} a_inf/D) of the \
              stabilized loop at M = {m}, every run from the same stabilized state with the same \
              noise seed; responses y(u) - y(0) over {} time units: additivity error {:.2e} \
              (u1, u2 of seeds 21, 22 and their sum), homogeneity error {:.2e} (u1 and {a} u1), \
              tolerance {}. Tried: {}.\n\nFiles: linearity.json, runs/lin-*",
-            ch.s.forcing_band,
+            ch.s.forcing_band
+                .map_or("up to Nyquist".to_string(), |b| format!("{b:?}")),
             ch.s.lin_t,
             lin.additivity_err,
             lin.homogeneity_err,
@@ -1063,20 +1080,24 @@ fn plant_markov(
         .uf
         .as_ref()
         .is_some_and(|uf| uf.iter().any(|v| *v != 0.0));
-    if closed {
+    let opt = OkidOptions {
+        observer_order: p,
+        n_markov: k,
+        remove_mean: true,
+    };
+    if closed && ch.s.ocid == "direct" {
         let (mk, rel) = markov_of(ts, p, k)?;
         Ok((mk, rel, "ocid"))
-    } else {
-        let _ = ch;
-        let r = okid(
-            &ts.u,
+    } else if closed {
+        let r = ocid_indirect(
             &ts.y,
-            &OkidOptions {
-                observer_order: p,
-                n_markov: k,
-                remove_mean: true,
-            },
+            ts.uw.as_ref().context("closed-loop record without uw")?,
+            ts.uf.as_ref().context("closed-loop record without uf")?,
+            &opt,
         )?;
+        Ok((r.plant.markov, r.plant.relative_residual, "ocid"))
+    } else {
+        let r = okid(&ts.u, &ts.y, &opt)?;
         Ok((r.markov, r.relative_residual, "okid"))
     }
 }
@@ -1182,7 +1203,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         spectral::tf_h1(&col(&fit, "u"), &col(&fit, "y"), ch.sample_dt, &ch.welch())?
     };
     let band: Vec<usize> = (1..est.freq.len())
-        .filter(|&i| est.freq[i] >= ch.s.forcing_band[0] && est.freq[i] <= ch.s.forcing_band[1])
+        .filter(|&i| est.freq[i] >= ch.s.fit_band[0] && est.freq[i] <= ch.s.fit_band[1])
         .collect();
     let fb: Vec<f64> = band.iter().map(|&i| est.freq[i]).collect();
     let hb: Vec<_> = band.iter().map(|&i| est.h[i]).collect();
@@ -1257,7 +1278,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
          {rel:.3}), ERA at {big} and {small} states. H-infinity error bounds (2 x the sum of \
          the discarded Hankel singular values): {:.3e} ({big}), {:.3e} ({small}). Median \
          relative error against the spectral estimate where the coherence exceeds 0.8 ({} \
-         frequencies in the forcing band): {:.3} ({big} states), {:.3} ({small} states). \
+         frequencies in the band {:?} a_inf/D): {:.3} ({big} states), {:.3} ({small} states). \
          Design-model poles (St, growth rate per D/a_inf): {}.\n\nFiles: model-{big}.h5, \
          model-{small}.h5, hankel_singular_values.png, model_vs_spectral.png, \
          runs/identification/probes.h5",
@@ -1269,6 +1290,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         models[&big].hinf_bound,
         models[&small].hinf_bound,
         trusted.len(),
+        ch.s.fit_band,
         med(big),
         med(small),
         poles
