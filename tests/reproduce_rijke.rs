@@ -118,14 +118,16 @@ fn rijke_chain_stabilizes_all_three_lengths_and_resumes() {
 }
 
 #[test]
-fn dns_cases_are_refused_with_a_clear_error() {
+fn a_dns_case_without_chain_settings_is_refused_with_a_clear_error() {
+    // tiny.toml has no [reproduce] table, so the cavity chain has no
+    // stabilizer to run; refused before anything is written.
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("d").display().to_string();
     let o = cavity(&["reproduce", &case("tiny.toml"), "--out", &out]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("DNS chain") && e.contains("not built yet"),
+        e.contains("tiny.toml") && e.contains("[reproduce]") && e.contains("phasor_modes"),
         "{e}"
     );
     assert!(!Path::new(&out).exists(), "no output for a refused case");

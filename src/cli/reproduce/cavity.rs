@@ -113,6 +113,15 @@ pub struct Settings {
     /// and the start of it left out of the fit (the stabilizer's restart).
     pub id_t: f64,
     pub id_skip: f64,
+    /// Switch-on time of the fresh phasor in each forcing run (stages 3
+    /// and 4), warm-started before it. 0 = on at once, cold: its filters then
+    /// ring on the absolute pressure for a while (uf std 0.8 over the first
+    /// 10 time units on the tiny case); the default chain in README ran so.
+    pub forcing_phasor_t_on: f64,
+    /// Switch-on time of the regulator in the stage-9 forcing runs (an
+    /// open-loop stretch first; on the tiny case, OCID on the LQG-held
+    /// loop alone blew up).
+    pub nugap_lqg_t_on: f64,
     pub observer_order: usize,
     pub n_markov: usize,
     /// ERA orders: the large model and the design model.
@@ -158,6 +167,8 @@ impl Default for Settings {
             lin_tries: 3,
             id_t: 300.0,
             id_skip: 10.0,
+            forcing_phasor_t_on: 0.0,
+            nugap_lqg_t_on: 0.0,
             observer_order: 100,
             n_markov: 400,
             orders: [140, 8],
@@ -531,6 +542,14 @@ impl Chain {
             eprintln!("  run {}: complete before, skipped", r.name);
             return Ok(None);
         }
+        let own = rd.join("checkpoint.h5");
+        // A run of the same case but a later t_end (a longer setting) is
+        // continued from its checkpoint, not run again.
+        let extend = !same
+            && own.exists()
+            && std::fs::read_to_string(&case_path)
+                .ok()
+                .is_some_and(|old| cavity_solver::checkpoint::same_physics(&old, &r.case).is_ok());
         if !same {
             super::write_atomic(&case_path, &r.case)?;
         }
@@ -542,10 +561,13 @@ impl Chain {
             .with_context(|| format!("cannot open {}", log_path.display()))?;
         let mut cmd = Command::new(&self.exe);
         cmd.arg("run").arg(&case_path).arg("--out").arg(&rd);
-        let own = rd.join("checkpoint.h5");
-        let how = if same && own.exists() {
+        let how = if (same || extend) && own.exists() {
             cmd.arg("--restart").arg(&own);
-            "restarted from its checkpoint"
+            if extend {
+                "extended from its checkpoint"
+            } else {
+                "restarted from its checkpoint"
+            }
         } else {
             match &r.start {
                 Start::Fresh => "started",
@@ -953,7 +975,7 @@ fn linearity_stage(ch: &Chain, dir: &Path) -> Result<StageResult> {
             m,
             t_end,
             Some({
-                let mut c = ch.stabilized_control(0.0);
+                let mut c = ch.stabilized_control(ch.s.forcing_phasor_t_on);
                 if !comps.is_empty() {
                     c.insert(
                         "forcing".into(),
@@ -1142,7 +1164,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let std = forcing_std(dir)?;
     let first = lin_name(std, "u1");
     // The first linearity run, continued to id_t (same case but t_end).
-    let mut control = ch.stabilized_control(0.0);
+    let mut control = ch.stabilized_control(ch.s.forcing_phasor_t_on);
     control.insert(
         "forcing".into(),
         toml::Value::Table(ch.forcing(&[(std, 21)], ch.s.id_t)),
@@ -1190,17 +1212,22 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &hsv[..shown],
     )?;
     files.push("hankel_singular_values.png".into());
-    // Fig. 5: the models against the closed-loop spectral estimate.
+    // Fig. 5: the models against the closed-loop spectral estimate, with
+    // segments twice the chain's (finer frequency bins; ~10 segments).
+    let welch = WelchOptions {
+        segment_len: 2 * ch.s.segment,
+        ..WelchOptions::default()
+    };
     let est = if method == "ocid" {
         spectral::tf_closed_loop(
             &col(&fit, "uw"),
             &col(&fit, "u"),
             &col(&fit, "y"),
             ch.sample_dt,
-            &ch.welch(),
+            &welch,
         )?
     } else {
-        spectral::tf_h1(&col(&fit, "u"), &col(&fit, "y"), ch.sample_dt, &ch.welch())?
+        spectral::tf_h1(&col(&fit, "u"), &col(&fit, "y"), ch.sample_dt, &welch)?
     };
     let band: Vec<usize> = (1..est.freq.len())
         .filter(|&i| est.freq[i] >= ch.s.fit_band[0] && est.freq[i] <= ch.s.fit_band[1])
@@ -1209,42 +1236,54 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let hb: Vec<_> = band.iter().map(|&i| est.h[i]).collect();
     let st = ch.st(m);
     let fst: Vec<f64> = fb.iter().map(|f| f * st).collect();
+    let fine = log_freqs(ch.s.fit_band[0], ch.s.fit_band[1], 400);
+    let fine_st: Vec<f64> = fine.iter().map(|f| f * st).collect();
     let mut mags = vec![Curve::new(
         "spectral estimate",
         fst.clone(),
         hb.iter().map(|h| 20.0 * h.norm().log10()).collect(),
     )];
-    let mut phases = vec![Curve::new(
-        "spectral estimate",
-        fst.clone(),
-        unwrap_deg(&hb),
-    )];
+    // Phases unwrapped from different first frequencies can differ by
+    // whole turns: put the estimate's on the large model's branch.
+    let mut est_phase = unwrap_deg(&hb);
+    if let (Some(e0), Some(g0)) = (
+        est_phase.first().copied(),
+        unwrap_deg(&siso(&models[&big].sys, &fb)?).first().copied(),
+    ) {
+        let turns = ((g0 - e0) / 360.0).round() * 360.0;
+        est_phase.iter_mut().for_each(|p| *p += turns);
+    }
+    let mut phases = vec![Curve::new("spectral estimate", fst.clone(), est_phase)];
+    // Where the estimate is trustworthy: coherence of (uw, y) above 0.2
+    // (the measurement noise and the stabilizer's feedback of it keep it
+    // below 0.5 almost everywhere at this forcing level: measured 0.0-0.4).
     let trusted: Vec<usize> = band
         .iter()
         .enumerate()
-        .filter(|(_, i)| est.coherence[**i] > 0.8)
+        .filter(|(_, i)| est.coherence[**i] > 0.2)
         .map(|(j, _)| j)
         .collect();
     let mut fitq = serde_json::Map::new();
     for n in [big, small] {
         let g = siso(&models[&n].sys, &fb)?;
-        let err: Vec<f64> = trusted
-            .iter()
-            .map(|&j| (g[j] - hb[j]).norm() / hb[j].norm())
-            .collect();
+        let rel = |j: usize| (g[j] - hb[j]).norm() / hb[j].norm();
+        let err: Vec<f64> = trusted.iter().map(|&j| rel(j)).collect();
+        let all: Vec<f64> = (0..fb.len()).map(rel).collect();
         fitq.insert(
             format!("{n}"),
-            json!({"median_relative_error": median(&err), "n_frequencies": err.len()}),
+            json!({"median_relative_error": median(&err), "n_frequencies": err.len(),
+                   "median_relative_error_all": median(&all), "n_all": all.len()}),
         );
+        let gf = siso(&models[&n].sys, &fine)?;
         mags.push(Curve::new(
             format!("{n}-state model"),
-            fst.clone(),
-            g.iter().map(|h| 20.0 * h.norm().log10()).collect(),
+            fine_st.clone(),
+            gf.iter().map(|h| 20.0 * h.norm().log10()).collect(),
         ));
         phases.push(Curve::new(
             format!("{n}-state model"),
-            fst.clone(),
-            unwrap_deg(&g),
+            fine_st.clone(),
+            unwrap_deg(&gf),
         ));
     }
     bode(
@@ -1277,7 +1316,7 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
          the first {} left out; {} (observer order {}, {} Markov parameters, relative residual \
          {rel:.3}), ERA at {big} and {small} states. H-infinity error bounds (2 x the sum of \
          the discarded Hankel singular values): {:.3e} ({big}), {:.3e} ({small}). Median \
-         relative error against the spectral estimate where the coherence exceeds 0.8 ({} \
+         relative error against the spectral estimate where the coherence exceeds 0.2 ({} \
          frequencies in the band {:?} a_inf/D): {:.3} ({big} states), {:.3} ({small} states). \
          Design-model poles (St, growth rate per D/a_inf): {}.\n\nFiles: model-{big}.h5, \
          model-{small}.h5, hankel_singular_values.png, model_vs_spectral.png, \
@@ -1692,7 +1731,7 @@ fn nu_gap_stage(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let runs = ok
         .iter()
         .map(|&m| -> Result<Run> {
-            let mut c = ch.lqg_control(dir, 0.0)?;
+            let mut c = ch.lqg_control(dir, ch.s.nugap_lqg_t_on)?;
             c.insert(
                 "forcing".into(),
                 toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t)),

@@ -1,0 +1,233 @@
+//! End-to-end test of `cavity reproduce` on the cavity DNS (issue 5): the
+//! whole Section 4 chain on the tiny case (cases/tiny-reproduce.toml, about
+//! 1300 grid points, M = 0.6 design point and M = 0.5 off design). The
+//! dynamic phasor stabilizes the tiny limit cycle, OCID + ERA identify the
+//! stabilized loop, and the LQG regulator designed on the small model is
+//! switched on at the limit cycle: the test asserts that this closed loop is
+//! stable in the DNS (at both Mach numbers), that summary.json has the
+//! issue's keys (with the off-design nu-gap at M = 0.5), and that a rerun
+//! skips every stage. The tiny case runs with 100 x less measurement noise
+//! than the paper (its [reproduce] table says why). A second test checks
+//! that bad cases are refused before anything runs.
+
+use cavity_control::TimeSeries;
+use serde_json::Value;
+use std::path::Path;
+use std::time::Instant;
+
+mod common;
+use common::{cavity, root, text};
+
+fn case(name: &str) -> String {
+    root().join("cases").join(name).display().to_string()
+}
+
+fn num(v: &Value, what: &str) -> f64 {
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {v}"))
+}
+
+/// The standard deviation: the sensor reads the absolute pressure, so its
+/// RMS would be the mean pressure.
+fn std_dev(v: &[f64]) -> f64 {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The tiny case's measurement-noise std: sqrt(7.5e-9), 100 x below the
+/// paper's variance (cases/tiny-reproduce.toml says why).
+const NOISE_STD: f64 = 8.660_254e-5;
+
+#[test]
+fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let out_s = out.display().to_string();
+    let tiny = case("tiny-reproduce.toml");
+    let t0 = Instant::now();
+    let o = cavity(&["reproduce", &tiny, "--out", &out_s]);
+    let stderr = text(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    eprintln!("chain: {:.0} s\n{stderr}", t0.elapsed().as_secs_f64());
+    let s: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
+
+    // Every key of the issue.
+    for (obj, keys) in [
+        (&s["open_loop"], &["st_peaks", "levels_db"][..]),
+        (
+            &s["identification"],
+            &["orders", "hankel_singular_values", "linearity"][..],
+        ),
+        (
+            &s["identification"]["linearity"],
+            &["additivity_err", "homogeneity_err"][..],
+        ),
+        (&s["design"], &["gain_margin_db", "phase_margin_deg"][..]),
+    ] {
+        for k in keys {
+            assert!(obj.get(k).is_some(), "{k} missing from {obj}");
+        }
+    }
+    let rows = s["closed_loop"].as_array().expect("closed_loop rows");
+    for r in rows {
+        for k in [
+            "mach",
+            "stable",
+            "peak_reduction_db",
+            "time_to_noise",
+            "nu_gap",
+        ] {
+            assert!(r.get(k).is_some(), "{k} missing from closed_loop row {r}");
+        }
+    }
+
+    // Stage 1: the tiny limit cycle's two peaks (St 0.40 and 0.72 measured).
+    let st = s["open_loop"]["st_peaks"].as_array().expect("st_peaks");
+    assert_eq!(st.len(), 2, "{st:?}");
+    let ol_rms = num(&s["open_loop"]["rms"], "open_loop.rms");
+    assert!(ol_rms > 10.0 * NOISE_STD, "open-loop RMS {ol_rms}");
+
+    // Stage 2: the phasor holds the unstable flow near the noise level, so
+    // the identification below is of a stabilized unstable flow. Measured:
+    // limit cycle 1.19e-2, last 10 time units 2.06e-4 (2.4 noise std).
+    assert_eq!(s["phasor"]["used"], Value::Bool(true));
+    let lc = num(&s["phasor"]["limit_cycle_rms"], "phasor.limit_cycle_rms");
+    let ph = num(&s["phasor"]["final_rms"], "phasor.final_rms");
+    assert!(ph < 0.05 * lc, "phasor: {} against {lc}", s["phasor"]);
+
+    // Stages 3-4: linear, two ERA orders, OCID (the phasor in the loop).
+    let id = &s["identification"];
+    assert_eq!(id["orders"], serde_json::json!([20, 12]));
+    assert_eq!(id["method"], "ocid");
+    let hsv = id["hankel_singular_values"].as_array().expect("hsv");
+    assert!(hsv.len() >= 20, "{} Hankel singular values", hsv.len());
+    let lin = &id["linearity"];
+    let tol = num(&lin["tolerance"], "linearity.tolerance");
+    assert!(num(&lin["additivity_err"], "additivity_err") < tol);
+    assert!(num(&lin["homogeneity_err"], "homogeneity_err") < tol);
+
+    // Stage 5: the LQG design on the 12-state model is stable with margins
+    // (measured: radius 0.975, 5.2 dB, 39 deg).
+    let d = &s["design"];
+    let radius = num(
+        &d["closed_loop_spectral_radius"],
+        "closed_loop_spectral_radius",
+    );
+    assert!(radius < 1.0, "design closed-loop spectral radius {radius}");
+    assert!(num(&d["gain_margin_db"], "gain_margin_db") > 0.0, "{d}");
+    assert!(num(&d["phase_margin_deg"], "phase_margin_deg") > 0.0, "{d}");
+
+    // Stage 6: the regulator holds the DNS at the noise level at M = 0.6.
+    let machs: Vec<f64> = rows.iter().map(|r| num(&r["mach"], "mach")).collect();
+    assert_eq!(machs, vec![0.5, 0.6]);
+    let r = &rows[1];
+    assert_eq!(r["stable"], Value::Bool(true), "M = 0.6: {r}");
+    assert!(r["time_to_noise"].is_number(), "M = 0.6: {r}");
+    // Measured: final RMS 7.37e-5 = 0.0057 x the open-loop 1.29e-2 (0.85
+    // noise std, at the noise level after 130 time units); the noise std
+    // itself is 0.0067 x, so 0.02 is 3 noise std: held down, not drifting.
+    let fin = num(&r["final_rms"], "final_rms");
+    assert!(
+        fin < 0.02 * ol_rms,
+        "final RMS {fin} against open loop {ol_rms}"
+    );
+    // Measured 39.5 dB at M = 0.6 (27.8 dB at 0.5).
+    assert!(
+        num(&r["peak_reduction_db"], "peak_reduction_db") > 20.0,
+        "M = 0.6: {r}"
+    );
+    assert_eq!(rows[0]["stable"], Value::Bool(true), "M = 0.5: {}", rows[0]);
+
+    // The closed-loop record itself: the measured sensor's std over the
+    // last noise window (10 time units) is at the noise level.
+    let ts = TimeSeries::read(out.join("runs/closed-M0.6/probes.h5")).unwrap();
+    let y: Vec<f64> = ts.y.column(0).to_vec();
+    let w = (10.0 / ts.dt).round() as usize;
+    let tail = std_dev(&y[y.len() - w..]);
+    assert!(tail < 1.5 * NOISE_STD, "closed-loop sensor std {tail}");
+
+    // Stage 9: the M = 0.5 model identified in the LQG loop against the
+    // design model (measured nu-gap 0.713, winding condition holding); the
+    // design point has no nu-gap of its own.
+    let g = num(&rows[0]["nu_gap"], "M = 0.5 nu_gap");
+    assert!(g > 0.0 && g < 1.0, "M = 0.5: nu-gap {g}");
+    assert!(rows[1]["nu_gap"].is_null(), "{}", rows[1]);
+    assert!(out.join("model-M0.5-10.h5").exists());
+    for f in [
+        "open_loop_spectra.png",
+        "phasor_trace.png",
+        "hankel_singular_values.png",
+        "model_vs_spectral.png",
+        "lqg_bode.png",
+        "closed_loop_design.png",
+        "closed_loop_mach.png",
+        "spectra-M0.6.png",
+        "model-20.h5",
+        "model-12.h5",
+        "lqg-12.h5",
+        "summary.md",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+
+    // A rerun skips every stage (no DNS run) and gives the same summary.
+    let t1 = Instant::now();
+    let o = cavity(&["reproduce", &tiny, "--out", &out_s]);
+    let secs = t1.elapsed().as_secs_f64();
+    let stderr = text(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.matches("done before, skipped").count(),
+        9,
+        "{stderr}"
+    );
+    // Measured well under a second; a DNS run would take tens of seconds.
+    assert!(secs < 15.0, "rerun took {secs:.1} s");
+    let s2: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s2["closed_loop"], s["closed_loop"]);
+}
+
+/// Writes `text` as a case file in `dir`.
+fn write_case(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn bad_reproduce_cases_are_refused_before_anything_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tiny = std::fs::read_to_string(case("tiny-reproduce.toml")).unwrap();
+    let refused = |name: &str, body: &str, expect: &[&str]| {
+        let c = write_case(tmp.path(), name, body);
+        let out = tmp.path().join(format!("out-{name}"));
+        let o = cavity(&["reproduce", &c, "--out", &out.display().to_string()]);
+        let e = text(&o.stderr);
+        assert!(!o.status.success(), "{name}: accepted");
+        for x in expect {
+            assert!(e.contains(x), "{name}: {x:?} not in {e}");
+        }
+        assert!(!out.exists(), "{name}: output written for a refused case");
+    };
+    // The chain builds every stage's loop itself.
+    refused(
+        "control.toml",
+        &format!("{tiny}\n[control]\nnoise = {{ variance = 1e-6 }}\n"),
+        &["[control]", "without a [control] table"],
+    );
+    // A misspelt key is named, not ignored.
+    refused(
+        "key.toml",
+        &tiny.replace("segment = ", "segmnt = "),
+        &["[reproduce]", "unknown field `segmnt`"],
+    );
+    // orders = [large, small].
+    refused(
+        "orders.toml",
+        &tiny.replace("orders = [20, 12]", "orders = [4, 12]"),
+        &["bad value of orders"],
+    );
+}
