@@ -65,13 +65,24 @@ fn row_tasks(f: &mut Field, nx: usize, ny: usize) -> rayon::slice::ChunksMut<'_,
     f[G * nx..(G + ny) * nx].par_chunks_mut(ROWS * nx)
 }
 
-/// mu = mu_inf T^n.
-#[inline(always)]
-fn viscosity(t: f64, mu_inf: f64, n: f64) -> f64 {
+/// mu = mu_inf T^n along a row, two points at a time on x86_64 (SSE2,
+/// which every x86_64 has): LLVM leaves the scalar `pow_pos` loop scalar,
+/// and it was the largest single cost of the flux pass.
+#[inline(never)]
+fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    let mu = &mut mu[..t.len()];
     if n == 0.0 {
-        mu_inf
-    } else {
-        mu_inf * pow_pos(t, n)
+        mu.fill(mu_inf);
+        return;
+    }
+    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU has it.
+    #[cfg(target_arch = "x86_64")]
+    unsafe {
+        viscosity_row_sse2(t, mu_inf, n, mu)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    for (m, &t) in mu.iter_mut().zip(t) {
+        *m = mu_inf * pow_pos(t, n);
     }
 }
 
@@ -94,15 +105,20 @@ const INV_FACT: [f64; 15] = {
 pub fn pow_pos(t: f64, n: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    // 1.5 * 2^52: adding and subtracting it rounds to an integer.
+    // 1.5 * 2^52: adding and subtracting it rounds to an integer, and the
+    // sum's low mantissa bits hold that integer.
     const MAGIC: f64 = 6_755_399_441_055_744.0;
+    // 2^52 with the same use: exponent bits or-ed into its mantissa.
+    const TWO52: f64 = 4_503_599_627_370_496.0;
     let bits = t.to_bits();
-    // t = m 2^e with m in [sqrt(1/2), sqrt(2)).
-    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    // t = m 2^e with m in [sqrt(1/2), sqrt(2)). Integers travel as f64 or
+    // through the bits, never by i64 <-> f64 casts: SSE2 has no packed form
+    // of those, and one scalar cast keeps the whole loop scalar.
+    let biased = f64::from_bits(((bits >> 52) & 0x7ff) | TWO52.to_bits()) - TWO52;
     let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
     let big = m > std::f64::consts::SQRT_2;
     m = if big { 0.5 * m } else { m };
-    e += big as i64;
+    let ef = (biased - 1023.0) + if big { 1.0 } else { 0.0 };
     // ln m = 2 atanh(s), s = (m - 1)/(m + 1), |s| < 0.172: 12 odd terms.
     let s = (m - 1.0) / (m + 1.0);
     let z = s * s;
@@ -110,17 +126,152 @@ pub fn pow_pos(t: f64, n: f64) -> f64 {
     for k in (0..11).rev() {
         p = p * z + 1.0 / (2 * k + 1) as f64;
     }
-    let ef = e as f64;
     let y = n * (ef * LN2_HI) + n * (ef * LN2_LO + 2.0 * s * p);
     // exp(y) = 2^k exp(r), |r| <= ln 2 / 2: Taylor series to r^14.
-    let kf = (y * std::f64::consts::LOG2_E + MAGIC) - MAGIC;
+    let kt = y * std::f64::consts::LOG2_E + MAGIC;
+    let kf = kt - MAGIC;
     let r = (y - kf * LN2_HI) - kf * LN2_LO;
     let mut q = INV_FACT[14];
     for c in INV_FACT[..14].iter().rev() {
         q = q * r + c;
     }
-    let scale = f64::from_bits(((kf as i64 + 1023) as u64) << 52);
+    // 2^k: the low 12 bits of k + 1023 shifted into the exponent field (k's
+    // bits sit in kt's mantissa, above them bit 51 and the exponent, which
+    // the shift drops).
+    let scale = f64::from_bits(kt.to_bits().wrapping_add(1023) << 52);
     if t > 0.0 { q * scale } else { f64::NAN }
+}
+
+/// The total fluxes of one row but the mass fluxes (rho u, rho v: read
+/// from the state directly). In: rho u, rho v, rho E, u, v, p, mu and the
+/// gradients u_x, u_y, v_x, v_y, T_x, T_y; out: F_1..3, G_1..3. Not
+/// inlined, so that the `&mut` outputs keep their no-alias guarantee and
+/// the loop vectorizes without run-time overlap checks.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn flux_row(
+    kappa_f: f64,
+    ins: [&[f64]; 13],
+    f1: &mut [f64],
+    f2: &mut [f64],
+    f3: &mut [f64],
+    g1: &mut [f64],
+    g2: &mut [f64],
+    g3: &mut [f64],
+) {
+    let n = f1.len();
+    let [ru, rv, re, u, v, p, mu, ux, uy, vx, vy, tx, ty] = ins.map(|x| &x[..n]);
+    let (f2, f3, g1, g2, g3) = (
+        &mut f2[..n],
+        &mut f3[..n],
+        &mut g1[..n],
+        &mut g2[..n],
+        &mut g3[..n],
+    );
+    for i in 0..n {
+        let m = mu[i];
+        let div = ux[i] + vy[i];
+        let txx = m * (2.0 * ux[i] - (2.0 / 3.0) * div);
+        let tyy = m * (2.0 * vy[i] - (2.0 / 3.0) * div);
+        let txy = m * (uy[i] + vx[i]);
+        let kap = m * kappa_f;
+        let (uu, vv, pp) = (u[i], v[i], p[i]);
+        let h = re[i] + pp;
+        f1[i] = ru[i] * uu + pp - txx;
+        f2[i] = ru[i] * vv - txy;
+        f3[i] = uu * h - uu * txx - vv * txy - kap * tx[i];
+        g1[i] = rv[i] * uu - txy;
+        g2[i] = rv[i] * vv + pp - tyy;
+        g3[i] = vv * h - uu * txy - vv * tyy - kap * ty[i];
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn viscosity_row_sse2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let (mi, ni) = (_mm_set1_pd(mu_inf), _mm_set1_pd(n));
+    let mut mc = mu.chunks_exact_mut(2);
+    let mut tc = t.chunks_exact(2);
+    for (m, t) in (&mut mc).zip(&mut tc) {
+        let r = _mm_mul_pd(mi, pow_pos_x2(_mm_set_pd(t[1], t[0]), ni));
+        m[0] = _mm_cvtsd_f64(r);
+        m[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(r, r));
+    }
+    for (m, &t) in mc.into_remainder().iter_mut().zip(tc.remainder()) {
+        *m = mu_inf * pow_pos(t, n);
+    }
+}
+
+/// `pow_pos` on two lanes with SSE2, operation for operation (so bit for
+/// bit) the scalar version.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn pow_pos_x2(
+    t: std::arch::x86_64::__m128d,
+    n: std::arch::x86_64::__m128d,
+) -> std::arch::x86_64::__m128d {
+    use std::arch::x86_64::*;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let c = _mm_set1_pd;
+    let ci = |v: u64| _mm_set1_epi64x(v as i64);
+    let sel = |mask: __m128d, a: __m128d, b: __m128d| {
+        _mm_or_pd(_mm_and_pd(mask, a), _mm_andnot_pd(mask, b))
+    };
+    let bits = _mm_castpd_si128(t);
+    let biased = _mm_sub_pd(
+        _mm_castsi128_pd(_mm_or_si128(
+            _mm_and_si128(_mm_srli_epi64::<52>(bits), ci(0x7ff)),
+            ci(TWO52.to_bits()),
+        )),
+        c(TWO52),
+    );
+    let m = _mm_castsi128_pd(_mm_or_si128(
+        _mm_and_si128(bits, ci(0x000f_ffff_ffff_ffff)),
+        ci(0x3ff0_0000_0000_0000),
+    ));
+    let big = _mm_cmpgt_pd(m, c(std::f64::consts::SQRT_2));
+    let m = sel(big, _mm_mul_pd(c(0.5), m), m);
+    let ef = _mm_add_pd(_mm_sub_pd(biased, c(1023.0)), _mm_and_pd(big, c(1.0)));
+    let s = _mm_div_pd(_mm_sub_pd(m, c(1.0)), _mm_add_pd(m, c(1.0)));
+    let z = _mm_mul_pd(s, s);
+    let mut p = c(1.0 / 23.0);
+    for k in (0..11).rev() {
+        p = _mm_add_pd(_mm_mul_pd(p, z), c(1.0 / (2 * k + 1) as f64));
+    }
+    let y = _mm_add_pd(
+        _mm_mul_pd(n, _mm_mul_pd(ef, c(LN2_HI))),
+        _mm_mul_pd(
+            n,
+            _mm_add_pd(
+                _mm_mul_pd(ef, c(LN2_LO)),
+                _mm_mul_pd(_mm_mul_pd(c(2.0), s), p),
+            ),
+        ),
+    );
+    let kt = _mm_add_pd(_mm_mul_pd(y, c(std::f64::consts::LOG2_E)), c(MAGIC));
+    let kf = _mm_sub_pd(kt, c(MAGIC));
+    let r = _mm_sub_pd(
+        _mm_sub_pd(y, _mm_mul_pd(kf, c(LN2_HI))),
+        _mm_mul_pd(kf, c(LN2_LO)),
+    );
+    let mut q = c(INV_FACT[14]);
+    for &f in INV_FACT[..14].iter().rev() {
+        q = _mm_add_pd(_mm_mul_pd(q, r), c(f));
+    }
+    let scale = _mm_castsi128_pd(_mm_slli_epi64::<52>(_mm_add_epi64(
+        _mm_castpd_si128(kt),
+        ci(1023),
+    )));
+    sel(
+        _mm_cmpgt_pd(t, _mm_setzero_pd()),
+        _mm_mul_pd(q, scale),
+        c(f64::NAN),
+    )
 }
 
 /// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
@@ -170,106 +321,89 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
     let [_, ru, rv, re] = &b.q;
     let (u, v, t, p) = (&b.u, &b.v, &b.t, &b.p);
     let (ix, ib, ii) = (&b.inv_xxi, &b.inv_yeta_b, &b.inv_yeta_i);
-    let [g0, g1, g2, g3] = &mut b.fy;
+    // fy[0] = rho v is not stored: `divergence` reads q[2].
+    let [_, g1, g2, g3] = &mut b.fy;
     let [k0, k1, k2, k3] = &mut b.k;
-    row_tasks(g0, nx, ny)
-        .zip(row_tasks(g1, nx, ny))
+    row_tasks(g1, nx, ny)
         .zip(row_tasks(g2, nx, ny))
         .zip(row_tasks(g3, nx, ny))
         .zip(row_tasks(k0, nx, ny))
         .zip(row_tasks(k1, nx, ny))
         .zip(row_tasks(k2, nx, ny))
         .zip(row_tasks(k3, nx, ny))
-        .zip(row_tasks(&mut b.mu, nx, ny))
         .enumerate()
-        .for_each(
-            |(task, ((((((((g0, g1), g2), g3), k0), k1), k2), k3), mu))| {
-                with_scratch(10 * nx, |buf| {
-                    let (grads, fx) = buf.split_at_mut(6 * nx);
-                    let mut gr = grads.chunks_exact_mut(nx);
-                    let [ux, uy, vx, vy, tx, ty] =
-                        std::array::from_fn(|_| gr.next().expect("6 rows"));
-                    let mut fr = fx.chunks_exact_mut(nx);
-                    let [f0, f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("4 rows"));
-                    for (jl, o_loc) in (0..g0.len() / nx).map(|jl| (jl, jl * nx)) {
-                        let j = task * ROWS + jl;
-                        let o = (j + G) * nx;
-                        for (src, dx, dy) in [
-                            (u, &mut *ux, &mut *uy),
-                            (v, &mut *vx, &mut *vy),
-                            (t, &mut *tx, &mut *ty),
-                        ] {
-                            ops::dx_row(&src[o..o + nx], ix, dx);
-                            ops::dy_row(src, nx, ny, j, bot, top, ib[j], ii[j], dy);
-                        }
-                        // Wall conditions on the viscous fluxes: zero normal heat
-                        // flux at adiabatic and slip walls, zero shear stress at
-                        // slip walls (`walls` is sorted by index).
-                        if wall != Wall::Isothermal {
-                            let w0 = walls.partition_point(|w| w.idx < o);
-                            for w in walls[w0..].iter().take_while(|w| w.idx < o + nx) {
-                                let i = w.idx - o;
-                                if w.horizontal {
-                                    ty[i] = 0.0;
-                                }
-                                if w.vertical {
-                                    tx[i] = 0.0;
-                                }
-                                if wall == Wall::Slip {
-                                    uy[i] = 0.0;
-                                    vx[i] = 0.0;
-                                }
+        .for_each(|(task, ((((((g1, g2), g3), k0), k1), k2), k3))| {
+            with_scratch(10 * nx, |buf| {
+                let (grads, fx) = buf.split_at_mut(6 * nx);
+                let (fx, mu) = fx.split_at_mut(3 * nx);
+                let mut gr = grads.chunks_exact_mut(nx);
+                let [ux, uy, vx, vy, tx, ty] = std::array::from_fn(|_| gr.next().expect("6 rows"));
+                let mut fr = fx.chunks_exact_mut(nx);
+                let [f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("3 rows"));
+                for (jl, o_loc) in (0..g1.len() / nx).map(|jl| (jl, jl * nx)) {
+                    let j = task * ROWS + jl;
+                    let o = (j + G) * nx;
+                    for (src, dx, dy) in [
+                        (u, &mut *ux, &mut *uy),
+                        (v, &mut *vx, &mut *vy),
+                        (t, &mut *tx, &mut *ty),
+                    ] {
+                        ops::dx_row(&src[o..o + nx], ix, dx);
+                        ops::dy_row(src, nx, ny, j, bot, top, ib[j], ii[j], dy);
+                    }
+                    // Wall conditions on the viscous fluxes: zero normal heat
+                    // flux at adiabatic and slip walls, zero shear stress at
+                    // slip walls (`walls` is sorted by index).
+                    if wall != Wall::Isothermal {
+                        let w0 = walls.partition_point(|w| w.idx < o);
+                        for w in walls[w0..].iter().take_while(|w| w.idx < o + nx) {
+                            let i = w.idx - o;
+                            if w.horizontal {
+                                ty[i] = 0.0;
+                            }
+                            if w.vertical {
+                                tx[i] = 0.0;
+                            }
+                            if wall == Wall::Slip {
+                                uy[i] = 0.0;
+                                vx[i] = 0.0;
                             }
                         }
-                        let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
-                        let (u, v, t, p) =
-                            (&u[o..o + nx], &v[o..o + nx], &t[o..o + nx], &p[o..o + nx]);
-                        let r = o_loc..o_loc + nx;
-                        let (g0, g1, g2, g3) = (
-                            &mut g0[r.clone()],
-                            &mut g1[r.clone()],
-                            &mut g2[r.clone()],
-                            &mut g3[r.clone()],
-                        );
-                        let mu = &mut mu[r];
-                        let (ux, uy, vx, vy, tx, ty) = (
-                            &ux[..nx],
-                            &uy[..nx],
-                            &vx[..nx],
-                            &vy[..nx],
-                            &tx[..nx],
-                            &ty[..nx],
-                        );
-                        let (f0, f1, f2, f3) =
-                            (&mut f0[..nx], &mut f1[..nx], &mut f2[..nx], &mut f3[..nx]);
-                        for i in 0..nx {
-                            let m = viscosity(t[i], mu_inf, n);
-                            mu[i] = m;
-                            let div = ux[i] + vy[i];
-                            let txx = m * (2.0 * ux[i] - (2.0 / 3.0) * div);
-                            let tyy = m * (2.0 * vy[i] - (2.0 / 3.0) * div);
-                            let txy = m * (uy[i] + vx[i]);
-                            let kap = m * kappa_f;
-                            let (uu, vv, pp) = (u[i], v[i], p[i]);
-                            let h = re[i] + pp;
-                            f0[i] = ru[i];
-                            f1[i] = ru[i] * uu + pp - txx;
-                            f2[i] = ru[i] * vv - txy;
-                            f3[i] = uu * h - uu * txx - vv * txy - kap * tx[i];
-                            g0[i] = rv[i];
-                            g1[i] = rv[i] * uu - txy;
-                            g2[i] = rv[i] * vv + pp - tyy;
-                            g3[i] = vv * h - uu * txy - vv * tyy - kap * ty[i];
-                        }
-                        let r = o_loc..o_loc + nx;
-                        ops::dx_row(f0, ix, &mut k0[r.clone()]);
-                        ops::dx_row(f1, ix, &mut k1[r.clone()]);
-                        ops::dx_row(f2, ix, &mut k2[r.clone()]);
-                        ops::dx_row(f3, ix, &mut k3[r]);
                     }
-                })
-            },
-        );
+                    let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
+                    let (u, v, t, p) = (&u[o..o + nx], &v[o..o + nx], &t[o..o + nx], &p[o..o + nx]);
+                    let r = o_loc..o_loc + nx;
+                    let (g1, g2, g3) = (&mut g1[r.clone()], &mut g2[r.clone()], &mut g3[r.clone()]);
+                    let (ux, uy, vx, vy, tx, ty) = (
+                        &ux[..nx],
+                        &uy[..nx],
+                        &vx[..nx],
+                        &vy[..nx],
+                        &tx[..nx],
+                        &ty[..nx],
+                    );
+                    let (f1, f2, f3) = (&mut f1[..nx], &mut f2[..nx], &mut f3[..nx]);
+                    viscosity_row(t, mu_inf, n, mu);
+                    let mu = &mu[..nx];
+                    flux_row(
+                        kappa_f,
+                        [ru, rv, re, u, v, p, mu, ux, uy, vx, vy, tx, ty],
+                        f1,
+                        f2,
+                        f3,
+                        g1,
+                        g2,
+                        g3,
+                    );
+                    let r = o_loc..o_loc + nx;
+                    // F_0 = rho u itself.
+                    ops::dx_row(ru, ix, &mut k0[r.clone()]);
+                    ops::dx_row(f1, ix, &mut k1[r.clone()]);
+                    ops::dx_row(f2, ix, &mut k2[r.clone()]);
+                    ops::dx_row(f3, ix, &mut k3[r]);
+                }
+            })
+        });
 }
 
 /// Phase 2: dq/dt = -(x-derivative of F, left in `b.k` by phase 1) - the
@@ -280,7 +414,7 @@ pub fn divergence(b: &mut Block, a: f64) {
     let (bot, top) = (b.bot, b.top);
     let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
     let fy = &b.fy;
-    let (rho, v, act) = (&b.q[0], &b.v, &b.act);
+    let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
     let [k0, k1, k2, k3] = &mut b.k;
     row_tasks(k0, nx, ny)
         .zip(row_tasks(k1, nx, ny))
@@ -295,7 +429,10 @@ pub fn divergence(b: &mut Block, a: f64) {
                     let o = (j + G) * nx;
                     let r = jl * nx..(jl + 1) * nx;
                     for (c, kc) in ks.iter_mut().enumerate() {
-                        ops::dy_row(&fy[c], nx, ny, j, bot, top, ib[j], ii[j], tmp);
+                        // G_0 = rho v: the state's ghost rows hold the
+                        // neighbour's values as fy's would.
+                        let g = if c == 0 { rv } else { &fy[c] };
+                        ops::dy_row(g, nx, ny, j, bot, top, ib[j], ii[j], tmp);
                         let out = &mut kc[r.clone()];
                         for (oi, ti) in out.iter_mut().zip(tmp.iter()) {
                             *oi = -*oi - ti;
@@ -336,5 +473,26 @@ mod tests {
         assert!(worst < 6.0 * f64::EPSILON, "{worst:e}");
         assert!(super::pow_pos(-1.0, 0.76).is_nan() && super::pow_pos(0.0, 0.76).is_nan());
         assert_eq!(super::pow_pos(1.0, 0.76), 1.0);
+    }
+
+    /// The two-lane row version gives the scalar `pow_pos` bit for bit
+    /// (odd length: the last point takes the scalar path), NaN included.
+    #[test]
+    fn viscosity_row_matches_scalar_bits() {
+        let mut t: Vec<f64> = (0..20_001)
+            .map(|i| 0.01 + 30.0 * i as f64 / 20_000.0)
+            .collect();
+        t.extend([1.0, 0.5, 2.0, f64::MIN_POSITIVE, 1e300, 0.0, -1.0]);
+        for n in [0.5, 0.76, 1.5] {
+            let mut mu = vec![0.0; t.len()];
+            super::viscosity_row(&t, 1.7e-3, n, &mut mu);
+            for (&ti, &mi) in t.iter().zip(&mu) {
+                let want = 1.7e-3 * super::pow_pos(ti, n);
+                assert!(
+                    mi.to_bits() == want.to_bits() || (mi.is_nan() && want.is_nan()),
+                    "T = {ti:e}, n = {n}: {mi:e} vs {want:e}"
+                );
+            }
+        }
     }
 }

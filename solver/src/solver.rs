@@ -455,7 +455,8 @@ impl Solver {
     fn exchange_fy(&mut self) {
         for f in self.ifaces.clone() {
             let (lo, up) = pair(&mut self.blocks, f.lower, f.upper);
-            for c in 0..4 {
+            // fy[0] is unused (the divergence reads rho v from q).
+            for c in 1..4 {
                 copy_rows(&lo.fy[c], lo.nx, &mut up.fy[c], up.nx, f, lo.ny, true, 3);
                 copy_rows(&up.fy[c], up.nx, &mut lo.fy[c], lo.nx, f, lo.ny, false, 3);
             }
