@@ -290,21 +290,42 @@ pub fn dy_row(
             inv_b
         };
         let inv = if !(near_bot || near_top) { inv_b } else { inv };
-        let o = &mut out[a..b];
-        o.fill(0.0);
+        // The nonzero terms, summed in stencil order.
+        let mut cs = [0.0; 9];
+        let mut rs: [&[f64]; 9] = [&[]; 9];
+        let mut nz = 0;
         for t in 0..m {
-            if coef[t] == 0.0 {
-                continue;
-            }
-            let c = coef[t];
-            let r = &row(rows[t])[a..b];
-            for (oi, ri) in o.iter_mut().zip(r) {
-                *oi += c * ri;
+            if coef[t] != 0.0 {
+                cs[nz] = coef[t];
+                rs[nz] = &row(rows[t])[a..b];
+                nz += 1;
             }
         }
-        for oi in o.iter_mut() {
-            *oi *= inv;
+        let o = &mut out[a..b];
+        match nz {
+            5 => sum_rows::<5>(&cs, &rs, inv, o),
+            6 => sum_rows::<6>(&cs, &rs, inv, o),
+            7 => sum_rows::<7>(&cs, &rs, inv, o),
+            8 => sum_rows::<8>(&cs, &rs, inv, o),
+            9 => sum_rows::<9>(&cs, &rs, inv, o),
+            _ => unreachable!("the SBP and centred stencils have 5 to 9 nonzero terms"),
         }
+    }
+}
+
+/// out[i] = (sum_t c[t] r[t][i]) * inv over the first M terms, accumulated
+/// from 0 in order (the same bits as adding the rows one by one into a
+/// zeroed row), in one pass over the row.
+#[inline]
+fn sum_rows<const M: usize>(c: &[f64; 9], r: &[&[f64]; 9], inv: f64, out: &mut [f64]) {
+    let n = out.len();
+    let r: [&[f64]; M] = std::array::from_fn(|t| &r[t][..n]);
+    for i in 0..n {
+        let mut s = 0.0;
+        for t in 0..M {
+            s += c[t] * r[t][i];
+        }
+        out[i] = s * inv;
     }
 }
 
