@@ -16,15 +16,35 @@
 //!   walls excluded) may slide in x at `Gas::wall_velocity` (box and flat
 //!   plate only, checked by the case); every other wall is at rest.
 
-use crate::block::{Block, EdgeKind, WallPoint};
+use crate::block::{Block, EdgeKind, Edges, Field, WallPoint};
 use crate::case::Wall;
-use crate::ops::{self, G};
-use crate::rhs::{Gas, ROWS};
-use rayon::prelude::*;
+use crate::ops::{self, Cols, G};
+use crate::rhs::Gas;
 
-#[allow(clippy::too_many_arguments)]
+/// What the row-wise boundary conditions read of a block (shared borrows,
+/// taken beside the mutable row chunks of `k`).
+pub(crate) struct BcView<'a> {
+    pub nx: usize,
+    pub ny: usize,
+    pub q: &'a [Field; 4],
+    pub u: &'a Field,
+    pub v: &'a Field,
+    pub p: &'a Field,
+    pub target: &'a [Field; 4],
+    pub sigma: &'a Field,
+    pub inv_xxi: &'a [f64],
+    pub inv_yeta_b: &'a [f64],
+    pub edges: Edges,
+    pub bot: Cols,
+    pub top: Cols,
+    pub walls: &'a [WallPoint],
+    pub any_sponge: bool,
+}
+
+/// The far-field penalty at flat index `idx` (outward normal (nxo, nyo),
+/// spacing h): what to subtract from k there.
 #[inline]
-fn penalize(b: &mut Block, idx: usize, nxo: f64, nyo: f64, h: f64, gamma: f64) {
+fn penalty(b: &BcView, idx: usize, nxo: f64, nyo: f64, h: f64, gamma: f64) -> [f64; 4] {
     let pen = 1.0 / (ops::H[0] * h);
     let rho = b.q[0][idx];
     let (u, v, p) = (b.u[idx], b.v[idx], b.p[idx]);
@@ -52,108 +72,104 @@ fn penalize(b: &mut Block, idx: usize, nxo: f64, nyo: f64, h: f64, gamma: f64) {
     let ddut = cw[1];
     let ddu = ddun * nxo - ddut * nyo;
     let ddv = ddun * nyo + ddut * nxo;
-    b.k[0][idx] -= ddr;
-    b.k[1][idx] -= u * ddr + rho * ddu;
-    b.k[2][idx] -= v * ddr + rho * ddv;
-    b.k[3][idx] -= ddp / (gamma - 1.0) + 0.5 * (u * u + v * v) * ddr + rho * (u * ddu + v * ddv);
+    [
+        ddr,
+        u * ddr + rho * ddu,
+        v * ddr + rho * ddv,
+        ddp / (gamma - 1.0) + 0.5 * (u * u + v * v) * ddr + rho * (u * ddu + v * ddv),
+    ]
 }
 
-/// Far-field penalties and sponge on `b.k`.
-pub fn far_field_and_sponge(b: &mut Block, gas: &Gas) {
+/// Far-field penalties, sponge and wall conditions on owned row j of the
+/// right-hand side (`k`: that row of the four components), in this order
+/// at each point: left, right, top and bottom penalties, sponge, walls.
+/// Row-wise so that the divergence pass applies them while the row is in
+/// cache, in parallel.
+pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
     let (nx, ny) = (b.nx, b.ny);
     let gamma = gas.gamma;
-    let in_range = |r: crate::ops::Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
+    let o = (j + G) * nx;
+    let [k0, k1, k2, k3] = k.map(|r| &mut r[..nx]);
+    let mut sub = |i: usize, d: [f64; 4]| {
+        k0[i] -= d[0];
+        k1[i] -= d[1];
+        k2[i] -= d[2];
+        k3[i] -= d[3];
+    };
     if b.edges.left == EdgeKind::Far {
         let h = 1.0 / b.inv_xxi[0];
-        for j in 0..ny {
-            penalize(b, b.idx(0, j as isize), -1.0, 0.0, h, gamma);
-        }
+        sub(0, penalty(b, o, -1.0, 0.0, h, gamma));
     }
     if b.edges.right == EdgeKind::Far {
         let h = 1.0 / b.inv_xxi[nx - 1];
-        for j in 0..ny {
-            penalize(b, b.idx(nx - 1, j as isize), 1.0, 0.0, h, gamma);
-        }
+        sub(nx - 1, penalty(b, o + nx - 1, 1.0, 0.0, h, gamma));
     }
-    if b.edges.top == EdgeKind::Far {
+    let in_range = |r: Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
+    if b.edges.top == EdgeKind::Far && j == ny - 1 {
         let h = 1.0 / b.inv_yeta_b[ny - 1];
         for i in 0..nx {
             if !in_range(b.top, i) {
-                penalize(b, b.idx(i, ny as isize - 1), 0.0, 1.0, h, gamma);
+                sub(i, penalty(b, o + i, 0.0, 1.0, h, gamma));
             }
         }
     }
-    if b.edges.bottom == EdgeKind::Far {
+    if b.edges.bottom == EdgeKind::Far && j == 0 {
         let h = 1.0 / b.inv_yeta_b[0];
         for i in 0..nx {
             if !in_range(b.bot, i) {
-                penalize(b, b.idx(i, 0), 0.0, -1.0, h, gamma);
+                sub(i, penalty(b, o + i, 0.0, -1.0, h, gamma));
             }
         }
     }
     if b.any_sponge {
-        // In parallel tasks of rows (the sponges cover a quarter of the
-        // paper grid's points), after the penalties as before.
-        let own = G * nx..(G + ny) * nx;
-        let (q, tg, sg) = (&b.q, &b.target, &b.sigma);
-        let [k0, k1, k2, k3] = &mut b.k;
-        k0[own.clone()]
-            .par_chunks_mut(ROWS * nx)
-            .zip(k1[own.clone()].par_chunks_mut(ROWS * nx))
-            .zip(k2[own.clone()].par_chunks_mut(ROWS * nx))
-            .zip(k3[own.clone()].par_chunks_mut(ROWS * nx))
+        let s = &b.sigma[o..o + nx];
+        for (c, k) in [&mut *k0, &mut *k1, &mut *k2, &mut *k3]
+            .into_iter()
             .enumerate()
-            .for_each(|(task, (((k0, k1), k2), k3))| {
-                let o = own.start + task * ROWS * nx;
-                let m = k0.len();
-                let s = &sg[o..o + m];
-                for (c, k) in [k0, k1, k2, k3].into_iter().enumerate() {
-                    let (q, t) = (&q[c][o..o + m], &tg[c][o..o + m]);
-                    for i in 0..m {
-                        if s[i] > 0.0 {
-                            k[i] -= s[i] * (q[i] - t[i]);
-                        }
-                    }
+        {
+            let (q, t) = (&b.q[c][o..o + nx], &b.target[c][o..o + nx]);
+            for i in 0..nx {
+                if s[i] > 0.0 {
+                    k[i] -= s[i] * (q[i] - t[i]);
                 }
-            });
+            }
+        }
+    }
+    // Walls (sorted by index) of this row.
+    let e_factor = gas.cv() * gas.t_wall;
+    let w0 = b.walls.partition_point(|w| w.idx < o);
+    for w in b.walls[w0..].iter().take_while(|w| w.idx < o + nx) {
+        let i = w.idx - o;
+        let uw = wall_u(nx, w, gas);
+        match gas.wall {
+            Wall::Slip => {
+                if w.horizontal {
+                    k2[i] = 0.0;
+                }
+                if w.vertical {
+                    k1[i] = 0.0;
+                }
+            }
+            Wall::Adiabatic => {
+                k1[i] = k0[i] * uw;
+                k2[i] = 0.0;
+            }
+            Wall::Isothermal => {
+                k1[i] = k0[i] * uw;
+                k2[i] = 0.0;
+                k3[i] = k0[i] * (e_factor + 0.5 * uw * uw);
+            }
+        }
     }
 }
 
 /// x velocity of a wall point: the sliding bottom wall's, or 0.
 #[inline]
-fn wall_u(b: &Block, w: &WallPoint, gas: &Gas) -> f64 {
-    if w.horizontal && !w.vertical && w.idx < (G + 1) * b.nx {
+fn wall_u(nx: usize, w: &WallPoint, gas: &Gas) -> f64 {
+    if w.horizontal && !w.vertical && w.idx < (G + 1) * nx {
         gas.wall_velocity
     } else {
         0.0
-    }
-}
-
-/// Wall conditions on the right-hand side.
-pub fn walls_rhs(b: &mut Block, gas: &Gas) {
-    let e_factor = gas.cv() * gas.t_wall;
-    for w in &b.walls {
-        let i = w.idx;
-        let uw = wall_u(b, w, gas);
-        match gas.wall {
-            Wall::Slip => {
-                if w.horizontal {
-                    b.k[2][i] = 0.0;
-                }
-                if w.vertical {
-                    b.k[1][i] = 0.0;
-                }
-            }
-            Wall::Adiabatic => {
-                b.k[1][i] = b.k[0][i] * uw;
-                b.k[2][i] = 0.0;
-            }
-            Wall::Isothermal => {
-                b.k[1][i] = b.k[0][i] * uw;
-                b.k[2][i] = 0.0;
-                b.k[3][i] = b.k[0][i] * (e_factor + 0.5 * uw * uw);
-            }
-        }
     }
 }
 
@@ -164,7 +180,7 @@ pub fn walls_state(b: &mut Block, gas: &Gas) {
     let e_factor = gas.cv() * gas.t_wall;
     for w in &b.walls {
         let i = w.idx;
-        let uw = wall_u(b, w, gas);
+        let uw = wall_u(b.nx, w, gas);
         match gas.wall {
             Wall::Slip => {}
             Wall::Adiabatic => {

@@ -71,8 +71,10 @@ pub struct Block {
     pub vy: Field,
     pub tx: Field,
     pub ty: Field,
-    // Total (inviscid minus viscous) fluxes in x and y.
-    pub fx: [Field; 4],
+    /// The next RK stage's state (swapped with q after each stage).
+    pub qn: [Field; 4],
+    /// Total (inviscid minus viscous) y-fluxes; [0] is unused (rho v is
+    /// read from q).
     pub fy: [Field; 4],
     pub scratch: Field,
     pub target: [Field; 4],
@@ -174,7 +176,7 @@ impl Block {
             vy: z(),
             tx: z(),
             ty: z(),
-            fx: z4(),
+            qn: z4(),
             fy: z4(),
             scratch: z(),
             target: z4(),

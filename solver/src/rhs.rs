@@ -14,6 +14,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
+use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
 use crate::ops::{self, G};
@@ -406,24 +407,69 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
         });
 }
 
-/// Phase 2: dq/dt = -(x-derivative of F, left in `b.k` by phase 1) - the
-/// y-derivative of G, plus the actuator source, into `b.k`.
-pub fn divergence(b: &mut Block, a: f64) {
+/// One RK4 stage's update, applied row by row by `divergence`.
+#[derive(Debug, Clone, Copy)]
+pub struct RkStage {
+    pub stage: usize,
+    /// Weight of this stage's k in the accumulated increment.
+    pub w_acc: f64,
+    /// Step from q0 to the next stage's state.
+    pub w_q: f64,
+    pub dt: f64,
+}
+
+/// The four components of a field in parallel tasks of `ROWS` owned rows.
+fn tasks4(
+    f: &mut [Field; 4],
+    nx: usize,
+    ny: usize,
+) -> impl IndexedParallelIterator<Item = [&mut [f64]; 4]> {
+    let [a, b, c, d] = f;
+    row_tasks(a, nx, ny)
+        .zip(row_tasks(b, nx, ny))
+        .zip(row_tasks(c, nx, ny))
+        .zip(row_tasks(d, nx, ny))
+        .map(|(((a, b), c), d)| [a, b, c, d])
+}
+
+/// Phase 2, row by row in one parallel pass: dq/dt = -(x-derivative of F,
+/// left in `b.k` by phase 1) - the y-derivative of G, plus the actuator
+/// source, then the far-field penalties, sponge and wall conditions
+/// (`bc::row_rhs`), into `b.k`; with `rk`, also that RK stage's update of
+/// the row into `b.qn` (stage 0 first saves the row in q0). q itself is
+/// only read, as the y-stencils of rho v need neighbouring rows of it.
+pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
     let nx = b.nx;
     let ny = b.ny;
     let (bot, top) = (b.bot, b.top);
     let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
     let fy = &b.fy;
     let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
-    let [k0, k1, k2, k3] = &mut b.k;
-    row_tasks(k0, nx, ny)
-        .zip(row_tasks(k1, nx, ny))
-        .zip(row_tasks(k2, nx, ny))
-        .zip(row_tasks(k3, nx, ny))
+    let view = bc::BcView {
+        nx,
+        ny,
+        q: &b.q,
+        u: &b.u,
+        v: &b.v,
+        p: &b.p,
+        target: &b.target,
+        sigma: &b.sigma,
+        inv_xxi: &b.inv_xxi,
+        inv_yeta_b: &b.inv_yeta_b,
+        edges: b.edges,
+        bot,
+        top,
+        walls: &b.walls,
+        any_sponge: b.any_sponge,
+    };
+    let q = &b.q;
+    tasks4(&mut b.k, nx, ny)
+        .zip(tasks4(&mut b.q0, nx, ny))
+        .zip(tasks4(&mut b.acc, nx, ny))
+        .zip(tasks4(&mut b.qn, nx, ny))
         .enumerate()
-        .for_each(|(task, (((k0, k1), k2), k3))| {
+        .for_each(|(task, (((mut ks, mut q0s), mut accs), mut qns))| {
             with_scratch(nx, |tmp| {
-                let mut ks = [k0, k1, k2, k3];
                 for jl in 0..ks[0].len() / nx {
                     let j = task * ROWS + jl;
                     let o = (j + G) * nx;
@@ -441,7 +487,7 @@ pub fn divergence(b: &mut Block, a: f64) {
                     if a != 0.0 {
                         let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
                         let [_, _, k2, k3] = &mut ks;
-                        let (k2, k3) = (&mut k2[r.clone()], &mut k3[r]);
+                        let (k2, k3) = (&mut k2[r.clone()], &mut k3[r.clone()]);
                         for i in 0..nx {
                             let g = act[i];
                             if g > 1e-14 {
@@ -451,9 +497,66 @@ pub fn divergence(b: &mut Block, a: f64) {
                             }
                         }
                     }
+                    let [k0, k1, k2, k3] = &mut ks;
+                    bc::row_rhs(
+                        &view,
+                        gas,
+                        j,
+                        [
+                            &mut k0[r.clone()],
+                            &mut k1[r.clone()],
+                            &mut k2[r.clone()],
+                            &mut k3[r.clone()],
+                        ],
+                    );
+                    if let Some(rk) = rk {
+                        for c in 0..4 {
+                            rk_row(
+                                rk,
+                                &q[c][o..o + nx],
+                                &ks[c][r.clone()],
+                                &mut q0s[c][r.clone()],
+                                &mut accs[c][r.clone()],
+                                &mut qns[c][r.clone()],
+                            );
+                        }
+                    }
                 }
             })
         });
+}
+
+/// One RK4 stage on one row of one component: stage 0 saves q in q0.
+#[inline]
+fn rk_row(rk: RkStage, q: &[f64], k: &[f64], q0: &mut [f64], acc: &mut [f64], qn: &mut [f64]) {
+    let m = q.len();
+    let (k, q0, acc, qn) = (&k[..m], &mut q0[..m], &mut acc[..m], &mut qn[..m]);
+    let RkStage {
+        stage,
+        w_acc,
+        w_q,
+        dt,
+    } = rk;
+    match stage {
+        0 => {
+            for i in 0..m {
+                q0[i] = q[i];
+                acc[i] = w_acc * k[i];
+                qn[i] = q0[i] + w_q * k[i];
+            }
+        }
+        1 | 2 => {
+            for i in 0..m {
+                acc[i] += w_acc * k[i];
+                qn[i] = q0[i] + w_q * k[i];
+            }
+        }
+        _ => {
+            for i in 0..m {
+                qn[i] = q0[i] + dt * (acc[i] + w_acc * k[i]);
+            }
+        }
+    }
 }
 
 #[cfg(test)]

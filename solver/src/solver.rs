@@ -466,18 +466,39 @@ impl Solver {
     /// Evaluates the right-hand side of the current state into each block's
     /// `k` (public for the manufactured-solution test and the benchmark).
     pub fn eval_rhs(&mut self) {
+        self.stage(None);
+    }
+
+    /// The right-hand side into `k` and, with `rk`, that RK stage's update
+    /// (the new state replaces q). Each phase runs both blocks in one
+    /// parallel region: every region's fork and join costs the second
+    /// thread a wake-up, which on the default grid was a tenth of a stage.
+    fn stage(&mut self, rk: Option<rhs::RkStage>) {
         self.exchange_q();
         let gas = self.gas;
-        for b in self.blocks.iter_mut() {
-            rhs::primitives_and_fluxes(b, &gas);
-        }
+        self.blocks
+            .par_iter_mut()
+            .for_each(|b| rhs::primitives_and_fluxes(b, &gas));
         self.exchange_fy();
         let a = self.a;
-        for b in self.blocks.iter_mut() {
-            rhs::divergence(b, a);
-            bc::far_field_and_sponge(b, &gas);
-            bc::walls_rhs(b, &gas);
-        }
+        self.blocks.par_iter_mut().for_each(|b| {
+            if rk.is_some_and(|rk| rk.stage == 0) {
+                // q0 and qn as full copies of q: their ghost rows become
+                // q's when they are swapped in (filter, next stage).
+                let own = G * b.nx..(G + b.ny) * b.nx;
+                for c in 0..4 {
+                    let q = &b.q[c];
+                    for d in [&mut b.q0[c], &mut b.qn[c]] {
+                        d[..own.start].copy_from_slice(&q[..own.start]);
+                        d[own.end..].copy_from_slice(&q[own.end..]);
+                    }
+                }
+            }
+            rhs::divergence(b, a, &gas, rk);
+            if rk.is_some() {
+                std::mem::swap(&mut b.q, &mut b.qn);
+            }
+        });
     }
 
     /// One full RK4 step, then the filter; checks for blow-up every
@@ -485,24 +506,27 @@ impl Solver {
     pub fn step(&mut self) -> Result<(), SolverError> {
         let dt = self.dt;
         for stage in 0..4 {
-            self.eval_rhs();
             let (w_acc, w_q) = match stage {
                 0 => (1.0 / 6.0, 0.5 * dt),
                 1 => (1.0 / 3.0, 0.5 * dt),
                 2 => (1.0 / 3.0, dt),
                 _ => (1.0 / 6.0, dt),
             };
-            for b in self.blocks.iter_mut() {
-                rk_update(b, stage, w_acc, w_q, dt);
-            }
+            self.stage(Some(rhs::RkStage {
+                stage,
+                w_acc,
+                w_q,
+                dt,
+            }));
         }
         let eps = self.case.numerics.filter;
         if eps > 0.0 {
             self.exchange_q();
-            for b in self.blocks.iter_mut() {
+            let gas = self.gas;
+            self.blocks.par_iter_mut().for_each(|b| {
                 filter_block(b, eps);
-                bc::walls_state(b, &self.gas);
-            }
+                bc::walls_state(b, &gas);
+            });
         }
         self.exchange_q();
         self.time += dt;
@@ -673,64 +697,6 @@ fn row_tasks(
     nx: usize,
 ) -> rayon::slice::ChunksMut<'_, f64> {
     f[own].par_chunks_mut(rhs::ROWS * nx)
-}
-
-/// One RK4 stage's update of the owned rows, all four variables in one
-/// pass: stage 0 also saves the state in q0 (the ghost rows by a plain copy,
-/// so q0 is a full copy of q).
-fn rk_update(b: &mut Block, stage: usize, w_acc: f64, w_q: f64, dt: f64) {
-    let (nx, ny) = (b.nx, b.ny);
-    let own = G * nx..(G + ny) * nx;
-    if stage == 0 {
-        for c in 0..4 {
-            let (q, q0) = (&b.q[c], &mut b.q0[c]);
-            q0[..own.start].copy_from_slice(&q[..own.start]);
-            q0[own.end..].copy_from_slice(&q[own.end..]);
-        }
-    }
-    let tasks = |f| row_tasks(f, own.clone(), nx);
-    let [q_0, q_1, q_2, q_3] = &mut b.q;
-    let [s_0, s_1, s_2, s_3] = &mut b.q0;
-    let [a_0, a_1, a_2, a_3] = &mut b.acc;
-    let k = &b.k;
-    let (qs, ss, accs) = (
-        tasks(q_0).zip(tasks(q_1)).zip(tasks(q_2)).zip(tasks(q_3)),
-        tasks(s_0).zip(tasks(s_1)).zip(tasks(s_2)).zip(tasks(s_3)),
-        tasks(a_0).zip(tasks(a_1)).zip(tasks(a_2)).zip(tasks(a_3)),
-    );
-    qs.zip(ss).zip(accs).enumerate().for_each(
-        |(task, (((((q0, q1), q2), q3), (((s0, s1), s2), s3)), (((a0, a1), a2), a3)))| {
-            let o = own.start + task * rhs::ROWS * nx;
-            for (c, (q, (q0, acc))) in [q0, q1, q2, q3]
-                .into_iter()
-                .zip([s0, s1, s2, s3].into_iter().zip([a0, a1, a2, a3]))
-                .enumerate()
-            {
-                let m = q.len();
-                let (k, q0, acc) = (&k[c][o..o + m], &mut q0[..m], &mut acc[..m]);
-                match stage {
-                    0 => {
-                        for i in 0..m {
-                            q0[i] = q[i];
-                            acc[i] = w_acc * k[i];
-                            q[i] = q0[i] + w_q * k[i];
-                        }
-                    }
-                    1 | 2 => {
-                        for i in 0..m {
-                            acc[i] += w_acc * k[i];
-                            q[i] = q0[i] + w_q * k[i];
-                        }
-                    }
-                    _ => {
-                        for i in 0..m {
-                            q[i] = q0[i] + dt * (acc[i] + w_acc * k[i]);
-                        }
-                    }
-                }
-            }
-        },
-    );
 }
 
 /// The filter of `ops` in x and y (from the same state) of the owned rows
