@@ -15,6 +15,30 @@
 //! it degrades gracefully, stays symmetric positive semi-definite
 //! (dissipative) in the H norm and conserves sum_i H_i q_i exactly.
 
+/// Defines `fn $name(args)` running `$imp(args)` compiled for AVX2 when the
+/// CPU has it (checked at run time, so the binary still runs on any x86_64)
+/// and as plain SSE2 code otherwise. The kernels are plain arithmetic
+/// without FMA, so both give the same bits; AVX2 only does 4 points per
+/// instruction instead of 2. `$imp` should be `#[inline(always)]`.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
+        $(#[$m])*
+        $vis fn $name($($a: $t),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                fn avx2($($a: $t),*) {
+                    $imp($($a),*)
+                }
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { avx2($($a),*) };
+            }
+            $imp($($a),*)
+        }
+    };
+}
+pub(crate) use avx2_dispatch;
+
 /// Ghost rows above and below every block (the filter needs 4).
 pub const G: usize = 4;
 
@@ -148,9 +172,14 @@ pub fn d1_at(f: impl Fn(isize) -> f64, k: usize, n: usize, lo: End, hi: End) -> 
     }
 }
 
-/// d/dxi along a contiguous row with boundary closures at both ends, times
-/// the inverse metric: out[i] = inv[i] * (D f)_i.
-pub fn dx_row(f: &[f64], inv: &[f64], out: &mut [f64]) {
+avx2_dispatch! {
+    /// d/dxi along a contiguous row with boundary closures at both ends,
+    /// times the inverse metric: out[i] = inv[i] * (D f)_i.
+    pub fn dx_row = dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64])
+}
+
+#[inline(always)]
+fn dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64]) {
     let n = f.len();
     let (inv, out) = (&inv[..n], &mut out[..n]);
     for k in 0..6 {
@@ -173,7 +202,7 @@ pub fn dx_row(f: &[f64], inv: &[f64], out: &mut [f64]) {
 /// The centred y-derivative of one row from the rows at offsets -3..3
 /// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`; the sum runs in
 /// the order of `dy_row`'s general path, so both give identical bits.
-#[inline]
+#[inline(always)]
 fn dy_centred(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
     let n = out.len();
     let [r0, r1, r2, r3, r4, r5] = r.map(|x| &x[..n]);
@@ -223,12 +252,28 @@ fn y_stencil(
     }
 }
 
-/// One output row of d/dy: `field` is the whole array (G ghost rows below
-/// and above, rows of length nx), j an owned row. Columns inside `bot`/`top`
-/// use the ghost (interface) stencil near that edge, the others the
-/// boundary closure; each with its own inverse metric.
+avx2_dispatch! {
+    /// One output row of d/dy: `field` is the whole array (G ghost rows
+    /// below and above, rows of length nx), j an owned row. Columns inside
+    /// `bot`/`top` use the ghost (interface) stencil near that edge, the
+    /// others the boundary closure; each with its own inverse metric.
+    #[allow(clippy::too_many_arguments)]
+    pub fn dy_row = dy_row_imp(
+        field: &[f64],
+        nx: usize,
+        ny: usize,
+        j: usize,
+        bot: Cols,
+        top: Cols,
+        inv_b: f64,
+        inv_i: f64,
+        out: &mut [f64],
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
-pub fn dy_row(
+#[inline(always)]
+fn dy_row_imp(
     field: &[f64],
     nx: usize,
     ny: usize,
@@ -316,7 +361,7 @@ pub fn dy_row(
 /// out[i] = (sum_t c[t] r[t][i]) * inv over the first M terms, accumulated
 /// from 0 in order (the same bits as adding the rows one by one into a
 /// zeroed row), in one pass over the row.
-#[inline]
+#[inline(always)]
 fn sum_rows<const M: usize>(c: &[f64; 9], r: &[&[f64]; 9], inv: f64, out: &mut [f64]) {
     let n = out.len();
     let r: [&[f64]; M] = std::array::from_fn(|t| &r[t][..n]);

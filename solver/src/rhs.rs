@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
-use crate::ops::{self, G};
+use crate::ops::{self, G, avx2_dispatch};
 
 /// Gas and transport constants of a run.
 #[derive(Debug, Clone, Copy)]
@@ -76,10 +76,13 @@ fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
         mu.fill(mu_inf);
         return;
     }
-    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU has it.
     #[cfg(target_arch = "x86_64")]
-    unsafe {
-        viscosity_row_sse2(t, mu_inf, n, mu)
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { viscosity_row_avx2(t, mu_inf, n, mu) }
+    } else {
+        // SAFETY: SSE2 is part of the x86_64 baseline.
+        unsafe { viscosity_row_sse2(t, mu_inf, n, mu) }
     }
     #[cfg(not(target_arch = "x86_64"))]
     for (m, &t) in mu.iter_mut().zip(t) {
@@ -143,14 +146,28 @@ pub fn pow_pos(t: f64, n: f64) -> f64 {
     if t > 0.0 { q * scale } else { f64::NAN }
 }
 
-/// The total fluxes of one row but the mass fluxes (rho u, rho v: read
-/// from the state directly). In: rho u, rho v, rho E, u, v, p, mu and the
-/// gradients u_x, u_y, v_x, v_y, T_x, T_y; out: F_1..3, G_1..3. Not
-/// inlined, so that the `&mut` outputs keep their no-alias guarantee and
-/// the loop vectorizes without run-time overlap checks.
+avx2_dispatch! {
+    /// The total fluxes of one row but the mass fluxes (rho u, rho v: read
+    /// from the state directly). In: rho u, rho v, rho E, u, v, p, mu and
+    /// the gradients u_x, u_y, v_x, v_y, T_x, T_y; out: F_1..3, G_1..3. A
+    /// function of its own, so that the `&mut` outputs keep their no-alias
+    /// guarantee and the loop vectorizes without run-time overlap checks.
+    #[allow(clippy::too_many_arguments)]
+    fn flux_row = flux_row_imp(
+        kappa_f: f64,
+        ins: [&[f64]; 13],
+        f1: &mut [f64],
+        f2: &mut [f64],
+        f3: &mut [f64],
+        g1: &mut [f64],
+        g2: &mut [f64],
+        g3: &mut [f64],
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
-#[inline(never)]
-fn flux_row(
+#[inline(always)]
+fn flux_row_imp(
     kappa_f: f64,
     ins: [&[f64]; 13],
     f1: &mut [f64],
@@ -202,6 +219,96 @@ fn viscosity_row_sse2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     for (m, &t) in mc.into_remainder().iter_mut().zip(tc.remainder()) {
         *m = mu_inf * pow_pos(t, n);
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn viscosity_row_avx2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let (mi, ni) = (_mm256_set1_pd(mu_inf), _mm256_set1_pd(n));
+    let mut mc = mu.chunks_exact_mut(4);
+    let mut tc = t.chunks_exact(4);
+    for (m, t) in (&mut mc).zip(&mut tc) {
+        let r = _mm256_mul_pd(mi, pow_pos_x4(_mm256_set_pd(t[3], t[2], t[1], t[0]), ni));
+        let (lo, hi) = (_mm256_castpd256_pd128(r), _mm256_extractf128_pd::<1>(r));
+        m[0] = _mm_cvtsd_f64(lo);
+        m[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo));
+        m[2] = _mm_cvtsd_f64(hi);
+        m[3] = _mm_cvtsd_f64(_mm_unpackhi_pd(hi, hi));
+    }
+    for (m, &t) in mc.into_remainder().iter_mut().zip(tc.remainder()) {
+        *m = mu_inf * pow_pos(t, n);
+    }
+}
+
+/// `pow_pos_x2` on four lanes (AVX2).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn pow_pos_x4(
+    t: std::arch::x86_64::__m256d,
+    n: std::arch::x86_64::__m256d,
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let c = _mm256_set1_pd;
+    let ci = |v: u64| _mm256_set1_epi64x(v as i64);
+    let sel = |mask: __m256d, a: __m256d, b: __m256d| {
+        _mm256_or_pd(_mm256_and_pd(mask, a), _mm256_andnot_pd(mask, b))
+    };
+    let bits = _mm256_castpd_si256(t);
+    let biased = _mm256_sub_pd(
+        _mm256_castsi256_pd(_mm256_or_si256(
+            _mm256_and_si256(_mm256_srli_epi64::<52>(bits), ci(0x7ff)),
+            ci(TWO52.to_bits()),
+        )),
+        c(TWO52),
+    );
+    let m = _mm256_castsi256_pd(_mm256_or_si256(
+        _mm256_and_si256(bits, ci(0x000f_ffff_ffff_ffff)),
+        ci(0x3ff0_0000_0000_0000),
+    ));
+    let big = _mm256_cmp_pd::<_CMP_GT_OQ>(m, c(std::f64::consts::SQRT_2));
+    let m = sel(big, _mm256_mul_pd(c(0.5), m), m);
+    let ef = _mm256_add_pd(_mm256_sub_pd(biased, c(1023.0)), _mm256_and_pd(big, c(1.0)));
+    let s = _mm256_div_pd(_mm256_sub_pd(m, c(1.0)), _mm256_add_pd(m, c(1.0)));
+    let z = _mm256_mul_pd(s, s);
+    let mut p = c(1.0 / 23.0);
+    for k in (0..11).rev() {
+        p = _mm256_add_pd(_mm256_mul_pd(p, z), c(1.0 / (2 * k + 1) as f64));
+    }
+    let y = _mm256_add_pd(
+        _mm256_mul_pd(n, _mm256_mul_pd(ef, c(LN2_HI))),
+        _mm256_mul_pd(
+            n,
+            _mm256_add_pd(
+                _mm256_mul_pd(ef, c(LN2_LO)),
+                _mm256_mul_pd(_mm256_mul_pd(c(2.0), s), p),
+            ),
+        ),
+    );
+    let kt = _mm256_add_pd(_mm256_mul_pd(y, c(std::f64::consts::LOG2_E)), c(MAGIC));
+    let kf = _mm256_sub_pd(kt, c(MAGIC));
+    let r = _mm256_sub_pd(
+        _mm256_sub_pd(y, _mm256_mul_pd(kf, c(LN2_HI))),
+        _mm256_mul_pd(kf, c(LN2_LO)),
+    );
+    let mut q = c(INV_FACT[14]);
+    for &f in INV_FACT[..14].iter().rev() {
+        q = _mm256_add_pd(_mm256_mul_pd(q, r), c(f));
+    }
+    let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(
+        _mm256_castpd_si256(kt),
+        ci(1023),
+    )));
+    sel(
+        _mm256_cmp_pd::<_CMP_GT_OQ>(t, _mm256_setzero_pd()),
+        _mm256_mul_pd(q, scale),
+        c(f64::NAN),
+    )
 }
 
 /// `pow_pos` on two lanes with SSE2, operation for operation (so bit for
@@ -275,6 +382,44 @@ fn pow_pos_x2(
     )
 }
 
+avx2_dispatch! {
+    /// u, v, T, p from the conserved variables (rho, rho u, rho v, rho E).
+    fn primitives_rows = primitives_rows_imp(
+        gamma: f64,
+        q: [&[f64]; 4],
+        u: &mut [f64],
+        v: &mut [f64],
+        t: &mut [f64],
+        p: &mut [f64],
+    )
+}
+
+#[inline(always)]
+fn primitives_rows_imp(
+    gamma: f64,
+    q: [&[f64]; 4],
+    u: &mut [f64],
+    v: &mut [f64],
+    t: &mut [f64],
+    p: &mut [f64],
+) {
+    let gm1 = gamma - 1.0;
+    let m = u.len();
+    let [r, ru, rv, re] = q.map(|x| &x[..m]);
+    let (v, t, p) = (&mut v[..m], &mut t[..m], &mut p[..m]);
+    for i in 0..m {
+        let rho = r[i];
+        let inv = 1.0 / rho;
+        let uu = ru[i] * inv;
+        let vv = rv[i] * inv;
+        let pp = gm1 * (re[i] - 0.5 * rho * (uu * uu + vv * vv));
+        u[i] = uu;
+        v[i] = vv;
+        p[i] = pp;
+        t[i] = gamma * pp * inv;
+    }
+}
+
 /// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
 /// y-stencils at interfaces read), then in one fused pass per row the
 /// velocity and temperature gradients (in per-thread row buffers), the wall
@@ -301,18 +446,7 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
                 let o = lo + task * ROWS * nx;
                 let m = u.len();
                 let (r, ru, rv, re) = (&r[o..o + m], &ru[o..o + m], &rv[o..o + m], &re[o..o + m]);
-                let (v, t, p) = (&mut v[..m], &mut t[..m], &mut p[..m]);
-                for i in 0..m {
-                    let rho = r[i];
-                    let inv = 1.0 / rho;
-                    let uu = ru[i] * inv;
-                    let vv = rv[i] * inv;
-                    let pp = gm1 * (re[i] - 0.5 * rho * (uu * uu + vv * vv));
-                    u[i] = uu;
-                    v[i] = vv;
-                    p[i] = pp;
-                    t[i] = gamma * pp * inv;
-                }
+                primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
             });
     }
     let (bot, top) = (b.bot, b.top);
@@ -526,9 +660,20 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
         });
 }
 
-/// One RK4 stage on one row of one component: stage 0 saves q in q0.
-#[inline]
-fn rk_row(rk: RkStage, q: &[f64], k: &[f64], q0: &mut [f64], acc: &mut [f64], qn: &mut [f64]) {
+avx2_dispatch! {
+    /// One RK4 stage on one row of one component: stage 0 saves q in q0.
+    fn rk_row = rk_row_imp(
+        rk: RkStage,
+        q: &[f64],
+        k: &[f64],
+        q0: &mut [f64],
+        acc: &mut [f64],
+        qn: &mut [f64],
+    )
+}
+
+#[inline(always)]
+fn rk_row_imp(rk: RkStage, q: &[f64], k: &[f64], q0: &mut [f64], acc: &mut [f64], qn: &mut [f64]) {
     let m = q.len();
     let (k, q0, acc, qn) = (&k[..m], &mut q0[..m], &mut acc[..m], &mut qn[..m]);
     let RkStage {
@@ -578,17 +723,26 @@ mod tests {
         assert_eq!(super::pow_pos(1.0, 0.76), 1.0);
     }
 
-    /// The two-lane row version gives the scalar `pow_pos` bit for bit
-    /// (odd length: the last point takes the scalar path), NaN included.
+    /// The SSE2 (two-lane) and, where the CPU has it, AVX2 (four-lane) row
+    /// versions give the scalar `pow_pos` bit for bit (length 20_008: the
+    /// last points take the scalar path), NaN included.
     #[test]
     fn viscosity_row_matches_scalar_bits() {
         let mut t: Vec<f64> = (0..20_001)
             .map(|i| 0.01 + 30.0 * i as f64 / 20_000.0)
             .collect();
         t.extend([1.0, 0.5, 2.0, f64::MIN_POSITIVE, 1e300, 0.0, -1.0]);
-        for n in [0.5, 0.76, 1.5] {
+        type Row = fn(&[f64], f64, f64, &mut [f64]);
+        let mut rows: Vec<Row> = vec![super::viscosity_row];
+        // SAFETY: SSE2 is part of the x86_64 baseline.
+        #[cfg(target_arch = "x86_64")]
+        rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_sse2(t, mu_inf, n, mu) });
+        for (n, row) in [0.5, 0.76, 1.5]
+            .into_iter()
+            .flat_map(|n| rows.iter().map(move |r| (n, r)))
+        {
             let mut mu = vec![0.0; t.len()];
-            super::viscosity_row(&t, 1.7e-3, n, &mut mu);
+            row(&t, 1.7e-3, n, &mut mu);
             for (&ti, &mi) in t.iter().zip(&mu) {
                 let want = 1.7e-3 * super::pow_pos(ti, n);
                 assert!(

@@ -706,9 +706,6 @@ fn row_tasks(
 fn filter_block(b: &mut Block, eps: f64) {
     let (nx, ny) = (b.nx, b.ny);
     let (bot, top) = (b.bot, b.top);
-    let in_range = |r: ops::Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
-    const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
-    let s8 = -eps / 256.0;
     let own = G * nx..(G + ny) * nx;
     let [o0, o1, o2, o3] = &mut b.q0;
     let q = &b.q;
@@ -719,7 +716,46 @@ fn filter_block(b: &mut Block, eps: f64) {
         .zip(tasks(o3))
         .enumerate()
         .for_each(|(task, (((o0, o1), o2), o3))| {
-            let mut outs = [o0, o1, o2, o3];
+            filter_task(q, [o0, o1, o2, o3], task, nx, ny, bot, top, eps)
+        });
+    // q0 now holds the filtered owned rows and (from stage 0) q's ghost
+    // rows; it becomes the state and q the next step's scratch.
+    std::mem::swap(&mut b.q, &mut b.q0);
+}
+
+ops::avx2_dispatch! {
+    /// The filter of one task's rows (`rhs::ROWS` from row task * ROWS)
+    /// of the four components of q into `outs`.
+    #[allow(clippy::too_many_arguments)]
+    fn filter_task = filter_task_imp(
+        q: &[Field; 4],
+        outs: [&mut [f64]; 4],
+        task: usize,
+        nx: usize,
+        ny: usize,
+        bot: ops::Cols,
+        top: ops::Cols,
+        eps: f64,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn filter_task_imp(
+    q: &[Field; 4],
+    mut outs: [&mut [f64]; 4],
+    task: usize,
+    nx: usize,
+    ny: usize,
+    bot: ops::Cols,
+    top: ops::Cols,
+    eps: f64,
+) {
+    let in_range = |r: ops::Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
+    const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
+    let s8 = -eps / 256.0;
+    {
+        {
             for jl in 0..outs[0].len() / nx {
                 let j = task * rhs::ROWS + jl;
                 let row = |r: isize| (r + G as isize) as usize * nx;
@@ -791,10 +827,8 @@ fn filter_block(b: &mut Block, eps: f64) {
                     }
                 }
             }
-        });
-    // q0 now holds the filtered owned rows and (from stage 0) q's ghost
-    // rows; it becomes the state and q the next step's scratch.
-    std::mem::swap(&mut b.q, &mut b.q0);
+        }
+    }
 }
 
 impl cavity_control::plant::Plant for Solver {
