@@ -127,12 +127,7 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
             .into_iter()
             .enumerate()
         {
-            let (q, t) = (&b.q[c][o..o + nx], &b.target[c][o..o + nx]);
-            for i in 0..nx {
-                if s[i] > 0.0 {
-                    k[i] -= s[i] * (q[i] - t[i]);
-                }
-            }
+            sponge_row(s, &b.q[c][o..o + nx], &b.target[c][o..o + nx], k);
         }
     }
     // Walls (sorted by index) of this row.
@@ -160,6 +155,22 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
                 k3[i] = k0[i] * (e_factor + 0.5 * uw * uw);
             }
         }
+    }
+}
+
+ops::avx2_dispatch! {
+    /// k -= sigma (q - q_target) where sigma > 0.
+    fn sponge_row = sponge_row_imp(s: &[f64], q: &[f64], t: &[f64], k: &mut [f64])
+}
+
+#[inline(always)]
+fn sponge_row_imp(s: &[f64], q: &[f64], t: &[f64], k: &mut [f64]) {
+    let n = k.len();
+    let (s, q, t) = (&s[..n], &q[..n], &t[..n]);
+    // A select rather than a branch, so that the loop vectorizes.
+    for i in 0..n {
+        let d = k[i] - s[i] * (q[i] - t[i]);
+        k[i] = if s[i] > 0.0 { d } else { k[i] };
     }
 }
 

@@ -1,11 +1,15 @@
 //! The Navier-Stokes right-hand side on one block, in two phases so the
 //! driver can exchange the y-fluxes across interfaces in between:
 //!
-//! 1. `primitives_and_fluxes`: u, v, T, p, mu on all rows (ghosts included),
-//!    velocity and temperature gradients on the block's rows, then the total
-//!    fluxes F = F_inv - F_visc and G = G_inv - G_visc.
+//! 1. `primitives_and_fluxes`: u, v, T, p on all rows (ghosts included),
+//!    then per row mu, the velocity and temperature gradients, the total
+//!    fluxes F = F_inv - F_visc and G = G_inv - G_visc, and D_xi F.
 //! 2. `divergence`: dq/dt = -(1/x_xi) D_xi F - (1/y_eta) D_eta G + the
-//!    actuator body force rho a g (y-momentum) and its work rho v a g.
+//!    actuator body force rho a g (y-momentum) and its work rho v a g, then
+//!    per row the boundary conditions and (during a step) the RK update.
+//!
+//! The row kernels run as AVX2 code where the CPU has it and as SSE2 code
+//! otherwise (`ops::avx2_dispatch`), with the same bits either way.
 //!
 //! Nondimensional (see `case`): p = rho T / gamma, e = T / (gamma (gamma-1)),
 //! mu = mu_inf T^n, heat conductivity mu / ((gamma - 1) Pr).
@@ -102,9 +106,10 @@ const INV_FACT: [f64; 15] = {
 };
 
 /// T^n for normal T > 0 (NaN for T <= 0), within 4 ulp of `powf` (see the
-/// test): exp(n ln T) from polynomials, branch-free so the flux loop
-/// vectorizes. Written by hand because libm's pow, a call per point, was a
-/// fifth of the step's instructions and no crate offers a vectorizable one.
+/// test): exp(n ln T) from polynomials, branch-free. Written by hand
+/// because libm's pow, a call per point, was a fifth of the step's
+/// instructions and no crate offers a vectorizable one; `pow_pos_x2` and
+/// `pow_pos_x4` are the same operations on 2 and 4 lanes.
 #[inline(always)]
 pub fn pow_pos(t: f64, n: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
@@ -541,6 +546,18 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
         });
 }
 
+avx2_dispatch! {
+    /// out = -out - d.
+    fn neg_sub = neg_sub_imp(out: &mut [f64], d: &[f64])
+}
+
+#[inline(always)]
+fn neg_sub_imp(out: &mut [f64], d: &[f64]) {
+    for (oi, di) in out.iter_mut().zip(d) {
+        *oi = -*oi - di;
+    }
+}
+
 /// One RK4 stage's update, applied row by row by `divergence`.
 #[derive(Debug, Clone, Copy)]
 pub struct RkStage {
@@ -613,10 +630,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
                         // neighbour's values as fy's would.
                         let g = if c == 0 { rv } else { &fy[c] };
                         ops::dy_row(g, nx, ny, j, bot, top, ib[j], ii[j], tmp);
-                        let out = &mut kc[r.clone()];
-                        for (oi, ti) in out.iter_mut().zip(tmp.iter()) {
-                            *oi = -*oi - ti;
-                        }
+                        neg_sub(&mut kc[r.clone()], tmp);
                     }
                     if a != 0.0 {
                         let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
