@@ -15,6 +15,30 @@
 //! it degrades gracefully, stays symmetric positive semi-definite
 //! (dissipative) in the H norm and conserves sum_i H_i q_i exactly.
 
+/// Defines `fn $name(args)` running `$imp(args)` compiled for AVX2 when the
+/// CPU has it (checked at run time, so the binary still runs on any x86_64)
+/// and as plain SSE2 code otherwise. The kernels are plain arithmetic
+/// without FMA, so both give the same bits; AVX2 only does 4 points per
+/// instruction instead of 2. `$imp` should be `#[inline(always)]`.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
+        $(#[$m])*
+        $vis fn $name($($a: $t),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                fn avx2($($a: $t),*) {
+                    $imp($($a),*)
+                }
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { avx2($($a),*) };
+            }
+            $imp($($a),*)
+        }
+    };
+}
+pub(crate) use avx2_dispatch;
+
 /// Ghost rows above and below every block (the filter needs 4).
 pub const G: usize = 4;
 
@@ -148,9 +172,14 @@ pub fn d1_at(f: impl Fn(isize) -> f64, k: usize, n: usize, lo: End, hi: End) -> 
     }
 }
 
-/// d/dxi along a contiguous row with boundary closures at both ends, times
-/// the inverse metric: out[i] = inv[i] * (D f)_i.
-pub fn dx_row(f: &[f64], inv: &[f64], out: &mut [f64]) {
+avx2_dispatch! {
+    /// d/dxi along a contiguous row with boundary closures at both ends,
+    /// times the inverse metric: out[i] = inv[i] * (D f)_i.
+    pub fn dx_row = dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64])
+}
+
+#[inline(always)]
+fn dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64]) {
     let n = f.len();
     let (inv, out) = (&inv[..n], &mut out[..n]);
     for k in 0..6 {
@@ -173,7 +202,7 @@ pub fn dx_row(f: &[f64], inv: &[f64], out: &mut [f64]) {
 /// The centred y-derivative of one row from the rows at offsets -3..3
 /// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`; the sum runs in
 /// the order of `dy_row`'s general path, so both give identical bits.
-#[inline]
+#[inline(always)]
 fn dy_centred(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
     let n = out.len();
     let [r0, r1, r2, r3, r4, r5] = r.map(|x| &x[..n]);
@@ -223,12 +252,28 @@ fn y_stencil(
     }
 }
 
-/// One output row of d/dy: `field` is the whole array (G ghost rows below
-/// and above, rows of length nx), j an owned row. Columns inside `bot`/`top`
-/// use the ghost (interface) stencil near that edge, the others the
-/// boundary closure; each with its own inverse metric.
+avx2_dispatch! {
+    /// One output row of d/dy: `field` is the whole array (G ghost rows
+    /// below and above, rows of length nx), j an owned row. Columns inside
+    /// `bot`/`top` use the ghost (interface) stencil near that edge, the
+    /// others the boundary closure; each with its own inverse metric.
+    #[allow(clippy::too_many_arguments)]
+    pub fn dy_row = dy_row_imp(
+        field: &[f64],
+        nx: usize,
+        ny: usize,
+        j: usize,
+        bot: Cols,
+        top: Cols,
+        inv_b: f64,
+        inv_i: f64,
+        out: &mut [f64],
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
-pub fn dy_row(
+#[inline(always)]
+fn dy_row_imp(
     field: &[f64],
     nx: usize,
     ny: usize,
@@ -290,21 +335,42 @@ pub fn dy_row(
             inv_b
         };
         let inv = if !(near_bot || near_top) { inv_b } else { inv };
-        let o = &mut out[a..b];
-        o.fill(0.0);
+        // The nonzero terms, summed in stencil order.
+        let mut cs = [0.0; 9];
+        let mut rs: [&[f64]; 9] = [&[]; 9];
+        let mut nz = 0;
         for t in 0..m {
-            if coef[t] == 0.0 {
-                continue;
-            }
-            let c = coef[t];
-            let r = &row(rows[t])[a..b];
-            for (oi, ri) in o.iter_mut().zip(r) {
-                *oi += c * ri;
+            if coef[t] != 0.0 {
+                cs[nz] = coef[t];
+                rs[nz] = &row(rows[t])[a..b];
+                nz += 1;
             }
         }
-        for oi in o.iter_mut() {
-            *oi *= inv;
+        let o = &mut out[a..b];
+        match nz {
+            5 => sum_rows::<5>(&cs, &rs, inv, o),
+            6 => sum_rows::<6>(&cs, &rs, inv, o),
+            7 => sum_rows::<7>(&cs, &rs, inv, o),
+            8 => sum_rows::<8>(&cs, &rs, inv, o),
+            9 => sum_rows::<9>(&cs, &rs, inv, o),
+            _ => unreachable!("the SBP and centred stencils have 5 to 9 nonzero terms"),
         }
+    }
+}
+
+/// out[i] = (sum_t c[t] r[t][i]) * inv over the first M terms, accumulated
+/// from 0 in order (the same bits as adding the rows one by one into a
+/// zeroed row), in one pass over the row.
+#[inline(always)]
+fn sum_rows<const M: usize>(c: &[f64; 9], r: &[&[f64]; 9], inv: f64, out: &mut [f64]) {
+    let n = out.len();
+    let r: [&[f64]; M] = std::array::from_fn(|t| &r[t][..n]);
+    for i in 0..n {
+        let mut s = 0.0;
+        for t in 0..M {
+            s += c[t] * r[t][i];
+        }
+        out[i] = s * inv;
     }
 }
 
