@@ -1624,10 +1624,27 @@ fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
     closed_runs(ch, dir, &others)?;
     let mut rows = Vec::new();
     let mut traces = Vec::new();
+    let mut files = vec!["closed_loop_mach.png".to_string()];
     let mut md = String::from(TABLE_HEAD);
+    let t_on = ch.s.open_t + ch.s.lqg_t_on;
     for &m in &ch.s.machs {
         let (o, c) = outcome(ch, dir, m)?;
         md.push_str(&fmt_outcome_row(&o));
+        // One panel per Mach number too: the levels differ by 10x.
+        let name = format!("closed_loop-{}.png", mach_label(m));
+        lines(
+            &dir.join(&name),
+            &format!(
+                "Fig. 8: the M = {} regulator at M = {m}, on at t = {t_on}",
+                ch.design_mach
+            ),
+            "t (D/a_inf)",
+            "measured p - mean (rho_inf a_inf^2)",
+            false,
+            false,
+            &[c[0].1.clone()],
+        )?;
+        files.push(name);
         traces.push(c[0].1.clone());
         rows.push(o);
     }
@@ -1644,11 +1661,14 @@ fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
         false,
         &traces,
     )?;
-    md.push_str("\nFiles: closed_loop_mach.png, runs/closed-M*/probes.h5");
+    md.push_str(&format!(
+        "\nFiles: {}, runs/closed-M*/probes.h5",
+        files.join(", ")
+    ));
     Ok(StageResult {
         summary: json!({"closed_loop": rows}),
         markdown: md,
-        files: vec!["closed_loop_mach.png".into()],
+        files,
     })
 }
 
