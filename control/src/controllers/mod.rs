@@ -61,6 +61,73 @@ pub(crate) fn check_state_len(what: &str, s: &[f64], n: usize) -> Result<()> {
     Ok(())
 }
 
+/// A controller that sees y - offset: the sensor about its operating point.
+/// The cavity's sensor reads the absolute pressure (about 1/gamma); fed to a
+/// phase-shift controller that becomes a constant force, and a dynamic
+/// phasor's low-pass lets a fraction of it through as one too (measured on
+/// the tiny case: uf offset about -0.17 at gain 8). The offset is the mean
+/// the loop should hold, e.g. the limit cycle's mean pressure.
+pub struct SensorOffset<C> {
+    pub inner: C,
+    pub offset: Vec<f64>,
+    shifted: Vec<f64>,
+}
+
+impl<C: Controller> SensorOffset<C> {
+    pub fn new(inner: C, offset: Vec<f64>) -> Result<Self> {
+        if offset.len() > inner.n_inputs() || offset.is_empty() {
+            return Err(ControlError::invalid(format!(
+                "y_offset has {} value(s) but the controller reads {} sensor(s)",
+                offset.len(),
+                inner.n_inputs()
+            )));
+        }
+        if let Some(v) = offset.iter().find(|v| !v.is_finite()) {
+            return Err(ControlError::invalid(format!(
+                "y_offset = {v}: it must be finite"
+            )));
+        }
+        Ok(SensorOffset {
+            inner,
+            offset,
+            shifted: Vec::new(),
+        })
+    }
+}
+
+impl<C: Controller> Controller for SensorOffset<C> {
+    fn n_inputs(&self) -> usize {
+        self.inner.n_inputs()
+    }
+    fn n_outputs(&self) -> usize {
+        self.inner.n_outputs()
+    }
+    fn sample_dt(&self) -> Option<f64> {
+        self.inner.sample_dt()
+    }
+    fn output(&mut self, t: f64, y: &[f64]) -> Vec<f64> {
+        self.shifted.clear();
+        self.shifted.extend(
+            y.iter()
+                .enumerate()
+                .map(|(i, v)| v - self.offset.get(i).copied().unwrap_or(0.0)),
+        );
+        let shifted = std::mem::take(&mut self.shifted);
+        let out = self.inner.output(t, &shifted);
+        self.shifted = shifted;
+        out
+    }
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
+    fn state(&self) -> Vec<f64> {
+        self.inner.state()
+    }
+    fn set_state(&mut self, s: &[f64]) -> Result<()> {
+        self.inner.set_state(s)
+    }
+}
+
 /// A controller switched on at `t_on`: uf = 0 before it.
 ///
 /// Before `t_on` the inner controller is not run unless `warm_start` is set,

@@ -13,7 +13,9 @@
 //! units, default 0) is the switch-on time; `warm_start` (default false)
 //! runs the controller before t_on with its output discarded.
 
-use super::{Controller, DynamicPhasor, LtiController, PhaseShift, PhasorMode, SwitchOn};
+use super::{
+    Controller, DynamicPhasor, LtiController, PhaseShift, PhasorMode, SensorOffset, SwitchOn,
+};
 use crate::controller_io::ControllerFile;
 use crate::error::{ControlError, Result};
 use serde::Deserialize;
@@ -37,6 +39,9 @@ pub enum FeedbackSpec {
         gain: f64,
         /// Delay in samples (fractional allowed).
         delay: f64,
+        /// Operating point subtracted from the sensors (default none).
+        #[serde(default)]
+        y_offset: Option<Vec<f64>>,
         #[serde(default)]
         t_on: f64,
         #[serde(default)]
@@ -44,6 +49,9 @@ pub enum FeedbackSpec {
     },
     DynamicPhasor {
         modes: Vec<PhasorMode>,
+        /// Operating point subtracted from the sensors (default none).
+        #[serde(default)]
+        y_offset: Option<Vec<f64>>,
         #[serde(default)]
         t_on: f64,
         #[serde(default)]
@@ -112,13 +120,28 @@ impl FeedbackSpec {
             Ok(())
         };
         match self {
-            FeedbackSpec::PhaseShift { gain, delay, .. } => {
+            FeedbackSpec::PhaseShift {
+                gain,
+                delay,
+                y_offset,
+                ..
+            } => {
                 siso("phase-shift")?;
-                Ok(wrap(Box::new(PhaseShift::new(*gain, *delay)?)))
+                let c = PhaseShift::new(*gain, *delay)?;
+                Ok(wrap(match y_offset {
+                    Some(o) => Box::new(SensorOffset::new(c, o.clone())?),
+                    None => Box::new(c),
+                }))
             }
-            FeedbackSpec::DynamicPhasor { modes, .. } => {
+            FeedbackSpec::DynamicPhasor {
+                modes, y_offset, ..
+            } => {
                 siso("dynamic-phasor")?;
-                Ok(wrap(Box::new(DynamicPhasor::new(modes.clone(), dt)?)))
+                let c = DynamicPhasor::new(modes.clone(), dt)?;
+                Ok(wrap(match y_offset {
+                    Some(o) => Box::new(SensorOffset::new(c, o.clone())?),
+                    None => Box::new(c),
+                }))
             }
             FeedbackSpec::Lti { file, y_offset, .. } => {
                 let path = if file.is_absolute() {
@@ -218,6 +241,39 @@ mod tests {
         assert!(e.contains("ctrl.h5") && e.contains("dt = 0.1"), "{e}");
         let e = err(spec.build(0.1, 2, 1, dir.path()));
         assert!(e.contains("ctrl.h5") && e.contains("2 input(s)"), "{e}");
+
+        // y_offset on a phase shift: at the operating point it does nothing,
+        // and a step of 0.1 above it gives gain x 0.1.
+        let spec: FeedbackSpec = serde_json::from_str(
+            r#"{"kind": "phase_shift", "gain": 2.0, "delay": 0, "y_offset": [0.7]}"#,
+        )
+        .unwrap();
+        let mut c = spec.build(0.1, 1, 1, Path::new(".")).unwrap();
+        assert_eq!(c.output(0.0, &[0.7]), vec![0.0]);
+        assert!((c.output(0.1, &[0.8])[0] - 0.2).abs() < 1e-12);
+        let spec: FeedbackSpec = serde_json::from_str(
+            r#"{"kind": "dynamic_phasor", "y_offset": [0.7, 0.1],
+                "modes": [{"freq": 0.5, "gain": 1.0, "phase_deg": 10.0}]}"#,
+        )
+        .unwrap();
+        let e = err(spec.build(0.1, 1, 1, Path::new(".")));
+        assert!(e.contains("y_offset"), "{e}");
+        // A phasor fed a constant reading at its offset stays at zero; without
+        // the offset the constant leaks through its low-pass.
+        let run = |json: &str| {
+            let spec: FeedbackSpec = serde_json::from_str(json).unwrap();
+            let mut c = spec.build(0.1, 1, 1, Path::new(".")).unwrap();
+            (0..400)
+                .map(|k| c.output(0.1 * k as f64, &[0.7])[0])
+                .last()
+                .unwrap()
+        };
+        let with = run(r#"{"kind": "dynamic_phasor", "y_offset": [0.7],
+            "modes": [{"freq": 0.2, "gain": 6.0, "phase_deg": 0.0}]}"#);
+        let without = run(r#"{"kind": "dynamic_phasor",
+            "modes": [{"freq": 0.2, "gain": 6.0, "phase_deg": 0.0}]}"#);
+        assert_eq!(with, 0.0);
+        assert!(without.abs() > 1e-3, "{without}");
 
         // The operating point: the file's y_offset, unless the case gives one.
         let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
