@@ -1679,8 +1679,25 @@ fn spectra_stage(ch: &Chain, dir: &Path) -> Result<StageResult> {
     );
     let floor = to_db(2.0 * ch.s.noise_var * ch.sample_dt);
     let mut rows = Vec::new();
+    // The spectra as data too: one group per Mach number.
+    let h5_path = dir.join("spectra.h5");
+    let tmp = cavity_control::timeseries::tmp_path(&h5_path);
+    let h5 =
+        hdf5::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
+        g.new_dataset_builder()
+            .with_data(v)
+            .create(name)
+            .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
+        Ok(())
+    };
     for &m in &ch.s.machs {
         let (o, c) = outcome(ch, dir, m)?;
+        let g = h5.create_group(&mach_label(m))?;
+        put(&g, "st_open", &c[1].1.x)?;
+        put(&g, "psd_open_db", &c[1].1.y)?;
+        put(&g, "st_closed", &c[2].1.x)?;
+        put(&g, "psd_closed_db", &c[2].1.y)?;
         let name = format!("spectra-{}.png", mach_label(m));
         let fl = c[1].1.x.clone();
         let n = fl.len();
@@ -1713,6 +1730,15 @@ fn spectra_stage(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ));
         rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st}));
     }
+    cavity_control::timeseries::write_str_attr(
+        &h5,
+        "units",
+        "St = f L / U; PSD of the measured sensor pressure (rho_inf a_inf^2), dB re 1, Welch",
+    )?;
+    h5.close()?;
+    std::fs::rename(&tmp, &h5_path)
+        .with_context(|| format!("cannot write {}", h5_path.display()))?;
+    files.push("spectra.h5".into());
     md.push_str(&format!(
         "\nWelch PSD with {} samples per segment (open loop from the limit cycle, closed loop \
          from {} after switch-on); the measurement noise floor is {floor:.1} dB. The paper: \
