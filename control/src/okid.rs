@@ -152,6 +152,29 @@ pub fn okid(u: &Array2<f64>, y: &Array2<f64>, opt: &OkidOptions) -> Result<OkidR
     })
 }
 
+/// The shapes a closed-loop record must have (uw and uf alike, y as long).
+fn check_closed_loop(y: &Array2<f64>, uw: &Array2<f64>, uf: &Array2<f64>) -> Result<()> {
+    if uw.dim() != uf.dim() {
+        return Err(ControlError::invalid(format!(
+            "uw is {:?} but uf is {:?}: they must have the same shape",
+            uw.dim(),
+            uf.dim()
+        )));
+    }
+    check_record(uw, y, "the closed-loop record (uw)")
+}
+
+/// The controller's Markov parameters y -> uf (both OCID routes). uf may be
+/// zero before a controller switches on, but a controller that never acts
+/// has nothing to identify: zeros then.
+fn controller_markov(y: &Array2<f64>, uf: &Array2<f64>, opt: &OkidOptions) -> Result<Array3<f64>> {
+    if uf.iter().all(|&v| v == uf[[0, 0]]) {
+        Ok(Array3::zeros((opt.n_markov + 1, uf.ncols(), y.ncols())))
+    } else {
+        Ok(okid(y, uf, opt)?.markov)
+    }
+}
+
 /// OCID for a closed-loop record with u = uw - uf: the open-loop plant from
 /// u to y (OKID on the measured u, y), and the controller from y to uf.
 /// The controller's sequence comes from the same observer regression with y
@@ -164,23 +187,10 @@ pub fn ocid(
     uf: &Array2<f64>,
     opt: &OkidOptions,
 ) -> Result<OcidResult> {
-    if uw.dim() != uf.dim() {
-        return Err(ControlError::invalid(format!(
-            "uw is {:?} but uf is {:?}: they must have the same shape",
-            uw.dim(),
-            uf.dim()
-        )));
-    }
-    check_record(uw, y, "the closed-loop record (uw)")?;
+    check_closed_loop(y, uw, uf)?;
     let u = uw - uf;
     let plant = okid(&u, y, opt)?;
-    // uf may be zero before a controller switches on, but a controller that
-    // never acts has nothing to identify.
-    let ctrl = if uf.iter().all(|&v| v == uf[[0, 0]]) {
-        Array3::zeros((opt.n_markov + 1, uf.ncols(), y.ncols()))
-    } else {
-        okid(y, uf, opt)?.markov
-    };
+    let ctrl = controller_markov(y, uf, opt)?;
     Ok(OcidResult {
         plant,
         controller_markov: ctrl,
@@ -209,14 +219,7 @@ pub fn ocid_indirect(
     uf: &Array2<f64>,
     opt: &OkidOptions,
 ) -> Result<OcidResult> {
-    if uw.dim() != uf.dim() {
-        return Err(ControlError::invalid(format!(
-            "uw is {:?} but uf is {:?}: they must have the same shape",
-            uw.dim(),
-            uf.dim()
-        )));
-    }
-    check_record(uw, y, "the closed-loop record (uw)")?;
+    check_closed_loop(y, uw, uf)?;
     let (q, p) = (y.ncols(), uw.ncols());
     let u = uw - uf;
     let stacked = ndarray::concatenate(Axis(1), &[y.view(), u.view()])
@@ -243,11 +246,7 @@ pub fn ocid_indirect(
                 .into(),
         ));
     }
-    let ctrl = if uf.iter().all(|&v| v == uf[[0, 0]]) {
-        Array3::zeros((opt.n_markov + 1, uf.ncols(), y.ncols()))
-    } else {
-        okid(y, uf, opt)?.markov
-    };
+    let ctrl = controller_markov(y, uf, opt)?;
     Ok(OcidResult {
         plant: OkidResult {
             markov,

@@ -266,8 +266,19 @@ pub fn same_flow(saved: &str, current: &str) -> Result<(), String> {
     };
     let a = strip(saved).map_err(|e| format!("the checkpoint's case does not parse: {e}"))?;
     let b = strip(current)?;
+    differing_tables(&a, &b).map_or(Ok(()), |d| {
+        Err(format!(
+            "the checkpoint holds another flow: {d} differ (an initial state may differ from the \
+             case only in [control], [time], [output] and the probes)"
+        ))
+    })
+}
+
+/// The top-level tables in which two cases differ, as "[a], [b]" (None if
+/// they are equal).
+fn differing_tables(a: &toml::Table, b: &toml::Table) -> Option<String> {
     if a == b {
-        return Ok(());
+        return None;
     }
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort();
@@ -277,11 +288,7 @@ pub fn same_flow(saved: &str, current: &str) -> Result<(), String> {
         .filter(|k| a.get(*k) != b.get(*k))
         .map(|k| format!("[{k}]"))
         .collect();
-    Err(format!(
-        "the checkpoint holds another flow: {} differ (an initial state may differ from the case \
-         only in [control], [time], [output] and the probes)",
-        differ.join(", ")
-    ))
+    Some(differ.join(", "))
 }
 
 /// Whether two case texts describe the same simulation (see `physics`);
@@ -289,22 +296,12 @@ pub fn same_flow(saved: &str, current: &str) -> Result<(), String> {
 pub fn same_physics(saved: &str, current: &str) -> Result<(), String> {
     let a = physics(saved).map_err(|e| format!("the checkpoint's case does not parse: {e}"))?;
     let b = physics(current)?;
-    if a == b {
-        return Ok(());
-    }
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-    keys.sort();
-    keys.dedup();
-    let differ: Vec<String> = keys
-        .into_iter()
-        .filter(|k| a.get(*k) != b.get(*k))
-        .map(|k| format!("[{k}]"))
-        .collect();
-    Err(format!(
-        "the checkpoint was written for a different case: {} differ (only [output] and \
-         time.t_end may change on restart)",
-        differ.join(", ")
-    ))
+    differing_tables(&a, &b).map_or(Ok(()), |d| {
+        Err(format!(
+            "the checkpoint was written for a different case: {d} differ (only [output] and \
+             time.t_end may change on restart)"
+        ))
+    })
 }
 
 #[cfg(test)]
