@@ -43,7 +43,7 @@
 //!   designed for.
 
 use super::rijke::{
-    col, log_freqs, markov_of, median, read_json, siso, stability_margin, unwrap_deg,
+    bode_curves, col, log_freqs, markov_of, median, read_json, siso, stability_margin, unwrap_deg,
 };
 use super::{Stage, StageResult};
 use crate::cli::spectrum::{limit_cycle_time, refined_freq};
@@ -1274,17 +1274,13 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             json!({"median_relative_error": median(&err), "n_frequencies": err.len(),
                    "median_relative_error_all": median(&all), "n_all": all.len()}),
         );
-        let gf = siso(&models[&n].sys, &fine)?;
-        mags.push(Curve::new(
+        let (mc, pc) = bode_curves(
             format!("{n}-state model"),
-            fine_st.clone(),
-            gf.iter().map(|h| 20.0 * h.norm().log10()).collect(),
-        ));
-        phases.push(Curve::new(
-            format!("{n}-state model"),
-            fine_st.clone(),
-            unwrap_deg(&gf),
-        ));
+            &fine_st,
+            &siso(&models[&n].sys, &fine)?,
+        );
+        mags.push(mc);
+        phases.push(pc);
     }
     bode(
         &dir.join("model_vs_spectral.png"),
@@ -1400,13 +1396,9 @@ fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ("LP (actuator and plant model)", &d.plant),
         ("CLP (loop gain)", &lg),
     ] {
-        let g = siso(sys, &f)?;
-        mags.push(Curve::new(
-            label,
-            fst.clone(),
-            g.iter().map(|v| 20.0 * v.norm().log10()).collect(),
-        ));
-        phases.push(Curve::new(label, fst.clone(), unwrap_deg(&g)));
+        let (m, p) = bode_curves(label, &fst, &siso(sys, &f)?);
+        mags.push(m);
+        phases.push(p);
     }
     bode(
         &dir.join("lqg_bode.png"),

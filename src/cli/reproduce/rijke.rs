@@ -721,6 +721,24 @@ pub(super) fn siso(sys: &StateSpace, f: &[f64]) -> Result<Vec<num_complex::Compl
     Ok(sys.freqresp(f)?.iter().map(|m| m[[0, 0]]).collect())
 }
 
+/// The Bode magnitude (dB) and unwrapped phase (deg) curves of a frequency
+/// response `g` over the axis `x`.
+pub(super) fn bode_curves(
+    label: impl Into<String>,
+    x: &[f64],
+    g: &[num_complex::Complex64],
+) -> (Curve, Curve) {
+    let label = label.into();
+    (
+        Curve::new(
+            label.clone(),
+            x.to_vec(),
+            g.iter().map(|v| 20.0 * v.norm().log10()).collect(),
+        ),
+        Curve::new(label, x.to_vec(), unwrap_deg(g)),
+    )
+}
+
 pub(super) fn unwrap_deg(g: &[num_complex::Complex64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(g.len());
     let mut prev = 0.0f64;
@@ -821,16 +839,9 @@ fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             format!("{n}"),
             json!({"median_relative_error": med, "n_frequencies": err.len()}),
         );
-        mags.push(Curve::new(
-            format!("{n}-state model"),
-            fb.clone(),
-            g.iter().map(|h| 20.0 * h.norm().log10()).collect(),
-        ));
-        phases.push(Curve::new(
-            format!("{n}-state model"),
-            fb.clone(),
-            unwrap_deg(&g),
-        ));
+        let (mc, pc) = bode_curves(format!("{n}-state model"), &fb, &g);
+        mags.push(mc);
+        phases.push(pc);
     }
     bode(
         &dir.join("model_vs_spectral.png"),
@@ -980,13 +991,9 @@ fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 ("P (plant model)", &d.plant),
                 ("CP (loop gain)", &lg),
             ] {
-                let g = siso(sys, &f)?;
-                mags.push(Curve::new(
-                    label,
-                    f.clone(),
-                    g.iter().map(|v| 20.0 * v.norm().log10()).collect(),
-                ));
-                phases.push(Curve::new(label, f.clone(), unwrap_deg(&g)));
+                let (m, p) = bode_curves(label, &f, &siso(sys, &f)?);
+                mags.push(m);
+                phases.push(p);
             }
             bode(
                 &dir.join("lqg_bode.png"),
