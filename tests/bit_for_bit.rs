@@ -1,0 +1,125 @@
+//! Refactors keep the numbers: the tiny case (open loop) and the tiny case
+//! with the whole loop in it (noise, actuator, forcing, phase-shift feedback,
+//! checkpoints, snapshots) must give the probe record, final checkpoint,
+//! last snapshot and XDMF index committed in tests/reference/, written by
+//! `cavity run` at d525b47 (before the driver and solver were reorganized):
+//!
+//!     cavity run cases/tiny.toml --out tests/reference/tiny-open
+//!     cavity run tests/reference/tiny-loop.toml --out tests/reference/tiny-loop
+//!
+//! (of the second run only probes.h5, checkpoint.h5, fields.xdmf and
+//! snapshots/snap_400.h5 are kept). Every dataset is compared as f64 bits
+//! and every attribute by value, so a change in any last bit fails.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+mod common;
+use common::{cavity, root, text};
+
+#[derive(Debug, PartialEq)]
+enum Value {
+    Bits(Vec<u64>),
+    Text(String),
+}
+
+fn attr_value(a: &hdf5::Attribute) -> Value {
+    if let Ok(s) = a.read_scalar::<hdf5::types::VarLenUnicode>() {
+        return Value::Text(s.as_str().to_string());
+    }
+    if let Ok(s) = a.read_scalar::<hdf5::types::VarLenAscii>() {
+        return Value::Text(s.as_str().to_string());
+    }
+    let v: Vec<f64> = a
+        .read_raw()
+        .unwrap_or_else(|e| panic!("attribute {}: {e}", a.name()));
+    Value::Bits(v.iter().map(|x| x.to_bits()).collect())
+}
+
+/// Every dataset (as f64 bits) and every attribute of a file, by path.
+fn contents(path: &Path) -> BTreeMap<String, Value> {
+    fn attrs(loc: &hdf5::Location, at: &str, out: &mut BTreeMap<String, Value>) {
+        for name in loc.attr_names().unwrap() {
+            let a = loc.attr(&name).unwrap();
+            out.insert(format!("{at}@{name}"), attr_value(&a));
+        }
+    }
+    fn walk(g: &hdf5::Group, out: &mut BTreeMap<String, Value>) {
+        attrs(g, &g.name(), out);
+        for d in g.datasets().unwrap() {
+            let v: Vec<f64> = d.read_raw().unwrap();
+            out.insert(
+                d.name(),
+                Value::Bits(v.iter().map(|x| x.to_bits()).collect()),
+            );
+            attrs(&d, &d.name(), out);
+        }
+        for sub in g.groups().unwrap() {
+            walk(&sub, out);
+        }
+    }
+    let f = hdf5::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out = BTreeMap::new();
+    walk(&f, &mut out);
+    out
+}
+
+fn same_file(reference: &Path, got: &Path) {
+    let (a, b) = (contents(reference), contents(got));
+    let keys = |m: &BTreeMap<String, Value>| m.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(
+        keys(&a),
+        keys(&b),
+        "{} vs {}: other items",
+        reference.display(),
+        got.display()
+    );
+    for (k, v) in &a {
+        assert!(
+            &b[k] == v,
+            "{} vs {}: {k} differs",
+            reference.display(),
+            got.display()
+        );
+    }
+}
+
+fn run(case: &Path, out: &Path) {
+    let o = cavity(&[
+        "run",
+        case.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
+
+#[test]
+fn tiny_open_loop_run_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    run(&root().join("cases/tiny.toml"), dir.path());
+    let reference = root().join("tests/reference/tiny-open");
+    for f in ["probes.h5", "checkpoint.h5"] {
+        same_file(&reference.join(f), &dir.path().join(f));
+    }
+}
+
+#[test]
+fn tiny_closed_loop_run_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    run(&root().join("tests/reference/tiny-loop.toml"), dir.path());
+    let reference = root().join("tests/reference/tiny-loop");
+    for f in ["probes.h5", "checkpoint.h5"] {
+        same_file(&reference.join(f), &dir.path().join(f));
+    }
+    same_file(
+        &reference.join("snap_400.h5"),
+        &dir.path().join("snapshots/snap_400.h5"),
+    );
+    let xdmf = |p: &Path| std::fs::read_to_string(p).unwrap();
+    assert_eq!(
+        xdmf(&reference.join("fields.xdmf")),
+        xdmf(&dir.path().join("fields.xdmf")),
+        "the XDMF index differs"
+    );
+}
