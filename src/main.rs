@@ -2,7 +2,6 @@
 //! flow resonances. Only this binary prints and exits; the crates return errors.
 
 mod cli;
-mod plot;
 
 use clap::{Parser, Subcommand};
 

@@ -192,7 +192,7 @@ pub fn run(args: Args) -> Result<()> {
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
 /// up to the Nyquist frequency, as in Fig. 6 of the paper.
 fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
-    use crate::plot::{Curve, bode};
+    use cavity::plot::{Curve, bode};
     let dt = lqg.plant.dt;
     let nyquist = 0.5 / dt;
     let n = 600;

@@ -139,7 +139,7 @@ pub fn run(args: Args) -> Result<()> {
     .context("ERA")?;
     let poles = res.sys.poles().context("model poles")?;
     if let Some(path) = &args.png {
-        crate::plot::bars_log(
+        cavity::plot::bars_log(
             path,
             &format!(
                 "Hankel singular values ({method}, order {})",

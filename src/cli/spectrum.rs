@@ -1,8 +1,8 @@
 //! `cavity spectrum DATA.h5`: Welch PSD of the sensor signal and the Strouhal
 //! numbers St = f L / U and levels of its strongest peaks.
 
-use crate::plot;
 use anyhow::{Context, Result, bail};
+use cavity::plot;
 use cavity_control::TimeSeries;
 use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
 use std::path::PathBuf;

@@ -60,7 +60,7 @@ pub fn run(args: Args) -> Result<()> {
     let ep: Vec<f64> = est.h[1..].iter().map(|&c| deg(c)).collect();
     let coh = est.coherence[1..].to_vec();
     if let Some(p) = &args.png {
-        use crate::plot::{Curve, bode};
+        use cavity::plot::{Curve, bode};
         bode(
             p,
             &format!("model vs {kind}"),

@@ -48,8 +48,8 @@ use super::rijke::{
 use super::{Stage, StageResult};
 use crate::cli::spectrum::{limit_cycle_time, refined_freq};
 use crate::cli::sweep::{is_complete, record_status};
-use crate::plot::{Curve, bars_log, bode, lines};
 use anyhow::{Context, Result, anyhow, bail};
+use cavity::plot::{Curve, bars_log, bode, lines};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::era::{EraOptions, era};
 use cavity_control::linearity;

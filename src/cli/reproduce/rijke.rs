@@ -18,8 +18,8 @@
 //!   whole range.
 
 use super::{Stage, StageResult};
-use crate::plot::{Curve, bars_log, bode, lines};
 use anyhow::{Context, Result, bail};
+use cavity::plot::{Curve, bars_log, bode, lines};
 use cavity_control::closed_loop::{MeasurementNoise, run_loop};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::controllers::{

@@ -1,0 +1,1 @@
+//! Workflows: what the subcommands and the chains run.
