@@ -28,7 +28,7 @@ const DOUBLES_PER_POINT: usize = 42;
 const GHOST: usize = 4;
 
 pub fn run(args: Args) -> Result<()> {
-    let (case, _text) = super::caseload::load_case(&args.case, &args.set)?;
+    let (case, _text) = cavity::workflow::case::load_case(&args.case, &args.set)?;
     let d = case.derived()?;
     // The loop as `cavity run` builds it: controller files are opened and
     // their sampling interval and sizes checked against the case (the

@@ -1,7 +1,6 @@
 //! One module per subcommand: its arguments and its driver.
 
 pub mod bench;
-pub mod caseload;
 pub mod check;
 pub mod design;
 pub mod export;

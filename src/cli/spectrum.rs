@@ -3,6 +3,7 @@
 
 use anyhow::{Context, Result, bail};
 use cavity::plot;
+use cavity::workflow::case::PlantKind;
 use cavity_control::TimeSeries;
 use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
 use std::path::PathBuf;
@@ -133,13 +134,7 @@ pub fn run(args: Args) -> Result<()> {
         && ts
             .attrs
             .get("case")
-            .and_then(|c| c.parse::<toml::Table>().ok())
-            .and_then(|t| {
-                t.get("plant")
-                    .and_then(|p| p.as_str())
-                    .map(|p| p == "rijke")
-            })
-            .unwrap_or(false);
+            .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
     let scale = if rijke {
         None
     } else {

@@ -1,1 +1,3 @@
 //! Workflows: what the subcommands and the chains run.
+
+pub mod case;

@@ -247,7 +247,7 @@ impl Chain {
             .parse()
             .map_err(|e: toml::de::Error| anyhow!("{origin}: {e}"))?;
         for s in sets {
-            crate::cli::caseload::apply_set(&mut table, s)?;
+            cavity::workflow::case::apply_set(&mut table, s)?;
         }
         if table.contains_key("control") {
             bail!(

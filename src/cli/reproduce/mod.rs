@@ -25,6 +25,7 @@
 pub mod cavity;
 pub mod rijke;
 
+use ::cavity::workflow::case::PlantKind;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -76,7 +77,7 @@ pub fn run(args: Args) -> Result<()> {
     let origin = args.case.display().to_string();
     let text = std::fs::read_to_string(&args.case)
         .with_context(|| format!("{origin}: cannot read the case file"))?;
-    if cavity_solver::rijke::plant_of(&text).as_deref() == Some("rijke") {
+    if PlantKind::of_text(&text) == PlantKind::Rijke {
         let mut chain = rijke::Chain::load(&args.case, &text, &args.set, args.quick)?;
         if let Some(qu) = args.qu {
             chain.s.qu = qu;

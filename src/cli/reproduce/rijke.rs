@@ -165,7 +165,7 @@ impl Chain {
                 .parse()
                 .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
             for s in sets {
-                crate::cli::caseload::apply_set(&mut table, s)?;
+                cavity::workflow::case::apply_set(&mut table, s)?;
             }
             format!(
                 "# {origin} with --set {}\n{}",

@@ -21,8 +21,8 @@
 use super::Args;
 use super::probes::{Layout, ProbeFile};
 use super::progress::Progress;
-use crate::cli::caseload::load_case;
 use anyhow::{Context, Result, anyhow, bail};
+use cavity::workflow::case::load_case;
 use cavity_control::closed_loop::LoopState;
 use cavity_control::plant::Plant;
 use cavity_solver::case::UNITS;

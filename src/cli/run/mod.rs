@@ -67,7 +67,7 @@ fn run_rijke(args: &Args, text: &str) -> Result<()> {
             .parse()
             .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
         for s in &args.set {
-            super::caseload::apply_set(&mut table, s)?;
+            cavity::workflow::case::apply_set(&mut table, s)?;
         }
         format!(
             "# {origin} with --set {}\n{}",

@@ -1,8 +1,9 @@
 //! The points of a sweep: the swept values, each point's directory and its
 //! effective case, all validated before anything is written.
 
-use crate::cli::caseload::apply_set;
 use anyhow::{Context, Result, bail};
+use cavity::workflow::case::PlantKind;
+use cavity::workflow::case::apply_set;
 use cavity_solver::case::Case;
 use std::path::{Path, PathBuf};
 
@@ -137,7 +138,7 @@ pub fn build(
     let mut table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
-    let rijke = cavity_solver::rijke::plant_of(&text).as_deref() == Some("rijke");
+    let rijke = PlantKind::of_text(&text) == PlantKind::Rijke;
     absolutize_files(&mut table, &base_dir);
     for s in sets {
         apply_set(&mut table, s)?;

@@ -5,6 +5,7 @@
 use super::plan::{Plan, write_atomic};
 use crate::cli::spectrum::{Skip, case_number, default_segment, limit_cycle_time, refined_freq};
 use anyhow::{Result, bail};
+use cavity::workflow::case::PlantKind;
 use cavity_control::TimeSeries;
 use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
 use serde::Serialize;
@@ -67,9 +68,7 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
     let rijke = ts
         .attrs
         .get("case")
-        .and_then(|c| cavity_solver::rijke::plant_of(c))
-        .as_deref()
-        == Some("rijke");
+        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
     let st_per_f = if rijke {
         None
     } else {
