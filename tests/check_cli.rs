@@ -27,6 +27,60 @@ fn shipped_cases_are_valid() {
     }
 }
 
+/// Every file in cases/ validates, whatever its plant (the Rijke cases were
+/// refused with "unknown field" before `check` dispatched on the plant).
+#[test]
+fn every_file_in_cases_is_valid() {
+    let mut n = 0;
+    for e in std::fs::read_dir(root().join("cases")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let out = cavity(&["check", p.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            p.display(),
+            text(&out.stderr)
+        );
+        assert!(text(&out.stdout).contains("valid case"), "{}", p.display());
+        n += 1;
+    }
+    assert!(n >= 9, "only {n} cases found");
+}
+
+#[test]
+fn rijke_case_check_reports_the_tube_and_its_loop() {
+    let p = root().join("cases/rijke-890.toml");
+    let out = cavity(&["check", "--json", p.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["plant"], "rijke");
+    assert_eq!(v["derived"]["samples"], 5001);
+    assert_eq!(v["derived"]["closed_loop"], false);
+    // The 890 mm tube's unstable mode (solver/src/rijke/mod.rs: 227 Hz).
+    let m0 = &v["derived"]["modes"][0];
+    assert!(
+        (m0["freq_hz"].as_f64().unwrap() - 227.0).abs() < 1.0,
+        "{m0}"
+    );
+    assert!(m0["growth_per_s"].as_f64().unwrap() > 0.0, "{m0}");
+    // A [control] table is checked as `cavity run` builds it.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    let text_ = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(
+        &bad,
+        format!("{text_}\n[control.feedback]\nkind = \"lti\"\nfile = \"none.h5\"\n"),
+    )
+    .unwrap();
+    let out = cavity(&["check", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = text(&out.stderr);
+    assert!(e.contains("none.h5"), "{e}");
+}
+
 #[test]
 fn paper_case_has_the_paper_numbers() {
     let p = root().join("cases/paper-m06.toml");

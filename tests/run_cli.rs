@@ -269,7 +269,9 @@ fn rijke_case_runs_the_tube_and_reports_hz() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let p = dir.path().join("probes.h5");
     let ts = TimeSeries::read(&p).unwrap();
-    assert_eq!(ts.len(), 4000);
+    // One sample per step, at every step boundary 0..=4000 (the DNS's
+    // convention: a sample at the start and at the end).
+    assert_eq!(ts.len(), 4001);
     assert!(ts.attrs["units"].starts_with("SI"));
     assert!(ts.attrs["case"].contains("plant = \"rijke\""));
     let out = cavity(&["spectrum", p.to_str().unwrap(), "--json", "--skip", "0.3"]);
@@ -281,4 +283,57 @@ fn rijke_case_runs_the_tube_and_reports_hz() {
     let f = v["peaks"][0]["freq"].as_f64().unwrap();
     let res = v["freq_resolution"].as_f64().unwrap();
     assert!((f - 226.95).abs() < 0.5 * res, "f = {f}, bin {res}");
+}
+
+/// The Rijke tube in the same `[control]` loop as the DNS: the hand-tuned
+/// phase shift of the Section 5 chain (0.02 V/Pa, 2 samples), switched on at
+/// t = 1 s on the 890 mm tube's limit cycle, brings it down to the noise.
+#[test]
+fn rijke_case_runs_a_phase_shift_feedback_and_is_stabilized() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(root().join("cases/rijke-890.toml")).unwrap();
+    let case = dir.path().join("ps.toml");
+    std::fs::write(
+        &case,
+        format!(
+            "{}\n[control.feedback]\nkind = \"phase_shift\"\ngain = 0.02\ndelay = 2.0\nt_on = 1.0\n",
+            base.replace("t_end_s = 1.0", "t_end_s = 2.0")
+        ),
+    )
+    .unwrap();
+    let out_dir = dir.path().join("out");
+    let out = cavity(&[
+        "run",
+        case.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let ts = TimeSeries::read(out_dir.join("probes.h5")).unwrap();
+    assert!(ts.is_closed_loop());
+    assert_eq!(ts.len(), 10001);
+    let rms = |t0: f64, t1: f64| {
+        let v: Vec<f64> = (0..ts.len())
+            .filter(|&k| ts.time[k] >= t0 && ts.time[k] < t1)
+            .map(|k| ts.y[[k, 0]])
+            .collect();
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let (limit_cycle, controlled) = (rms(0.5, 1.0), rms(1.5, 2.0));
+    eprintln!("rms limit cycle {limit_cycle:.4e} Pa, controlled {controlled:.4e} Pa");
+    // The feedback acts: uf is zero before t_on and not after.
+    let uf = ts.uf.as_ref().expect("a closed-loop record has uf");
+    let uf_on = (0..ts.len())
+        .filter(|&k| ts.time[k] >= 1.0)
+        .any(|k| uf[[k, 0]] != 0.0);
+    let uf_off = (0..ts.len())
+        .filter(|&k| ts.time[k] < 1.0)
+        .all(|k| uf[[k, 0]] == 0.0);
+    assert!(uf_on && uf_off);
+    // Measured: 132 Pa -> 0.246 Pa rms (ratio 1.9e-3, 54.6 dB); without the
+    // feedback the ratio is about 1. 1e-2 (40 dB) leaves room for round-off.
+    assert!(
+        controlled < 1e-2 * limit_cycle,
+        "limit cycle {limit_cycle:e} Pa rms, controlled {controlled:e}"
+    );
 }

@@ -14,6 +14,9 @@ pub enum ControlError {
     /// A numerical method that did not converge or met a singular matrix.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// A plant's own failure (e.g. the DNS's blow-up diagnostic), in its words.
+    #[error("{0}")]
+    Plant(String),
     /// A design problem with no stabilizing solution.
     #[error("not stabilizable: {0}")]
     NotStabilizable(String),

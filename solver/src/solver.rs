@@ -848,12 +848,20 @@ impl cavity_control::plant::Plant for Solver {
         self.probe_values()
     }
     fn advance(&mut self, u: &[f64]) -> cavity_control::error::Result<()> {
-        self.set_actuation(u.first().copied().unwrap_or(0.0));
         for _ in 0..self.steps_per_sample {
-            self.step()
-                .map_err(|e| cavity_control::ControlError::Numerical(e.to_string()))?;
+            cavity_control::plant::Plant::step(self, u)?;
         }
         Ok(())
+    }
+    fn steps_per_sample(&self) -> u64 {
+        self.steps_per_sample as u64
+    }
+    fn hold(&mut self, u: &[f64]) {
+        self.set_actuation(u.first().copied().unwrap_or(0.0));
+    }
+    fn step(&mut self, u: &[f64]) -> cavity_control::error::Result<()> {
+        cavity_control::plant::Plant::hold(self, u);
+        Solver::step(self).map_err(|e| cavity_control::ControlError::Plant(e.to_string()))
     }
 }
 

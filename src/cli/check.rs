@@ -1,6 +1,7 @@
 //! `cavity check CASE.toml`: validate a case and print what follows from it.
 
-use anyhow::Result;
+use anyhow::{Result, anyhow};
+use cavity::workflow::case::{CaseKind, PlantKind, load};
 use cavity_solver::blasius::{WallThermal, compressible_blasius};
 use cavity_solver::case::{Kind, Wall};
 use std::path::PathBuf;
@@ -28,6 +29,9 @@ const DOUBLES_PER_POINT: usize = 42;
 const GHOST: usize = 4;
 
 pub fn run(args: Args) -> Result<()> {
+    if PlantKind::of_file(&args.case) == PlantKind::Rijke {
+        return check_rijke(&args);
+    }
     let (case, _text) = cavity::workflow::case::load_case(&args.case, &args.set)?;
     let d = case.derived()?;
     // The loop as `cavity run` builds it: controller files are opened and
@@ -152,6 +156,71 @@ pub fn run(args: Args) -> Result<()> {
             g.x_in,
             -x_le
         );
+    }
+    Ok(())
+}
+
+/// A Rijke-tube case: the case and its `[control]` loop as `cavity run`
+/// builds them (controller files opened and checked against the tube).
+fn check_rijke(args: &Args) -> Result<()> {
+    use cavity_control::plant::Plant;
+    let cf = load(&args.case, &args.set)?;
+    let CaseKind::Rijke(case) = &cf.case else {
+        unreachable!("a Rijke file parses as a Rijke case")
+    };
+    let plant = cavity_solver::rijke::RijkePlant::new(case)?;
+    let samples = case.n_samples() + 1;
+    let lp = case
+        .control
+        .build_loop(plant.sample_dt(), 1, 1, samples, &cf.dir)
+        .map_err(|e| anyhow!("{}: {e}", cf.origin))?;
+    lp.check(&plant)
+        .map_err(|e| anyhow!("{}: [control]: {e}", cf.origin))?;
+    let mut modes = cavity_solver::rijke::linear_modes(plant.modal())?;
+    // The strongest growth first: the modes that make the tube sing.
+    modes.sort_by(|a, b| b.s.re.total_cmp(&a.s.re));
+    if args.json {
+        let v = serde_json::json!({
+            "case": args.case.display().to_string(),
+            "plant": "rijke",
+            "derived": {
+                "sample_dt_s": plant.sample_dt(),
+                "samples": samples,
+                "closed_loop": !case.control.is_empty(),
+                "modes": modes.iter().map(|m| serde_json::json!({"freq_hz": m.frequency_hz(), "growth_per_s": m.s.re})).collect::<Vec<_>>(),
+            },
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let line = |k: &str, v: String| println!("  {k:<34} {v}");
+        println!("{}: valid case", args.case.display());
+        line("plant", "Rijke tube (SI units, lengths in mm)".into());
+        line(
+            "length, flame, mic, speaker (mm)",
+            format!(
+                "{}, {}, {}, {}",
+                case.length_mm, case.flame_mm, case.mic_mm, case.speaker_mm
+            ),
+        );
+        line(
+            "sample rate (Hz), substeps",
+            format!("{}, {}", case.sample_rate_hz, case.substeps),
+        );
+        line("t_end (s), samples", format!("{}, {samples}", case.t_end_s));
+        line(
+            "control loop",
+            if case.control.is_empty() {
+                "none (open loop)".into()
+            } else {
+                "[control]".into()
+            },
+        );
+        for m in modes.iter().take(3) {
+            line(
+                "linear mode f (Hz), growth (1/s)",
+                format!("{:.2}, {:.2}", m.frequency_hz(), m.s.re),
+            );
+        }
     }
     Ok(())
 }

@@ -1,3 +1,6 @@
 //! Workflows: what the subcommands and the chains run.
 
 pub mod case;
+pub mod driver;
+pub mod observers;
+pub mod probe_file;

@@ -2,12 +2,16 @@
 //!
 //! Every key is required (the case files in `cases/` spell out every number),
 //! units are SI except lengths along the tube, which are in mm as on the rig.
+//! The optional `[control]` table is the cavity case's (noise, actuator,
+//! forcing, feedback; times in s, frequencies in Hz): `cavity run` puts the
+//! tube in the same sampled-data loop as the DNS.
 
 use super::RijkeError;
-use serde::{Deserialize, Serialize};
+use cavity_control::controllers::ControlConfig;
+use serde::Deserialize;
 use std::path::Path;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RijkeCase {
     /// Must be "rijke": tells a Rijke case from a cavity case.
@@ -66,8 +70,12 @@ pub struct RijkeCase {
     pub filter_prototype_order: usize,
     /// Initial amplitude of the first mode's pressure, Pa (seeds the growth).
     pub initial_pressure_pa: f64,
-    /// Length of an open-loop run, s.
+    /// Length of a run, s.
     pub t_end_s: f64,
+    /// `[control]`: the sampled-data loop around the tube (see
+    /// `cavity_control::controllers::config`); none: the open loop, u = 0.
+    #[serde(default)]
+    pub control: ControlConfig,
 }
 
 impl RijkeCase {
@@ -101,6 +109,7 @@ impl RijkeCase {
             filter_prototype_order: 4,
             initial_pressure_pa: 1.0,
             t_end_s: 1.0,
+            control: ControlConfig::default(),
         }
     }
 

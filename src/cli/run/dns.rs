@@ -1,99 +1,32 @@
-//! The DNS run: the sampled-data loop around the solver, with checkpoints,
-//! restart, snapshots, the probe record and clean stops.
+//! The DNS run: the solver in the sampled-data driver
+//! (`cavity::workflow::driver`) with the record, checkpoint, snapshot,
+//! blow-up guard, stop-signal and progress observers.
 //!
-//! At each sampling instant (every `steps_per_sample` solver steps) the
-//! sensor is read, the loop computes u = uw - uf (with noise on the
-//! measurement), and the plant input is held over the next interval
-//! (zero-order hold). With `[control.actuator]` the actuator is the loop's
-//! `DiscreteActuator`, the exact ZOH discretization of L(s) at the sampling
-//! interval: the body force over interval k is its output a[k]. We chose it
-//! over a per-solver-step RK4 actuator because then the loop the DNS runs is
+//! With `[control.actuator]` the actuator is the loop's `DiscreteActuator`,
+//! the exact ZOH discretization of L(s) at the sampling interval: the body
+//! force over interval k is its output a[k]. We chose it over a
+//! per-solver-step RK4 actuator because then the loop the DNS runs is
 //! exactly the series model "actuator then plant" that `cavity design`
 //! designs on with the actuator, and the actuator's state is part of the
 //! loop state a checkpoint saves. (A finer actuator would vary the force
 //! inside each interval, which the sampled-data models cannot see.)
-//!
-//! Order at a step boundary s: sample (if s is a sampling instant not yet
-//! sampled), snapshot, checkpoint, stop checks, then the step. A checkpoint
-//! at s holds the loop state after the sample at s, so a restart from it
-//! does not sample s again and continues bit for bit.
 
 use super::Args;
-use super::probes::{Layout, ProbeFile};
 use super::progress::Progress;
 use anyhow::{Context, Result, anyhow, bail};
 use cavity::workflow::case::load_case;
+use cavity::workflow::driver::{Observer, Outcome, drive};
+use cavity::workflow::observers::record::FLUSH_EVERY;
+use cavity::workflow::observers::{
+    BlowUpGuard, Checkpointer, Record, Snapshots, StopSignal, every, program, snapshots,
+};
+use cavity::workflow::probe_file::{Layout, ProbeFile};
 use cavity_control::closed_loop::LoopState;
 use cavity_control::plant::Plant;
 use cavity_solver::case::UNITS;
-use cavity_solver::checkpoint::{Checkpoint, CheckpointMeta, same_physics};
-use cavity_solver::snapshot::{SnapshotEntry, read_snapshot_stamp};
+use cavity_solver::checkpoint::{Checkpoint, same_physics};
 use cavity_solver::solver::Solver;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
-
-/// Probe records are also flushed at least this often (wall clock), so a
-/// long checkpoint interval does not leave the record stale.
-const FLUSH_EVERY: Duration = Duration::from_secs(60);
-
-fn program() -> String {
-    format!("cavity {}", env!("CARGO_PKG_VERSION"))
-}
-
-/// Steps between two events `interval` apart (at least 1).
-fn every(interval: f64, dt: f64) -> u64 {
-    ((interval / dt).round() as u64).max(1)
-}
-
-/// SIGINT / SIGTERM set the flag; the run stops at the next step boundary.
-/// A second signal while the flag is set ends the process at once.
-fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag))?;
-        signal_hook::flag::register(sig, Arc::clone(&flag))?;
-    }
-    Ok(flag)
-}
-
-/// Existing snapshots of `dir` up to `max_step` (later ones are removed:
-/// they belong to a run past the checkpoint and will be written again).
-fn existing_snapshots(dir: &Path, max_step: Option<u64>) -> Result<Vec<SnapshotEntry>> {
-    let mut out = Vec::new();
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return Ok(out);
-    };
-    for e in rd {
-        let p = e?.path();
-        let name = p
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        if !(name.starts_with("snap_") && name.ends_with(".h5")) {
-            continue;
-        }
-        let keep = match max_step {
-            Some(m) => {
-                let (step, time) = read_snapshot_stamp(&p)?;
-                (step <= m).then_some((step, time))
-            }
-            None => None,
-        };
-        match keep {
-            Some((step, time)) => out.push(SnapshotEntry {
-                step,
-                time,
-                file: format!("snapshots/{name}"),
-            }),
-            None => std::fs::remove_file(&p)
-                .with_context(|| format!("cannot remove the stale snapshot {}", p.display()))?,
-        }
-    }
-    out.sort_by_key(|e| e.step);
-    Ok(out)
-}
 
 pub fn run(args: &Args, out: &Path) -> Result<()> {
     let (case, case_text) = load_case(&args.case, &args.set)?;
@@ -175,7 +108,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
     let ckpt_path = out.join("checkpoint.h5");
     let snap_dir = out.join("snapshots");
     let xdmf = out.join("fields.xdmf");
-    let mut probes = match &ckpt {
+    let probes = match &ckpt {
         Some(ck) => {
             if !probes_path.exists() {
                 // Restarting into another directory: take the record along.
@@ -200,7 +133,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
             // be mistaken for this one's.
             let _ = std::fs::remove_file(&ckpt_path);
             let _ = std::fs::remove_file(&xdmf);
-            existing_snapshots(&snap_dir, None)?;
+            snapshots::existing(&snap_dir, None)?;
             let noise = lp.noise();
             let mut attrs = vec![
                 ("units", UNITS.to_string()),
@@ -246,128 +179,62 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
         }
     };
     let snap_every = case.output.snapshot_dt.map(|s| every(s, dt));
-    let mut snaps = if ckpt.is_some() && snap_every.is_some() {
-        existing_snapshots(&snap_dir, Some(start))?
-    } else {
-        Vec::new()
+    let mut snaps = match snap_every {
+        Some(se) => Some(Snapshots::new(
+            out,
+            se,
+            case_text.clone(),
+            ckpt.is_some().then_some(start),
+        )?),
+        None => None,
     };
-    if snap_every.is_some() {
-        std::fs::create_dir_all(&snap_dir)
-            .with_context(|| format!("cannot create {}", snap_dir.display()))?;
-    }
-    let ckpt_every = every(case.output.checkpoint_interval(case.time.t_end), dt);
-    let stop = stop_flag()?;
-
+    let mut checkpointer = Checkpointer {
+        path: ckpt_path.clone(),
+        every: every(case.output.checkpoint_interval(case.time.t_end), dt),
+        case: case_text.clone(),
+    };
+    let mut stop = StopSignal::register()?;
+    let mut record = Record::new(probes, FLUSH_EVERY);
     let mut progress = Progress::new(total);
-    let started = Instant::now();
-    let mut last_flush = Instant::now();
-    let mut p_sensor = solver.probe_values()[0];
-    let checkpoint = |solver: &Solver,
-                      probes: &mut ProbeFile,
-                      lp: &cavity_control::closed_loop::Loop,
-                      status: &str|
-     -> Result<()> {
-        probes.flush(status)?;
-        let meta = CheckpointMeta {
-            case: case_text.clone(),
-            program: program(),
-            loop_state: serde_json::to_string(&lp.state())?,
-            record_len: probes.len() as u64,
-        };
-        solver.write_checkpoint(&ckpt_path, &meta)?;
-        Ok(())
+    let mut guard = BlowUpGuard;
+    let held = vec![solver.actuation()];
+    let summary = {
+        let mut observers: Vec<&mut dyn Observer<Solver>> = Vec::new();
+        if let Some(s) = snaps.as_mut() {
+            observers.push(s);
+        }
+        observers.extend([
+            &mut checkpointer as &mut dyn Observer<Solver>,
+            &mut guard,
+            &mut stop,
+            &mut progress,
+            &mut record,
+        ]);
+        drive(&mut solver, &mut lp, start, end, held, &mut observers)?
     };
-    let outcome: Result<(), String> = loop {
-        let s = solver.step_index();
-        if s % spp == 0 && lp.sample_index() == s / spp {
-            let y = solver.probe_values();
-            let smp = lp.compute(solver.time(), y);
-            p_sensor = smp.y_measured[0];
-            solver.set_actuation(smp.plant_input[0]);
-        }
-        let resumed_here = ckpt.is_some() && s == start;
-        if let Some(se) = snap_every
-            && s % se == 0
-            && !resumed_here
-        {
-            let name = format!("snap_{s}.h5");
-            solver.write_snapshot(&snap_dir.join(&name), &case_text, &program())?;
-            snaps.push(SnapshotEntry {
-                step: s,
-                time: solver.time(),
-                file: format!("snapshots/{name}"),
-            });
-            solver.write_xdmf(&xdmf, &snaps, &program())?;
-        }
-        if s % ckpt_every == 0 && s != start {
-            // Only a sound state is kept as the last good checkpoint.
-            if let Err(e) = solver.check() {
-                break Err(e.to_string());
-            }
-            probes.push(lp.take_record().samples);
-            checkpoint(&solver, &mut probes, &lp, "running")?;
-            last_flush = Instant::now();
-        }
-        if s == end {
-            break Ok(());
-        }
-        if stop.load(Ordering::SeqCst) {
-            break Err(format!("interrupted at step {s}"));
-        }
-        if let Err(e) = solver.step() {
-            break Err(format!("failed: {e}"));
-        }
-        progress.update(
-            solver.step_index() - start,
-            solver.step_index(),
-            solver.time(),
-            p_sensor,
-        );
-        if last_flush.elapsed() >= FLUSH_EVERY {
-            probes.push(lp.take_record().samples);
-            probes.flush("running")?;
-            last_flush = Instant::now();
-        }
-    };
-    progress.finish();
-    probes.push(lp.take_record().samples);
-    let wall = started.elapsed().as_secs_f64();
-    let done = solver.step_index() - start;
+    let probes = record.file();
     eprintln!(
-        "run: {done} steps to step {} t = {:.4} in {wall:.1} s ({:.1} steps/s); {} samples of {q} probes -> {}",
+        "run: {} steps to step {} t = {:.4} in {:.1} s ({:.1} steps/s); {} samples of {q} probes -> {}",
+        summary.steps,
         solver.step_index(),
         solver.time(),
-        done as f64 / wall.max(1e-9),
+        summary.wall_s,
+        summary.steps as f64 / summary.wall_s.max(1e-9),
         probes.len(),
         probes.path().display()
     );
-    match outcome {
-        Ok(()) => {
-            checkpoint(&solver, &mut probes, &lp, "complete")?;
-            Ok(())
-        }
-        Err(msg) if msg.starts_with("interrupted") => {
-            checkpoint(&solver, &mut probes, &lp, &msg)?;
-            bail!(
-                "{msg}: checkpoint written to {}; continue with --restart {}",
-                ckpt_path.display(),
-                ckpt_path.display()
-            )
-        }
-        Err(msg) => {
-            // The last good checkpoint stays as it is.
-            let msg = if msg.starts_with("failed") {
-                msg
-            } else {
-                format!("failed: {msg}")
-            };
-            probes.flush(&msg)?;
-            bail!(
-                "the run {msg} (the record up to here is in {}; the last good checkpoint, if any, \
-                 is {})",
-                probes.path().display(),
-                ckpt_path.display()
-            )
-        }
+    match summary.outcome {
+        Outcome::Complete => Ok(()),
+        Outcome::Interrupted(msg) => bail!(
+            "{msg}: checkpoint written to {}; continue with --restart {}",
+            ckpt_path.display(),
+            ckpt_path.display()
+        ),
+        Outcome::Failed(msg) => bail!(
+            "the run {msg} (the record up to here is in {}; the last good checkpoint, if any, \
+             is {})",
+            probes.path().display(),
+            ckpt_path.display()
+        ),
     }
 }

@@ -4,9 +4,14 @@
 //! checkpoints and snapshots; or run the Rijke-tube model for a case with
 //! `plant = "rijke"`.
 
-use anyhow::{Context, Result, bail};
-use cavity_control::TimeSeries;
-use ndarray::Array2;
+use anyhow::{Context, Result, anyhow, bail};
+use cavity::workflow::case::{CaseFile, CaseKind, PlantKind, load};
+use cavity::workflow::driver::{Outcome, drive};
+use cavity::workflow::observers::record::FLUSH_EVERY;
+use cavity::workflow::observers::{Record, StopSignal, program};
+use cavity::workflow::probe_file::{Layout, ProbeFile};
+use cavity_control::plant::Plant;
+use cavity_solver::rijke::{RijkeCase, RijkePlant};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -35,7 +40,7 @@ pub struct Args {
 }
 
 mod dns;
-mod probes;
+
 mod progress;
 
 use progress::Progress;
@@ -54,72 +59,112 @@ fn out_dir(args: &Args) -> PathBuf {
     }
 }
 
-/// Open-loop run of the Rijke-tube model (SI units): the microphone record
-/// with the loudspeaker at zero, one sample per control interval.
-fn run_rijke(args: &Args, text: &str) -> Result<()> {
-    use cavity_control::plant::Plant;
-    use cavity_solver::rijke::{RijkeCase, RijkePlant};
-    let origin = args.case.display().to_string();
-    let text = if args.set.is_empty() {
-        text.to_string()
-    } else {
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
-        for s in &args.set {
-            cavity::workflow::case::apply_set(&mut table, s)?;
-        }
-        format!(
-            "# {origin} with --set {}\n{}",
-            args.set.join(" --set "),
-            toml::to_string(&table)?
-        )
-    };
-    let case = RijkeCase::from_toml_str(&text, &origin)?;
-    let mut plant = RijkePlant::new(&case)?;
-    let n = args.steps.map_or(case.n_samples(), |s| s as usize);
-    if n == 0 {
+/// The Rijke-tube model (SI units) in the sampled-data driver with its
+/// `[control]` loop: one sample per step (the tube integrates its own
+/// substeps), the record, stop signals and progress; no checkpoints (a run
+/// takes seconds).
+fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
+    if args.restart.is_some() || args.initial.is_some() {
+        bail!("--restart/--initial: the Rijke-tube model runs in seconds and has no checkpoints");
+    }
+    let mut plant = RijkePlant::new(case)?;
+    let end = args.steps.unwrap_or(case.n_samples() as u64);
+    if end == 0 {
         bail!("--steps 0: expected at least one sample");
     }
+    let origin = &cf.origin;
+    let dt = plant.sample_dt();
+    let mut lp = case
+        .control
+        .build_loop(dt, 1, 1, end as usize + 1, &cf.dir)
+        .map_err(|e| anyhow!("{origin}: {e}"))?;
+    lp.check(&plant)
+        .map_err(|e| anyhow!("{origin}: [control]: {e}"))?;
     let out = out_dir(args);
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
-    let mut progress = Progress::new(n as u64);
-    let mut y = Array2::zeros((n, 1));
-    for k in 0..n {
-        y[[k, 0]] = plant.measure()[0];
-        plant.advance(&[0.0])?;
-        progress.update(k as u64 + 1, k as u64 + 1, plant.time(), y[[k, 0]]);
+    let layout = Layout {
+        q: 1,
+        closed_loop: !case.control.is_empty(),
+        noisy: case.control.noise.is_some_and(|n| n.variance > 0.0),
+        actuator: case.control.actuator.is_some(),
+    };
+    let noise = lp.noise();
+    let mut attrs = vec![
+        (
+            "units",
+            "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V"
+                .to_string(),
+        ),
+        ("case", cf.text.clone()),
+        ("program", program()),
+        ("probe_names", "microphone".into()),
+        (
+            "y",
+            "measured microphone pressure: band-passed, with the tube's sensor noise and the \
+             loop's measurement noise, as the controller saw it"
+                .into(),
+        ),
+        (
+            "u_meaning",
+            "u = uw - uf, the loudspeaker voltage (through the actuator model when one is set; \
+             the tube clips it at saturation_v)"
+                .into(),
+        ),
+        (
+            "measurement_noise_variance",
+            format!("{:e}", noise.variance),
+        ),
+        ("measurement_noise_seed", noise.seed.to_string()),
+    ];
+    if layout.noisy {
+        attrs.push((
+            "y_clean",
+            "microphone pressure without the loop's measurement noise".into(),
+        ));
     }
-    progress.finish();
-    let mut ts = TimeSeries::new(plant.sample_dt(), y, Array2::zeros((n, 1)))?;
-    ts.attrs.insert(
-        "units".into(),
-        "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V"
-            .into(),
-    );
-    ts.attrs.insert("case".into(), text);
-    ts.attrs.insert(
-        "program".into(),
-        format!("cavity {}", env!("CARGO_PKG_VERSION")),
-    );
+    if layout.actuator {
+        attrs.push((
+            "a",
+            "actuator output: the voltage held over each sampling interval".into(),
+        ));
+    }
     let path = out.join("probes.h5");
-    ts.write_h5(&path)?;
-    eprintln!("run: {n} samples of the Rijke tube -> {}", path.display());
-    Ok(())
+    let probes = ProbeFile::create(&path, dt, layout, &attrs)?;
+    let mut record = Record::new(probes, FLUSH_EVERY);
+    let mut stop = StopSignal::register()?;
+    let mut progress = Progress::new(end);
+    let summary = drive(
+        &mut plant,
+        &mut lp,
+        0,
+        end,
+        vec![0.0],
+        &mut [&mut stop, &mut progress, &mut record],
+    )?;
+    eprintln!(
+        "run: {} samples of the Rijke tube -> {}",
+        record.file().len(),
+        path.display()
+    );
+    match summary.outcome {
+        Outcome::Complete => Ok(()),
+        Outcome::Interrupted(msg) | Outcome::Failed(msg) => {
+            bail!(
+                "the run {msg} (the record up to here is in {})",
+                path.display()
+            )
+        }
+    }
 }
 
 pub fn run(args: Args) -> Result<()> {
-    // Rijke-tube cases say `plant = "rijke"`; everything else is a DNS case.
-    if let Ok(text) = std::fs::read_to_string(&args.case)
-        && cavity_solver::rijke::plant_of(&text).as_deref() == Some("rijke")
-    {
-        if args.restart.is_some() || args.initial.is_some() {
-            bail!(
-                "--restart/--initial: the Rijke-tube model runs in seconds and has no checkpoints"
-            );
-        }
-        return run_rijke(&args, &text);
+    if PlantKind::of_file(&args.case) == PlantKind::Rijke {
+        let cf = load(&args.case, &args.set)?;
+        let CaseKind::Rijke(case) = &cf.case else {
+            unreachable!("a Rijke file parses as a Rijke case")
+        };
+        return run_rijke(&args, &cf, case);
     }
     dns::run(&args, &out_dir(&args))
 }

@@ -2,6 +2,7 @@
 //! steps per second, ETA, probe pressure), one log line per interval when
 //! stderr is not a terminal (a batch job's log, a sweep's child).
 
+use cavity::workflow::driver::{Ctx, Observer};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
@@ -81,4 +82,19 @@ fn log_interval() -> Duration {
         .and_then(|s| s.parse::<f64>().ok())
         .filter(|s| s.is_finite() && *s >= 0.0)
         .map_or(Duration::from_secs(10), Duration::from_secs_f64)
+}
+
+/// Progress as a run observer: updated after every step with the sensor
+/// reading the controller saw last.
+impl<P: cavity_control::plant::Plant> Observer<P> for Progress {
+    fn after_step(&mut self, cx: &mut Ctx<P>) -> anyhow::Result<()> {
+        let p = cx.y_measured.first().copied().unwrap_or(f64::NAN);
+        self.update(cx.step - cx.start, cx.step, cx.plant.time(), p);
+        Ok(())
+    }
+
+    fn end(&mut self, _cx: &mut Ctx<P>) -> anyhow::Result<()> {
+        self.finish();
+        Ok(())
+    }
 }

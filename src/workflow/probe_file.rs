@@ -144,6 +144,10 @@ impl ProbeFile {
         self.written + self.pending.len()
     }
 
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }
