@@ -90,9 +90,19 @@ fn tables() -> Vec<Table> {
         t("[geometry]", tiny(), &["geometry"], Cavity),
         t("[grid]", tiny(), &["grid"], Cavity),
         t("[sponge]", tiny(), &["sponge"], Cavity),
-        t("[numerics]", tiny_with("[numerics]\ncfl = 1.0"), &["numerics"], Cavity),
+        t(
+            "[numerics]",
+            tiny_with("[numerics]\ncfl = 1.0"),
+            &["numerics"],
+            Cavity,
+        ),
         t("[time]", tiny(), &["time"], Cavity),
-        t("[actuator]", tiny_with("[actuator]\nwidth = 0.05"), &["actuator"], Cavity),
+        t(
+            "[actuator]",
+            tiny_with("[actuator]\nwidth = 0.05"),
+            &["actuator"],
+            Cavity,
+        ),
         t("[[probes]]", tiny_with(probe), &["probes"], Cavity),
         t("[output]", tiny(), &["output"], Cavity),
         t("[control]", tiny_with("[control]"), &["control"], Cavity),
@@ -126,7 +136,9 @@ fn tables() -> Vec<Table> {
         ),
         tagged(
             "[[control.forcing.components]] kind = \"chirp_linear\"",
-            component("kind = \"chirp_linear\", amplitude = 1.0, f0 = 0.1, f1 = 1.0, duration = 1.0"),
+            component(
+                "kind = \"chirp_linear\", amplitude = 1.0, f0 = 0.1, f1 = 1.0, duration = 1.0",
+            ),
             &["control", "forcing", "components"],
         ),
         tagged(
@@ -203,12 +215,10 @@ fn with_unknown(case: &str, path: &[&str]) -> String {
 fn parse_error(parser: Parser, case: &str) -> String {
     match parser {
         Parser::Cavity => cavity_solver::case::Case::from_toml_str(case, "case.toml")
-            .err()
-            .expect("the unknown key is refused")
+            .expect_err("the unknown key is refused")
             .to_string(),
         Parser::Rijke => cavity_solver::rijke::RijkeCase::from_toml_str(case, "case.toml")
-            .err()
-            .expect("the unknown key is refused")
+            .expect_err("the unknown key is refused")
             .to_string(),
         Parser::Reproduce => {
             let dir = tempfile::tempdir().unwrap();
