@@ -11,7 +11,14 @@
 //! variant's fields, without the tag, so the tag `kind` is added here.
 //!
 //! To add a table: document it under its own `### ` heading and add a line to
-//! `tables()` with the case text it lives in and the path to it.
+//! `tables()` with the heading, the case text it lives in (a valid case with
+//! that table present), the path to it and the parser. E.g. once a Rijke case
+//! takes `[control]`: a heading such as `### [control] (Rijke)` and
+//! `t("[control] (Rijke)", format!("{}\n[control]\n", rijke()), &["control"], Rijke)`.
+//! Tables that cannot be harvested this way would need a comment here; today
+//! there are none (the only untyped values, the `[reproduce]` table to the
+//! case parser and its `phasor_modes` entries, are typed where they are
+//! read: by the chain's `Settings` and as `[[control.feedback.modes]]`).
 
 mod common;
 
