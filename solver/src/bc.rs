@@ -18,8 +18,8 @@
 
 use crate::block::{Block, EdgeKind, Edges, Field, WallPoint};
 use crate::case::Wall;
+use crate::gas::Gas;
 use crate::ops::{self, Cols, G};
-use crate::rhs::Gas;
 
 /// What the row-wise boundary conditions read of a block (shared borrows,
 /// taken beside the mutable row chunks of `k`).

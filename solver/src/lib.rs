@@ -8,6 +8,7 @@ pub mod blasius;
 pub mod block;
 pub mod case;
 pub mod checkpoint;
+pub mod gas;
 pub mod grid;
 pub mod ops;
 pub mod rhs;

@@ -21,27 +21,8 @@ use rayon::prelude::*;
 use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
+use crate::gas::Gas;
 use crate::ops::{self, G, avx2_dispatch};
-
-/// Gas and transport constants of a run.
-#[derive(Debug, Clone, Copy)]
-pub struct Gas {
-    pub gamma: f64,
-    pub prandtl: f64,
-    pub mu_inf: f64,
-    pub visc_exp: f64,
-    pub wall: Wall,
-    /// Wall temperature (isothermal walls).
-    pub t_wall: f64,
-    /// x velocity of the bottom wall (row 0, side-wall corners excluded).
-    pub wall_velocity: f64,
-}
-
-impl Gas {
-    pub fn cv(&self) -> f64 {
-        1.0 / (self.gamma * (self.gamma - 1.0))
-    }
-}
 
 /// Rows per parallel task: enough work per task (4 rows of the paper's
 /// upper block are ~4000 points) and consecutive rows in one task, so the

@@ -1,0 +1,51 @@
+//! The solver benchmark (`cavity bench solver`).
+
+use super::{Solver, SolverError};
+use crate::case::Case;
+
+/// One benchmark measurement (see `bench`).
+#[derive(Debug, Clone, Copy)]
+pub struct BenchResult {
+    /// Grid points (each shared point counted once).
+    pub points: usize,
+    /// Steps timed (4 RK stages each).
+    pub steps: usize,
+    pub ns_per_point_stage: f64,
+}
+
+/// Nanoseconds per grid point per RK stage of full steps (RHS, boundaries,
+/// exchange, update and the once-per-step filter) on `threads` threads:
+/// one warm-up step, then whole steps until at least `min_seconds` have
+/// passed (at least `min_steps`).
+pub fn bench(
+    case: &Case,
+    threads: usize,
+    min_steps: usize,
+    min_seconds: f64,
+) -> Result<BenchResult, SolverError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .expect("thread pool");
+    pool.install(|| {
+        let mut s = Solver::new(case)?;
+        s.step()?;
+        let t0 = std::time::Instant::now();
+        let mut steps = 0;
+        while steps < min_steps.max(1) || t0.elapsed().as_secs_f64() < min_seconds {
+            s.step()?;
+            steps += 1;
+        }
+        let ns = t0.elapsed().as_nanos() as f64;
+        Ok(BenchResult {
+            points: s.points(),
+            steps,
+            ns_per_point_stage: ns / (steps as f64 * 4.0 * s.points() as f64),
+        })
+    })
+}
+
+/// `bench` timing `stages` stages (rounded up to whole steps).
+pub fn bench_rhs(case: &Case, threads: usize, stages: usize) -> Result<f64, SolverError> {
+    Ok(bench(case, threads, stages.div_ceil(4).max(1), 0.0)?.ns_per_point_stage)
+}

@@ -1,0 +1,30 @@
+//! The DNS as a `cavity_control::plant::Plant`: one input (the body-force
+//! amplitude), the probes as outputs, a sample every `steps_per_sample` steps.
+
+use super::Solver;
+
+impl cavity_control::plant::Plant for Solver {
+    fn n_inputs(&self) -> usize {
+        1
+    }
+    fn n_outputs(&self) -> usize {
+        self.probes.len()
+    }
+    fn sample_dt(&self) -> f64 {
+        self.dt * self.steps_per_sample as f64
+    }
+    fn time(&self) -> f64 {
+        self.time
+    }
+    fn measure(&self) -> Vec<f64> {
+        self.probe_values()
+    }
+    fn advance(&mut self, u: &[f64]) -> cavity_control::error::Result<()> {
+        self.set_actuation(u.first().copied().unwrap_or(0.0));
+        for _ in 0..self.steps_per_sample {
+            self.step()
+                .map_err(|e| cavity_control::ControlError::Numerical(e.to_string()))?;
+        }
+        Ok(())
+    }
+}
