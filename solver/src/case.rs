@@ -1,13 +1,12 @@
-//! The case file: everything a run needs, read from TOML, validated, and the
-//! quantities derived from it.
+//! The case file: everything a run needs, as read from TOML. Reading and
+//! validating it is in `validate`, the quantities derived from it in
+//! `derived`.
 //!
 //! Units (nondimensional throughout): lengths by the cavity depth D,
 //! velocities by the ambient (free-stream) sound speed a_inf, density by the
 //! ambient density rho_inf, temperature by T_inf, pressure by
 //! rho_inf a_inf^2 (so the ambient pressure is 1/gamma), time by D/a_inf.
 //! The free-stream velocity is therefore U = M.
-
-use std::path::Path;
 
 /// The units of every cavity output file (its `units` attribute).
 pub const UNITS: &str = "nondimensional: lengths by D, velocities by ambient sound speed a_inf, \
@@ -16,7 +15,6 @@ pub const UNITS: &str = "nondimensional: lengths by D, velocities by ambient sou
 
 use serde::{Deserialize, Serialize};
 
-use crate::grid::{self, GridError};
 use cavity_control::controllers::ControlConfig;
 
 /// Everything that can be wrong with a case. The message names the origin
@@ -330,275 +328,23 @@ fn default_numerics() -> Numerics {
     }
 }
 
-/// Quantities that follow from a case.
-#[derive(Debug, Clone, Serialize)]
-pub struct Derived {
-    /// Momentum thickness at the cavity leading edge (units of D).
-    pub theta: f64,
-    /// Reynolds number on the depth, Re_D = U D / nu_inf.
-    pub re_d: f64,
-    /// Reynolds number on the sound speed, a_inf D / nu_inf = Re_D / M; the
-    /// nondimensional viscosity is mu_inf = 1 / re_a.
-    pub re_a: f64,
-    /// Cavity length L (units of D).
-    pub length: f64,
-    /// x of the inflow plane (units of D).
-    pub x_in: f64,
-    /// Time step after rounding to a whole number of steps per sample.
-    pub dt: f64,
-    /// The largest stable step before rounding.
-    pub dt_stable: f64,
-    /// Solver steps per control sample.
-    pub steps_per_sample: usize,
-    /// Total solver steps to t_end.
-    pub steps_total: u64,
-    /// Grid points per theta normal to the wall at the leading edge.
-    pub points_per_theta: f64,
-    /// Grid points (all blocks).
-    pub points: usize,
-    /// Smallest spacings (units of D).
-    pub dx_min: f64,
-    pub dy_min: f64,
-}
-
 /// Interior stencil half-width plus closure rows: the smallest block the
 /// operators can be applied to in any direction.
 pub const MIN_POINTS: usize = 12;
 
 impl Case {
-    pub fn from_file(path: impl AsRef<Path>) -> Result<Case, CaseError> {
-        let path = path.as_ref();
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CaseError::Io {
-            origin: origin.clone(),
-            source,
-        })?;
-        Case::from_toml_str(&text, &origin)
-    }
-
-    /// Parses and validates a case given as TOML text; `origin` names it in
-    /// error messages.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Case, CaseError> {
-        let mut case: Case = toml::from_str(text).map_err(|e| CaseError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        case.origin = origin.to_string();
-        case.validate()?;
-        Ok(case)
-    }
-
-    /// Parses and validates a case from an already parsed TOML value (for
-    /// command-line overrides applied to the table first).
-    pub fn from_toml_value(value: toml::Value, origin: &str) -> Result<Case, CaseError> {
-        let mut case: Case = value
-            .try_into()
-            .map_err(|e: toml::de::Error| CaseError::Parse {
-                origin: origin.to_string(),
-                message: e.to_string(),
-            })?;
-        case.origin = origin.to_string();
-        case.validate()?;
-        Ok(case)
-    }
-
-    fn invalid(&self, key: &str, value: impl ToString, expected: impl Into<String>) -> CaseError {
+    pub(crate) fn invalid(
+        &self,
+        key: &str,
+        value: impl ToString,
+        expected: impl Into<String>,
+    ) -> CaseError {
         CaseError::Invalid {
             origin: self.origin.clone(),
             key: key.to_string(),
             value: value.to_string(),
             expected: expected.into(),
         }
-    }
-
-    /// Checks ranges and consistency; every error names the key.
-    pub fn validate(&self) -> Result<(), CaseError> {
-        let f = &self.flow;
-        let pos = |key: &str, v: f64| -> Result<(), CaseError> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(self.invalid(key, v, "a positive finite number"))
-            }
-        };
-        if !(f.mach > 0.0 && f.mach < 1.0) {
-            return Err(self.invalid(
-                "flow.mach",
-                f.mach,
-                "0 < M < 1 (subsonic: the inflow and outflow conditions assume it)",
-            ));
-        }
-        pos("flow.re_theta", f.re_theta)?;
-        pos("flow.l_over_theta", f.l_over_theta)?;
-        pos("flow.prandtl", f.prandtl)?;
-        if !(f.gamma > 1.0 && f.gamma.is_finite()) {
-            return Err(self.invalid("flow.gamma", f.gamma, "gamma > 1"));
-        }
-        if !(f.viscosity_exponent >= 0.0 && f.viscosity_exponent <= 2.0) {
-            return Err(self.invalid(
-                "flow.viscosity_exponent",
-                f.viscosity_exponent,
-                "0 <= n <= 2",
-            ));
-        }
-        let g = &self.geometry;
-        if !(f.wall_velocity.is_finite() && f.wall_velocity.abs() < 1.0) {
-            return Err(self.invalid(
-                "flow.wall_velocity",
-                f.wall_velocity,
-                "|wall_velocity| < 1 (units of a_inf)",
-            ));
-        }
-        if f.wall_velocity != 0.0
-            && (!matches!(g.kind, Kind::Box | Kind::FlatPlate) || f.wall == Wall::Slip)
-        {
-            return Err(self.invalid(
-                "flow.wall_velocity",
-                f.wall_velocity,
-                "0 unless geometry.kind is \"box\" or \"flat_plate\" with a no-slip wall",
-            ));
-        }
-        pos("geometry.l_over_d", g.l_over_d)?;
-        pos("geometry.y_top", g.y_top)?;
-        if !(g.x_in < 0.0 && g.x_in.is_finite()) {
-            return Err(self.invalid(
-                "geometry.x_in",
-                g.x_in,
-                "x_in < 0 (upstream of the cavity leading edge)",
-            ));
-        }
-        if !(g.x_out > g.l_over_d && g.x_out.is_finite()) {
-            return Err(self.invalid(
-                "geometry.x_out",
-                g.x_out,
-                format!("x_out > L = {} (downstream of the cavity)", g.l_over_d),
-            ));
-        }
-        let gr = &self.grid;
-        for (key, n) in [
-            ("grid.nx_cavity", gr.nx_cavity),
-            ("grid.ny_cavity", gr.ny_cavity),
-            ("grid.ny_upper", gr.ny_upper),
-        ] {
-            if n < MIN_POINTS {
-                return Err(self.invalid(
-                    key,
-                    n,
-                    format!("at least {MIN_POINTS} points (the 6th-order stencil and its boundary closures)"),
-                ));
-            }
-        }
-        for (key, n) in [
-            ("grid.nx_upstream", gr.nx_upstream),
-            ("grid.nx_downstream", gr.nx_downstream),
-        ] {
-            if n < MIN_POINTS / 2 {
-                return Err(self.invalid(key, n, format!("at least {} points", MIN_POINTS / 2)));
-            }
-        }
-        pos("grid.dx_corner", gr.dx_corner)?;
-        pos("grid.dy_wall", gr.dy_wall)?;
-        let s = &self.sponge;
-        if !(s.outflow_width >= 0.0 && s.top_width >= 0.0 && s.inflow_width >= 0.0) {
-            return Err(self.invalid(
-                "sponge.outflow_width",
-                s.outflow_width,
-                "non-negative widths",
-            ));
-        }
-        let lx = g.x_out - g.x_in;
-        if s.outflow_width + s.inflow_width >= lx || s.outflow_width >= g.x_out - g.l_over_d {
-            return Err(self.invalid(
-                "sponge.outflow_width",
-                s.outflow_width,
-                format!(
-                    "a sponge narrower than the domain downstream of the cavity (x_out - L = {})",
-                    g.x_out - g.l_over_d
-                ),
-            ));
-        }
-        if s.inflow_width >= -g.x_in {
-            return Err(self.invalid(
-                "sponge.inflow_width",
-                s.inflow_width,
-                format!(
-                    "a sponge narrower than the upstream domain (-x_in = {})",
-                    -g.x_in
-                ),
-            ));
-        }
-        if s.top_width >= g.y_top {
-            return Err(self.invalid(
-                "sponge.top_width",
-                s.top_width,
-                format!(
-                    "a sponge narrower than the upper block (y_top = {})",
-                    g.y_top
-                ),
-            ));
-        }
-        if !(s.strength >= 0.0 && s.strength.is_finite()) {
-            return Err(self.invalid("sponge.strength", s.strength, "a non-negative rate"));
-        }
-        pos("sponge.exponent", s.exponent)?;
-        let nm = &self.numerics;
-        if !(nm.cfl > 0.0 && nm.cfl <= 2.0) {
-            return Err(self.invalid("numerics.cfl", nm.cfl, "0 < cfl <= 2 (RK4 stability)"));
-        }
-        if !(nm.fourier > 0.0 && nm.fourier <= 1.0) {
-            return Err(self.invalid("numerics.fourier", nm.fourier, "0 < fourier <= 1"));
-        }
-        if !(0.0..=1.0).contains(&nm.filter) {
-            return Err(self.invalid("numerics.filter", nm.filter, "0 <= filter <= 1"));
-        }
-        pos("time.t_end", self.time.t_end)?;
-        pos("time.sample_dt", self.time.sample_dt)?;
-        pos("actuator.width", self.actuator.width)?;
-        for (key, v) in [
-            ("output.snapshot_dt", self.output.snapshot_dt),
-            ("output.checkpoint_dt", self.output.checkpoint_dt),
-        ] {
-            if let Some(v) = v {
-                pos(key, v)?;
-            }
-        }
-        if self.output.check_every == 0 {
-            return Err(self.invalid("output.check_every", 0, "at least 1 step"));
-        }
-        for (k, p) in self.probes.iter().enumerate() {
-            if !self.contains_point(p.x, p.y) {
-                return Err(self.invalid(
-                    &format!("probes[{k}] ({})", p.name),
-                    format!("({}, {})", p.x, p.y),
-                    "a point inside the flow domain",
-                ));
-            }
-        }
-        // One input (the body force); one output per probe, the sensor first.
-        // A controller file is checked when the run builds its loop.
-        self.control
-            .validate(self.time.sample_dt, 1, 1 + self.probes.len())
-            .map_err(|e| CaseError::Parse {
-                origin: self.origin.clone(),
-                message: e.to_string(),
-            })?;
-        // The grid must build (stretching solvable) before dt can be derived.
-        let grids = grid::build(self).map_err(|e| self.grid_error(e))?;
-        let (dt_stable, _) = grids.stable_dt(self);
-        if self.time.sample_dt < dt_stable * (1.0 - 1e-12) {
-            return Err(self.invalid(
-                "time.sample_dt",
-                self.time.sample_dt,
-                format!(
-                    "a sampling interval no shorter than the stable time step dt = {dt_stable:.6e}"
-                ),
-            ));
-        }
-        Ok(())
-    }
-
-    fn grid_error(&self, e: GridError) -> CaseError {
-        self.invalid(e.key, e.value, e.expected)
     }
 
     /// True if (x, y) lies in the fluid domain of this case.
@@ -624,39 +370,6 @@ impl Case {
     /// Nondimensional free-stream viscosity mu_inf / (rho_inf a_inf D) = M / Re_D.
     pub fn mu_inf(&self) -> f64 {
         self.flow.mach / self.re_d()
-    }
-
-    pub fn derived(&self) -> Result<Derived, CaseError> {
-        let grids = grid::build(self).map_err(|e| self.grid_error(e))?;
-        let (dt_stable, _) = grids.stable_dt(self);
-        let steps_per_sample = (self.time.sample_dt / dt_stable * (1.0 - 1e-12))
-            .ceil()
-            .max(1.0) as usize;
-        let dt = self.time.sample_dt / steps_per_sample as f64;
-        let theta = self.theta();
-        let yu = &grids.upper.y;
-        // Grid intervals across theta at the leading edge (fractional).
-        let j = yu
-            .iter()
-            .rposition(|&y| y <= theta)
-            .unwrap_or(0)
-            .min(yu.len() - 2);
-        let points_per_theta = j as f64 + (theta - yu[j]) / (yu[j + 1] - yu[j]);
-        Ok(Derived {
-            theta,
-            re_d: self.re_d(),
-            re_a: self.re_d() / self.flow.mach,
-            length: self.geometry.l_over_d,
-            x_in: self.geometry.x_in,
-            dt,
-            dt_stable,
-            steps_per_sample,
-            steps_total: (self.time.t_end / dt).round() as u64,
-            points_per_theta,
-            points: grids.points(),
-            dx_min: grids.dx_min(),
-            dy_min: grids.dy_min(),
-        })
     }
 }
 

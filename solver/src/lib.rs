@@ -8,6 +8,7 @@ pub mod blasius;
 pub mod block;
 pub mod case;
 pub mod checkpoint;
+pub mod derived;
 pub mod gas;
 pub mod grid;
 pub mod ops;
@@ -15,6 +16,7 @@ pub mod rhs;
 pub mod rijke;
 pub mod snapshot;
 pub mod solver;
+pub mod validate;
 
 #[cfg(test)]
 mod dns_tests;
