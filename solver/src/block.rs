@@ -58,25 +58,16 @@ pub struct Block {
     pub q0: [Field; 4],
     pub acc: [Field; 4],
     pub k: [Field; 4],
-    // Primitives and viscosity.
+    // Primitives (mu and the gradients live in per-thread row buffers).
     pub u: Field,
     pub v: Field,
     pub t: Field,
     pub p: Field,
-    pub mu: Field,
-    // Gradients.
-    pub ux: Field,
-    pub uy: Field,
-    pub vx: Field,
-    pub vy: Field,
-    pub tx: Field,
-    pub ty: Field,
     /// The next RK stage's state (swapped with q after each stage).
     pub qn: [Field; 4],
     /// Total (inviscid minus viscous) y-fluxes; [0] is unused (rho v is
     /// read from q).
     pub fy: [Field; 4],
-    pub scratch: Field,
     pub target: [Field; 4],
     pub sigma: Field,
     pub act: Field,
@@ -169,16 +160,8 @@ impl Block {
             v: z(),
             t: z(),
             p: z(),
-            mu: z(),
-            ux: z(),
-            uy: z(),
-            vx: z(),
-            vy: z(),
-            tx: z(),
-            ty: z(),
             qn: z4(),
             fy: z4(),
-            scratch: z(),
             target: z4(),
             sigma: z(),
             act: z(),
