@@ -14,9 +14,11 @@ pub mod grid;
 pub mod ops;
 pub mod rhs;
 pub mod rijke;
+mod simd;
 pub mod snapshot;
 pub mod solver;
 pub mod validate;
+pub mod viscosity;
 
 #[cfg(test)]
 mod dns_tests;

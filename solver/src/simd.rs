@@ -1,0 +1,239 @@
+//! One source for scalar, SSE2 and AVX2 code of the hand-vectorized
+//! kernels: `Lanes` is a register of f64 lanes with the few operations they
+//! need, for `f64` (one lane), `__m128d` (two, SSE2) and `__m256d` (four,
+//! AVX2). A kernel written once over `L: Lanes` and `#[inline(always)]`,
+//! called from thin wrappers compiled for each instruction set, gives the
+//! same bits at every width: each operation is the same IEEE operation (no
+//! FMA), in the same order.
+
+/// A register of `N` f64 lanes. Masks are lanes of all-ones or all-zero
+/// bits. Integer operations act on each lane's 64 bits.
+///
+/// # Safety
+///
+/// Every method executes instructions of the lanes' instruction set: call
+/// them only where the CPU has it (a `#[target_feature]` function of that
+/// set; SSE2 is part of the x86_64 baseline, `f64` needs nothing).
+pub(crate) trait Lanes: Copy {
+    const N: usize;
+    unsafe fn splat(v: f64) -> Self;
+    /// Every lane's bits set to `v`.
+    unsafe fn splat_bits(v: u64) -> Self;
+    /// The first `N` values of `s`.
+    unsafe fn load(s: &[f64]) -> Self;
+    /// Into the first `N` values of `d`.
+    unsafe fn store(self, d: &mut [f64]);
+    unsafe fn add(self, o: Self) -> Self;
+    unsafe fn sub(self, o: Self) -> Self;
+    unsafe fn mul(self, o: Self) -> Self;
+    unsafe fn div(self, o: Self) -> Self;
+    unsafe fn and(self, o: Self) -> Self;
+    unsafe fn or(self, o: Self) -> Self;
+    /// !self & o.
+    unsafe fn andnot(self, o: Self) -> Self;
+    /// The mask of self > o (ordered: false where either is NaN).
+    unsafe fn gt(self, o: Self) -> Self;
+    /// Integer addition of the lanes' bits (wrapping).
+    unsafe fn add_bits(self, o: Self) -> Self;
+    /// Logical shift of the lanes' bits right by 52.
+    unsafe fn shr52(self) -> Self;
+    /// Shift of the lanes' bits left by 52.
+    unsafe fn shl52(self) -> Self;
+
+    /// `a` where `mask` is set, else `b`.
+    #[inline(always)]
+    unsafe fn select(mask: Self, a: Self, b: Self) -> Self {
+        // SAFETY: the caller's (see the trait).
+        unsafe { mask.and(a).or(mask.andnot(b)) }
+    }
+}
+
+impl Lanes for f64 {
+    const N: usize = 1;
+    #[inline(always)]
+    unsafe fn splat(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    unsafe fn splat_bits(v: u64) -> Self {
+        f64::from_bits(v)
+    }
+    #[inline(always)]
+    unsafe fn load(s: &[f64]) -> Self {
+        s[0]
+    }
+    #[inline(always)]
+    unsafe fn store(self, d: &mut [f64]) {
+        d[0] = self;
+    }
+    #[inline(always)]
+    unsafe fn add(self, o: Self) -> Self {
+        self + o
+    }
+    #[inline(always)]
+    unsafe fn sub(self, o: Self) -> Self {
+        self - o
+    }
+    #[inline(always)]
+    unsafe fn mul(self, o: Self) -> Self {
+        self * o
+    }
+    #[inline(always)]
+    unsafe fn div(self, o: Self) -> Self {
+        self / o
+    }
+    #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        f64::from_bits(self.to_bits() & o.to_bits())
+    }
+    #[inline(always)]
+    unsafe fn or(self, o: Self) -> Self {
+        f64::from_bits(self.to_bits() | o.to_bits())
+    }
+    #[inline(always)]
+    unsafe fn andnot(self, o: Self) -> Self {
+        f64::from_bits(!self.to_bits() & o.to_bits())
+    }
+    #[inline(always)]
+    unsafe fn gt(self, o: Self) -> Self {
+        f64::from_bits(if self > o { u64::MAX } else { 0 })
+    }
+    #[inline(always)]
+    unsafe fn add_bits(self, o: Self) -> Self {
+        f64::from_bits(self.to_bits().wrapping_add(o.to_bits()))
+    }
+    #[inline(always)]
+    unsafe fn shr52(self) -> Self {
+        f64::from_bits(self.to_bits() >> 52)
+    }
+    #[inline(always)]
+    unsafe fn shl52(self) -> Self {
+        f64::from_bits(self.to_bits() << 52)
+    }
+}
+
+/// Stamps the `Lanes` impl of one x86_64 vector type from its intrinsics
+/// (the two sets differ only in names).
+#[cfg(target_arch = "x86_64")]
+macro_rules! x86_lanes {
+    ($t:ty, $n:expr, $set1:ident, $set1i:ident, $loadu:ident, $storeu:ident, $add:ident,
+     $sub:ident, $mul:ident, $div:ident, $and:ident, $or:ident, $andnot:ident,
+     $gt:expr, $addi:ident, $srli:ident, $slli:ident, $topd:ident, $tosi:ident) => {
+        impl Lanes for $t {
+            const N: usize = $n;
+            #[inline(always)]
+            unsafe fn splat(v: f64) -> Self {
+                unsafe { $set1(v) }
+            }
+            #[inline(always)]
+            unsafe fn splat_bits(v: u64) -> Self {
+                unsafe { $topd($set1i(v as i64)) }
+            }
+            #[inline(always)]
+            unsafe fn load(s: &[f64]) -> Self {
+                let s = &s[..$n];
+                // SAFETY: s holds N values (checked above); unaligned load.
+                unsafe { $loadu(s.as_ptr()) }
+            }
+            #[inline(always)]
+            unsafe fn store(self, d: &mut [f64]) {
+                let d = &mut d[..$n];
+                // SAFETY: d holds N values (checked above); unaligned store.
+                unsafe { $storeu(d.as_mut_ptr(), self) }
+            }
+            #[inline(always)]
+            unsafe fn add(self, o: Self) -> Self {
+                unsafe { $add(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn sub(self, o: Self) -> Self {
+                unsafe { $sub(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn mul(self, o: Self) -> Self {
+                unsafe { $mul(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn div(self, o: Self) -> Self {
+                unsafe { $div(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn and(self, o: Self) -> Self {
+                unsafe { $and(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn or(self, o: Self) -> Self {
+                unsafe { $or(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn andnot(self, o: Self) -> Self {
+                unsafe { $andnot(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn gt(self, o: Self) -> Self {
+                unsafe { $gt(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn add_bits(self, o: Self) -> Self {
+                unsafe { $topd($addi($tosi(self), $tosi(o))) }
+            }
+            #[inline(always)]
+            unsafe fn shr52(self) -> Self {
+                unsafe { $topd($srli::<52>($tosi(self))) }
+            }
+            #[inline(always)]
+            unsafe fn shl52(self) -> Self {
+                unsafe { $topd($slli::<52>($tosi(self))) }
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    x86_lanes!(
+        __m128d,
+        2,
+        _mm_set1_pd,
+        _mm_set1_epi64x,
+        _mm_loadu_pd,
+        _mm_storeu_pd,
+        _mm_add_pd,
+        _mm_sub_pd,
+        _mm_mul_pd,
+        _mm_div_pd,
+        _mm_and_pd,
+        _mm_or_pd,
+        _mm_andnot_pd,
+        _mm_cmpgt_pd,
+        _mm_add_epi64,
+        _mm_srli_epi64,
+        _mm_slli_epi64,
+        _mm_castsi128_pd,
+        _mm_castpd_si128
+    );
+    x86_lanes!(
+        __m256d,
+        4,
+        _mm256_set1_pd,
+        _mm256_set1_epi64x,
+        _mm256_loadu_pd,
+        _mm256_storeu_pd,
+        _mm256_add_pd,
+        _mm256_sub_pd,
+        _mm256_mul_pd,
+        _mm256_div_pd,
+        _mm256_and_pd,
+        _mm256_or_pd,
+        _mm256_andnot_pd,
+        _mm256_cmp_pd::<_CMP_GT_OQ>,
+        _mm256_add_epi64,
+        _mm256_srli_epi64,
+        _mm256_slli_epi64,
+        _mm256_castsi256_pd,
+        _mm256_castpd_si256
+    );
+}

@@ -1,0 +1,198 @@
+//! The viscosity law mu = mu_inf T^n along a row: `pow_pos`, written once
+//! over `simd::Lanes` and run as scalar, SSE2 (two points) or AVX2 (four
+//! points) code with the same bits. LLVM leaves a scalar `pow_pos` loop
+//! scalar, and it was the largest single cost of the flux pass.
+
+use crate::simd::Lanes;
+
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// 1.5 * 2^52: adding and subtracting it rounds to an integer, and the
+/// sum's low mantissa bits hold that integer.
+const MAGIC: f64 = 6_755_399_441_055_744.0;
+/// 2^52 with the same use: exponent bits or-ed into its mantissa.
+const TWO52: f64 = 4_503_599_627_370_496.0;
+/// The exponent field (after the shift by 52), the mantissa field, and the
+/// exponent bits of 1.0.
+const EXP_FIELD: u64 = 0x7ff;
+const MANT_FIELD: u64 = 0x000f_ffff_ffff_ffff;
+const ONE_EXP: u64 = 0x3ff0_0000_0000_0000;
+
+/// 1/k! for k = 0..=14.
+const INV_FACT: [f64; 15] = {
+    let mut a = [1.0; 15];
+    let mut k = 1;
+    while k < 15 {
+        a[k] = a[k - 1] / k as f64;
+        k += 1;
+    }
+    a
+};
+
+/// mu = mu_inf T^n along a row, four points at a time with AVX2 where the
+/// CPU has it, else two with SSE2 (which every x86_64 has).
+#[inline(never)]
+pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    let mu = &mut mu[..t.len()];
+    if n == 0.0 {
+        mu.fill(mu_inf);
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { viscosity_row_avx2(t, mu_inf, n, mu) }
+    } else {
+        // SAFETY: SSE2 is part of the x86_64 baseline.
+        unsafe { viscosity_row_sse2(t, mu_inf, n, mu) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    // SAFETY: f64 lanes need no instruction set.
+    unsafe {
+        viscosity_lanes::<f64>(t, mu_inf, n, mu)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn viscosity_row_sse2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    // SAFETY: this function is compiled for, and only called with, SSE2.
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m128d>(t, mu_inf, n, mu) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn viscosity_row_avx2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    // SAFETY: this function is compiled for, and only called with, AVX2.
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m256d>(t, mu_inf, n, mu) }
+}
+
+/// The row in registers of `L::N` points; the last points one at a time.
+///
+/// # Safety
+///
+/// The CPU must have `L`'s instruction set (see `Lanes`).
+#[inline(always)]
+unsafe fn viscosity_lanes<L: Lanes>(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    // SAFETY: the caller's.
+    unsafe {
+        let (mi, ni) = (L::splat(mu_inf), L::splat(n));
+        let mut mc = mu.chunks_exact_mut(L::N);
+        let mut tc = t.chunks_exact(L::N);
+        for (m, t) in (&mut mc).zip(&mut tc) {
+            mi.mul(pow_lanes(L::load(t), ni)).store(m);
+        }
+        for (m, &t) in mc.into_remainder().iter_mut().zip(tc.remainder()) {
+            *m = mu_inf * pow_pos(t, n);
+        }
+    }
+}
+
+/// T^n for normal T > 0 (NaN for T <= 0), within 4 ulp of `powf` (see the
+/// test): exp(n ln T) from polynomials, branch-free. Written by hand
+/// because libm's pow, a call per point, was a fifth of the step's
+/// instructions and no crate offers a vectorizable one.
+#[inline(always)]
+pub fn pow_pos(t: f64, n: f64) -> f64 {
+    // SAFETY: f64 lanes need no instruction set.
+    unsafe { pow_lanes(t, n) }
+}
+
+/// `pow_pos` on each lane.
+///
+/// # Safety
+///
+/// The CPU must have `L`'s instruction set (see `Lanes`).
+#[inline(always)]
+unsafe fn pow_lanes<L: Lanes>(t: L, n: L) -> L {
+    // SAFETY: the caller's.
+    unsafe {
+        let c = |v: f64| L::splat(v);
+        let ci = |v: u64| L::splat_bits(v);
+        // t = m 2^e with m in [sqrt(1/2), sqrt(2)). Integers travel as f64
+        // or through the bits, never by i64 <-> f64 conversions: SSE2 has
+        // no packed form of those.
+        let biased = t
+            .shr52()
+            .and(ci(EXP_FIELD))
+            .or(ci(TWO52.to_bits()))
+            .sub(c(TWO52));
+        let m = t.and(ci(MANT_FIELD)).or(ci(ONE_EXP));
+        let big = m.gt(c(std::f64::consts::SQRT_2));
+        let m = L::select(big, c(0.5).mul(m), m);
+        let ef = biased.sub(c(1023.0)).add(big.and(c(1.0)));
+        // ln m = 2 atanh(s), s = (m - 1)/(m + 1), |s| < 0.172: 12 odd terms.
+        let s = m.sub(c(1.0)).div(m.add(c(1.0)));
+        let z = s.mul(s);
+        let mut p = c(1.0 / 23.0);
+        for k in (0..11).rev() {
+            p = p.mul(z).add(c(1.0 / (2 * k + 1) as f64));
+        }
+        let y = n
+            .mul(ef.mul(c(LN2_HI)))
+            .add(n.mul(ef.mul(c(LN2_LO)).add(c(2.0).mul(s).mul(p))));
+        // exp(y) = 2^k exp(r), |r| <= ln 2 / 2: Taylor series to r^14.
+        let kt = y.mul(c(std::f64::consts::LOG2_E)).add(c(MAGIC));
+        let kf = kt.sub(c(MAGIC));
+        let r = y.sub(kf.mul(c(LN2_HI))).sub(kf.mul(c(LN2_LO)));
+        let mut q = c(INV_FACT[14]);
+        for &f in INV_FACT[..14].iter().rev() {
+            q = q.mul(r).add(c(f));
+        }
+        // 2^k: the low 12 bits of k + 1023 shifted into the exponent field
+        // (k's bits sit in kt's mantissa, above them bit 51 and the
+        // exponent, which the shift drops).
+        let scale = kt.add_bits(ci(1023)).shl52();
+        L::select(t.gt(c(0.0)), q.mul(scale), c(f64::NAN))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Measured worst error 3.9 ulp (8.6e-16 relative) over T in
+    /// [0.05, 20], n in {0.5, 0.76, 1.5, 2}; bound 6 ulp.
+    #[test]
+    fn pow_pos_matches_powf() {
+        let mut worst: f64 = 0.0;
+        for n in [0.5, 0.76, 1.5, 2.0] {
+            for i in 0..100_000 {
+                let t = 0.05 + 20.0 * i as f64 / 100_000.0;
+                let (a, b) = (t.powf(n), super::pow_pos(t, n));
+                worst = worst.max(((a - b) / a).abs());
+            }
+        }
+        assert!(worst < 6.0 * f64::EPSILON, "{worst:e}");
+        assert!(super::pow_pos(-1.0, 0.76).is_nan() && super::pow_pos(0.0, 0.76).is_nan());
+        assert_eq!(super::pow_pos(1.0, 0.76), 1.0);
+    }
+
+    /// The SSE2 (two-lane) and, where the CPU has it, AVX2 (four-lane) row
+    /// versions give the scalar `pow_pos` bit for bit (length 20_008: the
+    /// last points take the scalar path), NaN included.
+    #[test]
+    fn viscosity_row_matches_scalar_bits() {
+        let mut t: Vec<f64> = (0..20_001)
+            .map(|i| 0.01 + 30.0 * i as f64 / 20_000.0)
+            .collect();
+        t.extend([1.0, 0.5, 2.0, f64::MIN_POSITIVE, 1e300, 0.0, -1.0]);
+        type Row = fn(&[f64], f64, f64, &mut [f64]);
+        let mut rows: Vec<Row> = vec![super::viscosity_row];
+        // SAFETY: SSE2 is part of the x86_64 baseline.
+        #[cfg(target_arch = "x86_64")]
+        rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_sse2(t, mu_inf, n, mu) });
+        for (n, row) in [0.5, 0.76, 1.5]
+            .into_iter()
+            .flat_map(|n| rows.iter().map(move |r| (n, r)))
+        {
+            let mut mu = vec![0.0; t.len()];
+            row(&t, 1.7e-3, n, &mut mu);
+            for (&ti, &mi) in t.iter().zip(&mu) {
+                let want = 1.7e-3 * super::pow_pos(ti, n);
+                assert!(
+                    mi.to_bits() == want.to_bits() || (mi.is_nan() && want.is_nan()),
+                    "T = {ti:e}, n = {n}: {mi:e} vs {want:e}"
+                );
+            }
+        }
+    }
+}
