@@ -8,12 +8,17 @@ pub mod blasius;
 pub mod block;
 pub mod case;
 pub mod checkpoint;
+pub mod derived;
+pub mod gas;
 pub mod grid;
 pub mod ops;
 pub mod rhs;
 pub mod rijke;
+mod simd;
 pub mod snapshot;
 pub mod solver;
+pub mod validate;
+pub mod viscosity;
 
 #[cfg(test)]
 mod dns_tests;
