@@ -247,3 +247,240 @@ fn verify<P>(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cavity_control::closed_loop::{MeasurementNoise, run_loop};
+    use cavity_control::controllers::{Forcing, ForcingComponent, ForcingSpec, PhaseShift};
+    use cavity_control::lti::StateSpace;
+    use cavity_control::lti_plant::LtiPlant;
+    use ndarray::array;
+
+    /// A lightly damped mode sampled at dt = 0.1.
+    fn plant() -> LtiPlant {
+        let (r, th) = (0.99f64, 0.4f64);
+        let sys = StateSpace::new(
+            array![[r * th.cos(), -r * th.sin()], [r * th.sin(), r * th.cos()]],
+            array![[0.0], [1.0]],
+            array![[1.0, 0.0]],
+            array![[0.0]],
+            0.1,
+        )
+        .unwrap();
+        LtiPlant::new(sys)
+            .unwrap()
+            .with_state(array![1.0, 0.0])
+            .unwrap()
+    }
+
+    fn forcing() -> Forcing {
+        let spec = ForcingSpec {
+            amplitude: 1.0,
+            channel: 0,
+            components: vec![ForcingComponent::WhiteNoise {
+                std: 0.1,
+                band: None,
+                seed: 7,
+                t_start: 0.0,
+                duration: 100.0,
+            }],
+        };
+        Forcing::new(&spec, 0.1, 1).unwrap()
+    }
+
+    const NOISE: MeasurementNoise = MeasurementNoise {
+        variance: 1e-4,
+        seed: 3,
+    };
+
+    /// The LTI plant through the driver gives the record of the control
+    /// crate's in-memory `run_loop`, bit for bit (samples 0..n-1; the
+    /// driver also samples the last boundary n).
+    #[test]
+    fn the_driver_runs_an_lti_plant_as_run_loop_does() {
+        let n = 200;
+        let mut p1 = plant();
+        let mut ps = PhaseShift::new(0.3, 1.5).unwrap();
+        let ts = run_loop(&mut p1, &forcing(), Some(&mut ps), NOISE, None, n).unwrap();
+        let mut p2 = plant();
+        let ctrl = Box::new(PhaseShift::new(0.3, 1.5).unwrap());
+        let mut lp = Loop::new(forcing(), Some(ctrl), NOISE, None).unwrap();
+        let s = drive(&mut p2, &mut lp, 0, n as u64, vec![0.0], &mut []).unwrap();
+        assert_eq!(s.outcome, Outcome::Complete);
+        assert_eq!(s.steps, n as u64);
+        let rec = lp.take_record();
+        assert_eq!(rec.len(), n + 1);
+        for (k, smp) in rec.samples[..n].iter().enumerate() {
+            assert_eq!(
+                smp.y_measured[0].to_bits(),
+                ts.y[[k, 0]].to_bits(),
+                "y[{k}]"
+            );
+            assert_eq!(smp.u[0].to_bits(), ts.u[[k, 0]].to_bits(), "u[{k}]");
+        }
+    }
+
+    /// A plant of 3 solver steps per sample: the input is held over each
+    /// interval, and observers see every boundary in order.
+    struct Substepped {
+        x: f64,
+        t: f64,
+        inputs: Vec<f64>,
+    }
+
+    impl Plant for Substepped {
+        fn n_inputs(&self) -> usize {
+            1
+        }
+        fn n_outputs(&self) -> usize {
+            1
+        }
+        fn sample_dt(&self) -> f64 {
+            0.3
+        }
+        fn time(&self) -> f64 {
+            self.t
+        }
+        fn measure(&self) -> Vec<f64> {
+            vec![self.x]
+        }
+        fn advance(&mut self, u: &[f64]) -> cavity_control::Result<()> {
+            for _ in 0..3 {
+                self.step(u)?;
+            }
+            Ok(())
+        }
+        fn steps_per_sample(&self) -> u64 {
+            3
+        }
+        fn step(&mut self, u: &[f64]) -> cavity_control::Result<()> {
+            if self.x.is_nan() {
+                return Err(cavity_control::ControlError::Plant("x is NaN".into()));
+            }
+            self.inputs.push(u[0]);
+            self.x += 0.1 * u[0];
+            self.t += 0.1;
+            Ok(())
+        }
+    }
+
+    /// Logs what it sees; asks for a checkpoint every 4 steps and a stop
+    /// at `stop_at`.
+    #[derive(Default)]
+    struct Log {
+        events: Vec<String>,
+        stop_at: Option<u64>,
+        refuse: bool,
+    }
+
+    impl<P: Plant> Observer<P> for Log {
+        fn boundary(&mut self, cx: &mut Ctx<P>) -> Result<Flow> {
+            self.events.push(format!("b{}", cx.step));
+            Ok(if cx.step % 4 == 0 && cx.step != cx.start {
+                Flow::Checkpoint
+            } else {
+                Flow::Continue
+            })
+        }
+        fn before_step(&mut self, cx: &mut Ctx<P>) -> Result<Flow> {
+            Ok(match self.stop_at {
+                Some(s) if s == cx.step => Flow::Stop(format!("interrupted at step {s}")),
+                _ => Flow::Continue,
+            })
+        }
+        fn verify(&mut self, _cx: &mut Ctx<P>) -> std::result::Result<(), String> {
+            if self.refuse {
+                Err("unsound".into())
+            } else {
+                Ok(())
+            }
+        }
+        fn sync(&mut self, cx: &mut Ctx<P>, status: &str) -> Result<()> {
+            *cx.record_len = cx.lp.record().len() as u64;
+            self.events.push(format!("sync{}:{status}", cx.step));
+            Ok(())
+        }
+        fn save(&mut self, cx: &mut Ctx<P>, _status: &str) -> Result<()> {
+            self.events
+                .push(format!("save{}:{}", cx.step, cx.record_len));
+            Ok(())
+        }
+        fn failed(&mut self, cx: &mut Ctx<P>, msg: &str) -> Result<()> {
+            self.events.push(format!("failed{}:{msg}", cx.step));
+            Ok(())
+        }
+    }
+
+    fn substepped_loop() -> Loop {
+        let spec = ForcingSpec {
+            amplitude: 1.0,
+            channel: 0,
+            components: vec![ForcingComponent::Impulse {
+                amplitude: 1.0,
+                t_start: 0.0,
+            }],
+        };
+        let f = Forcing::new(&spec, 0.3, 1).unwrap();
+        Loop::new(f, None, MeasurementNoise::none(), None).unwrap()
+    }
+
+    #[test]
+    fn the_input_is_held_and_observers_see_every_boundary() {
+        let mut p = Substepped {
+            x: 0.0,
+            t: 0.0,
+            inputs: Vec::new(),
+        };
+        let mut lp = substepped_loop();
+        let mut log = Log::default();
+        let s = drive(&mut p, &mut lp, 0, 9, vec![0.0], &mut [&mut log]).unwrap();
+        assert_eq!(s.outcome, Outcome::Complete);
+        // The impulse of sample 0 is held over steps 0-2, then zero.
+        assert_eq!(p.inputs, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        // Samples at boundaries 0, 3, 6, 9.
+        assert_eq!(lp.record().len(), 4);
+        let b: Vec<String> = (0..=9).map(|k| format!("b{k}")).collect();
+        let mut want: Vec<String> = b[..=4].to_vec();
+        want.extend(["sync4:running".into(), "save4:2".into()]);
+        want.extend(b[5..=8].iter().cloned());
+        want.extend(["sync8:running".into(), "save8:3".into(), "b9".into()]);
+        want.extend(["sync9:complete".into(), "save9:4".into()]);
+        assert_eq!(log.events, want);
+    }
+
+    #[test]
+    fn a_stop_checkpoints_and_a_refused_state_fails() {
+        let new = || Substepped {
+            x: 0.0,
+            t: 0.0,
+            inputs: Vec::new(),
+        };
+        let (mut p, mut lp) = (new(), substepped_loop());
+        let mut log = Log {
+            stop_at: Some(5),
+            ..Log::default()
+        };
+        let s = drive(&mut p, &mut lp, 0, 9, vec![0.0], &mut [&mut log]).unwrap();
+        assert_eq!(
+            s.outcome,
+            Outcome::Interrupted("interrupted at step 5".into())
+        );
+        assert_eq!(s.steps, 5);
+        assert_eq!(log.events.last().unwrap(), "save5:2");
+        let (mut p, mut lp) = (new(), substepped_loop());
+        let mut log = Log {
+            refuse: true,
+            ..Log::default()
+        };
+        let s = drive(&mut p, &mut lp, 0, 9, vec![0.0], &mut [&mut log]).unwrap();
+        assert_eq!(s.outcome, Outcome::Failed("failed: unsound".into()));
+        assert_eq!(s.steps, 4);
+        assert_eq!(log.events.last().unwrap(), "failed4:failed: unsound");
+        // A plant's own failure ends the run as failed, with its message.
+        let (mut p, mut lp) = (new(), substepped_loop());
+        p.x = f64::NAN;
+        let s = drive(&mut p, &mut lp, 0, 9, vec![0.0], &mut []).unwrap();
+        assert_eq!(s.outcome, Outcome::Failed("failed: x is NaN".into()));
+    }
+}
