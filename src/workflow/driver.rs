@@ -377,7 +377,7 @@ mod tests {
     impl<P: Plant> Observer<P> for Log {
         fn boundary(&mut self, cx: &mut Ctx<P>) -> Result<Flow> {
             self.events.push(format!("b{}", cx.step));
-            Ok(if cx.step % 4 == 0 && cx.step != cx.start {
+            Ok(if cx.step.is_multiple_of(4) && cx.step != cx.start {
                 Flow::Checkpoint
             } else {
                 Flow::Continue
