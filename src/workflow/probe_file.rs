@@ -15,7 +15,7 @@
 //! is flushed), so between flushes the file is never touched.
 
 use anyhow::{Context, Result, bail};
-use cavity_control::closed_loop::Sample;
+use cavity_control::closed_loop::{MeasurementNoise, Sample};
 use cavity_control::timeseries::write_str_attr;
 use ndarray::{Array1, Array2, s};
 use std::path::{Path, PathBuf};
@@ -27,6 +27,48 @@ pub struct Layout {
     pub closed_loop: bool,
     pub noisy: bool,
     pub actuator: bool,
+}
+
+/// What a record's datasets mean, for its attributes (the same keys for
+/// every plant).
+pub struct Meaning<'a> {
+    pub units: &'a str,
+    /// The effective case text.
+    pub case: &'a str,
+    pub probe_names: String,
+    pub y: &'a str,
+    pub u: &'a str,
+    /// Meaning of `y_clean` (written when the layout is noisy).
+    pub y_clean: &'a str,
+    /// Meaning of `a` (written when the layout has an actuator).
+    pub a: &'a str,
+}
+
+impl Meaning<'_> {
+    /// The string attributes of a new record: units, case, program, probe
+    /// names, the meaning of each dataset and the loop's measurement noise.
+    pub fn attrs(&self, layout: Layout, noise: &MeasurementNoise) -> Vec<(&'static str, String)> {
+        let mut attrs = vec![
+            ("units", self.units.to_string()),
+            ("case", self.case.to_string()),
+            ("program", crate::workflow::observers::program()),
+            ("probe_names", self.probe_names.clone()),
+            ("y", self.y.to_string()),
+            ("u_meaning", self.u.to_string()),
+            (
+                "measurement_noise_variance",
+                format!("{:e}", noise.variance),
+            ),
+            ("measurement_noise_seed", noise.seed.to_string()),
+        ];
+        if layout.noisy {
+            attrs.push(("y_clean", self.y_clean.to_string()));
+        }
+        if layout.actuator {
+            attrs.push(("a", self.a.to_string()));
+        }
+        attrs
+    }
 }
 
 pub struct ProbeFile {

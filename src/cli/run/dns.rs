@@ -18,9 +18,9 @@ use cavity::workflow::case::load_case;
 use cavity::workflow::driver::{Observer, Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{
-    BlowUpGuard, Checkpointer, Record, Snapshots, StopSignal, every, program, snapshots,
+    BlowUpGuard, Checkpointer, Record, Snapshots, StopSignal, every, snapshots,
 };
-use cavity::workflow::probe_file::{Layout, ProbeFile};
+use cavity::workflow::probe_file::{Layout, Meaning, ProbeFile};
 use cavity_control::closed_loop::LoopState;
 use cavity_control::plant::Plant;
 use cavity_solver::case::UNITS;
@@ -134,46 +134,21 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
             let _ = std::fs::remove_file(&ckpt_path);
             let _ = std::fs::remove_file(&xdmf);
             snapshots::existing(&snap_dir, None)?;
-            let noise = lp.noise();
-            let mut attrs = vec![
-                ("units", UNITS.to_string()),
-                ("case", case_text.clone()),
-                ("program", program()),
-                ("probe_names", solver.probe_names().join(",")),
-                (
-                    "y",
-                    "measured probe pressures (with the loop's measurement noise, as the \
-                     controller saw them)"
-                        .into(),
-                ),
-                (
-                    "u_meaning",
-                    "u = uw - uf, the control signal: the amplitude a(t) of the body force \
-                     rho a(t) g(x, y) in y-momentum (through the actuator model when one is set)"
-                        .into(),
-                ),
-                (
-                    "measurement_noise_variance",
-                    format!("{:e}", noise.variance),
-                ),
-                ("measurement_noise_seed", noise.seed.to_string()),
-            ];
+            let meaning = Meaning {
+                units: UNITS,
+                case: &case_text,
+                probe_names: solver.probe_names().join(","),
+                y: "measured probe pressures (with the loop's measurement noise, as the \
+                    controller saw them)",
+                u: "u = uw - uf, the control signal: the amplitude a(t) of the body force \
+                    rho a(t) g(x, y) in y-momentum (through the actuator model when one is set)",
+                y_clean: "probe pressures without the measurement noise",
+                a: "actuator output: the body-force amplitude held over each sampling interval",
+            };
+            let mut attrs = meaning.attrs(layout, lp.noise());
             if let Some((p, t0)) = &initial {
                 attrs.push(("initial_state", p.display().to_string()));
                 attrs.push(("initial_time", format!("{t0:e}")));
-            }
-            if layout.noisy {
-                attrs.push((
-                    "y_clean",
-                    "probe pressures without the measurement noise".into(),
-                ));
-            }
-            if layout.actuator {
-                attrs.push((
-                    "a",
-                    "actuator output: the body-force amplitude held over each sampling interval"
-                        .into(),
-                ));
             }
             ProbeFile::create(&probes_path, Plant::sample_dt(&solver), layout, &attrs)?
         }

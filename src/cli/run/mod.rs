@@ -8,8 +8,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use cavity::workflow::case::{CaseFile, CaseKind, PlantKind, load};
 use cavity::workflow::driver::{Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
-use cavity::workflow::observers::{Record, StopSignal, program};
-use cavity::workflow::probe_file::{Layout, ProbeFile};
+use cavity::workflow::observers::{Record, StopSignal};
+use cavity::workflow::probe_file::{Layout, Meaning, ProbeFile};
 use cavity_control::plant::Plant;
 use cavity_solver::rijke::{RijkeCase, RijkePlant};
 use std::path::PathBuf;
@@ -89,46 +89,18 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
         noisy: case.control.noise.is_some_and(|n| n.variance > 0.0),
         actuator: case.control.actuator.is_some(),
     };
-    let noise = lp.noise();
-    let mut attrs = vec![
-        (
-            "units",
-            "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V"
-                .to_string(),
-        ),
-        ("case", cf.text.clone()),
-        ("program", program()),
-        ("probe_names", "microphone".into()),
-        (
-            "y",
-            "measured microphone pressure: band-passed, with the tube's sensor noise and the \
-             loop's measurement noise, as the controller saw it"
-                .into(),
-        ),
-        (
-            "u_meaning",
-            "u = uw - uf, the loudspeaker voltage (through the actuator model when one is set; \
-             the tube clips it at saturation_v)"
-                .into(),
-        ),
-        (
-            "measurement_noise_variance",
-            format!("{:e}", noise.variance),
-        ),
-        ("measurement_noise_seed", noise.seed.to_string()),
-    ];
-    if layout.noisy {
-        attrs.push((
-            "y_clean",
-            "microphone pressure without the loop's measurement noise".into(),
-        ));
-    }
-    if layout.actuator {
-        attrs.push((
-            "a",
-            "actuator output: the voltage held over each sampling interval".into(),
-        ));
-    }
+    let meaning = Meaning {
+        units: "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V",
+        case: &cf.text,
+        probe_names: "microphone".into(),
+        y: "measured microphone pressure: band-passed, with the tube's sensor noise and the \
+            loop's measurement noise, as the controller saw it",
+        u: "u = uw - uf, the loudspeaker voltage (through the actuator model when one is set; \
+            the tube clips it at saturation_v)",
+        y_clean: "microphone pressure without the loop's measurement noise",
+        a: "actuator output: the voltage held over each sampling interval",
+    };
+    let attrs = meaning.attrs(layout, lp.noise());
     let path = out.join("probes.h5");
     let probes = ProbeFile::create(&path, dt, layout, &attrs)?;
     let mut record = Record::new(probes, FLUSH_EVERY);
