@@ -3,9 +3,8 @@
 //! the LQG regulator of Section 3.2 on an identified model.
 
 use anyhow::{Context, Result, bail};
-use cavity_control::controller_io::ControllerFile;
+use cavity::workflow::pipelines::design::{self as pdesign, finite};
 use cavity_control::lqg::{self, Actuator, LqgOptions};
-use cavity_control::margins::{self, Margins};
 use cavity_control::model_io::ModelFile;
 use serde_json::json;
 use std::path::PathBuf;
@@ -67,15 +66,6 @@ pub fn parse_actuator(s: &str) -> Result<Actuator> {
     Ok(Actuator { wn, zeta, k })
 }
 
-/// JSON has no infinity: an infinite margin (nothing to cross) becomes null.
-fn finite(x: f64) -> serde_json::Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        serde_json::Value::Null
-    }
-}
-
 pub fn run(args: Args) -> Result<()> {
     let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
     let opt = LqgOptions {
@@ -88,37 +78,29 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--out {}: is a directory; give a file name", out.display());
     }
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
-    let lqg = lqg::design(&model.sys, &opt).with_context(|| {
+    let designed = pdesign::design(&model.sys, &opt, || {
         format!(
             "cannot design an LQG regulator for {}",
             args.model.display()
         )
     })?;
-    let poles = lqg.closed_loop_poles()?;
-    let radius = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    let (lqg, poles, radius, m) = (
+        &designed.lqg,
+        &designed.closed_loop_poles,
+        designed.radius,
+        designed.margins.as_ref(),
+    );
     if radius >= 1.0 {
         // Cannot happen for an exact LQG design; guard against round-off.
         bail!("the designed closed loop is unstable (spectral radius {radius})");
     }
-    let siso = lqg.plant.n_inputs() == 1 && lqg.plant.n_outputs() == 1;
-    let m: Option<Margins> = if siso {
-        Some(margins::margins(&lqg.controller, &lqg.plant)?)
-    } else {
-        None
-    };
     let residual = lqg.control_residual.max(lqg.filter_residual);
 
     if let Some(png) = &args.png {
-        write_png(png, &lqg)?;
+        write_png(png, lqg)?;
     }
     if let Some(out) = &args.out {
-        let mut cf = ControllerFile::from_design(&lqg, &opt, args.model.display().to_string());
-        // The model's operating point: the loop subtracts it from the
-        // sensor before the regulator sees it (the model was fitted to the
-        // fluctuations only).
-        if let Some(m) = model.attrs.get("y_mean") {
-            cf.attrs.insert("y_offset".into(), m.clone());
-        }
+        let cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
         if let Err(e) = cf.write(out) {
             if let Some(png) = &args.png {
                 let _ = std::fs::remove_file(png);
@@ -128,7 +110,7 @@ pub fn run(args: Args) -> Result<()> {
     }
 
     if args.json {
-        let pm = m.as_ref();
+        let pm = m;
         let obj = json!({
             "model": args.model.display().to_string(),
             "dt": lqg.plant.dt,
@@ -172,7 +154,7 @@ pub fn run(args: Args) -> Result<()> {
             "Riccati relative residuals: control {:.2e}, filter {:.2e}",
             lqg.control_residual, lqg.filter_residual
         );
-        match &m {
+        match m {
             Some(m) => {
                 println!(
                     "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB)",
@@ -192,36 +174,27 @@ pub fn run(args: Args) -> Result<()> {
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
 /// up to the Nyquist frequency, as in Fig. 6 of the paper.
 fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
-    use cavity::plot::{Curve, bode};
+    use cavity::plot::bode;
+    use cavity::workflow::pipelines::response::bode_curves;
     let dt = lqg.plant.dt;
     let nyquist = 0.5 / dt;
     let n = 600;
     let freqs: Vec<f64> = (0..n)
         .map(|i| nyquist * 10f64.powf(-3.0 + 3.0 * i as f64 / (n - 1) as f64))
         .collect();
-    let lg = lqg.plant.series(&lqg.controller)?;
     let mut mags = Vec::new();
     let mut phases = Vec::new();
-    for (label, sys) in [
-        ("C (regulator)", &lqg.controller),
-        ("P (plant incl. actuator)", &lqg.plant),
-        ("CP (loop gain)", &lg),
-    ] {
-        let g: Vec<_> = sys.freqresp(&freqs)?.iter().map(|m| m[[0, 0]]).collect();
-        let mag = g.iter().map(|v| 20.0 * v.norm().log10()).collect();
-        // Unwrapped phase: continuous across the grid.
-        let mut ph = Vec::with_capacity(g.len());
-        let mut prev = 0.0f64;
-        for (i, v) in g.iter().enumerate() {
-            let mut p = v.arg().to_degrees();
-            if i > 0 {
-                p += 360.0 * ((prev - p) / 360.0).round();
-            }
-            ph.push(p);
-            prev = p;
-        }
-        mags.push(Curve::new(label, freqs.clone(), mag));
-        phases.push(Curve::new(label, freqs.clone(), ph));
+    for (label, g) in [
+        "C (regulator)",
+        "P (plant incl. actuator)",
+        "CP (loop gain)",
+    ]
+    .into_iter()
+    .zip(pdesign::bode_data(lqg, &freqs)?)
+    {
+        let (mag, ph) = bode_curves(label, &freqs, &g);
+        mags.push(mag);
+        phases.push(ph);
     }
     bode(
         path,

@@ -1,9 +1,11 @@
+//! `cavity identify DATA [--order N | --energy F] [--out MODEL.h5] ...`:
+//! OKID/OCID + ERA (`cavity::workflow::pipelines::identify`) on a record.
+
 use anyhow::{Context, Result, bail};
+use cavity::workflow::pipelines::identify::{self, IdentifyOptions, Route, model_attrs};
+use cavity::workflow::pipelines::record;
 use cavity_control::TimeSeries;
-use cavity_control::era::{EraOptions, Order, era};
-use cavity_control::model_io::ModelFile;
-use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
-use std::collections::BTreeMap;
+use cavity_control::era::Order;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -49,7 +51,6 @@ pub struct Args {
 
 /// The part of the record to fit: rows from `skip` on, the chosen columns.
 fn select(ts: TimeSeries, args: &Args) -> Result<TimeSeries> {
-    use ndarray::{Axis, s};
     let n = ts.y.nrows();
     let first = match args.skip {
         None => 0,
@@ -71,17 +72,7 @@ fn select(ts: TimeSeries, args: &Args) -> Result<TimeSeries> {
             q.saturating_sub(1)
         );
     }
-    let rows = |a: &ndarray::Array2<f64>| a.slice(s![first.., ..]).to_owned();
-    let y = rows(&ts.y).select(Axis(1), &cols);
-    let mut out = TimeSeries {
-        dt: ts.dt,
-        time: ts.time.slice(s![first..]).to_owned(),
-        y,
-        u: rows(&ts.u),
-        uw: ts.uw.as_ref().map(rows),
-        uf: ts.uf.as_ref().map(rows),
-        attrs: ts.attrs,
-    };
+    let mut out = record::slice(&ts, first, &cols);
     out.attrs.insert("outputs".into(), format!("{cols:?}"));
     Ok(out)
 }
@@ -104,39 +95,29 @@ pub fn run(args: Args) -> Result<()> {
     // square Hankel matrix with room for the requested order.
     let big_p = args.observer_order.unwrap_or((4 * n_hint).max(10));
     let k = args.markov.unwrap_or((4 * n_hint).max(2 * big_p).max(20));
-    let opt = OkidOptions {
+    let route = if ts.uw.is_some() && ts.uf.is_some() {
+        Route::ocid(&args.ocid)
+    } else {
+        Route::Okid
+    };
+    let opt = IdentifyOptions {
         observer_order: big_p,
         n_markov: k,
-        remove_mean: true,
+        route,
     };
-    let (method, markov, rel_res, ctrl) = if let (Some(uw), Some(uf)) = (&ts.uw, &ts.uf) {
-        let r = if args.ocid == "direct" {
-            ocid(&ts.y, uw, uf, &opt)
-        } else {
-            ocid_indirect(&ts.y, uw, uf, &opt)
-        }
-        .with_context(|| format!("OCID on {}", args.data.display()))?;
-        (
-            "ocid",
-            r.plant.markov,
-            r.plant.relative_residual,
-            Some(r.controller_markov),
+    let identify::Markov {
+        markov,
+        relative_residual: rel_res,
+        method,
+        controller_markov: ctrl,
+    } = identify::markov(&ts, &opt).with_context(|| {
+        format!(
+            "{} on {}",
+            route.method().to_uppercase(),
+            args.data.display()
         )
-    } else {
-        let r =
-            okid(&ts.u, &ts.y, &opt).with_context(|| format!("OKID on {}", args.data.display()))?;
-        ("okid", r.markov, r.relative_residual, None)
-    };
-    let res = era(
-        &markov,
-        ts.dt,
-        &EraOptions {
-            block_rows: None,
-            block_cols: None,
-            order,
-        },
-    )
-    .context("ERA")?;
+    })?;
+    let res = identify::model(&markov, ts.dt, order).context("ERA")?;
     let poles = res.sys.poles().context("model poles")?;
     if let Some(path) = &args.png {
         cavity::plot::bars_log(
@@ -149,11 +130,7 @@ pub fn run(args: Args) -> Result<()> {
         )?;
     }
     if let Some(out) = &args.out {
-        let mut attrs = BTreeMap::new();
-        attrs.insert("method".to_string(), method.to_string());
-        attrs.insert("source".to_string(), args.data.display().to_string());
-        attrs.insert("observer_order".to_string(), big_p.to_string());
-        attrs.insert("hinf_bound".to_string(), format!("{:e}", res.hinf_bound));
+        let mut attrs = model_attrs(method, &args.data.display().to_string(), big_p, &res);
         // The operating point OCID/OKID removed: a controller designed on
         // this model must see the sensor minus this mean (`cavity design`
         // passes it on as the controller's y_offset).
@@ -168,14 +145,8 @@ pub fn run(args: Args) -> Result<()> {
             "program".to_string(),
             format!("cavity {}", env!("CARGO_PKG_VERSION")),
         );
-        ModelFile {
-            sys: res.sys.clone(),
-            hankel_singular_values: res.hankel_singular_values.clone(),
-            markov: markov.clone(),
-            attrs,
-        }
-        .write(out)
-        .with_context(|| format!("cannot write the model {}", out.display()))?;
+        identify::write_model(out, &res, &markov, attrs)
+            .with_context(|| format!("cannot write the model {}", out.display()))?;
     }
     let n = res.sys.n_states();
     if args.json {

@@ -4,8 +4,14 @@
 use anyhow::{Context, Result, bail};
 use cavity::plot;
 use cavity::workflow::case::PlantKind;
+use cavity::workflow::pipelines::record::case_number;
+pub use cavity::workflow::pipelines::spectra::Skip;
+use cavity::workflow::pipelines::spectra::{
+    self, default_segment, from_time, limit_cycle_time, welch,
+};
+use cavity::workflow::pipelines::stats::mean_rms;
 use cavity_control::TimeSeries;
-use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
+use cavity_control::spectral::to_db;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -44,12 +50,6 @@ pub struct Args {
     pub peaks: usize,
 }
 
-#[derive(Debug, Clone, Copy)]
-pub enum Skip {
-    Time(f64),
-    Auto,
-}
-
 pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
     if s == "auto" {
         return Ok(Skip::Auto);
@@ -58,63 +58,6 @@ pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
         Ok(t) if t >= 0.0 && t.is_finite() => Ok(Skip::Time(t)),
         _ => Err(format!("'{s}': expected a non-negative time or 'auto'")),
     }
-}
-
-/// End time of the first moving-RMS window whose RMS reaches 90% of the
-/// last window's: when the oscillation has saturated. None if the record is
-/// shorter than two windows.
-pub(crate) fn limit_cycle_time(time: &[f64], x: &[f64], window: usize) -> Option<f64> {
-    let n = x.len();
-    if window < 2 || n < 2 * window {
-        return None;
-    }
-    let rms = |a: &[f64]| {
-        let m = a.iter().sum::<f64>() / a.len() as f64;
-        (a.iter().map(|v| (v - m).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
-    };
-    let last = rms(&x[n - window..]);
-    // Step by a tenth of a window: the date is only as sharp as the window.
-    let stride = (window / 10).max(1);
-    (0..=n - window)
-        .step_by(stride)
-        .find(|&k| rms(&x[k..k + window]) >= 0.9 * last)
-        .map(|k| time[k + window - 1])
-}
-
-/// Peak frequency refined by a parabola through the dB levels of the peak
-/// bin and its neighbours (for a Hann window the error is a small fraction of
-/// a bin, against up to half a bin for the bin centre).
-pub(crate) fn refined_freq(freq: &[f64], value: &[f64], i: usize) -> f64 {
-    if i == 0 || i + 1 >= value.len() {
-        return freq[i];
-    }
-    let (a, b, c) = (to_db(value[i - 1]), to_db(value[i]), to_db(value[i + 1]));
-    let den = a - 2.0 * b + c;
-    if !(den.is_finite() && den < 0.0) {
-        return freq[i];
-    }
-    let d = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
-    freq[i] + d * (freq[i + 1] - freq[i])
-}
-
-/// A number from the embedded case TOML, e.g. ("flow", "mach").
-pub(crate) fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
-    let text = ts.attrs.get("case")?;
-    // The text may start with an override comment; TOML ignores it.
-    let t: toml::Table = text.parse().ok()?;
-    let v = t.get(table)?.get(key)?;
-    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
-}
-
-/// Largest power of two with at least 3 half-overlapping segments
-/// (n >= 2 seg): a limit cycle is nearly periodic, so frequency resolution
-/// matters more than many averages.
-pub(crate) fn default_segment(n: usize) -> usize {
-    let mut seg = 8192usize;
-    while seg > 16 && 2 * seg > n {
-        seg /= 2;
-    }
-    seg
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -167,13 +110,7 @@ pub fn run(args: Args) -> Result<()> {
         })?,
     };
     let t0 = ts.time[0] + skip;
-    let x: Vec<f64> = ts
-        .time
-        .iter()
-        .zip(ts.y.column(args.channel))
-        .filter(|(t, _)| **t >= t0 - 1e-9 * ts.dt)
-        .map(|(_, v)| *v)
-        .collect();
+    let x = from_time(ts.time.as_slice().expect("contiguous"), &all, t0, ts.dt);
     if x.len() < 32 {
         bail!(
             "{name}: {} samples after --skip {skip}: expected at least 32 (the record ends at t = {})",
@@ -181,21 +118,13 @@ pub fn run(args: Args) -> Result<()> {
             ts.time[ts.len() - 1]
         );
     }
-    let mean = x.iter().sum::<f64>() / x.len() as f64;
-    let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-    let opt = WelchOptions {
-        segment_len: args.segment.unwrap_or_else(|| default_segment(x.len())),
-        ..WelchOptions::default()
-    };
-    let spec = psd(&x, ts.dt, &opt)?;
+    let (mean, rms) = mean_rms(&x);
+    let opt = welch(args.segment.unwrap_or_else(|| default_segment(x.len())));
+    let found = spectra::peaks(&x, ts.dt, &opt, args.peaks)?;
+    let (spec, peaks, fpk) = (&found.spectrum, &found.peaks, &found.freq);
     // St = f L / U with f in a_inf/D, L in D and U = M a_inf.
     let st_per_f = scale.map(|(m, l)| l / m);
     let st = |f: f64| st_per_f.map(|k| f * k);
-    let peaks = find_peaks(&spec.freq, &spec.value, args.peaks);
-    let fpk: Vec<f64> = peaks
-        .iter()
-        .map(|p| refined_freq(&spec.freq, &spec.value, p.index))
-        .collect();
     let df = spec.freq.get(1).copied().unwrap_or(0.0);
     if args.json {
         let v = serde_json::json!({
@@ -212,7 +141,7 @@ pub fn run(args: Args) -> Result<()> {
             "strouhal_resolution": st(df),
             "mean": mean,
             "rms": rms,
-            "peaks": peaks.iter().zip(&fpk).map(|(p, f)| serde_json::json!({
+            "peaks": peaks.iter().zip(fpk).map(|(p, f)| serde_json::json!({
                 "freq": f,
                 "freq_bin": p.freq,
                 "strouhal": st(*f),
@@ -248,7 +177,7 @@ pub fn run(args: Args) -> Result<()> {
             "  {:>4} {:>10} {:>10} {:>14}",
             "peak", funit, "St = fL/U", "PSD (dB re 1)"
         );
-        for (k, (p, f)) in peaks.iter().zip(&fpk).enumerate() {
+        for (k, (p, f)) in peaks.iter().zip(fpk).enumerate() {
             let stv = st(*f).map_or("-".to_string(), |v| format!("{v:.4}"));
             println!(
                 "  {:>4} {:>10.5} {:>10} {:>14.2}",

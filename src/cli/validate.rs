@@ -1,7 +1,10 @@
+//! `cavity validate MODEL.h5 DATA`: the model's frequency response against
+//! the spectral estimate of a record (`pipelines::spectra::tf_estimate`).
+
 use anyhow::{Context, Result, bail};
+use cavity::workflow::pipelines::spectra::{tf_estimate, welch};
 use cavity_control::TimeSeries;
 use cavity_control::model_io::ModelFile;
-use cavity_control::spectral::{WelchOptions, tf_closed_loop, tf_h1};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -37,19 +40,11 @@ pub fn run(args: Args) -> Result<()> {
             ts.dt
         );
     }
-    let opt = WelchOptions {
-        segment_len: args.segment,
-        ..Default::default()
-    };
+    let opt = welch(args.segment);
     let y = ts.y.column(0).to_vec();
     let u = ts.u.column(0).to_vec();
-    let (est, kind) = match &ts.uw {
-        Some(uw) => (
-            tf_closed_loop(&uw.column(0).to_vec(), &u, &y, ts.dt, &opt)?,
-            "closed-loop S(y,uw)/S(u,uw)",
-        ),
-        None => (tf_h1(&u, &y, ts.dt, &opt)?, "H1 S(u,y)/S(u,u)"),
-    };
+    let uw = ts.uw.as_ref().map(|uw| uw.column(0).to_vec());
+    let (est, kind) = tf_estimate(&u, &y, uw.as_deref(), ts.dt, &opt)?;
     let f: Vec<f64> = est.freq[1..].to_vec();
     let g = m.sys.freqresp(&f)?;
     let db = |c: num_complex::Complex64| 20.0 * c.norm().log10();

@@ -8,12 +8,13 @@ mod summary;
 
 use crate::cli::spectrum::{Skip, parse_skip};
 use anyhow::{Context, Result, bail};
+use cavity::workflow::pool::{self, Jobs, child_threads, is_complete, record_status};
 use indicatif::{ProgressBar, ProgressStyle};
 use plan::{Plan, Point};
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Child, Command, ExitStatus};
+use std::time::Duration;
 use summary::Row;
 
 #[derive(clap::Args)]
@@ -76,26 +77,6 @@ enum State {
     Restart(PathBuf),
     /// Nothing usable: run from the start (with the record's status, if any).
     Fresh(Option<String>),
-}
-
-/// The `status` root attribute of DIR/probes.h5, or None if the file is
-/// missing; Some("") if it has no status: a Rijke record (written once, at
-/// the end of its run) or a DNS record from before the status attribute,
-/// both complete when present.
-pub(crate) fn record_status(dir: &Path) -> Option<String> {
-    let path = dir.join("probes.h5");
-    if !path.exists() {
-        return None;
-    }
-    // Opened and closed here, in the one thread that spawns children, so no
-    // child inherits an open HDF5 file (and its lock).
-    let f = hdf5::File::open(&path).ok()?;
-    let attrs = cavity_control::timeseries::read_str_attrs(&f);
-    Some(attrs.get("status").cloned().unwrap_or_default())
-}
-
-pub(crate) fn is_complete(status: &str) -> bool {
-    status == "complete" || status.is_empty()
 }
 
 fn state(p: &Point) -> State {
@@ -178,43 +159,14 @@ fn absolute(p: &Path) -> Result<PathBuf> {
     std::path::absolute(p).with_context(|| format!("cannot resolve {}", p.display()))
 }
 
-/// Threads per DNS child: the cores shared by the J children, unless the
-/// user chose RAYON_NUM_THREADS (results do not depend on it).
-fn child_threads(jobs: usize) -> Option<String> {
-    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
-        return None;
-    }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    Some((cores / jobs).max(1).to_string())
-}
-
-/// The last non-empty line of a point's log (the child's error).
-fn last_log_line(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("log.txt"))
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .rev()
-                .find(|l| !l.trim().is_empty())
-                .map(str::to_string)
-        })
-        .unwrap_or_default()
-}
-
 fn spawn(
     exe: &Path,
     plan: &Plan,
     p: &Point,
     st: &State,
     steps: Option<u64>,
-    threads: &Option<String>,
+    threads: Option<&str>,
 ) -> Result<Child> {
-    let log_path = p.dir.join("log.txt");
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .with_context(|| format!("cannot open {}", log_path.display()))?;
     let mut cmd = Command::new(exe);
     cmd.arg("run")
         .arg(p.dir.join("case.toml"))
@@ -226,17 +178,7 @@ fn spawn(
     if let (true, Some(n)) = (plan.rijke, steps) {
         cmd.arg("--steps").arg(n.to_string());
     }
-    writeln!(log, "# cavity sweep: {cmd:?}")?;
-    if let Some(t) = threads {
-        cmd.env("RAYON_NUM_THREADS", t);
-    }
-    let child = cmd
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .spawn()
-        .with_context(|| format!("cannot start {}", exe.display()))?;
-    Ok(child)
+    pool::spawn_logged(cmd, &p.dir.join("log.txt"), "cavity sweep", threads, || {})
 }
 
 /// The row of a point from what its directory holds now.
@@ -382,7 +324,7 @@ pub fn run(args: Args) -> Result<()> {
         plan::prepare(p)?;
     }
     let states: Vec<State> = plan.points.iter().map(state).collect();
-    let mut rows: Vec<Row> = plan
+    let rows: Vec<Row> = plan
         .points
         .iter()
         .zip(&states)
@@ -400,7 +342,7 @@ pub fn run(args: Args) -> Result<()> {
     let todo: Vec<usize> = (0..plan.points.len())
         .filter(|&i| states[i] != State::Complete)
         .collect();
-    let mut progress = Progress::new(todo.len());
+    let progress = Progress::new(todo.len());
     for (p, s) in plan.points.iter().zip(&states) {
         if *s == State::Complete {
             progress.line(&format!("sweep: {} skipped (complete)", p.label));
@@ -411,83 +353,23 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         child_threads(args.jobs)
     };
-    let mut queue = todo.into_iter();
-    let mut running: Vec<(usize, Child, Instant)> = Vec::new();
-    let mut failed: Vec<String> = Vec::new();
-    loop {
-        while running.len() < args.jobs {
-            let Some(i) = queue.next() else { break };
-            let p = &plan.points[i];
-            let child = spawn(&exe, &plan, p, &states[i], args.steps, &threads)?;
-            let what = match &states[i] {
-                State::Restart(_) => "restarted from its checkpoint",
-                State::Fresh(Some(_)) => "started again (no checkpoint)",
-                _ => "started",
-            };
-            progress.line(&format!("sweep: {} {what}", p.label));
-            rows[i].status = "running".into();
-            running.push((i, child, Instant::now()));
-        }
-        if running.is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-        let mut k = 0;
-        while k < running.len() {
-            let Some(exit) = running[k].1.try_wait()? else {
-                k += 1;
-                continue;
-            };
-            let (i, _, started) = running.swap_remove(k);
-            let p = &plan.points[i];
-            let wall = started.elapsed().as_secs_f64();
-            let action = match states[i] {
-                State::Restart(_) => "restarted",
-                _ => "ran",
-            };
-            let mut r = row(p, &plan, &args, action, Some(wall));
-            // A zero exit with a record that is not complete is a failure too.
-            let ok = exit.success() && r.status == "complete";
-            if !ok {
-                r.status = format!(
-                    "failed ({exit}): {}",
-                    match r.status.strip_prefix("incomplete: ") {
-                        Some(s) if !s.is_empty() => s.to_string(),
-                        _ => last_log_line(&p.dir),
-                    }
-                );
-                r.analysis = None;
-                r.analysis_error = None;
-            }
-            let msg = format!(
-                "{} {} in {wall:.1} s{}",
-                p.label,
-                if ok { "finished" } else { "FAILED" },
-                r.analysis.as_ref().map_or(String::new(), |a| {
-                    let st: Vec<String> = a
-                        .peaks
-                        .iter()
-                        .map(|k| {
-                            k.strouhal
-                                .map_or(format!("{:.2} Hz", k.freq), |s| format!("St {s:.3}"))
-                        })
-                        .collect();
-                    format!(" ({}; rms {:.3e})", st.join(", "), a.rms)
-                })
-            );
-            if !ok {
-                failed.push(format!(
-                    "{}: {} (log: {})",
-                    p.label,
-                    r.status,
-                    p.dir.join("log.txt").display()
-                ));
-            }
-            rows[i] = r;
-            summary::write(&plan, &rows, args.steps)?;
-            progress.finished(&msg);
-        }
-    }
+    let mut runs = PointRuns {
+        exe: &exe,
+        plan: &plan,
+        args: &args,
+        states: &states,
+        threads,
+        rows,
+        progress,
+        failed: Vec::new(),
+    };
+    pool::run(args.jobs, Duration::from_millis(50), todo, &mut runs)?;
+    let PointRuns {
+        rows,
+        progress,
+        failed,
+        ..
+    } = runs;
     progress.finish();
     print!("{}", summary::markdown(&plan, &rows));
     eprintln!(
@@ -504,4 +386,92 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The pool's view of the sweep: starts each point's run and, when it
+/// ends, rewrites its row and the summary.
+struct PointRuns<'a> {
+    exe: &'a Path,
+    plan: &'a Plan,
+    args: &'a Args,
+    states: &'a [State],
+    threads: Option<String>,
+    rows: Vec<Row>,
+    progress: Progress,
+    failed: Vec<String>,
+}
+
+impl Jobs for PointRuns<'_> {
+    type Job = usize;
+
+    fn start(&mut self, &i: &usize) -> Result<Option<Child>> {
+        let p = &self.plan.points[i];
+        let child = spawn(
+            self.exe,
+            self.plan,
+            p,
+            &self.states[i],
+            self.args.steps,
+            self.threads.as_deref(),
+        )?;
+        let what = match &self.states[i] {
+            State::Restart(_) => "restarted from its checkpoint",
+            State::Fresh(Some(_)) => "started again (no checkpoint)",
+            _ => "started",
+        };
+        self.progress.line(&format!("sweep: {} {what}", p.label));
+        self.rows[i].status = "running".into();
+        Ok(Some(child))
+    }
+
+    fn finished(&mut self, i: usize, exit: ExitStatus, wall: f64) -> Result<()> {
+        let (plan, args) = (self.plan, self.args);
+        let p = &plan.points[i];
+        let action = match self.states[i] {
+            State::Restart(_) => "restarted",
+            _ => "ran",
+        };
+        let mut r = row(p, plan, args, action, Some(wall));
+        // A zero exit with a record that is not complete is a failure too.
+        let ok = exit.success() && r.status == "complete";
+        if !ok {
+            r.status = format!(
+                "failed ({exit}): {}",
+                match r.status.strip_prefix("incomplete: ") {
+                    Some(s) if !s.is_empty() => s.to_string(),
+                    _ => pool::last_log_line(&p.dir.join("log.txt")),
+                }
+            );
+            r.analysis = None;
+            r.analysis_error = None;
+        }
+        let msg = format!(
+            "{} {} in {wall:.1} s{}",
+            p.label,
+            if ok { "finished" } else { "FAILED" },
+            r.analysis.as_ref().map_or(String::new(), |a| {
+                let st: Vec<String> = a
+                    .peaks
+                    .iter()
+                    .map(|k| {
+                        k.strouhal
+                            .map_or(format!("{:.2} Hz", k.freq), |s| format!("St {s:.3}"))
+                    })
+                    .collect();
+                format!(" ({}; rms {:.3e})", st.join(", "), a.rms)
+            })
+        );
+        if !ok {
+            self.failed.push(format!(
+                "{}: {} (log: {})",
+                p.label,
+                r.status,
+                p.dir.join("log.txt").display()
+            ));
+        }
+        self.rows[i] = r;
+        summary::write(plan, &self.rows, args.steps)?;
+        self.progress.finished(&msg);
+        Ok(())
+    }
 }

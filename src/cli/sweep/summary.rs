@@ -3,11 +3,15 @@
 //! transient; written as DIR/summary.json and DIR/summary.md.
 
 use super::plan::{Plan, write_atomic};
-use crate::cli::spectrum::{Skip, case_number, default_segment, limit_cycle_time, refined_freq};
 use anyhow::{Result, bail};
 use cavity::workflow::case::PlantKind;
+use cavity::workflow::pipelines::record::case_number;
+use cavity::workflow::pipelines::spectra::{
+    self, Skip, default_segment, from_time, limit_cycle_time, welch,
+};
+use cavity::workflow::pipelines::stats::mean_rms;
 use cavity_control::TimeSeries;
-use cavity_control::spectral::{WelchOptions, find_peaks, psd, to_db};
+use cavity_control::spectral::to_db;
 use serde::Serialize;
 use std::path::Path;
 
@@ -116,34 +120,24 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
         }
     };
     let t0 = time[0] + skip;
-    let x: Vec<f64> = time
-        .iter()
-        .zip(&all)
-        .filter(|(t, _)| **t >= t0 - 1e-9 * ts.dt)
-        .map(|(_, v)| *v)
-        .collect();
+    let x = from_time(time, &all, t0, ts.dt);
     if x.len() < 32 {
         bail!(
             "{name}: {} samples after t = {t0:.4}; expected at least 32 for a spectrum",
             x.len()
         );
     }
-    let mean = x.iter().sum::<f64>() / x.len() as f64;
-    let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-    let opt = WelchOptions {
-        segment_len: default_segment(x.len()),
-        ..WelchOptions::default()
-    };
-    let spec = psd(&x, ts.dt, &opt)?;
-    let peaks = find_peaks(&spec.freq, &spec.value, PEAKS)
+    let (mean, rms) = mean_rms(&x);
+    let found = spectra::peaks(&x, ts.dt, &welch(default_segment(x.len())), PEAKS)?;
+    let spec = &found.spectrum;
+    let peaks = found
+        .peaks
         .iter()
-        .map(|p| {
-            let f = refined_freq(&spec.freq, &spec.value, p.index);
-            PeakRow {
-                freq: f,
-                strouhal: st_per_f.map(|k| k * f),
-                level_db: to_db(p.value),
-            }
+        .zip(&found.freq)
+        .map(|(p, &f)| PeakRow {
+            freq: f,
+            strouhal: st_per_f.map(|k| k * f),
+            level_db: to_db(p.value),
         })
         .collect();
     Ok(Analysis {

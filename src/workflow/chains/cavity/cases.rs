@@ -1,0 +1,116 @@
+//! The case texts of the chain's DNS runs: the base case at a Mach number
+//! and length, with the `[control]` table of each kind of run.
+
+use super::{Chain, num, set};
+use anyhow::Result;
+use std::path::Path;
+
+impl Chain {
+    /// A run's case text: the base case at Mach `mach`, run to `t_end`, with
+    /// `[control]` and checkpoints every 10 time units at most.
+    pub(super) fn case_for(&self, mach: f64, t_end: f64, control: Option<toml::Table>) -> String {
+        let mut t = self.base.clone();
+        set(&mut t, "flow", "mach", toml::Value::Float(mach));
+        set(&mut t, "time", "t_end", toml::Value::Float(t_end));
+        let ck = num(&t, "output", "checkpoint_dt")
+            .unwrap_or(f64::INFINITY)
+            .min(10.0);
+        set(&mut t, "output", "checkpoint_dt", toml::Value::Float(ck));
+        if let Some(toml::Value::Table(o)) = t.get_mut("output") {
+            o.remove("snapshot_dt");
+        }
+        if let Some(c) = control {
+            t.insert("control".into(), toml::Value::Table(c));
+        }
+        format!(
+            "# written by cavity reproduce (case {} at M = {mach})\n{}",
+            self.base_name(),
+            toml::to_string(&t).expect("a TOML table serializes")
+        )
+    }
+
+    pub(super) fn noise_table(&self) -> toml::Table {
+        let mut t = toml::Table::new();
+        t.insert("variance".into(), self.s.noise_var.into());
+        t.insert("seed".into(), (self.s.noise_seed as i64).into());
+        t
+    }
+
+    pub(super) fn phasor_table(&self, t_on: f64) -> toml::Table {
+        let mut f = toml::Table::new();
+        f.insert("kind".into(), "dynamic_phasor".into());
+        f.insert("t_on".into(), t_on.into());
+        f.insert("warm_start".into(), true.into());
+        f.insert(
+            "modes".into(),
+            toml::Value::Array(
+                self.s
+                    .phasor_modes
+                    .iter()
+                    .cloned()
+                    .map(toml::Value::Table)
+                    .collect(),
+            ),
+        );
+        f
+    }
+
+    /// `[control]` of the stabilized loop: noise and the stabilizer (none
+    /// for an open-loop stable case).
+    pub(super) fn stabilized_control(&self, t_on: f64) -> toml::Table {
+        let mut c = toml::Table::new();
+        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
+        if self.s.stabilizer == "dynamic_phasor" {
+            c.insert(
+                "feedback".into(),
+                toml::Value::Table(self.phasor_table(t_on)),
+            );
+        }
+        c
+    }
+
+    /// `[control]` of an LQG run: noise, the actuator, the regulator file.
+    pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<toml::Table> {
+        let mut c = toml::Table::new();
+        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
+        let [omega, zeta, gain] = self.s.actuator;
+        let mut a = toml::Table::new();
+        a.insert("gain".into(), gain.into());
+        a.insert("omega".into(), omega.into());
+        a.insert("zeta".into(), zeta.into());
+        c.insert("actuator".into(), toml::Value::Table(a));
+        let file = std::path::absolute(dir.join(self.lqg_file()))?;
+        let mut f = toml::Table::new();
+        f.insert("kind".into(), "lti".into());
+        f.insert("file".into(), file.display().to_string().into());
+        f.insert("t_on".into(), t_on.into());
+        c.insert("feedback".into(), toml::Value::Table(f));
+        Ok(c)
+    }
+
+    /// White-noise components [(std, seed)] of a forcing table.
+    pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64) -> toml::Table {
+        let mut f = toml::Table::new();
+        f.insert("amplitude".into(), 1.0.into());
+        let list = comps
+            .iter()
+            .map(|&(std, seed)| {
+                let mut c = toml::Table::new();
+                c.insert("kind".into(), "white_noise".into());
+                c.insert("std".into(), std.into());
+                if let Some([lo, hi]) = self.s.forcing_band {
+                    c.insert(
+                        "band".into(),
+                        toml::Value::Array(vec![lo.into(), hi.into()]),
+                    );
+                }
+                c.insert("seed".into(), (seed as i64).into());
+                c.insert("t_start".into(), 0.0.into());
+                c.insert("duration".into(), duration.into());
+                toml::Value::Table(c)
+            })
+            .collect();
+        f.insert("components".into(), toml::Value::Array(list));
+        f
+    }
+}

@@ -1,0 +1,324 @@
+//! The paper's Section 4 on the cavity DNS (issue 5), as nine stages of the
+//! runner in `mod.rs`. Nondimensional units throughout: time in D/a_inf,
+//! frequency in a_inf/D (St = f L / U), pressure in rho_inf a_inf^2, u the
+//! body-force amplitude of the case's `[actuator]`.
+//!
+//! How the chain runs:
+//! - Every DNS run is a child `cavity run DIR/runs/<name>/case.toml --out
+//!   DIR/runs/<name>` of the same executable (`jobs` at a time, the cores
+//!   shared between them; results do not depend on the thread count). Its
+//!   log is `log.txt` beside the record. A run whose record says `complete`
+//!   for the same case is skipped; an unfinished one restarts from its
+//!   checkpoint, so a killed reproduction loses at most one checkpoint
+//!   interval of each run.
+//! - Branches start from the end of another run with `cavity run --initial`:
+//!   the flow of the checkpoint at a new t = 0, a fresh loop and record. The
+//!   open-loop runs (stage 1) go to `open_t`, the limit cycle; the dynamic
+//!   phasor (stage 2) and every LQG run (stages 6 and 7) start from there.
+//! - Records of a branch are in branch time; plots of a branch after an
+//!   open-loop run shift it by the open-loop run's length (the record
+//!   attribute `initial_time`).
+//! - The chain's settings come from the case file's `[reproduce]` table
+//!   (`Settings`: every key optional; the defaults are for the fast default
+//!   case at M = 0.6); the case must not have a `[control]` table, since
+//!   every stage builds its own loop.
+//!
+//! Choices (the measured reasons are in README):
+//! - Identification (stage 4) uses the dynamic phasor as the stabilizer and
+//!   no actuator model, as the paper did (Fig. 5); the LQG design adds the
+//!   actuator L(s); every LQG run simulates it in the loop.
+//! - "At the noise level" means the moving RMS (over `noise_window`) of the
+//!   measured sensor is at most 1.5 x the noise standard deviation: the clean
+//!   pressure is then at most about 1.1 noise std. The loop is "stable" when
+//!   the last `noise_window` of the run is at that level.
+//! - Peak reduction: the open-loop Welch PSD at its strongest peak against
+//!   the closed-loop PSD (after `settle_t`) at the same frequency, the same
+//!   segment length for both; the closed-loop level is bounded below by the
+//!   measurement noise floor 2 sigma^2 dt.
+//! - Off-design models (stage 9) are identified in the LQG-stabilized loop at
+//!   that Mach number (OCID needs some stabilizing controller; the phasor is
+//!   tuned for M = 0.6). That loop has the actuator in it, so those models
+//!   are actuator + flow, of order `nugap_order`, and are compared with the
+//!   design model in series with the actuator: the plant the regulator was
+//!   designed for.
+
+mod cases;
+mod runs;
+mod settings;
+mod stages;
+
+pub use settings::Settings;
+
+use super::{Stage, read_json, run_stages};
+use anyhow::{Context, Result, anyhow, bail};
+use cavity_control::lqg::{Actuator, LqgOptions};
+use cavity_control::spectral::WelchOptions;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+pub struct Chain {
+    /// The case without `[reproduce]` (after --set).
+    base: toml::Table,
+    /// The effective case text (after --set), for input.json.
+    pub case_text: String,
+    pub s: Settings,
+    exe: PathBuf,
+    design_mach: f64,
+    l_over_d: f64,
+    sample_dt: f64,
+}
+
+pub(super) fn num(t: &toml::Table, table: &str, key: &str) -> Option<f64> {
+    let v = t.get(table)?.get(key)?;
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+pub(super) fn set(t: &mut toml::Table, table: &str, key: &str, v: toml::Value) {
+    let e = t
+        .entry(table.to_string())
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let toml::Value::Table(tt) = e {
+        tt.insert(key.to_string(), v);
+    }
+}
+
+/// A finite number above zero (NaN is not).
+pub(super) fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+pub(super) fn mach_label(m: f64) -> String {
+    format!("M{m}")
+}
+
+impl Chain {
+    pub fn load(path: &Path, text: &str, sets: &[String], quick: bool) -> Result<Self> {
+        let origin = path.display().to_string();
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| anyhow!("{origin}: {e}"))?;
+        for s in sets {
+            crate::workflow::case::apply_set(&mut table, s)?;
+        }
+        if table.contains_key("control") {
+            bail!(
+                "{origin}: [control]: `cavity reproduce` builds the control loop of every stage \
+                 itself; give it a case without a [control] table"
+            );
+        }
+        let mut s: Settings = match table.remove("reproduce") {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| anyhow!("{origin}: [reproduce]: {e}"))?,
+            None => Settings::default(),
+        };
+        let case_text = if sets.is_empty() {
+            text.to_string()
+        } else {
+            format!("# {origin} with --set {}\n{}", sets.join(" --set "), text)
+        };
+        let base_text = toml::to_string(&table)?;
+        let case = cavity_solver::case::Case::from_toml_str(&base_text, &origin)?;
+        let design_mach = case.flow.mach;
+        if quick {
+            // Tests: the design point and one off-design Mach number.
+            let off = s.nugap_machs.first().copied();
+            s.machs = off.into_iter().collect();
+            s.nugap_machs.truncate(1);
+        }
+        if !s.machs.contains(&design_mach) {
+            s.machs.push(design_mach);
+        }
+        s.machs.sort_by(f64::total_cmp);
+        s.machs.dedup();
+        let errs: Vec<String> = [
+            ("jobs", s.jobs == 0),
+            ("open_t", !positive(s.open_t)),
+            ("noise_var", !positive(s.noise_var)),
+            ("forcing_std", !positive(s.forcing_std)),
+            ("lin_t", !positive(s.lin_t)),
+            ("id_t", !positive(s.id_t - s.lin_t)),
+            ("closed_t", !positive(s.closed_t - s.lqg_t_on - s.settle_t)),
+            ("orders", s.orders[1] == 0 || s.orders[0] < s.orders[1]),
+            ("segment", s.segment < 16),
+        ]
+        .iter()
+        .filter(|(_, bad)| *bad)
+        .map(|(k, _)| k.to_string())
+        .collect();
+        if !errs.is_empty() {
+            bail!(
+                "{origin}: [reproduce]: bad value of {} (jobs >= 1, positive times and std, \
+                 id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
+                 large >= small >= 1, segment >= 16)",
+                errs.join(", ")
+            );
+        }
+        if !matches!(s.ocid.as_str(), "indirect" | "direct") {
+            bail!(
+                "{origin}: [reproduce]: ocid = {:?}: expected \"indirect\" or \"direct\"",
+                s.ocid
+            );
+        }
+        match s.stabilizer.as_str() {
+            "dynamic_phasor" if s.phasor_modes.is_empty() => bail!(
+                "{origin}: [reproduce]: phasor_modes is empty; give the dynamic phasor's modes \
+                 ([{{ freq, gain, phase_deg }}]) or stabilizer = \"none\""
+            ),
+            "dynamic_phasor" | "none" => {}
+            other => bail!(
+                "{origin}: [reproduce]: stabilizer = {other:?}: expected \"dynamic_phasor\" or \
+                 \"none\""
+            ),
+        }
+        let chain = Chain {
+            l_over_d: case.geometry.l_over_d,
+            sample_dt: case.time.sample_dt,
+            base: table,
+            case_text,
+            s,
+            exe: std::env::current_exe().context("cannot find the cavity executable")?,
+            design_mach,
+        };
+        // Every run's case is valid before anything runs (M >= 1, say).
+        for &m in &chain.s.machs {
+            let text = chain.case_for(m, chain.s.open_t, None);
+            cavity_solver::case::Case::from_toml_str(&text, &origin)
+                .with_context(|| format!("[reproduce] machs: M = {m}"))?;
+        }
+        Ok(chain)
+    }
+
+    pub fn settings_json(&self) -> Value {
+        serde_json::to_value(&self.s).expect("settings serialize")
+    }
+
+    pub(super) fn noise_std(&self) -> f64 {
+        self.s.noise_var.sqrt()
+    }
+
+    pub(super) fn samples(&self, t: f64) -> usize {
+        (t / self.sample_dt).round() as usize
+    }
+
+    /// St per unit frequency: St = f L / U = f (L/D) / M.
+    pub(super) fn st(&self, mach: f64) -> f64 {
+        self.l_over_d / mach
+    }
+
+    pub(super) fn base_name(&self) -> String {
+        self.case_text
+            .lines()
+            .next()
+            .unwrap_or("")
+            .trim_start_matches('#')
+            .trim()
+            .chars()
+            .take(60)
+            .collect()
+    }
+
+    pub(super) fn lqg_file(&self) -> String {
+        format!("lqg-{}.h5", self.s.orders[1])
+    }
+
+    pub(super) fn welch(&self) -> WelchOptions {
+        WelchOptions {
+            segment_len: self.s.segment,
+            ..WelchOptions::default()
+        }
+    }
+
+    /// Runs the chain's stages into `dir` (see [`run_stages`]).
+    pub fn run(&self, dir: &Path, redo: &[String]) -> Result<Value> {
+        let input = json!({ "case": self.case_text, "settings": self.settings_json() });
+        run_stages(self, dir, &input, &stages(), redo)
+    }
+}
+
+pub fn stages() -> Vec<Stage<Chain>> {
+    vec![
+        Stage {
+            name: "open_loop",
+            title: "1. Uncontrolled runs to the limit cycle: spectra and Strouhal peaks",
+            run: stages::open_loop,
+        },
+        Stage {
+            name: "phasor",
+            title: "2. Dynamic phasor on: the oscillation dies (Fig. 4b)",
+            run: stages::phasor,
+        },
+        Stage {
+            name: "linearity",
+            title: "3. Closed-loop broadband forcing: linearity check",
+            run: stages::linearity,
+        },
+        Stage {
+            name: "identification",
+            title: "4. Identification: OCID, ERA, Hankel singular values (Fig. 5)",
+            run: stages::identification,
+        },
+        Stage {
+            name: "design",
+            title: "5. LQG design on the small model with the actuator (Fig. 6)",
+            run: stages::design,
+        },
+        Stage {
+            name: "closed_loop_design",
+            title: "6. The regulator switched on at the design point (Fig. 7)",
+            run: stages::closed_design,
+        },
+        Stage {
+            name: "closed_loop_mach",
+            title: "7. The same regulator at the other Mach numbers (Fig. 8)",
+            run: stages::closed_mach,
+        },
+        Stage {
+            name: "spectra",
+            title: "8. Open- against closed-loop spectra, peak reduction (Fig. 9)",
+            run: stages::spectra,
+        },
+        Stage {
+            name: "nu_gap",
+            title: "9. Off-design identification and the nu-gap to the design model",
+            run: stages::nu_gap,
+        },
+    ]
+}
+
+pub(super) fn open_name(m: f64) -> String {
+    format!("open-{}", mach_label(m))
+}
+
+pub(super) fn closed_name(m: f64) -> String {
+    format!("closed-{}", mach_label(m))
+}
+
+/// Where the stabilized loop's forcing runs start from.
+pub(super) fn stabilized_start(ch: &Chain, dir: &Path) -> Result<PathBuf> {
+    if ch.s.stabilizer == "none" {
+        ch.checkpoint(dir, &open_name(ch.design_mach))
+    } else {
+        ch.checkpoint(dir, "phasor")
+    }
+}
+
+pub(super) fn lin_name(std: f64, what: &str) -> String {
+    format!("lin-{std:e}-{what}")
+}
+
+pub(super) fn forcing_std(dir: &Path) -> Result<f64> {
+    read_json(&dir.join("linearity.json"))?["forcing_std"]
+        .as_f64()
+        .context("linearity.json has no forcing_std")
+}
+
+pub(super) fn lqg_options(ch: &Chain) -> LqgOptions {
+    let [wn, zeta, k] = ch.s.actuator;
+    LqgOptions {
+        qu: ch.s.qu,
+        noise_var: ch.s.noise_var,
+        process_var: ch.s.process_var,
+        actuator: Some(Actuator { wn, zeta, k }),
+    }
+}

@@ -1,0 +1,124 @@
+//! The cavity chain's settings: the case's `[reproduce]` table.
+
+use serde::{Deserialize, Serialize};
+
+/// The chain's settings: the case's `[reproduce]` table. Times in D/a_inf.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// Mach numbers of the open-loop runs and of the regulator sweep (the
+    /// case's own Mach number, the design point, is always included).
+    pub machs: Vec<f64>,
+    /// DNS runs at a time (each gets cores / jobs threads).
+    pub jobs: usize,
+    /// Open-loop run length: start to the limit cycle, where branches start.
+    pub open_t: f64,
+    /// Measurement noise variance, (rho_inf a_inf^2)^2 (the paper's 7.5e-7).
+    pub noise_var: f64,
+    pub noise_seed: u64,
+    /// "dynamic_phasor" (the paper's stabilizer) or "none" (an open-loop
+    /// stable case: identify with OKID from open-loop forcing).
+    pub stabilizer: String,
+    /// Dynamic-phasor modes, as in `[control.feedback]` (frequencies in
+    /// cycles per D/a_inf).
+    pub phasor_modes: Vec<toml::Table>,
+    /// Phasor switch-on time in its branch (warm start before it).
+    pub phasor_t_on: f64,
+    /// Phasor branch length.
+    pub phasor_t: f64,
+    /// White-noise forcing std (body-force amplitude) and optional band
+    /// (a_inf/D; default: white up to the Nyquist frequency). OKID/OCID
+    /// need broadband input: with a band-limited forcing the Markov
+    /// parameters are undetermined out of band (measured: the 8-state model
+    /// then sits at St 14, outside a [0.02, 1] band).
+    pub forcing_std: f64,
+    pub forcing_band: Option<[f64; 2]>,
+    /// Where models and the spectral estimate are compared (a_inf/D).
+    pub fit_band: [f64; 2],
+    /// OCID route: "indirect" (through the closed loop from uw,
+    /// `okid::ocid_indirect`) or "direct" (y on the measured u).
+    pub ocid: String,
+    /// Length of each linearity run, and the largest relative error accepted.
+    pub lin_t: f64,
+    pub lin_tol: f64,
+    /// Halvings of the forcing std tried before giving up.
+    pub lin_tries: usize,
+    /// Identification record length (the first linearity run, continued),
+    /// and the start of it left out of the fit (the stabilizer's restart).
+    pub id_t: f64,
+    pub id_skip: f64,
+    /// Switch-on time of the fresh phasor in each forcing run (stages 3
+    /// and 4), warm-started before it. 0 = on at once, cold: its filters then
+    /// ring on the absolute pressure for a while (uf std 0.8 over the first
+    /// 10 time units on the tiny case); the default chain in README ran so.
+    pub forcing_phasor_t_on: f64,
+    /// Switch-on time of the regulator in the stage-9 forcing runs (an
+    /// open-loop stretch first; on the tiny case, OCID on the LQG-held
+    /// loop alone blew up).
+    pub nugap_lqg_t_on: f64,
+    pub observer_order: usize,
+    pub n_markov: usize,
+    /// ERA orders: the large model and the design model.
+    pub orders: [usize; 2],
+    /// LQG: J = sum y^2 + qu u^2, process noise variance at the input.
+    pub qu: f64,
+    pub process_var: f64,
+    /// Actuator L(s): [omega (rad per D/a_inf), zeta, gain].
+    pub actuator: [f64; 3],
+    /// Regulator switch-on time in its branch, and the branch length.
+    pub lqg_t_on: f64,
+    pub closed_t: f64,
+    /// Closed-loop spectra start this long after switch-on.
+    pub settle_t: f64,
+    /// Window of the moving RMS for "at the noise level".
+    pub noise_window: f64,
+    /// Welch segment length (samples) of every spectrum of the chain.
+    pub segment: usize,
+    /// Off-design Mach numbers identified in stage 9, record length, order.
+    pub nugap_machs: Vec<f64>,
+    pub nugap_t: f64,
+    pub nugap_order: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            machs: vec![0.4, 0.5, 0.6, 0.7, 0.8],
+            jobs: 2,
+            open_t: 130.0,
+            noise_var: 7.5e-7,
+            noise_seed: 1,
+            stabilizer: "dynamic_phasor".into(),
+            phasor_modes: Vec::new(),
+            phasor_t_on: 20.0,
+            phasor_t: 100.0,
+            forcing_std: 2e-2,
+            forcing_band: None,
+            fit_band: [0.02, 1.0],
+            ocid: "indirect".into(),
+            lin_t: 40.0,
+            lin_tol: 0.1,
+            lin_tries: 3,
+            id_t: 300.0,
+            id_skip: 10.0,
+            forcing_phasor_t_on: 0.0,
+            nugap_lqg_t_on: 0.0,
+            observer_order: 100,
+            n_markov: 400,
+            orders: [140, 8],
+            qu: 2.5e-3,
+            process_var: 1e-4,
+            // The paper's omega_L as printed (2 pi rounded: f_L = 1.0).
+            #[allow(clippy::approx_constant)]
+            actuator: [6.28, 0.3, 1.0],
+            lqg_t_on: 5.0,
+            closed_t: 100.0,
+            settle_t: 40.0,
+            noise_window: 10.0,
+            segment: 256,
+            nugap_machs: vec![0.5, 0.7],
+            nugap_t: 150.0,
+            nugap_order: 10,
+        }
+    }
+}

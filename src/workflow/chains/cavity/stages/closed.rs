@@ -1,0 +1,313 @@
+//! Stages 6-8: the regulator switched on at the design point and at the
+//! other Mach numbers, and the open- against closed-loop spectra.
+
+use super::super::runs::{Run, Start};
+use super::super::{Chain, closed_name, mach_label, open_name};
+use super::open::{open_loop_record, peaks, shifted_time};
+use crate::plot::{Curve, lines};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::record::col;
+use crate::workflow::pipelines::stats::{moving_std, std_dev};
+use anyhow::{Context, Result};
+use cavity_control::spectral::{psd, to_db};
+use serde::Serialize;
+use serde_json::json;
+use std::path::Path;
+
+/// What an LQG branch did at one Mach number.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct Outcome {
+    pub(crate) mach: f64,
+    pub(crate) stable: bool,
+    pub(crate) peak_reduction_db: f64,
+    /// Time after switch-on to the noise level (None: never).
+    pub(crate) time_to_noise: Option<f64>,
+    /// Open-loop limit-cycle RMS and the final closed-loop RMS (measured).
+    pub(crate) open_loop_rms: f64,
+    pub(crate) final_rms: f64,
+    pub(crate) final_rms_over_noise_std: f64,
+    /// Strongest open-loop peak: St, level, and the closed-loop level there.
+    pub(crate) peak_st: f64,
+    pub(crate) open_loop_peak_db: f64,
+    pub(crate) closed_loop_db: f64,
+    pub(crate) max_abs_u: f64,
+    pub(crate) nu_gap: Option<f64>,
+}
+
+pub(crate) fn closed_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
+    let runs = machs
+        .iter()
+        .map(|&m| -> Result<Run> {
+            Ok(Run {
+                name: closed_name(m),
+                case: ch.case_for(m, ch.s.closed_t, Some(ch.lqg_control(dir, ch.s.lqg_t_on)?)),
+                start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, runs)
+}
+
+pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(String, Curve)>)> {
+    let ol = open_loop_record(ch, dir, m)?;
+    let yo = col(&ol.ts, "y");
+    let xo = &yo[ol.first..];
+    let ts = ch.record(dir, &closed_name(m))?;
+    let y = col(&ts, "y");
+    let sigma = ch.noise_std();
+    let w = ch.samples(ch.s.noise_window).min(y.len());
+    let n_on = ch.samples(ch.s.lqg_t_on);
+    let mr = moving_std(&y, w);
+    // mr[k] is the std over samples k .. k + w.
+    let ttn = (n_on..mr.len())
+        .find(|&k| mr[k] <= 1.5 * sigma)
+        .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.lqg_t_on);
+    let fin = std_dev(&y[y.len() - w..]);
+    let stable = fin <= 1.5 * sigma;
+    let po = peaks(ch, xo, m)?;
+    let settled = &y[ch.samples(ch.s.lqg_t_on + ch.s.settle_t).min(y.len() - 32)..];
+    let pc = psd(settled, ch.sample_dt, &ch.welch())?;
+    let i = po
+        .spectrum
+        .value
+        .iter()
+        .enumerate()
+        .skip(1)
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(1, |(i, _)| i);
+    let (lo, lc) = (to_db(po.spectrum.value[i]), to_db(pc.value[i]));
+    let out = Outcome {
+        mach: m,
+        stable,
+        peak_reduction_db: lo - lc,
+        time_to_noise: ttn,
+        open_loop_rms: std_dev(xo),
+        final_rms: fin,
+        final_rms_over_noise_std: fin / sigma,
+        peak_st: po.spectrum.freq[i] * ch.st(m),
+        open_loop_peak_db: lo,
+        closed_loop_db: lc,
+        max_abs_u: col(&ts, "u").iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        nu_gap: None,
+    };
+    let st = ch.st(m);
+    let mut t_all = ol.ts.time.to_vec();
+    let mut y_all = yo.clone();
+    t_all.extend(shifted_time(&ts));
+    y_all.extend(&y);
+    // Fluctuations about the open-loop limit cycle's mean (the sensor reads p).
+    let p_mean = xo.iter().sum::<f64>() / xo.len() as f64;
+    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
+    let curves = vec![
+        (
+            "trace".to_string(),
+            Curve::new(format!("M = {m}"), t_all, y_all),
+        ),
+        (
+            "open".to_string(),
+            Curve::new(
+                format!("open loop M = {m}"),
+                po.spectrum.freq.iter().map(|f| f * st).collect(),
+                po.spectrum.value.iter().map(|v| to_db(*v)).collect(),
+            ),
+        ),
+        (
+            "closed".to_string(),
+            Curve::new(
+                format!("closed loop M = {m}"),
+                pc.freq.iter().map(|f| f * st).collect(),
+                pc.value.iter().map(|v| to_db(*v)).collect(),
+            ),
+        ),
+    ];
+    Ok((out, curves))
+}
+
+pub(crate) fn fmt_outcome_row(o: &Outcome) -> String {
+    format!(
+        "| {} | {} | {:.1} | {} | {:.3e} | {:.3e} ({:.2} noise std) | {} |\n",
+        o.mach,
+        if o.stable { "yes" } else { "no" },
+        o.peak_reduction_db,
+        o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
+        o.open_loop_rms,
+        o.final_rms,
+        o.final_rms_over_noise_std,
+        o.nu_gap.map_or("-".into(), |g| format!("{g:.3}")),
+    )
+}
+
+pub(crate) const TABLE_HEAD: &str = "| M | stable | peak reduction (dB) | time to noise | open-loop RMS | final RMS | nu-gap |\n|---|---|---|---|---|---|---|\n";
+
+pub(crate) fn closed_design(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let m = ch.design_mach;
+    closed_runs(ch, dir, &[m])?;
+    let (o, curves) = outcome(ch, dir, m)?;
+    let t_on = ch.s.open_t + ch.s.lqg_t_on;
+    let trace = curves[0].1.clone();
+    lines(
+        &dir.join("closed_loop_design.png"),
+        &format!("Fig. 7: LQG switched on at t = {t_on}, M = {m}"),
+        "t (D/a_inf)",
+        "measured p - mean (rho_inf a_inf^2)",
+        false,
+        false,
+        &[trace],
+    )?;
+    Ok(StageResult {
+        summary: json!({"closed_loop": [o]}),
+        markdown: format!(
+            "{TABLE_HEAD}{}\nThe regulator switched on at t = {t_on} on the limit cycle \
+             (branch time {}); noise level = moving RMS over {} at most 1.5 noise std ({:.3e}); \
+             largest |u| {:.3e}.\n\nFiles: closed_loop_design.png, runs/{}/probes.h5",
+            fmt_outcome_row(&o),
+            ch.s.lqg_t_on,
+            ch.s.noise_window,
+            1.5 * ch.noise_std(),
+            o.max_abs_u,
+            closed_name(m)
+        ),
+        files: vec!["closed_loop_design.png".into()],
+    })
+}
+
+pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let others: Vec<f64> =
+        ch.s.machs
+            .iter()
+            .copied()
+            .filter(|&m| m != ch.design_mach)
+            .collect();
+    closed_runs(ch, dir, &others)?;
+    let mut rows = Vec::new();
+    let mut traces = Vec::new();
+    let mut files = vec!["closed_loop_mach.png".to_string()];
+    let mut md = String::from(TABLE_HEAD);
+    let t_on = ch.s.open_t + ch.s.lqg_t_on;
+    for &m in &ch.s.machs {
+        let (o, c) = outcome(ch, dir, m)?;
+        md.push_str(&fmt_outcome_row(&o));
+        // One panel per Mach number too: the levels differ by 10x.
+        let name = format!("closed_loop-{}.png", mach_label(m));
+        lines(
+            &dir.join(&name),
+            &format!(
+                "Fig. 8: the M = {} regulator at M = {m}, on at t = {t_on}",
+                ch.design_mach
+            ),
+            "t (D/a_inf)",
+            "measured p - mean (rho_inf a_inf^2)",
+            false,
+            false,
+            &[c[0].1.clone()],
+        )?;
+        files.push(name);
+        traces.push(c[0].1.clone());
+        rows.push(o);
+    }
+    lines(
+        &dir.join("closed_loop_mach.png"),
+        &format!(
+            "Fig. 8: the M = {} regulator switched on at t = {}",
+            ch.design_mach,
+            ch.s.open_t + ch.s.lqg_t_on
+        ),
+        "t (D/a_inf)",
+        "measured p - mean (rho_inf a_inf^2)",
+        false,
+        false,
+        &traces,
+    )?;
+    md.push_str(&format!(
+        "\nFiles: {}, runs/closed-M*/probes.h5",
+        files.join(", ")
+    ));
+    Ok(StageResult {
+        summary: json!({"closed_loop": rows}),
+        markdown: md,
+        files,
+    })
+}
+
+pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let mut files = Vec::new();
+    let mut md = String::from(
+        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | stable | time to noise |\n|---|---|---|---|---|---|---|\n",
+    );
+    let floor = to_db(2.0 * ch.s.noise_var * ch.sample_dt);
+    let mut rows = Vec::new();
+    // The spectra as data too: one group per Mach number.
+    let h5_path = dir.join("spectra.h5");
+    let tmp = cavity_control::timeseries::tmp_path(&h5_path);
+    let h5 =
+        hdf5::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
+        g.new_dataset_builder()
+            .with_data(v)
+            .create(name)
+            .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
+        Ok(())
+    };
+    for &m in &ch.s.machs {
+        let (o, c) = outcome(ch, dir, m)?;
+        let g = h5.create_group(&mach_label(m))?;
+        put(&g, "st_open", &c[1].1.x)?;
+        put(&g, "psd_open_db", &c[1].1.y)?;
+        put(&g, "st_closed", &c[2].1.x)?;
+        put(&g, "psd_closed_db", &c[2].1.y)?;
+        let name = format!("spectra-{}.png", mach_label(m));
+        let fl = c[1].1.x.clone();
+        let n = fl.len();
+        lines(
+            &dir.join(&name),
+            &format!("Fig. 9: open- and closed-loop sensor spectra, M = {m}"),
+            "St = f L / U",
+            "PSD (dB re 1)",
+            false,
+            false,
+            &[
+                c[1].1.clone(),
+                c[2].1.clone(),
+                Curve::new(
+                    "noise floor 2 sigma^2 dt",
+                    vec![fl[0], fl[n - 1]],
+                    vec![floor, floor],
+                ),
+            ],
+        )?;
+        files.push(name);
+        md.push_str(&format!(
+            "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+            o.peak_st,
+            o.open_loop_peak_db,
+            o.closed_loop_db,
+            o.peak_reduction_db,
+            if o.stable { "yes" } else { "no" },
+            o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
+        ));
+        rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st}));
+    }
+    cavity_control::timeseries::write_str_attr(
+        &h5,
+        "units",
+        "St = f L / U; PSD of the measured sensor pressure (rho_inf a_inf^2), dB re 1, Welch",
+    )?;
+    h5.close()?;
+    std::fs::rename(&tmp, &h5_path)
+        .with_context(|| format!("cannot write {}", h5_path.display()))?;
+    files.push("spectra.h5".into());
+    md.push_str(&format!(
+        "\nWelch PSD with {} samples per segment (open loop from the limit cycle, closed loop \
+         from {} after switch-on); the measurement noise floor is {floor:.1} dB. The paper: \
+         41 dB at M = 0.6, 44 dB at 0.5, 37 dB at 0.7; stable for 0.4 <= M <= 0.7, only \
+         slightly reduced at 0.8.\n\nFiles: {}",
+        ch.s.segment,
+        ch.s.settle_t,
+        files.join(", ")
+    ));
+    Ok(StageResult {
+        summary: json!({"closed_loop": rows, "noise_floor_db": floor}),
+        markdown: md,
+        files,
+    })
+}

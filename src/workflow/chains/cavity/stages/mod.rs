@@ -1,0 +1,11 @@
+//! The nine stages of the cavity chain, in groups.
+
+mod closed;
+mod model;
+mod nu_gap;
+mod open;
+
+pub(super) use closed::{closed_design, closed_mach, spectra};
+pub(super) use model::{design, identification};
+pub(super) use nu_gap::nu_gap;
+pub(super) use open::{linearity, open_loop, phasor};

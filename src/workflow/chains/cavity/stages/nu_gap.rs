@@ -1,0 +1,127 @@
+//! Stage 9: off-design identification in the LQG loop and the nu-gap to
+//! the design model.
+
+use super::super::runs::{Run, Start};
+use super::super::{Chain, closed_name, forcing_std, lqg_options, mach_label};
+use super::closed::{TABLE_HEAD, fmt_outcome_row, outcome};
+use super::model::{plant_markov, write_model};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::design::stability_margin;
+use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::record::{col, sensor_rows};
+use anyhow::Result;
+use cavity_control::StateSpace;
+use cavity_control::era::Order;
+use cavity_control::lqg;
+use cavity_control::model_io::ModelFile;
+use cavity_control::nugap;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let std = forcing_std(dir)?;
+    let design = ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[1])))?;
+    let [wn, zeta, k] = ch.s.actuator;
+    let act = StateSpace::actuator(wn, zeta, k, ch.sample_dt)?;
+    let design_la = act.series(&design.sys)?;
+    let d = lqg::design(&design.sys, &lqg_options(ch))?;
+    let b = stability_margin(&d.plant, &d.controller)?;
+    // Identify where the regulator held the loop (OCID needs a stabilizer).
+    let mut ok = Vec::new();
+    let mut skipped = Vec::new();
+    for &m in ch.s.nugap_machs.iter().filter(|m| ch.s.machs.contains(m)) {
+        let (o, _) = outcome(ch, dir, m)?;
+        if o.stable {
+            ok.push(m)
+        } else {
+            skipped.push(m)
+        }
+    }
+    let runs = ok
+        .iter()
+        .map(|&m| -> Result<Run> {
+            let mut c = ch.lqg_control(dir, ch.s.nugap_lqg_t_on)?;
+            c.insert(
+                "forcing".into(),
+                toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t)),
+            );
+            Ok(Run {
+                name: format!("nugap-{}", mach_label(m)),
+                case: ch.case_for(m, ch.s.nugap_t, Some(c)),
+                start: Start::Initial(ch.checkpoint(dir, &closed_name(m))?),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, runs)?;
+    let mut gaps = BTreeMap::new();
+    let mut md = String::new();
+    let mut detail = Vec::new();
+    for &m in &ok {
+        let name = format!("nugap-{}", mach_label(m));
+        let ts = ch.record(dir, &name)?;
+        let fit = sensor_rows(&ts, ch.samples(ch.s.id_skip));
+        let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
+        let (markov, rel, method) = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov)?;
+        let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
+        let file = format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order);
+        write_model(
+            &dir.join(&file),
+            &r,
+            &markov,
+            method,
+            &format!("runs/{name}/probes.h5"),
+            y_mean,
+            ch.s.observer_order,
+        )?;
+        let g = nugap::nu_gap(&r.sys, &design_la)?;
+        gaps.insert(format!("{m}"), g.value);
+        md.push_str(&format!(
+            "M = {m}: {method} in the LQG loop ({} time units, forcing std {std:e}, relative \
+             residual {rel:.3}), ERA at {} states (actuator and flow): nu-gap to the design \
+             model with the actuator {:.3} (largest chordal distance {:.3} at St {:.3}, winding \
+             condition {}).\n\n",
+            ch.s.nugap_t,
+            ch.s.nugap_order,
+            g.value,
+            g.max_chordal,
+            g.at_hz * ch.st(m),
+            if g.winding_condition {
+                "holds"
+            } else {
+                "fails"
+            }
+        ));
+        detail.push(json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal, "winding_condition": g.winding_condition, "model_file": file}));
+    }
+    for m in &skipped {
+        md.push_str(&format!(
+            "M = {m}: not identified: the regulator does not stabilize this Mach number (stage \
+             7), and OCID needs a stabilized loop.\n\n"
+        ));
+    }
+    md.push_str(&format!(
+        "Generalized stability margin of the design loop b = {b:.3}: a plant within nu-gap b of \
+         the design model is stabilized by the regulator for certain.\n\n"
+    ));
+    let rows: Vec<Value> =
+        ch.s.machs
+            .iter()
+            .map(|m| json!({"nu_gap": gaps.get(&format!("{m}"))}))
+            .collect();
+    let mut table = String::from(TABLE_HEAD);
+    for &m in &ch.s.machs {
+        let (mut o, _) = outcome(ch, dir, m)?;
+        o.nu_gap = gaps.get(&format!("{m}")).copied();
+        table.push_str(&fmt_outcome_row(&o));
+    }
+    md.push_str(&table);
+    Ok(StageResult {
+        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "not_identified": skipped}}),
+        markdown: md,
+        files: detail
+            .iter()
+            .filter_map(|d| d["model_file"].as_str().map(str::to_string))
+            .collect(),
+    })
+}

@@ -1,0 +1,370 @@
+//! Stages 1-3: the open-loop runs to the limit cycle, the dynamic phasor
+//! switched on, and the linearity check of the stabilized loop.
+
+use super::super::runs::{Run, Start};
+use super::super::{Chain, lin_name, open_name, stabilized_start};
+use crate::plot::{Curve, lines};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::record::col;
+use crate::workflow::pipelines::spectra::{self, limit_cycle_time};
+use crate::workflow::pipelines::stats::{moving_std, std_dev};
+use anyhow::{Result, bail};
+use cavity_control::TimeSeries;
+use cavity_control::linearity;
+use cavity_control::spectral::{Spectrum, to_db};
+use serde_json::json;
+use std::path::Path;
+
+pub(crate) struct Peaks {
+    pub(crate) st: Vec<f64>,
+    pub(crate) freq: Vec<f64>,
+    pub(crate) levels_db: Vec<f64>,
+    pub(crate) spectrum: Spectrum,
+}
+
+/// Welch spectrum of the sensor samples `x` and its two strongest peaks.
+pub(crate) fn peaks(ch: &Chain, x: &[f64], mach: f64) -> Result<Peaks> {
+    let p = spectra::peaks(x, ch.sample_dt, &ch.welch(), 2)?;
+    Ok(Peaks {
+        st: p.freq.iter().map(|f| f * ch.st(mach)).collect(),
+        levels_db: p.levels_db(),
+        freq: p.freq,
+        spectrum: p.spectrum,
+    })
+}
+
+/// The open-loop record of one Mach number after its limit-cycle time.
+pub(crate) struct OpenLoop {
+    pub(crate) ts: TimeSeries,
+    /// Moving-RMS saturation time (None: not saturated).
+    pub(crate) limit_cycle_t: Option<f64>,
+    /// First sample of the analysed part.
+    pub(crate) first: usize,
+}
+
+pub(crate) fn open_loop_record(ch: &Chain, dir: &Path, m: f64) -> Result<OpenLoop> {
+    let ts = ch.record(dir, &open_name(m))?;
+    let y = col(&ts, "y");
+    let time = ts.time.to_vec();
+    let w = ch.samples(20.0).min(y.len() / 4).max(2);
+    let lc = limit_cycle_time(&time, &y, w);
+    // The analysed part: from the limit cycle, but at least the last
+    // third of the run (a run still growing gives its last third).
+    let last_third = 2 * y.len() / 3;
+    let first = lc
+        .map(|t| ((t / ch.sample_dt).round() as usize).min(last_third))
+        .unwrap_or(last_third);
+    Ok(OpenLoop {
+        ts,
+        limit_cycle_t: lc,
+        first,
+    })
+}
+
+pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let runs =
+        ch.s.machs
+            .iter()
+            .map(|&m| Run {
+                name: open_name(m),
+                case: ch.case_for(m, ch.s.open_t, None),
+                start: Start::Fresh,
+            })
+            .collect();
+    ch.run_all(dir, runs)?;
+    let mut rows = Vec::new();
+    let mut curves = Vec::new();
+    let mut md = String::from(
+        "| M | limit cycle at t | RMS | St 1 | dB 1 | St 2 | dB 2 |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut design = json!({});
+    for &m in &ch.s.machs {
+        let ol = open_loop_record(ch, dir, m)?;
+        let y = col(&ol.ts, "y");
+        let x = &y[ol.first..];
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        let r = std_dev(x);
+        let p = peaks(ch, x, m)?;
+        let row = json!({
+            "mach": m,
+            "limit_cycle_time": ol.limit_cycle_t,
+            "analysed_from": ol.first as f64 * ch.sample_dt,
+            "rms": r,
+            "mean": mean,
+            "st_peaks": p.st,
+            "freq_peaks": p.freq,
+            "levels_db": p.levels_db,
+        });
+        let cell = |v: &[f64], k: usize, prec: usize| {
+            v.get(k).map_or("-".into(), |x| format!("{x:.prec$}"))
+        };
+        md.push_str(&format!(
+            "| {m} | {} | {r:.3e} | {} | {} | {} | {} |\n",
+            ol.limit_cycle_t
+                .map_or("not saturated".into(), |t| format!("{t:.1}")),
+            cell(&p.st, 0, 3),
+            cell(&p.levels_db, 0, 1),
+            cell(&p.st, 1, 3),
+            cell(&p.levels_db, 1, 1),
+        ));
+        curves.push(Curve::new(
+            format!("M = {m}"),
+            p.spectrum.freq.iter().map(|f| f * ch.st(m)).collect(),
+            p.spectrum.value.iter().map(|v| to_db(*v)).collect(),
+        ));
+        if m == ch.design_mach {
+            design = row.clone();
+            lines(
+                &dir.join("open_loop_trace.png"),
+                &format!("Uncontrolled sensor pressure, M = {m}"),
+                "t (D/a_inf)",
+                "p - mean at (L, -D/2) (rho_inf a_inf^2)",
+                false,
+                false,
+                &[Curve::new(
+                    "p - mean",
+                    ol.ts.time.to_vec(),
+                    y.iter().map(|v| v - mean).collect(),
+                )],
+            )?;
+        }
+        rows.push(row);
+    }
+    lines(
+        &dir.join("open_loop_spectra.png"),
+        "Open-loop sensor spectra on the limit cycle",
+        "St = f L / U",
+        "PSD (dB re 1)",
+        false,
+        false,
+        &curves,
+    )?;
+    md.push_str(&format!(
+        "\nOpen-loop runs of {} time units from the case's initial state; spectra (Welch, {} \
+         samples per segment) from the limit-cycle time (moving RMS over 20 at 90% of the last; \
+         at most the last third of the run).\n\nFiles: open_loop_trace.png, \
+         open_loop_spectra.png, runs/open-M*/probes.h5",
+        ch.s.open_t, ch.s.segment
+    ));
+    Ok(StageResult {
+        summary: json!({"open_loop": {
+            "mach": ch.design_mach,
+            "st_peaks": design["st_peaks"],
+            "levels_db": design["levels_db"],
+            "rms": design["rms"],
+            "limit_cycle_time": design["limit_cycle_time"],
+            "by_mach": rows,
+        }}),
+        markdown: md,
+        files: vec!["open_loop_trace.png".into(), "open_loop_spectra.png".into()],
+    })
+}
+
+/// Time series of a branch shifted to the open-loop run's time axis.
+pub(crate) fn shifted_time(ts: &TimeSeries) -> Vec<f64> {
+    let t0 = ts
+        .attrs
+        .get("initial_time")
+        .and_then(|s| s.parse::<f64>().ok())
+        .unwrap_or(0.0);
+    ts.time.iter().map(|t| t + t0).collect()
+}
+
+pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if ch.s.stabilizer == "none" {
+        return Ok(StageResult {
+            summary: json!({"phasor": {"used": false}}),
+            markdown: "No stabilizer: the case is open-loop stable (`stabilizer = \"none\"`)."
+                .into(),
+            files: vec![],
+        });
+    }
+    let m = ch.design_mach;
+    ch.run_all(
+        dir,
+        vec![Run {
+            name: "phasor".into(),
+            case: ch.case_for(
+                m,
+                ch.s.phasor_t,
+                Some(ch.stabilized_control(ch.s.phasor_t_on)),
+            ),
+            start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+        }],
+    )?;
+    let ts = ch.record(dir, "phasor")?;
+    let y = col(&ts, "y");
+    let n_on = ch.samples(ch.s.phasor_t_on).min(y.len());
+    let w = ch.samples(ch.s.noise_window).min(y.len());
+    let lc = std_dev(&y[..n_on.max(1)]);
+    let tail = std_dev(&y[y.len() - w..]);
+    let sigma = ch.noise_std();
+    let mr = moving_std(&y, w);
+    // mr[k] is the std over samples k .. k + w.
+    let ttn = (n_on..mr.len())
+        .find(|&k| mr[k] <= 1.5 * sigma)
+        .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.phasor_t_on);
+    let ol = ch.record(dir, &open_name(m))?;
+    let mut t_all = ol.time.to_vec();
+    let mut y_all = col(&ol, "y");
+    t_all.extend(shifted_time(&ts));
+    y_all.extend(&y);
+    // Fluctuations about the limit cycle's mean (the sensor reads p).
+    let p_mean = y_all.iter().sum::<f64>() / y_all.len() as f64;
+    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
+    let t_on_abs = ch.s.open_t + ch.s.phasor_t_on;
+    lines(
+        &dir.join("phasor_trace.png"),
+        &format!("Dynamic phasor switched on at t = {t_on_abs} (M = {m})"),
+        "t (D/a_inf)",
+        "measured p - mean (rho_inf a_inf^2)",
+        false,
+        false,
+        &[
+            Curve::new("sensor", t_all, y_all),
+            Curve::new(
+                "switch-on",
+                vec![t_on_abs, t_on_abs],
+                vec![-3.0 * lc, 3.0 * lc],
+            ),
+        ],
+    )?;
+    let ratio = tail / sigma;
+    Ok(StageResult {
+        summary: json!({"phasor": {
+            "used": true,
+            "limit_cycle_rms": lc,
+            "final_rms": tail,
+            "noise_std": sigma,
+            "final_rms_over_noise_std": ratio,
+            "time_to_noise": ttn,
+        }}),
+        markdown: format!(
+            "The dynamic phasor ({} modes) switched on at t = {} of its branch from the limit \
+             cycle: the measured sensor RMS goes from {lc:.3e} to {tail:.3e} over the last {} \
+             time units, {ratio:.2} x the noise std {sigma:.3e} (1 = the noise alone); at the \
+             noise level (moving RMS <= 1.5 noise std) {} after switch-on.\n\nFiles: \
+             phasor_trace.png, runs/phasor/probes.h5",
+            ch.s.phasor_modes.len(),
+            ch.s.phasor_t_on,
+            ch.s.noise_window,
+            ttn.map_or("never".into(), |t| format!("{t:.1} time units")),
+        ),
+        files: vec!["phasor_trace.png".into()],
+    })
+}
+
+pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let m = ch.design_mach;
+    let from = stabilized_start(ch, dir)?;
+    let a = 2.0;
+    let mut std = ch.s.forcing_std;
+    let mut tried = Vec::new();
+    let n = ch.samples(ch.s.lin_t);
+    let run = |name: String, comps: &[(f64, u64)], t_end: f64| Run {
+        name,
+        // Forcing windows are as long as the identification run, so the
+        // first linearity run can be continued into it (same case).
+        case: ch.case_for(
+            m,
+            t_end,
+            Some({
+                let mut c = ch.stabilized_control(ch.s.forcing_phasor_t_on);
+                if !comps.is_empty() {
+                    c.insert(
+                        "forcing".into(),
+                        toml::Value::Table(ch.forcing(comps, ch.s.id_t)),
+                    );
+                }
+                c
+            }),
+        ),
+        start: Start::Initial(from.clone()),
+    };
+    let (lin, std) = loop {
+        let specs: [(&str, Vec<(f64, u64)>); 5] = [
+            ("zero", vec![]),
+            ("u1", vec![(std, 21)]),
+            ("u2", vec![(std, 22)]),
+            ("sum", vec![(std, 21), (std, 22)]),
+            ("scaled", vec![(a * std, 21)]),
+        ];
+        ch.run_all(
+            dir,
+            specs
+                .iter()
+                .map(|(w, c)| run(lin_name(std, w), c, ch.s.lin_t))
+                .collect(),
+        )?;
+        let y = |w: &str| -> Result<Vec<f64>> {
+            let ts = ch.record(dir, &lin_name(std, w))?;
+            let v = col(&ts, "y");
+            if v.len() < n {
+                bail!("{}: {} samples, expected {n}", lin_name(std, w), v.len());
+            }
+            Ok(v[..n].to_vec())
+        };
+        let y0 = y("zero")?;
+        let forced = |w: &str| -> Result<Vec<f64>> {
+            Ok(y(w)?.iter().zip(&y0).map(|(a, b)| a - b).collect())
+        };
+        let l = linearity::check(
+            &forced("u1")?,
+            &forced("u2")?,
+            &forced("sum")?,
+            &forced("scaled")?,
+            a,
+        )?;
+        tried.push(json!({"forcing_std": std, "additivity_err": l.additivity_err, "homogeneity_err": l.homogeneity_err}));
+        if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol || tried.len() > ch.s.lin_tries {
+            break (l, std);
+        }
+        std /= 2.0;
+    };
+    if lin.additivity_err.max(lin.homogeneity_err) >= ch.s.lin_tol {
+        bail!(
+            "the linearity check does not hold down to a forcing std of {std:e}: {tried:?} \
+             (tolerance {})",
+            ch.s.lin_tol
+        );
+    }
+    std::fs::write(
+        dir.join("linearity.json"),
+        serde_json::to_string_pretty(&json!({"forcing_std": std, "tried": tried}))?,
+    )?;
+    Ok(StageResult {
+        summary: json!({"identification": {"linearity": {
+            "additivity_err": lin.additivity_err,
+            "homogeneity_err": lin.homogeneity_err,
+            "forcing_std": std,
+            "scale": a,
+            "tolerance": ch.s.lin_tol,
+            "record_t": ch.s.lin_t,
+            "tried": tried,
+        }}}),
+        markdown: format!(
+            "White-noise forcing uw (std {std:e}, band {} a_inf/D) of the \
+             stabilized loop at M = {m}, every run from the same stabilized state with the same \
+             noise seed; responses y(u) - y(0) over {} time units: additivity error {:.2e} \
+             (u1, u2 of seeds 21, 22 and their sum), homogeneity error {:.2e} (u1 and {a} u1), \
+             tolerance {}. Tried: {}.\n\nFiles: linearity.json, runs/lin-*",
+            ch.s.forcing_band
+                .map_or("up to Nyquist".to_string(), |b| format!("{b:?}")),
+            ch.s.lin_t,
+            lin.additivity_err,
+            lin.homogeneity_err,
+            ch.s.lin_tol,
+            tried
+                .iter()
+                .map(|t| format!(
+                    "std {:e}: {:.2e} / {:.2e}",
+                    t["forcing_std"].as_f64().unwrap_or(0.0),
+                    t["additivity_err"].as_f64().unwrap_or(0.0),
+                    t["homogeneity_err"].as_f64().unwrap_or(0.0)
+                ))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+        files: vec!["linearity.json".into()],
+    })
+}

@@ -1,0 +1,295 @@
+//! The chains: a paper section end to end (`cavity reproduce`), as a list
+//! of resumable stages that call the pipelines.
+//!
+//! # The stage runner (generic: the Rijke chain is one stage list, the
+//! cavity DNS chain another)
+//! - A chain is a context `C` (the case and its settings) and a list of
+//!   [`Stage<C>`]. A stage reads what earlier stages wrote into DIR (HDF5
+//!   records, model and controller files) and writes its own files there, so
+//!   every stage can run in a later process than the one before it.
+//! - After a stage succeeds the runner writes its done marker
+//!   `DIR/stages/NN-name.json` (atomically, after the stage's files): its
+//!   summary fragment, its markdown, its files and its wall time. A rerun
+//!   skips every stage whose marker exists and whose files are all present;
+//!   `--redo NAME` reruns that stage and every stage after it.
+//! - `DIR/summary.json` is the deep merge of the done stages' fragments in
+//!   stage order (objects merge key by key; two arrays of objects of the same
+//!   length merge row by row, so a later stage can add a column, e.g.
+//!   `nu_gap`, to an earlier stage's table), plus `"stages"` with the timings.
+//!   `DIR/summary.md` is the stages' markdown in order. Both are rewritten
+//!   after every stage.
+//! - `DIR/input.json` holds the effective case text and the chain's settings;
+//!   a rerun with a different case or settings into the same DIR is refused
+//!   rather than mixing two reproductions.
+
+pub mod cavity;
+pub mod rijke;
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What a stage hands back to the runner.
+#[derive(Debug, Clone, Default)]
+pub struct StageResult {
+    /// JSON object deep-merged into summary.json.
+    pub summary: Value,
+    /// Markdown for summary.md (a few lines or a table).
+    pub markdown: String,
+    /// Files the stage wrote, relative to DIR (checked on resume).
+    pub files: Vec<String>,
+}
+
+/// One stage of a chain.
+pub struct Stage<C> {
+    /// File-safe identifier (the done marker's name and `--redo` argument).
+    pub name: &'static str,
+    /// One-line description (summary.md heading).
+    pub title: &'static str,
+    pub run: fn(&C, &Path) -> Result<StageResult>,
+}
+
+fn marker_path(dir: &Path, i: usize, name: &str) -> PathBuf {
+    dir.join("stages").join(format!("{:02}-{name}.json", i + 1))
+}
+
+/// Reads a stage's done marker if it is complete (all its files present).
+fn read_marker(path: &Path, dir: &Path) -> Option<Value> {
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    let files = m.get("files")?.as_array()?;
+    files
+        .iter()
+        .all(|f| f.as_str().is_some_and(|f| dir.join(f).exists()))
+        .then_some(m)
+}
+
+/// Temporary file beside `path`, then rename: readers never see half a file.
+pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// A JSON file an earlier stage wrote.
+pub(crate) fn read_json(path: &Path) -> Result<Value> {
+    serde_json::from_str(
+        &std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+    )
+    .with_context(|| format!("{}: not valid JSON", path.display()))
+}
+
+/// Runs the chain's stages into `dir`, skipping the finished ones (see the
+/// module docs). `input` identifies the reproduction (case and settings).
+/// Returns the merged summary.
+pub fn run_stages<C>(
+    ctx: &C,
+    dir: &Path,
+    input: &Value,
+    stages: &[Stage<C>],
+    redo: &[String],
+) -> Result<Value> {
+    for r in redo {
+        if !stages.iter().any(|s| s.name == r) {
+            let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
+            bail!(
+                "--redo {r}: no such stage; the stages are {}",
+                names.join(", ")
+            );
+        }
+    }
+    std::fs::create_dir_all(dir.join("stages"))
+        .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
+    let input_path = dir.join("input.json");
+    if let Ok(old) = std::fs::read_to_string(&input_path) {
+        let old: Value = serde_json::from_str(&old)
+            .with_context(|| format!("{}: not valid JSON", input_path.display()))?;
+        if &old != input {
+            bail!(
+                "{} holds a reproduction of another case or with other settings ({}); \
+                 give a new --out directory or remove this one",
+                dir.display(),
+                input_path.display()
+            );
+        }
+    } else {
+        write_atomic(&input_path, &serde_json::to_string_pretty(input)?)?;
+    }
+    let first_redo = stages
+        .iter()
+        .position(|s| redo.iter().any(|r| r == s.name))
+        .unwrap_or(stages.len());
+    let bar = indicatif::ProgressBar::new(stages.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("reproduce [{pos}/{len}] {msg} ({elapsed})")
+            .expect("valid template"),
+    );
+    let mut markers = Vec::new();
+    let mut timings = Vec::new();
+    for (i, st) in stages.iter().enumerate() {
+        let path = marker_path(dir, i, st.name);
+        bar.set_message(st.title);
+        if i < first_redo
+            && let Some(m) = read_marker(&path, dir)
+        {
+            bar.suspend(|| eprintln!("stage {} {}: done before, skipped", i + 1, st.name));
+            timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": true}));
+            markers.push(m);
+            bar.inc(1);
+            continue;
+        }
+        let _ = std::fs::remove_file(&path);
+        let t0 = Instant::now();
+        let res = (st.run)(ctx, dir).with_context(|| format!("stage {} ({})", i + 1, st.name))?;
+        let secs = t0.elapsed().as_secs_f64();
+        let m = json!({
+            "stage": st.name,
+            "title": st.title,
+            "seconds": secs,
+            "files": res.files,
+            "summary": res.summary,
+            "markdown": res.markdown,
+            "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
+        });
+        write_atomic(&path, &serde_json::to_string_pretty(&m)?)?;
+        bar.suspend(|| eprintln!("stage {} {}: {secs:.1} s", i + 1, st.name));
+        timings.push(json!({"name": st.name, "seconds": secs, "skipped": false}));
+        markers.push(m);
+        write_summary(dir, &markers, &timings)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    write_summary(dir, &markers, &timings)
+}
+
+fn write_summary(dir: &Path, markers: &[Value], timings: &[Value]) -> Result<Value> {
+    let mut summary = json!({});
+    let mut md = String::from("# Reproduction summary\n\n");
+    for m in markers {
+        merge(&mut summary, &m["summary"]);
+        md.push_str(&format!(
+            "## {}\n\n{}\n\n",
+            m["title"].as_str().unwrap_or(""),
+            m["markdown"].as_str().unwrap_or("").trim_end()
+        ));
+    }
+    summary["stages"] = json!(timings);
+    write_atomic(
+        &dir.join("summary.json"),
+        &serde_json::to_string_pretty(&summary)?,
+    )?;
+    write_atomic(&dir.join("summary.md"), &md)?;
+    Ok(summary)
+}
+
+/// Deep merge of `b` into `a` (see the module docs).
+pub fn merge(a: &mut Value, b: &Value) {
+    match (a, b) {
+        (Value::Object(a), Value::Object(b)) => {
+            for (k, v) in b {
+                match a.get_mut(k) {
+                    Some(old) => merge(old, v),
+                    None => {
+                        a.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (Value::Array(a), Value::Array(b))
+            if a.len() == b.len()
+                && a.iter().chain(b.iter()).all(Value::is_object)
+                && !a.is_empty() =>
+        {
+            for (x, y) in a.iter_mut().zip(b) {
+                merge(x, y);
+            }
+        }
+        (a, b) => *a = b.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+
+    #[test]
+    fn merge_adds_columns_to_tables() {
+        let mut a = json!({"x": {"p": 1}, "t": [{"l": 1, "s": true}, {"l": 2, "s": false}]});
+        merge(
+            &mut a,
+            &json!({"x": {"q": 2}, "t": [{"g": 0.1}, {"g": 0.2}], "v": [1, 2]}),
+        );
+        assert_eq!(
+            a,
+            json!({"x": {"p": 1, "q": 2}, "t": [{"l": 1, "s": true, "g": 0.1},
+                   {"l": 2, "s": false, "g": 0.2}], "v": [1, 2]})
+        );
+    }
+
+    struct Ctx {
+        runs: Cell<usize>,
+    }
+
+    fn first(c: &Ctx, dir: &Path) -> Result<StageResult> {
+        c.runs.set(c.runs.get() + 1);
+        std::fs::write(dir.join("a.txt"), "a")?;
+        Ok(StageResult {
+            summary: json!({"a": 1}),
+            markdown: "first".into(),
+            files: vec!["a.txt".into()],
+        })
+    }
+
+    fn second(c: &Ctx, dir: &Path) -> Result<StageResult> {
+        c.runs.set(c.runs.get() + 10);
+        assert!(dir.join("a.txt").exists(), "reads the first stage's file");
+        Ok(StageResult {
+            summary: json!({"b": 2}),
+            markdown: "second".into(),
+            files: vec![],
+        })
+    }
+
+    #[test]
+    fn resumes_skips_done_stages_and_refuses_another_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let stages = [
+            Stage {
+                name: "one",
+                title: "One",
+                run: first,
+            },
+            Stage {
+                name: "two",
+                title: "Two",
+                run: second,
+            },
+        ];
+        let ctx = Ctx { runs: Cell::new(0) };
+        let input = json!({"case": "x"});
+        let s = run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        assert_eq!((s["a"].clone(), s["b"].clone()), (json!(1), json!(2)));
+        assert_eq!(ctx.runs.get(), 11);
+        // Rerun: both skipped, same summary.
+        let s2 = run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        assert_eq!(ctx.runs.get(), 11);
+        assert_eq!(s2["a"], json!(1));
+        assert_eq!(s2["stages"][0]["skipped"], json!(true));
+        // A stage whose file went missing runs again; the later one does not.
+        std::fs::remove_file(dir.path().join("a.txt")).unwrap();
+        run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        assert_eq!(ctx.runs.get(), 12);
+        // --redo one reruns it and everything after it.
+        run_stages(&ctx, dir.path(), &input, &stages, &["one".into()]).unwrap();
+        assert_eq!(ctx.runs.get(), 23);
+        let md = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
+        assert!(md.contains("## One\n\nfirst") && md.contains("## Two\n\nsecond"));
+        let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &[]).unwrap_err();
+        assert!(e.to_string().contains("another case"), "{e}");
+        let e = run_stages(&ctx, dir.path(), &input, &stages, &["three".into()]).unwrap_err();
+        assert!(e.to_string().contains("no such stage"), "{e}");
+    }
+}

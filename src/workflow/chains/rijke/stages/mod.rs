@@ -1,0 +1,11 @@
+//! The nine stages of the Rijke chain, in groups.
+
+mod closed;
+mod model;
+mod open;
+mod sweep;
+
+pub(super) use closed::{spectra, switch_on};
+pub(super) use model::{design, identification};
+pub(super) use open::{limit_cycle, linearity, phase_shift};
+pub(super) use sweep::{length_sweep, nu_gap};

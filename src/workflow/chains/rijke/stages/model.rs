@@ -1,0 +1,252 @@
+//! Stages 4-5: identification (OCID + ERA, Fig. 11) and the LQG designs
+//! (Fig. 12).
+
+use super::super::{Chain, forcing_std, lqg_options, ocid_markov, stabilized};
+use crate::plot::{Curve, bars_log, bode};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
+use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::identify::{model_attrs, write_model};
+use crate::workflow::pipelines::record::col;
+use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
+use crate::workflow::pipelines::spectra::tf_estimate;
+use crate::workflow::pipelines::stats::median;
+use anyhow::Result;
+use cavity_control::StateSpace;
+use cavity_control::era::Order;
+use cavity_control::model_io::ModelFile;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Stage 4.
+pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let std = forcing_std(dir)?;
+    let (mut p, mut c) = stabilized(ch)?;
+    let forcing = ch.white(std, 21, ch.s.id_s)?;
+    let mut ts = ch.record(&mut p, Some(&mut c), &forcing, ch.samples(ch.s.id_s))?;
+    ch.write_ts(
+        &mut ts,
+        &dir.join("identification.h5"),
+        "closed-loop forcing for identification",
+    )?;
+    let (markov, rel) = ocid_markov(&ts, ch.s.observer_order, ch.s.n_markov)?;
+    let mut files = vec!["identification.h5".to_string()];
+    let mut models = BTreeMap::new();
+    let mut hsv = Vec::new();
+    for n in [ch.s.orders[0], ch.s.orders[1], ch.s.small_order] {
+        let r = identify::model(&markov, ch.dt(), Order::Fixed(n))?;
+        hsv = r.hankel_singular_values.to_vec();
+        let name = format!("model-{n}.h5");
+        let mut attrs = model_attrs("ocid", "identification.h5", ch.s.observer_order, &r);
+        attrs.insert(
+            "units".into(),
+            "u: loudspeaker V, y: microphone Pa, dt in s".into(),
+        );
+        write_model(&dir.join(&name), &r, &markov, attrs)?;
+        files.push(name);
+        models.insert(n, r);
+    }
+    let [big, small] = ch.s.orders;
+    bars_log(
+        &dir.join("hankel_singular_values.png"),
+        &format!(
+            "Hankel singular values; H-inf bound: {:.2e} at {big}, {:.2e} at {small} states",
+            models[&big].hinf_bound, models[&small].hinf_bound
+        ),
+        &hsv[..hsv.len().min(200)],
+    )?;
+    files.push("hankel_singular_values.png".into());
+    // Fig. 11: model against the closed-loop spectral estimate S(y,uw)/S(u,uw).
+    let (est, _) = tf_estimate(
+        &col(&ts, "u"),
+        &col(&ts, "y"),
+        Some(&col(&ts, "uw")),
+        ch.dt(),
+        &ch.welch(),
+    )?;
+    let band: Vec<usize> = (0..est.freq.len())
+        .filter(|&i| est.freq[i] >= 50.0 && est.freq[i] <= 2000.0)
+        .collect();
+    let fb: Vec<f64> = band.iter().map(|&i| est.freq[i]).collect();
+    let hb: Vec<_> = band.iter().map(|&i| est.h[i]).collect();
+    let mut mags = vec![Curve::new(
+        "spectral estimate",
+        fb.clone(),
+        hb.iter().map(|h| 20.0 * h.norm().log10()).collect(),
+    )];
+    let mut phases = vec![Curve::new("spectral estimate", fb.clone(), unwrap_deg(&hb))];
+    let mut fit = serde_json::Map::new();
+    // Agreement where the estimate is trustworthy: coherence above 0.9.
+    let trusted: Vec<usize> = band
+        .iter()
+        .enumerate()
+        .filter(|(_, i)| est.coherence[**i] > 0.9)
+        .map(|(j, _)| j)
+        .collect();
+    for n in [big, small] {
+        let g = siso(&models[&n].sys, &fb)?;
+        let err: Vec<f64> = trusted
+            .iter()
+            .map(|&j| (g[j] - hb[j]).norm() / hb[j].norm())
+            .collect();
+        let med = median(&err);
+        fit.insert(
+            format!("{n}"),
+            json!({"median_relative_error": med, "n_frequencies": err.len()}),
+        );
+        let (mc, pc) = bode_curves(format!("{n}-state model"), &fb, &g);
+        mags.push(mc);
+        phases.push(pc);
+    }
+    bode(
+        &dir.join("model_vs_spectral.png"),
+        "Fig. 11: models against the closed-loop spectral estimate (V -> Pa)",
+        "f (Hz)",
+        &mags,
+        &phases,
+    )?;
+    files.push("model_vs_spectral.png".into());
+    let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
+        Ok(sys
+            .poles()?
+            .iter()
+            .filter(|z| z.im >= 0.0)
+            .map(|z| {
+                let s = z.ln() / ch.dt();
+                json!({"frequency_hz": s.im / std::f64::consts::TAU, "growth_rate_per_s": s.re})
+            })
+            .collect())
+    };
+    let summary = json!({"identification": {
+        "orders": [big, small],
+        "small_order": ch.s.small_order,
+        "hankel_singular_values": &hsv[..hsv.len().min(200)],
+        "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound,
+                        format!("{}", ch.s.small_order): models[&ch.s.small_order].hinf_bound},
+        "record_s": ch.s.id_s,
+        "forcing_std_v": std,
+        "observer_order": ch.s.observer_order,
+        "n_markov": ch.s.n_markov,
+        "relative_residual": rel,
+        "fit_vs_spectral": fit,
+        "poles_8": pole_list(&models[&small].sys)?,
+    }});
+    let md = format!(
+        "{} s of white-noise forcing (std {std} V) with the phase-shift controller on; OCID \
+         (observer order {}, {} Markov parameters, relative residual {rel:.3}), ERA at {big}, \
+         {small} and {} states. H-infinity bounds (2 x discarded HSV): {:.3e} ({big}), {:.3e} \
+         ({small}). Median relative error against the spectral estimate where coherence > 0.9 \
+         ({} frequencies): {:.3} ({big} states), {:.3} ({small} states). Design-model poles: {}.\
+         \n\nFiles: identification.h5, model-{big}.h5, model-{small}.h5, model-{}.h5, \
+         hankel_singular_values.png, model_vs_spectral.png",
+        ch.s.id_s,
+        ch.s.observer_order,
+        ch.s.n_markov,
+        ch.s.small_order,
+        models[&big].hinf_bound,
+        models[&small].hinf_bound,
+        trusted.len(),
+        fit[&format!("{big}")]["median_relative_error"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        fit[&format!("{small}")]["median_relative_error"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        pole_list(&models[&small].sys)?
+            .iter()
+            .map(|p| format!(
+                "{:.1} Hz ({:+.1} /s)",
+                p["frequency_hz"].as_f64().unwrap_or(0.0),
+                p["growth_rate_per_s"].as_f64().unwrap_or(0.0)
+            ))
+            .collect::<Vec<_>>()
+            .join(", "),
+        ch.s.small_order,
+    );
+    Ok(StageResult {
+        summary,
+        markdown: md,
+        files,
+    })
+}
+
+/// Stage 5.
+pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let mut out = serde_json::Map::new();
+    let mut md = String::new();
+    let mut files = Vec::new();
+    let opt = lqg_options(ch);
+    for n in [ch.s.orders[1], ch.s.small_order] {
+        let model = ModelFile::read(dir.join(format!("model-{n}.h5")))?;
+        let designed = pdesign::design(&model.sys, &opt, || format!("LQG on the {n}-state model"))?;
+        let radius = designed.radius;
+        let m = designed.siso_margins()?;
+        let d = &designed.lqg;
+        let name = format!("lqg-{n}.h5");
+        pdesign::controller_file(d, &opt, format!("model-{n}.h5"), &model)
+            .write(dir.join(&name))?;
+        files.push(name.clone());
+        let fin = finite;
+        let entry = json!({
+            "gain_margin_db": fin(m.gain_margin_db),
+            "upper_gain_margin_db": fin(m.upper_gain_margin_db),
+            "lower_gain_margin_db": fin(m.lower_gain_margin_db),
+            "phase_margin_deg": fin(m.phase_margin_deg),
+            "phase_margin_hz": m.phase_margin_hz,
+            "closed_loop_spectral_radius": radius,
+            "stability_margin_b": stability_margin(&d.plant, &d.controller)?,
+            "controller_file": name,
+        });
+        md.push_str(&format!(
+            "{n}-state model: LQG with Qx = C^T C, qu = {:e}, sensor noise variance {:e} Pa^2, \
+             input process noise variance {:e} V^2 -> closed-loop spectral radius {radius:.6}, \
+             gain margin {:.2} dB (down {:.2} dB, up {:.2} dB), phase margin {:.1} deg at {} Hz, \
+             generalized stability margin b = {:.3}.\n\n",
+            opt.qu,
+            opt.noise_var,
+            opt.process_var,
+            m.gain_margin_db,
+            m.lower_gain_margin_db,
+            m.upper_gain_margin_db,
+            m.phase_margin_deg,
+            m.phase_margin_hz.map_or("-".into(), |f| format!("{f:.1}")),
+            entry["stability_margin_b"].as_f64().unwrap_or(f64::NAN),
+        ));
+        if n == ch.s.orders[1] {
+            for (k, v) in entry.as_object().expect("object") {
+                out.insert(k.clone(), v.clone());
+            }
+            let f = log_freqs(5.0, 0.5 * ch.fs() * 0.999, 600);
+            let mut mags = Vec::new();
+            let mut phases = Vec::new();
+            for (label, g) in ["C (regulator)", "P (plant model)", "CP (loop gain)"]
+                .into_iter()
+                .zip(bode_data(d, &f)?)
+            {
+                let (m, p) = bode_curves(label, &f, &g);
+                mags.push(m);
+                phases.push(p);
+            }
+            bode(
+                &dir.join("lqg_bode.png"),
+                &format!("Fig. 12: LQG regulator C, plant P and loop gain CP ({n} states)"),
+                "f (Hz)",
+                &mags,
+                &phases,
+            )?;
+            files.push("lqg_bode.png".into());
+        } else {
+            out.insert("small_order".into(), entry);
+        }
+    }
+    out.insert("qu".into(), json!(opt.qu));
+    out.insert("noise_var".into(), json!(opt.noise_var));
+    out.insert("process_var".into(), json!(opt.process_var));
+    md.push_str(&format!("Files: {}", files.join(", ")));
+    Ok(StageResult {
+        summary: json!({"design": out}),
+        markdown: md,
+        files,
+    })
+}

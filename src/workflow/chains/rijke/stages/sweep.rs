@@ -1,0 +1,284 @@
+//! Stages 8-9: the length sweep (LQG against phase shift) and the nu-gap
+//! from each length's identified model to the design model.
+
+use super::super::outcome::{Outcome, outcome};
+use super::super::{Chain, controller_of, forcing_std, ocid_markov, three_lengths};
+use crate::plot::{Curve, lines};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::design::stability_margin;
+use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::response::max_chordal_in_band;
+use anyhow::Result;
+use cavity_control::StateSpace;
+use cavity_control::controllers::{Forcing, LtiController, PhaseShift};
+use cavity_control::era::Order;
+use cavity_control::model_io::ModelFile;
+use cavity_control::nugap;
+use rayon::prelude::*;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One sweep length: LQG (design order), LQG (small order), phase shift, long-delay phase shift.
+type SweepPoint = (f64, Outcome, Outcome, Outcome, Outcome);
+
+/// Stage 8.
+pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let k8 = controller_of(dir, ch.s.orders[1])?;
+    let k2 = controller_of(dir, ch.s.small_order)?;
+    let results: Vec<Result<SweepPoint>> =
+        ch.s.sweep_mm
+            .par_iter()
+            .map(|&l| {
+                let p0 = ch.settled(l)?;
+                let o8 = outcome(
+                    ch,
+                    &ch.switch_on(&mut p0.clone(), LtiController::new(k8.clone()))?,
+                );
+                let o2 = outcome(
+                    ch,
+                    &ch.switch_on(&mut p0.clone(), LtiController::new(k2.clone()))?,
+                );
+                let ops = outcome(ch, &ch.switch_on(&mut p0.clone(), ch.phase_shift()?)?);
+                let long = PhaseShift::new(ch.s.ps_gain_v_per_pa, ch.s.ps_long_delay_samples)?;
+                let olong = outcome(ch, &ch.switch_on(&mut p0.clone(), long)?);
+                Ok((l, o8, o2, ops, olong))
+            })
+            .collect();
+    let mut rows = Vec::new();
+    let mut md = format!(
+        "| length (mm) | LQG ({}) stable | reduction (dB) | LQG ({}) stable | reduction (dB) | phase shift ({} samples) stable | reduction (dB) | phase shift ({} samples) stable | reduction (dB) |\n|---|---|---|---|---|---|---|---|---|\n",
+        ch.s.orders[1], ch.s.small_order, ch.s.ps_delay_samples, ch.s.ps_long_delay_samples
+    );
+    let (mut c8, mut c2, mut cps, mut clong) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let ls: Vec<f64> = ch.s.sweep_mm.clone();
+    for r in results {
+        let (l, o8, o2, ops, olong) = r?;
+        md.push_str(&format!(
+            "| {l:.0} | {} | {:.1} | {} | {:.1} | {} | {:.1} | {} | {:.1} |\n",
+            o8.stable,
+            o8.rms_reduction_db,
+            o2.stable,
+            o2.rms_reduction_db,
+            ops.stable,
+            ops.rms_reduction_db,
+            olong.stable,
+            olong.rms_reduction_db
+        ));
+        clong.push(olong.rms_reduction_db);
+        c8.push(o8.rms_reduction_db);
+        c2.push(o2.rms_reduction_db);
+        cps.push(ops.rms_reduction_db);
+        rows.push(json!({
+            "length_mm": l,
+            "lqg_stable": o8.stable,
+            "phase_shift_stable": ops.stable,
+            "lqg_small_order_stable": o2.stable,
+            "lqg_rms_reduction_db": o8.rms_reduction_db,
+            "lqg_small_order_rms_reduction_db": o2.rms_reduction_db,
+            "phase_shift_rms_reduction_db": ops.rms_reduction_db,
+            "phase_shift_long_delay_stable": olong.stable,
+            "phase_shift_long_delay_rms_reduction_db": olong.rms_reduction_db,
+            "lqg_time_to_noise": o8.time_to_noise,
+        }));
+    }
+    let range = |flags: &[bool]| -> String {
+        let st: Vec<String> = ls
+            .iter()
+            .zip(flags)
+            .filter(|(_, s)| **s)
+            .map(|(l, _)| format!("{l:.0}"))
+            .collect();
+        if st.is_empty() {
+            "none".into()
+        } else {
+            st.join(", ")
+        }
+    };
+    let f8: Vec<bool> = rows
+        .iter()
+        .map(|r| r["lqg_stable"] == json!(true))
+        .collect();
+    let f2: Vec<bool> = rows
+        .iter()
+        .map(|r| r["lqg_small_order_stable"] == json!(true))
+        .collect();
+    let fps: Vec<bool> = rows
+        .iter()
+        .map(|r| r["phase_shift_stable"] == json!(true))
+        .collect();
+    let flong: Vec<bool> = rows
+        .iter()
+        .map(|r| r["phase_shift_long_delay_stable"] == json!(true))
+        .collect();
+    md.push_str(&format!(
+        "\nStable (rms at least 20 dB below the limit cycle and the last 0.1 s at most 2x the 0.1 s before): LQG {} states at {} mm; \
+         LQG {} states at {} mm; phase shift ({} samples) at {} mm; phase shift ({} samples) at {} mm.\n\nFiles: length_sweep.png",
+        ch.s.orders[1], range(&f8), ch.s.small_order, range(&f2), ch.s.ps_delay_samples, range(&fps),
+        ch.s.ps_long_delay_samples, range(&flong)
+    ));
+    lines(
+        &dir.join("length_sweep.png"),
+        &format!(
+            "Length sweep: rms reduction from the limit cycle (design at {} mm)",
+            ch.design_mm()
+        ),
+        "tube length (mm)",
+        "rms reduction (dB)",
+        false,
+        false,
+        &[
+            Curve::new(format!("LQG {} states", ch.s.orders[1]), ls.clone(), c8),
+            Curve::new(format!("LQG {} states", ch.s.small_order), ls.clone(), c2),
+            Curve::new(
+                format!("phase shift, delay {} samples", ch.s.ps_delay_samples),
+                ls.clone(),
+                cps,
+            ),
+            Curve::new(
+                format!("phase shift, delay {} samples", ch.s.ps_long_delay_samples),
+                ls.clone(),
+                clong,
+            ),
+            Curve::new(
+                "20 dB (stable threshold)",
+                vec![ls[0], ls[ls.len() - 1]],
+                vec![20.0, 20.0],
+            ),
+        ],
+    )?;
+    Ok(StageResult {
+        summary: json!({"length_sweep": rows}),
+        markdown: md,
+        files: vec!["length_sweep.png".into()],
+    })
+}
+
+/// Stage 9.
+pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let n = ch.s.orders[1];
+    let mut design_model = ModelFile::read(dir.join(format!("model-{n}.h5")))?.sys;
+    design_model.d.fill(0.0);
+    let k = controller_of(dir, n)?;
+    let b = Some(stability_margin(&design_model, &k)?);
+    let std = forcing_std(dir)?;
+    let results: Vec<Result<(f64, StateSpace)>> =
+        ch.s.nugap_mm
+            .par_iter()
+            .map(|&l| {
+                let mut p = ch.settled(l)?;
+                let mut c = LtiController::new(k.clone());
+                // Control on for 0.5 s from the limit cycle, then forcing.
+                ch.record(&mut p, Some(&mut c), &Forcing::none(1), ch.samples(0.5))?;
+                let f = ch.white(std, 31, ch.s.nugap_id_s)?;
+                let ts = ch.record(&mut p, Some(&mut c), &f, ch.samples(ch.s.nugap_id_s))?;
+                let (markov, _) = ocid_markov(
+                    &ts,
+                    ch.s.nugap_observer_order,
+                    4 * ch.s.nugap_observer_order,
+                )?;
+                let mut model = identify::model(&markov, ch.dt(), Order::Fixed(n))?.sys;
+                // The tube has no feedthrough (the voltage held from t_k first
+                // shows at t_k+1); OCID's D is noise, and out of band, where
+                // both models are small, it alone would set the chordal distance.
+                model.d.fill(0.0);
+                Ok((l, model))
+            })
+            .collect();
+    let mut models = Vec::new();
+    for r in results {
+        models.push(r?);
+    }
+    // The reference for the table: the design length identified the same
+    // way (same loop, record and order), so the gap measures the change of
+    // the plant and not the change of the identification procedure.
+    let same_way = models
+        .iter()
+        .find(|(l, _)| *l == ch.design_mm())
+        .map(|(_, m)| m.clone());
+    let reference = same_way.clone().unwrap_or_else(|| design_model.clone());
+    let mut gaps = BTreeMap::new();
+    let mut detail = BTreeMap::new();
+    for (l, m) in &models {
+        let g = nugap::nu_gap(m, &reference)?;
+        let gd = nugap::nu_gap(m, &design_model)?;
+        let inband =
+            max_chordal_in_band(m, &reference, ch.case.filter_low_hz, ch.case.filter_high_hz)?;
+        gaps.insert(format!("{l:.0}"), g.value);
+        detail.insert(
+            format!("{l:.0}"),
+            json!({"nu_gap": g.value, "max_chordal": g.max_chordal, "at_hz": g.at_hz,
+                   "winding_condition": g.winding_condition,
+                   "unstable_poles": g.unstable_poles_p1,
+                   "nu_gap_to_design_model": gd.value,
+                   "max_chordal_in_band": inband,
+                   "max_chordal_to_design_model": gd.max_chordal}),
+        );
+    }
+    let gap_at = |l: f64| gaps.get(&format!("{l:.0}")).copied();
+    let closed: Vec<Value> = three_lengths(ch)
+        .iter()
+        .map(|&l| json!({"length_mm": l, "nu_gap": gap_at(l)}))
+        .collect();
+    let sweep: Vec<Value> =
+        ch.s.sweep_mm
+            .iter()
+            .map(|&l| json!({"length_mm": l, "nu_gap": gap_at(l)}))
+            .collect();
+    let mut md = format!(
+        "Each length identified in closed loop with the {}-mm LQG regulator as the stabilizer \
+         ({} s of forcing, std {std} V, observer order {}), ERA at {n} states; nu-gap to the \
+         {} mm model identified the same way{}; also to the design model (identified with the \
+         phase-shift loop). The design's generalized stability margin b = {}: a plant within \
+         nu-gap b of the model is guaranteed stabilized.\n\n| length (mm) | nu-gap | max chordal distance (at Hz) | winding condition | unstable poles | nu-gap to the design model | max chordal distance in the pass band |\n|---|---|---|---|---|---|---|\n",
+        ch.design_mm(),
+        ch.s.nugap_id_s,
+        ch.s.nugap_observer_order,
+        ch.design_mm(),
+        if same_way.is_some() {
+            ""
+        } else {
+            " (not in the list: the design model is used)"
+        },
+        b.map_or("-".into(), |b| format!("{b:.3}"))
+    );
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for l in &ch.s.nugap_mm {
+        let g = gap_at(*l).unwrap_or(f64::NAN);
+        let d = &detail[&format!("{l:.0}")];
+        md.push_str(&format!(
+            "| {l:.0} | {g:.3} | {:.3} ({:.0}) | {} | {} | {:.3} | {:.3} |\n",
+            d["max_chordal"].as_f64().unwrap_or(f64::NAN),
+            d["at_hz"].as_f64().unwrap_or(f64::NAN),
+            d["winding_condition"],
+            d["unstable_poles"],
+            d["nu_gap_to_design_model"].as_f64().unwrap_or(f64::NAN),
+            d["max_chordal_in_band"].as_f64().unwrap_or(f64::NAN)
+        ));
+        xs.push(*l);
+        ys.push(g);
+    }
+    let mut curves = vec![Curve::new("nu-gap to the design model", xs.clone(), ys)];
+    if let Some(b) = b {
+        curves.push(Curve::new(
+            "stability margin b of the design",
+            vec![xs[0], xs[xs.len() - 1]],
+            vec![b, b],
+        ));
+    }
+    lines(
+        &dir.join("nu_gap.png"),
+        "nu-gap from each length's model to the design model",
+        "tube length (mm)",
+        "nu-gap",
+        false,
+        false,
+        &curves,
+    )?;
+    md.push_str("\nFiles: nu_gap.png");
+    Ok(StageResult {
+        summary: json!({"closed_loop": closed, "length_sweep": sweep, "nu_gap": {"stability_margin_b": b, "by_length_mm": detail}}),
+        markdown: md,
+        files: vec!["nu_gap.png".into()],
+    })
+}

@@ -1,0 +1,102 @@
+//! Model -> controller: the LQG regulator (Section 3.2), its closed-loop
+//! poles, margins and Riccati residuals, the controller file and the Bode
+//! data of regulator, plant and loop gain. `cavity design` and both chains
+//! call these.
+
+use super::response::siso;
+use anyhow::{Context, Result};
+use cavity_control::StateSpace;
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::lqg::{self, Lqg, LqgOptions};
+use cavity_control::margins::{self, Margins};
+use cavity_control::model_io::ModelFile;
+use num_complex::Complex64;
+use serde_json::{Value, json};
+
+/// An LQG design and what is known of its loop.
+pub struct Designed {
+    pub lqg: Lqg,
+    pub closed_loop_poles: Vec<Complex64>,
+    /// Largest |pole| of the designed closed loop (< 1: stable).
+    pub radius: f64,
+    /// Gain and phase margins (single-input single-output loops only).
+    pub margins: Option<Margins>,
+}
+
+impl Designed {
+    /// The margins of a SISO loop (an error for a MIMO one).
+    pub fn siso_margins(&self) -> Result<&Margins> {
+        self.margins
+            .as_ref()
+            .context("margins: only computed for single-input single-output loops")
+    }
+}
+
+/// The LQG regulator on `model`; `what` names the design in the error of
+/// the Riccati step.
+pub fn design(
+    model: &StateSpace,
+    opt: &LqgOptions,
+    what: impl FnOnce() -> String,
+) -> Result<Designed> {
+    let lqg = lqg::design(model, opt).with_context(what)?;
+    let poles = lqg.closed_loop_poles()?;
+    let radius = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    let siso = lqg.plant.n_inputs() == 1 && lqg.plant.n_outputs() == 1;
+    let margins = if siso {
+        Some(margins::margins(&lqg.controller, &lqg.plant)?)
+    } else {
+        None
+    };
+    Ok(Designed {
+        lqg,
+        closed_loop_poles: poles,
+        radius,
+        margins,
+    })
+}
+
+/// The controller file of a design on `model` (read from `source`): the
+/// model's operating point `y_mean`, if it has one, becomes the
+/// controller's `y_offset`, which the loop subtracts from the sensor before
+/// the regulator sees it (the model was fitted to the fluctuations only).
+pub fn controller_file(
+    d: &Lqg,
+    opt: &LqgOptions,
+    source: impl Into<String>,
+    model: &ModelFile,
+) -> ControllerFile {
+    let mut cf = ControllerFile::from_design(d, opt, source);
+    if let Some(y) = model.attrs.get("y_mean") {
+        cf.attrs.insert("y_offset".into(), y.clone());
+    }
+    cf
+}
+
+/// Frequency responses of the regulator C, the design plant P and the loop
+/// gain CP at `f` (the data of a Bode plot such as the paper's Fig. 6).
+pub fn bode_data(d: &Lqg, f: &[f64]) -> Result<[Vec<Complex64>; 3]> {
+    let lg = d.plant.series(&d.controller)?;
+    Ok([siso(&d.controller, f)?, siso(&d.plant, f)?, siso(&lg, f)?])
+}
+
+/// Vinnicombe's generalized stability margin of the loop (P, C) with u = -C y:
+/// b = min over frequency of |1 + P C| / sqrt((1 + |P|^2)(1 + |C|^2)) for a
+/// stable loop (SISO), on a fine grid up to Nyquist. A plant P1 with
+/// nu-gap(P, P1) < b is stabilized by C too.
+pub fn stability_margin(p: &StateSpace, c: &StateSpace) -> Result<f64> {
+    let nyq = 0.5 / p.dt;
+    let f: Vec<f64> = (1..20000).map(|i| nyq * i as f64 / 20000.0).collect();
+    let gp = siso(p, &f)?;
+    let gc = siso(c, &f)?;
+    Ok(gp
+        .iter()
+        .zip(&gc)
+        .map(|(p, c)| (1.0 + p * c).norm() / ((1.0 + p.norm_sqr()) * (1.0 + c.norm_sqr())).sqrt())
+        .fold(f64::INFINITY, f64::min))
+}
+
+/// JSON has no infinity: an infinite margin (nothing to cross) becomes null.
+pub fn finite(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}

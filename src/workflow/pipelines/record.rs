@@ -1,0 +1,66 @@
+//! Columns and slices of an input-output record (`TimeSeries`).
+
+use cavity_control::TimeSeries;
+use std::collections::BTreeMap;
+
+/// Column 0 of `y`, `u`, `uw` or `uf` ("uf" for any other name; an absent
+/// `uw`/`uf` gives an empty vector).
+pub fn col(ts: &TimeSeries, name: &str) -> Vec<f64> {
+    match name {
+        "y" => ts.y.column(0).to_vec(),
+        "u" => ts.u.column(0).to_vec(),
+        "uw" => ts
+            .uw
+            .as_ref()
+            .map(|a| a.column(0).to_vec())
+            .unwrap_or_default(),
+        _ => ts
+            .uf
+            .as_ref()
+            .map(|a| a.column(0).to_vec())
+            .unwrap_or_default(),
+    }
+}
+
+/// The rows from `first` on and the output columns `cols` of a record (the
+/// part `cavity identify` fits), with the record's attributes.
+pub fn slice(ts: &TimeSeries, first: usize, cols: &[usize]) -> TimeSeries {
+    use ndarray::{Axis, s};
+    let rows = |a: &ndarray::Array2<f64>| a.slice(s![first.., ..]).to_owned();
+    TimeSeries {
+        dt: ts.dt,
+        time: ts.time.slice(s![first..]).to_owned(),
+        y: rows(&ts.y).select(Axis(1), cols),
+        u: rows(&ts.u),
+        uw: ts.uw.as_ref().map(rows),
+        uf: ts.uf.as_ref().map(rows),
+        attrs: ts.attrs.clone(),
+    }
+}
+
+/// The rows from `first` on with the sensor (output column 0) alone and no
+/// attributes: the part a chain's identification fits. (A column range, not
+/// [`slice`]'s selection: the copy's layout is the one the chains' models
+/// were identified from, bit for bit.)
+pub fn sensor_rows(ts: &TimeSeries, first: usize) -> TimeSeries {
+    use ndarray::s;
+    let rows = |a: &ndarray::Array2<f64>| a.slice(s![first.., ..]).to_owned();
+    TimeSeries {
+        dt: ts.dt,
+        time: ts.time.slice(s![first..]).to_owned(),
+        y: ts.y.slice(s![first.., 0..1]).to_owned(),
+        u: rows(&ts.u),
+        uw: ts.uw.as_ref().map(rows),
+        uf: ts.uf.as_ref().map(rows),
+        attrs: BTreeMap::new(),
+    }
+}
+
+/// A number from the record's embedded case TOML, e.g. ("flow", "mach").
+pub fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
+    let text = ts.attrs.get("case")?;
+    // The text may start with an override comment; TOML ignores it.
+    let t: toml::Table = text.parse().ok()?;
+    let v = t.get(table)?.get(key)?;
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
