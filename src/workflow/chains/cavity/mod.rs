@@ -1,5 +1,5 @@
 //! The paper's Section 4 on the cavity DNS (issue 5), as nine stages of the
-//! runner in `mod.rs`. Nondimensional units throughout: time in D/a_inf,
+//! runner in `chains/mod.rs`. Nondimensional units throughout: time in D/a_inf,
 //! frequency in a_inf/D (St = f L / U), pressure in rho_inf a_inf^2, u the
 //! body-force amplitude of the case's `[actuator]`.
 //!

@@ -1,5 +1,5 @@
 //! The paper's Section 5 on the simulated Rijke tube (issue 6), as nine
-//! stages of the runner in `mod.rs`. SI units throughout: time in s,
+//! stages of the runner in `chains/mod.rs`. SI units throughout: time in s,
 //! y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V,
 //! lengths in mm.
 //!
