@@ -1,10 +1,5 @@
 //! Statistics of sampled signals shared by the subcommands and the chains.
 
-/// Arithmetic mean (NaN for an empty slice).
-pub fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len() as f64
-}
-
 /// Root mean square about zero (0 for an empty slice).
 pub fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()

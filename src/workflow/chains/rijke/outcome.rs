@@ -3,7 +3,7 @@
 use super::Chain;
 use crate::plot::{Curve, lines};
 use crate::workflow::pipelines::record::col;
-use crate::workflow::pipelines::stats::{db20, rms};
+use crate::workflow::pipelines::stats::{db20, max_abs, rms};
 use anyhow::Result;
 use cavity_control::TimeSeries;
 use serde::Serialize;
@@ -49,7 +49,7 @@ pub(crate) fn outcome(ch: &Chain, ts: &TimeSeries) -> Outcome {
         rms_reduction_db: red,
         stable: red >= 20.0 && !growing,
         time_to_noise: ttn,
-        max_voltage: col(ts, "u").iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        max_voltage: max_abs(&col(ts, "u")),
     }
 }
 

@@ -7,7 +7,7 @@ use super::open::{open_loop_record, peaks, shifted_time};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
-use crate::workflow::pipelines::stats::{moving_std, std_dev};
+use crate::workflow::pipelines::stats::{max_abs, moving_std, std_dev};
 use anyhow::{Context, Result};
 use cavity_control::spectral::{psd, to_db};
 use serde::Serialize;
@@ -87,7 +87,7 @@ pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(S
         peak_st: po.spectrum.freq[i] * ch.st(m),
         open_loop_peak_db: lo,
         closed_loop_db: lc,
-        max_abs_u: col(&ts, "u").iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        max_abs_u: max_abs(&col(&ts, "u")),
         nu_gap: None,
     };
     let st = ch.st(m);
