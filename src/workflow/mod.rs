@@ -1,6 +1,18 @@
 //! Workflows: what the subcommands and the chains run.
+//!
+//! - [`case`]: a case file read once, its plant kind ([`case::CaseKind`]);
+//! - [`driver`]: the one sampled-data loop over any plant, with
+//!   [`observers`] (record, checkpoints, snapshots, blow-up guard, stop);
+//! - [`probe_file`]: the incremental probe record `probes.h5`;
+//! - [`pipelines`]: record -> model (identify), model -> controller
+//!   (design), spectra and statistics, one copy each;
+//! - [`chains`]: the paper's sections as resumable stages over them;
+//! - [`pool`]: the child-process pool of sweeps and chains.
 
 pub mod case;
+pub mod chains;
 pub mod driver;
 pub mod observers;
+pub mod pipelines;
+pub mod pool;
 pub mod probe_file;
