@@ -8,10 +8,11 @@
 //!   actuator_zeta, actuator_k (f64, only with an actuator), model_file and
 //!   sign_convention (strings), plus any further string attributes.
 
-use crate::error::{ControlError, Result};
+use crate::error::Result;
+use crate::h5io::{self, H5Reader};
 use crate::lqg::{Actuator, Lqg, LqgOptions};
 use crate::lti::StateSpace;
-use crate::timeseries::{atomic_write, read_str_attrs, write_str_attr};
+use crate::model_io::read_state_space;
 use ndarray::Array2;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -58,24 +59,20 @@ impl ControllerFile {
 
     /// Writes the file atomically: a failed write leaves no file behind.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
-        atomic_write(path.as_ref(), |tmp| {
-            let f = hdf5::File::create(tmp)?;
-            let scalar = |name: &str, v: f64| -> hdf5::Result<()> {
-                f.new_attr::<f64>().create(name)?.write_scalar(&v)
-            };
-            scalar("dt", self.controller.dt)?;
-            scalar("qu", self.options.qu)?;
-            scalar("noise_var", self.options.noise_var)?;
-            scalar("process_var", self.options.process_var)?;
+        h5io::write_h5_atomic(path.as_ref(), |f| {
+            h5io::write_scalar_attr(f, "dt", self.controller.dt)?;
+            h5io::write_scalar_attr(f, "qu", self.options.qu)?;
+            h5io::write_scalar_attr(f, "noise_var", self.options.noise_var)?;
+            h5io::write_scalar_attr(f, "process_var", self.options.process_var)?;
             if let Some(act) = self.options.actuator {
-                scalar("actuator_wn", act.wn)?;
-                scalar("actuator_zeta", act.zeta)?;
-                scalar("actuator_k", act.k)?;
+                h5io::write_scalar_attr(f, "actuator_wn", act.wn)?;
+                h5io::write_scalar_attr(f, "actuator_zeta", act.zeta)?;
+                h5io::write_scalar_attr(f, "actuator_k", act.k)?;
             }
-            write_str_attr(&f, "model_file", &self.model_file)?;
-            write_str_attr(&f, "sign_convention", SIGN_CONVENTION)?;
+            h5io::write_str_attr(f, "model_file", &self.model_file)?;
+            h5io::write_str_attr(f, "sign_convention", SIGN_CONVENTION)?;
             for (k, v) in &self.attrs {
-                write_str_attr(&f, k, v)?;
+                h5io::write_str_attr(f, k, v)?;
             }
             for (name, m) in [
                 ("A", &self.controller.a),
@@ -87,70 +84,48 @@ impl ControllerFile {
                 ("X", &self.x),
                 ("Y", &self.y),
             ] {
-                // Designs can hand back transposed (column-major) views, which
-                // hdf5 refuses: write them in row-major order.
-                f.new_dataset_builder()
-                    .with_data(&m.as_standard_layout())
-                    .create(name)?;
+                // Designs can hand back transposed (column-major) views:
+                // write_matrix stores them row-major as the matrix they show.
+                h5io::write_matrix(f, name, m)?;
             }
             Ok(())
-        })
+        })?;
+        Ok(())
     }
 
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let f = hdf5::File::open(path).map_err(|e| ControlError::file(path, e.to_string()))?;
-        let scalar = |name: &str| -> Result<f64> {
-            f.attr(name)
-                .and_then(|a| a.read_scalar::<f64>())
-                .map_err(|_| {
-                    ControlError::file(path, format!("missing root attribute '{name}' (f64)"))
-                })
-        };
-        let opt_scalar =
-            |name: &str| -> Option<f64> { f.attr(name).and_then(|a| a.read_scalar::<f64>()).ok() };
-        let mat = |name: &str| -> Result<Array2<f64>> {
-            f.dataset(name)
-                .and_then(|d| d.read_2d::<f64>())
-                .map_err(|_| {
-                    ControlError::file(
-                        path,
-                        format!("missing or malformed dataset '{name}' (2-D f64)"),
-                    )
-                })
-        };
-        let dt = scalar("dt")?;
-        let controller = StateSpace::new(mat("A")?, mat("B")?, mat("C")?, mat("D")?, dt)
-            .map_err(|e| ControlError::file(path, e.to_string()))?;
+        let r = H5Reader::open(path.as_ref())?;
+        let controller = read_state_space(&r)?;
         let actuator = match (
-            opt_scalar("actuator_wn"),
-            opt_scalar("actuator_zeta"),
-            opt_scalar("actuator_k"),
+            r.opt_f64_attr("actuator_wn"),
+            r.opt_f64_attr("actuator_zeta"),
+            r.opt_f64_attr("actuator_k"),
         ) {
             (Some(wn), Some(zeta), Some(k)) => Some(Actuator { wn, zeta, k }),
             (None, None, None) => None,
             _ => {
-                return Err(ControlError::file(
-                    path,
-                    "incomplete actuator attributes: need all of actuator_wn, actuator_zeta, actuator_k",
-                ));
+                return Err(r
+                    .error(
+                        "incomplete actuator attributes: need all of actuator_wn, actuator_zeta, actuator_k",
+                    )
+                    .into());
             }
         };
         let options = LqgOptions {
-            qu: scalar("qu")?,
-            noise_var: scalar("noise_var")?,
-            process_var: scalar("process_var")?,
+            qu: r.f64_attr("qu")?,
+            noise_var: r.f64_attr("noise_var")?,
+            process_var: r.f64_attr("process_var")?,
             actuator,
         };
-        let mut attrs = read_str_attrs(&f);
+        let mut attrs = r.str_attrs();
         let model_file = attrs.remove("model_file").unwrap_or_default();
         attrs.remove("sign_convention");
         Ok(ControllerFile {
             controller,
-            k: mat("K")?,
-            l: mat("L")?,
-            x: mat("X")?,
-            y: mat("Y")?,
+            k: r.matrix("K")?,
+            l: r.matrix("L")?,
+            x: r.matrix("X")?,
+            y: r.matrix("Y")?,
             options,
             model_file,
             attrs,

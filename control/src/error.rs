@@ -38,3 +38,13 @@ impl ControlError {
         ControlError::InvalidInput(msg.into())
     }
 }
+
+/// File errors of the HDF5 helpers keep their path and message.
+impl From<crate::h5io::FileError> for ControlError {
+    fn from(e: crate::h5io::FileError) -> Self {
+        ControlError::File {
+            path: e.path,
+            msg: e.msg,
+        }
+    }
+}

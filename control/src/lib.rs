@@ -11,6 +11,7 @@ pub mod era;
 pub mod error;
 pub mod export;
 pub mod filters;
+pub mod h5io;
 pub mod linalg;
 pub mod linearity;
 pub mod lqg;

@@ -2,9 +2,9 @@
 //! `markov` ((K+1) x q x p from Y_0); attribute `dt`; any string attributes.
 
 use crate::error::{ControlError, Result};
+use crate::h5io::{self, H5Reader};
 use crate::lti::StateSpace;
-use crate::timeseries::{atomic_write, read_str_attrs, write_str_attr};
-use ndarray::{Array1, Array2, Array3};
+use ndarray::{Array1, Array3};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -19,69 +19,112 @@ pub struct ModelFile {
 
 impl ModelFile {
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
-        atomic_write(path.as_ref(), |tmp| {
-            let f = hdf5::File::create(tmp)?;
-            f.new_attr::<f64>()
-                .create("dt")?
-                .write_scalar(&self.sys.dt)?;
-            f.new_dataset_builder()
-                .with_data(&self.sys.a.as_standard_layout())
-                .create("A")?;
-            f.new_dataset_builder()
-                .with_data(&self.sys.b.as_standard_layout())
-                .create("B")?;
-            f.new_dataset_builder()
-                .with_data(&self.sys.c.as_standard_layout())
-                .create("C")?;
-            f.new_dataset_builder()
-                .with_data(&self.sys.d.as_standard_layout())
-                .create("D")?;
-            f.new_dataset_builder()
-                .with_data(&self.hankel_singular_values)
-                .create("hankel_singular_values")?;
-            f.new_dataset_builder()
-                .with_data(&self.markov)
-                .create("markov")?;
+        h5io::write_h5_atomic(path.as_ref(), |f| {
+            h5io::write_scalar_attr(f, "dt", self.sys.dt)?;
+            for (name, m) in [
+                ("A", &self.sys.a),
+                ("B", &self.sys.b),
+                ("C", &self.sys.c),
+                ("D", &self.sys.d),
+            ] {
+                h5io::write_matrix(f, name, m)?;
+            }
+            h5io::write_vector(f, "hankel_singular_values", &self.hankel_singular_values)?;
+            h5io::write_array(f, "markov", self.markov.view())?;
             for (k, v) in &self.attrs {
-                write_str_attr(&f, k, v)?;
+                h5io::write_str_attr(f, k, v)?;
             }
             Ok(())
-        })
+        })?;
+        Ok(())
     }
 
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let f = hdf5::File::open(path).map_err(|e| ControlError::file(path, e.to_string()))?;
-        let dt = f
-            .attr("dt")
-            .and_then(|a| a.read_scalar::<f64>())
-            .map_err(|_| ControlError::file(path, "missing root attribute 'dt' (f64)"))?;
-        let mat = |name: &str| -> Result<Array2<f64>> {
-            f.dataset(name)
-                .and_then(|d| d.read_2d::<f64>())
-                .map_err(|_| {
-                    ControlError::file(
-                        path,
-                        format!("missing or malformed dataset '{name}' (2-D f64)"),
-                    )
-                })
-        };
-        let sys = StateSpace::new(mat("A")?, mat("B")?, mat("C")?, mat("D")?, dt)
-            .map_err(|e| ControlError::file(path, e.to_string()))?;
-        let hankel_singular_values = f
-            .dataset("hankel_singular_values")
-            .and_then(|d| d.read_1d::<f64>())
+        let r = H5Reader::open(path.as_ref())?;
+        let sys = read_state_space(&r)?;
+        // Both are optional: files from other tools may carry only A..D.
+        let hankel_singular_values = h5io::read_vector(r.file(), "hankel_singular_values")
             .unwrap_or_else(|_| Array1::zeros(0));
-        let markov = f
+        let markov = r
+            .file()
             .dataset("markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
-        let attrs = read_str_attrs(&f);
         Ok(ModelFile {
             sys,
             hankel_singular_values,
             markov,
-            attrs,
+            attrs: r.str_attrs(),
         })
+    }
+}
+
+/// The system every model and controller file holds: datasets A, B, C, D
+/// and the root attribute `dt`.
+pub(crate) fn read_state_space(r: &H5Reader) -> Result<StateSpace> {
+    let dt = r.f64_attr("dt")?;
+    StateSpace::new(
+        r.matrix("A")?,
+        r.matrix("B")?,
+        r.matrix("C")?,
+        r.matrix("D")?,
+        dt,
+    )
+    .map_err(|e| ControlError::file(r.path(), e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn round_trip_keeps_the_system_and_the_extras() {
+        let sys = StateSpace::new(
+            array![[0.9, 0.1], [-0.1, 0.8]],
+            array![[1.0], [0.0]],
+            array![[0.5, 0.25]],
+            array![[0.0]],
+            0.01,
+        )
+        .unwrap();
+        let mut attrs = BTreeMap::new();
+        attrs.insert("program".to_string(), "cavity test".to_string());
+        let m = ModelFile {
+            sys,
+            hankel_singular_values: array![2.0, 1.0],
+            markov: Array3::from_shape_fn((3, 1, 1), |(k, _, _)| k as f64),
+            attrs,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("model.h5");
+        m.write(&p).unwrap();
+        let back = ModelFile::read(&p).unwrap();
+        assert_eq!(back.sys, m.sys);
+        assert_eq!(back.hankel_singular_values, m.hankel_singular_values);
+        assert_eq!(back.markov, m.markov);
+        assert_eq!(back.attrs, m.attrs);
+        // A file with the system only reads, with empty extras.
+        let q = dir.path().join("bare.h5");
+        h5io::write_h5_atomic(&q, |f| {
+            h5io::write_scalar_attr(f, "dt", 0.01f64)?;
+            for (n, a) in [
+                ("A", &m.sys.a),
+                ("B", &m.sys.b),
+                ("C", &m.sys.c),
+                ("D", &m.sys.d),
+            ] {
+                h5io::write_matrix(f, n, a)?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let bare = ModelFile::read(&q).unwrap();
+        assert_eq!(bare.sys, m.sys);
+        assert_eq!(bare.markov.dim(), (0, 1, 1));
+        let e = ModelFile::read(dir.path().join("none.h5"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("none.h5"), "{e}");
     }
 }

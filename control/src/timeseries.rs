@@ -9,9 +9,10 @@
 //! several channels are `y0, y1, ...`, `u0, u1, ...`.
 
 use crate::error::{ControlError, Result};
+use crate::h5io::{self, H5Reader};
 use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct TimeSeries {
@@ -163,21 +164,15 @@ impl TimeSeries {
 
     pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let f = hdf5::File::open(path).map_err(|e| ControlError::file(path, e.to_string()))?;
-        let dt = f
-            .attr("dt")
-            .and_then(|a| a.read_scalar::<f64>())
-            .map_err(|_| ControlError::file(path, "missing root attribute 'dt' (f64)"))?;
-        let y = read_channels(&f, path, "y")?
-            .ok_or_else(|| ControlError::file(path, "missing dataset 'y' (N x q)"))?;
-        let u = read_channels(&f, path, "u")?;
-        let uw = read_channels(&f, path, "uw")?;
-        let uf = read_channels(&f, path, "uf")?;
+        let r = H5Reader::open(path)?;
+        let dt = r.f64_attr("dt")?;
+        let y = read_channels(&r, "y")?.ok_or_else(|| r.error("missing dataset 'y' (N x q)"))?;
+        let u = read_channels(&r, "u")?;
+        let uw = read_channels(&r, "uw")?;
+        let uf = read_channels(&r, "uf")?;
         let n = y.nrows();
-        let time = if f.link_exists("time") {
-            f.dataset("time")
-                .and_then(|d| d.read_1d::<f64>())
-                .map_err(|e| ControlError::file(path, format!("dataset 'time': {e}")))?
+        let time = if r.has("time") {
+            r.vector("time")?
         } else {
             Array1::from_shape_fn(n, |k| k as f64 * dt)
         };
@@ -197,7 +192,7 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
-        let attrs = read_str_attrs(&f);
+        let attrs = r.str_attrs();
         let ts = TimeSeries {
             dt,
             time,
@@ -215,35 +210,23 @@ impl TimeSeries {
     /// Writes the record atomically: a temporary file beside the target,
     /// renamed into place, so a failure never leaves a half-written file.
     pub fn write_h5(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        atomic_write(path, |tmp| {
-            let f = hdf5::File::create(tmp)?;
-            f.new_attr::<f64>().create("dt")?.write_scalar(&self.dt)?;
-            f.new_dataset_builder()
-                .with_data(&self.time)
-                .create("time")?;
-            // Row-major copies of any transposed input (hdf5 refuses other layouts).
-            f.new_dataset_builder()
-                .with_data(&self.y.as_standard_layout())
-                .create("y")?;
-            f.new_dataset_builder()
-                .with_data(&self.u.as_standard_layout())
-                .create("u")?;
+        h5io::write_h5_atomic(path.as_ref(), |f| {
+            h5io::write_scalar_attr(f, "dt", self.dt)?;
+            h5io::write_vector(f, "time", &self.time)?;
+            h5io::write_matrix(f, "y", &self.y)?;
+            h5io::write_matrix(f, "u", &self.u)?;
             if let Some(uw) = &self.uw {
-                f.new_dataset_builder()
-                    .with_data(&uw.as_standard_layout())
-                    .create("uw")?;
+                h5io::write_matrix(f, "uw", uw)?;
             }
             if let Some(uf) = &self.uf {
-                f.new_dataset_builder()
-                    .with_data(&uf.as_standard_layout())
-                    .create("uf")?;
+                h5io::write_matrix(f, "uf", uf)?;
             }
             for (k, v) in &self.attrs {
-                write_str_attr(&f, k, v)?;
+                h5io::write_str_attr(f, k, v)?;
             }
             Ok(())
-        })
+        })?;
+        Ok(())
     }
 
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {
@@ -379,11 +362,8 @@ impl TimeSeries {
             }
             s.push('\n');
         }
-        let path = path.as_ref();
-        atomic_write(path, |tmp| {
-            std::fs::write(tmp, &s)?;
-            Ok(())
-        })
+        h5io::write_text_atomic(path.as_ref(), &s)?;
+        Ok(())
     }
 }
 
@@ -394,82 +374,32 @@ fn first_non_finite(a: &Array2<f64>) -> Option<(usize, usize)> {
 }
 
 /// Reads a root dataset as N x m; a 1-D dataset is one channel. None if absent.
-fn read_channels(f: &hdf5::File, path: &Path, name: &str) -> Result<Option<Array2<f64>>> {
-    if !f.link_exists(name) {
+fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
+    if !r.has(name) {
         return Ok(None);
     }
-    let a: ArrayD<f64> = f
+    let a: ArrayD<f64> = r
+        .file()
         .dataset(name)
         .and_then(|d| d.read_dyn::<f64>())
-        .map_err(|e| ControlError::file(path, format!("dataset '{name}': {e}")))?;
+        .map_err(|e| r.error(format!("dataset '{name}': {e}")))?;
     match a.ndim() {
         1 => {
             let a = a.into_dimensionality::<Ix1>().expect("ndim checked");
             Ok(Some(a.insert_axis(Axis(1))))
         }
         2 => Ok(Some(a.into_dimensionality::<Ix2>().expect("ndim checked"))),
-        d => Err(ControlError::file(
-            path,
-            format!("dataset '{name}' has {d} dimensions; expected N or N x channels"),
-        )),
+        d => Err(r
+            .error(format!(
+                "dataset '{name}' has {d} dimensions; expected N or N x channels"
+            ))
+            .into()),
     }
 }
 
-/// Writes a string attribute on an HDF5 location (file or group or dataset).
-pub fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
-    let v: hdf5::types::VarLenUnicode = value
-        .parse()
-        .map_err(|e| hdf5::Error::from(format!("attribute {name}: {e:?}")))?;
-    loc.new_attr::<hdf5::types::VarLenUnicode>()
-        .create(name)?
-        .write_scalar(&v)
-}
-
-/// Every string attribute of an HDF5 location (others are skipped).
-pub fn read_str_attrs(loc: &hdf5::Location) -> BTreeMap<String, String> {
-    let mut attrs = BTreeMap::new();
-    for name in loc.attr_names().unwrap_or_default() {
-        if let Ok(v) = loc
-            .attr(&name)
-            .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
-        {
-            attrs.insert(name, v.as_str().to_string());
-        }
-    }
-    attrs
-}
-
-/// Runs `write` on a temporary path beside `path` and renames it into place.
-/// On any error the temporary file is removed and `path` is left untouched.
-pub fn atomic_write<F>(path: &Path, write: F) -> Result<()>
-where
-    F: FnOnce(&Path) -> std::result::Result<(), Box<dyn std::error::Error>>,
-{
-    let tmp = tmp_path(path);
-    let res = write(&tmp);
-    match res {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            ControlError::file(
-                path,
-                format!("cannot move the written file into place: {e}"),
-            )
-        }),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(ControlError::file(path, format!("cannot write: {e}")))
-        }
-    }
-}
-
-/// The temporary sibling used by [`atomic_write`]: `.name.tmp-PID`.
-pub fn tmp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
+// The helpers that lived here, under their old names, for callers not yet
+// switched to `h5io` (`atomic_write` is `h5io::write_atomic`).
+pub use crate::h5io::{read_str_attrs, tmp_path, write_atomic as atomic_write, write_str_attr};
 
 #[cfg(test)]
 mod tests {
@@ -512,6 +442,23 @@ mod tests {
         ts.write_h5(&p).unwrap();
         let back = TimeSeries::read(&p).unwrap();
         assert_eq!(back.y, sample().y);
+    }
+
+    /// A probe record written by `cavity run` at d525b47 (before `h5io`)
+    /// reads, and rewriting it gives the same record back.
+    #[test]
+    fn a_reference_probe_record_still_reads() {
+        let p = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/reference/tiny-loop/probes.h5"
+        );
+        let ts = TimeSeries::read(p).unwrap();
+        assert!(ts.is_closed_loop() && ts.len() > 1);
+        assert_eq!(ts.attrs["status"], "complete");
+        let dir = tempfile::tempdir().unwrap();
+        let q = dir.path().join("again.h5");
+        ts.write_h5(&q).unwrap();
+        assert_eq!(TimeSeries::read(&q).unwrap(), ts);
     }
 
     #[test]
