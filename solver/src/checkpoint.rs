@@ -14,28 +14,16 @@
 
 use std::path::{Path, PathBuf};
 
+use cavity_control::h5io::{self, read_str_attr as read_str};
+
 use crate::solver::Solver;
 
 /// The conserved variables, by dataset name.
 const VARS: [&str; 4] = ["rho", "rho_u", "rho_v", "rho_E"];
 
 /// Errors of the output writers and readers (checkpoints, snapshots); the
-/// message names the file.
-#[derive(Debug, thiserror::Error)]
-#[error("{path}: {msg}")]
-pub struct OutputError {
-    pub path: PathBuf,
-    pub msg: String,
-}
-
-impl OutputError {
-    pub fn new(path: &Path, msg: impl ToString) -> Self {
-        OutputError {
-            path: path.to_path_buf(),
-            msg: msg.to_string(),
-        }
-    }
-}
+/// message names the file (`path: msg`).
+pub use cavity_control::h5io::FileError as OutputError;
 
 /// What a checkpoint holds besides the fields.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,77 +50,38 @@ pub struct Checkpoint {
     blocks: Vec<(String, usize, usize, [Vec<f64>; 4])>,
 }
 
-pub(crate) fn write_str(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
-    cavity_control::timeseries::write_str_attr(loc, name, value)
-}
-
 /// The step and time root attributes that checkpoints and snapshots carry.
 pub(crate) fn write_stamp(f: &hdf5::File, step: u64, time: f64) -> hdf5::Result<()> {
-    f.new_attr::<u64>().create("step")?.write_scalar(&step)?;
-    f.new_attr::<f64>().create("time")?.write_scalar(&time)
+    h5io::write_scalar_attr(f, "step", step)?;
+    h5io::write_scalar_attr(f, "time", time)
 }
 
 pub(crate) fn read_stamp(f: &hdf5::File) -> hdf5::Result<(u64, f64)> {
-    let step = f.attr("step")?.read_scalar::<u64>()?;
-    let time = f.attr("time")?.read_scalar::<f64>()?;
+    let step = h5io::read_scalar_attr::<u64>(f, "step")?;
+    let time = h5io::read_scalar_attr::<f64>(f, "time")?;
     Ok((step, time))
-}
-
-fn read_str(loc: &hdf5::Location, name: &str) -> hdf5::Result<String> {
-    Ok(loc
-        .attr(name)?
-        .read_scalar::<hdf5::types::VarLenUnicode>()?
-        .as_str()
-        .to_string())
-}
-
-/// Runs `write` on a temporary sibling of `path` and renames it into place
-/// (the previous file stays whole until the rename).
-pub(crate) fn atomic(
-    path: &Path,
-    write: impl FnOnce(&Path) -> hdf5::Result<()>,
-) -> Result<(), OutputError> {
-    cavity_control::timeseries::atomic_write(path, |tmp| write(tmp).map_err(|e| e.into())).map_err(
-        |e| {
-            OutputError::new(
-                path,
-                e.to_string()
-                    .trim_start_matches(&format!("{}: ", path.display())),
-            )
-        },
-    )
 }
 
 impl Solver {
     /// Writes the full state to `path` atomically.
     pub fn write_checkpoint(&self, path: &Path, meta: &CheckpointMeta) -> Result<(), OutputError> {
-        atomic(path, |tmp| {
-            let f = hdf5::File::create(tmp)?;
-            write_stamp(&f, self.step, self.time)?;
-            f.new_attr::<f64>()
-                .create("actuation")?
-                .write_scalar(&self.actuation())?;
-            write_str(&f, "kind", "cavity checkpoint")?;
-            write_str(&f, "case", &meta.case)?;
-            write_str(&f, "program", &meta.program)?;
-            write_str(&f, "units", crate::case::UNITS)?;
-            write_str(&f, "loop_state", &meta.loop_state)?;
-            write_str(&f, "record_len", &meta.record_len.to_string())?;
+        h5io::write_h5_atomic(path, |f| {
+            write_stamp(f, self.step, self.time)?;
+            h5io::write_scalar_attr(f, "actuation", self.actuation())?;
+            h5io::write_str_attr(f, "kind", "cavity checkpoint")?;
+            h5io::write_str_attr(f, "case", &meta.case)?;
+            h5io::write_str_attr(f, "program", &meta.program)?;
+            h5io::write_str_attr(f, "units", crate::case::UNITS)?;
+            h5io::write_str_attr(f, "loop_state", &meta.loop_state)?;
+            h5io::write_str_attr(f, "record_len", &meta.record_len.to_string())?;
             for b in self.blocks() {
                 let g = f.create_group(b.name)?;
-                g.new_attr::<u64>()
-                    .create("nx")?
-                    .write_scalar(&(b.nx as u64))?;
-                g.new_attr::<u64>()
-                    .create("ny")?
-                    .write_scalar(&(b.ny as u64))?;
+                h5io::write_scalar_attr(&g, "nx", b.nx as u64)?;
+                h5io::write_scalar_attr(&g, "ny", b.ny as u64)?;
                 for (c, name) in VARS.iter().enumerate() {
-                    g.new_dataset_builder()
-                        .with_data(b.q[c].as_slice())
-                        .create(*name)?;
+                    h5io::write_vector(&g, name, b.q[c].as_slice())?;
                 }
             }
-            f.flush()?;
             Ok(())
         })
     }
@@ -194,10 +143,7 @@ impl Checkpoint {
             ));
         }
         let (step, time) = read_stamp(&f).map_err(err)?;
-        let actuation = f
-            .attr("actuation")
-            .and_then(|a| a.read_scalar::<f64>())
-            .map_err(err)?;
+        let actuation = h5io::read_scalar_attr::<f64>(&f, "actuation").map_err(err)?;
         let record_len = read_str(&f, "record_len")
             .map_err(err)?
             .parse::<u64>()
@@ -211,14 +157,8 @@ impl Checkpoint {
         let mut blocks = Vec::new();
         for g in f.groups().map_err(err)? {
             let name = g.name().trim_start_matches('/').to_string();
-            let nx = g
-                .attr("nx")
-                .and_then(|a| a.read_scalar::<u64>())
-                .map_err(err)? as usize;
-            let ny = g
-                .attr("ny")
-                .and_then(|a| a.read_scalar::<u64>())
-                .map_err(err)? as usize;
+            let nx = h5io::read_scalar_attr::<u64>(&g, "nx").map_err(err)? as usize;
+            let ny = h5io::read_scalar_attr::<u64>(&g, "ny").map_err(err)? as usize;
             let mut q: [Vec<f64>; 4] = Default::default();
             for (c, v) in VARS.iter().enumerate() {
                 q[c] = g
@@ -357,6 +297,33 @@ mod tests {
         assert_eq!(a.probe_values(), b.probe_values());
         // No temporary file is left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    /// The checkpoint committed in tests/reference (written at d525b47,
+    /// before the HDF5 helpers were gathered in `h5io`) still reads and
+    /// restores, and a rewrite of it holds the same values.
+    #[test]
+    fn a_reference_checkpoint_still_reads() {
+        let p = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/reference/tiny-loop/checkpoint.h5"
+        ));
+        let ck = Checkpoint::read(p).unwrap();
+        let case = crate::case::Case::from_toml_str(&ck.meta.case, "tiny-loop.toml").unwrap();
+        let mut s = Solver::new(&case).unwrap();
+        s.restore(&ck).unwrap();
+        assert_eq!((s.step_index(), s.actuation()), (ck.step, ck.actuation));
+        let dir = tempfile::tempdir().unwrap();
+        let q = dir.path().join("again.h5");
+        s.write_checkpoint(&q, &ck.meta).unwrap();
+        let again = Checkpoint::read(&q).unwrap();
+        assert_eq!(again.meta, ck.meta);
+        assert_eq!(
+            (again.step, again.time.to_bits()),
+            (ck.step, ck.time.to_bits())
+        );
+        assert_eq!(again.actuation.to_bits(), ck.actuation.to_bits());
+        assert_eq!(again.blocks, ck.blocks);
     }
 
     #[test]

@@ -17,7 +17,9 @@ use std::path::Path;
 
 use ndarray::Array2;
 
-use crate::checkpoint::{OutputError, atomic, read_stamp, write_stamp, write_str};
+use cavity_control::h5io;
+
+use crate::checkpoint::{OutputError, read_stamp, write_stamp};
 use crate::solver::Solver;
 
 /// One snapshot in the XDMF index.
@@ -120,16 +122,15 @@ impl Solver {
         program: &str,
     ) -> Result<(), OutputError> {
         let fields = self.snapshot_fields();
-        atomic(path, |tmp| {
-            let f = hdf5::File::create(tmp)?;
-            write_stamp(&f, self.step_index(), self.time())?;
-            write_str(&f, "units", crate::case::UNITS)?;
-            write_str(&f, "case", case)?;
-            write_str(&f, "program", program)?;
+        h5io::write_h5_atomic(path, |f| {
+            write_stamp(f, self.step_index(), self.time())?;
+            h5io::write_str_attr(f, "units", crate::case::UNITS)?;
+            h5io::write_str_attr(f, "case", case)?;
+            h5io::write_str_attr(f, "program", program)?;
             for (name, data) in &fields {
                 let g = f.create_group(name)?;
                 for (dname, a) in data {
-                    g.new_dataset_builder().with_data(a).create(*dname)?;
+                    h5io::write_matrix(&g, dname, a)?;
                 }
             }
             Ok(())
@@ -199,13 +200,8 @@ impl Solver {
         let _ = writeln!(w, "    </Grid>");
         let _ = writeln!(w, "  </Domain>");
         let _ = writeln!(w, "</Xdmf>");
-        let tmp = cavity_control::timeseries::tmp_path(path);
-        std::fs::write(&tmp, s.as_bytes())
-            .and_then(|_| std::fs::rename(&tmp, path))
-            .map_err(|e| {
-                let _ = std::fs::remove_file(&tmp);
-                OutputError::new(path, format!("cannot write the XDMF index: {e}"))
-            })
+        h5io::write_text_atomic(path, &s)
+            .map_err(|e| OutputError::new(path, format!("cannot write the XDMF index: {}", e.msg)))
     }
 }
 
