@@ -16,7 +16,7 @@
 
 use anyhow::{Context, Result, bail};
 use cavity_control::closed_loop::Sample;
-use cavity_control::timeseries::write_str_attr;
+use cavity_control::h5io;
 use ndarray::{Array1, Array2, s};
 use std::path::{Path, PathBuf};
 
@@ -46,7 +46,7 @@ impl ProbeFile {
         let err = || format!("{}: cannot create the probe record", path.display());
         let file = hdf5::File::create(path).with_context(err)?;
         (|| -> hdf5::Result<()> {
-            file.new_attr::<f64>().create("dt")?.write_scalar(&dt)?;
+            h5io::write_scalar_attr(&file, "dt", dt)?;
             let two = |name: &str, cols: usize| -> hdf5::Result<()> {
                 file.new_dataset::<f64>()
                     .chunk((CHUNK_ROWS, cols))
@@ -71,9 +71,9 @@ impl ProbeFile {
                 two("a", 1)?;
             }
             for (k, v) in attrs {
-                write_str_attr(&file, k, v)?;
+                h5io::write_str_attr(&file, k, v)?;
             }
-            write_str_attr(&file, "status", "running")?;
+            h5io::write_str_attr(&file, "status", "running")?;
             file.flush()
         })()
         .with_context(err)?;
@@ -179,10 +179,7 @@ impl ProbeFile {
                     grow("a", 1, &|s, _| s.plant_input[0])?;
                 }
             }
-            if self.file.attr_names()?.iter().any(|a| a == "status") {
-                self.file.delete_attr("status")?;
-            }
-            write_str_attr(&self.file, "status", status)?;
+            h5io::replace_str_attr(&self.file, "status", status)?;
             self.file.flush()
         })()
         .with_context(|| format!("{}: cannot write the probe record", self.path.display()))?;
