@@ -397,10 +397,6 @@ fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
     }
 }
 
-// The helpers that lived here, under their old names, for callers not yet
-// switched to `h5io` (`atomic_write` is `h5io::write_atomic`).
-pub use crate::h5io::{read_str_attrs, tmp_path, write_atomic as atomic_write, write_str_attr};
-
 #[cfg(test)]
 mod tests {
     use super::*;

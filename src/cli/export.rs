@@ -5,7 +5,6 @@
 use anyhow::{Context, Result};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::export::{self, ExportInfo};
-use cavity_control::timeseries::atomic_write;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -44,7 +43,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     match &args.out {
-        Some(p) => atomic_write(p, |tmp| Ok(std::fs::write(tmp, &text)?))?,
+        Some(p) => cavity_control::h5io::write_text_atomic(p, &text)?,
         None => print!("{text}"),
     }
     Ok(())

@@ -21,7 +21,7 @@ pub fn record_status(dir: &Path) -> Option<String> {
     // Opened and closed here, in the one thread that spawns children, so no
     // child inherits an open HDF5 file (and its lock).
     let f = hdf5::File::open(&path).ok()?;
-    let attrs = cavity_control::timeseries::read_str_attrs(&f);
+    let attrs = cavity_control::h5io::read_str_attrs(&f);
     Some(attrs.get("status").cloned().unwrap_or_default())
 }
 

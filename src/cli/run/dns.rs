@@ -99,9 +99,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
     let case_file = out.join("case.toml");
     if std::fs::read_to_string(&case_file).ok().as_deref() != Some(case_text.as_str()) {
-        let tmp = cavity_control::timeseries::tmp_path(&case_file);
-        std::fs::write(&tmp, &case_text)
-            .and_then(|_| std::fs::rename(&tmp, &case_file))
+        cavity_control::h5io::write_text_atomic(&case_file, &case_text)
             .with_context(|| format!("cannot write {}", case_file.display()))?;
     }
     let probes_path = out.join("probes.h5");

@@ -4,6 +4,7 @@
 use anyhow::{Context, Result, bail};
 use cavity::workflow::case::PlantKind;
 use cavity::workflow::case::apply_set;
+use cavity_control::h5io;
 use cavity_solver::case::Case;
 use std::path::{Path, PathBuf};
 
@@ -236,18 +237,7 @@ pub fn prepare(p: &Point) -> Result<()> {
     }
     std::fs::create_dir_all(&p.dir)
         .with_context(|| format!("cannot create the point directory {}", p.dir.display()))?;
-    write_atomic(&path, p.text.as_bytes())
-}
-
-/// Temporary file beside `path`, then rename: readers never see half a file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename to {}", path.display()))
+    Ok(h5io::write_bytes_atomic(&path, p.text.as_bytes())?)
 }
 
 #[cfg(test)]

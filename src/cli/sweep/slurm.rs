@@ -1,8 +1,9 @@
 //! `--emit-slurm DIR`: a Slurm job array that runs the sweep's points on a
 //! cluster, one array task per point, and the command that summarizes them.
 
-use super::plan::{Plan, write_atomic};
+use super::plan::Plan;
 use anyhow::{Context, Result};
+use cavity_control::h5io;
 use std::path::Path;
 
 pub struct SlurmOptions {
@@ -55,7 +56,7 @@ pub fn emit(
         .with_context(|| format!("cannot create the Slurm directory {}", dir.display()))?;
     let dir = std::fs::canonicalize(dir)?;
     let cmds = dir.join("commands.txt");
-    write_atomic(&cmds, (commands.join("\n") + "\n").as_bytes())?;
+    h5io::write_bytes_atomic(&cmds, (commands.join("\n") + "\n").as_bytes())?;
     let n = plan.points.len();
     let dirs: Vec<String> = plan
         .points
@@ -111,8 +112,8 @@ eval "$cmd" >> "$dir/log.txt" 2>&1
         dirs = dirs.join("\n"),
     );
     let sbatch = dir.join("sweep.sbatch");
-    write_atomic(&sbatch, script.as_bytes())?;
-    write_atomic(
+    h5io::write_bytes_atomic(&sbatch, script.as_bytes())?;
+    h5io::write_bytes_atomic(
         &summarize_sh,
         format!("#!/bin/bash\n# Summary of the sweep after its array job.\n{summarize}\n")
             .as_bytes(),

@@ -2,7 +2,7 @@
 //! sensor (probe 0) and their levels, and the sensor RMS, after the initial
 //! transient; written as DIR/summary.json and DIR/summary.md.
 
-use super::plan::{Plan, write_atomic};
+use super::plan::Plan;
 use anyhow::{Result, bail};
 use cavity::workflow::case::PlantKind;
 use cavity::workflow::pipelines::record::case_number;
@@ -11,6 +11,7 @@ use cavity::workflow::pipelines::spectra::{
 };
 use cavity::workflow::pipelines::stats::mean_rms;
 use cavity_control::TimeSeries;
+use cavity_control::h5io;
 use cavity_control::spectral::to_db;
 use serde::Serialize;
 use std::path::Path;
@@ -247,12 +248,10 @@ pub fn write(plan: &Plan, rows: &[Row], steps: Option<u64>) -> Result<()> {
         "sensor": "probe 0",
         "points": rows,
     });
-    write_atomic(
+    h5io::write_bytes_atomic(
         &plan.out.join("summary.json"),
         serde_json::to_string_pretty(&v)?.as_bytes(),
     )?;
-    write_atomic(
-        &plan.out.join("summary.md"),
-        markdown(plan, rows).as_bytes(),
-    )
+    h5io::write_text_atomic(&plan.out.join("summary.md"), &markdown(plan, rows))?;
+    Ok(())
 }

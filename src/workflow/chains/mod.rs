@@ -26,6 +26,7 @@ pub mod cavity;
 pub mod rijke;
 
 use anyhow::{Context, Result, bail};
+use cavity_control::h5io;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -62,14 +63,6 @@ fn read_marker(path: &Path, dir: &Path) -> Option<Value> {
         .iter()
         .all(|f| f.as_str().is_some_and(|f| dir.join(f).exists()))
         .then_some(m)
-}
-
-/// Temporary file beside `path`, then rename: readers never see half a file.
-pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
 }
 
 /// A JSON file an earlier stage wrote.
@@ -115,7 +108,7 @@ pub fn run_stages<C>(
             );
         }
     } else {
-        write_atomic(&input_path, &serde_json::to_string_pretty(input)?)?;
+        h5io::write_text_atomic(&input_path, &serde_json::to_string_pretty(input)?)?;
     }
     let first_redo = stages
         .iter()
@@ -153,7 +146,7 @@ pub fn run_stages<C>(
             "markdown": res.markdown,
             "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
         });
-        write_atomic(&path, &serde_json::to_string_pretty(&m)?)?;
+        h5io::write_text_atomic(&path, &serde_json::to_string_pretty(&m)?)?;
         bar.suspend(|| eprintln!("stage {} {}: {secs:.1} s", i + 1, st.name));
         timings.push(json!({"name": st.name, "seconds": secs, "skipped": false}));
         markers.push(m);
@@ -176,11 +169,11 @@ fn write_summary(dir: &Path, markers: &[Value], timings: &[Value]) -> Result<Val
         ));
     }
     summary["stages"] = json!(timings);
-    write_atomic(
+    h5io::write_text_atomic(
         &dir.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
-    write_atomic(&dir.join("summary.md"), &md)?;
+    h5io::write_text_atomic(&dir.join("summary.md"), &md)?;
     Ok(summary)
 }
 

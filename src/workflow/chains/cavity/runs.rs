@@ -65,7 +65,7 @@ impl Chain {
                 .ok()
                 .is_some_and(|old| cavity_solver::checkpoint::same_physics(&old, &r.case).is_ok());
         if !same {
-            crate::workflow::chains::write_atomic(&case_path, &r.case)?;
+            cavity_control::h5io::write_text_atomic(&case_path, &r.case)?;
         }
         let log_path = rd.join("log.txt");
         let mut cmd = Command::new(&self.exe);

@@ -9,6 +9,7 @@ use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::stats::{max_abs, moving_std, std_dev};
 use anyhow::{Context, Result};
+use cavity_control::h5io;
 use cavity_control::spectral::{psd, to_db};
 use serde::Serialize;
 use serde_json::json;
@@ -238,63 +239,60 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut rows = Vec::new();
     // The spectra as data too: one group per Mach number.
     let h5_path = dir.join("spectra.h5");
-    let tmp = cavity_control::timeseries::tmp_path(&h5_path);
-    let h5 =
-        hdf5::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
-        g.new_dataset_builder()
-            .with_data(v)
-            .create(name)
-            .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
-        Ok(())
-    };
-    for &m in &ch.s.machs {
-        let (o, c) = outcome(ch, dir, m)?;
-        let g = h5.create_group(&mach_label(m))?;
-        put(&g, "st_open", &c[1].1.x)?;
-        put(&g, "psd_open_db", &c[1].1.y)?;
-        put(&g, "st_closed", &c[2].1.x)?;
-        put(&g, "psd_closed_db", &c[2].1.y)?;
-        let name = format!("spectra-{}.png", mach_label(m));
-        let fl = c[1].1.x.clone();
-        let n = fl.len();
-        lines(
-            &dir.join(&name),
-            &format!("Fig. 9: open- and closed-loop sensor spectra, M = {m}"),
-            "St = f L / U",
-            "PSD (dB re 1)",
-            false,
-            false,
-            &[
-                c[1].1.clone(),
-                c[2].1.clone(),
-                Curve::new(
-                    "noise floor 2 sigma^2 dt",
-                    vec![fl[0], fl[n - 1]],
-                    vec![floor, floor],
-                ),
-            ],
+    h5io::write_h5_atomic(&h5_path, |h5| {
+        let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
+            g.new_dataset_builder()
+                .with_data(v)
+                .create(name)
+                .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
+            Ok(())
+        };
+        for &m in &ch.s.machs {
+            let (o, c) = outcome(ch, dir, m)?;
+            let g = h5.create_group(&mach_label(m))?;
+            put(&g, "st_open", &c[1].1.x)?;
+            put(&g, "psd_open_db", &c[1].1.y)?;
+            put(&g, "st_closed", &c[2].1.x)?;
+            put(&g, "psd_closed_db", &c[2].1.y)?;
+            let name = format!("spectra-{}.png", mach_label(m));
+            let fl = c[1].1.x.clone();
+            let n = fl.len();
+            lines(
+                &dir.join(&name),
+                &format!("Fig. 9: open- and closed-loop sensor spectra, M = {m}"),
+                "St = f L / U",
+                "PSD (dB re 1)",
+                false,
+                false,
+                &[
+                    c[1].1.clone(),
+                    c[2].1.clone(),
+                    Curve::new(
+                        "noise floor 2 sigma^2 dt",
+                        vec![fl[0], fl[n - 1]],
+                        vec![floor, floor],
+                    ),
+                ],
+            )?;
+            files.push(name);
+            md.push_str(&format!(
+                "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+                o.peak_st,
+                o.open_loop_peak_db,
+                o.closed_loop_db,
+                o.peak_reduction_db,
+                if o.stable { "yes" } else { "no" },
+                o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
+            ));
+            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st}));
+        }
+        h5io::write_str_attr(
+            h5,
+            "units",
+            "St = f L / U; PSD of the measured sensor pressure (rho_inf a_inf^2), dB re 1, Welch",
         )?;
-        files.push(name);
-        md.push_str(&format!(
-            "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
-            o.peak_st,
-            o.open_loop_peak_db,
-            o.closed_loop_db,
-            o.peak_reduction_db,
-            if o.stable { "yes" } else { "no" },
-            o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
-        ));
-        rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st}));
-    }
-    cavity_control::timeseries::write_str_attr(
-        &h5,
-        "units",
-        "St = f L / U; PSD of the measured sensor pressure (rho_inf a_inf^2), dB re 1, Welch",
-    )?;
-    h5.close()?;
-    std::fs::rename(&tmp, &h5_path)
-        .with_context(|| format!("cannot write {}", h5_path.display()))?;
+        Ok(())
+    })?;
     files.push("spectra.h5".into());
     md.push_str(&format!(
         "\nWelch PSD with {} samples per segment (open loop from the limit cycle, closed loop \
