@@ -312,7 +312,7 @@ pub struct Case {
     #[serde(default, skip_serializing)]
     pub control: ControlConfig,
     /// `[reproduce]`: the settings of `cavity reproduce` (its stage chain;
-    /// see src/cli/reproduce/cavity.rs). The solver ignores them.
+    /// see src/workflow/chains/cavity/settings.rs). The solver ignores them.
     #[serde(default, skip_serializing)]
     pub reproduce: Option<toml::Table>,
     /// Where the case came from (file name), for error messages.
