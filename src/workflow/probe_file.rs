@@ -16,6 +16,7 @@
 
 use anyhow::{Context, Result, bail};
 use cavity_control::closed_loop::{MeasurementNoise, Sample};
+use cavity_control::controllers::ControlConfig;
 use cavity_control::h5io;
 use ndarray::{Array1, Array2, s};
 use std::path::{Path, PathBuf};
@@ -27,6 +28,18 @@ pub struct Layout {
     pub closed_loop: bool,
     pub noisy: bool,
     pub actuator: bool,
+}
+
+impl Layout {
+    /// The record of a run with `q` outputs in the loop `control` builds.
+    pub fn of(q: usize, control: &ControlConfig) -> Layout {
+        Layout {
+            q,
+            closed_loop: !control.is_empty(),
+            noisy: control.noise.is_some_and(|n| n.variance > 0.0),
+            actuator: control.actuator.is_some(),
+        }
+    }
 }
 
 /// What a record's datasets mean, for its attributes (the same keys for

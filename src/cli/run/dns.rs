@@ -14,7 +14,7 @@
 use super::Args;
 use super::progress::Progress;
 use anyhow::{Context, Result, anyhow, bail};
-use cavity::workflow::case::load_case;
+use cavity::workflow::case::{CaseKind, load};
 use cavity::workflow::driver::{Observer, Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{
@@ -26,27 +26,28 @@ use cavity_control::plant::Plant;
 use cavity_solver::case::UNITS;
 use cavity_solver::checkpoint::{Checkpoint, same_physics};
 use cavity_solver::solver::Solver;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 pub fn run(args: &Args, out: &Path) -> Result<()> {
-    let (case, case_text) = load_case(&args.case, &args.set)?;
-    let origin = args.case.display().to_string();
+    let cf = load(&args.case, &args.set)?;
+    let CaseKind::Cavity(case) = &cf.case else {
+        bail!(
+            "{}: a Rijke-tube case, where a cavity case was expected",
+            cf.origin
+        )
+    };
+    let (case_text, origin, case_dir) = (&cf.text, &cf.origin, &cf.dir);
     let derived = case.derived()?;
     let mut solver = Solver::new(&case).context("cannot set up the solver")?;
     let spp = solver.steps_per_sample() as u64;
     let dt = solver.dt();
     let q = solver.n_outputs();
-    let case_dir = args
-        .case
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
     let n_samples = (derived.steps_total / spp + 1) as usize;
     // Everything that can be wrong with the input is found before any
     // output is written: the loop (controller files), the checkpoint.
     let mut lp = case
         .control
-        .build_loop(Plant::sample_dt(&solver), 1, q, n_samples, &case_dir)
+        .build_loop(Plant::sample_dt(&solver), 1, q, n_samples, case_dir)
         .map_err(|e| anyhow!("{origin}: {e}"))?;
     lp.check(&solver)
         .map_err(|e| anyhow!("{origin}: [control]: {e}"))?;
@@ -88,12 +89,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
         None => derived.steps_total.saturating_sub(start),
     };
     let end = start + total;
-    let layout = Layout {
-        q,
-        closed_loop: !case.control.is_empty(),
-        noisy: case.control.noise.is_some_and(|n| n.variance > 0.0),
-        actuator: case.control.actuator.is_some(),
-    };
+    let layout = Layout::of(q, &case.control);
 
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;

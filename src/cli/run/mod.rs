@@ -83,12 +83,7 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     let out = out_dir(args);
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
-    let layout = Layout {
-        q: 1,
-        closed_loop: !case.control.is_empty(),
-        noisy: case.control.noise.is_some_and(|n| n.variance > 0.0),
-        actuator: case.control.actuator.is_some(),
-    };
+    let layout = Layout::of(1, &case.control);
     let meaning = Meaning {
         units: "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V",
         case: &cf.text,
