@@ -38,7 +38,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
     };
     let (case_text, origin, case_dir) = (&cf.text, &cf.origin, &cf.dir);
     let derived = case.derived()?;
-    let mut solver = Solver::new(&case).context("cannot set up the solver")?;
+    let mut solver = Solver::new(case).context("cannot set up the solver")?;
     let spp = solver.steps_per_sample() as u64;
     let dt = solver.dt();
     let q = solver.n_outputs();
@@ -54,7 +54,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
     let ckpt = match &args.restart {
         Some(p) => {
             let ck = Checkpoint::read(p)?;
-            same_physics(&ck.meta.case, &case_text).map_err(|e| anyhow!("{}: {e}", p.display()))?;
+            same_physics(&ck.meta.case, case_text).map_err(|e| anyhow!("{}: {e}", p.display()))?;
             let st: LoopState = serde_json::from_str(&ck.meta.loop_state)
                 .with_context(|| format!("{}: the loop state does not parse", p.display()))?;
             if st.sample != ck.meta.record_len {
@@ -75,7 +75,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
     let initial = match &args.initial {
         Some(p) => {
             let ck = Checkpoint::read(p)?;
-            cavity_solver::checkpoint::same_flow(&ck.meta.case, &case_text)
+            cavity_solver::checkpoint::same_flow(&ck.meta.case, case_text)
                 .map_err(|e| anyhow!("{}: {e}", p.display()))?;
             solver.restore_initial(&ck)?;
             Some((p.clone(), ck.time))
@@ -95,7 +95,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
     let case_file = out.join("case.toml");
     if std::fs::read_to_string(&case_file).ok().as_deref() != Some(case_text.as_str()) {
-        cavity_control::h5io::write_text_atomic(&case_file, &case_text)
+        cavity_control::h5io::write_text_atomic(&case_file, case_text)
             .with_context(|| format!("cannot write {}", case_file.display()))?;
     }
     let probes_path = out.join("probes.h5");
@@ -130,7 +130,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
             snapshots::existing(&snap_dir, None)?;
             let meaning = Meaning {
                 units: UNITS,
-                case: &case_text,
+                case: case_text,
                 probe_names: solver.probe_names().join(","),
                 y: "measured probe pressures (with the loop's measurement noise, as the \
                     controller saw them)",
