@@ -4,10 +4,10 @@
 //! the model file. `cavity identify` and both chains call these.
 
 use anyhow::{Context, Result};
-use cavity_control::TimeSeries;
 use cavity_control::era::{EraOptions, EraResult, Order, era};
 use cavity_control::model_io::ModelFile;
 use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
+use cavity_control::{StateSpace, TimeSeries};
 use ndarray::Array3;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -93,6 +93,21 @@ pub fn markov(ts: &TimeSeries, opt: &IdentifyOptions) -> Result<Markov> {
         method: "ocid",
         controller_markov: Some(r.controller_markov),
     })
+}
+
+/// A model's poles z with Im z >= 0 as continuous-time eigenvalues
+/// s = ln(z) / dt: (frequency in cycles per time unit, growth rate per
+/// time unit).
+pub fn continuous_poles(sys: &StateSpace, dt: f64) -> Result<Vec<(f64, f64)>> {
+    Ok(sys
+        .poles()?
+        .iter()
+        .filter(|z| z.im >= 0.0)
+        .map(|z| {
+            let s = z.ln() / dt;
+            (s.im / std::f64::consts::TAU, s.re)
+        })
+        .collect())
 }
 
 /// ERA on the Markov parameters: the balanced model of the given order,

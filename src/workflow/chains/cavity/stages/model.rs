@@ -191,14 +191,9 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     )?;
     files.push("model_vs_spectral.png".into());
     let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
-        Ok(sys
-            .poles()?
-            .iter()
-            .filter(|z| z.im >= 0.0)
-            .map(|z| {
-                let s = z.ln() / ch.sample_dt;
-                json!({"st": s.im / std::f64::consts::TAU * st, "growth_rate": s.re})
-            })
+        Ok(identify::continuous_poles(sys, ch.sample_dt)?
+            .into_iter()
+            .map(|(f, g)| json!({"st": f * st, "growth_rate": g}))
             .collect())
     };
     let poles = pole_list(&models[&small].sys)?;

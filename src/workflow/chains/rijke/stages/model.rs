@@ -108,14 +108,9 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     )?;
     files.push("model_vs_spectral.png".into());
     let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
-        Ok(sys
-            .poles()?
-            .iter()
-            .filter(|z| z.im >= 0.0)
-            .map(|z| {
-                let s = z.ln() / ch.dt();
-                json!({"frequency_hz": s.im / std::f64::consts::TAU, "growth_rate_per_s": s.re})
-            })
+        Ok(identify::continuous_poles(sys, ch.dt())?
+            .into_iter()
+            .map(|(f, g)| json!({"frequency_hz": f, "growth_rate_per_s": g}))
             .collect())
     };
     let summary = json!({"identification": {
