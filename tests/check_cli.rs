@@ -179,10 +179,45 @@ fn every_bad_case_fails_with_its_message() {
         "grid_too_small",
         "sponge_too_wide",
         "sample_dt_too_short",
+        // issue 15: derived quantities out of range, integers beyond TOML's
+        // range, non-finite floats (cavity and Rijke cases).
+        "l_over_theta_huge",
+        "re_theta_huge",
+        "mach_tiny",
+        "sample_dt_huge",
+        "t_end_huge",
+        "y_top_beyond_toml_integer",
+        "x_out_beyond_toml_integer",
+        "re_theta_beyond_toml_integer",
+        "strength_beyond_toml_integer",
+        "check_every_beyond_toml_integer",
+        "strength_nan",
+        "grid_too_large",
+        "grid_count_negative",
+        "rijke_sample_rate_huge",
+        "rijke_t_end_huge",
+        "rijke_t_end_no_sample",
+        "rijke_delay_huge",
+        "rijke_seed_beyond_toml_integer",
+        "rijke_initial_pressure_inf",
     ] {
         assert!(
             names.iter().any(|n| n == want),
             "tests/bad_cases/{want}.toml is missing"
         );
     }
+}
+
+/// `--set` goes through a parsed TOML value: the same number checks apply.
+#[test]
+fn set_values_are_checked_finite() {
+    let p = root().join("cases/tiny.toml");
+    let p = p.to_str().unwrap();
+    let out = cavity(&["check", p, "--set", "flow.re_theta=nan"]);
+    assert!(!out.status.success());
+    let e = text(&out.stderr);
+    assert!(
+        e.contains("flow.re_theta = NaN: expected a finite number"),
+        "{e}"
+    );
 }

@@ -332,6 +332,17 @@ fn default_numerics() -> Numerics {
 /// operators can be applied to in any direction.
 pub const MIN_POINTS: usize = 12;
 
+/// The most points along one grid line of a block (grid counts above it are
+/// refused before anything is allocated).
+pub const MAX_POINTS_PER_LINE: usize = 1_000_000;
+
+/// The most grid points of a case, all blocks (about 100 GiB of fields).
+pub const MAX_POINTS: usize = 1_000_000_000;
+
+/// The most solver steps of a run, per sample or in all: 2^53, below which
+/// every step count is exact in an f64 (times are step counts times dt).
+pub const MAX_STEPS: u64 = 1 << 53;
+
 impl Case {
     pub(crate) fn invalid(
         &self,

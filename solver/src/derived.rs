@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::case::{Case, CaseError};
+use crate::case::{Case, CaseError, MAX_STEPS};
 use crate::grid;
 
 /// Quantities that follow from a case.
@@ -41,10 +41,7 @@ impl Case {
     pub fn derived(&self) -> Result<Derived, CaseError> {
         let grids = grid::build(self).map_err(|e| self.grid_error(e))?;
         let (dt_stable, _) = grids.stable_dt(self);
-        let steps_per_sample = (self.time.sample_dt / dt_stable * (1.0 - 1e-12))
-            .ceil()
-            .max(1.0) as usize;
-        let dt = self.time.sample_dt / steps_per_sample as f64;
+        let (steps_per_sample, dt, steps_total) = self.step_counts(dt_stable)?;
         let theta = self.theta();
         let yu = &grids.upper.y;
         // Grid intervals across theta at the leading edge (fractional).
@@ -63,11 +60,42 @@ impl Case {
             dt,
             dt_stable,
             steps_per_sample,
-            steps_total: (self.time.t_end / dt).round() as u64,
+            steps_total,
             points_per_theta,
             points: grids.points(),
             dx_min: grids.dx_min(),
             dy_min: grids.dy_min(),
         })
+    }
+}
+
+impl Case {
+    /// Steps per sample, the step dt (the sampling interval over a whole
+    /// number of steps no longer than `dt_stable`) and the steps to t_end;
+    /// refused when a count would not fit (at most `MAX_STEPS`).
+    pub(crate) fn step_counts(&self, dt_stable: f64) -> Result<(usize, f64, u64), CaseError> {
+        let t = &self.time;
+        let per_sample = (t.sample_dt / dt_stable * (1.0 - 1e-12)).ceil().max(1.0);
+        if !(per_sample.is_finite() && per_sample <= MAX_STEPS as f64) {
+            return Err(self.invalid(
+                "time.sample_dt",
+                t.sample_dt,
+                format!(
+                    "at most {MAX_STEPS} solver steps per sample (sample_dt / dt_stable = {:e})",
+                    t.sample_dt / dt_stable
+                ),
+            ));
+        }
+        let steps_per_sample = per_sample as usize;
+        let dt = t.sample_dt / steps_per_sample as f64;
+        let total = (t.t_end / dt).round();
+        if !(total.is_finite() && total <= MAX_STEPS as f64) {
+            return Err(self.invalid(
+                "time.t_end",
+                t.t_end,
+                format!("at most {MAX_STEPS} solver steps in all (t_end / dt = {total:e})"),
+            ));
+        }
+        Ok((steps_per_sample, dt, total as u64))
     }
 }

@@ -11,6 +11,13 @@ use cavity_control::controllers::ControlConfig;
 use serde::Deserialize;
 use std::path::Path;
 
+/// The longest flame delay, in RK4 substeps (its history buffer's length).
+const MAX_DELAY_SUBSTEPS: f64 = 1e7;
+
+/// The most samples of a run: 2^53, below which a sample count is exact in
+/// an f64 (and fits a usize).
+const MAX_SAMPLES: f64 = 9_007_199_254_740_992.0;
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RijkeCase {
@@ -114,6 +121,12 @@ impl RijkeCase {
     }
 
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RijkeError> {
+        if let Some((key, value, expected)) = crate::validate::bad_number_in_text(text) {
+            return Err(RijkeError::Parse {
+                origin: origin.to_string(),
+                msg: format!("{key} = {value}: expected {expected}"),
+            });
+        }
         let case: RijkeCase = toml::from_str(text).map_err(|e| RijkeError::Parse {
             origin: origin.to_string(),
             msg: e.to_string(),
@@ -198,6 +211,15 @@ impl RijkeCase {
             ));
         }
         let h = 1.0 / (self.sample_rate_hz * self.substeps as f64);
+        if !h.is_normal() {
+            return Err(bad(
+                "sample_rate_hz",
+                format!(
+                    "{} Hz: expected a substep 1 / (sample_rate_hz * substeps) that is a positive normal number, not {h:e} s",
+                    self.sample_rate_hz
+                ),
+            ));
+        }
         // The delayed velocity must already be on the history buffer at every
         // RK4 stage, which reaches one substep ahead.
         if !(self.delay_s.is_finite() && self.delay_s >= h) {
@@ -206,6 +228,17 @@ impl RijkeCase {
                 format!(
                     "{} s: expected at least one RK4 substep ({h} s)",
                     self.delay_s
+                ),
+            ));
+        }
+        // The delay's history buffer holds one value per substep.
+        if !(self.delay_s / h).is_finite() || self.delay_s / h > MAX_DELAY_SUBSTEPS {
+            return Err(bad(
+                "delay_s",
+                format!(
+                    "{} s: expected at most {MAX_DELAY_SUBSTEPS:e} RK4 substeps ({:e} s)",
+                    self.delay_s,
+                    MAX_DELAY_SUBSTEPS * h
                 ),
             ));
         }
@@ -259,6 +292,17 @@ impl RijkeCase {
             ));
         }
         positive("t_end_s", self.t_end_s)?;
+        let samples = (self.t_end_s * self.sample_rate_hz).round();
+        if !(1.0..=MAX_SAMPLES).contains(&samples) {
+            return Err(bad(
+                "t_end_s",
+                format!(
+                    "{} s: expected 1 to {MAX_SAMPLES:e} samples (t_end_s * sample_rate_hz = {:e})",
+                    self.t_end_s,
+                    self.t_end_s * self.sample_rate_hz
+                ),
+            ));
+        }
         Ok(())
     }
 
