@@ -194,6 +194,7 @@ fn tables() -> Vec<Table> {
             Reproduce,
         ),
         t("(Rijke top level)", rijke(), &[], Rijke),
+        t("[time] (Rijke)", rijke(), &["time"], Rijke),
     ]
 }
 

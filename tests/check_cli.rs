@@ -194,7 +194,7 @@ fn every_bad_case_fails_with_its_message() {
         "strength_nan",
         "grid_too_large",
         "grid_count_negative",
-        "rijke_sample_rate_huge",
+        "rijke_sample_dt_tiny",
         "rijke_t_end_huge",
         "rijke_t_end_no_sample",
         "rijke_delay_huge",

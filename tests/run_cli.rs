@@ -297,7 +297,7 @@ fn rijke_case_runs_a_phase_shift_feedback_and_is_stabilized() {
         &case,
         format!(
             "{}\n[control.feedback]\nkind = \"phase_shift\"\ngain = 0.02\ndelay = 2.0\nt_on = 1.0\n",
-            base.replace("t_end_s = 1.0", "t_end_s = 2.0")
+            base.replace("t_end = 1.0 ", "t_end = 2.0 ")
         ),
     )
     .unwrap();

@@ -211,8 +211,8 @@ fn default_filter() -> f64 {
     0.2
 }
 
-/// `[time]`
-#[derive(Debug, Clone, Deserialize, Serialize)]
+/// `[time]` (the Rijke case has the same table, in s).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Time {
     /// End time of the run (units of D/a_inf).

@@ -205,9 +205,12 @@ fn check_rijke(args: &Args) -> Result<()> {
         );
         line(
             "sample rate (Hz), substeps",
-            format!("{}, {}", case.sample_rate_hz, case.substeps),
+            format!("{}, {}", case.sample_rate_hz(), case.substeps),
         );
-        line("t_end (s), samples", format!("{}, {samples}", case.t_end_s));
+        line(
+            "t_end (s), samples",
+            format!("{}, {samples}", case.time.t_end),
+        );
         line(
             "control loop",
             if case.control.is_empty() {

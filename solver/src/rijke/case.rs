@@ -1,12 +1,15 @@
-//! The Rijke tube case file: a flat TOML table with `plant = "rijke"`.
+//! The Rijke tube case file: the rig's keys at the top level with
+//! `plant = "rijke"`, and the cavity case's `[time]` and `[control]` tables.
 //!
-//! Every key is required (the case files in `cases/` spell out every number),
-//! units are SI except lengths along the tube, which are in mm as on the rig.
-//! The optional `[control]` table is the cavity case's (noise, actuator,
-//! forcing, feedback; times in s, frequencies in Hz): `cavity run` puts the
-//! tube in the same sampled-data loop as the DNS.
+//! Every rig key and `[time]` are required (the case files in `cases/` spell
+//! out every number); units are SI except lengths along the tube, which are
+//! in mm as on the rig. `[time]` is `t_end` and `sample_dt` in s; the optional
+//! `[control]` table is the cavity case's (noise, actuator, forcing,
+//! feedback; times in s, frequencies in Hz): `cavity run` puts the tube in
+//! the same sampled-data loop as the DNS.
 
 use super::RijkeError;
+use crate::case::Time;
 use cavity_control::controllers::ControlConfig;
 use serde::Deserialize;
 use std::path::Path;
@@ -64,8 +67,6 @@ pub struct RijkeCase {
     pub speaker_gain_pa_per_v: f64,
     /// Loudspeaker voltage saturation, V (the rig: 4.5); inputs are clipped to +/- this.
     pub saturation_v: f64,
-    /// Control sampling rate, Hz (the rig: 5000).
-    pub sample_rate_hz: f64,
     /// RK4 substeps per sampling interval (the microphone filter also runs at
     /// this rate, as the analogue filter it stands for).
     pub substeps: usize,
@@ -77,8 +78,10 @@ pub struct RijkeCase {
     pub filter_prototype_order: usize,
     /// Initial amplitude of the first mode's pressure, Pa (seeds the growth).
     pub initial_pressure_pa: f64,
-    /// Length of a run, s.
-    pub t_end_s: f64,
+    /// `[time]`: `t_end` (s), the length of a run, and `sample_dt` (s), the
+    /// control sampling interval (the rig: 2e-4, i.e. 5 kHz); the cavity
+    /// case's `[time]` in the tube's units.
+    pub time: Time,
     /// `[control]`: the sampled-data loop around the tube (see
     /// `cavity_control::controllers::config`); none: the open loop, u = 0.
     #[serde(default)]
@@ -109,13 +112,15 @@ impl RijkeCase {
             sensor_seed: 2,
             speaker_gain_pa_per_v: 30.0,
             saturation_v: 4.5,
-            sample_rate_hz: 5000.0,
             substeps: 8,
             filter_low_hz: 50.0,
             filter_high_hz: 2000.0,
             filter_prototype_order: 4,
             initial_pressure_pa: 1.0,
-            t_end_s: 1.0,
+            time: Time {
+                t_end: 1.0,
+                sample_dt: 2e-4,
+            },
             control: ControlConfig::default(),
         }
     }
@@ -203,20 +208,20 @@ impl RijkeCase {
         nonneg("sensor_noise_pa", self.sensor_noise_pa)?;
         nonneg("speaker_gain_pa_per_v", self.speaker_gain_pa_per_v)?;
         positive("saturation_v", self.saturation_v)?;
-        positive("sample_rate_hz", self.sample_rate_hz)?;
+        positive("time.sample_dt", self.time.sample_dt)?;
         if !(1..=1000).contains(&self.substeps) {
             return Err(bad(
                 "substeps",
                 format!("{}: expected 1 to 1000", self.substeps),
             ));
         }
-        let h = 1.0 / (self.sample_rate_hz * self.substeps as f64);
+        let h = 1.0 / (self.sample_rate_hz() * self.substeps as f64);
         if !h.is_normal() {
             return Err(bad(
-                "sample_rate_hz",
+                "time.sample_dt",
                 format!(
-                    "{} Hz: expected a substep 1 / (sample_rate_hz * substeps) that is a positive normal number, not {h:e} s",
-                    self.sample_rate_hz
+                    "{} s: expected a substep sample_dt / substeps that is a positive normal number, not {h:e} s",
+                    self.time.sample_dt
                 ),
             ));
         }
@@ -253,7 +258,7 @@ impl RijkeCase {
                     "{}: the highest mode has omega h = {:.2}; expected below 1, use at least {} substeps",
                     self.substeps,
                     w_max * h,
-                    (w_max / self.sample_rate_hz).ceil()
+                    (w_max / self.sample_rate_hz()).ceil()
                 ),
             ));
         }
@@ -291,24 +296,29 @@ impl RijkeCase {
                 "expected a finite number".into(),
             ));
         }
-        positive("t_end_s", self.t_end_s)?;
-        let samples = (self.t_end_s * self.sample_rate_hz).round();
+        positive("time.t_end", self.time.t_end)?;
+        let samples = (self.time.t_end * self.sample_rate_hz()).round();
         if !(1.0..=MAX_SAMPLES).contains(&samples) {
             return Err(bad(
-                "t_end_s",
+                "time.t_end",
                 format!(
-                    "{} s: expected 1 to {MAX_SAMPLES:e} samples (t_end_s * sample_rate_hz = {:e})",
-                    self.t_end_s,
-                    self.t_end_s * self.sample_rate_hz
+                    "{} s: expected 1 to {MAX_SAMPLES:e} samples (t_end / sample_dt = {:e})",
+                    self.time.t_end,
+                    self.time.t_end * self.sample_rate_hz()
                 ),
             ));
         }
         Ok(())
     }
 
-    /// Samples in an open-loop run of `t_end_s`.
+    /// Sampling intervals in a run to `time.t_end`.
     pub fn n_samples(&self) -> usize {
-        (self.t_end_s * self.sample_rate_hz).round() as usize
+        (self.time.t_end * self.sample_rate_hz()).round() as usize
+    }
+
+    /// The control sampling rate, Hz: 1 / `time.sample_dt`.
+    pub fn sample_rate_hz(&self) -> f64 {
+        1.0 / self.time.sample_dt
     }
 }
 

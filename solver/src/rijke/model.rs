@@ -131,7 +131,7 @@ impl RijkePlant {
         case.validate("<case>")?;
         let modal = Modal::new(case);
         let n = modal.n_modes();
-        let h = 1.0 / (case.sample_rate_hz * case.substeps as f64);
+        let h = 1.0 / (case.sample_rate_hz() * case.substeps as f64);
         let delay_steps = case.delay_s / h;
         let hist_len = delay_steps.ceil() as usize + 3;
         let filter = butter_bandpass(
@@ -371,7 +371,7 @@ impl RijkePlant {
     }
 
     pub fn time_s(&self) -> f64 {
-        self.samples as f64 / self.case.sample_rate_hz
+        self.samples as f64 / self.case.sample_rate_hz()
     }
 
     /// Runs open loop (0 V) for n samples, returning the measured signal at
@@ -394,7 +394,7 @@ impl Plant for RijkePlant {
         1
     }
     fn sample_dt(&self) -> f64 {
-        1.0 / self.case.sample_rate_hz
+        1.0 / self.case.sample_rate_hz()
     }
     fn time(&self) -> f64 {
         self.time_s()

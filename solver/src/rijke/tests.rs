@@ -47,8 +47,8 @@ fn small_amplitude_fit(case: &RijkeCase, t0: f64, t1: f64) -> (f64, f64) {
     let mut plant = RijkePlant::new(case).unwrap();
     let n = plant.modal().n_modes();
     let (k0, k1) = (
-        (t0 * case.sample_rate_hz) as usize,
-        (t1 * case.sample_rate_hz) as usize,
+        (t0 * case.sample_rate_hz()) as usize,
+        (t1 * case.sample_rate_hz()) as usize,
     );
     let mut p1 = Vec::new();
     for k in 0..k1 {
@@ -57,7 +57,7 @@ fn small_amplitude_fit(case: &RijkeCase, t0: f64, t1: f64) -> (f64, f64) {
         }
         plant.step_volts(0.0).unwrap();
     }
-    fit_growth_frequency(&p1, 1.0 / case.sample_rate_hz)
+    fit_growth_frequency(&p1, 1.0 / case.sample_rate_hz())
 }
 
 #[test]
@@ -159,8 +159,8 @@ fn frequency_follows_the_hot_half_wave_law() {
 /// signal and its frequency from zero crossings.
 fn limit_cycle_rms(case: &RijkeCase, t_settle: f64, t_avg: f64) -> (f64, f64, f64) {
     let mut plant = RijkePlant::new(case).unwrap();
-    let n0 = (t_settle * case.sample_rate_hz) as usize;
-    let n1 = (t_avg * case.sample_rate_hz) as usize;
+    let n0 = (t_settle * case.sample_rate_hz()) as usize;
+    let n1 = (t_avg * case.sample_rate_hz()) as usize;
     for _ in 0..n0 {
         plant.step_volts(0.0).unwrap();
     }
@@ -171,7 +171,7 @@ fn limit_cycle_rms(case: &RijkeCase, t_settle: f64, t_avg: f64) -> (f64, f64, f6
     }
     let rms = (y.iter().map(|v| v * v).sum::<f64>() / n1 as f64).sqrt();
     let peak = y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let (_, f) = fit_growth_frequency(&y, 1.0 / case.sample_rate_hz);
+    let (_, f) = fit_growth_frequency(&y, 1.0 / case.sample_rate_hz());
     (rms, peak, f)
 }
 
@@ -228,7 +228,7 @@ fn same_seed_same_record() {
 /// and a negative gain, so the speaker volume velocity opposes the pressure.
 fn quench(case: &RijkeCase, gain_v_per_pa: f64) -> (f64, f64, f64, f64) {
     let mut plant = RijkePlant::new(case).unwrap();
-    let fs = case.sample_rate_hz;
+    let fs = case.sample_rate_hz();
     for _ in 0..(1.2 * fs) as usize {
         plant.step_volts(0.0).unwrap();
     }

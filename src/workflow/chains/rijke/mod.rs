@@ -76,10 +76,10 @@ impl Chain {
     }
 
     pub(super) fn fs(&self) -> f64 {
-        self.case.sample_rate_hz
+        self.case.sample_rate_hz()
     }
     pub(super) fn dt(&self) -> f64 {
-        1.0 / self.case.sample_rate_hz
+        1.0 / self.case.sample_rate_hz()
     }
     pub(super) fn samples(&self, secs: f64) -> usize {
         (secs * self.fs()).round() as usize
