@@ -615,3 +615,74 @@ fn initial_starts_a_new_run_from_another_runs_flow() {
         text(&out.stderr)
     );
 }
+
+/// A checkpoint whose state is unsound (a NaN, a non-positive density, an
+/// infinite momentum, a NaN time) is refused before the first step, by
+/// `--restart` and `--initial` alike, with the file named and nothing
+/// written into the new output directory.
+#[test]
+fn an_unsound_checkpoint_is_refused_before_the_first_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = case_with(dir.path(), "");
+    let c = case.to_str().unwrap();
+    let good = dir.path().join("good");
+    run_ok(&["run", c, "--out", good.to_str().unwrap(), "--steps", "10"]);
+    let corrupt = |name: &str, dataset: &str, value: f64| -> PathBuf {
+        let p = dir.path().join(format!("{name}.h5"));
+        std::fs::copy(good.join("checkpoint.h5"), &p).unwrap();
+        let f = hdf5::File::open_rw(&p).unwrap();
+        if dataset == "time" {
+            f.attr("time").unwrap().write_scalar(&value).unwrap();
+        } else {
+            let ds = f.dataset(dataset).unwrap();
+            let mut v: Vec<f64> = ds.read_raw().unwrap();
+            // A point in the owned rows (the ghost rows come first).
+            let k = v.len() / 2;
+            v[k] = value;
+            ds.write_raw(&v).unwrap();
+        }
+        p
+    };
+    for (name, dataset, value, expect) in [
+        ("nan_rho", "upper/rho", f64::NAN, "density = NaN"),
+        ("zero_rho", "upper/rho", 0.0, "density = 0"),
+        (
+            "inf_rhou",
+            "cavity/rho_u",
+            f64::INFINITY,
+            "x-momentum = inf",
+        ),
+        (
+            "nan_time",
+            "time",
+            f64::NAN,
+            "time = NaN: expected a finite time >= 0",
+        ),
+    ] {
+        let ck = corrupt(name, dataset, value);
+        for flag in ["--restart", "--initial"] {
+            let out = dir.path().join(format!("out_{name}_{flag}"));
+            let o = cavity(&[
+                "run",
+                c,
+                "--out",
+                out.to_str().unwrap(),
+                "--steps",
+                "5",
+                flag,
+                ck.to_str().unwrap(),
+            ]);
+            let e = text(&o.stderr);
+            assert!(!o.status.success(), "{name} {flag}: {e}");
+            assert!(
+                e.contains(ck.to_str().unwrap()) && e.contains(expect),
+                "{name} {flag}: {e}"
+            );
+            assert!(
+                !out.exists(),
+                "{name} {flag}: {} was created",
+                out.display()
+            );
+        }
+    }
+}

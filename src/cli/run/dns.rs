@@ -28,6 +28,25 @@ use cavity_solver::checkpoint::{Checkpoint, same_physics};
 use cavity_solver::solver::Solver;
 use std::path::Path;
 
+/// A restarted or initial state is checked before the first step (and
+/// before any output): finite fields with positive density and pressure,
+/// a finite time and held input.
+fn sound(ck: &Checkpoint, solver: &Solver) -> Result<()> {
+    let path = ck.path.display();
+    if !(ck.time.is_finite() && ck.time >= 0.0) {
+        bail!("{path}: time = {}: expected a finite time >= 0", ck.time);
+    }
+    if !ck.actuation.is_finite() {
+        bail!(
+            "{path}: actuation = {}: expected a finite number",
+            ck.actuation
+        );
+    }
+    solver
+        .check()
+        .map_err(|e| anyhow!("{path}: the checkpoint's state is unsound: {e}"))
+}
+
 pub fn run(args: &Args, out: &Path) -> Result<()> {
     let cf = load(&args.case, &args.set)?;
     let CaseKind::Cavity(case) = &cf.case else {
@@ -66,6 +85,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
                 );
             }
             solver.restore(&ck)?;
+            sound(&ck, &solver)?;
             lp.set_state(&st)
                 .map_err(|e| anyhow!("{}: {e}", p.display()))?;
             Some(ck)
@@ -78,6 +98,7 @@ pub fn run(args: &Args, out: &Path) -> Result<()> {
             cavity_solver::checkpoint::same_flow(&ck.meta.case, case_text)
                 .map_err(|e| anyhow!("{}: {e}", p.display()))?;
             solver.restore_initial(&ck)?;
+            sound(&ck, &solver)?;
             Some((p.clone(), ck.time))
         }
         None => None,
