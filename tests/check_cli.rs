@@ -81,6 +81,32 @@ fn rijke_case_check_reports_the_tube_and_its_loop() {
     assert!(e.contains("none.h5"), "{e}");
 }
 
+/// `[reproduce]` is typed and checked by `check` as by `reproduce`.
+#[test]
+fn check_refuses_a_bad_reproduce_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let tiny = std::fs::read_to_string(root().join("cases/tiny.toml")).unwrap();
+    for (table, expect) in [
+        (
+            "id_t = { a = 1 }",
+            "[reproduce]: invalid type: map, expected f64",
+        ),
+        (
+            "ocid = \"both\"",
+            "[reproduce]: ocid = \"both\": expected \"indirect\" or \"direct\"",
+        ),
+        ("jobs = 0", "[reproduce]: bad value of jobs"),
+        ("zz_unknown = 1", "[reproduce]: unknown field `zz_unknown`"),
+    ] {
+        let p = dir.path().join("case.toml");
+        std::fs::write(&p, format!("{tiny}\n[reproduce]\n{table}\n")).unwrap();
+        let out = cavity(&["check", p.to_str().unwrap()]);
+        let e = text(&out.stderr);
+        assert!(!out.status.success(), "{table}: {e}");
+        assert!(e.contains(expect), "{table}: {e}");
+    }
+}
+
 #[test]
 fn paper_case_has_the_paper_numbers() {
     let p = root().join("cases/paper-m06.toml");

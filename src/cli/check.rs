@@ -35,6 +35,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     let (case, _text) = cavity::workflow::case::load_case(&args.case, &args.set)?;
     let d = case.derived()?;
+    // `[reproduce]` as `cavity reproduce` types and checks it.
+    if let Some(t) = &case.reproduce {
+        cavity::workflow::chains::cavity::Settings::from_table(
+            Some(toml::Value::Table(t.clone())),
+            &args.case.display().to_string(),
+        )?;
+    }
     // The loop as `cavity run` builds it: controller files are opened and
     // their sampling interval and sizes checked against the case (the
     // sensor is output 0, the case's probes follow).

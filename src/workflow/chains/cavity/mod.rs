@@ -91,46 +91,16 @@ pub(super) fn mach_label(m: f64) -> String {
     format!("M{m}")
 }
 
-impl Chain {
-    pub fn load(path: &Path, text: &str, sets: &[String], quick: bool) -> Result<Self> {
-        let origin = path.display().to_string();
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| anyhow!("{origin}: {e}"))?;
-        for s in sets {
-            crate::workflow::case::apply_set(&mut table, s)?;
-        }
-        if table.contains_key("control") {
-            bail!(
-                "{origin}: [control]: `cavity reproduce` builds the control loop of every stage \
-                 itself; give it a case without a [control] table"
-            );
-        }
-        let mut s: Settings = match table.remove("reproduce") {
+impl Settings {
+    /// The `[reproduce]` table (absent: the defaults), typed and checked;
+    /// errors name `origin` and the key. `cavity check` calls this too.
+    pub fn from_table(table: Option<toml::Value>, origin: &str) -> Result<Settings> {
+        let s: Settings = match table {
             Some(v) => v
                 .try_into()
                 .map_err(|e: toml::de::Error| anyhow!("{origin}: [reproduce]: {e}"))?,
             None => Settings::default(),
         };
-        let case_text = if sets.is_empty() {
-            text.to_string()
-        } else {
-            format!("# {origin} with --set {}\n{}", sets.join(" --set "), text)
-        };
-        let base_text = toml::to_string(&table)?;
-        let case = cavity_solver::case::Case::from_toml_str(&base_text, &origin)?;
-        let design_mach = case.flow.mach;
-        if quick {
-            // Tests: the design point and one off-design Mach number.
-            let off = s.nugap_machs.first().copied();
-            s.machs = off.into_iter().collect();
-            s.nugap_machs.truncate(1);
-        }
-        if !s.machs.contains(&design_mach) {
-            s.machs.push(design_mach);
-        }
-        s.machs.sort_by(f64::total_cmp);
-        s.machs.dedup();
         let errs: Vec<String> = [
             ("jobs", s.jobs == 0),
             ("open_t", !positive(s.open_t)),
@@ -171,6 +141,45 @@ impl Chain {
                  \"none\""
             ),
         }
+        Ok(s)
+    }
+}
+
+impl Chain {
+    pub fn load(path: &Path, text: &str, sets: &[String], quick: bool) -> Result<Self> {
+        let origin = path.display().to_string();
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| anyhow!("{origin}: {e}"))?;
+        for s in sets {
+            crate::workflow::case::apply_set(&mut table, s)?;
+        }
+        if table.contains_key("control") {
+            bail!(
+                "{origin}: [control]: `cavity reproduce` builds the control loop of every stage \
+                 itself; give it a case without a [control] table"
+            );
+        }
+        let mut s = Settings::from_table(table.remove("reproduce"), &origin)?;
+        let case_text = if sets.is_empty() {
+            text.to_string()
+        } else {
+            format!("# {origin} with --set {}\n{}", sets.join(" --set "), text)
+        };
+        let base_text = toml::to_string(&table)?;
+        let case = cavity_solver::case::Case::from_toml_str(&base_text, &origin)?;
+        let design_mach = case.flow.mach;
+        if quick {
+            // Tests: the design point and one off-design Mach number.
+            let off = s.nugap_machs.first().copied();
+            s.machs = off.into_iter().collect();
+            s.nugap_machs.truncate(1);
+        }
+        if !s.machs.contains(&design_mach) {
+            s.machs.push(design_mach);
+        }
+        s.machs.sort_by(f64::total_cmp);
+        s.machs.dedup();
         let chain = Chain {
             l_over_d: case.geometry.l_over_d,
             sample_dt: case.time.sample_dt,
