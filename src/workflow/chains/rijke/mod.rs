@@ -152,13 +152,7 @@ impl Chain {
         let spec = ForcingSpec {
             amplitude: 1.0,
             channel: 0,
-            components: vec![ForcingComponent::WhiteNoise {
-                std,
-                band: None,
-                seed,
-                t_start: 0.0,
-                duration: secs,
-            }],
+            components: vec![white_component(std, seed, secs)],
         };
         Ok(Forcing::new(&spec, self.dt(), 1)?)
     }
