@@ -1,9 +1,10 @@
 //! `cavity check CASE.toml`: validate a case and print what follows from it.
 
 use anyhow::{Result, anyhow};
-use cavity::workflow::case::{CaseKind, PlantKind, load};
+use cavity::workflow::case::{CaseFile, CaseKind, load};
 use cavity_solver::blasius::{WallThermal, compressible_blasius};
 use cavity_solver::case::{Kind, Wall};
+use cavity_solver::rijke::RijkeCase;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -30,10 +31,11 @@ const DOUBLES_PER_POINT: usize = 34;
 const GHOST: usize = 4;
 
 pub fn run(args: Args) -> Result<()> {
-    if PlantKind::of_file(&args.case) == PlantKind::Rijke {
-        return check_rijke(&args);
-    }
-    let (case, _text) = cavity::workflow::case::load_case(&args.case, &args.set)?;
+    let cf = load(&args.case, &args.set)?;
+    let case = match &cf.case {
+        CaseKind::Rijke(case) => return check_rijke(&args, &cf, case),
+        CaseKind::Cavity(case) => case,
+    };
     let d = case.derived()?;
     // `[reproduce]` as `cavity reproduce` types and checks it.
     if let Some(t) = &case.reproduce {
@@ -45,13 +47,8 @@ pub fn run(args: Args) -> Result<()> {
     // The loop as `cavity run` builds it: controller files are opened and
     // their sampling interval and sizes checked against the case (the
     // sensor is output 0, the case's probes follow).
-    let case_dir = args
-        .case
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), std::path::Path::to_path_buf);
     case.control
-        .build_loop(case.time.sample_dt, 1, 1 + case.probes.len(), 1, &case_dir)
+        .build_loop(case.time.sample_dt, 1, 1 + case.probes.len(), 1, &cf.dir)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.case.display()))?;
     let g = &case.geometry;
     let gr = &case.grid;
@@ -170,12 +167,8 @@ pub fn run(args: Args) -> Result<()> {
 
 /// A Rijke-tube case: the case and its `[control]` loop as `cavity run`
 /// builds them (controller files opened and checked against the tube).
-fn check_rijke(args: &Args) -> Result<()> {
+fn check_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     use cavity_control::plant::Plant;
-    let cf = load(&args.case, &args.set)?;
-    let CaseKind::Rijke(case) = &cf.case else {
-        unreachable!("a Rijke file parses as a Rijke case")
-    };
     let plant = cavity_solver::rijke::RijkePlant::new(case)?;
     let samples = case.n_samples() + 1;
     let lp = case

@@ -24,12 +24,6 @@ impl PlantKind {
             _ => PlantKind::Cavity,
         }
     }
-
-    /// The kind of a case file (a file that cannot be read is a cavity case:
-    /// its reader then names the file).
-    pub fn of_file(path: &Path) -> PlantKind {
-        std::fs::read_to_string(path).map_or(PlantKind::Cavity, |t| PlantKind::of_text(&t))
-    }
 }
 
 /// A parsed case of either plant.
@@ -111,19 +105,6 @@ fn effective(
         Some(toml::Value::Table(table)),
         format!("{origin} (with --set)"),
     ))
-}
-
-/// Reads a cavity case file with overrides (see [`load`]); a Rijke case is
-/// refused with a message naming the file.
-pub fn load_case(path: &Path, sets: &[String]) -> Result<(Case, String)> {
-    let cf = load(path, sets)?;
-    match cf.case {
-        CaseKind::Cavity(c) => Ok((*c, cf.text)),
-        CaseKind::Rijke(_) => bail!(
-            "{}: a Rijke-tube case, where a cavity case was expected",
-            cf.origin
-        ),
-    }
 }
 
 /// `a.b.c=value`: value is read as a TOML value (number, boolean, string,

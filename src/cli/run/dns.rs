@@ -14,7 +14,7 @@
 use super::Args;
 use super::progress::Progress;
 use anyhow::{Context, Result, anyhow, bail};
-use cavity::workflow::case::{CaseKind, load};
+use cavity::workflow::case::CaseFile;
 use cavity::workflow::driver::{Observer, Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{
@@ -23,6 +23,7 @@ use cavity::workflow::observers::{
 use cavity::workflow::probe_file::{Layout, Meaning, ProbeFile};
 use cavity_control::closed_loop::LoopState;
 use cavity_control::plant::Plant;
+use cavity_solver::case::Case;
 use cavity_solver::case::UNITS;
 use cavity_solver::checkpoint::{Checkpoint, same_physics};
 use cavity_solver::solver::Solver;
@@ -47,14 +48,7 @@ fn sound(ck: &Checkpoint, solver: &Solver) -> Result<()> {
         .map_err(|e| anyhow!("{path}: the checkpoint's state is unsound: {e}"))
 }
 
-pub fn run(args: &Args, out: &Path) -> Result<()> {
-    let cf = load(&args.case, &args.set)?;
-    let CaseKind::Cavity(case) = &cf.case else {
-        bail!(
-            "{}: a Rijke-tube case, where a cavity case was expected",
-            cf.origin
-        )
-    };
+pub fn run(args: &Args, cf: &CaseFile, case: &Case, out: &Path) -> Result<()> {
     let (case_text, origin, case_dir) = (&cf.text, &cf.origin, &cf.dir);
     let derived = case.derived()?;
     let mut solver = Solver::new(case).context("cannot set up the solver")?;

@@ -5,7 +5,7 @@
 //! `plant = "rijke"`.
 
 use anyhow::{Context, Result, anyhow, bail};
-use cavity::workflow::case::{CaseFile, CaseKind, PlantKind, load};
+use cavity::workflow::case::{CaseFile, CaseKind, load};
 use cavity::workflow::driver::{Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{Record, StopSignal};
@@ -126,12 +126,9 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if PlantKind::of_file(&args.case) == PlantKind::Rijke {
-        let cf = load(&args.case, &args.set)?;
-        let CaseKind::Rijke(case) = &cf.case else {
-            unreachable!("a Rijke file parses as a Rijke case")
-        };
-        return run_rijke(&args, &cf, case);
+    let cf = load(&args.case, &args.set)?;
+    match &cf.case {
+        CaseKind::Rijke(case) => run_rijke(&args, &cf, case),
+        CaseKind::Cavity(case) => dns::run(&args, &cf, case, &out_dir(&args)),
     }
-    dns::run(&args, &out_dir(&args))
 }
