@@ -97,6 +97,23 @@ fn check_refuses_a_bad_reproduce_table() {
         ),
         ("jobs = 0", "[reproduce]: bad value of jobs"),
         ("zz_unknown = 1", "[reproduce]: unknown field `zz_unknown`"),
+        (
+            "forcing_extra = [[0.3, 0.2, 1.0]]",
+            "[reproduce]: bad value of forcing_extra",
+        ),
+        (
+            "fit_st_band = [1.2, 0.25]",
+            "[reproduce]: bad value of fit_st_band",
+        ),
+        (
+            "fit_min_coherence = 1.5",
+            "[reproduce]: bad value of fit_min_coherence",
+        ),
+        (
+            "refine = true\nrefine_t = 30.0",
+            "[reproduce]: bad value of refine_t",
+        ),
+        ("observer_orders = [0, 60]", "bad value of observer_orders"),
     ] {
         let p = dir.path().join("case.toml");
         std::fs::write(&p, format!("{tiny}\n[reproduce]\n{table}\n")).unwrap();

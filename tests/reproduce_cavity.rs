@@ -78,6 +78,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
             "peak_reduction_db",
             "time_to_noise",
             "nu_gap",
+            "noise_floor_bound_db",
         ] {
             assert!(r.get(k).is_some(), "{k} missing from closed_loop row {r}");
         }
@@ -103,6 +104,17 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert_eq!(id["method"], "ocid");
     let hsv = id["hankel_singular_values"].as_array().expect("hsv");
     assert!(hsv.len() >= 20, "{} Hankel singular values", hsv.len());
+    // Fig. 5 figures: the estimate at the stated resolution and both
+    // models' errors against it (refine = false: no held-out record).
+    let fit = &id["fit_vs_spectral"];
+    assert_eq!(fit["estimate"]["resolution"], 0.02, "{fit}");
+    assert!(fit["estimate"]["segments"].as_u64().unwrap() >= 1, "{fit}");
+    for n in ["20", "12"] {
+        assert!(fit[n]["median_magnitude_error"].is_number(), "{n}: {fit}");
+        assert!(fit[n]["median_phase_error_deg"].is_number(), "{n}: {fit}");
+    }
+    assert_eq!(fit["peaks"].as_array().map(|v| v.len()), Some(3), "{fit}");
+    assert!(id["validation"].is_null());
     let lin = &id["linearity"];
     let tol = num(&lin["tolerance"], "linearity.tolerance");
     assert!(num(&lin["additivity_err"], "additivity_err") < tol);
@@ -180,7 +192,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert!(o.status.success(), "{stderr}");
     assert_eq!(
         stderr.matches("done before, skipped").count(),
-        9,
+        10,
         "{stderr}"
     );
     // Measured well under a second; a DNS run would take tens of seconds.

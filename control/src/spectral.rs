@@ -46,6 +46,12 @@ pub struct TfEstimate {
     pub h: Vec<Complex64>,
     /// Magnitude-squared coherence in [0, 1] (see the estimator for which pair).
     pub coherence: Vec<f64>,
+    /// Closed-loop estimates: the coherence of the forcing uw with the plant
+    /// input u (the estimate needs both this and `coherence`); None for H1.
+    pub input_coherence: Option<Vec<f64>>,
+    /// Welch segments averaged: a coherence from few segments is biased up
+    /// (one segment gives exactly 1).
+    pub segments: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,6 +125,8 @@ pub fn tf_h1(u: &[f64], y: &[f64], dt: f64, opt: &WelchOptions) -> Result<TfEsti
         freq,
         h,
         coherence: coh(&suy, &suu, &syy),
+        input_coherence: None,
+        segments: w.segments(),
     })
 }
 
@@ -139,11 +147,14 @@ pub fn tf_closed_loop(
     let (_, swu) = w.cross(0, 1);
     let (_, sww) = w.cross(0, 0);
     let (_, syy) = w.cross(2, 2);
+    let (_, suu) = w.cross(1, 1);
     let h = swy.iter().zip(&swu).map(|(a, b)| a / b).collect();
     Ok(TfEstimate {
         freq,
         h,
         coherence: coh(&swy, &sww, &syy),
+        input_coherence: Some(coh(&swu, &sww, &suu)),
+        segments: w.segments(),
     })
 }
 
@@ -303,6 +314,11 @@ impl Welch {
         })
     }
 
+    /// Segments averaged.
+    fn segments(&self) -> usize {
+        self.ffts[0].len()
+    }
+
     /// One-sided averaged cross spectrum of channels i and j: E[conj(X_i) X_j].
     fn cross(&self, i: usize, j: usize) -> (Vec<f64>, Vec<Complex64>) {
         let nbin = self.nseg / 2 + 1;
@@ -432,6 +448,22 @@ mod tests {
         assert!(e1 > 0.4, "H1 should be visibly biased, max rel err {e1}");
         assert!(ec < 0.12, "closed-loop estimate max rel err {ec}");
         assert!(cl.coherence.iter().all(|c| (0.0..=1.0).contains(c)));
+        // u = S (uw - g n) whatever S is, so the uw-u coherence is
+        // 1 / (1 + g^2 var(n) / var(uw)) = 1 / 1.36 = 0.735 at every frequency.
+        let cu = cl
+            .input_coherence
+            .as_ref()
+            .expect("closed-loop input coherence");
+        let mut sorted = cu[1..].to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let med = sorted[sorted.len() / 2];
+        assert!(
+            (med - 1.0 / 1.36).abs() < 0.02,
+            "median uw-u coherence {med}"
+        );
+        // Half-overlapping segments of 256 in 2^17 samples.
+        assert_eq!(cl.segments, (n - 256) / 128 + 1);
+        assert!(h1.input_coherence.is_none());
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! The subcommands and both chains call them.
 
 pub mod design;
+pub mod fit;
 pub mod identify;
 pub mod record;
 pub mod response;

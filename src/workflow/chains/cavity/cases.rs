@@ -69,6 +69,42 @@ impl Chain {
         c
     }
 
+    /// `[control]` of the forcing runs (stages 3 and 4): the stabilized loop
+    /// with a fresh phasor that, with `phasor_offset`, subtracts the phasor
+    /// branch's mean sensor pressure (its last half). Without it a phasor switched on at once
+    /// demodulates the absolute pressure (0.7) and its filters ring:
+    /// measured on the fast default, u std 0.33 over the first 50 time
+    /// units of a forcing run against 0.035 after.
+    pub(super) fn forcing_control(&self, dir: &Path) -> Result<toml::Table> {
+        let mut c = self.stabilized_control(self.s.forcing_phasor_t_on);
+        if let Some(toml::Value::Table(f)) = c.get_mut("feedback").filter(|_| self.s.phasor_offset)
+        {
+            let ts = self.record(dir, "phasor")?;
+            let y = crate::workflow::pipelines::record::col(&ts, "y");
+            let tail = &y[y.len() / 2..];
+            let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+            f.insert("y_offset".into(), toml::Value::Array(vec![mean.into()]));
+        }
+        Ok(c)
+    }
+
+    /// `[control]` of the refined identification's loop: noise and the
+    /// pilot regulator `file` (in DIR), on at once, without the actuator
+    /// model, so that the plant identified in it is the flow alone, as in
+    /// the phasor loop. (The actuator's phase at the Rossiter frequencies is
+    /// under 8 degrees; the loop's phase margin is about 50.)
+    pub(super) fn regulator_control(&self, dir: &Path, file: &str) -> Result<toml::Table> {
+        let mut c = toml::Table::new();
+        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
+        let file = std::path::absolute(dir.join(file))?;
+        let mut f = toml::Table::new();
+        f.insert("kind".into(), "lti".into());
+        f.insert("file".into(), file.display().to_string().into());
+        f.insert("t_on".into(), 0.0.into());
+        c.insert("feedback".into(), toml::Value::Table(f));
+        Ok(c)
+    }
+
     /// `[control]` of an LQG run: noise, the actuator, the regulator file.
     pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<toml::Table> {
         let mut c = toml::Table::new();
@@ -88,28 +124,40 @@ impl Chain {
         Ok(c)
     }
 
-    /// White-noise components [(std, seed)] of a forcing table.
+    /// `[control.forcing]` of `comps` (std, seed) over `duration`: white
+    /// noise in `forcing_band` (if set), each with a white floor up to
+    /// Nyquist of `forcing_floor` times its std (seed + 1000) when the band
+    /// is set and the floor is not zero: the forcing shaped strong where the
+    /// model is compared and weaker, not absent, elsewhere (OKID/OCID need
+    /// every frequency excited).
     pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64) -> toml::Table {
         let mut f = toml::Table::new();
         f.insert("amplitude".into(), 1.0.into());
-        let list = comps
-            .iter()
-            .map(|&(std, seed)| {
-                let mut c = toml::Table::new();
-                c.insert("kind".into(), "white_noise".into());
-                c.insert("std".into(), std.into());
-                if let Some([lo, hi]) = self.s.forcing_band {
-                    c.insert(
-                        "band".into(),
-                        toml::Value::Array(vec![lo.into(), hi.into()]),
-                    );
-                }
-                c.insert("seed".into(), (seed as i64).into());
-                c.insert("t_start".into(), 0.0.into());
-                c.insert("duration".into(), duration.into());
-                toml::Value::Table(c)
-            })
-            .collect();
+        let white = |std: f64, band: Option<[f64; 2]>, seed: u64| {
+            let mut c = toml::Table::new();
+            c.insert("kind".into(), "white_noise".into());
+            c.insert("std".into(), std.into());
+            if let Some([lo, hi]) = band {
+                c.insert(
+                    "band".into(),
+                    toml::Value::Array(vec![lo.into(), hi.into()]),
+                );
+            }
+            c.insert("seed".into(), (seed as i64).into());
+            c.insert("t_start".into(), 0.0.into());
+            c.insert("duration".into(), duration.into());
+            toml::Value::Table(c)
+        };
+        let mut list = Vec::new();
+        for &(std, seed) in comps {
+            list.push(white(std, self.s.forcing_band, seed));
+            if self.s.forcing_band.is_some() && self.s.forcing_floor > 0.0 {
+                list.push(white(std * self.s.forcing_floor, None, seed + 1000));
+            }
+            for (i, &[lo, hi, ratio]) in self.s.forcing_extra.iter().enumerate() {
+                list.push(white(std * ratio, Some([lo, hi]), seed + 2000 + i as u64));
+            }
+        }
         f.insert("components".into(), toml::Value::Array(list));
         f
     }

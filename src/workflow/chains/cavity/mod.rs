@@ -111,6 +111,30 @@ impl Settings {
             ("closed_t", !positive(s.closed_t - s.lqg_t_on - s.settle_t)),
             ("orders", s.orders[1] == 0 || s.orders[0] < s.orders[1]),
             ("segment", s.segment < 16),
+            (
+                "forcing_floor",
+                !(s.forcing_floor.is_finite() && s.forcing_floor >= 0.0),
+            ),
+            (
+                "fit_st_band",
+                !(positive(s.fit_st_band[0]) && s.fit_st_band[1] > s.fit_st_band[0]),
+            ),
+            ("fit_st_resolution", !positive(s.fit_st_resolution)),
+            (
+                "fit_min_coherence",
+                !(s.fit_min_coherence > 0.0 && s.fit_min_coherence <= 1.0),
+            ),
+            ("observer_orders", s.observer_orders.contains(&0)),
+            (
+                "forcing_extra",
+                s.forcing_extra
+                    .iter()
+                    .any(|&[lo, hi, r]| !(lo >= 0.0 && hi > lo && positive(r))),
+            ),
+            (
+                "refine_t",
+                s.refine && !(positive(s.refine_t - s.refine_skip) && s.refine_t > s.lin_t),
+            ),
         ]
         .iter()
         .filter(|(_, bad)| *bad)
@@ -120,7 +144,10 @@ impl Settings {
             bail!(
                 "{origin}: [reproduce]: bad value of {} (jobs >= 1, positive times and std, \
                  id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
-                 large >= small >= 1, segment >= 16)",
+                 large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
+                 0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
+                 observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
+                 ratio > 0, refine_t > refine_skip and refine_t > lin_t)",
                 errs.join(", ")
             );
         }
@@ -268,6 +295,11 @@ pub fn stages() -> Vec<Stage<Chain>> {
             run: stages::identification,
         },
         Stage {
+            name: "reidentification",
+            title: "4b. Identification again, in the pilot regulator's loop (refine = true)",
+            run: stages::reidentification,
+        },
+        Stage {
             name: "design",
             title: "5. LQG design on the small model with the actuator (Fig. 6)",
             run: stages::design,
@@ -313,7 +345,11 @@ pub(super) fn stabilized_start(ch: &Chain, dir: &Path) -> Result<PathBuf> {
 }
 
 pub(super) fn lin_name(std: f64, what: &str) -> String {
-    format!("lin-{std:e}-{what}")
+    lin_name_in("lin", std, what)
+}
+
+pub(super) fn lin_name_in(prefix: &str, std: f64, what: &str) -> String {
+    format!("{prefix}-{std:e}-{what}")
 }
 
 pub(super) fn forcing_std(dir: &Path) -> Result<f64> {

@@ -33,8 +33,35 @@ pub struct Settings {
     /// then sits at St 14, outside a [0.02, 1] band).
     pub forcing_std: f64,
     pub forcing_band: Option<[f64; 2]>,
-    /// Where models and the spectral estimate are compared (a_inf/D).
+    /// With `forcing_band`: a white floor up to Nyquist under the band, its
+    /// std this fraction of the band's (0: none).
+    pub forcing_floor: f64,
+    /// Extra bands [lo, hi, ratio] on top (a_inf/D; std ratio x the
+    /// forcing std): more forcing where the plant's gain is low, so that
+    /// its response clears the noise and the intermodulation of the
+    /// Rossiter modes there.
+    pub forcing_extra: Vec<[f64; 3]>,
+    /// Identify again in the loop of a pilot regulator (designed on the
+    /// stage-4 model, which is then the pilot): from `refine_t` time units
+    /// of the same forcing, the first `refine_skip` left out. Measured on
+    /// the fast default: the regulator from a phasor-loop model took M = 0.7
+    /// down 11 dB, the one from a regulator-loop model 37 dB.
+    pub refine: bool,
+    pub refine_t: f64,
+    pub refine_skip: f64,
+    /// Seed of the held-out record's forcing (the identification record
+    /// uses 21); 0: no held-out record.
+    pub validation_seed: u64,
+    /// Observer orders tried; the one whose large model best matches the
+    /// held-out record's spectral estimate is kept (empty: `observer_order`).
+    pub observer_orders: Vec<usize>,
+    /// Where the Bode plot of models and spectral estimate spans (a_inf/D).
     pub fit_band: [f64; 2],
+    /// Where the models' fit is measured (St), at which resolution (St),
+    /// and the coherence from which a frequency counts as well measured.
+    pub fit_st_band: [f64; 2],
+    pub fit_st_resolution: f64,
+    pub fit_min_coherence: f64,
     /// OCID route: "indirect" (through the closed loop from uw,
     /// `okid::ocid_indirect`) or "direct" (y on the measured u).
     pub ocid: String,
@@ -52,6 +79,11 @@ pub struct Settings {
     /// ring on the absolute pressure for a while (uf std 0.8 over the first
     /// 10 time units on the tiny case); the default chain in README ran so.
     pub forcing_phasor_t_on: f64,
+    /// The fresh phasor of each forcing run subtracts the phasor branch's
+    /// mean sensor pressure, so it can act at once without ringing (see
+    /// `Chain::forcing_control`). Off: the chain of before, which the tiny
+    /// case was tuned on.
+    pub phasor_offset: bool,
     /// Switch-on time of the regulator in the stage-9 forcing runs (an
     /// open-loop stretch first; on the tiny case, OCID on the LQG-held
     /// loop alone blew up).
@@ -94,7 +126,19 @@ impl Default for Settings {
             phasor_t: 100.0,
             forcing_std: 2e-2,
             forcing_band: None,
+            forcing_floor: 0.0,
+            forcing_extra: Vec::new(),
+            refine: false,
+            refine_t: 800.0,
+            refine_skip: 50.0,
+            validation_seed: 0,
+            observer_orders: Vec::new(),
             fit_band: [0.02, 1.0],
+            // The paper's Fig. 5 band and a resolution that separates the
+            // Rossiter peaks (St 0.40 and 0.70) by 15 bins.
+            fit_st_band: [0.25, 1.2],
+            fit_st_resolution: 0.02,
+            fit_min_coherence: 0.8,
             ocid: "indirect".into(),
             lin_t: 40.0,
             lin_tol: 0.1,
@@ -102,6 +146,7 @@ impl Default for Settings {
             id_t: 300.0,
             id_skip: 10.0,
             forcing_phasor_t_on: 0.0,
+            phasor_offset: false,
             nugap_lqg_t_on: 0.0,
             observer_order: 100,
             n_markov: 400,

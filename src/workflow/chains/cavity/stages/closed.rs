@@ -31,6 +31,10 @@ pub(crate) struct Outcome {
     pub(crate) peak_st: f64,
     pub(crate) open_loop_peak_db: f64,
     pub(crate) closed_loop_db: f64,
+    /// The largest reduction the measurement could show: the open-loop peak
+    /// over the noise floor 2 sigma^2 dt, at the same resolution. A tone's
+    /// PSD peak grows with the segment length, the floor does not.
+    pub(crate) noise_floor_bound_db: f64,
     pub(crate) max_abs_u: f64,
     pub(crate) nu_gap: Option<f64>,
 }
@@ -88,6 +92,7 @@ pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(S
         peak_st: po.spectrum.freq[i] * ch.st(m),
         open_loop_peak_db: lo,
         closed_loop_db: lc,
+        noise_floor_bound_db: lo - noise_floor_db(ch),
         max_abs_u: max_abs(&col(&ts, "u")),
         nu_gap: None,
     };
@@ -122,6 +127,11 @@ pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(S
         ),
     ];
     Ok((out, curves))
+}
+
+/// The measurement noise floor of a PSD: 2 sigma^2 dt, dB re 1.
+pub(crate) fn noise_floor_db(ch: &Chain) -> f64 {
+    to_db(2.0 * ch.s.noise_var * ch.sample_dt)
 }
 
 pub(crate) fn fmt_outcome_row(o: &Outcome) -> String {
@@ -233,9 +243,9 @@ pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
 pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut files = Vec::new();
     let mut md = String::from(
-        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | stable | time to noise |\n|---|---|---|---|---|---|---|\n",
+        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | stable | time to noise |\n|---|---|---|---|---|---|---|---|\n",
     );
-    let floor = to_db(2.0 * ch.s.noise_var * ch.sample_dt);
+    let floor = noise_floor_db(ch);
     let mut rows = Vec::new();
     // The spectra as data too: one group per Mach number.
     let h5_path = dir.join("spectra.h5");
@@ -276,15 +286,16 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
             )?;
             files.push(name);
             md.push_str(&format!(
-                "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+                "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
                 o.peak_st,
                 o.open_loop_peak_db,
                 o.closed_loop_db,
                 o.peak_reduction_db,
+                o.noise_floor_bound_db,
                 if o.stable { "yes" } else { "no" },
                 o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             ));
-            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st}));
+            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st, "noise_floor_bound_db": o.noise_floor_bound_db}));
         }
         h5io::write_str_attr(
             h5,
@@ -296,8 +307,9 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     files.push("spectra.h5".into());
     md.push_str(&format!(
         "\nWelch PSD with {} samples per segment (open loop from the limit cycle, closed loop \
-         from {} after switch-on); the measurement noise floor is {floor:.1} dB. The paper: \
-         41 dB at M = 0.6, 44 dB at 0.5, 37 dB at 0.7; stable for 0.4 <= M <= 0.7, only \
+         from {} after switch-on); the measurement noise floor is {floor:.1} dB; the bound is \
+         the open-loop peak over that floor, the largest reduction the record could show. \
+         The paper: 41 dB at M = 0.6, 44 dB at 0.5, 37 dB at 0.7; stable for 0.4 <= M <= 0.7, only \
          slightly reduced at 0.8.\n\nFiles: {}",
         ch.s.segment,
         ch.s.settle_t,

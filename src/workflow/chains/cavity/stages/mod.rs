@@ -6,6 +6,6 @@ mod nu_gap;
 mod open;
 
 pub(super) use closed::{closed_design, closed_mach, spectra};
-pub(super) use model::{design, identification};
+pub(super) use model::{design, identification, reidentification};
 pub(super) use nu_gap::nu_gap;
 pub(super) use open::{linearity, open_loop, phasor};

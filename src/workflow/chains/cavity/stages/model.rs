@@ -2,15 +2,15 @@
 //! design with the actuator (Fig. 6).
 
 use super::super::runs::{Run, Start};
-use super::super::{Chain, forcing_std, lin_name, lqg_options};
+use super::super::{Chain, forcing_std, lin_name, lin_name_in, lqg_options, stabilized_start};
+use super::open::linearity_runs;
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
+use crate::workflow::pipelines::fit::{Estimate, FitBand, estimate, figures, peaks_kept};
 use crate::workflow::pipelines::identify::{self, IdentifyOptions, Route, model_attrs};
 use crate::workflow::pipelines::record::{col, sensor_rows};
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
-use crate::workflow::pipelines::spectra::{tf_estimate, welch};
-use crate::workflow::pipelines::stats::median;
 use anyhow::Result;
 use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
@@ -65,164 +65,528 @@ pub(crate) fn write_model(
     identify::write_model(path, r, markov, attrs)
 }
 
-pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    let m = ch.design_mach;
-    let std = forcing_std(dir)?;
-    let first = lin_name(std, "u1");
-    // The first linearity run, continued to id_t (same case but t_end).
-    let mut control = ch.stabilized_control(ch.s.forcing_phasor_t_on);
+/// The band, resolution and coherence threshold of the Fig. 5 figures.
+fn fit_band(ch: &Chain) -> FitBand {
+    FitBand {
+        lo: ch.s.fit_st_band[0],
+        hi: ch.s.fit_st_band[1],
+        resolution: ch.s.fit_st_resolution,
+        scale: ch.st(ch.design_mach),
+        min_coherence: ch.s.fit_min_coherence,
+    }
+}
+
+/// A forcing record at the design point in the loop `control`, forcing
+/// std `std` and seed `seed` over `t`.
+fn forcing_run(
+    ch: &Chain,
+    name: &str,
+    control: &toml::Table,
+    (std, seed): (f64, u64),
+    t: f64,
+    start: Start,
+) -> Run {
+    let mut control = control.clone();
     control.insert(
         "forcing".into(),
-        toml::Value::Table(ch.forcing(&[(std, 21)], ch.s.id_t)),
+        toml::Value::Table(ch.forcing(&[(std, seed)], t)),
     );
-    ch.run_all(
-        dir,
-        vec![Run {
-            name: "identification".into(),
-            case: ch.case_for(m, ch.s.id_t, Some(control)),
-            start: Start::Continue(ch.checkpoint(dir, &first)?),
-        }],
-    )?;
-    let ts = ch.record(dir, "identification")?;
-    let skip = ch.samples(ch.s.id_skip);
-    let fit = sensor_rows(&ts, skip);
-    let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
-    let (markov, rel, method) = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov)?;
-    let [big, small] = ch.s.orders;
+    Run {
+        name: name.into(),
+        case: ch.case_for(ch.design_mach, t, Some(control)),
+        start,
+    }
+}
+
+/// Markov parameters and both ERA models for one observer order.
+struct Fit {
+    p: usize,
+    markov: ndarray::Array3<f64>,
+    rel: f64,
+    method: &'static str,
+    models: BTreeMap<usize, EraResult>,
+}
+
+fn fit_order(ch: &Chain, ts: &TimeSeries, p: usize) -> Result<Fit> {
+    let (markov, rel, method) = plant_markov(ch, ts, p, ch.s.n_markov)?;
     let mut models = BTreeMap::new();
+    for n in ch.s.orders {
+        models.insert(n, identify::model(&markov, ch.sample_dt, Order::Fixed(n))?);
+    }
+    Ok(Fit {
+        p,
+        markov,
+        rel,
+        method,
+        models,
+    })
+}
+
+fn labelled(f: &Fit) -> Vec<(String, &StateSpace)> {
+    f.models
+        .iter()
+        .rev()
+        .map(|(n, r)| (format!("{n}"), &r.sys))
+        .collect()
+}
+
+/// The pilot regulator's file (refine = true).
+pub(crate) fn pilot_lqg_file(ch: &Chain) -> String {
+    format!("pilot-{}", ch.lqg_file())
+}
+
+/// Stage 4: identification in the stabilizer's loop. With `refine` its
+/// models are the pilot's (`pilot-model-*.h5`, summary key
+/// `pilot_identification`), and the pilot regulator is designed on the
+/// small one for stage 5.
+pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let std = forcing_std(dir)?;
+    let control = ch.forcing_control(dir)?;
+    let first = lin_name(std, "u1");
+    let mut runs = vec![forcing_run(
+        ch,
+        "identification",
+        &control,
+        (std, 21),
+        ch.s.id_t,
+        Start::Continue(ch.checkpoint(dir, &first)?),
+    )];
+    let validate = ch.s.validation_seed != 0 && !ch.s.refine;
+    if validate {
+        runs.push(forcing_run(
+            ch,
+            "validation",
+            &control,
+            (std, ch.s.validation_seed),
+            ch.s.id_t,
+            Start::Initial(stabilized_start(ch, dir)?),
+        ));
+    }
+    ch.run_all(dir, runs)?;
+    let skip = ch.samples(ch.s.id_skip);
+    let fit = sensor_rows(&ch.record(dir, "identification")?, skip);
+    let held = if validate {
+        Some(sensor_rows(&ch.record(dir, "validation")?, skip))
+    } else {
+        None
+    };
+    let records = Records {
+        fit: &fit,
+        held: held.as_ref(),
+        source: "runs/identification/probes.h5",
+        held_source: "runs/validation/probes.h5",
+        record_t: ch.s.id_t,
+        skip_t: ch.s.id_skip,
+        std,
+        loop_name: "the stabilizer's",
+    };
+    if !ch.s.refine {
+        return identify_records(
+            ch,
+            dir,
+            &records,
+            &observer_orders(ch),
+            "",
+            "identification",
+        );
+    }
+    let mut r = identify_records(
+        ch,
+        dir,
+        &records,
+        &[ch.s.observer_order],
+        "pilot-",
+        "pilot_identification",
+    )?;
+    // The pilot regulator, designed as stage 6 designs the final one.
+    let n = ch.s.orders[1];
+    let model = ModelFile::read(dir.join(format!("pilot-model-{n}.h5")))?;
+    let opt = lqg_options(ch);
+    let designed = pdesign::design(&model.sys, &opt, || {
+        format!("pilot LQG on the {n}-state model")
+    })?;
+    pdesign::controller_file(&designed.lqg, &opt, format!("pilot-model-{n}.h5"), &model)
+        .write(dir.join(pilot_lqg_file(ch)))?;
+    r.summary["pilot_identification"]["pilot_regulator"] = json!({
+        "file": pilot_lqg_file(ch),
+        "closed_loop_spectral_radius": designed.radius,
+    });
+    r.markdown.push_str(&format!(
+        "\n\nThe pilot regulator {} (LQG on pilot-model-{n}.h5, the stage-6 options; \
+         closed-loop spectral radius {:.6}) holds the loop of stage 5.",
+        pilot_lqg_file(ch),
+        designed.radius
+    ));
+    r.files.push(pilot_lqg_file(ch));
+    Ok(r)
+}
+
+/// The observer orders to try.
+fn observer_orders(ch: &Chain) -> Vec<usize> {
+    if ch.s.observer_orders.is_empty() {
+        vec![ch.s.observer_order]
+    } else {
+        ch.s.observer_orders.clone()
+    }
+}
+
+/// Stage 5 (refine = true): the identification again, in the loop of the
+/// pilot regulator: a linearity check there, then the record (the first
+/// linearity run continued to `refine_t`) and a held-out one.
+pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.refine {
+        return Ok(StageResult {
+            summary: json!({}),
+            markdown: "Not asked for (refine = false): the stage-4 models are the final ones."
+                .into(),
+            files: Vec::new(),
+        });
+    }
+    let control = ch.regulator_control(dir, &pilot_lqg_file(ch))?;
+    let from = stabilized_start(ch, dir)?;
+    let lc = linearity_runs(ch, dir, &control, &from, "rlin", ch.s.refine_t, true)?;
+    let std = lc.std;
+    let mut runs = vec![forcing_run(
+        ch,
+        "reidentification",
+        &control,
+        (std, 21),
+        ch.s.refine_t,
+        Start::Continue(ch.checkpoint(dir, &lin_name_in("rlin", std, "u1"))?),
+    )];
+    let validate = ch.s.validation_seed != 0;
+    if validate {
+        runs.push(forcing_run(
+            ch,
+            "revalidation",
+            &control,
+            (std, ch.s.validation_seed),
+            ch.s.refine_t,
+            Start::Initial(from.clone()),
+        ));
+    }
+    ch.run_all(dir, runs)?;
+    let skip = ch.samples(ch.s.refine_skip);
+    let fit = sensor_rows(&ch.record(dir, "reidentification")?, skip);
+    let held = if validate {
+        Some(sensor_rows(&ch.record(dir, "revalidation")?, skip))
+    } else {
+        None
+    };
+    let records = Records {
+        fit: &fit,
+        held: held.as_ref(),
+        source: "runs/reidentification/probes.h5",
+        held_source: "runs/revalidation/probes.h5",
+        record_t: ch.s.refine_t,
+        skip_t: ch.s.refine_skip,
+        std,
+        loop_name: "the pilot regulator's",
+    };
+    let mut r = identify_records(
+        ch,
+        dir,
+        &records,
+        &observer_orders(ch),
+        "",
+        "identification",
+    )?;
+    r.summary["identification"]["loop"] = json!("pilot regulator");
+    r.summary["identification"]["linearity"] = json!({
+        "additivity_err": lc.lin.additivity_err,
+        "homogeneity_err": lc.lin.homogeneity_err,
+        "forcing_std": std,
+        "scale": 2.0,
+        "tolerance": ch.s.lin_tol,
+        "record_t": ch.s.lin_t,
+        "tried": lc.tried,
+        "loop": "pilot regulator",
+    });
+    r.markdown = format!(
+        "In the loop of the pilot regulator {} (no actuator model, on from the stabilized \
+         state): linearity over {} time units, additivity error {:.2e}, homogeneity error \
+         {:.2e} (tolerance {}).\n\n{}",
+        pilot_lqg_file(ch),
+        ch.s.lin_t,
+        lc.lin.additivity_err,
+        lc.lin.homogeneity_err,
+        ch.s.lin_tol,
+        r.markdown
+    );
+    Ok(r)
+}
+
+/// The records a model is identified from and judged on.
+struct Records<'a> {
+    fit: &'a TimeSeries,
+    held: Option<&'a TimeSeries>,
+    source: &'a str,
+    held_source: &'a str,
+    record_t: f64,
+    skip_t: f64,
+    std: f64,
+    loop_name: &'a str,
+}
+
+/// OCID/OKID + ERA on `rec.fit` at each observer order (the one whose
+/// large model best matches the held-out estimate kept), the model files
+/// `{prefix}model-{n}.h5`, Fig. 5 and the figures, under `key`.
+fn identify_records(
+    ch: &Chain,
+    dir: &Path,
+    rec: &Records,
+    candidates: &[usize],
+    prefix: &str,
+    key: &str,
+) -> Result<StageResult> {
+    let m = ch.design_mach;
+    let (fit, std) = (rec.fit, rec.std);
+    let y_mean = col(fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
+    let band = fit_band(ch);
+    let est_id = estimate(fit, &band)?;
+    let est_val = rec.held.map(|h| estimate(h, &band)).transpose()?;
+    // The observer order: the candidate whose large model best matches the
+    // held-out estimate (the identification record's without one).
+    let [big, small] = ch.s.orders;
+    let mut tried = Vec::new();
+    let mut best: Option<(f64, Fit)> = None;
+    for &p in candidates {
+        // A candidate whose Markov recursion or ERA fails is passed over
+        // (with more than one to try) and reported.
+        let f = match fit_order(ch, fit, p) {
+            Ok(f) => f,
+            Err(e) if candidates.len() > 1 => {
+                tried.push(json!({"observer_order": p, "error": format!("{e:#}")}));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let judge = est_val.as_ref().unwrap_or(&est_id);
+        let fig = figures(judge, &labelled(&f))?;
+        let err = fig[format!("{big}")]["median_magnitude_error"]
+            .as_f64()
+            .unwrap_or(f64::INFINITY);
+        tried.push(json!({"observer_order": p, "median_magnitude_error": err,
+                          "relative_residual": f.rel}));
+        if best.as_ref().is_none_or(|(e, _)| err < *e) {
+            best = Some((err, f));
+        }
+    }
+    let Some((_, chosen)) = best else {
+        anyhow::bail!("no observer order gave a model: {tried:?}");
+    };
+    let (p, rel, method, markov) = (chosen.p, chosen.rel, chosen.method, &chosen.markov);
+    let models = &chosen.models;
     let mut hsv = Vec::new();
     let mut files = Vec::new();
     for n in [big, small] {
-        let r = identify::model(&markov, ch.sample_dt, Order::Fixed(n))?;
+        let r = &models[&n];
         hsv = r.hankel_singular_values.to_vec();
-        let name = format!("model-{n}.h5");
-        write_model(
-            &dir.join(&name),
-            &r,
-            &markov,
-            method,
-            "runs/identification/probes.h5",
-            y_mean,
-            ch.s.observer_order,
-        )?;
+        let name = format!("{prefix}model-{n}.h5");
+        write_model(&dir.join(&name), r, markov, method, rec.source, y_mean, p)?;
         files.push(name);
-        models.insert(n, r);
     }
     let shown = hsv.len().min(2 * big).min(300);
     bars_log(
-        &dir.join("hankel_singular_values.png"),
+        &dir.join(format!("{prefix}hankel_singular_values.png")),
         &format!(
             "Hankel singular values; H-inf bound {:.2e} at {big}, {:.2e} at {small} states",
             models[&big].hinf_bound, models[&small].hinf_bound
         ),
         &hsv[..shown],
     )?;
-    files.push("hankel_singular_values.png".into());
-    // Fig. 5: the models against the closed-loop spectral estimate, with
-    // segments twice the chain's (finer frequency bins; ~10 segments).
-    let welch = welch(2 * ch.s.segment);
-    let uw = (method == "ocid").then(|| col(&fit, "uw"));
-    let (est, _) = tf_estimate(
-        &col(&fit, "u"),
-        &col(&fit, "y"),
-        uw.as_deref(),
-        ch.sample_dt,
-        &welch,
-    )?;
-    let band: Vec<usize> = (1..est.freq.len())
-        .filter(|&i| est.freq[i] >= ch.s.fit_band[0] && est.freq[i] <= ch.s.fit_band[1])
-        .collect();
-    let fb: Vec<f64> = band.iter().map(|&i| est.freq[i]).collect();
-    let hb: Vec<_> = band.iter().map(|&i| est.h[i]).collect();
+    files.push(format!("{prefix}hankel_singular_values.png"));
+    let mut fitq = figures(&est_id, &labelled(&chosen))?;
+    let peaks = peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?;
+    fitq["peaks"] = peaks.clone();
+    let validation = match &est_val {
+        Some(e) => figures(e, &labelled(&chosen))?,
+        None => Value::Null,
+    };
+    files.push(fig5(ch, dir, prefix, &est_id, est_val.as_ref(), models)?);
+    let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
+        Ok(identify::continuous_poles(sys, ch.sample_dt)?
+            .into_iter()
+            .map(|(f, g)| json!({"st": f * ch.st(m), "growth_rate": g}))
+            .collect())
+    };
+    let poles = pole_list(&models[&small].sys)?;
+    files.push(rec.source.into());
+    if rec.held.is_some() {
+        files.push(rec.held_source.into());
+    }
+    let md = format!(
+        "{}\n\nFiles: {}",
+        identification_md(ch, rec, p, rel, method, models, &fitq, &validation, &poles),
+        files.join(", ")
+    );
+    Ok(StageResult {
+        summary: json!({key: {
+            "orders": [big, small],
+            "method": method,
+            "hankel_singular_values": &hsv[..shown],
+            "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound},
+            "record_t": rec.record_t,
+            "skip_t": rec.skip_t,
+            "forcing_std": std,
+            "forcing_band": ch.s.forcing_band,
+            "forcing_floor": ch.s.forcing_floor,
+            "observer_order": p,
+            "observer_orders_tried": tried,
+            "n_markov": ch.s.n_markov,
+            "relative_residual": rel,
+            "fit_vs_spectral": fitq,
+            "validation": validation,
+            "design_model_poles": poles,
+            "y_mean": y_mean,
+        }}),
+        markdown: md,
+        files,
+    })
+}
+
+/// Fig. 5: the models against the spectral estimate of the identification
+/// record (and the held-out one), at the figures' resolution, over the
+/// plot band `fit_band`.
+fn fig5(
+    ch: &Chain,
+    dir: &Path,
+    prefix: &str,
+    est_id: &Estimate,
+    est_val: Option<&Estimate>,
+    models: &BTreeMap<usize, EraResult>,
+) -> Result<String> {
+    let m = ch.design_mach;
     let st = ch.st(m);
-    let fst: Vec<f64> = fb.iter().map(|f| f * st).collect();
+    let [big, _] = ch.s.orders;
     let fine = log_freqs(ch.s.fit_band[0], ch.s.fit_band[1], 400);
     let fine_st: Vec<f64> = fine.iter().map(|f| f * st).collect();
-    let mut mags = vec![Curve::new(
-        "spectral estimate",
-        fst.clone(),
-        hb.iter().map(|h| 20.0 * h.norm().log10()).collect(),
-    )];
-    // Phases unwrapped from different first frequencies can differ by
-    // whole turns: put the estimate's on the large model's branch.
-    let mut est_phase = unwrap_deg(&hb);
-    if let (Some(e0), Some(g0)) = (
-        est_phase.first().copied(),
-        unwrap_deg(&siso(&models[&big].sys, &fb)?).first().copied(),
-    ) {
-        let turns = ((g0 - e0) / 360.0).round() * 360.0;
-        est_phase.iter_mut().for_each(|p| *p += turns);
+    let mut mags = Vec::new();
+    let mut phases = Vec::new();
+    for (label, e) in [
+        ("identification record", Some(est_id)),
+        ("held-out record", est_val),
+    ] {
+        let Some(e) = e else { continue };
+        let idx: Vec<usize> = (1..e.tf.freq.len())
+            .filter(|&i| e.tf.freq[i] >= ch.s.fit_band[0] && e.tf.freq[i] <= ch.s.fit_band[1])
+            .collect();
+        let fst: Vec<f64> = idx.iter().map(|&i| e.tf.freq[i] * st).collect();
+        let h: Vec<_> = idx.iter().map(|&i| e.tf.h[i]).collect();
+        mags.push(Curve::new(
+            format!("spectral estimate, {label}"),
+            fst.clone(),
+            h.iter().map(|v| 20.0 * v.norm().log10()).collect(),
+        ));
+        // Phases unwrapped from different first frequencies can differ by
+        // whole turns: put the estimate's on the large model's branch.
+        let mut ph = unwrap_deg(&h);
+        if let (Some(e0), Some(&f0)) = (ph.first().copied(), idx.first()) {
+            let g = unwrap_deg(&siso(&models[&big].sys, &[e.tf.freq[f0]])?)[0];
+            let turns = ((g - e0) / 360.0).round() * 360.0;
+            ph.iter_mut().for_each(|p| *p += turns);
+        }
+        phases.push(Curve::new(format!("spectral estimate, {label}"), fst, ph));
     }
-    let mut phases = vec![Curve::new("spectral estimate", fst.clone(), est_phase)];
-    // Where the estimate is trustworthy: coherence of (uw, y) above 0.2
-    // (the measurement noise and the stabilizer's feedback of it keep it
-    // below 0.5 almost everywhere at this forcing level: measured 0.0-0.4).
-    let trusted: Vec<usize> = band
-        .iter()
-        .enumerate()
-        .filter(|(_, i)| est.coherence[**i] > 0.2)
-        .map(|(j, _)| j)
-        .collect();
-    let mut fitq = serde_json::Map::new();
-    for n in [big, small] {
-        let g = siso(&models[&n].sys, &fb)?;
-        let rel = |j: usize| (g[j] - hb[j]).norm() / hb[j].norm();
-        let err: Vec<f64> = trusted.iter().map(|&j| rel(j)).collect();
-        let all: Vec<f64> = (0..fb.len()).map(rel).collect();
-        fitq.insert(
-            format!("{n}"),
-            json!({"median_relative_error": median(&err), "n_frequencies": err.len(),
-                   "median_relative_error_all": median(&all), "n_all": all.len()}),
-        );
-        let (mc, pc) = bode_curves(
-            format!("{n}-state model"),
-            &fine_st,
-            &siso(&models[&n].sys, &fine)?,
-        );
+    for (n, r) in models.iter().rev() {
+        let (mc, pc) = bode_curves(format!("{n}-state model"), &fine_st, &siso(&r.sys, &fine)?);
         mags.push(mc);
         phases.push(pc);
     }
+    let name = format!("{prefix}model_vs_spectral.png");
     bode(
-        &dir.join("model_vs_spectral.png"),
-        &format!("Fig. 5: models against the spectral estimate (u -> p, M = {m})"),
+        &dir.join(&name),
+        &format!(
+            "Fig. 5: models against the spectral estimate (u -> p, M = {m}, St resolution {})",
+            ch.s.fit_st_resolution
+        ),
         "St = f L / U",
         &mags,
         &phases,
     )?;
-    files.push("model_vs_spectral.png".into());
-    let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
-        Ok(identify::continuous_poles(sys, ch.sample_dt)?
-            .into_iter()
-            .map(|(f, g)| json!({"st": f * st, "growth_rate": g}))
-            .collect())
+    Ok(name)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn identification_md(
+    ch: &Chain,
+    rec: &Records,
+    p: usize,
+    rel: f64,
+    method: &str,
+    models: &BTreeMap<usize, EraResult>,
+    fitq: &Value,
+    validation: &Value,
+    poles: &[Value],
+) -> String {
+    let [big, small] = ch.s.orders;
+    let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.3}"));
+    let row = |name: &str, q: &Value| -> String {
+        let e = &q["estimate"];
+        format!(
+            "| {name} | {} | {} | {} | {} | {} / {} | {} / {} |\n",
+            e["segments"],
+            f(&e["median_coherence_y"]),
+            f(&e["median_coherence_u"]),
+            f(&e["fraction_coherent"]),
+            f(&q[format!("{big}")]["median_magnitude_error"]),
+            f(&q[format!("{big}")]["median_phase_error_deg"]),
+            f(&q[format!("{small}")]["median_magnitude_error"]),
+            f(&q[format!("{small}")]["median_phase_error_deg"]),
+        )
     };
-    let poles = pole_list(&models[&small].sys)?;
-    let med = |n: usize| {
-        fitq[&format!("{n}")]["median_relative_error"]
-            .as_f64()
-            .unwrap_or(f64::NAN)
-    };
-    let md = format!(
-        "{} time units of white-noise forcing (std {std:e}) of the stabilized loop at M = {m}, \
-         the first {} left out; {} (observer order {}, {} Markov parameters, relative residual \
-         {rel:.3}), ERA at {big} and {small} states. H-infinity error bounds (2 x the sum of \
-         the discarded Hankel singular values): {:.3e} ({big}), {:.3e} ({small}). Median \
-         relative error against the spectral estimate where the coherence exceeds 0.2 ({} \
-         frequencies in the band {:?} a_inf/D): {:.3} ({big} states), {:.3} ({small} states). \
-         Design-model poles (St, growth rate per D/a_inf): {}.\n\nFiles: model-{big}.h5, \
-         model-{small}.h5, hankel_singular_values.png, model_vs_spectral.png, \
-         runs/identification/probes.h5",
-        ch.s.id_t,
-        ch.s.id_skip,
+    let mut table = format!(
+        "| record | segments | median coherence uw-y | uw-u | fraction >= {} | {big} states: \
+         magnitude / phase (deg) error | {small} states |\n|---|---|---|---|---|---|---|\n",
+        ch.s.fit_min_coherence
+    );
+    table.push_str(&row("identification", fitq));
+    if !validation.is_null() {
+        table.push_str(&row(
+            &format!("held-out (seed {})", ch.s.validation_seed),
+            validation,
+        ));
+    }
+    let peaks = fitq["peaks"]
+        .as_array()
+        .map(|v| {
+            v.iter()
+                .map(|r| {
+                    format!(
+                        "St {} ({} dB) -> {} ({} dB)",
+                        f(&r["large"]["at"]),
+                        f(&r["large"]["db"]),
+                        f(&r["small"]["at"]),
+                        f(&r["small"]["db"])
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        })
+        .unwrap_or_default();
+    format!(
+        "{} time units of forcing (std {:e}, band {}, floor {} of it) of {} loop \
+         at M = {}, the first {} left out; {} (observer order {p}, {} Markov parameters, \
+         relative residual {rel:.3}), ERA at {big} and {small} states. H-infinity error bounds \
+         (2 x the sum of the discarded Hankel singular values): {:.3e} ({big}), {:.3e} \
+         ({small}).\n\nAgainst the spectral estimate S(uw, y) / S(uw, u) in St {:?} at a \
+         resolution of St {} (Welch, Hann, half-overlapping segments; medians over the band):\n\n\
+         {table}\nThe {small}-state model's peaks against the {big}-state model's: {peaks}.\n\n\
+         Design-model poles (St, growth rate per D/a_inf): {}.",
+        rec.record_t,
+        rec.std,
+        ch.s.forcing_band
+            .map_or("up to Nyquist".to_string(), |b| format!("{b:?} a_inf/D")),
+        ch.s.forcing_floor,
+        rec.loop_name,
+        ch.design_mach,
+        rec.skip_t,
         method.to_uppercase(),
-        ch.s.observer_order,
         ch.s.n_markov,
         models[&big].hinf_bound,
         models[&small].hinf_bound,
-        trusted.len(),
-        ch.s.fit_band,
-        med(big),
-        med(small),
+        ch.s.fit_st_band,
+        ch.s.fit_st_resolution,
         poles
             .iter()
             .map(|p| format!(
@@ -232,25 +596,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ))
             .collect::<Vec<_>>()
             .join(", "),
-    );
-    Ok(StageResult {
-        summary: json!({"identification": {
-            "orders": [big, small],
-            "method": method,
-            "hankel_singular_values": &hsv[..shown],
-            "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound},
-            "record_t": ch.s.id_t,
-            "forcing_std": std,
-            "observer_order": ch.s.observer_order,
-            "n_markov": ch.s.n_markov,
-            "relative_residual": rel,
-            "fit_vs_spectral": fitq,
-            "design_model_poles": poles,
-            "y_mean": y_mean,
-        }}),
-        markdown: md,
-        files,
-    })
+    )
 }
 
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {

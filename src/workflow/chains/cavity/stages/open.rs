@@ -2,7 +2,7 @@
 //! switched on, and the linearity check of the stabilized loop.
 
 use super::super::runs::{Run, Start};
-use super::super::{Chain, lin_name, open_name, stabilized_start};
+use super::super::{Chain, lin_name_in, open_name, stabilized_start};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
@@ -254,32 +254,49 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })
 }
 
-pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
+/// What the linearity runs found at the forcing std they settled on.
+pub(crate) struct LinearityCheck {
+    pub(crate) lin: linearity::Linearity,
+    pub(crate) std: f64,
+    pub(crate) tried: Vec<serde_json::Value>,
+}
+
+/// The linearity runs (zero, u1, u2, u1 + u2, 2 u1, each `lin_t` long)
+/// of the loop `control` from the checkpoint `from`, named `prefix-...`;
+/// forcing windows `window` long so that u1 can be continued into a
+/// record. Halves the std (up to `lin_tries` times when `retry`) until
+/// both errors are under `lin_tol`; errors if they never are.
+pub(crate) fn linearity_runs(
+    ch: &Chain,
+    dir: &Path,
+    control: &toml::Table,
+    from: &Path,
+    prefix: &str,
+    window: f64,
+    retry: bool,
+) -> Result<LinearityCheck> {
     let m = ch.design_mach;
-    let from = stabilized_start(ch, dir)?;
     let a = 2.0;
     let mut std = ch.s.forcing_std;
     let mut tried = Vec::new();
     let n = ch.samples(ch.s.lin_t);
     let run = |name: String, comps: &[(f64, u64)], t_end: f64| Run {
         name,
-        // Forcing windows are as long as the identification run, so the
-        // first linearity run can be continued into it (same case).
         case: ch.case_for(
             m,
             t_end,
             Some({
-                let mut c = ch.stabilized_control(ch.s.forcing_phasor_t_on);
+                let mut c = control.clone();
                 if !comps.is_empty() {
                     c.insert(
                         "forcing".into(),
-                        toml::Value::Table(ch.forcing(comps, ch.s.id_t)),
+                        toml::Value::Table(ch.forcing(comps, window)),
                     );
                 }
                 c
             }),
         ),
-        start: Start::Initial(from.clone()),
+        start: Start::Initial(from.to_path_buf()),
     };
     let (lin, std) = loop {
         let specs: [(&str, Vec<(f64, u64)>); 5] = [
@@ -293,14 +310,14 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
             dir,
             specs
                 .iter()
-                .map(|(w, c)| run(lin_name(std, w), c, ch.s.lin_t))
+                .map(|(w, c)| run(lin_name_in(prefix, std, w), c, ch.s.lin_t))
                 .collect(),
         )?;
         let y = |w: &str| -> Result<Vec<f64>> {
-            let ts = ch.record(dir, &lin_name(std, w))?;
-            let v = col(&ts, "y");
+            let name = lin_name_in(prefix, std, w);
+            let v = col(&ch.record(dir, &name)?, "y");
             if v.len() < n {
-                bail!("{}: {} samples, expected {n}", lin_name(std, w), v.len());
+                bail!("{name}: {} samples, expected {n}", v.len());
             }
             Ok(v[..n].to_vec())
         };
@@ -316,18 +333,37 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
             a,
         )?;
         tried.push(json!({"forcing_std": std, "additivity_err": l.additivity_err, "homogeneity_err": l.homogeneity_err}));
-        if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol || tried.len() > ch.s.lin_tries {
+        if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol
+            || !retry
+            || tried.len() > ch.s.lin_tries
+        {
             break (l, std);
         }
         std /= 2.0;
     };
     if lin.additivity_err.max(lin.homogeneity_err) >= ch.s.lin_tol {
         bail!(
-            "the linearity check does not hold down to a forcing std of {std:e}: {tried:?} \
-             (tolerance {})",
+            "the linearity check of {prefix} does not hold at a forcing std of {std:e}: \
+             {tried:?} (tolerance {})",
             ch.s.lin_tol
         );
     }
+    Ok(LinearityCheck { lin, std, tried })
+}
+
+pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let m = ch.design_mach;
+    let a = 2.0;
+    let from = stabilized_start(ch, dir)?;
+    let LinearityCheck { lin, std, tried } = linearity_runs(
+        ch,
+        dir,
+        &ch.forcing_control(dir)?,
+        &from,
+        "lin",
+        ch.s.id_t,
+        true,
+    )?;
     std::fs::write(
         dir.join("linearity.json"),
         serde_json::to_string_pretty(&json!({"forcing_std": std, "tried": tried}))?,
