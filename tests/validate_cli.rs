@@ -244,7 +244,8 @@ fn bad_inputs_fail_without_output() {
     let err = check(&slow, &data, "dt mismatch");
     assert!(err.contains("dt"), "{err}");
 
-    // A two-output record against the SISO model.
+    // A two-output record: column 0 by default (a cavity record's sensor,
+    // the other probes after it); a column it does not have is refused.
     let u = Array2::from_shape_vec((4000, 1), white_noise(4000, 1.0, None, DT, 9)).unwrap();
     let y1 = sys.simulate(&u, None).unwrap();
     // write_h5 wants standard layout; concatenate along axis 1 is not.
@@ -253,5 +254,72 @@ fn bad_inputs_fail_without_output() {
         .to_owned();
     let wide = dir.path().join("wide.h5");
     TimeSeries::new(DT, y, u).unwrap().write_h5(&wide).unwrap();
-    check(&good, &wide, "two outputs");
+    let (ok, _, err) = cavity(&["validate", good.to_str().unwrap(), wide.to_str().unwrap()]);
+    assert!(ok, "column 0 of a two-output record: {err}");
+    let (ok, _, err) = cavity(&[
+        "validate",
+        good.to_str().unwrap(),
+        wide.to_str().unwrap(),
+        "--output",
+        "2",
+    ]);
+    assert!(
+        !ok && err.contains("--output 2") && err.contains("2 output column"),
+        "{err}"
+    );
+}
+
+/// `--resolution --band`: the chain's Fig. 5 figures of a closed-loop record,
+/// small for the true plant and not for a wrong one; the segment follows the
+/// resolution; a resolution without a band is refused.
+#[test]
+fn figures_at_a_resolution_tell_the_true_model_from_a_wrong_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let sys = plant(0.97);
+    let data = dir.path().join("cl.h5");
+    closed_loop_record(&sys, 80_000).write_h5(&data).unwrap();
+    let (good, bad) = (dir.path().join("good.h5"), dir.path().join("bad.h5"));
+    write_model(&sys, &good);
+    let mut wrong = sys.clone();
+    wrong.c *= 1.3;
+    write_model(&wrong, &bad);
+    let figures = |model: &Path| -> serde_json::Value {
+        let (ok, out, err) = cavity(&[
+            "validate",
+            model.to_str().unwrap(),
+            data.to_str().unwrap(),
+            "--resolution",
+            "0.5",
+            "--band",
+            "2,25",
+            "--json",
+        ]);
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        v["figures"].clone()
+    };
+    let g = figures(&good);
+    // Segments of 1 / (0.5 dt) = 200 samples, half overlapping, in 80,000.
+    assert_eq!(g["estimate"]["segment_samples"], 200, "{g}");
+    assert_eq!(g["estimate"]["segments"], (80_000 - 200) / 100 + 1, "{g}");
+    let (eg, pg) = (
+        g["model"]["median_magnitude_error"].as_f64().unwrap(),
+        g["model"]["median_phase_error_deg"].as_f64().unwrap(),
+    );
+    let eb = figures(&bad)["model"]["median_magnitude_error"]
+        .as_f64()
+        .unwrap();
+    eprintln!("true model: {eg:.4} / {pg:.2} deg; wrong model: {eb:.4}");
+    // Measured: 0.0116 / 0.66 deg (true, the estimator's variance at 799
+    // segments) against 0.30 (wrong: the gain 1.3 x).
+    assert!(eg < 0.04 && pg < 2.0, "true model: {eg} / {pg} deg");
+    assert!(eb > 0.2, "wrong model: {eb}");
+    let (ok, _, err) = cavity(&[
+        "validate",
+        good.to_str().unwrap(),
+        data.to_str().unwrap(),
+        "--resolution",
+        "0.5",
+    ]);
+    assert!(!ok && err.contains("--band"), "{err}");
 }

@@ -1,7 +1,11 @@
 //! `cavity validate MODEL.h5 DATA`: the model's frequency response against
-//! the spectral estimate of a record (`pipelines::spectra::tf_estimate`).
+//! the spectral estimate of a record (`pipelines::spectra::tf_estimate`);
+//! with `--resolution`, the Fig. 5 figures of the cavity chain
+//! (`pipelines::fit`) in a band at that resolution.
 
 use anyhow::{Context, Result, bail};
+use cavity::workflow::pipelines::fit::{FitBand, estimate, figures};
+use cavity::workflow::pipelines::record;
 use cavity::workflow::pipelines::spectra::{tf_estimate, welch};
 use cavity_control::TimeSeries;
 use cavity_control::model_io::ModelFile;
@@ -22,6 +26,27 @@ pub struct Args {
     /// Welch segment length (samples).
     #[arg(long, default_value_t = 1024)]
     pub segment: usize,
+    /// Sensor column of `y` (0-based; a cavity record's sensor is column 0).
+    #[arg(long, default_value_t = 0)]
+    pub output: usize,
+    /// Leave out the first T time units of the record.
+    #[arg(long, value_name = "T")]
+    pub skip: Option<f64>,
+    /// Figures at this frequency resolution (on the axis of --scale): the
+    /// Welch segment is 1 / resolution long, --segment is ignored. The
+    /// cavity chain uses --resolution 0.02 --band 0.25,1.2 --scale L/(D M).
+    #[arg(long)]
+    pub resolution: Option<f64>,
+    /// Band of the figures, on the axis of --scale.
+    #[arg(long, value_delimiter = ',', value_name = "LO,HI")]
+    pub band: Vec<f64>,
+    /// Reported axis per unit of the record's frequency (St per a_inf/D is
+    /// (L/D) / M for the cavity).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// Coherence (uw-y and uw-u) from which a frequency counts as well measured.
+    #[arg(long, default_value_t = 0.8)]
+    pub min_coherence: f64,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -29,8 +54,21 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("cannot read the model {}", args.model.display()))?;
     let ts = TimeSeries::read(&args.data)
         .with_context(|| format!("cannot read the record {}", args.data.display()))?;
-    if ts.n_inputs() != 1 || ts.n_outputs() != 1 || m.sys.n_inputs() != 1 || m.sys.n_outputs() != 1
-    {
+    if args.output >= ts.n_outputs() {
+        bail!(
+            "--output {}: {} has {} output column(s)",
+            args.output,
+            args.data.display(),
+            ts.n_outputs()
+        );
+    }
+    let first = match args.skip {
+        None => 0,
+        Some(t) if !(t >= 0.0 && t.is_finite()) => bail!("--skip {t}: expected a time >= 0"),
+        Some(t) => ((t / ts.dt).ceil() as usize).min(ts.y.nrows()),
+    };
+    let ts = record::slice(&ts, first, &[args.output]);
+    if ts.n_inputs() != 1 || m.sys.n_inputs() != 1 || m.sys.n_outputs() != 1 {
         bail!("validate handles single-input single-output models and records only");
     }
     if (m.sys.dt - ts.dt).abs() > 1e-9 * ts.dt {
@@ -38,6 +76,45 @@ pub fn run(args: Args) -> Result<()> {
             "the model's dt = {} differs from the record's dt = {}",
             m.sys.dt,
             ts.dt
+        );
+    }
+    let fig = match args.resolution {
+        None => None,
+        Some(r) => {
+            let [lo, hi] = args.band[..] else {
+                bail!("--resolution needs --band LO,HI");
+            };
+            if !(r > 0.0 && lo < hi && args.scale > 0.0) {
+                bail!(
+                    "--resolution {r} --band {lo},{hi} --scale {}: expected positive numbers and LO < HI",
+                    args.scale
+                );
+            }
+            let fit = FitBand {
+                lo,
+                hi,
+                resolution: r,
+                scale: args.scale,
+                min_coherence: args.min_coherence,
+            };
+            Some(figures(&estimate(&ts, &fit)?, &[("model".into(), &m.sys)])?)
+        }
+    };
+    if let (Some(v), false) = (&fig, args.json) {
+        let e = &v["estimate"];
+        println!(
+            "{} segments of {} samples, {} frequencies in {}: median coherence uw-y {}, uw-u {}, \
+             {:.0}% at {} or more; model: median magnitude error {}, phase error {} deg",
+            e["segments"],
+            e["segment_samples"],
+            e["n_frequencies"],
+            e["band"],
+            e["median_coherence_y"],
+            e["median_coherence_u"],
+            100.0 * e["fraction_coherent"].as_f64().unwrap_or(0.0),
+            args.min_coherence,
+            v["model"]["median_magnitude_error"],
+            v["model"]["median_phase_error_deg"],
         );
     }
     let opt = welch(args.segment);
@@ -76,6 +153,7 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::json!({
                 "estimator": kind, "frequencies": f, "model_mag_db": mm, "model_phase_deg": mp,
                 "estimate_mag_db": em, "estimate_phase_deg": ep, "coherence": coh,
+                "figures": fig,
             })
         );
     } else {
