@@ -478,14 +478,21 @@ fn fig5(
             fst.clone(),
             h.iter().map(|v| 20.0 * v.norm().log10()).collect(),
         ));
-        // Phases unwrapped from different first frequencies can differ by
-        // whole turns: put the estimate's on the large model's branch.
-        let mut ph = unwrap_deg(&h);
-        if let (Some(e0), Some(&f0)) = (ph.first().copied(), idx.first()) {
-            let g = unwrap_deg(&siso(&models[&big].sys, &[e.tf.freq[f0]])?)[0];
-            let turns = ((g - e0) / 360.0).round() * 360.0;
-            ph.iter_mut().for_each(|p| *p += turns);
-        }
+        // The estimate's phase, noisy where the coherence is low, unwraps
+        // onto other branches than the model's: put each point on the large
+        // model's branch nearest to it (whole turns only).
+        let model_ph = unwrap_deg(&siso(
+            &models[&big].sys,
+            &idx.iter().map(|&i| e.tf.freq[i]).collect::<Vec<_>>(),
+        )?);
+        let ph: Vec<f64> = h
+            .iter()
+            .zip(&model_ph)
+            .map(|(v, g)| {
+                let p = v.arg().to_degrees();
+                p + ((g - p) / 360.0).round() * 360.0
+            })
+            .collect();
         phases.push(Curve::new(format!("spectral estimate, {label}"), fst, ph));
     }
     for (n, r) in models.iter().rev() {
