@@ -200,6 +200,24 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     let s2: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s2["closed_loop"], s["closed_loop"]);
+
+    // A regulator designed again on another model (here the 20-state one
+    // put in the 12-state one's place) reruns the branches it drives: its
+    // file's checksum is in their cases, so the old records are not taken
+    // as complete.
+    std::fs::copy(out.join("model-20.h5"), out.join("model-12.h5")).unwrap();
+    let o = cavity(&["reproduce", &tiny, "--out", &out_s, "--redo", "design"]);
+    let stderr = text(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("run closed-M0.6: started from a checkpoint")
+            && !stderr.contains("closed-M0.6: complete before"),
+        "{stderr}"
+    );
+    let s3: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s3["design"]["controller_states"], 22, "{}", s3["design"]);
+    assert_ne!(s3["closed_loop"], s["closed_loop"]);
 }
 
 /// Writes `text` as a case file in `dir`.

@@ -59,6 +59,10 @@ pub enum FeedbackSpec {
     },
     Lti {
         file: PathBuf,
+        /// "crc32:XXXXXXXX" of the file's bytes: the run refuses a file
+        /// whose content differs (a case pins the regulator it was run with).
+        #[serde(default)]
+        checksum: Option<String>,
         /// Operating point subtracted from the sensors; default: the
         /// controller file's `y_offset` attribute (the identified model's
         /// mean), else zero.
@@ -143,12 +147,29 @@ impl FeedbackSpec {
                     None => Box::new(c),
                 }))
             }
-            FeedbackSpec::Lti { file, y_offset, .. } => {
+            FeedbackSpec::Lti {
+                file,
+                y_offset,
+                checksum,
+                ..
+            } => {
                 let path = if file.is_absolute() {
                     file.clone()
                 } else {
                     base_dir.join(file)
                 };
+                if let Some(want) = checksum {
+                    let have = file_checksum(&path)?;
+                    if &have != want {
+                        return Err(ControlError::file(
+                            &path,
+                            format!(
+                                "[control.feedback] checksum = {want:?} but the file's is \
+                                 {have:?}: the controller file changed since the case was written"
+                            ),
+                        ));
+                    }
+                }
                 let cf = ControllerFile::read(&path)?;
                 let sys = cf.controller;
                 if (sys.dt - dt).abs() > 1e-9 * dt.abs() {
@@ -188,6 +209,12 @@ impl FeedbackSpec {
             }
         }
     }
+}
+
+/// "crc32:XXXXXXXX" of a file's bytes (the `checksum` of an LTI feedback).
+pub fn file_checksum(path: &std::path::Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| ControlError::file(path, e.to_string()))?;
+    Ok(format!("crc32:{:08x}", crc32fast::hash(&bytes)))
 }
 
 #[cfg(test)]
@@ -241,6 +268,21 @@ mod tests {
         assert!(e.contains("ctrl.h5") && e.contains("dt = 0.1"), "{e}");
         let e = err(spec.build(0.1, 2, 1, dir.path()));
         assert!(e.contains("ctrl.h5") && e.contains("2 input(s)"), "{e}");
+        // A checksum pins the file: its own passes, another is refused.
+        let sum = file_checksum(&dir.path().join("ctrl.h5")).unwrap();
+        assert!(sum.starts_with("crc32:") && sum.len() == 14, "{sum}");
+        let pinned = |s: &str| -> FeedbackSpec {
+            serde_json::from_str(&format!(
+                r#"{{"kind": "lti", "file": "ctrl.h5", "checksum": "{s}"}}"#
+            ))
+            .unwrap()
+        };
+        assert!(pinned(&sum).build(0.1, 1, 1, dir.path()).is_ok());
+        let e = err(pinned("crc32:00000000").build(0.1, 1, 1, dir.path()));
+        assert!(
+            e.contains("ctrl.h5") && e.contains("checksum") && e.contains(&sum),
+            "{e}"
+        );
 
         // y_offset on a phase shift: at the operating point it does nothing,
         // and a step of 0.1 above it gives gain x 0.1.

@@ -3,6 +3,7 @@
 
 use super::{Chain, num, set};
 use anyhow::Result;
+use cavity_control::controllers::spec::file_checksum;
 use std::path::Path;
 
 impl Chain {
@@ -100,6 +101,7 @@ impl Chain {
         let mut f = toml::Table::new();
         f.insert("kind".into(), "lti".into());
         f.insert("file".into(), file.display().to_string().into());
+        f.insert("checksum".into(), file_checksum(&file)?.into());
         f.insert("t_on".into(), 0.0.into());
         c.insert("feedback".into(), toml::Value::Table(f));
         Ok(c)
@@ -119,6 +121,10 @@ impl Chain {
         let mut f = toml::Table::new();
         f.insert("kind".into(), "lti".into());
         f.insert("file".into(), file.display().to_string().into());
+        // The file's content is part of the run's case: a regulator designed
+        // again (`--redo design --qu Q`) reruns its branches instead of
+        // taking the old records as complete.
+        f.insert("checksum".into(), file_checksum(&file)?.into());
         f.insert("t_on".into(), t_on.into());
         c.insert("feedback".into(), toml::Value::Table(f));
         Ok(c)
