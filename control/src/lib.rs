@@ -23,6 +23,7 @@ pub mod model_io;
 pub mod nugap;
 pub mod okid;
 pub mod plant;
+pub mod reduce;
 pub mod riccati;
 pub mod signals;
 pub mod spectral;
