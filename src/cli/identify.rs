@@ -52,13 +52,7 @@ pub struct Args {
 /// The part of the record to fit: rows from `skip` on, the chosen columns.
 fn select(ts: TimeSeries, args: &Args) -> Result<TimeSeries> {
     let n = ts.y.nrows();
-    let first = match args.skip {
-        None => 0,
-        Some(t) if !(t >= 0.0 && t.is_finite()) => {
-            bail!("--skip {t}: expected a time >= 0")
-        }
-        Some(t) => ((t / ts.dt).ceil() as usize).min(n),
-    };
+    let first = record::first_row(args.skip, ts.dt, n)?;
     let q = ts.y.ncols();
     let cols: Vec<usize> = if args.outputs.is_empty() {
         (0..q).collect()

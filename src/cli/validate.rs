@@ -62,11 +62,7 @@ pub fn run(args: Args) -> Result<()> {
             ts.n_outputs()
         );
     }
-    let first = match args.skip {
-        None => 0,
-        Some(t) if !(t >= 0.0 && t.is_finite()) => bail!("--skip {t}: expected a time >= 0"),
-        Some(t) => ((t / ts.dt).ceil() as usize).min(ts.y.nrows()),
-    };
+    let first = record::first_row(args.skip, ts.dt, ts.y.nrows())?;
     let ts = record::slice(&ts, first, &[args.output]);
     if ts.n_inputs() != 1 || m.sys.n_inputs() != 1 || m.sys.n_outputs() != 1 {
         bail!("validate handles single-input single-output models and records only");

@@ -5,6 +5,7 @@
 //! keeps of a large one's. The cavity chain reports it for the
 //! identification record and for a held-out one.
 
+use super::record::has_feedback;
 use super::response::{log_freqs, siso};
 use super::stats::median;
 use anyhow::{Result, bail};
@@ -80,11 +81,7 @@ pub fn estimate(ts: &TimeSeries, fit: &FitBand) -> Result<Estimate> {
     };
     let y = ts.y.column(0).to_vec();
     let u = ts.u.column(0).to_vec();
-    let closed = ts.uw.as_ref().filter(|_| {
-        ts.uf
-            .as_ref()
-            .is_some_and(|uf| uf.iter().any(|v| *v != 0.0))
-    });
+    let closed = ts.uw.as_ref().filter(|_| has_feedback(ts));
     let tf = match closed {
         Some(uw) => tf_closed_loop(&uw.column(0).to_vec(), &u, &y, ts.dt, &opt)?,
         None => tf_h1(&u, &y, ts.dt, &opt)?,

@@ -1,7 +1,26 @@
 //! Columns and slices of an input-output record (`TimeSeries`).
 
+use anyhow::{Result, bail};
 use cavity_control::TimeSeries;
 use std::collections::BTreeMap;
+
+/// Whether a feedback acted on the record: `uf` present and not all zero
+/// (a closed-loop layout with the controller off is open loop).
+pub fn has_feedback(ts: &TimeSeries) -> bool {
+    ts.uf
+        .as_ref()
+        .is_some_and(|uf| uf.iter().any(|v| *v != 0.0))
+}
+
+/// The first row after `--skip T` (None: 0) of a record of `n` rows at
+/// `dt`; T must be a finite time >= 0.
+pub fn first_row(skip: Option<f64>, dt: f64, n: usize) -> Result<usize> {
+    Ok(match skip {
+        None => 0,
+        Some(t) if !(t >= 0.0 && t.is_finite()) => bail!("--skip {t}: expected a time >= 0"),
+        Some(t) => ((t / dt).ceil() as usize).min(n),
+    })
+}
 
 /// Column 0 of `y`, `u`, `uw` or `uf` ("uf" for any other name; an absent
 /// `uw`/`uf` gives an empty vector).

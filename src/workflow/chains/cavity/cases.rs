@@ -97,13 +97,7 @@ impl Chain {
     pub(super) fn regulator_control(&self, dir: &Path, file: &str) -> Result<toml::Table> {
         let mut c = toml::Table::new();
         c.insert("noise".into(), toml::Value::Table(self.noise_table()));
-        let file = std::path::absolute(dir.join(file))?;
-        let mut f = toml::Table::new();
-        f.insert("kind".into(), "lti".into());
-        f.insert("file".into(), file.display().to_string().into());
-        f.insert("checksum".into(), file_checksum(&file)?.into());
-        f.insert("t_on".into(), 0.0.into());
-        c.insert("feedback".into(), toml::Value::Table(f));
+        c.insert("feedback".into(), lti_feedback(dir, file, 0.0)?);
         Ok(c)
     }
 
@@ -117,16 +111,10 @@ impl Chain {
         a.insert("omega".into(), omega.into());
         a.insert("zeta".into(), zeta.into());
         c.insert("actuator".into(), toml::Value::Table(a));
-        let file = std::path::absolute(dir.join(self.lqg_file()))?;
-        let mut f = toml::Table::new();
-        f.insert("kind".into(), "lti".into());
-        f.insert("file".into(), file.display().to_string().into());
-        // The file's content is part of the run's case: a regulator designed
-        // again (`--redo design --qu Q`) reruns its branches instead of
-        // taking the old records as complete.
-        f.insert("checksum".into(), file_checksum(&file)?.into());
-        f.insert("t_on".into(), t_on.into());
-        c.insert("feedback".into(), toml::Value::Table(f));
+        c.insert(
+            "feedback".into(),
+            lti_feedback(dir, &self.lqg_file(), t_on)?,
+        );
         Ok(c)
     }
 
@@ -167,4 +155,19 @@ impl Chain {
         f.insert("components".into(), toml::Value::Array(list));
         f
     }
+}
+
+/// `[control.feedback]` of a regulator file in DIR, on at `t_on`, pinned by
+/// its checksum: the file's content is part of the run's case, so a
+/// regulator designed again (e.g. `--redo design` after a model file
+/// changed) reruns its branches instead of taking the old records as
+/// complete.
+fn lti_feedback(dir: &Path, file: &str, t_on: f64) -> Result<toml::Value> {
+    let file = std::path::absolute(dir.join(file))?;
+    let mut f = toml::Table::new();
+    f.insert("kind".into(), "lti".into());
+    f.insert("file".into(), file.display().to_string().into());
+    f.insert("checksum".into(), file_checksum(&file)?.into());
+    f.insert("t_on".into(), t_on.into());
+    Ok(toml::Value::Table(f))
 }

@@ -9,7 +9,7 @@ use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
 use crate::workflow::pipelines::fit::{Estimate, FitBand, estimate, figures, peaks_kept};
 use crate::workflow::pipelines::identify::{self, IdentifyOptions, Route, model_attrs};
-use crate::workflow::pipelines::record::{col, sensor_rows};
+use crate::workflow::pipelines::record::{col, has_feedback, sensor_rows};
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use anyhow::Result;
 use cavity_control::era::{EraResult, Order};
@@ -17,7 +17,7 @@ use cavity_control::model_io::ModelFile;
 use cavity_control::{StateSpace, TimeSeries};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Plant Markov parameters of a record: OCID with a feedback in the loop,
 /// OKID from u without one.
@@ -27,11 +27,7 @@ pub(crate) fn plant_markov(
     p: usize,
     k: usize,
 ) -> Result<(ndarray::Array3<f64>, f64, &'static str)> {
-    let closed = ts
-        .uf
-        .as_ref()
-        .is_some_and(|uf| uf.iter().any(|v| *v != 0.0));
-    let route = if closed {
+    let route = if has_feedback(ts) {
         Route::ocid(&ch.s.ocid)
     } else {
         Route::Okid
@@ -130,6 +126,66 @@ fn labelled(f: &Fit) -> Vec<(String, &StateSpace)> {
         .collect()
 }
 
+/// Runs a forcing record `names.0` (continuing the linearity run `first`)
+/// and, with a `validation_seed` and `held`, a held-out one `names.1` from
+/// the stabilized state `held`, both `t` long in the loop `control`; then
+/// reads both from `skip_t` on.
+#[allow(clippy::too_many_arguments)]
+fn record_pair(
+    ch: &Chain,
+    dir: &Path,
+    control: &toml::Table,
+    std: f64,
+    t: f64,
+    skip_t: f64,
+    names: (&str, &str),
+    first: PathBuf,
+    held: Option<PathBuf>,
+) -> Result<(TimeSeries, Option<TimeSeries>)> {
+    let mut runs = vec![forcing_run(
+        ch,
+        names.0,
+        control,
+        (std, 21),
+        t,
+        Start::Continue(first),
+    )];
+    let held = held.filter(|_| ch.s.validation_seed != 0);
+    if let Some(from) = &held {
+        runs.push(forcing_run(
+            ch,
+            names.1,
+            control,
+            (std, ch.s.validation_seed),
+            t,
+            Start::Initial(from.clone()),
+        ));
+    }
+    ch.run_all(dir, runs)?;
+    let skip = ch.samples(skip_t);
+    let fit = sensor_rows(&ch.record(dir, names.0)?, skip);
+    let held = match held {
+        Some(_) => Some(sensor_rows(&ch.record(dir, names.1)?, skip)),
+        None => None,
+    };
+    Ok((fit, held))
+}
+
+/// Designs the LQG on `model` (in DIR) with the chain's options and writes
+/// it to `out`: stage 5's regulator and the pilot.
+fn design_file(
+    ch: &Chain,
+    dir: &Path,
+    model: &str,
+    out: &str,
+) -> Result<(ModelFile, pdesign::Designed)> {
+    let file = ModelFile::read(dir.join(model))?;
+    let opt = lqg_options(ch);
+    let designed = pdesign::design(&file.sys, &opt, || format!("LQG on {model}"))?;
+    pdesign::controller_file(&designed.lqg, &opt, model.to_string(), &file).write(dir.join(out))?;
+    Ok((file, designed))
+}
+
 /// The pilot regulator's file (refine = true).
 pub(crate) fn pilot_lqg_file(ch: &Chain) -> String {
     format!("pilot-{}", ch.lqg_file())
@@ -143,33 +199,22 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let std = forcing_std(dir)?;
     let control = ch.forcing_control(dir)?;
     let first = lin_name(std, "u1");
-    let mut runs = vec![forcing_run(
-        ch,
-        "identification",
-        &control,
-        (std, 21),
-        ch.s.id_t,
-        Start::Continue(ch.checkpoint(dir, &first)?),
-    )];
-    let validate = ch.s.validation_seed != 0 && !ch.s.refine;
-    if validate {
-        runs.push(forcing_run(
-            ch,
-            "validation",
-            &control,
-            (std, ch.s.validation_seed),
-            ch.s.id_t,
-            Start::Initial(stabilized_start(ch, dir)?),
-        ));
-    }
-    ch.run_all(dir, runs)?;
-    let skip = ch.samples(ch.s.id_skip);
-    let fit = sensor_rows(&ch.record(dir, "identification")?, skip);
-    let held = if validate {
-        Some(sensor_rows(&ch.record(dir, "validation")?, skip))
-    } else {
+    let held_from = if ch.s.refine {
         None
+    } else {
+        Some(stabilized_start(ch, dir)?)
     };
+    let (fit, held) = record_pair(
+        ch,
+        dir,
+        &control,
+        std,
+        ch.s.id_t,
+        ch.s.id_skip,
+        ("identification", "validation"),
+        ch.checkpoint(dir, &first)?,
+        held_from,
+    )?;
     let records = Records {
         fit: &fit,
         held: held.as_ref(),
@@ -198,15 +243,9 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "pilot-",
         "pilot_identification",
     )?;
-    // The pilot regulator, designed as stage 6 designs the final one.
+    // The pilot regulator, designed as stage 5 designs the final one.
     let n = ch.s.orders[1];
-    let model = ModelFile::read(dir.join(format!("pilot-model-{n}.h5")))?;
-    let opt = lqg_options(ch);
-    let designed = pdesign::design(&model.sys, &opt, || {
-        format!("pilot LQG on the {n}-state model")
-    })?;
-    pdesign::controller_file(&designed.lqg, &opt, format!("pilot-model-{n}.h5"), &model)
-        .write(dir.join(pilot_lqg_file(ch)))?;
+    let (_, designed) = design_file(ch, dir, &format!("pilot-model-{n}.h5"), &pilot_lqg_file(ch))?;
     r.summary["pilot_identification"]["pilot_regulator"] = json!({
         "file": pilot_lqg_file(ch),
         "closed_loop_spectral_radius": designed.radius,
@@ -246,33 +285,17 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let from = stabilized_start(ch, dir)?;
     let lc = linearity_runs(ch, dir, &control, &from, "rlin", ch.s.refine_t, true)?;
     let std = lc.std;
-    let mut runs = vec![forcing_run(
+    let (fit, held) = record_pair(
         ch,
-        "reidentification",
+        dir,
         &control,
-        (std, 21),
+        std,
         ch.s.refine_t,
-        Start::Continue(ch.checkpoint(dir, &lin_name_in("rlin", std, "u1"))?),
-    )];
-    let validate = ch.s.validation_seed != 0;
-    if validate {
-        runs.push(forcing_run(
-            ch,
-            "revalidation",
-            &control,
-            (std, ch.s.validation_seed),
-            ch.s.refine_t,
-            Start::Initial(from.clone()),
-        ));
-    }
-    ch.run_all(dir, runs)?;
-    let skip = ch.samples(ch.s.refine_skip);
-    let fit = sensor_rows(&ch.record(dir, "reidentification")?, skip);
-    let held = if validate {
-        Some(sensor_rows(&ch.record(dir, "revalidation")?, skip))
-    } else {
-        None
-    };
+        ch.s.refine_skip,
+        ("reidentification", "revalidation"),
+        ch.checkpoint(dir, &lin_name_in("rlin", std, "u1"))?,
+        Some(from),
+    )?;
     let records = Records {
         fit: &fit,
         held: held.as_ref(),
@@ -292,16 +315,9 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "identification",
     )?;
     r.summary["identification"]["loop"] = json!("pilot regulator");
-    r.summary["identification"]["linearity"] = json!({
-        "additivity_err": lc.lin.additivity_err,
-        "homogeneity_err": lc.lin.homogeneity_err,
-        "forcing_std": std,
-        "scale": 2.0,
-        "tolerance": ch.s.lin_tol,
-        "record_t": ch.s.lin_t,
-        "tried": lc.tried,
-        "loop": "pilot regulator",
-    });
+    let mut lin = lc.summary(ch);
+    lin["loop"] = json!("pilot regulator");
+    r.summary["identification"]["linearity"] = lin;
     r.markdown = format!(
         "In the loop of the pilot regulator {} (no actuator model, on from the stabilized \
          state): linearity over {} time units, additivity error {:.2e}, homogeneity error \
@@ -608,14 +624,11 @@ fn identification_md(
 
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
-    let model = ModelFile::read(dir.join(format!("model-{n}.h5")))?;
     let opt = lqg_options(ch);
-    let designed = pdesign::design(&model.sys, &opt, || format!("LQG on the {n}-state model"))?;
+    let (model, designed) = design_file(ch, dir, &format!("model-{n}.h5"), &ch.lqg_file())?;
     let radius = designed.radius;
     let mg = designed.siso_margins()?;
     let d = &designed.lqg;
-    pdesign::controller_file(d, &opt, format!("model-{n}.h5"), &model)
-        .write(dir.join(ch.lqg_file()))?;
     let b = stability_margin(&d.plant, &d.controller)?;
     let st = ch.st(ch.design_mach);
     let f = log_freqs(0.01, 0.5 / ch.sample_dt * 0.999, 600);

@@ -254,11 +254,29 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })
 }
 
+/// The scale of the homogeneity run (u1 against `SCALE` u1).
+const SCALE: f64 = 2.0;
+
 /// What the linearity runs found at the forcing std they settled on.
 pub(crate) struct LinearityCheck {
     pub(crate) lin: linearity::Linearity,
     pub(crate) std: f64,
     pub(crate) tried: Vec<serde_json::Value>,
+}
+
+impl LinearityCheck {
+    /// The `identification.linearity` summary entry.
+    pub(crate) fn summary(&self, ch: &Chain) -> serde_json::Value {
+        json!({
+            "additivity_err": self.lin.additivity_err,
+            "homogeneity_err": self.lin.homogeneity_err,
+            "forcing_std": self.std,
+            "scale": SCALE,
+            "tolerance": ch.s.lin_tol,
+            "record_t": ch.s.lin_t,
+            "tried": self.tried,
+        })
+    }
 }
 
 /// The linearity runs (zero, u1, u2, u1 + u2, 2 u1, each `lin_t` long)
@@ -276,7 +294,7 @@ pub(crate) fn linearity_runs(
     retry: bool,
 ) -> Result<LinearityCheck> {
     let m = ch.design_mach;
-    let a = 2.0;
+    let a = SCALE;
     let mut std = ch.s.forcing_std;
     let mut tried = Vec::new();
     let n = ch.samples(ch.s.lin_t);
@@ -353,9 +371,9 @@ pub(crate) fn linearity_runs(
 
 pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let m = ch.design_mach;
-    let a = 2.0;
+    let a = SCALE;
     let from = stabilized_start(ch, dir)?;
-    let LinearityCheck { lin, std, tried } = linearity_runs(
+    let check = linearity_runs(
         ch,
         dir,
         &ch.forcing_control(dir)?,
@@ -364,20 +382,13 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.id_t,
         true,
     )?;
+    let LinearityCheck { lin, std, tried } = &check;
     std::fs::write(
         dir.join("linearity.json"),
         serde_json::to_string_pretty(&json!({"forcing_std": std, "tried": tried}))?,
     )?;
     Ok(StageResult {
-        summary: json!({"identification": {"linearity": {
-            "additivity_err": lin.additivity_err,
-            "homogeneity_err": lin.homogeneity_err,
-            "forcing_std": std,
-            "scale": a,
-            "tolerance": ch.s.lin_tol,
-            "record_t": ch.s.lin_t,
-            "tried": tried,
-        }}}),
+        summary: json!({"identification": {"linearity": check.summary(ch)}}),
         markdown: format!(
             "White-noise forcing uw (std {std:e}, band {} a_inf/D) of the \
              stabilized loop at M = {m}, every run from the same stabilized state with the same \
