@@ -259,10 +259,7 @@ impl Chain {
     }
 
     pub(super) fn welch(&self) -> WelchOptions {
-        WelchOptions {
-            segment_len: self.s.segment,
-            ..WelchOptions::default()
-        }
+        crate::workflow::pipelines::spectra::welch(self.s.segment)
     }
 
     /// Runs the chain's stages into `dir` (see [`run_stages`]).

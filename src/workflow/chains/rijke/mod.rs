@@ -113,10 +113,7 @@ impl Chain {
     }
 
     pub(super) fn welch(&self) -> WelchOptions {
-        WelchOptions {
-            segment_len: self.s.segment,
-            ..WelchOptions::default()
-        }
+        crate::workflow::pipelines::spectra::welch(self.s.segment)
     }
 
     /// Runs the loop for n samples from the plant's state; record time 0 is
