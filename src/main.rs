@@ -42,6 +42,12 @@ enum Cmd {
 
 fn main() {
     let cli = Cli::parse();
+    // faer splits its dense work (SVD, eigen, products) into as many parts as
+    // its parallelism says, and sums in that order: by default the rayon
+    // pool's size, so a model identified on 1 core and on 2 differed in the
+    // 14th digit. A fixed split of two keeps results the same whatever
+    // RAYON_NUM_THREADS is (a one-thread pool runs both parts in turn).
+    faer::set_global_parallelism(faer::Par::rayon(2));
     let res = match cli.cmd {
         Cmd::Run(a) => cli::run::run(a),
         Cmd::Check(a) => cli::check::run(a),

@@ -7,7 +7,8 @@
 //! - [`pipelines`]: record -> model (identify), model -> controller
 //!   (design), spectra and statistics, one copy each;
 //! - [`chains`]: the paper's sections as resumable stages over them;
-//! - [`pool`]: the child-process pool of sweeps and chains.
+//! - [`pool`]: the child-process pool of sweeps and chains;
+//! - [`slurm`]: their Slurm scripts.
 
 pub mod case;
 pub mod chains;
@@ -16,3 +17,4 @@ pub mod observers;
 pub mod pipelines;
 pub mod pool;
 pub mod probe_file;
+pub mod slurm;

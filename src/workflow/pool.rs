@@ -41,6 +41,27 @@ pub fn child_threads(jobs: usize) -> Option<String> {
     Some((cores / jobs).max(1).to_string())
 }
 
+/// The environment variable whose words go before each child's executable:
+/// inside a Slurm allocation, `srun --exact --ntasks=1 --cpus-per-task=4`
+/// makes every DNS run a job step of its own, so the `jobs` runs of a stage
+/// spread over the allocation's nodes (`cavity reproduce --emit-slurm`).
+pub const LAUNCHER_ENV: &str = "CAVITY_LAUNCHER";
+
+/// A command running `exe`, through the launcher of [`LAUNCHER_ENV`] if it
+/// is set and not blank.
+pub fn command(exe: &Path) -> Command {
+    let launcher = std::env::var(LAUNCHER_ENV).unwrap_or_default();
+    let mut words = launcher.split_whitespace();
+    match words.next() {
+        Some(first) => {
+            let mut c = Command::new(first);
+            c.args(words).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    }
+}
+
 /// The last non-empty line of a log file (a failed child's error).
 pub fn last_log_line(path: &Path) -> String {
     std::fs::read_to_string(path)

@@ -1,11 +1,13 @@
-//! `cavity reproduce CASE.toml --out DIR [--quick] [--set k=v]... [--redo STAGE]...`:
-//! a paper section end to end, as a list of resumable stages (the chains
-//! and their stage runner are `cavity::workflow::chains`).
+//! `cavity reproduce CASE.toml --out DIR [--quick] [--set k=v]... [--redo STAGE]...
+//! [--until STAGE] [--jobs N] [--emit-slurm SDIR]`: a paper section end to
+//! end, as a list of resumable stages (the chains and their stage runner are
+//! `cavity::workflow::chains`; the Slurm jobs `cavity::workflow::slurm`).
 
 use ::cavity::workflow::case::PlantKind;
-use ::cavity::workflow::chains::{cavity, rijke};
-use anyhow::{Context, Result};
-use std::path::PathBuf;
+use ::cavity::workflow::chains::{Selection, Stage, cavity, rijke};
+use ::cavity::workflow::slurm::{ChainJob, SlurmOptions, emit_chain, quote};
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -23,31 +25,168 @@ pub struct Args {
     /// Rerun this stage and all later ones even if done (repeatable).
     #[arg(long)]
     pub redo: Vec<String>,
+    /// Stop after this stage (the stages before it run or are skipped as
+    /// usual): one stage per process, as the --emit-slurm jobs do.
+    #[arg(long, value_name = "STAGE")]
+    pub until: Option<String>,
+    /// Cavity chain: DNS runs at a time, instead of `[reproduce] jobs`
+    /// (results do not depend on it, and a DIR made with another count
+    /// resumes).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
     /// LQG control weight qu (J = sum y^2 + qu u^2); default: the chain's
     /// setting (cavity: the paper's 2.5e-3; Rijke: 1e4, see README).
     #[arg(long)]
     pub qu: Option<f64>,
+    /// Write the chain as Slurm jobs into this directory instead of running
+    /// it: one job per stage (its DNS runs in parallel, as job steps),
+    /// chained with afterok, and a last one for the summary; submit with
+    /// `bash SDIR/submit.sh`.
+    #[arg(long, value_name = "SDIR")]
+    pub emit_slurm: Option<PathBuf>,
+    /// Slurm --time of each job.
+    #[arg(long, default_value = "24:00:00")]
+    pub slurm_time: String,
+    /// Slurm --cpus-per-task: cores (RAYON_NUM_THREADS) of each DNS run.
+    #[arg(long, default_value_t = 2)]
+    pub slurm_cpus: usize,
+    /// Slurm partition (none: the cluster's default).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
     let origin = args.case.display().to_string();
     let text = std::fs::read_to_string(&args.case)
         .with_context(|| format!("{origin}: cannot read the case file"))?;
+    if args.jobs == Some(0) {
+        bail!("--jobs 0: expected at least 1 DNS run at a time");
+    }
+    if args.slurm_cpus == 0 {
+        bail!("--slurm-cpus 0: expected at least 1 core per DNS run");
+    }
+    let sel = Selection {
+        redo: args.redo.clone(),
+        until: args.until.clone(),
+    };
     match PlantKind::of_text(&text) {
         PlantKind::Rijke => {
+            if args.jobs.is_some() {
+                bail!("--jobs: the Rijke chain runs in one process; it has no DNS runs to share");
+            }
             let mut chain = rijke::Chain::load(&args.case, &text, &args.set, args.quick)?;
             if let Some(qu) = args.qu {
                 chain.s.qu = qu;
             }
-            chain.run(&args.out, &args.redo)?;
+            match &args.emit_slurm {
+                Some(sd) => emit(&args, sd, &chain, &rijke::stages()),
+                None => chain.run(&args.out, &sel).map(drop),
+            }
         }
         PlantKind::Cavity => {
             let mut chain = cavity::Chain::load(&args.case, &text, &args.set, args.quick)?;
             if let Some(qu) = args.qu {
                 chain.s.qu = qu;
             }
-            chain.run(&args.out, &args.redo)?;
+            if let Some(j) = args.jobs {
+                chain.s.jobs = j;
+            }
+            match &args.emit_slurm {
+                Some(sd) => emit(&args, sd, &chain, &cavity::stages()),
+                None => chain.run(&args.out, &sel).map(drop),
+            }
         }
     }
+}
+
+fn absolute(p: &Path) -> Result<PathBuf> {
+    std::path::absolute(p).with_context(|| format!("cannot resolve {}", p.display()))
+}
+
+/// Writes the chain's Slurm jobs (see `cavity::workflow::slurm`).
+fn emit<C>(args: &Args, sdir: &Path, chain: &C, stages: &[Stage<C>]) -> Result<()> {
+    if args.until.is_some() {
+        bail!("--until with --emit-slurm: the jobs run every stage, one each");
+    }
+    let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
+    for r in &args.redo {
+        if !names.contains(&r.as_str()) {
+            bail!(
+                "--redo {r}: no such stage; the stages are {}",
+                names.join(", ")
+            );
+        }
+    }
+    let exe = std::env::current_exe().context("cannot find the cavity executable")?;
+    let mut base = format!(
+        "{} reproduce {} --out {}",
+        quote(&exe.display().to_string()),
+        quote(&absolute(&args.case)?.display().to_string()),
+        quote(&absolute(&args.out)?.display().to_string())
+    );
+    for s in &args.set {
+        base.push_str(&format!(" --set {}", quote(s)));
+    }
+    if let Some(qu) = args.qu {
+        base.push_str(&format!(" --qu {qu:e}"));
+    }
+    if args.quick {
+        base.push_str(" --quick");
+    }
+    let mut jobs: Vec<ChainJob> = stages
+        .iter()
+        .enumerate()
+        .map(|(i, st)| {
+            let mut command = format!("{base} --until {}", st.name);
+            // --redo in the first job only: it removes the markers from that
+            // stage on, so the later jobs run those stages again.
+            if i == 0 {
+                for r in &args.redo {
+                    command.push_str(&format!(" --redo {r}"));
+                }
+            }
+            ChainJob {
+                name: st.name.to_string(),
+                width: (st.width)(chain),
+                command,
+            }
+        })
+        .collect();
+    jobs.push(ChainJob {
+        name: "summary".into(),
+        width: 0,
+        command: base,
+    });
+    let stem = args
+        .case
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "case".into());
+    let opt = SlurmOptions {
+        time: args.slurm_time.clone(),
+        cpus: args.slurm_cpus,
+        partition: args.slurm_partition.clone(),
+        job_name: format!("cavity-{stem}"),
+    };
+    let what = format!(
+        "cavity reproduce {} into {}",
+        args.case.display(),
+        args.out.display()
+    );
+    let written = emit_chain(sdir, &what, &jobs, &opt)?;
+    for p in &written {
+        println!("wrote {}", p.display());
+    }
+    let tasks: Vec<String> = jobs
+        .iter()
+        .map(|j| format!("{} {}", j.name, j.width.max(1)))
+        .collect();
+    println!(
+        "{} jobs (tasks of {} cores each: {}); submit with: bash {}",
+        jobs.len(),
+        args.slurm_cpus,
+        tasks.join(", "),
+        written[0].display()
+    );
     Ok(())
 }

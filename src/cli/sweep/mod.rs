@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use plan::{Plan, Point};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus};
+use std::process::{Child, ExitStatus};
 use std::time::Duration;
 use summary::Row;
 
@@ -167,7 +167,7 @@ fn spawn(
     steps: Option<u64>,
     threads: Option<&str>,
 ) -> Result<Child> {
-    let mut cmd = Command::new(exe);
+    let mut cmd = pool::command(exe);
     cmd.arg("run")
         .arg(p.dir.join("case.toml"))
         .arg("--out")

@@ -6,23 +6,7 @@ use anyhow::{Context, Result};
 use cavity_control::h5io;
 use std::path::Path;
 
-pub struct SlurmOptions {
-    pub time: String,
-    pub cpus: usize,
-    pub partition: Option<String>,
-    pub job_name: String,
-}
-
-/// POSIX single-quoting: the word survives the shell unchanged.
-pub fn quote(s: &str) -> String {
-    if !s.is_empty()
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c))
-    {
-        return s.to_string();
-    }
-    format!("'{}'", s.replace('\'', r"'\''"))
-}
+pub use cavity::workflow::slurm::{SlurmOptions, quote};
 
 /// The `cavity run` command line of each point (absolute paths).
 pub fn run_commands(plan: &Plan, exe: &Path, steps: Option<u64>) -> Vec<String> {
@@ -123,22 +107,4 @@ eval "$cmd" >> "$dir/log.txt" 2>&1
         std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o755))?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::quote;
-
-    #[test]
-    fn quoting_survives_the_shell() {
-        assert_eq!(quote("/a/flow.mach=0.4"), "/a/flow.mach=0.4");
-        assert_eq!(quote("a b"), "'a b'");
-        assert_eq!(quote("it's"), r"'it'\''s'");
-        let out = std::process::Command::new("sh")
-            .arg("-c")
-            .arg(format!("printf %s {}", quote("x 'y' $z")))
-            .output()
-            .unwrap();
-        assert_eq!(String::from_utf8_lossy(&out.stdout), "x 'y' $z");
-    }
 }

@@ -11,7 +11,11 @@
 //!   `DIR/stages/NN-name.json` (atomically, after the stage's files): its
 //!   summary fragment, its markdown, its files and its wall time. A rerun
 //!   skips every stage whose marker exists and whose files are all present;
-//!   `--redo NAME` reruns that stage and every stage after it.
+//!   `--redo NAME` reruns that stage and every stage after it (their markers
+//!   are removed first, so a later process with `--until` runs them too).
+//! - `--until NAME` stops after that stage: one stage per process, as the
+//!   Slurm jobs of `cavity reproduce --emit-slurm` run them
+//!   ([`crate::workflow::slurm`]).
 //! - `DIR/summary.json` is the deep merge of the done stages' fragments in
 //!   stage order (objects merge key by key; two arrays of objects of the same
 //!   length merge row by row, so a later stage can add a column, e.g.
@@ -49,6 +53,22 @@ pub struct Stage<C> {
     /// One-line description (summary.md heading).
     pub title: &'static str,
     pub run: fn(&C, &Path) -> Result<StageResult>,
+    /// DNS runs the stage starts at once, at most (0: none, all its work is
+    /// in this process): the task count of its Slurm job.
+    pub width: fn(&C) -> usize,
+}
+
+/// A stage with no DNS runs of its own (see [`Stage::width`]).
+pub fn in_process<C>(_: &C) -> usize {
+    0
+}
+
+/// Which stages a call runs: all not done, `redo` from the first named
+/// one on, and none after `until`.
+#[derive(Debug, Clone, Default)]
+pub struct Selection {
+    pub redo: Vec<String>,
+    pub until: Option<String>,
 }
 
 fn marker_path(dir: &Path, i: usize, name: &str) -> PathBuf {
@@ -82,17 +102,27 @@ pub fn run_stages<C>(
     dir: &Path,
     input: &Value,
     stages: &[Stage<C>],
-    redo: &[String],
+    sel: &Selection,
 ) -> Result<Value> {
-    for r in redo {
-        if !stages.iter().any(|s| s.name == r) {
-            let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
+    let redo = &sel.redo;
+    let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
+    for (flag, r) in redo
+        .iter()
+        .map(|r| ("--redo", r))
+        .chain(sel.until.iter().map(|u| ("--until", u)))
+    {
+        if !names.contains(&r.as_str()) {
             bail!(
-                "--redo {r}: no such stage; the stages are {}",
+                "{flag} {r}: no such stage; the stages are {}",
                 names.join(", ")
             );
         }
     }
+    let last = sel
+        .until
+        .as_ref()
+        .and_then(|u| names.iter().position(|n| n == u))
+        .unwrap_or(stages.len() - 1);
     std::fs::create_dir_all(dir.join("stages"))
         .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
     let input_path = dir.join("input.json");
@@ -114,14 +144,17 @@ pub fn run_stages<C>(
         .iter()
         .position(|s| redo.iter().any(|r| r == s.name))
         .unwrap_or(stages.len());
-    let bar = indicatif::ProgressBar::new(stages.len() as u64);
+    for (i, st) in stages.iter().enumerate().skip(first_redo) {
+        let _ = std::fs::remove_file(marker_path(dir, i, st.name));
+    }
+    let bar = indicatif::ProgressBar::new(last as u64 + 1);
     bar.set_style(
         indicatif::ProgressStyle::with_template("reproduce [{pos}/{len}] {msg} ({elapsed})")
             .expect("valid template"),
     );
     let mut markers = Vec::new();
     let mut timings = Vec::new();
-    for (i, st) in stages.iter().enumerate() {
+    for (i, st) in stages.iter().enumerate().take(last + 1) {
         let path = marker_path(dir, i, st.name);
         bar.set_message(st.title);
         if i < first_redo
@@ -154,6 +187,13 @@ pub fn run_stages<C>(
         bar.inc(1);
     }
     bar.finish_and_clear();
+    // After --until: the summary still holds the later stages done before.
+    for (i, st) in stages.iter().enumerate().skip(last + 1) {
+        if let Some(m) = read_marker(&marker_path(dir, i, st.name), dir) {
+            timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": true}));
+            markers.push(m);
+        }
+    }
     write_summary(dir, &markers, &timings)
 }
 
@@ -254,35 +294,85 @@ mod tests {
                 name: "one",
                 title: "One",
                 run: first,
+                width: in_process,
             },
             Stage {
                 name: "two",
                 title: "Two",
                 run: second,
+                width: in_process,
             },
         ];
+        let all = Selection::default();
+        let redo = |n: &str| Selection {
+            redo: vec![n.into()],
+            until: None,
+        };
         let ctx = Ctx { runs: Cell::new(0) };
         let input = json!({"case": "x"});
-        let s = run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        let s = run_stages(&ctx, dir.path(), &input, &stages, &all).unwrap();
         assert_eq!((s["a"].clone(), s["b"].clone()), (json!(1), json!(2)));
         assert_eq!(ctx.runs.get(), 11);
         // Rerun: both skipped, same summary.
-        let s2 = run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        let s2 = run_stages(&ctx, dir.path(), &input, &stages, &all).unwrap();
         assert_eq!(ctx.runs.get(), 11);
         assert_eq!(s2["a"], json!(1));
         assert_eq!(s2["stages"][0]["skipped"], json!(true));
         // A stage whose file went missing runs again; the later one does not.
         std::fs::remove_file(dir.path().join("a.txt")).unwrap();
-        run_stages(&ctx, dir.path(), &input, &stages, &[]).unwrap();
+        run_stages(&ctx, dir.path(), &input, &stages, &all).unwrap();
         assert_eq!(ctx.runs.get(), 12);
         // --redo one reruns it and everything after it.
-        run_stages(&ctx, dir.path(), &input, &stages, &["one".into()]).unwrap();
+        run_stages(&ctx, dir.path(), &input, &stages, &redo("one")).unwrap();
         assert_eq!(ctx.runs.get(), 23);
         let md = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
         assert!(md.contains("## One\n\nfirst") && md.contains("## Two\n\nsecond"));
-        let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &[]).unwrap_err();
+        let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &all).unwrap_err();
         assert!(e.to_string().contains("another case"), "{e}");
-        let e = run_stages(&ctx, dir.path(), &input, &stages, &["three".into()]).unwrap_err();
-        assert!(e.to_string().contains("no such stage"), "{e}");
+        let e = run_stages(&ctx, dir.path(), &input, &stages, &redo("three")).unwrap_err();
+        assert!(e.to_string().contains("--redo three: no such stage"), "{e}");
+    }
+
+    #[test]
+    fn until_runs_one_stage_per_call_and_redo_reaches_later_calls() {
+        let dir = tempfile::tempdir().unwrap();
+        let stages = [
+            Stage {
+                name: "one",
+                title: "One",
+                run: first,
+                width: in_process,
+            },
+            Stage {
+                name: "two",
+                title: "Two",
+                run: second,
+                width: in_process,
+            },
+        ];
+        let ctx = Ctx { runs: Cell::new(0) };
+        let input = json!({"case": "x"});
+        let until = |redo: &[&str], u: &str| Selection {
+            redo: redo.iter().map(|r| r.to_string()).collect(),
+            until: Some(u.into()),
+        };
+        let s = run_stages(&ctx, dir.path(), &input, &stages, &until(&[], "one")).unwrap();
+        assert_eq!(ctx.runs.get(), 1);
+        assert_eq!(s["a"], json!(1));
+        assert!(s.get("b").is_none(), "{s}");
+        let s = run_stages(&ctx, dir.path(), &input, &stages, &until(&[], "two")).unwrap();
+        assert_eq!(ctx.runs.get(), 11, "one skipped, two run");
+        assert_eq!(s["b"], json!(2));
+        // Until one: the summary keeps two, done before.
+        let s = run_stages(&ctx, dir.path(), &input, &stages, &until(&[], "one")).unwrap();
+        assert_eq!(ctx.runs.get(), 11);
+        assert_eq!((s["a"].clone(), s["b"].clone()), (json!(1), json!(2)));
+        // --redo one with --until one: the next call (no --redo) reruns two.
+        run_stages(&ctx, dir.path(), &input, &stages, &until(&["one"], "one")).unwrap();
+        assert_eq!(ctx.runs.get(), 12);
+        run_stages(&ctx, dir.path(), &input, &stages, &until(&[], "two")).unwrap();
+        assert_eq!(ctx.runs.get(), 22);
+        let e = run_stages(&ctx, dir.path(), &input, &stages, &until(&[], "six")).unwrap_err();
+        assert!(e.to_string().contains("--until six: no such stage"), "{e}");
     }
 }

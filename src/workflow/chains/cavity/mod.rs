@@ -1,4 +1,4 @@
-//! The paper's Section 4 on the cavity DNS (issue 5), as nine stages of the
+//! The paper's Section 4 on the cavity DNS (issue 5), as ten stages of the
 //! runner in `chains/mod.rs`. Nondimensional units throughout: time in D/a_inf,
 //! frequency in a_inf/D (St = f L / U), pressure in rho_inf a_inf^2, u the
 //! body-force amplitude of the case's `[actuator]`.
@@ -49,7 +49,7 @@ mod stages;
 
 pub use settings::Settings;
 
-use super::{Stage, read_json, run_stages};
+use super::{Selection, Stage, in_process, read_json, run_stages};
 use anyhow::{Context, Result, anyhow, bail};
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::spectral::WelchOptions;
@@ -262,10 +262,17 @@ impl Chain {
         crate::workflow::pipelines::spectra::welch(self.s.segment)
     }
 
-    /// Runs the chain's stages into `dir` (see [`run_stages`]).
-    pub fn run(&self, dir: &Path, redo: &[String]) -> Result<Value> {
-        let input = json!({ "case": self.case_text, "settings": self.settings_json() });
-        run_stages(self, dir, &input, &stages(), redo)
+    /// Runs the chain's stages into `dir` (see [`run_stages`]). The input's
+    /// settings leave out `jobs`: it changes how runs share the cores, not
+    /// what they give, so one job per stage on a cluster (`--jobs`) resumes
+    /// the same reproduction.
+    pub fn run(&self, dir: &Path, sel: &Selection) -> Result<Value> {
+        let mut settings = self.settings_json();
+        if let Some(o) = settings.as_object_mut() {
+            o.remove("jobs");
+        }
+        let input = json!({ "case": self.case_text, "settings": settings });
+        run_stages(self, dir, &input, &stages(), sel)
     }
 }
 
@@ -275,51 +282,67 @@ pub fn stages() -> Vec<Stage<Chain>> {
             name: "open_loop",
             title: "1. Uncontrolled runs to the limit cycle: spectra and Strouhal peaks",
             run: stages::open_loop,
+            width: |c: &Chain| c.s.machs.len(),
         },
         Stage {
             name: "phasor",
             title: "2. Dynamic phasor on: the oscillation dies (Fig. 4b)",
             run: stages::phasor,
+            width: |_: &Chain| 1,
         },
         Stage {
             name: "linearity",
             title: "3. Closed-loop broadband forcing: linearity check",
             run: stages::linearity,
+            width: |_: &Chain| stages::LINEARITY_RUNS,
         },
         Stage {
             name: "identification",
             title: "4. Identification: OCID, ERA, Hankel singular values (Fig. 5)",
             run: stages::identification,
+            width: |c: &Chain| 1 + usize::from(!c.s.refine && c.s.validation_seed != 0),
         },
         Stage {
             name: "reidentification",
             title: "4b. Identification again, in the pilot regulator's loop (refine = true)",
             run: stages::reidentification,
+            width: |c: &Chain| {
+                if c.s.refine {
+                    stages::LINEARITY_RUNS
+                } else {
+                    0
+                }
+            },
         },
         Stage {
             name: "design",
             title: "5. LQG design on the small model with the actuator (Fig. 6)",
             run: stages::design,
+            width: in_process,
         },
         Stage {
             name: "closed_loop_design",
             title: "6. The regulator switched on at the design point (Fig. 7)",
             run: stages::closed_design,
+            width: |_: &Chain| 1,
         },
         Stage {
             name: "closed_loop_mach",
             title: "7. The same regulator at the other Mach numbers (Fig. 8)",
             run: stages::closed_mach,
+            width: |c: &Chain| c.s.machs.len().saturating_sub(1),
         },
         Stage {
             name: "spectra",
             title: "8. Open- against closed-loop spectra, peak reduction (Fig. 9)",
             run: stages::spectra,
+            width: in_process,
         },
         Stage {
             name: "nu_gap",
             title: "9. Off-design identification and the nu-gap to the design model",
             run: stages::nu_gap,
+            width: |c: &Chain| c.s.nugap_machs.len(),
         },
     ]
 }

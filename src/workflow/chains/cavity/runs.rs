@@ -6,7 +6,7 @@ use crate::workflow::pool::{self, Jobs, is_complete, record_status};
 use anyhow::{Context, Result, bail};
 use cavity_control::TimeSeries;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus};
+use std::process::{Child, ExitStatus};
 use std::time::Duration;
 
 /// How a DNS run of the chain starts.
@@ -68,7 +68,7 @@ impl Chain {
             cavity_control::h5io::write_text_atomic(&case_path, &r.case)?;
         }
         let log_path = rd.join("log.txt");
-        let mut cmd = Command::new(&self.exe);
+        let mut cmd = pool::command(&self.exe);
         cmd.arg("run").arg(&case_path).arg("--out").arg(&rd);
         let how = if (same || extend) && own.exists() {
             cmd.arg("--restart").arg(&own);

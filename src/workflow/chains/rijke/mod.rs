@@ -23,7 +23,7 @@ mod stages;
 
 pub use settings::Settings;
 
-use super::{Stage, read_json, run_stages};
+use super::{Selection, Stage, in_process, read_json, run_stages};
 use crate::workflow::pipelines::identify::{self, IdentifyOptions, Route};
 use anyhow::{Context, Result};
 use cavity_control::closed_loop::{MeasurementNoise, run_loop};
@@ -174,9 +174,9 @@ impl Chain {
 
 impl Chain {
     /// Runs the chain's stages into `dir` (see [`run_stages`]).
-    pub fn run(&self, dir: &Path, redo: &[String]) -> Result<Value> {
+    pub fn run(&self, dir: &Path, sel: &Selection) -> Result<Value> {
         let input = json!({ "case": self.case_text, "settings": self.settings_json() });
-        run_stages(self, dir, &input, &stages(), redo)
+        run_stages(self, dir, &input, &stages(), sel)
     }
 }
 
@@ -187,46 +187,55 @@ pub fn stages() -> Vec<Stage<Chain>> {
             name: "limit_cycle",
             title: "1. Limit cycle (open loop)",
             run: stages::limit_cycle,
+            width: in_process,
         },
         Stage {
             name: "phase_shift",
             title: "2. Stabilization by the hand-tuned phase-shift controller",
             run: stages::phase_shift,
+            width: in_process,
         },
         Stage {
             name: "linearity",
             title: "3. Closed-loop broadband forcing: linearity check",
             run: stages::linearity,
+            width: in_process,
         },
         Stage {
             name: "identification",
             title: "4. OCID + ERA, validated against the spectral estimate (Fig. 11)",
             run: stages::identification,
+            width: in_process,
         },
         Stage {
             name: "design",
             title: "5. LQG design (Fig. 12) and margins",
             run: stages::design,
+            width: in_process,
         },
         Stage {
             name: "switch_on",
             title: "6. LQG switched on from the limit cycle (Figs. 13-14)",
             run: stages::switch_on,
+            width: in_process,
         },
         Stage {
             name: "spectra",
             title: "7. Open- against closed-loop spectra, peak reduction (Fig. 15)",
             run: stages::spectra,
+            width: in_process,
         },
         Stage {
             name: "length_sweep",
             title: "8. Length sweep: LQG against the phase-shift controller",
             run: stages::length_sweep,
+            width: in_process,
         },
         Stage {
             name: "nu_gap",
             title: "9. nu-gap from each length's identified model to the design model",
             run: stages::nu_gap,
+            width: in_process,
         },
     ]
 }

@@ -1,4 +1,4 @@
-//! The nine stages of the cavity chain, in groups.
+//! The ten stages of the cavity chain, in groups.
 
 mod closed;
 mod model;
@@ -8,4 +8,4 @@ mod open;
 pub(super) use closed::{closed_design, closed_mach, spectra};
 pub(super) use model::{design, identification, reidentification};
 pub(super) use nu_gap::nu_gap;
-pub(super) use open::{linearity, open_loop, phasor};
+pub(super) use open::{LINEARITY_RUNS, linearity, open_loop, phasor};

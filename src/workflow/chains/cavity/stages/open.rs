@@ -284,6 +284,9 @@ impl LinearityCheck {
 /// forcing windows `window` long so that u1 can be continued into a
 /// record. Halves the std (up to `lin_tries` times when `retry`) until
 /// both errors are under `lin_tol`; errors if they never are.
+/// Runs of one linearity check: unforced, u1, u2, their sum, u1 scaled.
+pub(crate) const LINEARITY_RUNS: usize = 5;
+
 pub(crate) fn linearity_runs(
     ch: &Chain,
     dir: &Path,
@@ -317,7 +320,7 @@ pub(crate) fn linearity_runs(
         start: Start::Initial(from.to_path_buf()),
     };
     let (lin, std) = loop {
-        let specs: [(&str, Vec<(f64, u64)>); 5] = [
+        let specs: [(&str, Vec<(f64, u64)>); LINEARITY_RUNS] = [
             ("zero", vec![]),
             ("u1", vec![(std, 21)]),
             ("u2", vec![(std, 22)]),
