@@ -207,9 +207,8 @@ fn json_round_trips_and_bad_input_fails_cleanly() {
         String::from_utf8_lossy(&out.stderr)
     );
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&js).unwrap()).unwrap();
-    // serde_json writes shortest round-trip floats (ryu), but its default
-    // parser (without the float_roundtrip feature) may land 1 ulp off:
-    // measured max relative difference ~1e-16, so allow a few ulp.
+    // serde_json writes shortest round-trip floats (ryu) and, with its
+    // float_roundtrip feature (the workspace's), reads them back exactly.
     let back = cavity_control::export::from_json(&j).unwrap();
     let c = &cf.controller;
     assert_eq!(back.dt, c.dt);
@@ -219,10 +218,7 @@ fn json_round_trips_and_bad_input_fails_cleanly() {
         (&back.c, &c.c),
         (&back.d, &c.d),
     ] {
-        assert_eq!(x.dim(), y.dim());
-        for (p, q) in x.iter().zip(y) {
-            assert!((p - q).abs() <= 1e-15 * q.abs(), "{p} vs {q}");
-        }
+        assert_eq!(x, y);
     }
     assert_eq!(j["n_states"], 8);
     assert_eq!(j["design"]["qu"], 0.1);
@@ -256,4 +252,37 @@ fn json_round_trips_and_bad_input_fails_cleanly() {
         .collect();
     names.sort();
     assert_eq!(names, vec!["ctrl.h5", "ctrl.json"]);
+}
+
+#[test]
+fn a_controller_file_with_a_flipped_byte_is_refused_without_a_crash() {
+    // Issue 15: one flipped byte crashed `export` inside libhdf5 (SIGSEGV in
+    // H5HG_read / H5T__conv_vlen, reading the string attributes). Every
+    // byte after the userblock is covered by its CRC-32 now.
+    let dir = tempfile::tempdir().unwrap();
+    let ctrl = dir.path().join("ctrl.h5");
+    write_controller(&ctrl);
+    let good = std::fs::read(&ctrl).unwrap();
+    let bad = dir.path().join("bad.h5");
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    for k in 0..16 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let i = 512 + (x % (good.len() as u64 - 512)) as usize;
+        let mut b = good.clone();
+        b[i] ^= 1 << (k % 8);
+        std::fs::write(&bad, &b).unwrap();
+        let o = cavity(&["export", bad.to_str().unwrap(), "--format", "json"]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            o.status.code().is_some(),
+            "byte {i}: killed by a signal: {e}"
+        );
+        assert!(!o.status.success(), "byte {i}: accepted");
+        assert!(
+            e.contains("bad.h5") && e.contains("fails its CRC-32 check"),
+            "byte {i}: {e}"
+        );
+    }
 }

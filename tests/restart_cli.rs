@@ -641,6 +641,10 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
             v[k] = value;
             ds.write_raw(&v).unwrap();
         }
+        drop(f);
+        // Sealed again, as if cavity had written the bad state: the state
+        // check is what must catch it, not the checksum.
+        cavity_control::h5io::integrity::seal(&p).unwrap();
         p
     };
     for (name, dataset, value, expect) in [
@@ -685,4 +689,66 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
             );
         }
     }
+}
+
+/// Seeded byte positions (xorshift), the same on every run.
+fn positions(seed: u64, n: usize, len: usize) -> Vec<usize> {
+    let mut x = seed;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % len as u64) as usize
+        })
+        .collect()
+}
+
+#[test]
+fn a_checkpoint_with_a_flipped_byte_is_refused_without_a_crash() {
+    // Issue 15: one flipped byte in a checkpoint crashed libhdf5 (SIGSEGV in
+    // H5HG_read, from the string attributes). The checksum in the userblock
+    // refuses it before libhdf5 parses anything.
+    let dir = tempfile::tempdir().unwrap();
+    let case = case_with(dir.path(), "");
+    let c = case.to_str().unwrap();
+    let good = dir.path().join("good");
+    run_ok(&["run", c, "--out", good.to_str().unwrap(), "--steps", "10"]);
+    let bytes = std::fs::read(good.join("checkpoint.h5")).unwrap();
+    let mut refused = 0;
+    for (k, i) in positions(0x9e37_79b9_7f4a_7c15, 12, bytes.len())
+        .into_iter()
+        .enumerate()
+    {
+        let mut b = bytes.clone();
+        b[i] ^= 1 << (k % 8);
+        let ck = dir.path().join(format!("flip{k}.h5"));
+        std::fs::write(&ck, &b).unwrap();
+        let out = dir.path().join(format!("out{k}"));
+        let o = cavity(&[
+            "run",
+            c,
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "5",
+            "--restart",
+            ck.to_str().unwrap(),
+        ]);
+        let e = text(&o.stderr);
+        assert!(
+            o.status.code().is_some(),
+            "byte {i}: killed by a signal: {e}"
+        );
+        if i >= 512 {
+            assert!(!o.status.success(), "byte {i}: accepted");
+            assert!(
+                e.contains(ck.to_str().unwrap()) && e.contains("fails its CRC-32 check"),
+                "byte {i}: {e}"
+            );
+            assert!(!out.exists(), "byte {i}: {} was created", out.display());
+            refused += 1;
+        }
+    }
+    assert!(refused >= 10, "{refused} of 12 flips past the userblock");
 }

@@ -12,7 +12,7 @@ use crate::error::Result;
 use crate::h5io::{self, H5Reader};
 use crate::lqg::{Actuator, Lqg, LqgOptions};
 use crate::lti::StateSpace;
-use crate::model_io::read_state_space;
+use crate::model_io::{parse_operating_point, read_state_space};
 use ndarray::Array2;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -111,13 +111,45 @@ impl ControllerFile {
                     .into());
             }
         };
+        if let Some(a) = &actuator {
+            for (name, v) in [
+                ("actuator_wn", a.wn),
+                ("actuator_zeta", a.zeta),
+                ("actuator_k", a.k),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(r
+                        .error(format!(
+                            "attribute {name} = {v}: expected a positive finite number"
+                        ))
+                        .into());
+                }
+            }
+        }
         let options = LqgOptions {
             qu: r.f64_attr("qu")?,
             noise_var: r.f64_attr("noise_var")?,
             process_var: r.f64_attr("process_var")?,
             actuator,
         };
+        for (name, v) in [
+            ("qu", options.qu),
+            ("noise_var", options.noise_var),
+            ("process_var", options.process_var),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(r
+                    .error(format!(
+                        "attribute {name} = {v}: expected a finite number >= 0"
+                    ))
+                    .into());
+            }
+        }
         let mut attrs = r.str_attrs();
+        if let Some(y) = attrs.get("y_offset") {
+            parse_operating_point(y, controller.n_inputs())
+                .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;
+        }
         let model_file = attrs.remove("model_file").unwrap_or_default();
         attrs.remove("sign_convention");
         Ok(ControllerFile {
@@ -178,5 +210,128 @@ mod tests {
         }
         let e = ControllerFile::read(dir.path().join("missing.h5")).unwrap_err();
         assert!(e.to_string().contains("missing.h5"));
+    }
+
+    fn controller() -> ControllerFile {
+        let plant = StateSpace::new(
+            array![[1.01, 0.2], [-0.2, 0.9]],
+            array![[1.0], [0.5]],
+            array![[1.0, 0.0]],
+            array![[0.0]],
+            0.05,
+        )
+        .unwrap();
+        let opt = LqgOptions {
+            actuator: Some(Actuator {
+                wn: 6.0,
+                zeta: 0.3,
+                k: 1.0,
+            }),
+            ..LqgOptions::new(0.5, 1e-3)
+        };
+        ControllerFile::from_design(&design(&plant, &opt).unwrap(), &opt, "model.h5")
+    }
+
+    #[test]
+    fn unsound_operating_points_actuators_and_weights_are_refused() {
+        // Issue 15: each of these was copied into a controller or exported.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("ctrl.h5");
+        let refused = |cf: &ControllerFile| -> String {
+            cf.write(&p).unwrap();
+            ControllerFile::read(&p).unwrap_err().to_string()
+        };
+        for (text, msg) in [
+            (
+                "abc",
+                r#"attribute y_offset: "abc": expected comma-separated numbers"#,
+            ),
+            (
+                "nan",
+                r#"attribute y_offset: "nan": expected finite numbers"#,
+            ),
+            (
+                "inf",
+                r#"attribute y_offset: "inf": expected finite numbers"#,
+            ),
+            (
+                "1,2,3",
+                r#"attribute y_offset: "1,2,3": 3 value(s), expected 1 (one per sensor)"#,
+            ),
+        ] {
+            let mut cf = controller();
+            cf.attrs.insert("y_offset".into(), text.into());
+            let e = refused(&cf);
+            assert!(e.contains("ctrl.h5") && e.contains(msg), "{text}: {e}");
+        }
+        let mut cf = controller();
+        cf.attrs.insert("y_offset".into(), "7.08e-1".into());
+        cf.write(&p).unwrap();
+        assert!(ControllerFile::read(&p).is_ok());
+        for (wn, zeta, msg) in [
+            (
+                f64::NAN,
+                0.3,
+                "attribute actuator_wn = NaN: expected a positive finite number",
+            ),
+            (
+                -6.0,
+                0.3,
+                "attribute actuator_wn = -6: expected a positive finite number",
+            ),
+            (
+                6.0,
+                f64::INFINITY,
+                "attribute actuator_zeta = inf: expected a positive",
+            ),
+        ] {
+            let mut cf = controller();
+            cf.options.actuator = Some(Actuator { wn, zeta, k: 1.0 });
+            let e = refused(&cf);
+            assert!(e.contains(msg), "{e}");
+        }
+        let mut cf = controller();
+        cf.options.qu = f64::NAN;
+        assert!(refused(&cf).contains("attribute qu = NaN: expected a finite number >= 0"));
+    }
+
+    #[test]
+    fn empty_systems_and_a_vanishing_dt_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.h5");
+        let write = |a: Array2<f64>, b: Array2<f64>, c: Array2<f64>, d: Array2<f64>, dt: f64| {
+            h5io::write_h5_atomic(&p, |f| {
+                h5io::write_scalar_attr(f, "dt", dt)?;
+                for (n, m) in [("A", &a), ("B", &b), ("C", &c), ("D", &d)] {
+                    h5io::write_matrix(f, n, m)?;
+                }
+                Ok(())
+            })
+            .unwrap();
+            crate::model_io::ModelFile::read(&p)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        let z = |r: usize, c: usize| Array2::<f64>::zeros((r, c));
+        let e = write(z(2, 2), z(2, 0), z(0, 2), z(0, 0), 0.1);
+        assert!(
+            e.contains("2 state(s), 0 input(s) and 0 output(s); expected at least one of each"),
+            "{e}"
+        );
+        let e = write(z(1, 1), z(1, 1), z(1, 1), z(1, 1), 5e-324);
+        assert!(e.contains("not so small that 1/dt overflows"), "{e}");
+        let e = write(z(1, 1), z(1, 1), z(1, 1), z(1, 1), 0.1);
+        assert_eq!(e, "", "a sound 1-state model reads");
+        let mut m = crate::model_io::ModelFile::read(&p).unwrap();
+        m.attrs.insert("y_mean".into(), "nan".into());
+        m.write(&p).unwrap();
+        let e = crate::model_io::ModelFile::read(&p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(r#"attribute y_mean: "nan": expected finite numbers"#),
+            "{e}"
+        );
     }
 }

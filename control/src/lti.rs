@@ -55,9 +55,10 @@ impl StateSpace {
                 b.ncols()
             )));
         }
-        if !(dt.is_finite() && dt > 0.0) {
+        // 1/dt must be finite too: dt = 5e-324 gave a sample rate of inf.
+        if !(dt.is_finite() && dt > 0.0 && dt.recip().is_finite()) {
             return Err(ControlError::invalid(format!(
-                "dt = {dt}: it must be positive"
+                "dt = {dt}: it must be positive, finite and not so small that 1/dt overflows"
             )));
         }
         if [&a, &b, &c, &d]

@@ -45,32 +45,66 @@ impl ModelFile {
         // Both are optional: files from other tools may carry only A..D.
         let hankel_singular_values = h5io::read_vector(r.file(), "hankel_singular_values")
             .unwrap_or_else(|_| Array1::zeros(0));
-        let markov = r
-            .file()
-            .dataset("markov")
+        let markov = h5io::bounded_dataset(r.file(), "markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
+        let attrs = r.str_attrs();
+        if let Some(y) = attrs.get("y_mean") {
+            parse_operating_point(y, sys.n_outputs())
+                .map_err(|e| ControlError::file(r.path(), format!("attribute y_mean: {e}")))?;
+        }
         Ok(ModelFile {
             sys,
             hankel_singular_values,
             markov,
-            attrs: r.str_attrs(),
+            attrs,
         })
     }
 }
 
 /// The system every model and controller file holds: datasets A, B, C, D
-/// and the root attribute `dt`.
+/// and the root attribute `dt`; at least one state, input and output.
 pub(crate) fn read_state_space(r: &H5Reader) -> Result<StateSpace> {
     let dt = r.f64_attr("dt")?;
-    StateSpace::new(
+    let sys = StateSpace::new(
         r.matrix("A")?,
         r.matrix("B")?,
         r.matrix("C")?,
         r.matrix("D")?,
         dt,
     )
-    .map_err(|e| ControlError::file(r.path(), e.to_string()))
+    .map_err(|e| ControlError::file(r.path(), e.to_string()))?;
+    let (n, p, q) = (sys.n_states(), sys.n_inputs(), sys.n_outputs());
+    if n == 0 || p == 0 || q == 0 {
+        return Err(ControlError::file(
+            r.path(),
+            format!(
+                "the system has {n} state(s), {p} input(s) and {q} output(s); expected at least \
+                 one of each"
+            ),
+        ));
+    }
+    Ok(sys)
+}
+
+/// An operating point stored as text (`y_mean` of a model, `y_offset` of a
+/// controller): `n` comma-separated finite numbers.
+pub fn parse_operating_point(text: &str, n: usize) -> std::result::Result<Vec<f64>, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| format!("{text:?}: expected comma-separated numbers"))?;
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("{text:?}: expected finite numbers"));
+    }
+    if v.len() != n {
+        return Err(format!(
+            "{text:?}: {} value(s), expected {n} (one per sensor)",
+            v.len()
+        ));
+    }
+    Ok(v)
 }
 
 #[cfg(test)]

@@ -378,9 +378,7 @@ fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
     if !r.has(name) {
         return Ok(None);
     }
-    let a: ArrayD<f64> = r
-        .file()
-        .dataset(name)
+    let a: ArrayD<f64> = h5io::bounded_dataset(r.file(), name)
         .and_then(|d| d.read_dyn::<f64>())
         .map_err(|e| r.error(format!("dataset '{name}': {e}")))?;
     match a.ndim() {

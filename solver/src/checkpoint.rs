@@ -135,7 +135,7 @@ impl Checkpoint {
     pub fn read(path: &Path) -> Result<Checkpoint, OutputError> {
         let err =
             |e: hdf5::Error| OutputError::new(path, format!("not a readable checkpoint: {e}"));
-        let f = hdf5::File::open(path).map_err(err)?;
+        let f = h5io::open_verified(path).map_err(|e| OutputError::new(path, e.msg))?;
         if read_str(&f, "kind").ok().as_deref() != Some("cavity checkpoint") {
             return Err(OutputError::new(
                 path,
@@ -161,8 +161,7 @@ impl Checkpoint {
             let ny = h5io::read_scalar_attr::<u64>(&g, "ny").map_err(err)? as usize;
             let mut q: [Vec<f64>; 4] = Default::default();
             for (c, v) in VARS.iter().enumerate() {
-                q[c] = g
-                    .dataset(v)
+                q[c] = h5io::bounded_dataset(&g, v)
                     .and_then(|d| d.read_raw::<f64>())
                     .map_err(err)?;
             }

@@ -208,7 +208,7 @@ impl Solver {
 /// Reads a snapshot's step and time (for rebuilding the index on restart).
 pub fn read_snapshot_stamp(path: &Path) -> Result<(u64, f64), OutputError> {
     let err = |e: hdf5::Error| OutputError::new(path, format!("not a readable snapshot: {e}"));
-    let f = hdf5::File::open(path).map_err(err)?;
+    let f = h5io::open_verified(path).map_err(|e| OutputError::new(path, e.msg))?;
     read_stamp(&f).map_err(err)
 }
 

@@ -84,9 +84,16 @@ impl Meaning<'_> {
     }
 }
 
+/// The record, written incrementally. Created with a 512-byte userblock;
+/// when the run lets go of it (any status: complete, interrupted, failed)
+/// the file is closed and sealed with its checksum
+/// (`cavity_control::h5io::integrity`), so readers refuse a damaged record
+/// instead of crashing in libhdf5. A record being written has no checksum
+/// (readers take it as it is); appending removes the seal first.
 pub struct ProbeFile {
     path: PathBuf,
-    file: hdf5::File,
+    /// Open until drop (then closed and sealed).
+    file: Option<hdf5::File>,
     layout: Layout,
     /// Rows in the file.
     written: usize,
@@ -99,7 +106,10 @@ impl ProbeFile {
     /// Creates the file (replacing an old one) with its attributes.
     pub fn create(path: &Path, dt: f64, layout: Layout, attrs: &[(&str, String)]) -> Result<Self> {
         let err = || format!("{}: cannot create the probe record", path.display());
-        let file = hdf5::File::create(path).with_context(err)?;
+        let file = hdf5::File::with_options()
+            .with_fcpl(|p| p.userblock(h5io::integrity::USERBLOCK))
+            .create(path)
+            .with_context(err)?;
         (|| -> hdf5::Result<()> {
             h5io::write_scalar_attr(&file, "dt", dt)?;
             let two = |name: &str, cols: usize| -> hdf5::Result<()> {
@@ -134,7 +144,7 @@ impl ProbeFile {
         .with_context(err)?;
         Ok(ProbeFile {
             path: path.to_path_buf(),
-            file,
+            file: Some(file),
             layout,
             written: 0,
             pending: Vec::new(),
@@ -144,6 +154,9 @@ impl ProbeFile {
     /// Opens an existing record to append to, keeping its first `keep` rows
     /// (those that belong to the checkpoint restarted from).
     pub fn append(path: &Path, layout: Layout, keep: usize) -> Result<Self> {
+        h5io::integrity::unseal(path).with_context(|| {
+            format!("{}: cannot open the probe record to append", path.display())
+        })?;
         let file = hdf5::File::open_rw(path).with_context(|| {
             format!("{}: cannot open the probe record to append", path.display())
         })?;
@@ -181,7 +194,7 @@ impl ProbeFile {
         }
         let mut pf = ProbeFile {
             path: path.to_path_buf(),
-            file,
+            file: Some(file),
             layout,
             written: keep,
             pending: Vec::new(),
@@ -207,6 +220,10 @@ impl ProbeFile {
         &self.path
     }
 
+    fn file(&self) -> &hdf5::File {
+        self.file.as_ref().expect("the record is open until drop")
+    }
+
     /// Writes the buffered rows, sets `status` and flushes the file.
     pub fn flush(&mut self, status: &str) -> Result<()> {
         let (n0, m) = (self.written, self.pending.len());
@@ -215,14 +232,14 @@ impl ProbeFile {
         let q = self.layout.q;
         let grow =
             |name: &str, cols: usize, f: &dyn Fn(&Sample, usize) -> f64| -> hdf5::Result<()> {
-                let ds = self.file.dataset(name)?;
+                let ds = self.file().dataset(name)?;
                 ds.resize((n, cols))?;
                 let a = Array2::from_shape_fn((m, cols), |(k, j)| f(&p[k], j));
                 ds.write_slice(&a, s![n0..n, ..])
             };
         (|| -> hdf5::Result<()> {
             if m > 0 {
-                let ds = self.file.dataset("time")?;
+                let ds = self.file().dataset("time")?;
                 ds.resize(n)?;
                 ds.write_slice(&Array1::from_iter(p.iter().map(|s| s.t)), s![n0..n])?;
                 grow("y", q, &|s, j| s.y_measured[j])?;
@@ -238,12 +255,24 @@ impl ProbeFile {
                     grow("a", 1, &|s, _| s.plant_input[0])?;
                 }
             }
-            h5io::replace_str_attr(&self.file, "status", status)?;
-            self.file.flush()
+            h5io::replace_str_attr(self.file(), "status", status)?;
+            self.file().flush()
         })()
         .with_context(|| format!("{}: cannot write the probe record", self.path.display()))?;
         self.written = n;
         self.pending.clear();
         Ok(())
+    }
+}
+
+impl Drop for ProbeFile {
+    fn drop(&mut self) {
+        // A record whose file cannot be closed or sealed stays readable
+        // without a checksum; nothing here may panic.
+        if let Some(f) = self.file.take()
+            && f.close().is_ok()
+        {
+            let _ = h5io::integrity::seal(&self.path);
+        }
     }
 }

@@ -38,6 +38,11 @@ impl LtiController {
                 self.sys.n_inputs()
             )));
         }
+        if offset.iter().any(|v| !v.is_finite()) {
+            return Err(crate::error::ControlError::invalid(format!(
+                "y_offset = {offset:?}: expected finite numbers"
+            )));
+        }
         self.y_offset = Array1::from(offset.to_vec());
         Ok(self)
     }

@@ -18,19 +18,11 @@ use super::{
 };
 use crate::controller_io::ControllerFile;
 use crate::error::{ControlError, Result};
+use crate::model_io::parse_operating_point;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// A comma-separated list of numbers.
-fn parse_list(text: &str) -> std::result::Result<Vec<f64>, String> {
-    text.split(',')
-        .map(|s| {
-            s.trim()
-                .parse::<f64>()
-                .map_err(|_| format!("expected comma-separated numbers, got {text:?}"))
-        })
-        .collect()
-}
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -196,7 +188,7 @@ impl FeedbackSpec {
                 let offset = match y_offset {
                     Some(v) => v.clone(),
                     None => match cf.attrs.get("y_offset") {
-                        Some(text) => parse_list(text).map_err(|e| {
+                        Some(text) => parse_operating_point(text, sys.n_inputs()).map_err(|e| {
                             ControlError::file(&path, format!("attribute y_offset: {e}"))
                         })?,
                         None => vec![0.0; sys.n_inputs()],

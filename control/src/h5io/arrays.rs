@@ -31,14 +31,34 @@ pub fn write_vector<'a>(
     write_array(g, name, v.into())
 }
 
+/// The dataset `name` of `g`, once its size is believable: a damaged
+/// dataspace once asked for 1,125,899,906,850,624 bytes, and the
+/// allocation aborted the process. A dataset may not hold more than 1024
+/// times its file's bytes (compression rarely reaches that) or 256 MiB,
+/// whichever is larger.
+pub fn bounded_dataset(g: &hdf5::Group, name: &str) -> hdf5::Result<hdf5::Dataset> {
+    let ds = g.dataset(name)?;
+    let bytes = (ds.size() as u128) * (ds.dtype()?.size() as u128);
+    let file_len = std::fs::metadata(ds.filename()).map_or(0, |m| m.len()) as u128;
+    let cap = (1024 * file_len).max(256 << 20);
+    if bytes > cap {
+        return Err(hdf5::Error::from(format!(
+            "its shape {:?} means {bytes} bytes, more than a {file_len}-byte file can \
+             hold: the file is damaged",
+            ds.shape()
+        )));
+    }
+    Ok(ds)
+}
+
 /// Reads a 2-D dataset.
 pub fn read_matrix(g: &hdf5::Group, name: &str) -> hdf5::Result<Array2<f64>> {
-    g.dataset(name)?.read_2d::<f64>()
+    bounded_dataset(g, name)?.read_2d::<f64>()
 }
 
 /// Reads a 1-D dataset.
 pub fn read_vector(g: &hdf5::Group, name: &str) -> hdf5::Result<Array1<f64>> {
-    g.dataset(name)?.read_1d::<f64>()
+    bounded_dataset(g, name)?.read_1d::<f64>()
 }
 
 #[cfg(test)]
@@ -78,5 +98,28 @@ mod tests {
         assert_eq!(back, cube);
         assert!(read_matrix(&f, "v").is_err());
         assert!(read_vector(&f, "absent").is_err());
+    }
+
+    #[test]
+    fn a_dataset_larger_than_its_file_can_hold_is_refused_before_allocating() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("big.h5");
+        {
+            let f = hdf5::File::create(&p).unwrap();
+            // Chunked and never written: 2^40 values of fill, a few KB on disk.
+            f.new_dataset::<f64>()
+                .chunk(1024)
+                .shape(1usize << 40)
+                .create("y")
+                .unwrap();
+            write_vector(&f, "ok", &array![1.0, 2.0]).unwrap();
+        }
+        let f = hdf5::File::open(&p).unwrap();
+        let e = read_vector(&f, "y").unwrap_err().to_string();
+        assert!(
+            e.contains("8796093022208 bytes") && e.contains("damaged"),
+            "{e}"
+        );
+        assert_eq!(read_vector(&f, "ok").unwrap(), array![1.0, 2.0]);
     }
 }

@@ -5,6 +5,7 @@
 //! and the target is left as it was.
 
 use super::error::FileError;
+use super::integrity::{USERBLOCK, seal};
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
@@ -54,15 +55,19 @@ pub fn write_text_atomic(path: &Path, text: &str) -> Result<(), FileError> {
 }
 
 /// Creates an HDF5 file at the temporary path, lets `write` fill it, closes
-/// it (so everything is on disk) and renames it onto `path`.
+/// it (so everything is on disk), writes its checksum into its userblock
+/// ([`super::integrity`]) and renames it onto `path`.
 pub fn write_h5_atomic<T, F>(path: &Path, write: F) -> Result<T, FileError>
 where
     F: FnOnce(&hdf5::File) -> Result<T, Box<dyn Error>>,
 {
     write_atomic(path, |tmp| {
-        let f = hdf5::File::create(tmp)?;
+        let f = hdf5::File::with_options()
+            .with_fcpl(|p| p.userblock(USERBLOCK))
+            .create(tmp)?;
         let v = write(&f)?;
         f.close()?;
+        seal(tmp)?;
         Ok(v)
     })
 }

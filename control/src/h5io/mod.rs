@@ -4,6 +4,8 @@
 //!   scalar attributes;
 //! * [`arrays`]: matrices, vectors and other f64 arrays as datasets;
 //! * [`atomic`]: whole-file writes that never leave a half-written target;
+//! * [`integrity`]: the CRC-32 in the userblock of every file written whole,
+//!   checked before libhdf5 parses the file;
 //! * [`reader`]: an opened file that names itself in every error;
 //! * [`error`]: the error type carrying the file path.
 //!
@@ -17,13 +19,17 @@ pub mod arrays;
 pub mod atomic;
 pub mod attrs;
 pub mod error;
+pub mod integrity;
 pub mod reader;
 
-pub use arrays::{read_matrix, read_vector, write_array, write_matrix, write_vector};
+pub use arrays::{
+    bounded_dataset, read_matrix, read_vector, write_array, write_matrix, write_vector,
+};
 pub use atomic::{tmp_path, write_atomic, write_bytes_atomic, write_h5_atomic, write_text_atomic};
 pub use attrs::{
     read_scalar_attr, read_str_attr, read_str_attrs, replace_str_attr, write_scalar_attr,
     write_str_attr,
 };
 pub use error::FileError;
+pub use integrity::{Integrity, open_verified, verify};
 pub use reader::H5Reader;

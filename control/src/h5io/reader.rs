@@ -4,6 +4,7 @@
 use super::arrays::{read_matrix, read_vector};
 use super::attrs::{read_scalar_attr, read_str_attrs};
 use super::error::FileError;
+use super::integrity::open_verified;
 use ndarray::{Array1, Array2};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -14,8 +15,10 @@ pub struct H5Reader {
 }
 
 impl H5Reader {
+    /// Opens `path` after checking its checksum, if it has one
+    /// ([`super::integrity::verify`]).
     pub fn open(path: &Path) -> Result<Self, FileError> {
-        let file = hdf5::File::open(path).map_err(|e| FileError::new(path, e))?;
+        let file = open_verified(path)?;
         Ok(H5Reader {
             path: path.to_path_buf(),
             file,
