@@ -136,6 +136,52 @@ impl TimeSeries {
                 self.time[k]
             )));
         }
+        self.check_time_axis()?;
+        if let (Some(uw), Some(uf)) = (&self.uw, &self.uf) {
+            // u = uw - uf as the loop applied it: stored in f64 it is exact,
+            // so anything past round-off is another signal.
+            for ((k, j), &u) in self.u.indexed_iter() {
+                let want = uw[[k, j]] - uf[[k, j]];
+                let scale = uw[[k, j]].abs().max(uf[[k, j]].abs());
+                if (u - want).abs() > 1e-12 * scale + f64::MIN_POSITIVE {
+                    return Err(ControlError::invalid(format!(
+                        "u[{k}, {j}] = {u:e} but uw - uf = {want:e}: a closed-loop record must \
+                         have u = uw - uf (the plant input), to round-off"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The time column must be the uniform grid the `dt` says: every step
+    /// within 1e-3 of dt (the first row that is not names itself), and the
+    /// mean step within 1e-6 of dt (a dt 10 x off made every frequency
+    /// wrong in silence).
+    fn check_time_axis(&self) -> Result<()> {
+        let (t, dt) = (&self.time, self.dt);
+        let n = t.len();
+        if n < 2 {
+            return Ok(());
+        }
+        if let Some(k) = (1..n).find(|&k| ((t[k] - t[k - 1]) - dt).abs() > 1e-3 * dt) {
+            return Err(ControlError::invalid(format!(
+                "the time column is not uniformly sampled: row {k} (time {}) is {:e} after row {} \
+                 (time {}), but dt = {dt:e} (steps must agree to 1e-3 relative); resample the \
+                 record first",
+                t[k],
+                t[k] - t[k - 1],
+                k - 1,
+                t[k - 1]
+            )));
+        }
+        let mean = (t[n - 1] - t[0]) / (n - 1) as f64;
+        if (mean - dt).abs() > 1e-6 * dt {
+            return Err(ControlError::invalid(format!(
+                "dt = {dt:e} disagrees with the time column, whose mean step is {mean:e} \
+                 (they must agree to 1e-6 relative)"
+            )));
+        }
         Ok(())
     }
 
@@ -399,6 +445,71 @@ fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
 mod tests {
     use super::*;
     use ndarray::array;
+
+    /// A 1-input record at dt = 0.5 with `time` and, optionally, uw / uf.
+    fn lab(time: Vec<f64>, dt: f64) -> TimeSeries {
+        let n = time.len();
+        TimeSeries {
+            dt,
+            time: Array1::from(time),
+            y: Array2::from_shape_fn((n, 1), |(k, _)| k as f64),
+            u: Array2::from_shape_fn((n, 1), |(k, _)| (k % 3) as f64),
+            uw: None,
+            uf: None,
+            attrs: BTreeMap::new(),
+        }
+    }
+
+    #[test]
+    fn the_time_axis_and_the_loop_input_are_checked() {
+        // Issue 14: each of these was accepted in silence.
+        let good: Vec<f64> = (0..8).map(|k| k as f64 * 0.5).collect();
+        assert!(lab(good.clone(), 0.5).validate().is_ok());
+        let e = lab(good.clone(), 0.05).validate().unwrap_err().to_string();
+        assert!(e.contains("row 1 (time 0.5) is 5e-1 after row 0"), "{e}");
+        let mut skew = good.clone();
+        skew[5] += 0.01;
+        let e = lab(skew, 0.5).validate().unwrap_err().to_string();
+        assert!(
+            e.contains("not uniformly sampled: row 5 (time 2.51)"),
+            "{e}"
+        );
+        // Every step within 1e-3 but the mean off by more than 1e-6.
+        let drift: Vec<f64> = (0..8).map(|k| k as f64 * 0.5002).collect();
+        let e = lab(drift, 0.5).validate().unwrap_err().to_string();
+        assert!(
+            e.contains("dt = 5e-1 disagrees with the time column"),
+            "{e}"
+        );
+        let mut cl = lab(good, 0.5);
+        let n = cl.len();
+        let uw = Array2::from_shape_fn((n, 1), |(k, _)| k as f64 * 0.1);
+        let uf = Array2::from_shape_fn((n, 1), |(k, _)| k as f64 * 0.01);
+        cl.u = &uw - &uf;
+        cl.uw = Some(uw);
+        cl.uf = Some(uf);
+        assert!(cl.validate().is_ok());
+        cl.u[[3, 0]] += 8.9;
+        let e = cl.validate().unwrap_err().to_string();
+        assert!(e.contains("u[3, 0] = 9.17e0 but uw - uf = 2.7e-1"), "{e}");
+    }
+
+    #[test]
+    fn a_dt_stored_as_text_is_called_not_a_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("lab.h5");
+        {
+            let f = hdf5::File::create(&p).unwrap();
+            h5io::write_str_attr(&f, "dt", "0.001").unwrap();
+            h5io::write_vector(&f, "y", &[1.0, 2.0][..]).unwrap();
+            h5io::write_vector(&f, "u", &[0.0, 1.0][..]).unwrap();
+        }
+        let e = TimeSeries::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("root attribute 'dt' must be a number, but it is the string \"0.001\""),
+            "{e}"
+        );
+    }
 
     fn sample() -> TimeSeries {
         let y = array![[0.0, 1.0], [0.5, 2.0], [1.0, 3.0]];

@@ -169,7 +169,8 @@ pub fn run(args: Args) -> Result<()> {
 /// builds them (controller files opened and checked against the tube).
 fn check_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     use cavity_control::plant::Plant;
-    let plant = cavity_solver::rijke::RijkePlant::new(case)?;
+    let plant = cavity_solver::rijke::RijkePlant::new(case)
+        .map_err(|e| anyhow!("{}: the tube model cannot be built: {e}", cf.origin))?;
     let samples = case.n_samples() + 1;
     let lp = case
         .control
@@ -177,7 +178,8 @@ fn check_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
         .map_err(|e| anyhow!("{}: {e}", cf.origin))?;
     lp.check(&plant)
         .map_err(|e| anyhow!("{}: [control]: {e}", cf.origin))?;
-    let mut modes = cavity_solver::rijke::linear_modes(plant.modal())?;
+    let mut modes = cavity_solver::rijke::linear_modes(plant.modal())
+        .map_err(|e| anyhow!("{}: the tube's linear modes: {e}", cf.origin))?;
     // The strongest growth first: the modes that make the tube sing.
     modes.sort_by(|a, b| b.s.re.total_cmp(&a.s.re));
     if args.json {

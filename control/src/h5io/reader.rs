@@ -2,7 +2,7 @@
 //! readers of the project's files say which file and which item is wrong.
 
 use super::arrays::{read_matrix, read_vector};
-use super::attrs::{read_scalar_attr, read_str_attrs};
+use super::attrs::{read_scalar_attr, read_str_attr, read_str_attrs};
 use super::error::FileError;
 use super::integrity::open_verified;
 use ndarray::{Array1, Array2};
@@ -46,8 +46,17 @@ impl H5Reader {
 
     /// A root f64 attribute that must be there.
     pub fn f64_attr(&self, name: &str) -> Result<f64, FileError> {
-        read_scalar_attr::<f64>(&self.file, name)
-            .map_err(|_| self.error(format!("missing root attribute '{name}' (f64)")))
+        read_scalar_attr::<f64>(&self.file, name).map_err(|_| {
+            match read_str_attr(&self.file, name) {
+                Ok(text) => self.error(format!(
+                    "root attribute '{name}' must be a number, but it is the string {text:?}"
+                )),
+                Err(_) if self.file.attr(name).is_ok() => self.error(format!(
+                    "root attribute '{name}' must be a number (a scalar f64)"
+                )),
+                Err(_) => self.error(format!("missing root attribute '{name}' (f64)")),
+            }
+        })
     }
 
     /// A root f64 attribute that may be absent.

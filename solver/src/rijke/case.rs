@@ -156,18 +156,32 @@ impl RijkeCase {
             key,
             msg,
         };
+        // Ranges a tube model can mean: past them (a sound speed of 1e-300
+        // m/s, a flame gain of 1e308) the linear modes' Newton iteration
+        // found no eigenvalue, and the message named no key.
+        let within = |key: &'static str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if v.is_finite() && v >= lo && v <= hi && (lo > 0.0 || v >= 0.0) {
+                Ok(())
+            } else {
+                Err(bad(
+                    key,
+                    format!(
+                        "{}{unit}: expected {} to {}{unit}",
+                        num(v),
+                        num(lo),
+                        num(hi)
+                    ),
+                ))
+            }
+        };
         let positive = |key: &'static str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(bad(key, format!("{v}: expected a positive finite number")))
-            }
-        };
-        let nonneg = |key: &'static str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(bad(key, format!("{v}: expected a finite number >= 0")))
+                Err(bad(
+                    key,
+                    format!("{}: expected a positive finite number", num(v)),
+                ))
             }
         };
         if self.plant != "rijke" {
@@ -198,16 +212,47 @@ impl RijkeCase {
                 format!("{}: expected 1 to 64", self.n_modes),
             ));
         }
-        positive("cold_sound_speed_m_s", self.cold_sound_speed_m_s)?;
-        positive("hot_sound_speed_m_s", self.hot_sound_speed_m_s)?;
-        nonneg("damping_c1", self.damping_c1)?;
-        nonneg("damping_c2", self.damping_c2)?;
-        positive("mean_velocity_m_s", self.mean_velocity_m_s)?;
-        nonneg("flame_gain_w_m2", self.flame_gain_w_m2)?;
-        nonneg("combustion_noise_w_m2", self.combustion_noise_w_m2)?;
-        nonneg("sensor_noise_pa", self.sensor_noise_pa)?;
-        nonneg("speaker_gain_pa_per_v", self.speaker_gain_pa_per_v)?;
-        positive("saturation_v", self.saturation_v)?;
+        within(
+            "cold_sound_speed_m_s",
+            self.cold_sound_speed_m_s,
+            10.0,
+            1e4,
+            " m/s",
+        )?;
+        within(
+            "hot_sound_speed_m_s",
+            self.hot_sound_speed_m_s,
+            10.0,
+            1e4,
+            " m/s",
+        )?;
+        within("damping_c1", self.damping_c1, 0.0, 1.0, "")?;
+        within("damping_c2", self.damping_c2, 0.0, 1.0, "")?;
+        // A low-Mach model: the mean flow well below the sound speed.
+        within(
+            "mean_velocity_m_s",
+            self.mean_velocity_m_s,
+            1e-6,
+            0.3 * self.cold_sound_speed_m_s,
+            " m/s",
+        )?;
+        within("flame_gain_w_m2", self.flame_gain_w_m2, 0.0, 1e9, " W/m^2")?;
+        within(
+            "combustion_noise_w_m2",
+            self.combustion_noise_w_m2,
+            0.0,
+            1e9,
+            " W/m^2",
+        )?;
+        within("sensor_noise_pa", self.sensor_noise_pa, 0.0, 1e6, " Pa")?;
+        within(
+            "speaker_gain_pa_per_v",
+            self.speaker_gain_pa_per_v,
+            0.0,
+            1e6,
+            " Pa/V",
+        )?;
+        within("saturation_v", self.saturation_v, 1e-9, 1e6, " V")?;
         positive("time.sample_dt", self.time.sample_dt)?;
         if !(1..=1000).contains(&self.substeps) {
             return Err(bad(
@@ -231,8 +276,9 @@ impl RijkeCase {
             return Err(bad(
                 "delay_s",
                 format!(
-                    "{} s: expected at least one RK4 substep ({h} s)",
-                    self.delay_s
+                    "{} s: expected at least one RK4 substep ({} s)",
+                    num(self.delay_s),
+                    num(h)
                 ),
             ));
         }
@@ -242,7 +288,7 @@ impl RijkeCase {
                 "delay_s",
                 format!(
                     "{} s: expected at most {MAX_DELAY_SUBSTEPS:e} RK4 substeps ({:e} s)",
-                    self.delay_s,
+                    num(self.delay_s),
                     MAX_DELAY_SUBSTEPS * h
                 ),
             ));
@@ -327,4 +373,14 @@ impl RijkeCase {
 pub fn plant_of(text: &str) -> Option<String> {
     let table: toml::Table = text.parse().ok()?;
     table.get("plant")?.as_str().map(str::to_string)
+}
+
+/// A number for a message: plain in 1e-4..1e7, else in exponent form (1e308
+/// printed in full is 309 digits).
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
 }

@@ -67,7 +67,8 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     if args.restart.is_some() || args.initial.is_some() {
         bail!("--restart/--initial: the Rijke-tube model runs in seconds and has no checkpoints");
     }
-    let mut plant = RijkePlant::new(case)?;
+    let mut plant = RijkePlant::new(case)
+        .map_err(|e| anyhow::anyhow!("{}: the tube model cannot be built: {e}", cf.origin))?;
     let end = args.steps.unwrap_or(case.n_samples() as u64);
     if end == 0 {
         bail!("--steps 0: expected at least one sample");

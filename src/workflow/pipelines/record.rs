@@ -18,7 +18,17 @@ pub fn first_row(skip: Option<f64>, dt: f64, n: usize) -> Result<usize> {
     Ok(match skip {
         None => 0,
         Some(t) if !(t >= 0.0 && t.is_finite()) => bail!("--skip {t}: expected a time >= 0"),
-        Some(t) => ((t / dt).ceil() as usize).min(n),
+        Some(t) => {
+            let k = (t / dt).ceil();
+            if k >= n as f64 {
+                bail!(
+                    "--skip {t}: the record is {} long ({n} samples at dt = {dt:e}); nothing \
+                     would be left",
+                    n as f64 * dt
+                );
+            }
+            k as usize
+        }
     })
 }
 
@@ -82,4 +92,22 @@ pub fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
     let t: toml::Table = text.parse().ok()?;
     let v = t.get(table)?.get(key)?;
     v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_row;
+
+    #[test]
+    fn skip_past_the_end_is_its_own_error() {
+        assert_eq!(first_row(None, 0.1, 10).unwrap(), 0);
+        assert_eq!(first_row(Some(0.35), 0.1, 10).unwrap(), 4);
+        // Issue 14: this gave "input channel u0 is zero".
+        let e = first_row(Some(5.0), 0.1, 10).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "--skip 5: the record is 1 long (10 samples at dt = 1e-1); nothing would be left"
+        );
+        assert!(first_row(Some(-1.0), 0.1, 10).is_err());
+    }
 }
