@@ -238,3 +238,138 @@ fn bad_inputs_fail_cleanly_without_output() {
         );
     }
 }
+
+#[test]
+fn design_refuses_a_controller_and_export_a_model() {
+    // Issue 14: `design` took a controller file as a model.
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    let ctrl = dir.path().join("ctrl.h5");
+    write_model(&model, unstable_plant());
+    let o = cavity(&[
+        "design",
+        model.to_str().unwrap(),
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "0.01",
+        "--out",
+        ctrl.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let again = dir.path().join("ctrl2.h5");
+    let o = cavity(&[
+        "design",
+        ctrl.to_str().unwrap(),
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "0.01",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("ctrl.h5: is a cavity controller file (by its root attribute kind), not a cavity model file"),
+        "{e}"
+    );
+    assert!(!again.exists());
+    let o = cavity(&["export", model.to_str().unwrap(), "--format", "json"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("model.h5: is a cavity model file (by its root attribute kind), not a cavity controller file"),
+        "{e}"
+    );
+    // A record is neither, and a model is not a record.
+    let o = cavity(&["identify", model.to_str().unwrap(), "--order", "2"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("is a cavity model file (by its root attribute kind), not a cavity record file"),
+        "{e}"
+    );
+    // Without a kind attribute (another program's file), the datasets tell.
+    let bare = dir.path().join("bare.h5");
+    {
+        let f = hdf5::File::create(&bare).unwrap();
+        let sys = unstable_plant();
+        for (n, m) in [("A", &sys.a), ("B", &sys.b), ("C", &sys.c), ("D", &sys.d)] {
+            f.new_dataset_builder().with_data(m).create(n).unwrap();
+        }
+        f.new_dataset_builder()
+            .with_data(&sys.a)
+            .create("K")
+            .unwrap();
+        f.new_dataset_builder()
+            .with_data(&sys.a)
+            .create("L")
+            .unwrap();
+        f.new_attr::<f64>()
+            .create("dt")
+            .unwrap()
+            .write_scalar(&sys.dt)
+            .unwrap();
+    }
+    let o = cavity(&[
+        "design",
+        bare.to_str().unwrap(),
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "0.01",
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("is a cavity controller file (by its datasets), not a cavity model file"),
+        "{e}"
+    );
+}
+
+#[test]
+fn without_out_identify_and_design_write_beside_the_cwd_and_say_so() {
+    // Issue 14: both wrote nothing without --out, and said nothing.
+    let dir = tempfile::tempdir().unwrap();
+    let n = 400;
+    let u: Vec<f64> = (0..n)
+        .map(|k| ((k * 7919) % 101) as f64 / 50.0 - 1.0)
+        .collect();
+    let mut y = vec![0.0; n];
+    for k in 2..n {
+        y[k] = 1.5 * y[k - 1] - 0.7 * y[k - 2] + 0.5 * u[k - 1];
+    }
+    let ts = cavity_control::TimeSeries {
+        dt: 0.01,
+        time: Array1::from_shape_fn(n, |k| k as f64 * 0.01),
+        y: Array2::from_shape_vec((n, 1), y).unwrap(),
+        u: Array2::from_shape_vec((n, 1), u).unwrap(),
+        uw: None,
+        uf: None,
+        attrs: Default::default(),
+    };
+    ts.write_h5(dir.path().join("lab.h5")).unwrap();
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_cavity"))
+            .current_dir(dir.path())
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["identify", "lab.h5", "--order", "2", "--markov", "30"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("wrote lab-model.h5"));
+    assert!(dir.path().join("lab-model.h5").exists());
+    let o = run(&[
+        "design",
+        "lab-model.h5",
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "1e-4",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["wrote"], serde_json::json!(["lab-model-ctrl.h5"]));
+    ControllerFile::read(dir.path().join("lab-model-ctrl.h5")).unwrap();
+}

@@ -338,6 +338,7 @@ fn mutated_lab_records_without_a_checksum_never_crash() {
     for _ in 0..count() {
         let (m, i) = mutate_bytes(&mut rng, &bytes, 0);
         std::fs::write(&bad, &m).unwrap();
+        let model = dir.path().join("lab-model.h5");
         let o = cavity(&[
             "identify",
             bad.to_str().unwrap(),
@@ -345,6 +346,8 @@ fn mutated_lab_records_without_a_checksum_never_crash() {
             "2",
             "--markov",
             "20",
+            "--out",
+            model.to_str().unwrap(),
         ]);
         no_signal(&o, &format!("lab record, byte {i}"));
         if o.status.success() {

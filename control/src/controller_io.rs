@@ -71,7 +71,8 @@ impl ControllerFile {
             }
             h5io::write_str_attr(f, "model_file", &self.model_file)?;
             h5io::write_str_attr(f, "sign_convention", SIGN_CONVENTION)?;
-            for (k, v) in &self.attrs {
+            h5io::write_str_attr(f, "kind", h5io::kind::CONTROLLER)?;
+            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
                 h5io::write_str_attr(f, k, v)?;
             }
             for (name, m) in [
@@ -95,6 +96,7 @@ impl ControllerFile {
 
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let r = H5Reader::open(path.as_ref())?;
+        r.expect_kind(h5io::kind::CONTROLLER)?;
         let controller = read_state_space(&r)?;
         let actuator = match (
             r.opt_f64_attr("actuator_wn"),
@@ -146,6 +148,7 @@ impl ControllerFile {
             }
         }
         let mut attrs = r.str_attrs();
+        attrs.remove("kind");
         if let Some(y) = attrs.get("y_offset") {
             parse_operating_point(y, controller.n_inputs())
                 .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;

@@ -31,7 +31,8 @@ impl ModelFile {
             }
             h5io::write_vector(f, "hankel_singular_values", &self.hankel_singular_values)?;
             h5io::write_array(f, "markov", self.markov.view())?;
-            for (k, v) in &self.attrs {
+            h5io::write_str_attr(f, "kind", h5io::kind::MODEL)?;
+            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
                 h5io::write_str_attr(f, k, v)?;
             }
             Ok(())
@@ -41,6 +42,7 @@ impl ModelFile {
 
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let r = H5Reader::open(path.as_ref())?;
+        r.expect_kind(h5io::kind::MODEL)?;
         let sys = read_state_space(&r)?;
         // Both are optional: files from other tools may carry only A..D.
         let hankel_singular_values = h5io::read_vector(r.file(), "hankel_singular_values")

@@ -211,6 +211,7 @@ impl TimeSeries {
     pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let r = H5Reader::open(path)?;
+        r.expect_kind(h5io::kind::RECORD)?;
         let dt = r.f64_attr("dt")?;
         let y = read_channels(&r, "y")?.ok_or_else(|| r.error("missing dataset 'y' (N x q)"))?;
         let u = read_channels(&r, "u")?;
@@ -267,7 +268,8 @@ impl TimeSeries {
             if let Some(uf) = &self.uf {
                 h5io::write_matrix(f, "uf", uf)?;
             }
-            for (k, v) in &self.attrs {
+            h5io::write_str_attr(f, "kind", h5io::kind::RECORD)?;
+            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
                 h5io::write_str_attr(f, k, v)?;
             }
             Ok(())

@@ -68,7 +68,7 @@ impl Solver {
         h5io::write_h5_atomic(path, |f| {
             write_stamp(f, self.step, self.time)?;
             h5io::write_scalar_attr(f, "actuation", self.actuation())?;
-            h5io::write_str_attr(f, "kind", "cavity checkpoint")?;
+            h5io::write_str_attr(f, "kind", h5io::kind::CHECKPOINT)?;
             h5io::write_str_attr(f, "case", &meta.case)?;
             h5io::write_str_attr(f, "program", &meta.program)?;
             h5io::write_str_attr(f, "units", crate::case::UNITS)?;
@@ -136,7 +136,7 @@ impl Checkpoint {
         let err =
             |e: hdf5::Error| OutputError::new(path, format!("not a readable checkpoint: {e}"));
         let f = h5io::open_verified(path).map_err(|e| OutputError::new(path, e.msg))?;
-        if read_str(&f, "kind").ok().as_deref() != Some("cavity checkpoint") {
+        if read_str(&f, "kind").ok().as_deref() != Some(h5io::kind::CHECKPOINT) {
             return Err(OutputError::new(
                 path,
                 "not a cavity checkpoint (no root attribute kind = \"cavity checkpoint\")",

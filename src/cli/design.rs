@@ -25,7 +25,8 @@ pub struct Args {
     /// Actuator L(s) = K wn^2 / (s^2 + 2 zeta wn s + wn^2) in series: WN,ZETA,K.
     #[arg(long)]
     pub actuator: Option<String>,
-    /// Where to write the controller HDF5 file.
+    /// Where to write the controller HDF5 file (default: `<MODEL stem>-ctrl.h5`
+    /// in the current directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print one JSON object on stdout.
@@ -74,7 +75,11 @@ pub fn run(args: Args) -> Result<()> {
         process_var: args.process_var,
         actuator,
     };
-    if let Some(out) = args.out.as_ref().filter(|o| o.is_dir()) {
+    let out = &args
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::cli::default_out(&args.model, "ctrl"));
+    if out.is_dir() {
         bail!("--out {}: is a directory; give a file name", out.display());
     }
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
@@ -99,7 +104,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(png) = &args.png {
         write_png(png, lqg)?;
     }
-    if let Some(out) = &args.out {
+    {
         let cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
         if let Err(e) = cf.write(out) {
             if let Some(png) = &args.png {
@@ -134,7 +139,8 @@ pub fn run(args: Args) -> Result<()> {
             "riccati_residual": residual,
             "control_riccati_residual": lqg.control_residual,
             "filter_riccati_residual": lqg.filter_residual,
-            "out": args.out.as_ref().map(|p| p.display().to_string()),
+            "out": out.display().to_string(),
+            "wrote": std::iter::once(out).chain(&args.png).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&obj)?);
     } else {
@@ -164,8 +170,9 @@ pub fn run(args: Args) -> Result<()> {
             }
             None => println!("margins: only computed for single-input single-output loops"),
         }
-        if let Some(out) = &args.out {
-            println!("wrote {}", out.display());
+        println!("wrote {}", out.display());
+        if let Some(png) = &args.png {
+            println!("wrote {}", png.display());
         }
     }
     Ok(())

@@ -21,7 +21,8 @@ pub struct Args {
     /// Observer order p (horizon of the observer Markov parameters).
     #[arg(long)]
     pub observer_order: Option<usize>,
-    /// Where to write the model HDF5 file.
+    /// Where to write the model HDF5 file (default: `<DATA stem>-model.h5`
+    /// in the current directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print one JSON object on stdout.
@@ -123,7 +124,11 @@ pub fn run(args: Args) -> Result<()> {
             res.hankel_singular_values.as_slice().unwrap_or(&[]),
         )?;
     }
-    if let Some(out) = &args.out {
+    let out = &args
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::cli::default_out(&args.data, "model"));
+    {
         let mut attrs = model_attrs(method, &args.data.display().to_string(), big_p, &res);
         // The operating point OCID/OKID removed: a controller designed on
         // this model must see the sensor minus this mean (`cavity design`
@@ -155,7 +160,8 @@ pub fn run(args: Args) -> Result<()> {
             "hinf_bound": res.hinf_bound,
             "relative_residual": rel_res,
             "controller_markov": ctrl.as_ref().map(|c| c.iter().copied().collect::<Vec<f64>>()),
-            "out": args.out.as_ref().map(|p| p.display().to_string()),
+            "out": out.display().to_string(),
+            "wrote": std::iter::once(out).chain(&args.png).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
         println!("{j}");
     } else {
@@ -178,8 +184,9 @@ pub fn run(args: Args) -> Result<()> {
         for z in &poles {
             println!("pole {:+.6} {:+.6}i  |z| = {:.6}", z.re, z.im, z.norm());
         }
-        if let Some(out) = &args.out {
-            println!("model written to {}", out.display());
+        println!("wrote {}", out.display());
+        if let Some(png) = &args.png {
+            println!("wrote {}", png.display());
         }
     }
     Ok(())

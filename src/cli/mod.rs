@@ -10,3 +10,14 @@ pub mod run;
 pub mod spectrum;
 pub mod sweep;
 pub mod validate;
+
+/// Where `identify` and `design` write without `--out`: `<stem>-<what>.h5`
+/// in the current directory (the next step of a pipeline needs the file;
+/// writing nothing in silence broke it).
+pub fn default_out(input: &std::path::Path, what: &str) -> std::path::PathBuf {
+    let stem = input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    std::path::PathBuf::from(format!("{stem}-{what}.h5"))
+}

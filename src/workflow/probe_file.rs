@@ -135,7 +135,8 @@ impl ProbeFile {
             if layout.actuator {
                 two("a", 1)?;
             }
-            for (k, v) in attrs {
+            h5io::write_str_attr(&file, "kind", h5io::kind::RECORD)?;
+            for (k, v) in attrs.iter().filter(|(k, _)| *k != "kind") {
                 h5io::write_str_attr(&file, k, v)?;
             }
             h5io::write_str_attr(&file, "status", "running")?;

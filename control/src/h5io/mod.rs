@@ -32,4 +32,4 @@ pub use attrs::{
 };
 pub use error::FileError;
 pub use integrity::{Integrity, open_verified, verify};
-pub use reader::H5Reader;
+pub use reader::{H5Reader, kind};

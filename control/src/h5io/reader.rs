@@ -79,6 +79,49 @@ impl H5Reader {
     pub fn str_attrs(&self) -> BTreeMap<String, String> {
         read_str_attrs(&self.file)
     }
+
+    /// Refuses a file of another kind than `expected` (one of [`kind`]):
+    /// by its root attribute `kind`, or, in a file without one (another
+    /// program's, or an older cavity's), by the datasets only that other
+    /// kind has. `design` used to take a controller file as a model.
+    pub fn expect_kind(&self, expected: &str) -> Result<(), FileError> {
+        let found = match read_str_attr(&self.file, "kind") {
+            Ok(k) => Some((k, "its root attribute kind")),
+            Err(_) => self
+                .kind_by_datasets()
+                .map(|k| (k.to_string(), "its datasets")),
+        };
+        match found {
+            Some((k, _)) if k == expected => Ok(()),
+            Some((k, by)) => {
+                Err(self.error(format!("is a {k} file (by {by}), not a {expected} file")))
+            }
+            None => Ok(()),
+        }
+    }
+
+    fn kind_by_datasets(&self) -> Option<&'static str> {
+        let has = |n: &str| self.file.link_exists(n);
+        if has("K") && has("L") && has("A") {
+            Some(kind::CONTROLLER)
+        } else if has("upper") && has("cavity") {
+            Some(kind::CHECKPOINT)
+        } else if has("A") && has("B") && has("C") {
+            Some(kind::MODEL)
+        } else if has("y") && (has("u") || has("uw")) {
+            Some(kind::RECORD)
+        } else {
+            None
+        }
+    }
+}
+
+/// The root attribute `kind` of each kind of file cavity writes.
+pub mod kind {
+    pub const MODEL: &str = "cavity model";
+    pub const CONTROLLER: &str = "cavity controller";
+    pub const RECORD: &str = "cavity record";
+    pub const CHECKPOINT: &str = "cavity checkpoint";
 }
 
 #[cfg(test)]
