@@ -73,8 +73,16 @@ int main(int argc, char **argv)
 #[test]
 fn c_header_compiles_and_tracks_in_double_and_float() {
     let dir = tempfile::tempdir().unwrap();
-    let ctrl = dir.path().join("ctrl.h5");
-    let cf = write_controller(&ctrl);
+    // Issue 14: a path with `*/` ended the header's comment, and gcc read
+    // the rest as code; and the step took the fluctuation, not the raw
+    // sensor value, so a DSP fed raw pressures applied a constant force.
+    let odd = dir.path().join("rig*");
+    std::fs::create_dir(&odd).unwrap();
+    let ctrl = odd.join("ctrl.h5");
+    let mut cf = write_controller(&ctrl);
+    const OFFSET: f64 = 0.714_286;
+    cf.attrs.insert("y_offset".into(), format!("{OFFSET:e}"));
+    cf.write(&ctrl).unwrap();
     let header = dir.path().join("ctrl.h");
     let out = cavity(&[
         "export",
@@ -104,9 +112,11 @@ fn c_header_compiles_and_tracks_in_double_and_float() {
         state ^= state << 17;
         (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
-    let y: Vec<f64> = (0..n).map(|k| (0.05 * k as f64).sin() + noise()).collect();
+    let fluct: Vec<f64> = (0..n).map(|k| (0.05 * k as f64).sin() + noise()).collect();
+    // What the sensor reads: the operating point plus the fluctuation.
+    let raw: Vec<f64> = fluct.iter().map(|v| v + OFFSET).collect();
     let rec = dir.path().join("y.txt");
-    let text: String = y.iter().map(|v| format!("{v:.17e}\n")).collect();
+    let text: String = raw.iter().map(|v| format!("{v:.17e}\n")).collect();
     std::fs::write(&rec, text).unwrap();
 
     std::fs::write(dir.path().join("driver.c"), DRIVER).unwrap();
@@ -142,7 +152,14 @@ fn c_header_compiles_and_tracks_in_double_and_float() {
         .collect();
     assert_eq!(lines.len(), n);
 
-    let u = Array2::from_shape_vec((n, 1), y).unwrap();
+    assert!(h.contains("rig* /ctrl.h5") && !h.contains("rig*/"), "{h}");
+    assert!(
+        h.contains("rig_Y_OFFSET_d[1] = {7.1428599999999998e-1}"),
+        "{h}"
+    );
+    // The Rust loop's LTI controller: e = y - y_offset, then the recursion.
+    let e: Vec<f64> = raw.iter().map(|v| v - OFFSET).collect();
+    let u = Array2::from_shape_vec((n, 1), e).unwrap();
     let want = cf.controller.simulate(&u, None).unwrap();
     let rms = |v: &mut dyn Iterator<Item = f64>| {
         let (s, c) = v.fold((0.0, 0), |(s, c), x| (s + x * x, c + 1));

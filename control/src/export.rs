@@ -2,8 +2,11 @@
 //! real rig: a self-contained C99 header with a double- and a
 //! single-precision step function, or JSON.
 //!
-//! The C step is uf[k] = C x[k] + D y[k]; x[k+1] = A x[k] + B y[k], the
-//! same recursion as [`StateSpace::simulate`]. Doubles are printed with 17
+//! The C step takes the raw sensor value y and subtracts the operating
+//! point itself, e = y - y_offset (the model was fitted to the fluctuations;
+//! a DSP fed raw pressures without it applied a constant force), then
+//! uf[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]: the recursion of
+//! [`StateSpace::simulate`] on e, as the loop's LTI controller runs it. Doubles are printed with 17
 //! significant digits and floats with 9, the fewest that round-trip every
 //! value of each type, so the header holds exactly the file's coefficients
 //! (and their nearest floats).
@@ -23,6 +26,9 @@ pub struct ExportInfo {
     pub source: String,
     /// Design attributes (qu, noise_var, ..., model_file), in order.
     pub attrs: Vec<(String, Value)>,
+    /// The operating point subtracted from each measurement before the
+    /// regulator sees it (empty: none).
+    pub y_offset: Vec<f64>,
 }
 
 impl ExportInfo {
@@ -40,12 +46,19 @@ impl ExportInfo {
             attrs.push(("actuator_k".into(), json!(a.k)));
         }
         attrs.push(("model_file".into(), json!(cf.model_file)));
-        for (k, v) in &cf.attrs {
+        for (k, v) in cf.attrs.iter().filter(|(k, _)| *k != "y_offset") {
             attrs.push((k.clone(), json!(v)));
         }
+        // ControllerFile::read checked it: finite, one per sensor.
+        let y_offset = cf
+            .attrs
+            .get("y_offset")
+            .and_then(|t| crate::model_io::parse_operating_point(t, cf.controller.n_inputs()).ok())
+            .unwrap_or_default();
         ExportInfo {
             source: source.into(),
             attrs,
+            y_offset,
         }
     }
 }
@@ -173,11 +186,30 @@ fn c_array(out: &mut String, ty: &str, name: &str, m: &Array2<f64>, lit: fn(f64)
 
 /// The self-contained C99 header for the regulator `sys` (y -> uf).
 /// Every symbol starts with `name`.
+/// Text made safe inside a C block comment: no `*/` (it would end the
+/// comment, and gcc would read the rest, a path say, as code) and no line
+/// breaks (the next line would lose its ` * `).
+fn comment_safe(s: &str) -> String {
+    s.replace("*/", "* /").replace(['\n', '\r'], " ")
+}
+
+/// The operating point of `info` for a regulator reading `ny` sensors.
+fn offsets(info: &ExportInfo, ny: usize) -> Result<Vec<f64>> {
+    match info.y_offset.len() {
+        0 => Ok(vec![0.0; ny]),
+        k if k == ny => Ok(info.y_offset.clone()),
+        k => Err(ControlError::invalid(format!(
+            "y_offset has {k} value(s) but the regulator reads {ny} sensor(s)"
+        ))),
+    }
+}
+
 pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<String> {
     check_c_name(name)?;
     check_finite(sys)?;
     check_float_range(sys)?;
     let (n, ny, nu) = (sys.n_states(), sys.n_inputs(), sys.n_outputs());
+    let y_off = offsets(info, ny)?;
     let cond = float_conditioning(sys)?;
     let up = name.to_ascii_uppercase();
     let mut o = String::new();
@@ -192,15 +224,22 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
          * Sample period dt = {dt:e} (time units of the model: s for the Rijke\n\
          *   tube, D/c for the cavity); sample rate 1/dt = {fs:e}.\n\
          * Sizes: {n} states, {ny} input(s) y, {nu} output(s) uf.\n\
-         * Call {name}_step_d (or _f) once per sample, in this order:\n\
-         *   uf[k] = C x[k] + D y[k];  x[k+1] = A x[k] + B y[k].\n\
+         * Call {name}_step_d (or _f) once per sample with the raw sensor\n\
+         *   value(s) y; the step subtracts the operating point {name}_Y_OFFSET_d/_f\n\
+         *   (the model's mean, {offs}) itself:\n\
+         *   e = y - Y_OFFSET;  uf[k] = C x[k] + D e[k];  x[k+1] = A x[k] + B e[k].\n\
          * Call {name}_init_d/_f before the first step and {name}_reset_d/_f to\n\
          *   return to the zero state (e.g. when the loop is re-closed).\n\
          * Coefficients: doubles with 17 significant digits (exactly the file's\n\
          *   values), floats with 9 (the nearest float to each).\n\
          * Single precision: rounding A to float moves its poles by at most\n\
          *   {shift:.3e}; spectral radius {rho:.9} (double), {rho32:.9} (float).",
-        src = info.source,
+        src = comment_safe(&info.source),
+        offs = y_off
+            .iter()
+            .map(|v| format!("{v:e}"))
+            .collect::<Vec<_>>()
+            .join(", "),
         dt = sys.dt,
         fs = 1.0 / sys.dt,
         shift = cond.max_pole_shift,
@@ -216,9 +255,12 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
     if !info.attrs.is_empty() {
         o.push_str(" * Design:\n");
         for (k, v) in &info.attrs {
-            // A '*/' inside a value would end the comment early.
-            let v = v.to_string().replace("*/", "* /");
-            let _ = writeln!(o, " *   {k} = {v}");
+            let _ = writeln!(
+                o,
+                " *   {} = {}",
+                comment_safe(k),
+                comment_safe(&v.to_string())
+            );
         }
     }
     o.push_str(" */\n");
@@ -229,6 +271,22 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
          #define {up}_DT {dt}\n#define {up}_SAMPLE_RATE {fs}\n\n",
         dt = c_double(sys.dt),
         fs = c_double(1.0 / sys.dt),
+    );
+    let _ = writeln!(
+        o,
+        "/* The operating point subtracted from y before the regulator sees it. */\n\
+         static const double {name}_Y_OFFSET_d[{ny}] = {{{}}};\n\
+         static const float {name}_Y_OFFSET_f[{ny}] = {{{}}};",
+        y_off
+            .iter()
+            .map(|&v| c_double(v))
+            .collect::<Vec<_>>()
+            .join(", "),
+        y_off
+            .iter()
+            .map(|&v| c_float(v))
+            .collect::<Vec<_>>()
+            .join(", "),
     );
     // Zero-size arrays are not C: pad the state to at least one entry.
     let nx = n.max(1);
@@ -247,18 +305,19 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
              \x20   int i;\n    for (i = 0; i < {nx}; ++i) s->x[i] = {zero};\n}}\n\n\
              static inline void {name}_init_{suf}({name}_state_{suf} *s)\n{{\n\
              \x20   {name}_reset_{suf}(s);\n}}\n\n\
-             /* y: {ny} measurement(s) in; uf: {nu} feedback signal(s) out (u = uw - uf). */\n\
+             /* y: {ny} raw measurement(s) in; uf: {nu} feedback signal(s) out (u = uw - uf). */\n\
              static inline void {name}_step_{suf}({name}_state_{suf} *s, const {ty} *y, {ty} *uf)\n{{\n\
-             \x20   {ty} xn[{nx}];\n    int i, j;\n\
+             \x20   {ty} xn[{nx}], e[{ny}];\n    int i, j;\n\
+             \x20   for (j = 0; j < {ny}; ++j) e[j] = y[j] - {name}_Y_OFFSET_{suf}[j];\n\
              \x20   for (i = 0; i < {nu}; ++i) {{\n\
              \x20       {ty} acc = {zero};\n\
              \x20       for (j = 0; j < {n}; ++j) acc += {name}_C_{suf}[i * {n} + j] * s->x[j];\n\
-             \x20       for (j = 0; j < {ny}; ++j) acc += {name}_D_{suf}[i * {ny} + j] * y[j];\n\
+             \x20       for (j = 0; j < {ny}; ++j) acc += {name}_D_{suf}[i * {ny} + j] * e[j];\n\
              \x20       uf[i] = acc;\n    }}\n\
              \x20   for (i = 0; i < {n}; ++i) {{\n\
              \x20       {ty} acc = {zero};\n\
              \x20       for (j = 0; j < {n}; ++j) acc += {name}_A_{suf}[i * {n} + j] * s->x[j];\n\
-             \x20       for (j = 0; j < {ny}; ++j) acc += {name}_B_{suf}[i * {ny} + j] * y[j];\n\
+             \x20       for (j = 0; j < {ny}; ++j) acc += {name}_B_{suf}[i * {ny} + j] * e[j];\n\
              \x20       xn[i] = acc;\n    }}\n\
              \x20   for (i = 0; i < {n}; ++i) s->x[i] = xn[i];\n\
              \x20   (void)xn;\n}}\n\n"
@@ -281,11 +340,13 @@ fn rows(m: &Array2<f64>) -> Value {
 /// shortest round-trip floats, so the text holds the exact values) and the design.
 pub fn to_json(sys: &StateSpace, info: &ExportInfo) -> Result<Value> {
     check_finite(sys)?;
+    let y_off = offsets(info, sys.n_inputs())?;
     let design: Map<String, Value> = info.attrs.iter().cloned().collect();
     Ok(json!({
         "source": info.source,
         "sign_convention": crate::controller_io::SIGN_CONVENTION,
-        "step": "uf[k] = C x[k] + D y[k]; x[k+1] = A x[k] + B y[k]",
+        "step": "e = y - y_offset (y the raw sensor value); uf[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]",
+        "y_offset": y_off,
         "dt": sys.dt,
         "sample_rate": 1.0 / sys.dt,
         "n_states": sys.n_states(),
@@ -388,6 +449,7 @@ mod tests {
         let info = ExportInfo {
             source: "ctrl.h5".into(),
             attrs: vec![("qu".into(), json!(0.5))],
+            y_offset: vec![0.7],
         };
         let h = to_c_header(&sys, &info, "rig").unwrap();
         for s in [
@@ -414,6 +476,23 @@ mod tests {
         let j = to_json(&sys, &info).unwrap();
         assert_eq!(from_json(&j).unwrap(), sys);
         assert_eq!(j["design"]["qu"], 0.5);
+        assert_eq!(j["y_offset"], json!([0.7]));
+        // Comments stay comments whatever the source path holds.
+        let odd = ExportInfo {
+            source: "/data/run*/x\n#error".into(),
+            ..info.clone()
+        };
+        let h = to_c_header(&sys, &odd, "rig").unwrap();
+        assert!(h.contains("Source: /data/run* /x #error"), "{h}");
+        let two = ExportInfo {
+            y_offset: vec![0.7, 0.1],
+            ..info
+        };
+        let e = to_c_header(&sys, &two, "rig").unwrap_err().to_string();
+        assert!(
+            e.contains("y_offset has 2 value(s) but the regulator reads 1"),
+            "{e}"
+        );
         let c = float_conditioning(&sys).unwrap();
         assert!(!c.is_poor() && c.max_pole_shift < 1e-7, "{c:?}");
     }

@@ -50,7 +50,8 @@ impl ModelFile {
         let markov = h5io::bounded_dataset(r.file(), "markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
-        let attrs = r.str_attrs();
+        let mut attrs = r.str_attrs();
+        attrs.remove("kind");
         if let Some(y) = attrs.get("y_mean") {
             parse_operating_point(y, sys.n_outputs())
                 .map_err(|e| ControlError::file(r.path(), format!("attribute y_mean: {e}")))?;

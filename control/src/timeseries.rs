@@ -239,7 +239,8 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
-        let attrs = r.str_attrs();
+        let mut attrs = r.str_attrs();
+        attrs.remove("kind");
         let ts = TimeSeries {
             dt,
             time,
