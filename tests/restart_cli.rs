@@ -188,8 +188,15 @@ fn sigterm_checkpoints_and_the_run_resumes_exactly() {
     let out = child.wait_with_output().unwrap();
     let err = text(&out.stderr);
     assert!(!out.status.success(), "an interrupted run must fail: {err}");
+    // Issue 14: the whole command, --out included.
+    let resume = format!(
+        "continue with: cavity run {} --out {} --restart {}",
+        two.join("case.toml").display(),
+        two.display(),
+        two.join("checkpoint.h5").display()
+    );
     assert!(
-        err.contains("interrupted at step") && err.contains("--restart"),
+        err.contains("interrupted at step") && err.contains(&resume),
         "{err}"
     );
     let f = hdf5::File::open(two.join("checkpoint.h5")).unwrap();

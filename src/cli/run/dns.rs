@@ -209,11 +209,19 @@ pub fn run(args: &Args, cf: &CaseFile, case: &Case, out: &Path) -> Result<()> {
     );
     match summary.outcome {
         Outcome::Complete => Ok(()),
-        Outcome::Interrupted(msg) => bail!(
-            "{msg}: checkpoint written to {}; continue with --restart {}",
-            ckpt_path.display(),
-            ckpt_path.display()
-        ),
+        Outcome::Interrupted(msg) => {
+            // The whole command, --out included (without it a restart wrote
+            // into runs/<case>), on the run's own case.toml: the effective
+            // case, --set overrides and all.
+            let q = |p: &Path| cavity::workflow::slurm::quote(&p.display().to_string());
+            bail!(
+                "{msg}: checkpoint written to {}; continue with: cavity run {} --out {} --restart {}",
+                ckpt_path.display(),
+                q(&out.join("case.toml")),
+                q(out),
+                q(&ckpt_path)
+            )
+        }
         Outcome::Failed(msg) => bail!(
             "the run {msg} (the record up to here is in {}; the last good checkpoint, if any, \
              is {})",
