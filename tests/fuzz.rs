@@ -24,6 +24,13 @@ use common::{cavity, root, text};
 struct Rng(u64);
 
 impl Rng {
+    /// Any seed, 0 included (xorshift stays at 0 from 0): splitmix64 first.
+    fn new(seed: u64) -> Rng {
+        let mut z = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        Rng((z ^ (z >> 31)) | 1)
+    }
     fn next(&mut self) -> u64 {
         // xorshift64*: seeded, the same inputs on every machine.
         self.0 ^= self.0 >> 12;
@@ -130,7 +137,7 @@ fn no_signal(o: &Output, what: &str) {
 
 #[test]
 fn mutated_cases_are_refused_or_checked_finite() {
-    let mut rng = Rng(seed());
+    let mut rng = Rng::new(seed());
     let dir = tempfile::tempdir().unwrap();
     let mut cases: Vec<PathBuf> = std::fs::read_dir(root().join("cases"))
         .unwrap()
@@ -237,7 +244,7 @@ fn written_files(dir: &Path) -> Files {
 
 #[test]
 fn mutated_files_cavity_wrote_are_refused_by_their_checksum() {
-    let mut rng = Rng(seed() ^ 1);
+    let mut rng = Rng::new(seed() ^ 1);
     let dir = tempfile::tempdir().unwrap();
     let f = written_files(dir.path());
     let bad = dir.path().join("bad.h5");
@@ -310,7 +317,7 @@ fn mutated_files_cavity_wrote_are_refused_by_their_checksum() {
 
 #[test]
 fn mutated_lab_records_without_a_checksum_never_crash() {
-    let mut rng = Rng(seed() ^ 2);
+    let mut rng = Rng::new(seed() ^ 2);
     let dir = tempfile::tempdir().unwrap();
     // A lab DAQ's file: datasets and a numeric dt, no string attributes.
     let lab = dir.path().join("lab.h5");

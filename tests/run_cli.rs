@@ -183,14 +183,20 @@ fn spectrum_finds_the_two_tones() {
 }
 
 #[test]
-fn spectrum_needs_mach_and_length() {
+fn spectrum_without_a_case_is_in_hz_unless_mach_and_length_are_given() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("rec.h5");
     synthetic(&p, false);
-    let out = cavity(&["spectrum", p.to_str().unwrap()]);
+    // Issue 14: a record without a case (a lab's) needed --mach; now its
+    // frequencies are in Hz.
+    let out = cavity(&["spectrum", p.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["freq_unit"], "Hz");
+    let out = cavity(&["spectrum", p.to_str().unwrap(), "--mach", "0.6"]);
     assert!(!out.status.success());
     assert!(
-        text(&out.stderr).contains("--mach"),
+        text(&out.stderr).contains("pass --l-over-d"),
         "{}",
         text(&out.stderr)
     );

@@ -70,15 +70,15 @@ pub fn run(args: Args) -> Result<()> {
             ts.n_outputs()
         );
     }
-    // A Rijke record (plant = "rijke" in its case) has no Strouhal number:
-    // frequencies stay in Hz.
-    let rijke = args.mach.is_none()
-        && args.l_over_d.is_none()
-        && ts
-            .attrs
-            .get("case")
-            .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
-    let scale = if rijke {
+    // Only a cavity record (or --mach) has a Strouhal number: a Rijke record
+    // and a lab record without a case keep their frequencies in Hz (the
+    // record's time taken in seconds).
+    let cavity_case = ts
+        .attrs
+        .get("case")
+        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Cavity);
+    let lab = args.mach.is_none() && args.l_over_d.is_none() && !cavity_case;
+    let scale = if lab {
         None
     } else {
         let mach = args
@@ -119,9 +119,32 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let (mean, rms) = mean_rms(&x);
+    if let Some(seg) = args.segment
+        && seg > x.len()
+    {
+        bail!(
+            "{name}: --segment {seg}: only {} samples after --skip {skip}; expected a segment \
+             no longer than the record",
+            x.len()
+        );
+    }
     let opt = welch(args.segment.unwrap_or_else(|| default_segment(x.len())));
-    let found = spectra::peaks(&x, ts.dt, &opt, args.peaks)?;
-    let (spec, peaks, fpk) = (&found.spectrum, &found.peaks, &found.freq);
+    let found = spectra::peaks(&x, ts.dt, &opt, args.peaks.saturating_mul(4))?;
+    let (peaks, fpk) = merged_peaks(&found, args.peaks);
+    let (spec, peaks, fpk) = (&found.spectrum, &peaks, &fpk);
+    let segments = welch_segments(x.len(), opt.segment_len);
+    // Fewer than 3 segments is a noisy estimate; under 64 samples a segment
+    // resolves so few bins that neighbouring modes merge.
+    if segments < 3 || opt.segment_len < 64 {
+        eprintln!(
+            "warning: {name}: {} samples make {segments} Welch segment(s) of {} (resolution {:.4e}): \
+             too short to resolve and average, so the peaks are uncertain; give a longer record \
+             (or another --segment)",
+            x.len(),
+            opt.segment_len,
+            spec.freq.get(1).copied().unwrap_or(0.0)
+        );
+    }
     // St = f L / U with f in a_inf/D, L in D and U = M a_inf.
     let st_per_f = scale.map(|(m, l)| l / m);
     let st = |f: f64| st_per_f.map(|k| f * k);
@@ -137,6 +160,8 @@ pub fn run(args: Args) -> Result<()> {
             "record_end": ts.time[ts.len() - 1],
             "samples": x.len(),
             "segment_len": opt.segment_len,
+            "segments": segments,
+            "freq_unit": if scale.is_some() { "a_inf/D" } else { "Hz" },
             "freq_resolution": df,
             "strouhal_resolution": st(df),
             "mean": mean,
@@ -153,7 +178,8 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         let flow = match scale {
             Some((m, l)) => format!("M = {m}, L/D = {l}"),
-            None => "Rijke tube (SI: f in Hz)".into(),
+            None if ts.attrs.contains_key("case") => "Rijke tube (SI: f in Hz)".into(),
+            None => "no case: f in Hz, the record's time taken in seconds".into(),
         };
         println!(
             "{name}: channel {}, {} samples after t = {t0}, dt = {}, {flow}",
@@ -206,4 +232,37 @@ pub fn run(args: Args) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// Half-overlapping Welch segments of `seg` samples in `n`.
+fn welch_segments(n: usize, seg: usize) -> usize {
+    if n < seg || seg < 2 {
+        return usize::from(n >= seg);
+    }
+    (n - seg) / (seg / 2) + 1
+}
+
+/// The `n` strongest peaks, a peak within 3 bins of a stronger one dropped:
+/// the Hann window's main lobe is 4 bins wide, so one tone's leakage and
+/// noise made several local maxima (a 300 Hz mode listed three times).
+fn merged_peaks(
+    found: &spectra::Peaks,
+    n: usize,
+) -> (Vec<cavity_control::spectral::Peak>, Vec<f64>) {
+    let mut kept: Vec<usize> = Vec::new();
+    for (k, p) in found.peaks.iter().enumerate() {
+        if kept.len() == n {
+            break;
+        }
+        if kept
+            .iter()
+            .all(|&j| found.peaks[j].index.abs_diff(p.index) > 3)
+        {
+            kept.push(k);
+        }
+    }
+    (
+        kept.iter().map(|&k| found.peaks[k]).collect(),
+        kept.iter().map(|&k| found.freq[k]).collect(),
+    )
 }
