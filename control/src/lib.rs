@@ -5,6 +5,7 @@
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
 pub mod closed_loop;
+pub mod columns;
 pub mod controller_io;
 pub mod controllers;
 pub mod era;

@@ -8,6 +8,7 @@
 //! CSV: a header row naming the columns `time`, `u` (or `uw`, `uf`), `y`;
 //! several channels are `y0, y1, ...`, `u0, u1, ...`.
 
+use crate::columns::{Col, Columns};
 use crate::error::{ControlError, Result};
 use crate::h5io::{self, H5Reader};
 use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
@@ -187,6 +188,15 @@ impl TimeSeries {
 
     /// Reads .h5/.hdf5 or .csv, chosen by extension, and validates.
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
+        Self::read_with(path, None)
+    }
+
+    /// Reads a record with its signals taken from the columns `cols`
+    /// (`--columns`; None: the project's own names). `.mat` (MATLAB v7.3)
+    /// is read as HDF5, its matrices transposed (MATLAB stores them
+    /// column-major) and `dt` taken from a 1 x 1 dataset if there is no
+    /// attribute.
+    pub fn read_with(path: impl AsRef<Path>, cols: Option<&Columns>) -> Result<Self> {
         let path = path.as_ref();
         let ext = path
             .extension()
@@ -194,12 +204,13 @@ impl TimeSeries {
             .unwrap_or("")
             .to_ascii_lowercase();
         let ts = match ext.as_str() {
-            "h5" | "hdf5" | "he5" => Self::read_h5(path)?,
-            "csv" => Self::read_csv(path)?,
+            "h5" | "hdf5" | "he5" => Self::read_h5_with(path, cols, false)?,
+            "mat" => Self::read_h5_with(path, cols, true)?,
+            "csv" => Self::read_csv_with(path, cols)?,
             _ => {
                 return Err(ControlError::file(
                     path,
-                    "unknown data format: expected a .h5 or .csv file",
+                    "unknown data format: expected a .h5, .mat (v7.3) or .csv file",
                 ));
             }
         };
@@ -209,20 +220,92 @@ impl TimeSeries {
     }
 
     pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
+        Self::read_h5_with(path.as_ref(), None, false)
+    }
+
+    fn read_h5_with(path: &Path, cols: Option<&Columns>, matlab: bool) -> Result<Self> {
         let r = H5Reader::open(path)?;
         r.expect_kind(h5io::kind::RECORD)?;
-        let dt = r.f64_attr("dt")?;
-        let y = read_channels(&r, "y")?.ok_or_else(|| r.error("missing dataset 'y' (N x q)"))?;
-        let u = read_channels(&r, "u")?;
-        let uw = read_channels(&r, "uw")?;
-        let uf = read_channels(&r, "uf")?;
-        let n = y.nrows();
-        let time = if r.has("time") {
-            r.vector("time")?
-        } else {
-            Array1::from_shape_fn(n, |k| k as f64 * dt)
+        // A signal: the named datasets side by side (--columns), or the
+        // project's own dataset of that name.
+        let signal = |own: &str, picked: Option<&[Col]>| -> Result<Option<Array2<f64>>> {
+            let names: Vec<String> = match picked {
+                None => vec![own.to_string()],
+                Some([]) => return Ok(None),
+                Some(c) => c
+                    .iter()
+                    .map(|c| match c {
+                        Col::Name(n) => Ok(n.clone()),
+                        Col::Index(i) => Err(r.error(format!(
+                            "--columns: column {i}: an HDF5 file's signals are chosen by dataset \
+                             name"
+                        ))),
+                    })
+                    .collect::<std::result::Result<_, _>>()?,
+            };
+            let mut parts = Vec::new();
+            for n in &names {
+                match read_channels(&r, n, matlab)? {
+                    Some(a) => parts.push(a),
+                    None if picked.is_some() => {
+                        return Err(r.error(format!("--columns: no dataset '{n}'")).into());
+                    }
+                    None => return Ok(None),
+                }
+            }
+            let views: Vec<_> = parts.iter().map(|a| a.view()).collect();
+            ndarray::concatenate(Axis(1), &views)
+                .map(Some)
+                .map_err(|_| {
+                    r.error(format!("--columns: datasets {names:?} differ in length"))
+                        .into()
+                })
         };
+        let y = signal("y", cols.map(|c| c.y.as_slice()))?
+            .ok_or_else(|| r.error("missing dataset 'y' (N x q)"))?;
+        let u = signal("u", cols.map(|c| c.u.as_slice()))?;
+        let uw = signal("uw", cols.map(|c| c.uw.as_slice()))?;
+        let uf = signal("uf", cols.map(|c| c.uf.as_slice()))?;
+        let n = y.nrows();
+        let time_name = match cols.and_then(|c| c.time.clone()) {
+            Some(Col::Name(t)) => Some(t),
+            Some(Col::Index(i)) => {
+                return Err(r
+                    .error(format!(
+                        "--columns: time={i}: an HDF5 file's signals are chosen by dataset name"
+                    ))
+                    .into());
+            }
+            None => r.has("time").then(|| "time".to_string()),
+        };
+        let time = match &time_name {
+            Some(t) => Some(
+                read_channels(&r, t, matlab)?
+                    .ok_or_else(|| r.error(format!("--columns: no dataset '{t}'")))?
+                    .column(0)
+                    .to_owned(),
+            ),
+            None => None,
+        };
+        // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; else the
+        // time column's mean step.
+        // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; with
+        // --columns and a time column but no dt at all, its mean step.
+        let dt = match r.f64_attr("dt") {
+            Ok(dt) => dt,
+            Err(e) => match (matlab && r.has("dt"), &time) {
+                (true, _) => read_channels(&r, "dt", true)?
+                    .and_then(|a| a.iter().next().copied())
+                    .ok_or_else(|| r.error("dataset 'dt' is empty"))?,
+                (false, Some(t))
+                    if cols.is_some() && t.len() >= 2 && r.file().attr("dt").is_err() =>
+                {
+                    (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64
+                }
+                _ => return Err(e.into()),
+            },
+        };
+        let time = time.unwrap_or_else(|| Array1::from_shape_fn(n, |k| k as f64 * dt));
         let u = match (u, &uw, &uf) {
             (Some(u), _, _) => u,
             (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
@@ -279,39 +362,86 @@ impl TimeSeries {
     }
 
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
+        Self::read_csv_with(path.as_ref(), None)
+    }
+
+    /// A CSV record: lines starting with `#` are comments; the first other
+    /// line is the header (with `--columns` it may be missing: a first line
+    /// of numbers is data, and columns are chosen by index). Without
+    /// `--columns` every column must be one of the project's (`time`, `y`,
+    /// `u`, `uw`, `uf`, with channel numbers); with it, the other columns
+    /// are left out.
+    fn read_csv_with(path: &Path, cols: Option<&Columns>) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).map_err(|e| ControlError::file(path, e.to_string()))?;
         let mut lines = text
             .lines()
             .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines
-            .next()
+            .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+            .peekable();
+        let (_, header) = *lines
+            .peek()
             .ok_or_else(|| ControlError::file(path, "empty CSV file: expected a header row"))?;
-        let names: Vec<String> = header
-            .split(',')
-            .map(|s| s.trim().to_ascii_lowercase())
-            .collect();
-        let mut cols: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        let fields: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
+        let numeric = fields.iter().all(|f| f.parse::<f64>().is_ok());
+        if !(numeric && cols.is_some()) {
+            lines.next();
+        }
+        let names: Vec<String> = if numeric && cols.is_some() {
+            (0..fields.len()).map(|i| i.to_string()).collect()
+        } else {
+            fields
+        };
+        // signal -> column indices
+        let mut picked: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
         let mut time_col = None;
-        for (i, name) in names.iter().enumerate() {
-            if name == "time" || name == "t" {
-                time_col = Some(i);
-                continue;
+        match cols {
+            Some(c) => {
+                let idx = |col: &Col| -> Result<usize> {
+                    Columns::index(col, &names).map_err(|e| ControlError::file(path, e))
+                };
+                time_col = match &c.time {
+                    Some(t) => Some(idx(t)?),
+                    None => {
+                        return Err(ControlError::file(
+                            path,
+                            "--columns: a CSV record needs time= (it has no dt attribute)",
+                        ));
+                    }
+                };
+                for (sig, list) in [("y", &c.y), ("u", &c.u), ("uw", &c.uw), ("uf", &c.uf)] {
+                    if !list.is_empty() {
+                        picked.insert(sig, list.iter().map(&idx).collect::<Result<_>>()?);
+                    }
+                }
             }
-            let base = name.trim_end_matches(|c: char| c.is_ascii_digit());
-            if !matches!(base, "y" | "u" | "uw" | "uf") {
-                return Err(ControlError::file(
-                    path,
-                    format!(
-                        "bad CSV header: column {} is '{name}'; expected time, u (or uw, uf), y, \
-                         with channel numbers for several channels (y0, y1, u0, ...)",
-                        i + 1
-                    ),
-                ));
+            None => {
+                for (i, name) in names.iter().map(|n| n.to_ascii_lowercase()).enumerate() {
+                    if name == "time" || name == "t" {
+                        time_col = Some(i);
+                        continue;
+                    }
+                    let base = name.trim_end_matches(|c: char| c.is_ascii_digit());
+                    let sig = match base {
+                        "y" => "y",
+                        "u" => "u",
+                        "uw" => "uw",
+                        "uf" => "uf",
+                        _ => {
+                            return Err(ControlError::file(
+                                path,
+                                format!(
+                                    "bad CSV header: column {} is '{name}'; expected time, u (or \
+                                     uw, uf), y, with channel numbers for several channels (y0, \
+                                     y1, u0, ...), or map the columns with --columns",
+                                    i + 1
+                                ),
+                            ));
+                        }
+                    };
+                    picked.entry(sig).or_default().push(i);
+                }
             }
-            cols.entry(base.to_string()).or_default().push(i);
         }
         let mut rows: Vec<Vec<f64>> = Vec::new();
         for (ln, line) in lines {
@@ -342,13 +472,13 @@ impl TimeSeries {
         }
         let gather =
             |idx: &[usize]| Array2::from_shape_fn((n, idx.len()), |(k, j)| rows[k][idx[j]]);
-        let y = cols
+        let y = picked
             .get("y")
             .map(|c| gather(c))
             .ok_or_else(|| ControlError::file(path, "bad CSV header: no 'y' column"))?;
-        let uw = cols.get("uw").map(|c| gather(c));
-        let uf = cols.get("uf").map(|c| gather(c));
-        let u = match (cols.get("u"), &uw, &uf) {
+        let uw = picked.get("uw").map(|c| gather(c));
+        let uf = picked.get("uf").map(|c| gather(c));
+        let u = match (picked.get("u"), &uw, &uf) {
             (Some(c), _, _) => gather(c),
             (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
             _ => {
@@ -423,7 +553,10 @@ fn first_non_finite(a: &Array2<f64>) -> Option<(usize, usize)> {
 }
 
 /// Reads a root dataset as N x m; a 1-D dataset is one channel. None if absent.
-fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
+/// A dataset as N x channels: N, N x 1, or 1 x N (a row vector, as MATLAB
+/// and some DAQs write a channel); `matlab`: every 2-D dataset transposed
+/// (MATLAB stores matrices column-major, so its N x k is k x N in HDF5).
+fn read_channels(r: &H5Reader, name: &str, matlab: bool) -> Result<Option<Array2<f64>>> {
     if !r.has(name) {
         return Ok(None);
     }
@@ -435,10 +568,17 @@ fn read_channels(r: &H5Reader, name: &str) -> Result<Option<Array2<f64>>> {
             let a = a.into_dimensionality::<Ix1>().expect("ndim checked");
             Ok(Some(a.insert_axis(Axis(1))))
         }
-        2 => Ok(Some(a.into_dimensionality::<Ix2>().expect("ndim checked"))),
+        2 => {
+            let a = a.into_dimensionality::<Ix2>().expect("ndim checked");
+            if matlab || (a.nrows() == 1 && a.ncols() > 1) {
+                Ok(Some(a.reversed_axes().as_standard_layout().to_owned()))
+            } else {
+                Ok(Some(a))
+            }
+        }
         d => Err(r
             .error(format!(
-                "dataset '{name}' has {d} dimensions; expected N or N x channels"
+                "dataset '{name}' has {d} dimensions; expected N, N x channels or 1 x N"
             ))
             .into()),
     }

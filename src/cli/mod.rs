@@ -21,3 +21,15 @@ pub fn default_out(input: &std::path::Path, what: &str) -> std::path::PathBuf {
         .unwrap_or_else(|| "out".into());
     std::path::PathBuf::from(format!("{stem}-{what}.h5"))
 }
+
+/// A record, its signals taken from `--columns` if given.
+pub fn read_record(
+    path: &std::path::Path,
+    columns: Option<&str>,
+) -> anyhow::Result<cavity_control::TimeSeries> {
+    let cols = columns
+        .map(cavity_control::columns::Columns::parse)
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
+    Ok(cavity_control::TimeSeries::read_with(path, cols.as_ref())?)
+}

@@ -10,7 +10,6 @@ use cavity::workflow::pipelines::spectra::{
     self, default_segment, from_time, limit_cycle_time, welch,
 };
 use cavity::workflow::pipelines::stats::mean_rms;
-use cavity_control::TimeSeries;
 use cavity_control::spectral::to_db;
 use std::path::PathBuf;
 
@@ -18,6 +17,12 @@ use std::path::PathBuf;
 pub struct Args {
     /// Probe record (.h5 or .csv).
     pub data: PathBuf,
+    /// Which columns are which signal, for a lab file with its own names:
+    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
+    /// names or 0-based indices; HDF5 dataset names); other columns are
+    /// left out.
+    #[arg(long, value_name = "SPEC")]
+    pub columns: Option<String>,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -61,7 +66,7 @@ pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let ts = TimeSeries::read(&args.data)?;
+    let ts = crate::cli::read_record(&args.data, args.columns.as_deref())?;
     let name = args.data.display();
     if args.channel >= ts.n_outputs() {
         bail!(

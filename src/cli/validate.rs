@@ -7,7 +7,6 @@ use anyhow::{Context, Result, bail};
 use cavity::workflow::pipelines::fit::{FitBand, estimate, figures};
 use cavity::workflow::pipelines::record;
 use cavity::workflow::pipelines::spectra::{tf_estimate, welch};
-use cavity_control::TimeSeries;
 use cavity_control::model_io::ModelFile;
 use std::path::PathBuf;
 
@@ -17,6 +16,12 @@ pub struct Args {
     pub model: PathBuf,
     /// Input-output record (.h5 or .csv).
     pub data: PathBuf,
+    /// Which columns are which signal, for a lab file with its own names:
+    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
+    /// names or 0-based indices; HDF5 dataset names); other columns are
+    /// left out.
+    #[arg(long, value_name = "SPEC")]
+    pub columns: Option<String>,
     /// Bode plot of the model against the spectral estimate.
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -52,7 +57,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let m = ModelFile::read(&args.model)
         .with_context(|| format!("cannot read the model {}", args.model.display()))?;
-    let ts = TimeSeries::read(&args.data)
+    let ts = crate::cli::read_record(&args.data, args.columns.as_deref())
         .with_context(|| format!("cannot read the record {}", args.data.display()))?;
     if args.output >= ts.n_outputs() {
         bail!(
