@@ -331,13 +331,7 @@ fn without_out_identify_and_design_write_beside_the_cwd_and_say_so() {
     // Issue 14: both wrote nothing without --out, and said nothing.
     let dir = tempfile::tempdir().unwrap();
     let n = 400;
-    let u: Vec<f64> = (0..n)
-        .map(|k| ((k * 7919) % 101) as f64 / 50.0 - 1.0)
-        .collect();
-    let mut y = vec![0.0; n];
-    for k in 2..n {
-        y[k] = 1.5 * y[k - 1] - 0.7 * y[k - 2] + 0.5 * u[k - 1];
-    }
+    let (u, y) = common::second_order(n);
     let ts = cavity_control::TimeSeries {
         dt: 0.01,
         time: Array1::from_shape_fn(n, |k| k as f64 * 0.01),

@@ -324,13 +324,7 @@ fn mutated_lab_records_without_a_checksum_never_crash() {
     {
         let f = hdf5::File::create(&lab).unwrap();
         let n = 2000;
-        let u: Vec<f64> = (0..n)
-            .map(|k| ((k * 7919) % 101) as f64 / 50.0 - 1.0)
-            .collect();
-        let mut y = vec![0.0; n];
-        for k in 2..n {
-            y[k] = 1.5 * y[k - 1] - 0.7 * y[k - 2] + 0.5 * u[k - 1];
-        }
+        let (u, y) = common::second_order(n);
         f.new_attr::<f64>()
             .create("dt")
             .unwrap()

@@ -78,18 +78,6 @@ fn a_lab_record_is_analysed_in_hz_with_one_peak_per_tone() {
     );
 }
 
-/// A second-order plant driven by a seeded input: (u, y) samples.
-fn plant(n: usize) -> (Vec<f64>, Vec<f64>) {
-    let u: Vec<f64> = (0..n)
-        .map(|k| ((k * 7919) % 101) as f64 / 50.0 - 1.0)
-        .collect();
-    let mut y = vec![0.0; n];
-    for k in 2..n {
-        y[k] = 1.5 * y[k - 1] - 0.7 * y[k - 2] + 0.5 * u[k - 1];
-    }
-    (u, y)
-}
-
 fn identify_json(args: &[&str]) -> serde_json::Value {
     let mut a = vec!["identify"];
     a.extend_from_slice(args);
@@ -117,7 +105,7 @@ fn columns_map_daq_names_in_csv_hdf5_and_matlab_files() {
     let dir = tempfile::tempdir().unwrap();
     let n = 600;
     let dt = 1e-3;
-    let (u, y) = plant(n);
+    let (u, y) = common::second_order(n);
     let mut csv =
         String::from("# rig 3, 2026-12-18\n# mic in Pa, speaker in V\nt_s,temp_C,mic_Pa,spk_V\n");
     for k in 0..n {

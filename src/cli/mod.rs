@@ -33,3 +33,40 @@ pub fn read_record(
         .map_err(anyhow::Error::msg)?;
     Ok(cavity_control::TimeSeries::read_with(path, cols.as_ref())?)
 }
+
+/// The Slurm options of `sweep` and `reproduce` with `--emit-slurm`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SlurmArgs {
+    /// Slurm --time of each job (each array task of a sweep).
+    #[arg(long, default_value = "24:00:00")]
+    pub slurm_time: String,
+    /// Slurm --cpus-per-task: the cores (RAYON_NUM_THREADS) of each DNS run.
+    #[arg(long, default_value_t = 2)]
+    pub slurm_cpus: usize,
+    /// Slurm partition (none: the cluster's default).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
+}
+
+impl SlurmArgs {
+    /// The options of jobs named `cavity-<case stem><suffix>`.
+    pub fn options(
+        &self,
+        case: &std::path::Path,
+        suffix: &str,
+    ) -> anyhow::Result<cavity::workflow::slurm::SlurmOptions> {
+        if self.slurm_cpus == 0 {
+            anyhow::bail!("--slurm-cpus 0: expected at least 1 core per DNS run");
+        }
+        let stem = case
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "case".into());
+        Ok(cavity::workflow::slurm::SlurmOptions {
+            time: self.slurm_time.clone(),
+            cpus: self.slurm_cpus,
+            partition: self.slurm_partition.clone(),
+            job_name: format!("cavity-{stem}{suffix}"),
+        })
+    }
+}

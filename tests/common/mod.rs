@@ -20,3 +20,16 @@ pub fn cavity(args: &[&str]) -> Output {
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
+
+/// A second-order plant, poles of z^2 - 1.5 z + 0.7, driven by a seeded
+/// input: (u, y), n samples each.
+pub fn second_order(n: usize) -> (Vec<f64>, Vec<f64>) {
+    let u: Vec<f64> = (0..n)
+        .map(|k| ((k * 7919) % 101) as f64 / 50.0 - 1.0)
+        .collect();
+    let mut y = vec![0.0; n];
+    for k in 2..n {
+        y[k] = 1.5 * y[k - 1] - 0.7 * y[k - 2] + 0.5 * u[k - 1];
+    }
+    (u, y)
+}

@@ -5,7 +5,7 @@
 
 use ::cavity::workflow::case::PlantKind;
 use ::cavity::workflow::chains::{Selection, Stage, cavity, rijke};
-use ::cavity::workflow::slurm::{ChainJob, SlurmOptions, emit_chain, quote};
+use ::cavity::workflow::slurm::{ChainJob, emit_chain, quote};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
@@ -44,15 +44,8 @@ pub struct Args {
     /// `bash SDIR/submit.sh`.
     #[arg(long, value_name = "SDIR")]
     pub emit_slurm: Option<PathBuf>,
-    /// Slurm --time of each job.
-    #[arg(long, default_value = "24:00:00")]
-    pub slurm_time: String,
-    /// Slurm --cpus-per-task: cores (RAYON_NUM_THREADS) of each DNS run.
-    #[arg(long, default_value_t = 2)]
-    pub slurm_cpus: usize,
-    /// Slurm partition (none: the cluster's default).
-    #[arg(long)]
-    pub slurm_partition: Option<String>,
+    #[command(flatten)]
+    pub slurm: crate::cli::SlurmArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -61,9 +54,6 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("{origin}: cannot read the case file"))?;
     if args.jobs == Some(0) {
         bail!("--jobs 0: expected at least 1 DNS run at a time");
-    }
-    if args.slurm_cpus == 0 {
-        bail!("--slurm-cpus 0: expected at least 1 core per DNS run");
     }
     let sel = Selection {
         redo: args.redo.clone(),
@@ -157,17 +147,7 @@ fn emit<C>(args: &Args, sdir: &Path, chain: &C, stages: &[Stage<C>]) -> Result<(
         width: 0,
         command: base,
     });
-    let stem = args
-        .case
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "case".into());
-    let opt = SlurmOptions {
-        time: args.slurm_time.clone(),
-        cpus: args.slurm_cpus,
-        partition: args.slurm_partition.clone(),
-        job_name: format!("cavity-{stem}"),
-    };
+    let opt = args.slurm.options(&args.case, "")?;
     let what = format!(
         "cavity reproduce {} into {}",
         args.case.display(),
@@ -184,7 +164,7 @@ fn emit<C>(args: &Args, sdir: &Path, chain: &C, stages: &[Stage<C>]) -> Result<(
     println!(
         "{} jobs (tasks of {} cores each: {}); submit with: bash {}",
         jobs.len(),
-        args.slurm_cpus,
+        opt.cpus,
         tasks.join(", "),
         written[0].display()
     );

@@ -55,15 +55,8 @@ pub struct Args {
     /// DIR/summarize.sh) and the points' case files instead of running.
     #[arg(long, value_name = "DIR")]
     pub emit_slurm: Option<PathBuf>,
-    /// Slurm --time of each array task.
-    #[arg(long, default_value = "24:00:00")]
-    pub slurm_time: String,
-    /// Slurm --cpus-per-task (the task's RAYON_NUM_THREADS).
-    #[arg(long, default_value_t = 2)]
-    pub slurm_cpus: usize,
-    /// Slurm partition (none: the cluster's default).
-    #[arg(long)]
-    pub slurm_partition: Option<String>,
+    #[command(flatten)]
+    pub slurm: crate::cli::SlurmArgs,
     /// Only (re)write the summary from the points' records; run nothing.
     #[arg(long)]
     pub summarize_only: bool,
@@ -259,23 +252,10 @@ pub fn run(args: Args) -> Result<()> {
     let exe = std::env::current_exe().context("cannot find this executable")?;
 
     if let Some(dir) = &args.emit_slurm {
-        if args.slurm_cpus == 0 {
-            bail!("--slurm-cpus 0: expected at least 1");
-        }
+        let opt = args.slurm.options(&args.case, &format!("-{key}"))?;
         for p in &plan.points {
             plan::prepare(p)?;
         }
-        let stem = args
-            .case
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "case".into());
-        let opt = slurm::SlurmOptions {
-            time: args.slurm_time.clone(),
-            cpus: args.slurm_cpus,
-            partition: args.slurm_partition.clone(),
-            job_name: format!("cavity-{stem}-{key}"),
-        };
         let commands = slurm::run_commands(&plan, &exe, args.steps);
         let summarize = summarize_command(&args, &plan, &exe);
         slurm::emit(dir, &plan, &commands, &summarize, &opt)?;

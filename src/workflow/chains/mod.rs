@@ -286,10 +286,8 @@ mod tests {
         })
     }
 
-    #[test]
-    fn resumes_skips_done_stages_and_refuses_another_input() {
-        let dir = tempfile::tempdir().unwrap();
-        let stages = [
+    fn two_stages() -> [Stage<Ctx>; 2] {
+        [
             Stage {
                 name: "one",
                 title: "One",
@@ -302,7 +300,13 @@ mod tests {
                 run: second,
                 width: in_process,
             },
-        ];
+        ]
+    }
+
+    #[test]
+    fn resumes_skips_done_stages_and_refuses_another_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let stages = two_stages();
         let all = Selection::default();
         let redo = |n: &str| Selection {
             redo: vec![n.into()],
@@ -336,20 +340,7 @@ mod tests {
     #[test]
     fn until_runs_one_stage_per_call_and_redo_reaches_later_calls() {
         let dir = tempfile::tempdir().unwrap();
-        let stages = [
-            Stage {
-                name: "one",
-                title: "One",
-                run: first,
-                width: in_process,
-            },
-            Stage {
-                name: "two",
-                title: "Two",
-                run: second,
-                width: in_process,
-            },
-        ];
+        let stages = two_stages();
         let ctx = Ctx { runs: Cell::new(0) };
         let input = json!({"case": "x"});
         let until = |redo: &[&str], u: &str| Selection {
