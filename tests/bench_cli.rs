@@ -1,4 +1,6 @@
-//! `cavity bench solver` on the tiny grid: the JSON shape (not the timing).
+//! `cavity bench solver` on the tiny grid: the JSON shape, the repeats and
+//! their min and median, the CPU, the ISA path and the triad (not the
+//! timing).
 
 use std::process::Command;
 
@@ -6,7 +8,7 @@ use std::process::Command;
 fn bench_solver_json_on_the_tiny_grid() {
     let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
         .args(["bench", "solver", "--json", "--grid", "tiny"])
-        .args(["--threads", "1,2", "--seconds", "0.05"])
+        .args(["--threads", "1,2", "--seconds", "0.05", "--repeats", "3"])
         .output()
         .expect("the cavity binary runs");
     assert!(
@@ -15,6 +17,13 @@ fn bench_solver_json_on_the_tiny_grid() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert!(v["cpu"].as_str().is_some_and(|c| !c.is_empty()), "{v}");
+    assert!(["avx2", "sse2", "scalar"].contains(&v["isa"].as_str().unwrap()));
+    assert_eq!(v["repeats"], 3);
+    for t in ["1", "2"] {
+        let gb = v["triad_gb_s"][t].as_f64().unwrap();
+        assert!(gb > 0.1 && gb < 1e4, "triad {gb} GB/s");
+    }
     let runs = v["runs"].as_array().expect("runs: an array");
     assert_eq!(runs.len(), 2);
     for (r, threads) in runs.iter().zip([1, 2]) {
@@ -24,11 +33,16 @@ fn bench_solver_json_on_the_tiny_grid() {
         assert_eq!(
             keys,
             [
+                "fraction_of_triad",
                 "grid",
                 "ns_per_point_stage",
+                "ns_per_point_stage_all",
+                "ns_per_point_stage_median",
                 "peak_rss_mib",
                 "points",
-                "threads"
+                "streamed_gb_s",
+                "threads",
+                "triad_gb_s"
             ]
         );
         assert_eq!(r["grid"], "tiny");
@@ -37,6 +51,17 @@ fn bench_solver_json_on_the_tiny_grid() {
         assert_eq!(r["points"], 48 * 20 + 24 * 13);
         let ns = r["ns_per_point_stage"].as_f64().unwrap();
         assert!(ns.is_finite() && ns > 0.0, "{ns}");
+        // The min of the three, and the median between it and the max.
+        let all: Vec<f64> = r["ns_per_point_stage_all"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(all.len(), 3);
+        assert_eq!(ns, all.iter().copied().fold(f64::INFINITY, f64::min));
+        let med = r["ns_per_point_stage_median"].as_f64().unwrap();
+        assert!(med >= ns && med <= all.iter().copied().fold(0.0, f64::max));
         let rss = r["peak_rss_mib"].as_f64().unwrap();
         assert!(rss > 1.0 && rss < 1024.0, "{rss}");
     }

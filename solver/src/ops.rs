@@ -39,6 +39,23 @@ macro_rules! avx2_dispatch {
 }
 pub(crate) use avx2_dispatch;
 
+/// The instruction set the dispatched kernels run on this CPU: "avx2" (x86-64
+/// with AVX2), "sse2" (x86-64 without it) or "scalar" (other targets).
+pub fn kernel_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            "avx2"
+        } else {
+            "sse2"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "scalar"
+    }
+}
+
 /// Ghost rows above and below every block (the filter needs 4).
 pub const G: usize = 4;
 

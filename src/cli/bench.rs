@@ -23,9 +23,14 @@ pub struct Args {
     /// Thread counts, comma-separated.
     #[arg(long, default_value = "1,2")]
     pub threads: String,
-    /// Minimum timed wall time per configuration, in seconds.
+    /// Minimum timed wall time per measurement, in seconds.
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,
+    /// Measurements per configuration (each in a process of its own): the
+    /// min and the median are reported. A shared machine's single run
+    /// proves nothing.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
     /// Internal: run one configuration in this process and print its JSON
     /// (the parent runs each configuration in a child so that each peak RSS
     /// belongs to one grid: VmHWM only grows).
@@ -110,49 +115,163 @@ fn solver(args: &Args) -> Result<()> {
         println!("{v}");
         return Ok(());
     }
+    if args.repeats == 0 {
+        bail!("--repeats 0: expected at least one measurement per configuration");
+    }
     let exe = std::env::current_exe()?;
-    let mut runs = Vec::new();
+    let cpu = cpu_model();
+    let isa = cavity_solver::ops::kernel_isa();
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string))
+        .unwrap_or_default();
+    let mut triads = serde_json::Map::new();
+    for &t in &threads {
+        triads.insert(t.to_string(), serde_json::json!(triad_gb_s(t)?));
+    }
     if !args.json {
+        println!("CPU {cpu}; kernels: {isa}; load average {load} at the start");
         println!(
-            "{:<8} {:>9} {:>7} {:>16} {:>13}",
-            "grid", "points", "threads", "ns/point/stage", "peak RSS MiB"
+            "{:<8} {:>9} {:>7} {:>13} {:>13} {:>10} {:>9} {:>13}",
+            "grid",
+            "points",
+            "threads",
+            "ns/pt/stage",
+            "(median)",
+            "triad GB/s",
+            "fraction",
+            "peak RSS MiB"
         );
     }
+    let mut runs = Vec::new();
     for g in &grids {
         for t in &threads {
-            let out = std::process::Command::new(&exe)
-                .args(["bench", "solver", "--child", "--json", "--grid", g])
-                .args([
-                    "--threads",
-                    &t.to_string(),
-                    "--seconds",
-                    &args.seconds.to_string(),
-                ])
-                .output()?;
-            if !out.status.success() {
-                bail!(
-                    "benchmark of grid {g} on {t} threads failed: {}",
-                    String::from_utf8_lossy(&out.stderr).trim()
-                );
+            let mut ns = Vec::new();
+            let mut rss: f64 = 0.0;
+            let mut points = serde_json::Value::Null;
+            for _ in 0..args.repeats {
+                let out = std::process::Command::new(&exe)
+                    .args(["bench", "solver", "--child", "--json", "--grid", g])
+                    .args([
+                        "--threads",
+                        &t.to_string(),
+                        "--seconds",
+                        &args.seconds.to_string(),
+                    ])
+                    .output()?;
+                if !out.status.success() {
+                    bail!(
+                        "benchmark of grid {g} on {t} threads failed: {}",
+                        String::from_utf8_lossy(&out.stderr).trim()
+                    );
+                }
+                let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+                ns.push(v["ns_per_point_stage"].as_f64().unwrap_or(f64::NAN));
+                rss = rss.max(v["peak_rss_mib"].as_f64().unwrap_or(0.0));
+                points = v["points"].clone();
             }
-            let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+            let mut sorted = ns.clone();
+            sorted.sort_by(f64::total_cmp);
+            let (min, median) = (sorted[0], sorted[sorted.len() / 2]);
+            let triad = triads[&t.to_string()].as_f64().unwrap_or(f64::NAN);
+            // Traffic model: each RK stage streams the solver's arrays once
+            // (DOUBLES_PER_POINT doubles per point); the true traffic is at
+            // least this, so the fraction is a lower bound.
+            let streamed = (cavity_solver::solver::DOUBLES_PER_POINT * 8) as f64 / min;
+            let v = serde_json::json!({
+                "grid": g,
+                "points": points,
+                "threads": t,
+                "ns_per_point_stage": min,
+                "ns_per_point_stage_median": median,
+                "ns_per_point_stage_all": ns,
+                "streamed_gb_s": streamed,
+                "triad_gb_s": triad,
+                "fraction_of_triad": streamed / triad,
+                "peak_rss_mib": rss,
+            });
             if !args.json {
                 println!(
-                    "{:<8} {:>9} {:>7} {:>16.1} {:>13.0}",
+                    "{:<8} {:>9} {:>7} {:>13.1} {:>13.1} {:>10.1} {:>9.2} {:>13.0}",
                     g,
-                    v["points"],
+                    points,
                     t,
-                    v["ns_per_point_stage"].as_f64().unwrap_or(f64::NAN),
-                    v["peak_rss_mib"].as_f64().unwrap_or(f64::NAN)
+                    min,
+                    median,
+                    triad,
+                    streamed / triad,
+                    rss
                 );
             }
             runs.push(v);
         }
     }
     if args.json {
-        println!("{}", serde_json::json!({ "runs": runs }));
+        println!(
+            "{}",
+            serde_json::json!({
+                "cpu": cpu,
+                "isa": isa,
+                "load_average_1min": load,
+                "repeats": args.repeats,
+                "triad_gb_s": triads,
+                "traffic_model": format!(
+                    "{} doubles per point streamed once per RK stage",
+                    cavity_solver::solver::DOUBLES_PER_POINT
+                ),
+                "runs": runs,
+            })
+        );
+    } else {
+        println!(
+            "ns/pt/stage: min and median of {} runs; fraction: the kernel's streamed bandwidth \
+             ({} doubles per point once per stage, a lower bound) over the triad's",
+            args.repeats,
+            cavity_solver::solver::DOUBLES_PER_POINT
+        );
     }
     Ok(())
+}
+
+/// The CPU's model name (/proc/cpuinfo), or "unknown".
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// STREAM triad a = b + s c on `threads` threads over 3 x 2^23 doubles (192
+/// MiB, far past any cache), best of 5 passes, in GB/s counting 24 bytes
+/// per element as STREAM does.
+fn triad_gb_s(threads: usize) -> Result<f64> {
+    use rayon::prelude::*;
+    let n = 1usize << 23;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| {
+        let b: Vec<f64> = (0..n).into_par_iter().map(|i| i as f64).collect();
+        let c: Vec<f64> = (0..n).into_par_iter().map(|i| 0.5 * i as f64).collect();
+        let mut a = vec![0.0f64; n];
+        let chunk = n / (threads * 8).max(1);
+        let (best, _) = best_of(6, || {
+            a.par_chunks_mut(chunk)
+                .zip(b.par_chunks(chunk).zip(c.par_chunks(chunk)))
+                .for_each(|(a, (b, c))| {
+                    for ((a, b), c) in a.iter_mut().zip(b).zip(c) {
+                        *a = b + 3.0 * c;
+                    }
+                });
+            Ok(std::hint::black_box(a[n / 2]))
+        })?;
+        Ok(24.0 * n as f64 / best / 1e9)
+    })
 }
 
 /// Best wall time of `reps` runs of `f` (the first run warms caches too).

@@ -19,14 +19,7 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Doubles held per grid point by the solver's blocks: state, RK start copy,
-/// accumulator, stage derivative, next stage's state, y-fluxes and sponge
-/// target of the 4 conserved variables (28); u, v, T, p (4); sponge rate and
-/// actuator profile (2), on every row including the ghost rows (GHOST above
-/// and below each block). mu, the gradients and the x-fluxes live in
-/// per-thread row buffers. An estimate from the layout, not a measurement:
-/// `cavity bench` reports the resident size.
-const DOUBLES_PER_POINT: usize = 34;
+use cavity_solver::solver::DOUBLES_PER_POINT;
 /// Ghost rows on each side of a block (the solver's 8th-order filter stencil).
 const GHOST: usize = 4;
 
