@@ -640,6 +640,14 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
         let f = hdf5::File::open_rw(&p).unwrap();
         if dataset == "time" {
             f.attr("time").unwrap().write_scalar(&value).unwrap();
+        } else if dataset == "step" {
+            // As another program might write it: a float attribute.
+            f.delete_attr("step").unwrap();
+            f.new_attr::<f64>()
+                .create("step")
+                .unwrap()
+                .write_scalar(&value)
+                .unwrap();
         } else {
             let ds = f.dataset(dataset).unwrap();
             let mut v: Vec<f64> = ds.read_raw().unwrap();
@@ -668,6 +676,19 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
             "time",
             f64::NAN,
             "time = NaN: expected a finite time >= 0",
+        ),
+        // Issue 15: read as 0 and as 20 before.
+        (
+            "negative_step",
+            "step",
+            -1.0,
+            "attribute step = -1: expected a whole number >= 0",
+        ),
+        (
+            "fractional_step",
+            "step",
+            20.5,
+            "attribute step = 20.5: expected a whole number >= 0",
         ),
     ] {
         let ck = corrupt(name, dataset, value);

@@ -57,9 +57,16 @@ pub(crate) fn write_stamp(f: &hdf5::File, step: u64, time: f64) -> hdf5::Result<
 }
 
 pub(crate) fn read_stamp(f: &hdf5::File) -> hdf5::Result<(u64, f64)> {
-    let step = h5io::read_scalar_attr::<u64>(f, "step")?;
+    // Read as f64 and checked: HDF5's conversion to u64 turned a step of -1
+    // into 0 and 20.5 into 20 in silence.
+    let step = h5io::read_scalar_attr::<f64>(f, "step")?;
+    if !(step >= 0.0 && step.fract() == 0.0 && step < 2f64.powi(53)) {
+        return Err(hdf5::Error::from(format!(
+            "attribute step = {step}: expected a whole number >= 0"
+        )));
+    }
     let time = h5io::read_scalar_attr::<f64>(f, "time")?;
-    Ok((step, time))
+    Ok((step as u64, time))
 }
 
 impl Solver {
