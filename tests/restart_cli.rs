@@ -638,8 +638,8 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
         let p = dir.path().join(format!("{name}.h5"));
         std::fs::copy(good.join("checkpoint.h5"), &p).unwrap();
         let f = hdf5::File::open_rw(&p).unwrap();
-        if dataset == "time" {
-            f.attr("time").unwrap().write_scalar(&value).unwrap();
+        if dataset == "time" || dataset == "actuation" {
+            f.attr(dataset).unwrap().write_scalar(&value).unwrap();
         } else if dataset == "step" {
             // As another program might write it: a float attribute.
             f.delete_attr("step").unwrap();
@@ -676,6 +676,18 @@ fn an_unsound_checkpoint_is_refused_before_the_first_step() {
             "time",
             f64::NAN,
             "time = NaN: expected a finite time >= 0",
+        ),
+        (
+            "nan_actuation",
+            "actuation",
+            f64::NAN,
+            "actuation = NaN: expected a finite number",
+        ),
+        (
+            "huge_rhou",
+            "upper/rho_u",
+            1e300,
+            "pressure = -inf in block upper",
         ),
         // Issue 15: read as 0 and as 20 before.
         (
