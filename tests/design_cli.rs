@@ -257,6 +257,13 @@ fn design_refuses_a_controller_and_export_a_model() {
         ctrl.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Issue 14: the margin frequencies in the text output too.
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("(cycles per time unit of dt)")
+            && text.contains("gain crossovers (|L| = 1) at f = ["),
+        "{text}"
+    );
     let again = dir.path().join("ctrl2.h5");
     let o = cavity(&[
         "design",

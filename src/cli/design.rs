@@ -166,7 +166,26 @@ pub fn run(args: Args) -> Result<()> {
                     "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB)",
                     m.gain_margin_db, m.lower_gain_margin_db, m.upper_gain_margin_db
                 );
-                println!("phase margin {:.2} deg", m.phase_margin_deg);
+                let freqs = |v: &[f64]| {
+                    v.iter()
+                        .map(|f| format!("{f:.4e}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                };
+                // Frequencies in cycles per time unit of the model's dt (Hz
+                // for a lab model in s; a_inf/D for the cavity).
+                match m.phase_margin_hz {
+                    Some(f) => println!(
+                        "phase margin {:.2} deg at f = {f:.4e} (cycles per time unit of dt)",
+                        m.phase_margin_deg
+                    ),
+                    None => println!("phase margin {:.2} deg", m.phase_margin_deg),
+                }
+                println!(
+                    "gain crossovers (|L| = 1) at f = [{}]; phase crossovers (L real < 0) at f = [{}]",
+                    freqs(&m.gain_crossover_hz),
+                    freqs(&m.phase_crossover_hz)
+                );
             }
             None => println!("margins: only computed for single-input single-output loops"),
         }
