@@ -792,3 +792,28 @@ fn a_checkpoint_with_a_flipped_byte_is_refused_without_a_crash() {
     }
     assert!(refused >= 10, "{refused} of 12 flips past the userblock");
 }
+
+#[test]
+fn restart_without_steps_continues_to_the_case_end() {
+    // Issue 14: `--restart` with no `--steps` must run to t_end (tiny.toml:
+    // 200 steps, 41 samples), not 0 steps marked complete.
+    let dir = tempfile::tempdir().unwrap();
+    let case = case_with(dir.path(), "");
+    let c = case.to_str().unwrap();
+    let run = dir.path().join("run");
+    let r = run.to_str().unwrap();
+    run_ok(&["run", c, "--out", r, "--steps", "60"]);
+    let ck = run.join("checkpoint.h5");
+    run_ok(&["run", c, "--out", r, "--restart", ck.to_str().unwrap()]);
+    let ts = TimeSeries::read(run.join("probes.h5")).unwrap();
+    assert_eq!(ts.len(), 41);
+    let f = hdf5::File::open(run.join("probes.h5")).unwrap();
+    assert_eq!(str_attr(&f, "status"), "complete");
+    let step = hdf5::File::open(&ck)
+        .unwrap()
+        .attr("step")
+        .unwrap()
+        .read_scalar::<u64>()
+        .unwrap();
+    assert_eq!(step, 200);
+}
