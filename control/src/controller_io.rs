@@ -71,10 +71,7 @@ impl ControllerFile {
             }
             h5io::write_str_attr(f, "model_file", &self.model_file)?;
             h5io::write_str_attr(f, "sign_convention", SIGN_CONVENTION)?;
-            h5io::write_str_attr(f, "kind", h5io::kind::CONTROLLER)?;
-            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
-                h5io::write_str_attr(f, k, v)?;
-            }
+            h5io::write_kind_and_str_attrs(f, h5io::kind::CONTROLLER, &self.attrs)?;
             for (name, m) in [
                 ("A", &self.controller.a),
                 ("B", &self.controller.b),
@@ -148,7 +145,6 @@ impl ControllerFile {
             }
         }
         let mut attrs = r.str_attrs();
-        attrs.remove("kind");
         if let Some(y) = attrs.get("y_offset") {
             parse_operating_point(y, controller.n_inputs())
                 .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;

@@ -31,10 +31,7 @@ impl ModelFile {
             }
             h5io::write_vector(f, "hankel_singular_values", &self.hankel_singular_values)?;
             h5io::write_array(f, "markov", self.markov.view())?;
-            h5io::write_str_attr(f, "kind", h5io::kind::MODEL)?;
-            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
-                h5io::write_str_attr(f, k, v)?;
-            }
+            h5io::write_kind_and_str_attrs(f, h5io::kind::MODEL, &self.attrs)?;
             Ok(())
         })?;
         Ok(())
@@ -50,8 +47,7 @@ impl ModelFile {
         let markov = h5io::bounded_dataset(r.file(), "markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
-        let mut attrs = r.str_attrs();
-        attrs.remove("kind");
+        let attrs = r.str_attrs();
         if let Some(y) = attrs.get("y_mean") {
             parse_operating_point(y, sys.n_outputs())
                 .map_err(|e| ControlError::file(r.path(), format!("attribute y_mean: {e}")))?;

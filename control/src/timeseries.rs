@@ -322,8 +322,7 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
-        let mut attrs = r.str_attrs();
-        attrs.remove("kind");
+        let attrs = r.str_attrs();
         let ts = TimeSeries {
             dt,
             time,
@@ -352,10 +351,7 @@ impl TimeSeries {
             if let Some(uf) = &self.uf {
                 h5io::write_matrix(f, "uf", uf)?;
             }
-            h5io::write_str_attr(f, "kind", h5io::kind::RECORD)?;
-            for (k, v) in self.attrs.iter().filter(|(k, _)| *k != "kind") {
-                h5io::write_str_attr(f, k, v)?;
-            }
+            h5io::write_kind_and_str_attrs(f, h5io::kind::RECORD, &self.attrs)?;
             Ok(())
         })?;
         Ok(())

@@ -135,10 +135,11 @@ impl ProbeFile {
             if layout.actuator {
                 two("a", 1)?;
             }
-            h5io::write_str_attr(&file, "kind", h5io::kind::RECORD)?;
-            for (k, v) in attrs.iter().filter(|(k, _)| *k != "kind") {
-                h5io::write_str_attr(&file, k, v)?;
-            }
+            h5io::write_kind_and_str_attrs(
+                &file,
+                h5io::kind::RECORD,
+                attrs.iter().map(|(k, v)| (k, v)),
+            )?;
             h5io::write_str_attr(&file, "status", "running")?;
             file.flush()
         })()

@@ -45,6 +45,23 @@ pub fn read_str_attrs(loc: &hdf5::Location) -> BTreeMap<String, String> {
     attrs
 }
 
+/// Writes the root attribute `kind` (one of `h5io::kind`) and then the
+/// string attributes `attrs`, leaving out any `kind` among them (attributes
+/// read from a file of another kind must not override it).
+pub fn write_kind_and_str_attrs<K: AsRef<str>, V: AsRef<str>>(
+    loc: &hdf5::Location,
+    kind: &str,
+    attrs: impl IntoIterator<Item = (K, V)>,
+) -> hdf5::Result<()> {
+    write_str_attr(loc, "kind", kind)?;
+    for (k, v) in attrs {
+        if k.as_ref() != "kind" {
+            write_str_attr(loc, k.as_ref(), v.as_ref())?;
+        }
+    }
+    Ok(())
+}
+
 /// Writes a numeric scalar attribute of the HDF5 type matching `T`.
 pub fn write_scalar_attr<T: hdf5::H5Type>(
     loc: &hdf5::Location,

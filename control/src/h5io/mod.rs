@@ -27,8 +27,8 @@ pub use arrays::{
 };
 pub use atomic::{tmp_path, write_atomic, write_bytes_atomic, write_h5_atomic, write_text_atomic};
 pub use attrs::{
-    read_scalar_attr, read_str_attr, read_str_attrs, replace_str_attr, write_scalar_attr,
-    write_str_attr,
+    read_scalar_attr, read_str_attr, read_str_attrs, replace_str_attr, write_kind_and_str_attrs,
+    write_scalar_attr, write_str_attr,
 };
 pub use error::FileError;
 pub use integrity::{Integrity, open_verified, verify};

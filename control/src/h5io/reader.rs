@@ -75,9 +75,12 @@ impl H5Reader {
         read_vector(&self.file, name).map_err(|e| self.error(format!("dataset '{name}': {e}")))
     }
 
-    /// Every string attribute of the root.
+    /// Every string attribute of the root but `kind` (checked by
+    /// [`H5Reader::expect_kind`]; a writer sets its own).
     pub fn str_attrs(&self) -> BTreeMap<String, String> {
-        read_str_attrs(&self.file)
+        let mut attrs = read_str_attrs(&self.file);
+        attrs.remove("kind");
+        attrs
     }
 
     /// Refuses a file of another kind than `expected` (one of [`kind`]):
