@@ -203,20 +203,16 @@ impl TimeSeries {
             .and_then(|e| e.to_str())
             .unwrap_or("")
             .to_ascii_lowercase();
-        let ts = match ext.as_str() {
-            "h5" | "hdf5" | "he5" => Self::read_h5_with(path, cols, false)?,
-            "mat" => Self::read_h5_with(path, cols, true)?,
-            "csv" => Self::read_csv_with(path, cols)?,
-            _ => {
-                return Err(ControlError::file(
-                    path,
-                    "unknown data format: expected a .h5, .mat (v7.3) or .csv file",
-                ));
-            }
-        };
-        ts.validate()
-            .map_err(|e| ControlError::file(path, e.to_string()))?;
-        Ok(ts)
+        // Each reader validates what it read.
+        match ext.as_str() {
+            "h5" | "hdf5" | "he5" => Self::read_h5_with(path, cols, false),
+            "mat" => Self::read_h5_with(path, cols, true),
+            "csv" => Self::read_csv_with(path, cols),
+            _ => Err(ControlError::file(
+                path,
+                "unknown data format: expected a .h5, .mat (v7.3) or .csv file",
+            )),
+        }
     }
 
     pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
@@ -287,8 +283,6 @@ impl TimeSeries {
             ),
             None => None,
         };
-        // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; else the
-        // time column's mean step.
         // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; with
         // --columns and a time column but no dt at all, its mean step.
         let dt = match r.f64_attr("dt") {

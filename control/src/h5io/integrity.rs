@@ -39,6 +39,11 @@ fn header_line(crc: u32, len: u64) -> String {
     format!("{MAGIC}{crc:08x} {len}\n")
 }
 
+/// The (crc, length) of a userblock's header line, from either copy.
+fn sealed_header(head: &[u8]) -> Option<(u32, u64)> {
+    parse_header(head).or_else(|| head.get(COPY_AT..).and_then(parse_header))
+}
+
 fn parse_header(block: &[u8]) -> Option<(u32, u64)> {
     let end = block.iter().position(|&b| b == b'\n')?;
     let line = std::str::from_utf8(&block[..end]).ok()?;
@@ -85,7 +90,7 @@ pub fn unseal(path: &Path) -> std::io::Result<()> {
     let mut head = vec![0u8; USERBLOCK as usize];
     let n = read_up_to(&mut f, &mut head)?;
     head.truncate(n);
-    if parse_header(&head).is_some() || head.get(COPY_AT..).and_then(parse_header).is_some() {
+    if sealed_header(&head).is_some() {
         f.seek(SeekFrom::Start(0))?;
         f.write_all(&vec![0u8; USERBLOCK as usize])?;
         f.sync_all()?;
@@ -106,8 +111,7 @@ pub fn verify(path: &Path) -> Result<Integrity, FileError> {
     if head.len() >= 8 && &head[..8] == HDF5_SIGNATURE {
         return Ok(Integrity::Unprotected);
     }
-    let sealed = parse_header(&head).or_else(|| head.get(COPY_AT..).and_then(parse_header));
-    let Some((crc, stored_len)) = sealed else {
+    let Some((crc, stored_len)) = sealed_header(&head) else {
         if head.len() == ub + 8 && &head[ub..] == HDF5_SIGNATURE {
             // Another program's userblock (MATLAB's v7.3 header, say).
             return Ok(Integrity::Unprotected);
