@@ -140,7 +140,7 @@ pub fn run(args: Args) -> Result<()> {
             "control_riccati_residual": lqg.control_residual,
             "filter_riccati_residual": lqg.filter_residual,
             "out": out.display().to_string(),
-            "wrote": std::iter::once(out).chain(&args.png).map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "wrote": crate::cli::written(out, args.png.as_ref()),
         });
         println!("{}", serde_json::to_string_pretty(&obj)?);
     } else {
@@ -189,9 +189,8 @@ pub fn run(args: Args) -> Result<()> {
             }
             None => println!("margins: only computed for single-input single-output loops"),
         }
-        println!("wrote {}", out.display());
-        if let Some(png) = &args.png {
-            println!("wrote {}", png.display());
+        for p in crate::cli::written(out, args.png.as_ref()) {
+            println!("wrote {p}");
         }
     }
     Ok(())

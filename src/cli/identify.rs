@@ -167,7 +167,7 @@ pub fn run(args: Args) -> Result<()> {
             "relative_residual": rel_res,
             "controller_markov": ctrl.as_ref().map(|c| c.iter().copied().collect::<Vec<f64>>()),
             "out": out.display().to_string(),
-            "wrote": std::iter::once(out).chain(&args.png).map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "wrote": crate::cli::written(out, args.png.as_ref()),
         });
         println!("{j}");
     } else {
@@ -190,9 +190,8 @@ pub fn run(args: Args) -> Result<()> {
         for z in &poles {
             println!("pole {:+.6} {:+.6}i  |z| = {:.6}", z.re, z.im, z.norm());
         }
-        println!("wrote {}", out.display());
-        if let Some(png) = &args.png {
-            println!("wrote {}", png.display());
+        for p in crate::cli::written(out, args.png.as_ref()) {
+            println!("wrote {p}");
         }
     }
     Ok(())

@@ -11,15 +11,28 @@ pub mod spectrum;
 pub mod sweep;
 pub mod validate;
 
+/// The file name of `path` without its extension (`fallback` if it has
+/// none): what default output names and Slurm job names are made of.
+pub fn stem(path: &std::path::Path, fallback: &str) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| fallback.into())
+}
+
 /// Where `identify` and `design` write without `--out`: `<stem>-<what>.h5`
 /// in the current directory (the next step of a pipeline needs the file;
 /// writing nothing in silence broke it).
 pub fn default_out(input: &std::path::Path, what: &str) -> std::path::PathBuf {
-    let stem = input
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    std::path::PathBuf::from(format!("{stem}-{what}.h5"))
+    std::path::PathBuf::from(format!("{}-{what}.h5", stem(input, "out")))
+}
+
+/// The files a subcommand wrote, for `wrote PATH` lines and `--json`'s
+/// `wrote`: its output and its plot, if any.
+pub fn written(out: &std::path::Path, png: Option<&std::path::PathBuf>) -> Vec<String> {
+    std::iter::once(out)
+        .chain(png.map(|p| p.as_path()))
+        .map(|p| p.display().to_string())
+        .collect()
 }
 
 /// A record, its signals taken from `--columns` if given.
@@ -58,15 +71,11 @@ impl SlurmArgs {
         if self.slurm_cpus == 0 {
             anyhow::bail!("--slurm-cpus 0: expected at least 1 core per DNS run");
         }
-        let stem = case
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "case".into());
         Ok(cavity::workflow::slurm::SlurmOptions {
             time: self.slurm_time.clone(),
             cpus: self.slurm_cpus,
             partition: self.slurm_partition.clone(),
-            job_name: format!("cavity-{stem}{suffix}"),
+            job_name: format!("cavity-{}{suffix}", stem(case, "case")),
         })
     }
 }

@@ -48,14 +48,7 @@ use progress::Progress;
 fn out_dir(args: &Args) -> PathBuf {
     match &args.out {
         Some(d) => d.clone(),
-        None => {
-            let stem = args
-                .case
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "case".into());
-            PathBuf::from("runs").join(stem)
-        }
+        None => PathBuf::from("runs").join(crate::cli::stem(&args.case, "case")),
     }
 }
 

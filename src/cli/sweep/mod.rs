@@ -139,12 +139,7 @@ fn default_out(args: &Args, key: &str) -> PathBuf {
     if let Some(d) = &args.emit_slurm {
         return d.clone();
     }
-    let stem = args
-        .case
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "case".into());
-    PathBuf::from("runs").join(format!("{stem}-{key}"))
+    PathBuf::from("runs").join(format!("{}-{key}", crate::cli::stem(&args.case, "case")))
 }
 
 /// An absolute form of a path that may not exist yet.
