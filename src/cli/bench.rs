@@ -247,8 +247,8 @@ fn cpu_model() -> String {
 }
 
 /// STREAM triad a = b + s c on `threads` threads over 3 x 2^23 doubles (192
-/// MiB, far past any cache), best of 5 passes, in GB/s counting 24 bytes
-/// per element as STREAM does.
+/// MiB, far past any cache), best of 6 passes (the first also touches the
+/// pages), in GB/s counting 24 bytes per element as STREAM does.
 fn triad_gb_s(threads: usize) -> Result<f64> {
     use rayon::prelude::*;
     let n = 1usize << 23;

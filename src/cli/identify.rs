@@ -12,12 +12,8 @@ use std::path::PathBuf;
 pub struct Args {
     /// Input-output record (.h5 or .csv). With uw and uf present, OCID (closed loop) is used.
     pub data: PathBuf,
-    /// Which columns are which signal, for a lab file with its own names:
-    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
-    /// names or 0-based indices; HDF5 dataset names); other columns are
-    /// left out.
-    #[arg(long, value_name = "SPEC")]
-    pub columns: Option<String>,
+    #[command(flatten)]
+    pub columns: crate::cli::ColumnsArg,
     /// Model order n.
     #[arg(long)]
     pub order: Option<usize>,
@@ -85,7 +81,9 @@ pub fn run(args: Args) -> Result<()> {
         (Some(_), Some(_)) => bail!("give either --order or --energy, not both"),
         (None, None) => bail!("the model order is missing: give --order N (or --energy FRACTION)"),
     };
-    let ts = crate::cli::read_record(&args.data, args.columns.as_deref())
+    let ts = args
+        .columns
+        .read(&args.data)
         .with_context(|| format!("cannot read the record {}", args.data.display()))?;
     let ts = select(ts, &args)?;
     let n_hint = match order {

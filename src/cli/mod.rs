@@ -35,16 +35,28 @@ pub fn written(out: &std::path::Path, png: Option<&std::path::PathBuf>) -> Vec<S
         .collect()
 }
 
-/// A record, its signals taken from `--columns` if given.
-pub fn read_record(
-    path: &std::path::Path,
-    columns: Option<&str>,
-) -> anyhow::Result<cavity_control::TimeSeries> {
-    let cols = columns
-        .map(cavity_control::columns::Columns::parse)
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
-    Ok(cavity_control::TimeSeries::read_with(path, cols.as_ref())?)
+/// `--columns` of `identify`, `spectrum` and `validate`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ColumnsArg {
+    /// Which columns are which signal, for a lab file with its own names:
+    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
+    /// names or 0-based indices; HDF5 dataset names); other columns are
+    /// left out.
+    #[arg(long, value_name = "SPEC")]
+    pub columns: Option<String>,
+}
+
+impl ColumnsArg {
+    /// The record at `path`, its signals taken from `--columns` if given.
+    pub fn read(&self, path: &std::path::Path) -> anyhow::Result<cavity_control::TimeSeries> {
+        let cols = self
+            .columns
+            .as_deref()
+            .map(cavity_control::columns::Columns::parse)
+            .transpose()
+            .map_err(anyhow::Error::msg)?;
+        Ok(cavity_control::TimeSeries::read_with(path, cols.as_ref())?)
+    }
 }
 
 /// The Slurm options of `sweep` and `reproduce` with `--emit-slurm`.

@@ -17,12 +17,8 @@ use std::path::PathBuf;
 pub struct Args {
     /// Probe record (.h5 or .csv).
     pub data: PathBuf,
-    /// Which columns are which signal, for a lab file with its own names:
-    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
-    /// names or 0-based indices; HDF5 dataset names); other columns are
-    /// left out.
-    #[arg(long, value_name = "SPEC")]
-    pub columns: Option<String>,
+    #[command(flatten)]
+    pub columns: crate::cli::ColumnsArg,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -66,7 +62,7 @@ pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let ts = crate::cli::read_record(&args.data, args.columns.as_deref())?;
+    let ts = args.columns.read(&args.data)?;
     let name = args.data.display();
     if args.channel >= ts.n_outputs() {
         bail!(

@@ -16,12 +16,8 @@ pub struct Args {
     pub model: PathBuf,
     /// Input-output record (.h5 or .csv).
     pub data: PathBuf,
-    /// Which columns are which signal, for a lab file with its own names:
-    /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
-    /// names or 0-based indices; HDF5 dataset names); other columns are
-    /// left out.
-    #[arg(long, value_name = "SPEC")]
-    pub columns: Option<String>,
+    #[command(flatten)]
+    pub columns: crate::cli::ColumnsArg,
     /// Bode plot of the model against the spectral estimate.
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -57,7 +53,9 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let m = ModelFile::read(&args.model)
         .with_context(|| format!("cannot read the model {}", args.model.display()))?;
-    let ts = crate::cli::read_record(&args.data, args.columns.as_deref())
+    let ts = args
+        .columns
+        .read(&args.data)
         .with_context(|| format!("cannot read the record {}", args.data.display()))?;
     if args.output >= ts.n_outputs() {
         bail!(
