@@ -98,15 +98,11 @@ fn emit<C>(args: &Args, sdir: &Path, chain: &C, stages: &[Stage<C>]) -> Result<(
     if args.until.is_some() {
         bail!("--until with --emit-slurm: the jobs run every stage, one each");
     }
-    let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
-    for r in &args.redo {
-        if !names.contains(&r.as_str()) {
-            bail!(
-                "--redo {r}: no such stage; the stages are {}",
-                names.join(", ")
-            );
-        }
+    Selection {
+        redo: args.redo.clone(),
+        until: None,
     }
+    .check(stages)?;
     let exe = std::env::current_exe().context("cannot find the cavity executable")?;
     let mut base = format!(
         "{} reproduce {} --out {}",

@@ -71,6 +71,27 @@ pub struct Selection {
     pub until: Option<String>,
 }
 
+impl Selection {
+    /// Refuses a `--redo` or `--until` that names no stage of `stages`.
+    pub fn check<C>(&self, stages: &[Stage<C>]) -> Result<()> {
+        let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
+        for (flag, r) in self
+            .redo
+            .iter()
+            .map(|r| ("--redo", r))
+            .chain(self.until.iter().map(|u| ("--until", u)))
+        {
+            if !names.contains(&r.as_str()) {
+                bail!(
+                    "{flag} {r}: no such stage; the stages are {}",
+                    names.join(", ")
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
 fn marker_path(dir: &Path, i: usize, name: &str) -> PathBuf {
     dir.join("stages").join(format!("{:02}-{name}.json", i + 1))
 }
@@ -104,24 +125,12 @@ pub fn run_stages<C>(
     stages: &[Stage<C>],
     sel: &Selection,
 ) -> Result<Value> {
+    sel.check(stages)?;
     let redo = &sel.redo;
-    let names: Vec<&str> = stages.iter().map(|s| s.name).collect();
-    for (flag, r) in redo
-        .iter()
-        .map(|r| ("--redo", r))
-        .chain(sel.until.iter().map(|u| ("--until", u)))
-    {
-        if !names.contains(&r.as_str()) {
-            bail!(
-                "{flag} {r}: no such stage; the stages are {}",
-                names.join(", ")
-            );
-        }
-    }
     let last = sel
         .until
         .as_ref()
-        .and_then(|u| names.iter().position(|n| n == u))
+        .and_then(|u| stages.iter().position(|s| s.name == u))
         .unwrap_or(stages.len() - 1);
     std::fs::create_dir_all(dir.join("stages"))
         .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
