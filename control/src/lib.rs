@@ -8,6 +8,7 @@ pub mod closed_loop;
 pub mod columns;
 pub mod controller_io;
 pub mod controllers;
+pub mod coprime;
 pub mod era;
 pub mod error;
 pub mod export;

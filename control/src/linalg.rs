@@ -109,6 +109,62 @@ pub fn solve(a: &Array2<f64>, b: &Array2<f64>) -> Result<Array2<f64>> {
     Ok(x)
 }
 
+/// f(A) of a symmetric matrix through its eigendecomposition U diag(l) U^T:
+/// U diag(f(l)) U^T. The normalizers of the coprime factors need the
+/// symmetric square roots (S + B^T X B)^{-1/2}, which a Cholesky factor is
+/// not. `a` is symmetrized first; an eigenvalue that f maps to a non-finite
+/// value (a negative one under a square root) is an error.
+pub fn sym_fn(a: &Array2<f64>, f: impl Fn(f64) -> f64, what: &str) -> Result<Array2<f64>> {
+    square(a, what)?;
+    check_finite(a, what)?;
+    let n = a.nrows();
+    if n == 0 {
+        return Ok(Array2::zeros((0, 0)));
+    }
+    let s = (a + &a.t()) * 0.5;
+    let e = to_faer(&s)
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|e| {
+            ControlError::Numerical(format!("{what}: eigendecomposition failed: {e:?}"))
+        })?;
+    let u = from_faer(e.U());
+    let l = e.S().column_vector();
+    let mut fu = u.clone();
+    for j in 0..n {
+        let v = f(l[j]);
+        if !v.is_finite() {
+            return Err(ControlError::Numerical(format!(
+                "{what}: eigenvalue {:.3e} has no finite image",
+                l[j]
+            )));
+        }
+        fu.column_mut(j).mapv_inplace(|x| x * v);
+    }
+    Ok(fu.dot(&u.t()))
+}
+
+/// (A)^{-1/2} of a symmetric positive definite matrix.
+pub fn sym_inv_sqrt(a: &Array2<f64>, what: &str) -> Result<Array2<f64>> {
+    sym_fn(a, |l| if l > 0.0 { 1.0 / l.sqrt() } else { f64::NAN }, what)
+}
+
+/// (A)^{1/2} of a symmetric positive semidefinite matrix.
+pub fn sym_sqrt(a: &Array2<f64>, what: &str) -> Result<Array2<f64>> {
+    // Round-off can leave a zero eigenvalue at -1e-17.
+    let tol = 1e-14 * norm_fro(a);
+    sym_fn(
+        a,
+        |l| {
+            if l >= -tol {
+                l.max(0.0).sqrt()
+            } else {
+                f64::NAN
+            }
+        },
+        what,
+    )
+}
+
 /// Inverse of a square nonsingular matrix.
 pub fn inv(a: &Array2<f64>) -> Result<Array2<f64>> {
     solve(a, &Array2::eye(a.nrows()))
