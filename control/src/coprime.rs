@@ -120,7 +120,7 @@ pub fn factors(g: &StateSpace) -> Result<CoprimeFactors> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::lti::sigma_max;
     use ndarray::{array, s};

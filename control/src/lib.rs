@@ -16,6 +16,7 @@ pub mod filters;
 pub mod h5io;
 pub mod linalg;
 pub mod linearity;
+pub mod loop_shaping;
 pub mod lqg;
 pub mod lti;
 pub mod lti_plant;
