@@ -668,7 +668,7 @@ mod tests {
             &demo_siso(),
             &LoopShapingOptions {
                 actuator: Some(Actuator {
-                    wn: 6.28,
+                    wn: 6.0,
                     zeta: 0.3,
                     k: 1.0,
                 }),
