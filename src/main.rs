@@ -26,8 +26,10 @@ enum Cmd {
     Spectrum(cli::spectrum::Args),
     /// OKID/OCID + ERA: a balanced state-space model from an input-output record.
     Identify(cli::identify::Args),
-    /// LQG regulator design on an identified model.
+    /// Regulator design on an identified model: LQG, or H-infinity loop shaping.
     Design(cli::design::Args),
+    /// Vinnicombe's nu-gap between two models, and the chordal distance against frequency.
+    Nugap(cli::nugap::Args),
     /// Model frequency response against the spectral estimate of a record.
     Validate(cli::validate::Args),
     /// Benchmarks of the hot loops (solver right-hand side, control algorithms).
@@ -54,6 +56,7 @@ fn main() {
         Cmd::Spectrum(a) => cli::spectrum::run(a),
         Cmd::Identify(a) => cli::identify::run(a),
         Cmd::Design(a) => cli::design::run(a),
+        Cmd::Nugap(a) => cli::nugap::run(a),
         Cmd::Validate(a) => cli::validate::run(a),
         Cmd::Bench(a) => cli::bench::run(a),
         Cmd::Export(a) => cli::export::run(a),

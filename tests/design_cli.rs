@@ -90,8 +90,8 @@ fn design_writes_a_stabilizing_controller() {
     // The file holds the same regulator; it stabilizes the plant with u = uw - uf.
     let cf = ControllerFile::read(&ctrl).unwrap();
     assert_eq!(cf.controller.n_states(), 4);
-    assert_eq!(cf.options.qu, 0.1);
-    assert_eq!(cf.options.process_var, 1.0);
+    assert_eq!(cf.lqg_options().unwrap().qu, 0.1);
+    assert_eq!(cf.lqg_options().unwrap().process_var, 1.0);
     let cl = unstable_plant().feedback(&cf.controller, -1.0).unwrap();
     assert!(cl.is_stable().unwrap());
     assert_eq!(files_in(dir.path()), vec!["ctrl.h5", "model.h5"]);
@@ -134,7 +134,7 @@ fn design_with_the_paper_actuator() {
     let png = std::fs::read(&png).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     let cf = ControllerFile::read(&ctrl).unwrap();
-    let act = cf.options.actuator.unwrap();
+    let act = cf.lqg_options().unwrap().actuator.unwrap();
     assert_eq!((act.wn, act.zeta, act.k), (6.28, 0.3, 1.0));
     // The controller drives the actuator, which drives the plant.
     let plant = StateSpace::actuator(6.28, 0.3, 1.0, 0.1)

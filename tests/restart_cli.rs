@@ -447,8 +447,11 @@ fn controller_files_that_do_not_fit_are_refused_before_the_run() {
         let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
         // The design of a two-output model holds transposed (non-standard
         // layout) matrices that the HDF5 writer refuses; copy them.
-        for m in [&mut cf.k, &mut cf.l, &mut cf.x, &mut cf.y] {
-            *m = m.as_standard_layout().to_owned();
+        if let cavity_control::controller_io::DesignRecord::Lqg { k, l, x, y, .. } = &mut cf.design
+        {
+            for m in [k, l, x, y] {
+                *m = m.as_standard_layout().to_owned();
+            }
         }
         let c = &mut cf.controller;
         for m in [&mut c.a, &mut c.b, &mut c.c, &mut c.d] {

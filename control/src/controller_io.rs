@@ -2,14 +2,21 @@
 //!
 //! * datasets A, B, C, D: the regulator mapping the measurement y to uf,
 //!   with the plant receiving u = uw - uf;
-//! * datasets K (state-feedback gain), L (predictor gain), X (control
-//!   Riccati solution), Y (filter Riccati solution);
-//! * attributes: dt, qu, noise_var, process_var (f64), actuator_wn,
-//!   actuator_zeta, actuator_k (f64, only with an actuator), model_file and
-//!   sign_convention (strings), plus any further string attributes.
+//! * attribute `method`: "lqg" (also when absent: files from before the
+//!   loop-shaping design) or "loop_shaping";
+//! * an LQG: datasets K (state-feedback gain), L (predictor gain), X
+//!   (control Riccati solution), Y (filter Riccati solution); attributes
+//!   qu, noise_var, process_var (f64);
+//! * a loop-shaping design: attributes gamma_factor, gamma_min, gamma, b
+//!   (the margin b(Gs, Ks) of the shaped loop), b_unshaped (f64) and
+//!   weight (the shaping weight as given, text);
+//! * both: actuator_wn, actuator_zeta, actuator_k (f64, only with an
+//!   actuator), model_file and sign_convention (strings), plus any further
+//!   string attributes.
 
 use crate::error::Result;
 use crate::h5io::{self, H5Reader};
+use crate::loop_shaping::LoopShaping;
 use crate::lqg::{Actuator, Lqg, LqgOptions};
 use crate::lti::StateSpace;
 use crate::model_io::{parse_operating_point, read_state_space};
@@ -19,15 +26,74 @@ use std::path::Path;
 
 pub const SIGN_CONVENTION: &str = "controller maps y to uf; plant input u = uw - uf";
 
+/// How the regulator was designed, and what the design kept.
+// One per controller file: the size difference of the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum DesignRecord {
+    Lqg {
+        k: Array2<f64>,
+        l: Array2<f64>,
+        x: Array2<f64>,
+        y: Array2<f64>,
+        options: LqgOptions,
+    },
+    LoopShaping(LoopShapingRecord),
+}
+
+/// The figures of a loop-shaping design (see `loop_shaping`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopShapingRecord {
+    pub actuator: Option<Actuator>,
+    /// The weight as the user gave it (its text, or "1").
+    pub weight: String,
+    pub gamma_factor: f64,
+    pub gamma_min: f64,
+    pub gamma: f64,
+    /// b(Gs, Ks).
+    pub b: f64,
+    /// b(G, K).
+    pub b_unshaped: f64,
+}
+
+impl DesignRecord {
+    /// "lqg" or "loop_shaping", as in the file's `method` attribute.
+    pub fn method(&self) -> &'static str {
+        match self {
+            DesignRecord::Lqg { .. } => "lqg",
+            DesignRecord::LoopShaping(_) => "loop_shaping",
+        }
+    }
+    pub fn actuator(&self) -> Option<Actuator> {
+        match self {
+            DesignRecord::Lqg { options, .. } => options.actuator,
+            DesignRecord::LoopShaping(r) => r.actuator,
+        }
+    }
+    /// The numeric design attributes, in file order (actuator excluded).
+    pub fn numeric_attrs(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            DesignRecord::Lqg { options: o, .. } => vec![
+                ("qu", o.qu),
+                ("noise_var", o.noise_var),
+                ("process_var", o.process_var),
+            ],
+            DesignRecord::LoopShaping(r) => vec![
+                ("gamma_factor", r.gamma_factor),
+                ("gamma_min", r.gamma_min),
+                ("gamma", r.gamma),
+                ("b", r.b),
+                ("b_unshaped", r.b_unshaped),
+            ],
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ControllerFile {
     /// y -> uf.
     pub controller: StateSpace,
-    pub k: Array2<f64>,
-    pub l: Array2<f64>,
-    pub x: Array2<f64>,
-    pub y: Array2<f64>,
-    pub options: LqgOptions,
+    pub design: DesignRecord,
     /// The model file the design came from ("" if unknown).
     pub model_file: String,
     /// Further string attributes (e.g. residuals, program version).
@@ -47,13 +113,52 @@ impl ControllerFile {
         );
         ControllerFile {
             controller: lqg.controller.clone(),
-            k: lqg.k.clone(),
-            l: lqg.l.clone(),
-            x: lqg.x.clone(),
-            y: lqg.y.clone(),
-            options: options.clone(),
+            design: DesignRecord::Lqg {
+                k: lqg.k.clone(),
+                l: lqg.l.clone(),
+                x: lqg.x.clone(),
+                y: lqg.y.clone(),
+                options: options.clone(),
+            },
             model_file: model_file.into(),
             attrs,
+        }
+    }
+
+    /// A loop-shaping regulator; `weight` is the weight's text as given.
+    pub fn from_loop_shaping(
+        d: &LoopShaping,
+        actuator: Option<Actuator>,
+        gamma_factor: f64,
+        weight: &str,
+        model_file: impl Into<String>,
+    ) -> Self {
+        let mut attrs = BTreeMap::new();
+        attrs.insert(
+            "riccati_residual".into(),
+            format!("{:e}", d.riccati_residual),
+        );
+        ControllerFile {
+            controller: d.controller.clone(),
+            design: DesignRecord::LoopShaping(LoopShapingRecord {
+                actuator,
+                weight: weight.into(),
+                gamma_factor,
+                gamma_min: d.gamma_min,
+                gamma: d.gamma,
+                b: d.b,
+                b_unshaped: d.b_unshaped,
+            }),
+            model_file: model_file.into(),
+            attrs,
+        }
+    }
+
+    /// The LQG options, if the regulator is an LQG.
+    pub fn lqg_options(&self) -> Option<&LqgOptions> {
+        match &self.design {
+            DesignRecord::Lqg { options, .. } => Some(options),
+            DesignRecord::LoopShaping(_) => None,
         }
     }
 
@@ -61,27 +166,27 @@ impl ControllerFile {
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         h5io::write_h5_atomic(path.as_ref(), |f| {
             h5io::write_scalar_attr(f, "dt", self.controller.dt)?;
-            h5io::write_scalar_attr(f, "qu", self.options.qu)?;
-            h5io::write_scalar_attr(f, "noise_var", self.options.noise_var)?;
-            h5io::write_scalar_attr(f, "process_var", self.options.process_var)?;
-            if let Some(act) = self.options.actuator {
+            h5io::write_str_attr(f, "method", self.design.method())?;
+            for (name, v) in self.design.numeric_attrs() {
+                h5io::write_scalar_attr(f, name, v)?;
+            }
+            if let Some(act) = self.design.actuator() {
                 h5io::write_scalar_attr(f, "actuator_wn", act.wn)?;
                 h5io::write_scalar_attr(f, "actuator_zeta", act.zeta)?;
                 h5io::write_scalar_attr(f, "actuator_k", act.k)?;
             }
+            if let DesignRecord::LoopShaping(r) = &self.design {
+                h5io::write_str_attr(f, "weight", &r.weight)?;
+            }
             h5io::write_str_attr(f, "model_file", &self.model_file)?;
             h5io::write_str_attr(f, "sign_convention", SIGN_CONVENTION)?;
             h5io::write_kind_and_str_attrs(f, h5io::kind::CONTROLLER, &self.attrs)?;
-            for (name, m) in [
-                ("A", &self.controller.a),
-                ("B", &self.controller.b),
-                ("C", &self.controller.c),
-                ("D", &self.controller.d),
-                ("K", &self.k),
-                ("L", &self.l),
-                ("X", &self.x),
-                ("Y", &self.y),
-            ] {
+            let c = &self.controller;
+            let mut mats = vec![("A", &c.a), ("B", &c.b), ("C", &c.c), ("D", &c.d)];
+            if let DesignRecord::Lqg { k, l, x, y, .. } = &self.design {
+                mats.extend([("K", k), ("L", l), ("X", x), ("Y", y)]);
+            }
+            for (name, m) in mats {
                 // Designs can hand back transposed (column-major) views:
                 // write_matrix stores them row-major as the matrix they show.
                 h5io::write_matrix(f, name, m)?;
@@ -125,17 +230,10 @@ impl ControllerFile {
                 }
             }
         }
-        let options = LqgOptions {
-            qu: r.f64_attr("qu")?,
-            noise_var: r.f64_attr("noise_var")?,
-            process_var: r.f64_attr("process_var")?,
-            actuator,
-        };
-        for (name, v) in [
-            ("qu", options.qu),
-            ("noise_var", options.noise_var),
-            ("process_var", options.process_var),
-        ] {
+        let mut attrs = r.str_attrs();
+        let method = attrs.remove("method").unwrap_or_else(|| "lqg".into());
+        let nonneg = |name: &str| -> Result<f64> {
+            let v = r.f64_attr(name)?;
             if !(v.is_finite() && v >= 0.0) {
                 return Err(r
                     .error(format!(
@@ -143,8 +241,38 @@ impl ControllerFile {
                     ))
                     .into());
             }
-        }
-        let mut attrs = r.str_attrs();
+            Ok(v)
+        };
+        let design = match method.as_str() {
+            "lqg" => DesignRecord::Lqg {
+                options: LqgOptions {
+                    qu: nonneg("qu")?,
+                    noise_var: nonneg("noise_var")?,
+                    process_var: nonneg("process_var")?,
+                    actuator,
+                },
+                k: r.matrix("K")?,
+                l: r.matrix("L")?,
+                x: r.matrix("X")?,
+                y: r.matrix("Y")?,
+            },
+            "loop_shaping" => DesignRecord::LoopShaping(LoopShapingRecord {
+                actuator,
+                weight: attrs.remove("weight").unwrap_or_default(),
+                gamma_factor: nonneg("gamma_factor")?,
+                gamma_min: nonneg("gamma_min")?,
+                gamma: nonneg("gamma")?,
+                b: nonneg("b")?,
+                b_unshaped: nonneg("b_unshaped")?,
+            }),
+            other => {
+                return Err(r
+                    .error(format!(
+                        "attribute method = {other:?}: expected \"lqg\" or \"loop_shaping\""
+                    ))
+                    .into());
+            }
+        };
         if let Some(y) = attrs.get("y_offset") {
             parse_operating_point(y, controller.n_inputs())
                 .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;
@@ -153,11 +281,7 @@ impl ControllerFile {
         attrs.remove("sign_convention");
         Ok(ControllerFile {
             controller,
-            k: r.matrix("K")?,
-            l: r.matrix("L")?,
-            x: r.matrix("X")?,
-            y: r.matrix("Y")?,
-            options,
+            design,
             model_file,
             attrs,
         })
@@ -199,11 +323,8 @@ mod tests {
             cf.write(&p).unwrap();
             let back = ControllerFile::read(&p).unwrap();
             assert_eq!(back.controller, cf.controller);
-            assert_eq!(
-                (&back.k, &back.l, &back.x, &back.y),
-                (&cf.k, &cf.l, &cf.x, &cf.y)
-            );
-            assert_eq!(back.options, opt);
+            assert_eq!(back.design, cf.design);
+            assert_eq!(back.lqg_options(), Some(&opt));
             assert_eq!(back.model_file, "model.h5");
             assert!(back.attrs.contains_key("control_riccati_residual"));
         }
@@ -285,12 +406,16 @@ mod tests {
             ),
         ] {
             let mut cf = controller();
-            cf.options.actuator = Some(Actuator { wn, zeta, k: 1.0 });
+            if let DesignRecord::Lqg { options, .. } = &mut cf.design {
+                options.actuator = Some(Actuator { wn, zeta, k: 1.0 });
+            }
             let e = refused(&cf);
             assert!(e.contains(msg), "{e}");
         }
         let mut cf = controller();
-        cf.options.qu = f64::NAN;
+        if let DesignRecord::Lqg { options, .. } = &mut cf.design {
+            options.qu = f64::NAN;
+        }
         assert!(refused(&cf).contains("attribute qu = NaN: expected a finite number >= 0"));
     }
 

@@ -34,13 +34,14 @@ pub struct ExportInfo {
 impl ExportInfo {
     /// The design attributes of a controller file written by `cavity design`.
     pub fn from_controller_file(cf: &crate::controller_io::ControllerFile, source: &str) -> Self {
-        let o = &cf.options;
-        let mut attrs: Vec<(String, Value)> = vec![
-            ("qu".into(), json!(o.qu)),
-            ("noise_var".into(), json!(o.noise_var)),
-            ("process_var".into(), json!(o.process_var)),
-        ];
-        if let Some(a) = o.actuator {
+        let mut attrs: Vec<(String, Value)> = vec![("method".into(), json!(cf.design.method()))];
+        for (name, v) in cf.design.numeric_attrs() {
+            attrs.push((name.into(), json!(v)));
+        }
+        if let crate::controller_io::DesignRecord::LoopShaping(r) = &cf.design {
+            attrs.push(("weight".into(), json!(r.weight)));
+        }
+        if let Some(a) = cf.design.actuator() {
             attrs.push(("actuator_wn".into(), json!(a.wn)));
             attrs.push(("actuator_zeta".into(), json!(a.zeta)));
             attrs.push(("actuator_k".into(), json!(a.k)));

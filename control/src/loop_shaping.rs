@@ -356,6 +356,80 @@ pub fn weight_zpk(
     tustin(&ac, &bc, &cc, &Array2::from_elem((1, 1), d0), dt)
 }
 
+/// Parses a weight "gain=K; zeros=Z1,Z2,...; poles=P1,..." (each part
+/// optional but gain; roots in rad per time unit of dt, a complex root
+/// written a+bi standing for the pair a+-bi) into `weight_zpk`.
+/// "1" (or "gain=1") is the identity weight.
+pub fn parse_weight(text: &str, dt: f64) -> Result<StateSpace> {
+    let bad = |why: String| {
+        ControlError::invalid(format!(
+            "weight {text:?}: {why}; expected \"gain=K; zeros=Z1,Z2; poles=P1,P2\" with \
+             roots in rad per time unit (a+bi for a complex pair)"
+        ))
+    };
+    let (mut gain, mut zeros, mut poles) = (None, Vec::new(), Vec::new());
+    if let Ok(k) = text.trim().parse::<f64>() {
+        gain = Some(k);
+    } else {
+        for part in text.split(';').map(str::trim).filter(|p| !p.is_empty()) {
+            let (key, val) = part
+                .split_once('=')
+                .ok_or_else(|| bad(format!("{part:?} has no '='")))?;
+            let roots = || -> Result<Vec<Complex64>> {
+                let mut v = Vec::new();
+                for r in val.split(',').map(str::trim).filter(|r| !r.is_empty()) {
+                    let c =
+                        parse_complex(r).ok_or_else(|| bad(format!("{r:?} is not a number")))?;
+                    v.push(c);
+                    if c.im != 0.0 {
+                        v.push(c.conj());
+                    }
+                }
+                Ok(v)
+            };
+            match key.trim() {
+                "gain" | "k" => {
+                    gain = Some(
+                        val.trim()
+                            .parse::<f64>()
+                            .map_err(|_| bad(format!("gain {:?} is not a number", val.trim())))?,
+                    )
+                }
+                "zeros" | "z" => zeros = roots()?,
+                "poles" | "p" => poles = roots()?,
+                other => return Err(bad(format!("unknown key {other:?}"))),
+            }
+        }
+    }
+    let gain = gain.ok_or_else(|| bad("no gain".into()))?;
+    weight_zpk(&zeros, &poles, gain, dt).map_err(|e| bad(e.to_string()))
+}
+
+/// "a", "bi", "a+bi", "a-bi" (j for i allowed).
+fn parse_complex(t: &str) -> Option<Complex64> {
+    let t = t.replace(' ', "");
+    if let Ok(v) = t.parse::<f64>() {
+        return Some(Complex64::new(v, 0.0));
+    }
+    let body = t.strip_suffix('i').or_else(|| t.strip_suffix('j'))?;
+    // The sign that splits re and im: the last + or - not at the start and
+    // not after an exponent's e.
+    let bytes = body.as_bytes();
+    let split = (1..bytes.len())
+        .rev()
+        .find(|&i| (bytes[i] == b'+' || bytes[i] == b'-') && !matches!(bytes[i - 1], b'e' | b'E'));
+    let (re, im) = match split {
+        Some(i) => (body[..i].parse::<f64>().ok()?, &body[i..]),
+        None => (0.0, body),
+    };
+    let im = match im {
+        "" | "+" => 1.0,
+        "-" => -1.0,
+        s => s.parse::<f64>().ok()?,
+    };
+    Some(Complex64::new(re, im)).filter(|c| c.re.is_finite() && c.im.is_finite())
+}
+
 /// The bilinear map s = (2/dt)(z - 1)/(z + 1) of a continuous realization,
 /// in the power-balanced form of the notes (section 2, route B).
 pub fn tustin(
@@ -718,5 +792,38 @@ mod tests {
         assert_eq!(w.n_states(), 2);
         assert!(weight_zpk(&[], &pair[..1], 9.0, dt).is_err());
         assert!(weight_zpk(&pair, &[Complex64::new(-1.0, 0.0)], 1.0, dt).is_err());
+    }
+
+    #[test]
+    fn weight_text() {
+        let w = parse_weight("gain=2; zeros=-1; poles=0", 0.1).unwrap();
+        let v = weight_zpk(
+            &[Complex64::new(-1.0, 0.0)],
+            &[Complex64::new(0.0, 0.0)],
+            2.0,
+            0.1,
+        )
+        .unwrap();
+        assert_eq!(w, v);
+        let w = parse_weight("k=9; p=-0.2+3i", 0.1).unwrap();
+        assert_eq!(w.n_states(), 2);
+        assert_eq!(parse_weight("1", 0.1).unwrap().d[[0, 0]], 1.0);
+        assert_eq!(
+            parse_complex("-2.5e-1-3e2j"),
+            Some(Complex64::new(-0.25, -300.0))
+        );
+        assert_eq!(parse_complex("4i"), Some(Complex64::new(0.0, 4.0)));
+        for bad in [
+            "",
+            "gain=x",
+            "zeros=-1",
+            "gain=1; poles=a",
+            "gain=1; zeros=1,2; poles=0",
+            "gain=1; w=3",
+            "gain=0",
+        ] {
+            let e = parse_weight(bad, 0.1).unwrap_err().to_string();
+            assert!(e.contains("expected \"gain=K"), "{bad}: {e}");
+        }
     }
 }

@@ -1,30 +1,64 @@
 //! `cavity design MODEL.h5 --qu Q --noise-var V [--process-var W]
 //! [--actuator WN,ZETA,K] [--out CTRL.h5] [--json] [--png FILE]`:
-//! the LQG regulator of Section 3.2 on an identified model.
+//! the LQG regulator of Section 3.2 on an identified model;
+//! `cavity design MODEL.h5 --method loop-shaping [--weight W]
+//! [--gamma-factor F] [--models M2.h5,M3.h5] [--force] ...`: the
+//! H-infinity loop-shaping regulator, with the nu-gap to further models.
 
 use anyhow::{Context, Result, bail};
 use cavity::workflow::pipelines::design::{self as pdesign, finite};
-use cavity_control::lqg::{self, Actuator, LqgOptions};
+use cavity_control::StateSpace;
+use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
 use serde_json::json;
 use std::path::PathBuf;
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug, clap::ValueEnum)]
+pub enum Method {
+    /// The paper's LQG regulator (Section 3.2): needs --qu and --noise-var.
+    Lqg,
+    /// Glover-McFarlane H-infinity loop shaping (normalized coprime factors).
+    LoopShaping,
+}
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Model HDF5 file written by `cavity identify`.
     pub model: PathBuf,
-    /// Control weight qu (scalar, Qu = qu I).
+    /// The design method.
+    #[arg(long, value_enum, default_value_t = Method::Lqg)]
+    pub method: Method,
+    /// LQG: control weight qu (scalar, Qu = qu I).
     #[arg(long)]
-    pub qu: f64,
-    /// Measurement noise variance.
+    pub qu: Option<f64>,
+    /// LQG: measurement noise variance.
     #[arg(long)]
-    pub noise_var: f64,
-    /// Process noise variance at the plant input.
-    #[arg(long, default_value_t = 1.0)]
-    pub process_var: f64,
+    pub noise_var: Option<f64>,
+    /// LQG: process noise variance at the plant input [default: 1].
+    #[arg(long)]
+    pub process_var: Option<f64>,
     /// Actuator L(s) = K wn^2 / (s^2 + 2 zeta wn s + wn^2) in series: WN,ZETA,K.
     #[arg(long)]
     pub actuator: Option<String>,
+    /// Loop shaping: the weight W1 before the plant, as
+    /// "gain=K; zeros=Z1,Z2; poles=P1,P2" (continuous roots in rad per time
+    /// unit of the model's dt, a+bi for a complex pair; bilinear map to
+    /// discrete time) or an HDF5 model file (discrete, the model's dt)
+    /// [default: 1].
+    #[arg(long)]
+    pub weight: Option<String>,
+    /// Loop shaping: gamma = FACTOR * gamma_min (above 1).
+    #[arg(long)]
+    pub gamma_factor: Option<f64>,
+    /// Loop shaping: further models (comma-separated HDF5 files, e.g. other
+    /// Mach numbers); the nu-gap from each to the shaped design plant must
+    /// stay below the achieved margin b.
+    #[arg(long, value_delimiter = ',')]
+    pub models: Vec<PathBuf>,
+    /// Loop shaping: write the regulator even when a further model lies
+    /// beyond the margin b.
+    #[arg(long)]
+    pub force: bool,
     /// Where to write the controller HDF5 file (default: `<MODEL stem>-ctrl.h5`
     /// in the current directory).
     #[arg(long)]
@@ -68,20 +102,56 @@ pub fn parse_actuator(s: &str) -> Result<Actuator> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
-    let opt = LqgOptions {
-        qu: args.qu,
-        noise_var: args.noise_var,
-        process_var: args.process_var,
-        actuator,
+    let only = |what: &str, given: bool, method: &str| -> Result<()> {
+        if given {
+            bail!("{what} applies to --method {method} only");
+        }
+        Ok(())
     };
-    let out = &args
+    match args.method {
+        Method::Lqg => {
+            only("--weight", args.weight.is_some(), "loop-shaping")?;
+            only(
+                "--gamma-factor",
+                args.gamma_factor.is_some(),
+                "loop-shaping",
+            )?;
+            only("--models", !args.models.is_empty(), "loop-shaping")?;
+            only("--force", args.force, "loop-shaping")?;
+            run_lqg(args)
+        }
+        Method::LoopShaping => {
+            only("--qu", args.qu.is_some(), "lqg")?;
+            only("--noise-var", args.noise_var.is_some(), "lqg")?;
+            only("--process-var", args.process_var.is_some(), "lqg")?;
+            run_loop_shaping(args)
+        }
+    }
+}
+
+fn out_path(args: &Args) -> Result<PathBuf> {
+    let out = args
         .out
         .clone()
         .unwrap_or_else(|| crate::cli::default_out(&args.model, "ctrl"));
     if out.is_dir() {
         bail!("--out {}: is a directory; give a file name", out.display());
     }
+    Ok(out)
+}
+
+fn run_lqg(args: Args) -> Result<()> {
+    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
+    let need = |v: Option<f64>, flag: &str| {
+        v.with_context(|| format!("{flag} is required with --method lqg (the default)"))
+    };
+    let opt = LqgOptions {
+        qu: need(args.qu, "--qu")?,
+        noise_var: need(args.noise_var, "--noise-var")?,
+        process_var: args.process_var.unwrap_or(1.0),
+        actuator,
+    };
+    let out = &out_path(&args)?;
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
     let designed = pdesign::design(&model.sys, &opt, || {
         format!(
@@ -102,7 +172,12 @@ pub fn run(args: Args) -> Result<()> {
     let residual = lqg.control_residual.max(lqg.filter_residual);
 
     if let Some(png) = &args.png {
-        write_png(png, lqg)?;
+        write_png(
+            png,
+            &lqg.plant,
+            &lqg.controller,
+            "LQG regulator C, plant P and loop gain CP",
+        )?;
     }
     {
         let cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
@@ -198,10 +273,15 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
 /// up to the Nyquist frequency, as in Fig. 6 of the paper.
-fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
+fn write_png(
+    path: &std::path::Path,
+    plant: &StateSpace,
+    controller: &StateSpace,
+    title: &str,
+) -> Result<()> {
     use cavity::plot::bode;
     use cavity::workflow::pipelines::response::bode_curves;
-    let dt = lqg.plant.dt;
+    let dt = plant.dt;
     let nyquist = 0.5 / dt;
     let n = 600;
     let freqs: Vec<f64> = (0..n)
@@ -215,7 +295,7 @@ fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
         "CP (loop gain)",
     ]
     .into_iter()
-    .zip(pdesign::bode_data(lqg, &freqs)?)
+    .zip(pdesign::loop_bode_data(plant, controller, &freqs)?)
     {
         let (mag, ph) = bode_curves(label, &freqs, &g);
         mags.push(mag);
@@ -223,9 +303,211 @@ fn write_png(path: &std::path::Path, lqg: &lqg::Lqg) -> Result<()> {
     }
     bode(
         path,
-        "LQG regulator C, plant P and loop gain CP",
+        title,
         "frequency (cycles per unit time)",
         &mags,
         &phases,
     )
+}
+
+/// The weight of `--weight`: a model file (its A, B, C, D; the model's dt)
+/// or the text form of `loop_shaping::parse_weight`.
+fn read_weight(text: &str, dt: f64) -> Result<StateSpace> {
+    let path = std::path::Path::new(text);
+    if text.ends_with(".h5") || path.is_file() {
+        let w = ModelFile::read(path).with_context(|| format!("--weight {text}"))?;
+        return Ok(w.sys);
+    }
+    cavity_control::loop_shaping::parse_weight(text, dt).context("--weight")
+}
+
+fn run_loop_shaping(args: Args) -> Result<()> {
+    use cavity_control::loop_shaping::LoopShapingOptions;
+    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
+    let out = &out_path(&args)?;
+    let model = ModelFile::read(&args.model).context("cannot read the model")?;
+    let weight_text = args.weight.clone().unwrap_or_else(|| "1".into());
+    let gamma_factor = args.gamma_factor.unwrap_or(1.1);
+    let opt = LoopShapingOptions {
+        weight: Some(read_weight(&weight_text, model.sys.dt)?),
+        gamma_factor,
+        actuator,
+    };
+    let mut others = Vec::new();
+    for p in &args.models {
+        let m =
+            ModelFile::read(p).with_context(|| format!("--models: cannot read {}", p.display()))?;
+        others.push((p.display().to_string(), m.sys));
+    }
+    let r = pdesign::loop_shaping(&model.sys, &opt, &others).with_context(|| {
+        format!(
+            "cannot design a loop-shaping regulator for {}",
+            args.model.display()
+        )
+    })?;
+    let ls = &r.ls;
+    if r.radius >= 1.0 {
+        bail!(
+            "the designed closed loop is unstable (spectral radius {})",
+            r.radius
+        );
+    }
+    let largest = r.largest_gap();
+    let beyond: Vec<&str> = r
+        .nu_gaps
+        .iter()
+        .filter(|(_, g)| g.value >= ls.b)
+        .map(|(n, _)| n.as_str())
+        .collect();
+    if !beyond.is_empty() && !args.force {
+        let list = r
+            .nu_gaps
+            .iter()
+            .map(|(n, g)| format!("{n}: {:.3}", g.value))
+            .collect::<Vec<_>>()
+            .join(", ");
+        bail!(
+            "the nu-gap from {} to the shaped design plant reaches {largest:.3}, not below the \
+             achieved margin b = {:.3} (b_max = {:.3}); the regulator is not guaranteed to \
+             stabilize {}. nu-gaps: {list}. Change the weight, or pass --force to write it anyway",
+            if beyond.len() == 1 {
+                "a further model"
+            } else {
+                "further models"
+            },
+            ls.b,
+            ls.b_max(),
+            beyond.join(", ")
+        );
+    }
+    if let Some(png) = &args.png {
+        write_png(
+            png,
+            &ls.plant,
+            &ls.controller,
+            "loop-shaping regulator C, plant P and loop gain CP",
+        )?;
+    }
+    let cf = pdesign::robust_controller_file(
+        ls,
+        &opt,
+        &weight_text,
+        args.model.display().to_string(),
+        &model,
+    );
+    if let Err(e) = cf.write(out) {
+        if let Some(png) = &args.png {
+            let _ = std::fs::remove_file(png);
+        }
+        return Err(e).context("cannot write the controller");
+    }
+    let m = r.margins.as_ref();
+    let gaps: Vec<_> = r
+        .nu_gaps
+        .iter()
+        .map(|(n, g)| {
+            json!({
+                "model": n,
+                "nu_gap": g.value,
+                "max_chordal": g.max_chordal,
+                "at_freq": g.at_hz,
+                "winding_condition": g.winding_condition,
+                "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+                "within_margin": g.value < ls.b,
+            })
+        })
+        .collect();
+    if args.json {
+        let obj = json!({
+            "model": args.model.display().to_string(),
+            "method": "loop_shaping",
+            "dt": ls.plant.dt,
+            "plant_states": ls.plant.n_states(),
+            "controller_states": ls.controller.n_states(),
+            "weight": weight_text,
+            "weight_states": ls.weight.n_states(),
+            "gamma_factor": gamma_factor,
+            "gamma_min": ls.gamma_min,
+            "gamma": ls.gamma,
+            "b_max": ls.b_max(),
+            "b": ls.b,
+            "b_unshaped": ls.b_unshaped,
+            "actuator": actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
+            "closed_loop_poles": r.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
+            "closed_loop_spectral_radius": r.radius,
+            "closed_loop_stable": r.radius < 1.0,
+            "open_loop_unstable_poles": ls.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
+            "gain_margin_db": m.map(|m| finite(m.gain_margin_db)),
+            "upper_gain_margin_db": m.map(|m| finite(m.upper_gain_margin_db)),
+            "lower_gain_margin_db": m.map(|m| finite(m.lower_gain_margin_db)),
+            "phase_margin_deg": m.map(|m| finite(m.phase_margin_deg)),
+            "phase_margin_freq": m.and_then(|m| m.phase_margin_hz),
+            "nu_gaps": gaps,
+            "largest_nu_gap": if r.nu_gaps.is_empty() { serde_json::Value::Null } else { json!(largest) },
+            "forced": args.force && !beyond.is_empty(),
+            "riccati_residual": ls.riccati_residual,
+            "out": out.display().to_string(),
+            "wrote": crate::cli::written(out, args.png.as_ref()),
+        });
+        println!("{}", serde_json::to_string_pretty(&obj)?);
+        return Ok(());
+    }
+    println!(
+        "loop-shaping regulator: {} states (plant {}{}, weight {}), dt = {}",
+        ls.controller.n_states(),
+        model.sys.n_states(),
+        if actuator.is_some() {
+            " + 2 actuator"
+        } else {
+            ""
+        },
+        ls.weight.n_states(),
+        ls.plant.dt
+    );
+    println!(
+        "gamma_min {:.4} (b_max {:.4}), gamma {:.4} = {gamma_factor} gamma_min; achieved b = {:.4} \
+         on the shaped plant, {:.4} on the plant itself",
+        ls.gamma_min,
+        ls.b_max(),
+        ls.gamma,
+        ls.b,
+        ls.b_unshaped
+    );
+    println!("closed-loop spectral radius {:.6} (stable)", r.radius);
+    if let Some(m) = m {
+        println!(
+            "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB), phase margin {:.2} deg{}",
+            m.gain_margin_db,
+            m.lower_gain_margin_db,
+            m.upper_gain_margin_db,
+            m.phase_margin_deg,
+            m.phase_margin_hz
+                .map(|f| format!(" at f = {f:.4e} (cycles per time unit of dt)"))
+                .unwrap_or_default()
+        );
+    }
+    for (n, g) in &r.nu_gaps {
+        println!(
+            "nu-gap to {n}: {:.4} ({}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}",
+            g.value,
+            if g.winding_condition {
+                "winding condition holds"
+            } else {
+                "winding condition fails"
+            },
+            g.max_chordal,
+            g.at_hz,
+            g.unstable_poles_p1,
+            g.unstable_poles_p2,
+            if g.value < ls.b {
+                ": stabilized for certain"
+            } else {
+                ": beyond b, not guaranteed (--force)"
+            }
+        );
+    }
+    for p in crate::cli::written(out, args.png.as_ref()) {
+        println!("wrote {p}");
+    }
+    Ok(())
 }

@@ -1,15 +1,18 @@
-//! Model -> controller: the LQG regulator (Section 3.2), its closed-loop
-//! poles, margins and Riccati residuals, the controller file and the Bode
-//! data of regulator, plant and loop gain. `cavity design` and both chains
-//! call these.
+//! Model -> controller: the LQG regulator (Section 3.2) or the
+//! H-infinity loop-shaping one (issue 13), its closed-loop poles, margins
+//! and Riccati residuals, the controller file and the Bode data of
+//! regulator, plant and loop gain. `cavity design` and both chains call
+//! these.
 
 use super::response::siso;
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;
 use cavity_control::controller_io::ControllerFile;
+use cavity_control::loop_shaping::{self, LoopShaping, LoopShapingOptions};
 use cavity_control::lqg::{self, Lqg, LqgOptions};
 use cavity_control::margins::{self, Margins};
 use cavity_control::model_io::ModelFile;
+use cavity_control::nugap::{self, NuGap};
 use num_complex::Complex64;
 use serde_json::{Value, json};
 
@@ -73,11 +76,98 @@ pub fn controller_file(
     cf
 }
 
+/// The controller file of a loop-shaping design (`weight` as the user gave
+/// it), with the model's operating point as for the LQG.
+pub fn robust_controller_file(
+    d: &LoopShaping,
+    opt: &LoopShapingOptions,
+    weight: &str,
+    source: impl Into<String>,
+    model: &ModelFile,
+) -> ControllerFile {
+    let mut cf =
+        ControllerFile::from_loop_shaping(d, opt.actuator, opt.gamma_factor, weight, source);
+    if let Some(y) = model.attrs.get("y_mean") {
+        cf.attrs.insert("y_offset".into(), y.clone());
+    }
+    cf
+}
+
 /// Frequency responses of the regulator C, the design plant P and the loop
 /// gain CP at `f` (the data of a Bode plot such as the paper's Fig. 6).
 pub fn bode_data(d: &Lqg, f: &[f64]) -> Result<[Vec<Complex64>; 3]> {
-    let lg = d.plant.series(&d.controller)?;
-    Ok([siso(&d.controller, f)?, siso(&d.plant, f)?, siso(&lg, f)?])
+    loop_bode_data(&d.plant, &d.controller, f)
+}
+
+/// `bode_data` of any plant and regulator.
+pub fn loop_bode_data(
+    plant: &StateSpace,
+    controller: &StateSpace,
+    f: &[f64],
+) -> Result<[Vec<Complex64>; 3]> {
+    let lg = plant.series(controller)?;
+    Ok([siso(controller, f)?, siso(plant, f)?, siso(&lg, f)?])
+}
+
+/// A loop-shaping design, its loop, and the nu-gaps from further models.
+pub struct Robust {
+    pub ls: LoopShaping,
+    pub closed_loop_poles: Vec<Complex64>,
+    pub radius: f64,
+    pub margins: Option<Margins>,
+    /// delta_nu(Gs, W1 G_i) for each further model, with its name: below
+    /// `ls.b`, the regulator stabilizes that plant for certain.
+    pub nu_gaps: Vec<(String, NuGap)>,
+}
+
+impl Robust {
+    /// The largest nu-gap to a further model (0 with none).
+    pub fn largest_gap(&self) -> f64 {
+        self.nu_gaps
+            .iter()
+            .map(|(_, g)| g.value)
+            .fold(0.0, f64::max)
+    }
+}
+
+/// The loop-shaping regulator on `model`, and the nu-gap from each of
+/// `others` (the actuator and the weight put in front of each, as in the
+/// design plant) to the shaped design plant.
+pub fn loop_shaping(
+    model: &StateSpace,
+    opt: &LoopShapingOptions,
+    others: &[(String, StateSpace)],
+) -> Result<Robust> {
+    let ls = loop_shaping::design(model, opt)?;
+    let cl = ls.closed_loop()?;
+    let poles = cl.poles()?;
+    let radius = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    let siso = ls.plant.n_inputs() == 1 && ls.plant.n_outputs() == 1;
+    let margins = if siso {
+        Some(margins::margins(&ls.controller, &ls.plant)?)
+    } else {
+        None
+    };
+    let mut nu_gaps = Vec::new();
+    for (name, m) in others {
+        let p = match opt.actuator {
+            Some(a) => StateSpace::actuator(a.wn, a.zeta, a.k, m.dt)?.series(m)?,
+            None => m.clone(),
+        };
+        let shaped = ls
+            .weight
+            .series(&p)
+            .with_context(|| format!("{name}: does not fit the design model"))?;
+        let g = nugap::nu_gap(&ls.shaped, &shaped).with_context(|| format!("nu-gap to {name}"))?;
+        nu_gaps.push((name.clone(), g));
+    }
+    Ok(Robust {
+        ls,
+        closed_loop_poles: poles,
+        radius,
+        margins,
+        nu_gaps,
+    })
 }
 
 /// Vinnicombe's generalized stability margin of the loop (P, C) with u = -C y:

@@ -1,0 +1,154 @@
+//! `cavity nugap A.h5 B.h5 [--actuator WN,ZETA,K] [--png F] [--csv F]
+//! [--json]`: Vinnicombe's nu-gap between two identified models (the same
+//! inputs, outputs and dt), whether the winding condition holds, the
+//! unstable poles of each, and the chordal distance against frequency,
+//! whose supremum is the gap when the condition holds.
+
+use anyhow::{Context, Result};
+use cavity_control::StateSpace;
+use cavity_control::model_io::ModelFile;
+use cavity_control::nugap;
+use serde_json::json;
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// First model (HDF5, written by `cavity identify`).
+    pub a: PathBuf,
+    /// Second model.
+    pub b: PathBuf,
+    /// Put the actuator L(s) (WN,ZETA,K) in front of both models, as a
+    /// design does.
+    #[arg(long)]
+    pub actuator: Option<String>,
+    /// The chordal distance against frequency, as a PNG.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// The same curve as CSV (freq, kappa).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Points of the curve, uniform from 0 to Nyquist.
+    #[arg(long, default_value_t = 2000)]
+    pub points: usize,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let actuator = args
+        .actuator
+        .as_deref()
+        .map(super::design::parse_actuator)
+        .transpose()?;
+    if args.points < 2 {
+        anyhow::bail!("--points {}: expected at least 2", args.points);
+    }
+    let read = |p: &PathBuf| -> Result<StateSpace> {
+        let m = ModelFile::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+        Ok(match actuator {
+            Some(a) => StateSpace::actuator(a.wn, a.zeta, a.k, m.sys.dt)?.series(&m.sys)?,
+            None => m.sys,
+        })
+    };
+    let (p1, p2) = (read(&args.a)?, read(&args.b)?);
+    let g = nugap::nu_gap(&p1, &p2)?;
+    let nyq = 0.5 / p1.dt;
+    let f: Vec<f64> = (0..args.points)
+        .map(|i| nyq * i as f64 / (args.points - 1) as f64)
+        .collect();
+    let k = nugap::chordal_distance(&p1, &p2, &f)?;
+    let mut wrote = Vec::new();
+    if let Some(path) = &args.csv {
+        let mut s = format!(
+            "# chordal distance kappa between {} and {}; freq in cycles per time unit of dt = {}\nfreq,kappa\n",
+            args.a.display(),
+            args.b.display(),
+            p1.dt
+        );
+        for (f, k) in f.iter().zip(&k) {
+            s.push_str(&format!("{f:.9e},{k:.9e}\n"));
+        }
+        write_atomic(path, s.as_bytes())?;
+        wrote.push(path.display().to_string());
+    }
+    if let Some(path) = &args.png {
+        cavity::plot::lines(
+            path,
+            &format!(
+                "chordal distance: nu-gap {:.3} (winding condition {})",
+                g.value,
+                if g.winding_condition {
+                    "holds"
+                } else {
+                    "fails"
+                }
+            ),
+            "frequency (cycles per time unit of dt)",
+            "kappa",
+            false,
+            false,
+            &[cavity::plot::Curve::new("kappa", f.clone(), k.clone())],
+        )?;
+        wrote.push(path.display().to_string());
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "a": args.a.display().to_string(),
+                "b": args.b.display().to_string(),
+                "nu_gap": g.value,
+                "max_chordal": g.max_chordal,
+                "at_freq": g.at_hz,
+                "winding_condition": g.winding_condition,
+                "winding_number": g.winding_number,
+                "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+                "poles_on_circle": [g.circle_poles_p1, g.circle_poles_p2],
+                "wrote": wrote,
+            }))?
+        );
+    } else {
+        println!(
+            "nu-gap {:.6}: winding condition {} (winding number {}); largest chordal distance \
+             {:.6} at f = {:.4e} (cycles per time unit of dt)",
+            g.value,
+            if g.winding_condition {
+                "holds"
+            } else {
+                "fails"
+            },
+            g.winding_number,
+            g.max_chordal,
+            g.at_hz
+        );
+        println!(
+            "unstable poles: {} in {}, {} in {}",
+            g.unstable_poles_p1,
+            args.a.display(),
+            g.unstable_poles_p2,
+            args.b.display()
+        );
+        for w in wrote {
+            println!("wrote {w}");
+        }
+    }
+    Ok(())
+}
+
+/// Writes through a temporary file beside `path`, so a failure leaves none.
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp-write");
+    let res = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("cannot write {}", path.display()));
+    }
+    Ok(())
+}
