@@ -87,6 +87,31 @@ pub fn bode(
     Ok(())
 }
 
+/// Panels in a grid, `cols` wide, each a titled line plot with its own
+/// axes (e.g. one row per Mach number, LQG and robust side by side).
+pub fn grid(
+    path: &Path,
+    cols: usize,
+    xlabel: &str,
+    ylabel: &str,
+    panels: &[(String, Vec<Curve>)],
+) -> Result<()> {
+    if panels.is_empty() || cols == 0 {
+        bail!("nothing to plot in {}: no panels", path.display());
+    }
+    let rows = panels.len().div_ceil(cols);
+    let size = (700 * cols as u32, 380 * rows as u32);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((rows, cols));
+    for (area, (title, curves)) in areas.iter().zip(panels) {
+        panel(area, title, xlabel, ylabel, false, false, curves)?;
+    }
+    root.present()
+        .with_context(|| format!("cannot write the plot {}", path.display()))?;
+    Ok(())
+}
+
 /// Bars on a log axis, index 1.. on x: Hankel singular values.
 pub fn bars_log(path: &Path, title: &str, values: &[f64]) -> Result<()> {
     let pos: Vec<f64> = values.iter().copied().filter(|v| *v > 0.0).collect();

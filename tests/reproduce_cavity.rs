@@ -167,6 +167,36 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert!(g > 0.0 && g < 1.0, "M = 0.5: nu-gap {g}");
     assert!(rows[1]["nu_gap"].is_null(), "{}", rows[1]);
     assert!(out.join("model-M0.5-10.h5").exists());
+    let pairs = s["nu_gap"]["pairs"].as_array().unwrap();
+    assert_eq!(pairs.len(), 1, "{pairs:?}");
+    assert!((num(&pairs[0]["nu_gap"], "pair nu_gap") - g).abs() < 1e-9);
+    let m5 = &s["nu_gap"]["models"][0];
+    assert_eq!(
+        m5["unstable_poles"].as_array().map(|v| v.len()),
+        Some(2),
+        "{m5}"
+    );
+
+    // Stage 10: the loop-shaping regulator, its gain scan and its runs at
+    // both Mach numbers. Measured: b = 0.417 of b_max 0.452 at weight gain
+    // 7.9; the design point is held (1.27 noise std), M = 0.5 is not
+    // (20 noise std), and the nu-gap 0.928 to the M = 0.5 model is beyond b.
+    let rd = &s["robust"]["design"];
+    let (b, bmax) = (num(&rd["b"], "robust b"), num(&rd["b_max"], "robust b_max"));
+    assert!(b > 0.2 && b <= bmax, "{rd}");
+    assert_eq!(rd["gain_scan"].as_array().map(|v| v.len()), Some(41));
+    let gmax = rd["gain_scan"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|r| r["b"].as_f64())
+        .fold(0.0, f64::max);
+    assert_eq!(gmax, b, "the scan keeps the largest b");
+    let rc = s["robust"]["closed_loop"].as_array().unwrap();
+    assert_eq!(rc.len(), 2);
+    assert_eq!(rc[1]["mach"], 0.6);
+    assert_eq!(rc[1]["stable"], Value::Bool(true), "{}", rc[1]);
+    assert!(out.join("robust-12.h5").exists() && out.join("robust_vs_lqg.png").exists());
     for f in [
         "open_loop_spectra.png",
         "phasor_trace.png",
@@ -176,6 +206,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         "closed_loop_design.png",
         "closed_loop_mach.png",
         "spectra-M0.6.png",
+        "nu_gap_chordal.png",
         "model-20.h5",
         "model-12.h5",
         "lqg-12.h5",
@@ -192,7 +223,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert!(o.status.success(), "{stderr}");
     assert_eq!(
         stderr.matches("done before, skipped").count(),
-        10,
+        11,
         "{stderr}"
     );
     // Measured well under a second; a DNS run would take tens of seconds.
@@ -259,5 +290,19 @@ fn bad_reproduce_cases_are_refused_before_anything_runs() {
         "orders.toml",
         &tiny.replace("orders = [20, 12]", "orders = [4, 12]"),
         &["bad value of orders"],
+    );
+    // The robust stage's weight and gamma factor are checked before any run.
+    refused(
+        "weight.toml",
+        &tiny.replace(
+            "segment = 128",
+            "segment = 128\nrobust_weight = \"gain=1; zeros=-1\"",
+        ),
+        &["robust_weight", "the weight must be proper"],
+    );
+    refused(
+        "gamma.toml",
+        &tiny.replace("segment = 128", "segment = 128\nrobust_gamma_factor = 1.0"),
+        &["bad value of robust_gamma_factor"],
     );
 }

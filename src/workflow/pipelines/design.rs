@@ -170,20 +170,13 @@ pub fn loop_shaping(
     })
 }
 
-/// Vinnicombe's generalized stability margin of the loop (P, C) with u = -C y:
-/// b = min over frequency of |1 + P C| / sqrt((1 + |P|^2)(1 + |C|^2)) for a
-/// stable loop (SISO), on a fine grid up to Nyquist. A plant P1 with
-/// nu-gap(P, P1) < b is stabilized by C too.
+/// Vinnicombe's generalized stability margin of the loop (P, C) with
+/// u = -C y (this crate's convention): 1 / ||[I; K](I - P K)^-1 [I, P]||_inf
+/// with K = -C if the loop is stable, else 0 (`loop_shaping::stability_margin`;
+/// SISO, min over frequency of |1 + P C| / sqrt((1 + |P|^2)(1 + |C|^2))).
+/// A plant P1 with nu-gap(P, P1) < b is stabilized by C too.
 pub fn stability_margin(p: &StateSpace, c: &StateSpace) -> Result<f64> {
-    let nyq = 0.5 / p.dt;
-    let f: Vec<f64> = (1..20000).map(|i| nyq * i as f64 / 20000.0).collect();
-    let gp = siso(p, &f)?;
-    let gc = siso(c, &f)?;
-    Ok(gp
-        .iter()
-        .zip(&gc)
-        .map(|(p, c)| (1.0 + p * c).norm() / ((1.0 + p.norm_sqr()) * (1.0 + c.norm_sqr())).sqrt())
-        .fold(f64::INFINITY, f64::min))
+    Ok(loop_shaping::stability_margin(p, &c.scaled(-1.0))?)
 }
 
 /// JSON has no infinity: an infinite margin (nothing to cross) becomes null.

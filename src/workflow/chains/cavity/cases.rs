@@ -103,6 +103,16 @@ impl Chain {
 
     /// `[control]` of an LQG run: noise, the actuator, the regulator file.
     pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<toml::Table> {
+        self.actuated_control(dir, &self.lqg_file(), t_on)
+    }
+
+    /// `[control]` of a run with the actuator and the regulator `file` of DIR.
+    pub(super) fn actuated_control(
+        &self,
+        dir: &Path,
+        file: &str,
+        t_on: f64,
+    ) -> Result<toml::Table> {
         let mut c = toml::Table::new();
         c.insert("noise".into(), toml::Value::Table(self.noise_table()));
         let [omega, zeta, gain] = self.s.actuator;
@@ -111,10 +121,7 @@ impl Chain {
         a.insert("omega".into(), omega.into());
         a.insert("zeta".into(), zeta.into());
         c.insert("actuator".into(), toml::Value::Table(a));
-        c.insert(
-            "feedback".into(),
-            lti_feedback(dir, &self.lqg_file(), t_on)?,
-        );
+        c.insert("feedback".into(), lti_feedback(dir, file, t_on)?);
         Ok(c)
     }
 

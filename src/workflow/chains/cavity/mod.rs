@@ -1,4 +1,5 @@
-//! The paper's Section 4 on the cavity DNS (issue 5), as ten stages of the
+//! The paper's Section 4 on the cavity DNS (issue 5), and a robust regulator
+//! beyond it (issue 13), as eleven stages of the
 //! runner in `chains/mod.rs`. Nondimensional units throughout: time in D/a_inf,
 //! frequency in a_inf/D (St = f L / U), pressure in rho_inf a_inf^2, u the
 //! body-force amplitude of the case's `[actuator]`.
@@ -135,6 +136,15 @@ impl Settings {
                 "refine_t",
                 s.refine && !(positive(s.refine_t - s.refine_skip) && s.refine_t > s.lin_t),
             ),
+            (
+                "robust_gains",
+                s.robust
+                    && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
+            ),
+            (
+                "robust_gamma_factor",
+                !(s.robust_gamma_factor.is_finite() && s.robust_gamma_factor > 1.0),
+            ),
         ]
         .iter()
         .filter(|(_, bad)| *bad)
@@ -147,9 +157,16 @@ impl Settings {
                  large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
                  0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
                  observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
-                 ratio > 0, refine_t > refine_skip and refine_t > lin_t)",
+                 ratio > 0, refine_t > refine_skip and refine_t > lin_t, robust_gains a \
+                 non-empty list of positive numbers, robust_gamma_factor > 1)",
                 errs.join(", ")
             );
+        }
+        if s.robust {
+            // The weight's text is checked here, before any run; its dt is the
+            // chain's, known later, and does not change what parses.
+            cavity_control::loop_shaping::parse_weight(&s.robust_weight, 1.0)
+                .map_err(|e| anyhow!("{origin}: [reproduce]: robust_weight: {e}"))?;
         }
         if !matches!(s.ocid.as_str(), "indirect" | "direct") {
             bail!(
@@ -343,6 +360,12 @@ pub fn stages() -> Vec<Stage<Chain>> {
             title: "9. Off-design identification and the nu-gap to the design model",
             run: stages::nu_gap,
             width: |c: &Chain| c.s.nugap_machs.len(),
+        },
+        Stage {
+            name: "robust",
+            title: "10. Beyond the paper: an H-infinity loop-shaping regulator at every Mach number",
+            run: stages::robust,
+            width: |c: &Chain| if c.s.robust { c.s.machs.len() } else { 0 },
         },
     ]
 }

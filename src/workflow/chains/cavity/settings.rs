@@ -110,6 +110,15 @@ pub struct Settings {
     pub nugap_machs: Vec<f64>,
     pub nugap_t: f64,
     pub nugap_order: usize,
+    /// Stage 10: the H-infinity loop-shaping regulator (issue 13) designed on
+    /// the design model with the actuator, switched on at every Mach number.
+    pub robust: bool,
+    /// Its weight W1 (`cavity design --weight` text, rad per D/a_inf).
+    pub robust_weight: String,
+    /// Scalar gains k of the weight k W1 tried; the design keeps the one
+    /// with the largest achieved margin b.
+    pub robust_gains: Vec<f64>,
+    pub robust_gamma_factor: f64,
 }
 
 impl Default for Settings {
@@ -164,6 +173,13 @@ impl Default for Settings {
             nugap_machs: vec![0.5, 0.7],
             nugap_t: 150.0,
             nugap_order: 10,
+            robust: true,
+            robust_weight: "1".into(),
+            // 10^-2 .. 10^2 in 41 steps (10 per decade).
+            robust_gains: (0..=40)
+                .map(|i| 10f64.powf(-2.0 + 0.1 * i as f64))
+                .collect(),
+            robust_gamma_factor: 1.1,
         }
     }
 }

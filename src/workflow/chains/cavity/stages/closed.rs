@@ -54,10 +54,21 @@ pub(crate) fn closed_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
 }
 
 pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(String, Curve)>)> {
+    outcome_of(ch, dir, m, &closed_name(m))
+}
+
+/// `outcome` of the closed-loop run `run` at Mach number m (switched on at
+/// `lqg_t_on` of its branch from the open-loop limit cycle).
+pub(crate) fn outcome_of(
+    ch: &Chain,
+    dir: &Path,
+    m: f64,
+    run: &str,
+) -> Result<(Outcome, Vec<(String, Curve)>)> {
     let ol = open_loop_record(ch, dir, m)?;
     let yo = col(&ol.ts, "y");
     let xo = &yo[ol.first..];
-    let ts = ch.record(dir, &closed_name(m))?;
+    let ts = ch.record(dir, run)?;
     let y = col(&ts, "y");
     let sigma = ch.noise_std();
     let w = ch.samples(ch.s.noise_window).min(y.len());

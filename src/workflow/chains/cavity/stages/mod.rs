@@ -1,11 +1,13 @@
-//! The ten stages of the cavity chain, in groups.
+//! The eleven stages of the cavity chain, in groups.
 
 mod closed;
 mod model;
 mod nu_gap;
 mod open;
+mod robust;
 
 pub(super) use closed::{closed_design, closed_mach, spectra};
 pub(super) use model::{design, identification, reidentification};
 pub(super) use nu_gap::nu_gap;
 pub(super) use open::{LINEARITY_RUNS, linearity, open_loop, phasor};
+pub(super) use robust::robust;

@@ -5,6 +5,7 @@ use super::super::runs::{Run, Start};
 use super::super::{Chain, closed_name, forcing_std, lqg_options, mach_label};
 use super::closed::{TABLE_HEAD, fmt_outcome_row, outcome};
 use super::model::{plant_markov, write_model};
+use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::stability_margin;
 use crate::workflow::pipelines::identify;
@@ -18,6 +19,23 @@ use cavity_control::nugap;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::Path;
+
+/// The Strouhal numbers and growth rates (per D/a_inf) of a model's poles
+/// outside the unit circle: which unstable modes a nu-gap compares.
+fn unstable_st(sys: &StateSpace, st_per_freq: f64) -> Result<Vec<[f64; 2]>> {
+    let dt = sys.dt;
+    Ok(sys
+        .poles()?
+        .iter()
+        .filter(|p| p.norm() > 1.0 && p.im >= 0.0)
+        .map(|p| {
+            [
+                p.arg() / (2.0 * std::f64::consts::PI * dt) * st_per_freq,
+                p.norm().ln() / dt,
+            ]
+        })
+        .collect())
+}
 
 pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let std = forcing_std(dir)?;
@@ -57,6 +75,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut gaps = BTreeMap::new();
     let mut md = String::new();
     let mut detail = Vec::new();
+    let mut models: Vec<(f64, StateSpace)> = Vec::new();
     for &m in &ok {
         let name = format!("nugap-{}", mach_label(m));
         let ts = ch.record(dir, &name)?;
@@ -80,7 +99,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "M = {m}: {method} in the LQG loop ({} time units, forcing std {std:e}, relative \
              residual {rel:.3}), ERA at {} states (actuator and flow): nu-gap to the design \
              model with the actuator {:.3} (largest chordal distance {:.3} at St {:.3}, winding \
-             condition {}).\n\n",
+             condition {}; unstable poles {} at M = {m} and {} in the design model).\n\n",
             ch.s.nugap_t,
             ch.s.nugap_order,
             g.value,
@@ -90,9 +109,72 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 "holds"
             } else {
                 "fails"
-            }
+            },
+            g.unstable_poles_p1,
+            g.unstable_poles_p2,
         ));
-        detail.push(json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal, "winding_condition": g.winding_condition, "model_file": file}));
+        detail.push(
+            json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
+            "at_st": g.at_hz * ch.st(m), "winding_condition": g.winding_condition,
+            "winding_number": g.winding_number,
+            "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+            "unstable_pole_st": unstable_st(&r.sys, ch.st(m))?,
+            "model_file": file}),
+        );
+        models.push((m, r.sys.clone()));
+    }
+    // Every pair (design model with the actuator included), and the chordal
+    // distance of each model to the design model against frequency.
+    let mut all = vec![(ch.design_mach, design_la.clone())];
+    all.extend(models.iter().cloned());
+    let mut pairs = Vec::new();
+    for i in 0..all.len() {
+        for j in i + 1..all.len() {
+            let g = nugap::nu_gap(&all[i].1, &all[j].1)?;
+            pairs.push(json!({"machs": [all[i].0, all[j].0], "nu_gap": g.value,
+                "max_chordal": g.max_chordal, "winding_condition": g.winding_condition}));
+            md.push_str(&format!(
+                "- nu-gap between the M = {} and M = {} models: {:.3} (largest chordal distance \
+                 {:.3}, winding condition {})\n",
+                all[i].0,
+                all[j].0,
+                g.value,
+                g.max_chordal,
+                if g.winding_condition {
+                    "holds"
+                } else {
+                    "fails"
+                }
+            ));
+        }
+    }
+    if !pairs.is_empty() {
+        md.push('\n');
+    }
+    let mut files = Vec::new();
+    if !models.is_empty() {
+        let nyq = 0.5 / ch.sample_dt;
+        let f: Vec<f64> = (1..=1500).map(|i| nyq * i as f64 / 1500.0).collect();
+        let mut curves = Vec::new();
+        for (m, sys) in &models {
+            let k = nugap::chordal_distance(sys, &design_la, &f)?;
+            let st = ch.st(*m);
+            curves.push(Curve::new(
+                format!("M = {m} against the design model"),
+                f.iter().map(|v| v * st).collect(),
+                k,
+            ));
+        }
+        lines(
+            &dir.join("nu_gap_chordal.png"),
+            "chordal distance to the design model (actuator included)",
+            "St = f L / U (of each model's Mach number)",
+            "kappa",
+            true,
+            false,
+            &curves,
+        )?;
+        files.push("nu_gap_chordal.png".to_string());
     }
     for m in &skipped {
         md.push_str(&format!(
@@ -117,11 +199,12 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     md.push_str(&table);
     Ok(StageResult {
-        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "not_identified": skipped}}),
+        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "pairs": pairs, "not_identified": skipped}}),
         markdown: md,
         files: detail
             .iter()
             .filter_map(|d| d["model_file"].as_str().map(str::to_string))
+            .chain(files)
             .collect(),
     })
 }
