@@ -142,6 +142,10 @@ impl Settings {
                     && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
             ),
             (
+                "band_st",
+                !(positive(s.band_st[0]) && s.band_st[1] > s.band_st[0]),
+            ),
+            (
                 "robust_gamma_factor",
                 !(s.robust_gamma_factor.is_finite() && s.robust_gamma_factor > 1.0),
             ),
@@ -158,7 +162,8 @@ impl Settings {
                  0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
                  observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
                  ratio > 0, refine_t > refine_skip and refine_t > lin_t, robust_gains a \
-                 non-empty list of positive numbers, robust_gamma_factor > 1)",
+                 non-empty list of positive numbers, robust_gamma_factor > 1, band_st = [lo, hi] \
+                 with 0 < lo < hi)",
                 errs.join(", ")
             );
         }
@@ -167,6 +172,12 @@ impl Settings {
             // chain's, known later, and does not change what parses.
             cavity_control::loop_shaping::parse_weight(&s.robust_weight, 1.0)
                 .map_err(|e| anyhow!("{origin}: [reproduce]: robust_weight: {e}"))?;
+        }
+        if !matches!(s.small_model.as_str(), "era" | "band") {
+            bail!(
+                "{origin}: [reproduce]: small_model = {:?}: expected \"era\" or \"band\"",
+                s.small_model
+            );
         }
         if !matches!(s.ocid.as_str(), "indirect" | "direct") {
             bail!(

@@ -110,6 +110,11 @@ pub struct Settings {
     pub nugap_machs: Vec<f64>,
     pub nugap_t: f64,
     pub nugap_order: usize,
+    /// St band of the band-limited balanced truncation reported beside
+    /// ERA's small model (stage 4/4b), and which small model the design
+    /// uses: "era" (the paper's) or "band".
+    pub band_st: [f64; 2],
+    pub small_model: String,
     /// Stage 10: the H-infinity loop-shaping regulator (issue 13) designed on
     /// the design model with the actuator, switched on at every Mach number.
     pub robust: bool,
@@ -173,6 +178,10 @@ impl Default for Settings {
             nugap_machs: vec![0.5, 0.7],
             nugap_t: 150.0,
             nugap_order: 10,
+            // Measured on the fast chain's 140-state model: St 0.15-1.6 keeps
+            // the three Rossiter peaks at 8 states (commit 74c18ac).
+            band_st: [0.15, 1.6],
+            small_model: "era".into(),
             robust: true,
             robust_weight: "1".into(),
             // 10^-2 .. 10^2 in 41 steps (10 per decade).

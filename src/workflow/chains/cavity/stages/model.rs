@@ -14,6 +14,7 @@ use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_
 use anyhow::Result;
 use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
+use cavity_control::reduce::band_limited_truncation;
 use cavity_control::{StateSpace, TimeSeries};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -415,6 +416,55 @@ fn identify_records(
     let mut fitq = figures(&est_id, &labelled(&chosen))?;
     let peaks = peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?;
     fitq["peaks"] = peaks.clone();
+    // Beside ERA's small model: the large one reduced to as many states by
+    // balancing on the gramians of the band `band_st` only
+    // (reduce::band_limited_truncation), which keeps the band's modes where
+    // ERA's full-band balancing keeps the strongest anywhere. Reported; the
+    // design uses it with `small_model = "band"`.
+    let st = ch.st(m);
+    let (band_sys, band_sv) = band_limited_truncation(
+        &models[&big].sys,
+        ch.s.band_st[0] / st,
+        ch.s.band_st[1] / st,
+        small,
+    )?;
+    let band_r = EraResult {
+        sys: band_sys,
+        hinf_bound: f64::NAN,
+        rank: band_sv.iter().filter(|&&v| v > 1e-14 * band_sv[0]).count(),
+        hankel_singular_values: band_sv,
+    };
+    let band_name = format!("{prefix}model-{small}-band.h5");
+    write_model(
+        &dir.join(&band_name),
+        &band_r,
+        markov,
+        method,
+        rec.source,
+        y_mean,
+        p,
+    )?;
+    files.push(band_name.clone());
+    let mut band_fig = figures(&est_id, &[(format!("{small}-band"), &band_r.sys)])?;
+    band_fig["peaks"] = peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?;
+    band_fig["band_st"] = json!(ch.s.band_st);
+    band_fig["file"] = json!(band_name);
+    if let Some(e) = &est_val {
+        band_fig["validation"] = figures(e, &[(format!("{small}-band"), &band_r.sys)])?;
+    }
+    fitq["band_limited"] = band_fig;
+    if ch.s.small_model == "band" {
+        // The design reads model-<small>.h5: the band-limited one.
+        write_model(
+            &dir.join(format!("{prefix}model-{small}.h5")),
+            &band_r,
+            markov,
+            method,
+            rec.source,
+            y_mean,
+            p,
+        )?;
+    }
     let validation = match &est_val {
         Some(e) => figures(e, &labelled(&chosen))?,
         None => Value::Null,
@@ -587,6 +637,51 @@ fn identification_md(
                 .join("; ")
         })
         .unwrap_or_default();
+    let bl = &fitq["band_limited"];
+    let band_line = if bl.is_null() {
+        String::new()
+    } else {
+        let pk = bl["peaks"]
+            .as_array()
+            .map(|v| {
+                v.iter()
+                    .map(|r| {
+                        format!(
+                            "St {} ({} dB) -> {} ({} dB)",
+                            f(&r["large"]["at"]),
+                            f(&r["large"]["db"]),
+                            f(&r["small"]["at"]),
+                            f(&r["small"]["db"])
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            })
+            .unwrap_or_default();
+        let q = &bl[format!("{small}-band")];
+        format!(
+            "Band-limited balanced truncation of the {big}-state model to {small} states (gramians \
+             over St {:?}; {}): magnitude / phase error {} / {} deg on the identification record; \
+             peaks {pk}{}.\n\n",
+            ch.s.band_st,
+            if ch.s.small_model == "band" {
+                "the design model"
+            } else {
+                "reported, not the design model"
+            },
+            f(&q["median_magnitude_error"]),
+            f(&q["median_phase_error_deg"]),
+            if bl["validation"].is_null() {
+                String::new()
+            } else {
+                format!(
+                    "; held-out {} / {} deg",
+                    f(&bl["validation"][format!("{small}-band")]["median_magnitude_error"]),
+                    f(&bl["validation"][format!("{small}-band")]["median_phase_error_deg"])
+                )
+            }
+        )
+    };
     format!(
         "{} time units of forcing (std {:e}, band {}, floor {} of it) of {} loop \
          at M = {}, the first {} left out; {} (observer order {p}, {} Markov parameters, \
@@ -595,7 +690,7 @@ fn identification_md(
          ({small}).\n\nAgainst the spectral estimate S(uw, y) / S(uw, u) in St {:?} at a \
          resolution of St {} (Welch, Hann, half-overlapping segments; medians over the band):\n\n\
          {table}\nThe {small}-state model's peaks against the {big}-state model's: {peaks}.\n\n\
-         Design-model poles (St, growth rate per D/a_inf): {}.",
+         {band_line}Design-model poles (St, growth rate per D/a_inf): {}.",
         rec.record_t,
         rec.std,
         ch.s.forcing_band
