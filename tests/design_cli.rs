@@ -374,3 +374,67 @@ fn without_out_identify_and_design_write_beside_the_cwd_and_say_so() {
     assert_eq!(j["wrote"], serde_json::json!(["lab-model-ctrl.h5"]));
     ControllerFile::read(dir.path().join("lab-model-ctrl.h5")).unwrap();
 }
+
+#[test]
+fn qx_output_weights_scale_like_the_control_weight() {
+    // Qx = C^T diag(w) C with one output and w = 2 at qu = 0.1 is the
+    // problem of w = 1 at qu = 0.05: the same gains.
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    write_model(&model, unstable_plant());
+    let m = model.to_str().unwrap();
+    let a = dir.path().join("a.h5");
+    let b = dir.path().join("b.h5");
+    let run = |extra: &[&str], out: &Path| {
+        let mut args = vec![
+            "design",
+            m,
+            "--noise-var",
+            "0.01",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = cavity(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--qu", "0.1", "--qx-output", "2"], &a);
+    run(&["--qu", "0.05"], &b);
+    let (ca, cb) = (
+        ControllerFile::read(&a).unwrap(),
+        ControllerFile::read(&b).unwrap(),
+    );
+    assert_eq!(ca.lqg_options().unwrap().qx_output, Some(vec![2.0]));
+    assert_eq!(cb.lqg_options().unwrap().qx_output, None);
+    let diff = (&ca.controller.c - &cb.controller.c)
+        .iter()
+        .fold(0.0f64, |acc, v| acc.max(v.abs()));
+    let scale = cb
+        .controller
+        .c
+        .iter()
+        .fold(0.0f64, |acc, v| acc.max(v.abs()));
+    // Measured 1e-15 relative: the DAREs are the same up to round-off.
+    assert!(diff < 1e-10 * scale, "{diff} of {scale}");
+    // One weight per output, each >= 0, not all zero.
+    for bad in ["1,2", "-1", "0"] {
+        let flag = format!("--qx-output={bad}");
+        let o = cavity(&[
+            "design",
+            m,
+            "--qu",
+            "0.1",
+            "--noise-var",
+            "0.01",
+            &flag,
+            "--out",
+            dir.path().join("c.h5").to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("qx_output"),
+            "{bad}: {err}"
+        );
+        assert!(!dir.path().join("c.h5").exists());
+    }
+}

@@ -5,8 +5,9 @@
 //! * attribute `method`: "lqg" (also when absent: files from before the
 //!   loop-shaping design) or "loop_shaping";
 //! * an LQG: datasets K (state-feedback gain), L (predictor gain), X
-//!   (control Riccati solution), Y (filter Riccati solution); attributes
-//!   qu, noise_var, process_var (f64);
+//!   (control Riccati solution), Y (filter Riccati solution), qx_output
+//!   (1 x outputs, only when given: Qx = C^T diag(w) C); attributes qu,
+//!   noise_var, process_var (f64);
 //! * a loop-shaping design: attributes gamma_factor, gamma_min, gamma, b
 //!   (the margin b(Gs, Ks) of the shaped loop), b_unshaped (f64) and
 //!   weight (the shaping weight as given, text);
@@ -183,8 +184,21 @@ impl ControllerFile {
             h5io::write_kind_and_str_attrs(f, h5io::kind::CONTROLLER, &self.attrs)?;
             let c = &self.controller;
             let mut mats = vec![("A", &c.a), ("B", &c.b), ("C", &c.c), ("D", &c.d)];
-            if let DesignRecord::Lqg { k, l, x, y, .. } = &self.design {
+            let qx;
+            if let DesignRecord::Lqg {
+                k,
+                l,
+                x,
+                y,
+                options,
+            } = &self.design
+            {
                 mats.extend([("K", k), ("L", l), ("X", x), ("Y", y)]);
+                if let Some(w) = &options.qx_output {
+                    qx = Array2::from_shape_vec((1, w.len()), w.clone())
+                        .expect("a 1 x n matrix holds n values");
+                    mats.push(("qx_output", &qx));
+                }
             }
             for (name, m) in mats {
                 // Designs can hand back transposed (column-major) views:
@@ -246,6 +260,24 @@ impl ControllerFile {
         let design = match method.as_str() {
             "lqg" => DesignRecord::Lqg {
                 options: LqgOptions {
+                    qx_output: if r.has("qx_output") {
+                        let w = r.matrix("qx_output")?;
+                        if w.nrows() != 1
+                            || w.ncols() != controller.n_inputs()
+                            || w.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+                        {
+                            return Err(r
+                                .error(format!(
+                                    "dataset qx_output {:?}: expected 1 x {} finite weights >= 0",
+                                    w.dim(),
+                                    controller.n_inputs()
+                                ))
+                                .into());
+                        }
+                        Some(w.row(0).to_vec())
+                    } else {
+                        None
+                    },
                     qu: nonneg("qu")?,
                     noise_var: nonneg("noise_var")?,
                     process_var: nonneg("process_var")?,

@@ -38,8 +38,15 @@ impl ExportInfo {
         for (name, v) in cf.design.numeric_attrs() {
             attrs.push((name.into(), json!(v)));
         }
-        if let crate::controller_io::DesignRecord::LoopShaping(r) = &cf.design {
-            attrs.push(("weight".into(), json!(r.weight)));
+        match &cf.design {
+            crate::controller_io::DesignRecord::LoopShaping(r) => {
+                attrs.push(("weight".into(), json!(r.weight)));
+            }
+            crate::controller_io::DesignRecord::Lqg { options, .. } => {
+                if let Some(w) = &options.qx_output {
+                    attrs.push(("qx_output".into(), json!(w)));
+                }
+            }
         }
         if let Some(a) = cf.design.actuator() {
             attrs.push(("actuator_wn".into(), json!(a.wn)));

@@ -37,6 +37,9 @@ pub struct LqgOptions {
     pub process_var: f64,
     /// Optional actuator in series before the plant, discretized by ZOH.
     pub actuator: Option<Actuator>,
+    /// State weight Qx = C^T diag(w) C, one weight per output (None: all 1,
+    /// the paper's Qx = C^T C).
+    pub qx_output: Option<Vec<f64>>,
 }
 
 impl LqgOptions {
@@ -46,6 +49,7 @@ impl LqgOptions {
             noise_var,
             process_var: 1.0,
             actuator: None,
+            qx_output: None,
         }
     }
 }
@@ -138,7 +142,27 @@ pub fn design(model: &StateSpace, opt: &LqgOptions) -> Result<Lqg> {
     };
     let (a, b, c, d) = (&plant.a, &plant.b, &plant.c, &plant.d);
     let (p, q) = (plant.n_inputs(), plant.n_outputs());
-    let qx = c.t().dot(c);
+    let qx = match &opt.qx_output {
+        None => c.t().dot(c),
+        Some(w) => {
+            if w.len() != q {
+                return Err(ControlError::invalid(format!(
+                    "qx_output has {} weight(s) but the model has {q} output(s); give one per output",
+                    w.len()
+                )));
+            }
+            if w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || w.iter().all(|v| *v == 0.0) {
+                return Err(ControlError::invalid(format!(
+                    "qx_output = {w:?}: expected finite weights >= 0, not all zero"
+                )));
+            }
+            let mut wc = c.clone();
+            for (i, mut row) in wc.rows_mut().into_iter().enumerate() {
+                row *= w[i];
+            }
+            c.t().dot(&wc)
+        }
+    };
     let qu = Array2::<f64>::eye(p) * opt.qu;
     let ctrl = dlqr(a, b, &qx, &qu)?;
     let w = b.dot(&b.t()) * opt.process_var;

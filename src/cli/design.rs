@@ -37,6 +37,10 @@ pub struct Args {
     /// LQG: process noise variance at the plant input [default: 1].
     #[arg(long)]
     pub process_var: Option<f64>,
+    /// LQG: one state weight per output, Qx = C^T diag(W) C (default: all
+    /// 1, the paper's Qx = C^T C).
+    #[arg(long, value_delimiter = ',', value_name = "W")]
+    pub qx_output: Vec<f64>,
     /// Actuator L(s) = K wn^2 / (s^2 + 2 zeta wn s + wn^2) in series: WN,ZETA,K.
     #[arg(long)]
     pub actuator: Option<String>,
@@ -124,6 +128,7 @@ pub fn run(args: Args) -> Result<()> {
             only("--qu", args.qu.is_some(), "lqg")?;
             only("--noise-var", args.noise_var.is_some(), "lqg")?;
             only("--process-var", args.process_var.is_some(), "lqg")?;
+            only("--qx-output", !args.qx_output.is_empty(), "lqg")?;
             run_loop_shaping(args)
         }
     }
@@ -146,6 +151,7 @@ fn run_lqg(args: Args) -> Result<()> {
         v.with_context(|| format!("{flag} is required with --method lqg (the default)"))
     };
     let opt = LqgOptions {
+        qx_output: (!args.qx_output.is_empty()).then(|| args.qx_output.clone()),
         qu: need(args.qu, "--qu")?,
         noise_var: need(args.noise_var, "--noise-var")?,
         process_var: args.process_var.unwrap_or(1.0),
@@ -199,6 +205,7 @@ fn run_lqg(args: Args) -> Result<()> {
             "qu": opt.qu,
             "noise_var": opt.noise_var,
             "process_var": opt.process_var,
+            "qx_output": opt.qx_output,
             "actuator": actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
             "closed_loop_poles": poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
             "closed_loop_spectral_radius": radius,

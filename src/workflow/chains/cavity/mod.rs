@@ -415,6 +415,7 @@ pub(super) fn forcing_std(dir: &Path) -> Result<f64> {
 pub(super) fn lqg_options(ch: &Chain) -> LqgOptions {
     let [wn, zeta, k] = ch.s.actuator;
     LqgOptions {
+        qx_output: None,
         qu: ch.s.qu,
         noise_var: ch.s.noise_var,
         process_var: ch.s.process_var,
