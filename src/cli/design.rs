@@ -412,8 +412,10 @@ fn run_loop_shaping(args: Args) -> Result<()> {
     let gaps: Vec<_> = r
         .nu_gaps
         .iter()
-        .map(|(n, g)| {
+        .zip(&r.other_radii)
+        .map(|((n, g), rho)| {
             json!({
+                "closed_loop_spectral_radius": rho,
                 "model": n,
                 "nu_gap": g.value,
                 "max_chordal": g.max_chordal,
@@ -493,9 +495,10 @@ fn run_loop_shaping(args: Args) -> Result<()> {
                 .unwrap_or_default()
         );
     }
-    for (n, g) in &r.nu_gaps {
+    for ((n, g), rho) in r.nu_gaps.iter().zip(&r.other_radii) {
         println!(
-            "nu-gap to {n}: {:.4} ({}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}",
+            "nu-gap to {n}: {:.4} ({}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}; \
+             closed loop with it: spectral radius {rho:.6} ({})",
             g.value,
             if g.winding_condition {
                 "winding condition holds"
@@ -510,7 +513,8 @@ fn run_loop_shaping(args: Args) -> Result<()> {
                 ": stabilized for certain"
             } else {
                 ": beyond b, not guaranteed (--force)"
-            }
+            },
+            if *rho < 1.0 { "stable" } else { "unstable" }
         );
     }
     for p in crate::cli::written(out, args.png.as_ref()) {

@@ -118,6 +118,9 @@ pub struct Robust {
     /// delta_nu(Gs, W1 G_i) for each further model, with its name: below
     /// `ls.b`, the regulator stabilizes that plant for certain.
     pub nu_gaps: Vec<(String, NuGap)>,
+    /// Spectral radius of the regulator's loop with each further model
+    /// (below 1: it holds that model, whatever the nu-gap says).
+    pub other_radii: Vec<f64>,
 }
 
 impl Robust {
@@ -149,6 +152,7 @@ pub fn loop_shaping(
         None
     };
     let mut nu_gaps = Vec::new();
+    let mut other_radii = Vec::new();
     for (name, m) in others {
         let p = match opt.actuator {
             Some(a) => StateSpace::actuator(a.wn, a.zeta, a.k, m.dt)?.series(m)?,
@@ -160,6 +164,7 @@ pub fn loop_shaping(
             .with_context(|| format!("{name}: does not fit the design model"))?;
         let g = nugap::nu_gap(&ls.shaped, &shaped).with_context(|| format!("nu-gap to {name}"))?;
         nu_gaps.push((name.clone(), g));
+        other_radii.push(p.feedback(&ls.controller, -1.0)?.spectral_radius()?);
     }
     Ok(Robust {
         ls,
@@ -167,6 +172,7 @@ pub fn loop_shaping(
         radius,
         margins,
         nu_gaps,
+        other_radii,
     })
 }
 
