@@ -76,7 +76,10 @@ fn loop_shaping_design_writes_a_robust_regulator() {
     assert_eq!(gap["winding_condition"], true);
     assert!(gap["nu_gap"].as_f64().unwrap() < b, "{j}");
     assert_eq!(gap["within_margin"], true);
-    assert!(gap["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0, "{j}");
+    assert!(
+        gap["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0,
+        "{j}"
+    );
 
     // The file: the loop-shaping record, the operating point, and the loop
     // with the design plant (actuator in front) stable.

@@ -95,11 +95,14 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         )?;
         let g = nugap::nu_gap(&r.sys, &design_la)?;
         gaps.insert(format!("{m}"), g.value);
+        // The regulator with the off-design model: the loop the DNS ran.
+        let rho = r.sys.feedback(&d.controller, -1.0)?.spectral_radius()?;
         md.push_str(&format!(
             "M = {m}: {method} in the LQG loop ({} time units, forcing std {std:e}, relative \
              residual {rel:.3}), ERA at {} states (actuator and flow): nu-gap to the design \
              model with the actuator {:.3} (largest chordal distance {:.3} at St {:.3}, winding \
-             condition {}; unstable poles {} at M = {m} and {} in the design model).\n\n",
+             condition {}; unstable poles {} at M = {m} and {} in the design model); the \
+             regulator's loop with this model has spectral radius {rho:.4}.\n\n",
             ch.s.nugap_t,
             ch.s.nugap_order,
             g.value,
@@ -118,6 +121,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "at_st": g.at_hz * ch.st(m), "winding_condition": g.winding_condition,
             "winding_number": g.winding_number,
             "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+            "lqg_closed_loop_spectral_radius": rho,
             "unstable_pole_st": unstable_st(&r.sys, ch.st(m))?,
             "model_file": file}),
         );

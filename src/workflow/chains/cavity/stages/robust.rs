@@ -69,6 +69,16 @@ fn trial(
     Ok(Trial { gain, ls, gaps })
 }
 
+/// The spectral radius of `controller`'s loop (u = uw - uf) with the
+/// stage-9 model at Mach number m (actuator + flow).
+fn radius_with(controller: &StateSpace, others: &[(f64, StateSpace)], m: f64) -> Result<f64> {
+    let (_, p) = others
+        .iter()
+        .find(|(mm, _)| *mm == m)
+        .context("no stage-9 model at that Mach number")?;
+    Ok(p.feedback(controller, -1.0)?.spectral_radius()?)
+}
+
 pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.robust {
         return Ok(StageResult {
@@ -150,7 +160,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     for (m, g) in &t.gaps {
         md.push_str(&format!(
             "- M = {m}: nu-gap {:.3} to the shaped design plant (largest chordal distance {:.3} \
-             at St {:.3}; winding condition {}; unstable poles {} (design) and {} (M = {m})): {}\n",
+             at St {:.3}; winding condition {}; unstable poles {} (design) and {} (M = {m})): {}; \
+             the regulator's loop with that model has spectral radius {:.4}\n",
             g.value,
             g.max_chordal,
             g.at_hz * ch.st(*m),
@@ -165,7 +176,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 "within b, stabilized for certain"
             } else {
                 "beyond b, not guaranteed"
-            }
+            },
+            radius_with(&t.ls.controller, &others, *m)?
         ));
     }
     md.push_str(
@@ -208,12 +220,15 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let gaps: Vec<Value> = t
         .gaps
         .iter()
-        .map(|(m, g)| {
-            json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
+        .map(|(m, g)| -> Result<Value> {
+            Ok(
+                json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
+                   "closed_loop_spectral_radius": radius_with(&t.ls.controller, &others, *m)?,
                    "at_st": g.at_hz * ch.st(*m), "winding_condition": g.winding_condition,
-                   "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2]})
+                   "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2]}),
+            )
         })
-        .collect();
+        .collect::<Result<_>>()?;
     let closed: Vec<Value> = rows
         .iter()
         .map(|o| {
