@@ -323,3 +323,62 @@ fn figures_at_a_resolution_tell_the_true_model_from_a_wrong_one() {
     ]);
     assert!(!ok && err.contains("--band"), "{err}");
 }
+
+/// `cavity validate`'s time-domain figures (issue 14 item 7) on the
+/// closed-loop record: the true model predicts it closely and leaves white
+/// residuals; the wrong one does neither as well; the pole table holds the
+/// true model's two pairs.
+#[test]
+fn time_domain_fit_residual_test_and_pole_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let sys = plant(0.97);
+    let data = dir.path().join("cl.h5");
+    closed_loop_record(&sys, 20_000).write_h5(&data).unwrap();
+    let (good, wrong) = (dir.path().join("good.h5"), dir.path().join("wrong.h5"));
+    write_model(&sys, &good);
+    write_model(&plant(0.92), &wrong);
+    let td = |m: &Path| -> serde_json::Value {
+        let (ok, out, err) = cavity(&[
+            "validate",
+            m.to_str().unwrap(),
+            data.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(ok, "{err}");
+        serde_json::from_str::<serde_json::Value>(out.trim()).unwrap()["time_domain"].clone()
+    };
+    let (g, w) = (td(&good), td(&wrong));
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+    eprintln!(
+        "true: {:.1} / {:.1} / {:?}; wrong: {:.1} / {:.1}",
+        f(&g, "one_step_fit_pct"),
+        f(&g, "horizon_fit_pct"),
+        g["simulation_fit_pct"],
+        f(&w, "one_step_fit_pct"),
+        f(&w, "horizon_fit_pct")
+    );
+    // The record is the true model's with sensor noise (std 0.3, fed back):
+    // the residuals are that noise, white.
+    assert_eq!(g["whiteness"]["white"], true, "{}", g["whiteness"]);
+    assert_eq!(w["whiteness"]["white"], false, "{}", w["whiteness"]);
+    // Measured 62.0% against 59.6%: the noise (std 0.3) bounds both fits;
+    // the residual test is what tells the models apart.
+    assert!(
+        f(&g, "horizon_fit_pct") > f(&w, "horizon_fit_pct") + 1.0,
+        "{g} {w}"
+    );
+    // In closed loop the residuals correlate with u at lag 0 through the
+    // feedback (u = uw - 0.5 (y + noise)): not "uncorrelated with u".
+    assert_eq!(g["whiteness"]["white_and_uncorrelated_with_u"], false);
+    assert!(
+        g["simulation_fit_pct"].is_number(),
+        "stable model: a simulation fit"
+    );
+    let poles = g["poles"].as_array().unwrap();
+    assert_eq!(poles.len(), 2);
+    let mags: Vec<f64> = poles.iter().map(|p| f(p, "magnitude")).collect();
+    assert!(
+        (mags[0] - 0.97).abs() < 1e-12 && (mags[1] - 0.9).abs() < 1e-12,
+        "{mags:?}"
+    );
+}

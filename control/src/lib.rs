@@ -31,6 +31,7 @@ pub mod riccati;
 pub mod signals;
 pub mod spectral;
 pub mod timeseries;
+pub mod validation;
 
 pub use error::{ControlError, Result};
 pub use lti::StateSpace;

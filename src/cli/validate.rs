@@ -48,6 +48,12 @@ pub struct Args {
     /// Coherence (uw-y and uw-u) from which a frequency counts as well measured.
     #[arg(long, default_value_t = 0.8)]
     pub min_coherence: f64,
+    /// Samples ahead of the k-step prediction fit (NRMSE %, as `compare`).
+    #[arg(long, default_value_t = 10)]
+    pub horizon: usize,
+    /// Lags of the residual correlation test (as `resid`).
+    #[arg(long, default_value_t = 25)]
+    pub lags: usize,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -116,6 +122,7 @@ pub fn run(args: Args) -> Result<()> {
             v["model"]["median_phase_error_deg"],
         );
     }
+    let td = time_domain(&m.sys, &ts, &args)?;
     let opt = welch(args.segment);
     let y = ts.y.column(0).to_vec();
     let u = ts.u.column(0).to_vec();
@@ -152,7 +159,7 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::json!({
                 "estimator": kind, "frequencies": f, "model_mag_db": mm, "model_phase_deg": mp,
                 "estimate_mag_db": em, "estimate_phase_deg": ep, "coherence": coh,
-                "figures": fig,
+                "figures": fig, "time_domain": td,
             })
         );
     } else {
@@ -165,6 +172,97 @@ pub fn run(args: Args) -> Result<()> {
             f.len(),
             good.len()
         );
+        print_time_domain(&td, args.scale);
     }
     Ok(())
+}
+
+/// The time-domain figures of `validation`: NRMSE fits of the model's
+/// Kalman predictor (one step, `--horizon` steps, and the simulation when
+/// the model is stable), the residual correlation test and the pole table.
+fn time_domain(
+    sys: &cavity_control::StateSpace,
+    ts: &cavity_control::TimeSeries,
+    args: &Args,
+) -> Result<serde_json::Value> {
+    use cavity_control::validation::{pole_table, predictive_fit, whiteness};
+    let u = ts.u.column(0).to_vec();
+    let y = ts.y.column(0).to_vec();
+    // The model was fitted to fluctuations about the record's mean.
+    let um = u.iter().sum::<f64>() / u.len() as f64;
+    let ym = y.iter().sum::<f64>() / y.len() as f64;
+    let u: Vec<f64> = u.iter().map(|v| v - um).collect();
+    let y: Vec<f64> = y.iter().map(|v| v - ym).collect();
+    let f = predictive_fit(sys, &u, &y, args.horizon).context("time-domain fit")?;
+    let w = whiteness(&f.residuals, &u[u.len() - f.residuals.len()..], args.lags)?;
+    let poles: Vec<_> = pole_table(sys)?
+        .iter()
+        .map(|p| {
+            serde_json::json!({"z": [p.z.re, p.z.im], "magnitude": p.magnitude,
+                "freq": p.freq * args.scale, "damping": p.damping, "growth_rate": p.growth_rate})
+        })
+        .collect();
+    Ok(serde_json::json!({
+        "noise_ratio": f.ratio,
+        "one_step_fit_pct": f.one_step_fit,
+        "horizon": f.horizon_fit.0,
+        "horizon_fit_pct": f.horizon_fit.1,
+        "simulation_fit_pct": f.simulation_fit,
+        "whiteness": {
+            "lags": w.lags, "bound_99": w.bound,
+            "autocorrelation": w.autocorrelation, "cross_correlation": w.cross_correlation,
+            "auto_outside": w.auto_outside, "cross_outside": w.cross_outside,
+            "ljung_box_q": w.auto_q, "ljung_box_q_limit_99": w.auto_q_limit,
+            "cross_q": w.cross_q, "cross_q_limit_99": w.cross_q_limit,
+            "white": w.auto_white(), "white_and_uncorrelated_with_u": w.passes(),
+        },
+        "poles": poles,
+        "freq_scale": args.scale,
+    }))
+}
+
+fn print_time_domain(td: &serde_json::Value, scale: f64) {
+    let pct = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.1}%"));
+    println!(
+        "time-domain fit (NRMSE, Kalman predictor of noise ratio {:.3e}): one step {}, {} steps \
+         ahead {}, simulation {}",
+        td["noise_ratio"].as_f64().unwrap_or(f64::NAN),
+        pct(&td["one_step_fit_pct"]),
+        td["horizon"],
+        pct(&td["horizon_fit_pct"]),
+        if td["simulation_fit_pct"].is_null() {
+            "- (the model is unstable)".to_string()
+        } else {
+            pct(&td["simulation_fit_pct"])
+        }
+    );
+    let w = &td["whiteness"];
+    println!(
+        "residuals: Ljung-Box Q = {:.1} (99% limit {:.1}, {}), {} of {} lags outside +-{:.4}; \
+         cross-correlation with u: {:.1} (limit {:.1}), {} lags outside",
+        w["ljung_box_q"].as_f64().unwrap_or(f64::NAN),
+        w["ljung_box_q_limit_99"].as_f64().unwrap_or(f64::NAN),
+        if w["white"] == true {
+            "white"
+        } else {
+            "not white"
+        },
+        w["auto_outside"],
+        w["lags"],
+        w["bound_99"].as_f64().unwrap_or(f64::NAN),
+        w["cross_q"].as_f64().unwrap_or(f64::NAN),
+        w["cross_q_limit_99"].as_f64().unwrap_or(f64::NAN),
+        w["cross_outside"],
+    );
+    let axis = if scale == 1.0 { "freq" } else { "freq x scale" };
+    println!("poles (one per pair): |z|, {axis}, damping ratio, growth rate per time unit");
+    for p in td["poles"].as_array().into_iter().flatten() {
+        println!(
+            "  {:.6}  {:.4}  {:+.4}  {:+.4e}",
+            p["magnitude"].as_f64().unwrap_or(f64::NAN),
+            p["freq"].as_f64().unwrap_or(f64::NAN),
+            p["damping"].as_f64().unwrap_or(f64::NAN),
+            p["growth_rate"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
 }
