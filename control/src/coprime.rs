@@ -128,9 +128,10 @@ pub(crate) mod tests {
 
     /// The notes' SISO demo plant (section 3): three modal blocks, one
     /// unstable lightly damped pair, dt = 0.1, D = 0.
-    pub(crate) fn demo_siso() -> StateSpace {
-        let blocks = [(1.015, 0.6), (0.97, 0.25), (0.90, 1.5)];
-        let mut a = Array2::zeros((6, 6));
+    /// Modal blocks [[r cos t, r sin t], [-r sin t, r cos t]], as the notes'.
+    fn modal(blocks: &[(f64, f64)]) -> Array2<f64> {
+        let n = 2 * blocks.len();
+        let mut a = Array2::zeros((n, n));
         for (i, (r, t)) in blocks.iter().enumerate() {
             let (c, s) = (r * f64::cos(*t), r * f64::sin(*t));
             a[[2 * i, 2 * i]] = c;
@@ -138,8 +139,12 @@ pub(crate) mod tests {
             a[[2 * i + 1, 2 * i]] = -s;
             a[[2 * i + 1, 2 * i + 1]] = c;
         }
+        a
+    }
+
+    pub(crate) fn demo_siso() -> StateSpace {
         StateSpace::new(
-            a,
+            modal(&[(1.015, 0.6), (0.97, 0.25), (0.90, 1.5)]),
             array![[0.3], [-0.2], [0.5], [0.1], [-0.4], [0.25]],
             array![[0.2, 0.4, -0.3, 0.35, 0.15, -0.25]],
             array![[0.0]],
@@ -150,17 +155,8 @@ pub(crate) mod tests {
 
     /// The notes' 2x2 demo plant with D != 0 (section 3).
     pub(crate) fn demo_mimo() -> StateSpace {
-        let blocks = [(1.015, 0.8), (0.96, 0.3), (0.85, 2.0)];
-        let mut a = Array2::zeros((6, 6));
-        for (i, (r, t)) in blocks.iter().enumerate() {
-            let (c, s) = (r * f64::cos(*t), r * f64::sin(*t));
-            a[[2 * i, 2 * i]] = c;
-            a[[2 * i, 2 * i + 1]] = s;
-            a[[2 * i + 1, 2 * i]] = -s;
-            a[[2 * i + 1, 2 * i + 1]] = c;
-        }
         StateSpace::new(
-            a,
+            modal(&[(1.015, 0.8), (0.96, 0.3), (0.85, 2.0)]),
             array![
                 [0.3, 0.1],
                 [-0.2, 0.4],

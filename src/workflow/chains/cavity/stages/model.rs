@@ -620,29 +620,10 @@ fn identification_md(
             validation,
         ));
     }
-    let peaks = fitq["peaks"]
-        .as_array()
-        .map(|v| {
-            v.iter()
-                .map(|r| {
-                    format!(
-                        "St {} ({} dB) -> {} ({} dB)",
-                        f(&r["large"]["at"]),
-                        f(&r["large"]["db"]),
-                        f(&r["small"]["at"]),
-                        f(&r["small"]["db"])
-                    )
-                })
-                .collect::<Vec<_>>()
-                .join("; ")
-        })
-        .unwrap_or_default();
-    let bl = &fitq["band_limited"];
-    let band_line = if bl.is_null() {
-        String::new()
-    } else {
-        let pk = bl["peaks"]
-            .as_array()
+    // "St a (x dB) -> b (y dB); ...": each large-model peak and the small
+    // model's nearest.
+    let peaks_text = |p: &Value| -> String {
+        p.as_array()
             .map(|v| {
                 v.iter()
                     .map(|r| {
@@ -657,7 +638,14 @@ fn identification_md(
                     .collect::<Vec<_>>()
                     .join("; ")
             })
-            .unwrap_or_default();
+            .unwrap_or_default()
+    };
+    let peaks = peaks_text(&fitq["peaks"]);
+    let bl = &fitq["band_limited"];
+    let band_line = if bl.is_null() {
+        String::new()
+    } else {
+        let pk = peaks_text(&bl["peaks"]);
         let q = &bl[format!("{small}-band")];
         format!(
             "Band-limited balanced truncation of the {big}-state model to {small} states (gramians \
