@@ -1,5 +1,6 @@
 //! End-to-end tests of `cavity identify` on records the tests generate.
 
+mod common;
 use cavity_control::TimeSeries;
 use ndarray::Array2;
 use std::path::Path;
@@ -327,4 +328,35 @@ fn outputs_and_skip_select_the_fit_and_the_operating_point_reaches_the_controlle
     let (ok, _, err) = run(&["--skip=-1"]);
     assert!(!ok);
     assert!(err.contains("--skip"), "{err}");
+}
+
+#[test]
+fn a_diverged_record_is_refused_with_its_row() {
+    // A loop that blew up records values the regressions cannot square
+    // (seen: 1e294, and OCID failed with "SVD did not converge").
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("div.csv");
+    let mut text = String::from("time,y,uw,uf\n");
+    for k in 0..400 {
+        let y = if k > 50 { 1e200 } else { 0.01 * k as f64 };
+        let uw = if k % 3 == 0 { -1.0 } else { 1.0 };
+        text.push_str(&format!("{},{y:e},{uw},0\n", k as f64 * 0.01));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let out = dir.path().join("m.h5");
+    let o = common::cavity(&[
+        "identify",
+        csv.to_str().unwrap(),
+        "--order",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("y reaches 1.000e200 at row 51: the recorded loop diverged"),
+        "{err}"
+    );
+    assert!(!out.exists());
 }

@@ -64,8 +64,29 @@ pub struct Markov {
     pub controller_markov: Option<Array3<f64>>,
 }
 
+/// Largest |value| the regressions take: they square the data, and beyond
+/// 1e150 the squares overflow (a diverged loop's record reached 1e294 and
+/// OCID failed with "SVD did not converge").
+const LARGEST_SAMPLE: f64 = 1e150;
+
 /// OKID or OCID on the record, as `opt.route` says.
 pub fn markov(ts: &TimeSeries, opt: &IdentifyOptions) -> Result<Markov> {
+    let mut chans = vec![("y", &ts.y), ("u", &ts.u)];
+    chans.extend(ts.uw.as_ref().map(|a| ("uw", a)));
+    chans.extend(ts.uf.as_ref().map(|a| ("uf", a)));
+    for (name, a) in chans {
+        if let Some((row, v)) = a
+            .rows()
+            .into_iter()
+            .enumerate()
+            .find_map(|(i, r)| r.iter().find(|v| v.abs() > LARGEST_SAMPLE).map(|v| (i, *v)))
+        {
+            anyhow::bail!(
+                "{name} reaches {v:.3e} at row {row}: the recorded loop diverged (or the units are \
+                 wrong); identification needs |values| below {LARGEST_SAMPLE:e}"
+            );
+        }
+    }
     let o = OkidOptions {
         observer_order: opt.observer_order,
         n_markov: opt.n_markov,
