@@ -9,7 +9,6 @@ use cavity_control::StateSpace;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
 use serde_json::json;
-use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -70,7 +69,7 @@ pub fn run(args: Args) -> Result<()> {
         for (f, k) in f.iter().zip(&k) {
             s.push_str(&format!("{f:.9e},{k:.9e}\n"));
         }
-        write_atomic(path, s.as_bytes())?;
+        cavity_control::h5io::write_text_atomic(path, &s)?;
         wrote.push(path.display().to_string());
     }
     if let Some(path) = &args.png {
@@ -133,22 +132,6 @@ pub fn run(args: Args) -> Result<()> {
         for w in wrote {
             println!("wrote {w}");
         }
-    }
-    Ok(())
-}
-
-/// Writes through a temporary file beside `path`, so a failure leaves none.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp-write");
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("cannot write {}", path.display()));
     }
     Ok(())
 }
