@@ -54,6 +54,17 @@ pub struct NuGap {
     pub min_det: f64,
 }
 
+impl NuGap {
+    /// "holds" or "fails": the winding condition, for reports.
+    pub fn winding(&self) -> &'static str {
+        if self.winding_condition {
+            "holds"
+        } else {
+            "fails"
+        }
+    }
+}
+
 /// Poles closer than this to the unit circle count as on it.
 const ON_CIRCLE: f64 = 1e-9;
 

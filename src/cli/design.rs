@@ -341,10 +341,15 @@ fn run_loop_shaping(args: Args) -> Result<()> {
         actuator,
     };
     let mut others = Vec::new();
+    // Each further model as the design plant is: the actuator in front.
     for p in &args.models {
         let m =
             ModelFile::read(p).with_context(|| format!("--models: cannot read {}", p.display()))?;
-        others.push((p.display().to_string(), m.sys));
+        let plant = match actuator {
+            Some(a) => StateSpace::actuator(a.wn, a.zeta, a.k, m.sys.dt)?.series(&m.sys)?,
+            None => m.sys,
+        };
+        others.push((p.display().to_string(), plant));
     }
     let r = pdesign::loop_shaping(&model.sys, &opt, &others).with_context(|| {
         format!(
@@ -361,16 +366,16 @@ fn run_loop_shaping(args: Args) -> Result<()> {
     }
     let largest = r.largest_gap();
     let beyond: Vec<&str> = r
-        .nu_gaps
+        .others
         .iter()
-        .filter(|(_, g)| g.value >= ls.b)
-        .map(|(n, _)| n.as_str())
+        .filter(|o| o.gap.value >= ls.b)
+        .map(|o| o.name.as_str())
         .collect();
     if !beyond.is_empty() && !args.force {
         let list = r
-            .nu_gaps
+            .others
             .iter()
-            .map(|(n, g)| format!("{n}: {:.3}", g.value))
+            .map(|o| format!("{}: {:.3}", o.name, o.gap.value))
             .collect::<Vec<_>>()
             .join(", ");
         bail!(
@@ -410,13 +415,13 @@ fn run_loop_shaping(args: Args) -> Result<()> {
     }
     let m = r.margins.as_ref();
     let gaps: Vec<_> = r
-        .nu_gaps
+        .others
         .iter()
-        .zip(&r.other_radii)
-        .map(|((n, g), rho)| {
+        .map(|o| {
+            let g = &o.gap;
             json!({
-                "closed_loop_spectral_radius": rho,
-                "model": n,
+                "closed_loop_spectral_radius": o.radius,
+                "model": o.name,
                 "nu_gap": g.value,
                 "max_chordal": g.max_chordal,
                 "at_freq": g.at_hz,
@@ -452,7 +457,7 @@ fn run_loop_shaping(args: Args) -> Result<()> {
             "phase_margin_deg": m.map(|m| finite(m.phase_margin_deg)),
             "phase_margin_freq": m.and_then(|m| m.phase_margin_hz),
             "nu_gaps": gaps,
-            "largest_nu_gap": if r.nu_gaps.is_empty() { serde_json::Value::Null } else { json!(largest) },
+            "largest_nu_gap": if r.others.is_empty() { serde_json::Value::Null } else { json!(largest) },
             "forced": args.force && !beyond.is_empty(),
             "riccati_residual": ls.riccati_residual,
             "out": out.display().to_string(),
@@ -495,16 +500,13 @@ fn run_loop_shaping(args: Args) -> Result<()> {
                 .unwrap_or_default()
         );
     }
-    for ((n, g), rho) in r.nu_gaps.iter().zip(&r.other_radii) {
+    for o in &r.others {
+        let (n, g, rho) = (&o.name, &o.gap, o.radius);
         println!(
-            "nu-gap to {n}: {:.4} ({}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}; \
+            "nu-gap to {n}: {:.4} (winding condition {}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}; \
              closed loop with it: spectral radius {rho:.6} ({})",
             g.value,
-            if g.winding_condition {
-                "winding condition holds"
-            } else {
-                "winding condition fails"
-            },
+            g.winding(),
             g.max_chordal,
             g.at_hz,
             g.unstable_poles_p1,
@@ -514,7 +516,7 @@ fn run_loop_shaping(args: Args) -> Result<()> {
             } else {
                 ": beyond b, not guaranteed (--force)"
             },
-            if *rho < 1.0 { "stable" } else { "unstable" }
+            if rho < 1.0 { "stable" } else { "unstable" }
         );
     }
     for p in crate::cli::written(out, args.png.as_ref()) {

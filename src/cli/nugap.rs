@@ -78,11 +78,7 @@ pub fn run(args: Args) -> Result<()> {
             &format!(
                 "chordal distance: nu-gap {:.3} (winding condition {})",
                 g.value,
-                if g.winding_condition {
-                    "holds"
-                } else {
-                    "fails"
-                }
+                g.winding()
             ),
             "frequency (cycles per time unit of dt)",
             "kappa",
@@ -113,11 +109,7 @@ pub fn run(args: Args) -> Result<()> {
             "nu-gap {:.6}: winding condition {} (winding number {}); largest chordal distance \
              {:.6} at f = {:.4e} (cycles per time unit of dt)",
             g.value,
-            if g.winding_condition {
-                "holds"
-            } else {
-                "fails"
-            },
+            g.winding(),
             g.winding_number,
             g.max_chordal,
             g.at_hz

@@ -115,31 +115,36 @@ pub struct Robust {
     pub closed_loop_poles: Vec<Complex64>,
     pub radius: f64,
     pub margins: Option<Margins>,
-    /// delta_nu(Gs, W1 G_i) for each further model, with its name: below
-    /// `ls.b`, the regulator stabilizes that plant for certain.
-    pub nu_gaps: Vec<(String, NuGap)>,
-    /// Spectral radius of the regulator's loop with each further model
-    /// (below 1: it holds that model, whatever the nu-gap says).
-    pub other_radii: Vec<f64>,
+    /// Each further plant, in the order given.
+    pub others: Vec<OtherPlant>,
+}
+
+/// A further plant against a loop-shaping design.
+pub struct OtherPlant {
+    pub name: String,
+    /// delta_nu(Gs, W1 G_i): below `ls.b`, the regulator stabilizes that
+    /// plant for certain.
+    pub gap: NuGap,
+    /// Spectral radius of the regulator's loop with the plant (below 1: it
+    /// holds that plant, whatever the nu-gap says).
+    pub radius: f64,
 }
 
 impl Robust {
-    /// The largest nu-gap to a further model (0 with none).
+    /// The largest nu-gap to a further plant (0 with none).
     pub fn largest_gap(&self) -> f64 {
-        self.nu_gaps
-            .iter()
-            .map(|(_, g)| g.value)
-            .fold(0.0, f64::max)
+        self.others.iter().map(|o| o.gap.value).fold(0.0, f64::max)
     }
 }
 
-/// The loop-shaping regulator on `model`, and the nu-gap from each of
-/// `others` (the actuator and the weight put in front of each, as in the
-/// design plant) to the shaped design plant.
+/// The loop-shaping regulator on `model`, and for each of `plants` (each
+/// as the design plant is: with the actuator in front, if the design has
+/// one) the nu-gap from it, with the weight in front, to the shaped design
+/// plant, and the regulator's loop with it.
 pub fn loop_shaping(
     model: &StateSpace,
     opt: &LoopShapingOptions,
-    others: &[(String, StateSpace)],
+    plants: &[(String, StateSpace)],
 ) -> Result<Robust> {
     let ls = loop_shaping::design(model, opt)?;
     let cl = ls.closed_loop()?;
@@ -151,28 +156,27 @@ pub fn loop_shaping(
     } else {
         None
     };
-    let mut nu_gaps = Vec::new();
-    let mut other_radii = Vec::new();
-    for (name, m) in others {
-        let p = match opt.actuator {
-            Some(a) => StateSpace::actuator(a.wn, a.zeta, a.k, m.dt)?.series(m)?,
-            None => m.clone(),
-        };
+    let mut others = Vec::new();
+    for (name, p) in plants {
         let shaped = ls
             .weight
-            .series(&p)
+            .series(p)
             .with_context(|| format!("{name}: does not fit the design model"))?;
-        let g = nugap::nu_gap(&ls.shaped, &shaped).with_context(|| format!("nu-gap to {name}"))?;
-        nu_gaps.push((name.clone(), g));
-        other_radii.push(p.feedback(&ls.controller, -1.0)?.spectral_radius()?);
+        let gap =
+            nugap::nu_gap(&ls.shaped, &shaped).with_context(|| format!("nu-gap to {name}"))?;
+        let radius = p.feedback(&ls.controller, -1.0)?.spectral_radius()?;
+        others.push(OtherPlant {
+            name: name.clone(),
+            gap,
+            radius,
+        });
     }
     Ok(Robust {
         ls,
         closed_loop_poles: poles,
         radius,
         margins,
-        nu_gaps,
-        other_radii,
+        others,
     })
 }
 

@@ -108,11 +108,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             g.value,
             g.max_chordal,
             g.at_hz * ch.st(m),
-            if g.winding_condition {
-                "holds"
-            } else {
-                "fails"
-            },
+            g.winding(),
             g.unstable_poles_p1,
             g.unstable_poles_p2,
         ));
@@ -144,11 +140,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 all[j].0,
                 g.value,
                 g.max_chordal,
-                if g.winding_condition {
-                    "holds"
-                } else {
-                    "fails"
-                }
+                g.winding()
             ));
         }
     }

@@ -8,13 +8,12 @@ use super::super::{Chain, closed_name, mach_label, open_name};
 use super::closed::{Outcome, outcome_of};
 use crate::plot::grid;
 use crate::workflow::chains::StageResult;
-use crate::workflow::pipelines::design::robust_controller_file;
+use crate::workflow::pipelines::design::{Robust, loop_shaping, robust_controller_file};
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;
-use cavity_control::loop_shaping::{self, LoopShaping, LoopShapingOptions};
+use cavity_control::loop_shaping::{LoopShapingOptions, parse_weight};
 use cavity_control::lqg::Actuator;
 use cavity_control::model_io::ModelFile;
-use cavity_control::nugap::{self, NuGap};
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -26,57 +25,14 @@ fn robust_name(m: f64) -> String {
     format!("robust-{}", mach_label(m))
 }
 
-/// One trial weight gain: the design and its gaps to the off-design models
-/// (each already actuator + flow, as identified in the actuated loop).
-struct Trial {
-    gain: f64,
-    ls: LoopShaping,
-    gaps: Vec<(f64, NuGap)>,
-}
-
-impl Trial {
-    fn largest_gap(&self) -> f64 {
-        self.gaps.iter().map(|(_, g)| g.value).fold(0.0, f64::max)
-    }
-    /// What the scan maximizes: the achieved margin b. Not b minus the
-    /// largest gap: at a small weight gain both vanish (the plants all look
-    /// like zero), so that score peaked at the smallest gain on the tiny
-    /// chain, b = 0.001, a regulator that did not hold the DNS.
-    fn score(&self) -> f64 {
-        self.ls.b
-    }
-}
-
-fn trial(
-    model: &StateSpace,
-    weight: &StateSpace,
-    gain: f64,
-    ch: &Chain,
-    others: &[(f64, StateSpace)],
-) -> Result<Trial> {
+/// The design options of weight gain k (the actuator in the design plant).
+fn options(ch: &Chain, weight: &StateSpace, gain: f64) -> LoopShapingOptions {
     let [wn, zeta, k] = ch.s.actuator;
-    let opt = LoopShapingOptions {
+    LoopShapingOptions {
         weight: Some(weight.scaled(gain)),
         gamma_factor: ch.s.robust_gamma_factor,
         actuator: Some(Actuator { wn, zeta, k }),
-    };
-    let ls = loop_shaping::design(model, &opt)?;
-    let mut gaps = Vec::new();
-    for (m, p) in others {
-        let shaped = ls.weight.series(p)?;
-        gaps.push((*m, nugap::nu_gap(&ls.shaped, &shaped)?));
     }
-    Ok(Trial { gain, ls, gaps })
-}
-
-/// The spectral radius of `controller`'s loop (u = uw - uf) with the
-/// stage-9 model at Mach number m (actuator + flow).
-fn radius_with(controller: &StateSpace, others: &[(f64, StateSpace)], m: f64) -> Result<f64> {
-    let (_, p) = others
-        .iter()
-        .find(|(mm, _)| *mm == m)
-        .context("no stage-9 model at that Mach number")?;
-    Ok(p.feedback(controller, -1.0)?.spectral_radius()?)
 }
 
 pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
@@ -90,39 +46,46 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
     let model_name = format!("model-{n}.h5");
     let model = ModelFile::read(dir.join(&model_name))?;
-    let weight = loop_shaping::parse_weight(&ch.s.robust_weight, ch.sample_dt)
-        .context("[reproduce] robust_weight")?;
-    let mut others = Vec::new();
+    let weight =
+        parse_weight(&ch.s.robust_weight, ch.sample_dt).context("[reproduce] robust_weight")?;
+    // The stage-9 models are actuator + flow already (identified in the
+    // actuated loop): as the design plant is.
+    let (mut machs, mut others) = (Vec::new(), Vec::new());
     for &m in &ch.s.nugap_machs {
         let f = dir.join(format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order));
         if f.is_file() {
-            others.push((m, ModelFile::read(&f)?.sys));
+            machs.push(m);
+            others.push((format!("M = {m}"), ModelFile::read(&f)?.sys));
         }
     }
-    // The weight's gain: the largest achieved margin b.
-    let mut best: Option<Trial> = None;
+    // The weight's gain: the largest achieved margin b. Not b minus the
+    // largest gap: at a small weight gain both vanish (the plants all look
+    // like zero), so that score peaked at the smallest gain on the tiny
+    // chain, b = 0.001, a regulator that did not hold the DNS.
+    let mut best: Option<(f64, Robust)> = None;
     let mut scan = Vec::new();
     for &g in &ch.s.robust_gains {
-        match trial(&model.sys, &weight, g, ch, &others) {
-            Ok(t) => {
-                scan.push(json!({"gain": g, "b": t.ls.b, "b_max": t.ls.b_max(), "largest_nu_gap": t.largest_gap()}));
-                if best.as_ref().is_none_or(|b| t.score() > b.score()) {
-                    best = Some(t);
+        match loop_shaping(&model.sys, &options(ch, &weight, g), &others) {
+            Ok(r) => {
+                scan.push(json!({"gain": g, "b": r.ls.b, "b_max": r.ls.b_max(), "largest_nu_gap": r.largest_gap()}));
+                if best.as_ref().is_none_or(|(_, b)| r.ls.b > b.ls.b) {
+                    best = Some((g, r));
                 }
             }
-            Err(e) => scan.push(json!({"gain": g, "error": e.to_string()})),
+            Err(e) => scan.push(json!({"gain": g, "error": format!("{e:#}")})),
         }
     }
-    let t = best.context("[reproduce] robust_gains: no gain gave a loop-shaping design")?;
-    let [wn, zeta, k] = ch.s.actuator;
-    let opt = LoopShapingOptions {
-        weight: Some(t.ls.weight.clone()),
-        gamma_factor: ch.s.robust_gamma_factor,
-        actuator: Some(Actuator { wn, zeta, k }),
-    };
-    let weight_text = format!("{} x ({})", t.gain, ch.s.robust_weight);
-    robust_controller_file(&t.ls, &opt, &weight_text, model_name.clone(), &model)
-        .write(dir.join(robust_file(ch)))?;
+    let (gain, r) = best.context("[reproduce] robust_gains: no gain gave a loop-shaping design")?;
+    let ls = &r.ls;
+    let weight_text = format!("{gain} x ({})", ch.s.robust_weight);
+    robust_controller_file(
+        ls,
+        &options(ch, &weight, gain),
+        &weight_text,
+        model_name.clone(),
+        &model,
+    )
+    .write(dir.join(robust_file(ch)))?;
 
     let runs =
         ch.s.machs
@@ -151,13 +114,14 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
          {}-state regulator.\n\n",
         ch.s.robust_gains.len(),
         ch.s.robust_gamma_factor,
-        t.ls.gamma_min,
-        t.ls.b_max(),
-        t.ls.b,
-        t.ls.b_unshaped,
-        t.ls.controller.n_states()
+        ls.gamma_min,
+        ls.b_max(),
+        ls.b,
+        ls.b_unshaped,
+        ls.controller.n_states()
     );
-    for (m, g) in &t.gaps {
+    for (m, o) in machs.iter().zip(&r.others) {
+        let g = &o.gap;
         md.push_str(&format!(
             "- M = {m}: nu-gap {:.3} to the shaped design plant (largest chordal distance {:.3} \
              at St {:.3}; winding condition {}; unstable poles {} (design) and {} (M = {m})): {}; \
@@ -165,19 +129,15 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
             g.value,
             g.max_chordal,
             g.at_hz * ch.st(*m),
-            if g.winding_condition {
-                "holds"
-            } else {
-                "fails"
-            },
+            g.winding(),
             g.unstable_poles_p1,
             g.unstable_poles_p2,
-            if g.value < t.ls.b {
+            if g.value < ls.b {
                 "within b, stabilized for certain"
             } else {
                 "beyond b, not guaranteed"
             },
-            radius_with(&t.ls.controller, &others, *m)?
+            o.radius
         ));
     }
     md.push_str(
@@ -217,18 +177,17 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.open_t + ch.s.lqg_t_on,
         robust_file(ch)
     ));
-    let gaps: Vec<Value> = t
-        .gaps
+    let gaps: Vec<Value> = machs
         .iter()
-        .map(|(m, g)| -> Result<Value> {
-            Ok(
-                json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
-                   "closed_loop_spectral_radius": radius_with(&t.ls.controller, &others, *m)?,
+        .zip(&r.others)
+        .map(|(m, o)| {
+            let g = &o.gap;
+            json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
+                   "closed_loop_spectral_radius": o.radius,
                    "at_st": g.at_hz * ch.st(*m), "winding_condition": g.winding_condition,
-                   "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2]}),
-            )
+                   "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2]})
         })
-        .collect::<Result<_>>()?;
+        .collect();
     let closed: Vec<Value> = rows
         .iter()
         .map(|o| {
@@ -239,10 +198,10 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .collect();
     Ok(StageResult {
         summary: json!({"robust": {
-            "design": {"b_max": t.ls.b_max(), "b": t.ls.b, "b_unshaped": t.ls.b_unshaped,
-                       "gamma": t.ls.gamma, "gamma_min": t.ls.gamma_min, "weight_gain": t.gain,
+            "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
+                       "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": gain,
                        "weight": ch.s.robust_weight, "nu_gaps": gaps, "gain_scan": scan,
-                       "controller_states": t.ls.controller.n_states()},
+                       "controller_states": ls.controller.n_states()},
             "closed_loop": closed,
         }}),
         markdown: md,
