@@ -3,6 +3,7 @@
 
 use super::super::runs::{Run, Start};
 use super::super::{Chain, forcing_std, lin_name, lin_name_in, lqg_options, stabilized_start};
+use super::identification_md::identification_md;
 use super::open::linearity_runs;
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
@@ -334,15 +335,15 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
 }
 
 /// The records a model is identified from and judged on.
-struct Records<'a> {
-    fit: &'a TimeSeries,
-    held: Option<&'a TimeSeries>,
-    source: &'a str,
-    held_source: &'a str,
-    record_t: f64,
-    skip_t: f64,
-    std: f64,
-    loop_name: &'a str,
+pub(super) struct Records<'a> {
+    pub(super) fit: &'a TimeSeries,
+    pub(super) held: Option<&'a TimeSeries>,
+    pub(super) source: &'a str,
+    pub(super) held_source: &'a str,
+    pub(super) record_t: f64,
+    pub(super) skip_t: f64,
+    pub(super) std: f64,
+    pub(super) loop_name: &'a str,
 }
 
 /// OCID/OKID + ERA on `rec.fit` at each observer order (the one whose
@@ -394,28 +395,6 @@ fn identify_records(
     };
     let (p, rel, method, markov) = (chosen.p, chosen.rel, chosen.method, &chosen.markov);
     let models = &chosen.models;
-    let mut hsv = Vec::new();
-    let mut files = Vec::new();
-    for n in [big, small] {
-        let r = &models[&n];
-        hsv = r.hankel_singular_values.to_vec();
-        let name = format!("{prefix}model-{n}.h5");
-        write_model(&dir.join(&name), r, markov, method, rec.source, y_mean, p)?;
-        files.push(name);
-    }
-    let shown = hsv.len().min(2 * big).min(300);
-    bars_log(
-        &dir.join(format!("{prefix}hankel_singular_values.png")),
-        &format!(
-            "Hankel singular values; H-inf bound {:.2e} at {big}, {:.2e} at {small} states",
-            models[&big].hinf_bound, models[&small].hinf_bound
-        ),
-        &hsv[..shown],
-    )?;
-    files.push(format!("{prefix}hankel_singular_values.png"));
-    let mut fitq = figures(&est_id, &labelled(&chosen))?;
-    let peaks = peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?;
-    fitq["peaks"] = peaks.clone();
     // Beside ERA's small model: the large one reduced to as many states by
     // balancing on the gramians of the band `band_st` only
     // (reduce::band_limited_truncation), which keeps the band's modes where
@@ -434,17 +413,40 @@ fn identify_records(
         rank: band_sv.iter().filter(|&&v| v > 1e-14 * band_sv[0]).count(),
         hankel_singular_values: band_sv,
     };
-    let band_name = format!("{prefix}model-{small}-band.h5");
-    write_model(
-        &dir.join(&band_name),
-        &band_r,
-        markov,
-        method,
-        rec.source,
-        y_mean,
-        p,
+    let write = |name: &str, r: &EraResult| {
+        write_model(&dir.join(name), r, markov, method, rec.source, y_mean, p)
+    };
+    // The design reads model-<small>.h5: ERA's, or with small_model = "band"
+    // the band-limited one.
+    let design_small = if ch.s.small_model == "band" {
+        &band_r
+    } else {
+        &models[&small]
+    };
+    let mut files = Vec::new();
+    for (n, r) in [(big, &models[&big]), (small, design_small)] {
+        let name = format!("{prefix}model-{n}.h5");
+        write(&name, r)?;
+        files.push(name);
+    }
+    // ERA's Hankel singular values: all of H(0)'s, the same at both orders.
+    let hsv = models[&small].hankel_singular_values.to_vec();
+    let shown = hsv.len().min(2 * big).min(300);
+    bars_log(
+        &dir.join(format!("{prefix}hankel_singular_values.png")),
+        &format!(
+            "Hankel singular values; H-inf bound {:.2e} at {big}, {:.2e} at {small} states",
+            models[&big].hinf_bound, models[&small].hinf_bound
+        ),
+        &hsv[..shown],
     )?;
+    files.push(format!("{prefix}hankel_singular_values.png"));
+    let band_name = format!("{prefix}model-{small}-band.h5");
+    write(&band_name, &band_r)?;
     files.push(band_name.clone());
+    let mut fitq = figures(&est_id, &labelled(&chosen))?;
+    let peaks = peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?;
+    fitq["peaks"] = peaks.clone();
     let mut band_fig = figures(&est_id, &[(format!("{small}-band"), &band_r.sys)])?;
     band_fig["peaks"] = peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?;
     band_fig["band_st"] = json!(ch.s.band_st);
@@ -453,18 +455,6 @@ fn identify_records(
         band_fig["validation"] = figures(e, &[(format!("{small}-band"), &band_r.sys)])?;
     }
     fitq["band_limited"] = band_fig;
-    if ch.s.small_model == "band" {
-        // The design reads model-<small>.h5: the band-limited one.
-        write_model(
-            &dir.join(format!("{prefix}model-{small}.h5")),
-            &band_r,
-            markov,
-            method,
-            rec.source,
-            y_mean,
-            p,
-        )?;
-    }
     let validation = match &est_val {
         Some(e) => figures(e, &labelled(&chosen))?,
         None => Value::Null,
@@ -476,7 +466,7 @@ fn identify_records(
             .map(|(f, g)| json!({"st": f * ch.st(m), "growth_rate": g}))
             .collect())
     };
-    let poles = pole_list(&models[&small].sys)?;
+    let poles = pole_list(&design_small.sys)?;
     files.push(rec.source.into());
     if rec.held.is_some() {
         files.push(rec.held_source.into());
@@ -578,131 +568,6 @@ fn fig5(
         &phases,
     )?;
     Ok(name)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn identification_md(
-    ch: &Chain,
-    rec: &Records,
-    p: usize,
-    rel: f64,
-    method: &str,
-    models: &BTreeMap<usize, EraResult>,
-    fitq: &Value,
-    validation: &Value,
-    poles: &[Value],
-) -> String {
-    let [big, small] = ch.s.orders;
-    let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.3}"));
-    let row = |name: &str, q: &Value| -> String {
-        let e = &q["estimate"];
-        format!(
-            "| {name} | {} | {} | {} | {} | {} / {} | {} / {} |\n",
-            e["segments"],
-            f(&e["median_coherence_y"]),
-            f(&e["median_coherence_u"]),
-            f(&e["fraction_coherent"]),
-            f(&q[format!("{big}")]["median_magnitude_error"]),
-            f(&q[format!("{big}")]["median_phase_error_deg"]),
-            f(&q[format!("{small}")]["median_magnitude_error"]),
-            f(&q[format!("{small}")]["median_phase_error_deg"]),
-        )
-    };
-    let mut table = format!(
-        "| record | segments | median coherence uw-y | uw-u | fraction >= {} | {big} states: \
-         magnitude / phase (deg) error | {small} states |\n|---|---|---|---|---|---|---|\n",
-        ch.s.fit_min_coherence
-    );
-    table.push_str(&row("identification", fitq));
-    if !validation.is_null() {
-        table.push_str(&row(
-            &format!("held-out (seed {})", ch.s.validation_seed),
-            validation,
-        ));
-    }
-    // "St a (x dB) -> b (y dB); ...": each large-model peak and the small
-    // model's nearest.
-    let peaks_text = |p: &Value| -> String {
-        p.as_array()
-            .map(|v| {
-                v.iter()
-                    .map(|r| {
-                        format!(
-                            "St {} ({} dB) -> {} ({} dB)",
-                            f(&r["large"]["at"]),
-                            f(&r["large"]["db"]),
-                            f(&r["small"]["at"]),
-                            f(&r["small"]["db"])
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            })
-            .unwrap_or_default()
-    };
-    let peaks = peaks_text(&fitq["peaks"]);
-    let bl = &fitq["band_limited"];
-    let band_line = if bl.is_null() {
-        String::new()
-    } else {
-        let pk = peaks_text(&bl["peaks"]);
-        let q = &bl[format!("{small}-band")];
-        format!(
-            "Band-limited balanced truncation of the {big}-state model to {small} states (gramians \
-             over St {:?}; {}): magnitude / phase error {} / {} deg on the identification record; \
-             peaks {pk}{}.\n\n",
-            ch.s.band_st,
-            if ch.s.small_model == "band" {
-                "the design model"
-            } else {
-                "reported, not the design model"
-            },
-            f(&q["median_magnitude_error"]),
-            f(&q["median_phase_error_deg"]),
-            if bl["validation"].is_null() {
-                String::new()
-            } else {
-                format!(
-                    "; held-out {} / {} deg",
-                    f(&bl["validation"][format!("{small}-band")]["median_magnitude_error"]),
-                    f(&bl["validation"][format!("{small}-band")]["median_phase_error_deg"])
-                )
-            }
-        )
-    };
-    format!(
-        "{} time units of forcing (std {:e}, band {}, floor {} of it) of {} loop \
-         at M = {}, the first {} left out; {} (observer order {p}, {} Markov parameters, \
-         relative residual {rel:.3}), ERA at {big} and {small} states. H-infinity error bounds \
-         (2 x the sum of the discarded Hankel singular values): {:.3e} ({big}), {:.3e} \
-         ({small}).\n\nAgainst the spectral estimate S(uw, y) / S(uw, u) in St {:?} at a \
-         resolution of St {} (Welch, Hann, half-overlapping segments; medians over the band):\n\n\
-         {table}\nThe {small}-state model's peaks against the {big}-state model's: {peaks}.\n\n\
-         {band_line}Design-model poles (St, growth rate per D/a_inf): {}.",
-        rec.record_t,
-        rec.std,
-        ch.s.forcing_band
-            .map_or("up to Nyquist".to_string(), |b| format!("{b:?} a_inf/D")),
-        ch.s.forcing_floor,
-        rec.loop_name,
-        ch.design_mach,
-        rec.skip_t,
-        method.to_uppercase(),
-        ch.s.n_markov,
-        models[&big].hinf_bound,
-        models[&small].hinf_bound,
-        ch.s.fit_st_band,
-        ch.s.fit_st_resolution,
-        poles
-            .iter()
-            .map(|p| format!(
-                "{:.3} ({:+.4})",
-                p["st"].as_f64().unwrap_or(0.0),
-                p["growth_rate"].as_f64().unwrap_or(0.0)
-            ))
-            .collect::<Vec<_>>()
-            .join(", "),
-    )
 }
 
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
