@@ -3,8 +3,7 @@
 
 use cavity_control::StateSpace;
 use cavity_control::controller_io::ControllerFile;
-use cavity_control::model_io::ModelFile;
-use ndarray::{Array1, Array2, Array3, array, s};
+use ndarray::{Array1, Array2, array, s};
 use std::path::Path;
 
 mod common;
@@ -28,14 +27,7 @@ fn unstable_plant() -> StateSpace {
 }
 
 fn write_model(path: &Path, sys: StateSpace) {
-    ModelFile {
-        sys,
-        hankel_singular_values: Array1::from(vec![1.0, 0.5, 0.2, 0.1]),
-        markov: Array3::zeros((3, 1, 1)),
-        attrs: Default::default(),
-    }
-    .write(path)
-    .unwrap();
+    common::write_model(path, sys, &[]);
 }
 
 fn files_in(dir: &Path) -> Vec<String> {

@@ -5,8 +5,7 @@
 
 use cavity_control::StateSpace;
 use cavity_control::controller_io::{ControllerFile, DesignRecord};
-use cavity_control::model_io::ModelFile;
-use ndarray::{Array1, Array2, Array3, array, s};
+use ndarray::{Array2, array, s};
 use serde_json::Value;
 use std::path::Path;
 
@@ -30,14 +29,7 @@ fn plant(r: f64, w: f64, gain: f64) -> StateSpace {
 }
 
 fn write_model(path: &Path, sys: StateSpace) {
-    ModelFile {
-        sys,
-        hankel_singular_values: Array1::from(vec![1.0, 0.5, 0.2, 0.1]),
-        markov: Array3::zeros((3, 1, 1)),
-        attrs: [("y_mean".to_string(), "0.7".to_string())].into(),
-    }
-    .write(path)
-    .unwrap();
+    common::write_model(path, sys, &[("y_mean", "0.7")]);
 }
 
 fn json(out: &std::process::Output) -> Value {

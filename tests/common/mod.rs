@@ -33,3 +33,23 @@ pub fn second_order(n: usize) -> (Vec<f64>, Vec<f64>) {
     }
     (u, y)
 }
+
+/// Writes `sys` as a model file (placeholder Hankel singular values and
+/// Markov parameters) with the string attributes `attrs`.
+pub fn write_model(
+    path: &std::path::Path,
+    sys: cavity_control::StateSpace,
+    attrs: &[(&str, &str)],
+) {
+    cavity_control::model_io::ModelFile {
+        sys,
+        hankel_singular_values: ndarray::Array1::from(vec![1.0, 0.5, 0.2, 0.1]),
+        markov: ndarray::Array3::zeros((3, 1, 1)),
+        attrs: attrs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+    }
+    .write(path)
+    .unwrap();
+}
