@@ -344,6 +344,108 @@ impl Welch {
     }
 }
 
+/// Equivalent degrees of freedom of a Welch PSD estimate of `n` samples
+/// with `opt` (Hann window, overlap): nu = 2K / (1 + 2 sum_{m=1}^{K-1}
+/// (1 - m/K) rho(m)^2), rho(m) the window's correlation with itself shifted
+/// by m segment steps (Percival & Walden, Spectral Analysis for Physical
+/// Applications, 1993, eq. 292b). A bin of a noise-like signal's estimate
+/// is then S nu-chi-square / nu distributed: 2 for one segment, about 1.9 K
+/// for K half-overlapping Hann segments. None when no segment fits.
+pub fn welch_dof(n: usize, opt: &WelchOptions) -> Option<f64> {
+    let nseg = opt.segment_len.min(n);
+    if nseg < 4 {
+        return None;
+    }
+    let step = (((1.0 - opt.overlap) * nseg as f64).round() as usize).max(1);
+    let k = (n - nseg) / step + 1;
+    let win: Vec<f64> = (0..nseg)
+        .map(|t| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * t as f64 / nseg as f64).cos())
+        .collect();
+    let wss: f64 = win.iter().map(|w| w * w).sum();
+    let mut denom = 1.0;
+    for m in 1..k {
+        let shift = m * step;
+        if shift >= nseg {
+            break;
+        }
+        let rho: f64 = (0..nseg - shift)
+            .map(|t| win[t] * win[t + shift])
+            .sum::<f64>()
+            / wss;
+        denom += 2.0 * (1.0 - m as f64 / k as f64) * rho * rho;
+    }
+    Some(2.0 * k as f64 / denom)
+}
+
+/// The p-quantile of the chi-square distribution with nu degrees of
+/// freedom, by the Wilson-Hilferty cube (within 3% of the exact quantile
+/// for nu >= 2 at p = 0.025 and 0.975: 1.206 against 1.237 at nu = 6;
+/// written here because no maintained small crate has it without a full
+/// statistics dependency).
+pub fn chi2_quantile(nu: f64, p: f64) -> f64 {
+    let z = normal_quantile(p);
+    let c = 2.0 / (9.0 * nu);
+    (nu * (1.0 - c + z * c.sqrt()).powi(3)).max(0.0)
+}
+
+/// The standard normal p-quantile (Acklam's rational approximation,
+/// relative error below 1.2e-9).
+fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// The 95% confidence interval, in dB relative to the estimate, of one
+/// bin of a noise-like Welch PSD with `dof` degrees of freedom: the true
+/// PSD lies in [estimate + lo, estimate + hi] (lo < 0 < hi).
+pub fn psd_interval_db(dof: f64) -> (f64, f64) {
+    (
+        to_db(dof / chi2_quantile(dof, 0.975)),
+        to_db(dof / chi2_quantile(dof, 0.025)),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -519,5 +621,73 @@ mod tests {
             .to_string();
         assert!(e.contains("constant"), "{e}");
         assert!(psd(&[1.0, 2.0], 1.0, &o).is_err());
+    }
+
+    #[test]
+    fn welch_dof_matches_the_scatter_of_a_white_noise_estimate() {
+        // The variance of one bin over many records is 2 S^2 / nu.
+        let opt = WelchOptions {
+            segment_len: 64,
+            ..Default::default()
+        };
+        let n = 64 * 3; // 5 half-overlapping segments
+        let nu = welch_dof(n, &opt).unwrap();
+        // rho(1) = 1/6 for a Hann window at 50% overlap: nu = 10 / (1 + 1.6 / 36).
+        assert!((nu - 9.5745).abs() < 1e-3, "nu = {nu}");
+        assert_eq!(welch_dof(64, &opt), Some(2.0));
+        assert_eq!(welch_dof(3, &opt), None);
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut gauss = || {
+            // Box-Muller on a seeded xorshift.
+            let mut u = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        };
+        let (mut sum, mut sum2, mut m) = (0.0, 0.0, 0.0);
+        for _ in 0..4000 {
+            let x: Vec<f64> = (0..n).map(|_| gauss()).collect();
+            let s = psd(&x, 1.0, &opt).unwrap();
+            // Bins away from DC and Nyquist, each an independent draw.
+            for &v in &s.value[4..28] {
+                sum += v;
+                sum2 += v * v;
+                m += 1.0;
+            }
+        }
+        let mean = sum / m;
+        let var = sum2 / m - mean * mean;
+        let nu_measured = 2.0 * mean * mean / var;
+        // 96,000 draws: the measured nu is good to about 1%.
+        assert!(
+            (nu_measured / nu - 1.0).abs() < 0.03,
+            "measured {nu_measured}, formula {nu}"
+        );
+    }
+
+    #[test]
+    fn chi_square_quantiles_and_the_interval() {
+        // Exact quantiles (scipy.stats.chi2.ppf) against Wilson-Hilferty.
+        for (nu, p, exact) in [
+            (6.0, 0.025, 1.2373),
+            (6.0, 0.975, 14.4494),
+            (2.0, 0.975, 7.3778),
+            (20.0, 0.025, 9.5908),
+            (20.0, 0.975, 34.1696),
+        ] {
+            let q = chi2_quantile(nu, p);
+            assert!(
+                (q / exact - 1.0).abs() < 0.03,
+                "nu {nu} p {p}: {q} vs {exact}"
+            );
+        }
+        assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-6);
+        assert!((normal_quantile(0.001) + 3.090232).abs() < 1e-6);
+        let (lo, hi) = psd_interval_db(6.0);
+        assert!(lo < -3.5 && lo > -4.0 && hi > 6.5 && hi < 7.1, "{lo} {hi}");
     }
 }

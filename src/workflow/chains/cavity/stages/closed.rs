@@ -10,7 +10,7 @@ use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::stats::{max_abs, moving_std, std_dev};
 use anyhow::{Context, Result};
 use cavity_control::h5io;
-use cavity_control::spectral::{psd, to_db};
+use cavity_control::spectral::{psd, psd_interval_db, to_db, welch_dof};
 use serde::Serialize;
 use serde_json::json;
 use std::path::Path;
@@ -35,6 +35,13 @@ pub(crate) struct Outcome {
     /// over the noise floor 2 sigma^2 dt, at the same resolution. A tone's
     /// PSD peak grows with the segment length, the floor does not.
     pub(crate) noise_floor_bound_db: f64,
+    /// The 95% interval of the reduction from the closed-loop estimate's
+    /// own scatter: that bin of a noise-level spectrum is chi-square with
+    /// `closed_loop_dof` degrees of freedom (Welch segments, Hann, 50%
+    /// overlap), so a reduction a fraction of a dB from a target is within
+    /// the measurement's resolution. The open-loop tone is taken as exact.
+    pub(crate) peak_reduction_ci95_db: [f64; 2],
+    pub(crate) closed_loop_dof: f64,
     pub(crate) max_abs_u: f64,
     pub(crate) nu_gap: Option<f64>,
 }
@@ -92,6 +99,8 @@ pub(crate) fn outcome_of(
         .max_by(|a, b| a.1.total_cmp(b.1))
         .map_or(1, |(i, _)| i);
     let (lo, lc) = (to_db(po.spectrum.value[i]), to_db(pc.value[i]));
+    let dof = welch_dof(settled.len(), &ch.welch()).unwrap_or(2.0);
+    let (ci_lo, ci_hi) = psd_interval_db(dof);
     let out = Outcome {
         mach: m,
         stable,
@@ -104,6 +113,8 @@ pub(crate) fn outcome_of(
         open_loop_peak_db: lo,
         closed_loop_db: lc,
         noise_floor_bound_db: lo - noise_floor_db(ch),
+        peak_reduction_ci95_db: [lo - lc - ci_hi, lo - lc - ci_lo],
+        closed_loop_dof: dof,
         max_abs_u: max_abs(&col(&ts, "u")),
         nu_gap: None,
     };
@@ -147,10 +158,12 @@ pub(crate) fn noise_floor_db(ch: &Chain) -> f64 {
 
 pub(crate) fn fmt_outcome_row(o: &Outcome) -> String {
     format!(
-        "| {} | {} | {:.1} | {} | {:.3e} | {:.3e} ({:.2} noise std) | {} |\n",
+        "| {} | {} | {:.1} ({:.1} to {:.1}) | {} | {:.3e} | {:.3e} ({:.2} noise std) | {} |\n",
         o.mach,
         if o.stable { "yes" } else { "no" },
         o.peak_reduction_db,
+        o.peak_reduction_ci95_db[0],
+        o.peak_reduction_ci95_db[1],
         o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
         o.open_loop_rms,
         o.final_rms,
@@ -159,7 +172,7 @@ pub(crate) fn fmt_outcome_row(o: &Outcome) -> String {
     )
 }
 
-pub(crate) const TABLE_HEAD: &str = "| M | stable | peak reduction (dB) | time to noise | open-loop RMS | final RMS | nu-gap |\n|---|---|---|---|---|---|---|\n";
+pub(crate) const TABLE_HEAD: &str = "| M | stable | peak reduction (dB, 95% interval) | time to noise | open-loop RMS | final RMS | nu-gap |\n|---|---|---|---|---|---|---|\n";
 
 pub(crate) fn closed_design(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let m = ch.design_mach;
@@ -262,10 +275,17 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let h5_path = dir.join("spectra.h5");
     h5io::write_h5_atomic(&h5_path, |h5| {
         let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
-            g.new_dataset_builder()
+            let ds = g
+                .new_dataset_builder()
                 .with_data(v)
                 .create(name)
                 .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
+            let units = if name.starts_with("st_") {
+                "1 (St = f L / U)"
+            } else {
+                "dB re 1 (rho_inf a_inf^2)^2 per unit of f in a_inf/D"
+            };
+            h5io::write_str_attr(&ds, "units", units)?;
             Ok(())
         };
         for &m in &ch.s.machs {

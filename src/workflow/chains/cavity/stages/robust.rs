@@ -141,20 +141,24 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ));
     }
     md.push_str(
-        "\n| M | robust: stable | peak reduction (dB) | time to noise | final RMS | LQG: stable | peak reduction (dB) |\n|---|---|---|---|---|---|---|\n",
+        "\n| M | robust: stable | peak reduction (dB, 95% interval) | time to noise | final RMS | LQG: stable | peak reduction (dB, 95% interval) |\n|---|---|---|---|---|---|---|\n",
     );
     for &m in &ch.s.machs {
         let (o, c) = outcome_of(ch, dir, m, &robust_name(m))?;
         let (l, lc) = outcome_of(ch, dir, m, &closed_name(m))?;
         md.push_str(&format!(
-            "| {m} | {} | {:.1} | {} | {:.3e} ({:.2} noise std) | {} | {:.1} |\n",
+            "| {m} | {} | {:.1} ({:.1} to {:.1}) | {} | {:.3e} ({:.2} noise std) | {} | {:.1} ({:.1} to {:.1}) |\n",
             if o.stable { "yes" } else { "no" },
             o.peak_reduction_db,
+            o.peak_reduction_ci95_db[0],
+            o.peak_reduction_ci95_db[1],
             o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             o.final_rms,
             o.final_rms_over_noise_std,
             if l.stable { "yes" } else { "no" },
             l.peak_reduction_db,
+            l.peak_reduction_ci95_db[0],
+            l.peak_reduction_ci95_db[1],
         ));
         let mut lqg = lc[0].1.clone();
         lqg.label = format!("LQG, M = {m}");
@@ -193,7 +197,9 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .map(|o| {
             json!({"mach": o.mach, "stable": o.stable, "peak_reduction_db": o.peak_reduction_db,
                    "time_to_noise": o.time_to_noise, "final_rms": o.final_rms,
-                   "noise_floor_bound_db": o.noise_floor_bound_db, "max_abs_u": o.max_abs_u})
+                   "noise_floor_bound_db": o.noise_floor_bound_db,
+                   "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
+                   "closed_loop_dof": o.closed_loop_dof, "max_abs_u": o.max_abs_u})
         })
         .collect();
     Ok(StageResult {
