@@ -64,19 +64,45 @@ fn contents(path: &Path) -> BTreeMap<String, Value> {
     out
 }
 
+/// Items a file may have gained since the reference was written, and only
+/// these (issue 14, 2026-12-21): a `units` attribute on every dataset, and
+/// the record's probe positions.
+fn added_since_the_reference(key: &str) -> bool {
+    key.ends_with("@units") && !key.starts_with("/@") || key.starts_with("/probe_position")
+}
+
+/// The same value, where an attribute the reference stored as text is now
+/// stored as the number(s) it spelled (issue 14: numbers as numbers).
+fn same_value(reference: &Value, got: &Value) -> bool {
+    match (reference, got) {
+        (Value::Text(t), Value::Bits(b)) => {
+            let parsed: Result<Vec<f64>, _> = t
+                .trim_matches(|c| c == '[' || c == ']')
+                .split(',')
+                .map(|v| v.trim().parse::<f64>())
+                .collect();
+            parsed.is_ok_and(|p| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>() == *b)
+        }
+        _ => reference == got,
+    }
+}
+
 fn same_file(reference: &Path, got: &Path) {
     let (a, b) = (contents(reference), contents(got));
-    let keys = |m: &BTreeMap<String, Value>| m.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(
-        keys(&a),
-        keys(&b),
-        "{} vs {}: other items",
+    let missing: Vec<&String> = a.keys().filter(|k| !b.contains_key(*k)).collect();
+    let extra: Vec<&String> = b
+        .keys()
+        .filter(|k| !a.contains_key(*k) && !added_since_the_reference(k))
+        .collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "{} vs {}: missing {missing:?}, unexpected {extra:?}",
         reference.display(),
         got.display()
     );
     for (k, v) in &a {
         assert!(
-            &b[k] == v,
+            same_value(v, &b[k]),
             "{} vs {}: {k} differs",
             reference.display(),
             got.display()

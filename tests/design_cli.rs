@@ -430,3 +430,56 @@ fn qx_output_weights_scale_like_the_control_weight() {
         assert!(!dir.path().join("c.h5").exists());
     }
 }
+
+/// `--u-max` (issue 14, item 5) stores the output limit as the number
+/// `u_max`, for either method; a limit that is not positive and finite is
+/// refused and nothing is written.
+#[test]
+fn u_max_is_stored_for_both_methods_and_bad_limits_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    write_model(&model, unstable_plant());
+    for (name, method) in [
+        ("lqg.h5", ["--qu", "0.1", "--noise-var", "0.01"]),
+        (
+            "ls.h5",
+            ["--method", "loop-shaping", "--gamma-factor", "1.2"],
+        ),
+    ] {
+        let ctrl = dir.path().join(name);
+        let mut args = vec!["design", model.to_str().unwrap()];
+        args.extend(method);
+        args.extend(["--u-max", "0.05", "--out", ctrl.to_str().unwrap()]);
+        let out = cavity(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let cf = ControllerFile::read(&ctrl).unwrap();
+        assert_eq!(cf.u_max(), Some(0.05), "{name}");
+        let f = hdf5::File::open(&ctrl).unwrap();
+        assert_eq!(f.attr("u_max").unwrap().read_scalar::<f64>().unwrap(), 0.05);
+    }
+    for bad in ["0", "-1", "nan", "inf"] {
+        let ctrl = dir.path().join("bad.h5");
+        let out = cavity(&[
+            "design",
+            model.to_str().unwrap(),
+            "--qu",
+            "0.1",
+            "--noise-var",
+            "0.01",
+            &format!("--u-max={bad}"),
+            "--out",
+            ctrl.to_str().unwrap(),
+        ]);
+        assert!(!out.status.success(), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("expected a positive finite limit on |uf|"),
+            "{bad}: {err}"
+        );
+        assert!(!ctrl.exists());
+    }
+}

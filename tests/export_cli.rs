@@ -303,3 +303,130 @@ fn a_controller_file_with_a_flipped_byte_is_refused_without_a_crash() {
         );
     }
 }
+
+/// Issue 14, item 5: a design with an output limit (`cavity design
+/// --u-max`) is exported with it. The C step clips uf exactly as the run's
+/// LTI controller does (fed the same raw values: the same clipped outputs to
+/// round-off), and the JSON carries `u_max`.
+#[test]
+fn an_output_limit_is_exported_and_clipped_as_the_loop_clips_it() {
+    use cavity_control::controllers::{Controller, LtiController};
+    let dir = tempfile::tempdir().unwrap();
+    let ctrl = dir.path().join("ctrl.h5");
+    let mut cf = write_controller(&ctrl);
+    const OFFSET: f64 = 0.7;
+    let n = 3000;
+    let raw: Vec<f64> = (0..n)
+        .map(|k| OFFSET + (0.05 * k as f64).sin() + 0.3 * (0.31 * k as f64).cos())
+        .collect();
+    // The limit: 40% of the largest unclipped |uf|, so it bites often.
+    let mut free = LtiController::new(cf.controller.clone())
+        .with_offset(&[OFFSET])
+        .unwrap();
+    let peak = raw
+        .iter()
+        .map(|&y| free.output(0.0, &[y])[0].abs())
+        .fold(0.0, f64::max);
+    let u_max: f64 = format!("{:.3e}", 0.4 * peak).parse().unwrap();
+    cf.attrs.insert("y_offset".into(), format!("{OFFSET:e}"));
+    cf.attrs.insert("u_max".into(), format!("{u_max:e}"));
+    cf.write(&ctrl).unwrap();
+    assert_eq!(ControllerFile::read(&ctrl).unwrap().u_max(), Some(u_max));
+    let header = dir.path().join("ctrl.h");
+    let out = cavity(&[
+        "export",
+        ctrl.to_str().unwrap(),
+        "--format",
+        "c",
+        "--name",
+        "rig",
+        "--out",
+        header.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec = dir.path().join("y.txt");
+    std::fs::write(
+        &rec,
+        raw.iter()
+            .map(|v| format!("{v:.17e}\n"))
+            .collect::<String>(),
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("driver.c"), DRIVER).unwrap();
+    let exe = dir.path().join("driver");
+    let cc = Command::new("cc")
+        .current_dir(dir.path())
+        .args([
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+        ])
+        .args(["-ffp-contract=off", "driver.c", "-o"])
+        .arg(&exe)
+        .output()
+        .expect("cannot run cc");
+    assert!(
+        cc.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cc.stderr)
+    );
+    let run = Command::new(&exe).arg(&rec).output().unwrap();
+    assert!(run.status.success());
+    let c_out: Vec<f64> = String::from_utf8(run.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    // The run's controller, built as a case's [control.feedback] builds it.
+    let mut loop_ctrl = LtiController::new(cf.controller.clone())
+        .with_offset(&[OFFSET])
+        .unwrap()
+        .with_limit(cf.u_max())
+        .unwrap();
+    let rust: Vec<f64> = raw
+        .iter()
+        .map(|&y| loop_ctrl.output(0.0, &[y])[0])
+        .collect();
+    let clipped = rust.iter().filter(|v| v.abs() == u_max).count();
+    assert!(
+        clipped > n / 10,
+        "the limit bit only {clipped} times of {n}"
+    );
+    assert!(rust.iter().all(|v| v.abs() <= u_max));
+    let max = c_out
+        .iter()
+        .zip(&rust)
+        .map(|(c, r)| (c - r).abs())
+        .fold(0.0, f64::max);
+    assert!(max < 1e-12, "C vs the loop's controller: {max:e}");
+    let json = dir.path().join("ctrl.json");
+    let out = cavity(&[
+        "export",
+        ctrl.to_str().unwrap(),
+        "--format",
+        "json",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["u_max"], serde_json::json!(u_max));
+    // The numeric design attributes are numbers in the JSON too.
+    assert!(
+        j["design"]["control_riccati_residual"].is_f64(),
+        "{}",
+        j["design"]
+    );
+}

@@ -123,7 +123,16 @@ fn restart_continues_bit_for_bit_with_the_loop_running() {
         );
         assert_eq!(
             a.iter().map(|d| d.0.as_str()).collect::<Vec<_>>(),
-            ["/a", "/time", "/u", "/uf", "/uw", "/y", "/y_clean"]
+            [
+                "/a",
+                "/probe_position",
+                "/time",
+                "/u",
+                "/uf",
+                "/uw",
+                "/y",
+                "/y_clean"
+            ]
         );
         assert!(a == b, "probe records differ (n = {n})");
         let (a, b) = (

@@ -343,3 +343,61 @@ fn rijke_case_runs_a_phase_shift_feedback_and_is_stabilized() {
         "limit cycle {limit_cycle:e} Pa rms, controlled {controlled:e}"
     );
 }
+
+/// Issue 14, item 10: a record can be read while its run is writing it
+/// (the run holds libhdf5's write lock; the project's readers do not ask
+/// for one). `cavity spectrum` and the library reader both take the rows
+/// flushed so far (at each checkpoint), and the run goes on unharmed.
+#[test]
+fn spectrum_reads_the_record_of_a_running_case() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("live");
+    let case = root().join("cases/tiny.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args([
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--set",
+            "time.t_end=1e5",
+            "--set",
+            "output.checkpoint_dt=2.0",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let rec = out_dir.join("probes.h5");
+    // Wait for a few flushed checkpoints' worth of rows (the tiny case runs
+    // about 500 steps/s, a checkpoint every 190 steps).
+    let t0 = Instant::now();
+    let rows = loop {
+        let n = TimeSeries::read(&rec).map(|ts| ts.len()).unwrap_or(0);
+        if n >= 200 || t0.elapsed() > Duration::from_secs(120) {
+            break n;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let out = cavity(&["spectrum", rec.to_str().unwrap(), "--json"]);
+    let still_running = child.try_wait().unwrap().is_none();
+    // SIGTERM: the run checkpoints, flushes and seals its record.
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    assert!(rows >= 200, "only {rows} rows flushed in 120 s");
+    assert!(still_running, "the run ended before the live read");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["samples"].as_u64().unwrap() >= rows as u64, "{v}");
+    // The run, read under it, stopped cleanly and its record is whole.
+    let ts = TimeSeries::read(&rec).unwrap();
+    assert!(
+        ts.attrs["status"].starts_with("interrupted at step"),
+        "{:?}",
+        ts.attrs["status"]
+    );
+    assert!(ts.len() >= rows);
+}

@@ -101,6 +101,34 @@ pub struct ControllerFile {
     pub attrs: BTreeMap<String, String>,
 }
 
+/// An output limit: a positive finite number.
+pub fn parse_u_max(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(u) if u.is_finite() && u > 0.0 => Ok(u),
+        _ => Err(format!(
+            "{text:?}: expected a positive finite limit on |uf|"
+        )),
+    }
+}
+
+/// The `units` attribute of each dataset of a controller file: in the
+/// units of the model's y and u (the file's `units` and its model's say
+/// which those are), over one sample of `dt`.
+fn dataset_units(name: &str) -> &'static str {
+    match name {
+        "A" => "1: controller state one sample (dt) later per controller state",
+        "B" => "controller state per unit of y (the sensor minus y_offset)",
+        "C" => "units of u (uf, the controller's output) per controller state",
+        "D" => "units of u per unit of y",
+        "K" => "units of u per state of the design plant (the LQR gain)",
+        "L" => "design-plant state per unit of y (the Kalman gain)",
+        "X" => "the regulator's Riccati solution: cost per (design-plant state)^2",
+        "Y" => "the estimator's Riccati solution: (design-plant state)^2, an error covariance",
+        "qx_output" => "weight per (unit of y)^2 in the LQR cost, one per sensor",
+        _ => "not given",
+    }
+}
+
 impl ControllerFile {
     pub fn from_design(lqg: &Lqg, options: &LqgOptions, model_file: impl Into<String>) -> Self {
         let mut attrs = BTreeMap::new();
@@ -155,6 +183,12 @@ impl ControllerFile {
         }
     }
 
+    /// The output limit |uf| <= u_max (units of u), if the file has one
+    /// (checked by [`ControllerFile::read`]).
+    pub fn u_max(&self) -> Option<f64> {
+        self.attrs.get("u_max").and_then(|t| parse_u_max(t).ok())
+    }
+
     /// The LQG options, if the regulator is an LQG.
     pub fn lqg_options(&self) -> Option<&LqgOptions> {
         match &self.design {
@@ -204,6 +238,8 @@ impl ControllerFile {
                 // Designs can hand back transposed (column-major) views:
                 // write_matrix stores them row-major as the matrix they show.
                 h5io::write_matrix(f, name, m)?;
+                let ds = f.dataset(name)?;
+                h5io::write_str_attr(&ds, "units", dataset_units(name))?;
             }
             Ok(())
         })?;
@@ -308,6 +344,9 @@ impl ControllerFile {
         if let Some(y) = attrs.get("y_offset") {
             parse_operating_point(y, controller.n_inputs())
                 .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;
+        }
+        if let Some(u) = attrs.get("u_max") {
+            parse_u_max(u).map_err(|e| r.error(format!("attribute u_max: {e}")))?;
         }
         let model_file = attrs.remove("model_file").unwrap_or_default();
         attrs.remove("sign_convention");

@@ -29,6 +29,8 @@ pub struct ExportInfo {
     /// The operating point subtracted from each measurement before the
     /// regulator sees it (empty: none).
     pub y_offset: Vec<f64>,
+    /// The output limit: each uf clipped to [-u_max, u_max] (None: none).
+    pub u_max: Option<f64>,
 }
 
 impl ExportInfo {
@@ -54,8 +56,17 @@ impl ExportInfo {
             attrs.push(("actuator_k".into(), json!(a.k)));
         }
         attrs.push(("model_file".into(), json!(cf.model_file)));
-        for (k, v) in cf.attrs.iter().filter(|(k, _)| *k != "y_offset") {
-            attrs.push((k.clone(), json!(v)));
+        for (k, v) in cf
+            .attrs
+            .iter()
+            .filter(|(k, _)| !matches!(k.as_str(), "y_offset" | "u_max"))
+        {
+            // The numbers as numbers (the file stores them so).
+            let value = match crate::h5io::numeric_key(k) {
+                Some(_) => v.parse::<f64>().map_or_else(|_| json!(v), |x| json!(x)),
+                None => json!(v),
+            };
+            attrs.push((k.clone(), value));
         }
         // ControllerFile::read checked it: finite, one per sensor.
         let y_offset = cf
@@ -67,6 +78,7 @@ impl ExportInfo {
             source: source.into(),
             attrs,
             y_offset,
+            u_max: cf.u_max(),
         }
     }
 }
@@ -236,6 +248,7 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
          *   value(s) y; the step subtracts the operating point {name}_Y_OFFSET_d/_f\n\
          *   (the model's mean, {offs}) itself:\n\
          *   e = y - Y_OFFSET;  uf[k] = C x[k] + D e[k];  x[k+1] = A x[k] + B e[k].\n\
+         * Output limit: {limit}.\n\
          * Call {name}_init_d/_f before the first step and {name}_reset_d/_f to\n\
          *   return to the zero state (e.g. when the loop is re-closed).\n\
          * Coefficients: doubles with 17 significant digits (exactly the file's\n\
@@ -243,6 +256,13 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
          * Single precision: rounding A to float moves its poles by at most\n\
          *   {shift:.3e}; spectral radius {rho:.9} (double), {rho32:.9} (float).",
         src = comment_safe(&info.source),
+        limit = match info.u_max {
+            Some(u) => format!(
+                "each uf clipped to [-{u:e}, {u:e}] ({name}_U_MAX_d/_f; the state\n\
+                 *   update does not see the clip: no anti-windup)"
+            ),
+            None => "none".to_string(),
+        },
         offs = y_off
             .iter()
             .map(|v| format!("{v:e}"))
@@ -296,6 +316,24 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
             .collect::<Vec<_>>()
             .join(", "),
     );
+    if let Some(u) = info.u_max {
+        let _ = writeln!(
+            o,
+            "/* The output limit: each uf is clipped to [-U_MAX, U_MAX]. */\n\
+             #define {up}_HAS_U_MAX 1\n\
+             static const double {name}_U_MAX_d = {};\n\
+             static const float {name}_U_MAX_f = {};",
+            c_double(u),
+            c_float(u),
+        );
+    }
+    let clip = |suf: &str| match info.u_max {
+        Some(_) => format!(
+            "\x20       if (acc > {name}_U_MAX_{suf}) acc = {name}_U_MAX_{suf};\n\
+             \x20       else if (acc < -{name}_U_MAX_{suf}) acc = -{name}_U_MAX_{suf};\n"
+        ),
+        None => String::new(),
+    };
     // Zero-size arrays are not C: pad the state to at least one entry.
     let nx = n.max(1);
     for (ty, suf, lit) in [
@@ -306,6 +344,7 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
             c_array(&mut o, ty, &format!("{name}_{m}_{suf}"), mat, lit);
         }
         let zero = if suf == "d" { "0.0" } else { "0.0f" };
+        let clip = clip(suf);
         let _ = write!(
             o,
             "\ntypedef struct {{ {ty} x[{nx}]; }} {name}_state_{suf};\n\n\
@@ -321,6 +360,7 @@ pub fn to_c_header(sys: &StateSpace, info: &ExportInfo, name: &str) -> Result<St
              \x20       {ty} acc = {zero};\n\
              \x20       for (j = 0; j < {n}; ++j) acc += {name}_C_{suf}[i * {n} + j] * s->x[j];\n\
              \x20       for (j = 0; j < {ny}; ++j) acc += {name}_D_{suf}[i * {ny} + j] * e[j];\n\
+             {clip}\
              \x20       uf[i] = acc;\n    }}\n\
              \x20   for (i = 0; i < {n}; ++i) {{\n\
              \x20       {ty} acc = {zero};\n\
@@ -353,8 +393,9 @@ pub fn to_json(sys: &StateSpace, info: &ExportInfo) -> Result<Value> {
     Ok(json!({
         "source": info.source,
         "sign_convention": crate::controller_io::SIGN_CONVENTION,
-        "step": "e = y - y_offset (y the raw sensor value); uf[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]",
+        "step": "e = y - y_offset (y the raw sensor value); uf[k] = C x[k] + D e[k], clipped to [-u_max, u_max] when u_max is not null; x[k+1] = A x[k] + B e[k]",
         "y_offset": y_off,
+        "u_max": info.u_max,
         "dt": sys.dt,
         "sample_rate": 1.0 / sys.dt,
         "n_states": sys.n_states(),
@@ -458,6 +499,7 @@ mod tests {
             source: "ctrl.h5".into(),
             attrs: vec![("qu".into(), json!(0.5))],
             y_offset: vec![0.7],
+            u_max: None,
         };
         let h = to_c_header(&sys, &info, "rig").unwrap();
         for s in [
@@ -485,6 +527,22 @@ mod tests {
         assert_eq!(from_json(&j).unwrap(), sys);
         assert_eq!(j["design"]["qu"], 0.5);
         assert_eq!(j["y_offset"], json!([0.7]));
+        assert!(j["u_max"].is_null() && h.contains("Output limit: none."));
+        assert!(!h.contains("U_MAX"));
+        let limited = ExportInfo {
+            u_max: Some(0.25),
+            ..info.clone()
+        };
+        let hl = to_c_header(&sys, &limited, "rig").unwrap();
+        for s in [
+            "#define RIG_HAS_U_MAX 1",
+            "static const double rig_U_MAX_d = 2.5000000000000000e-1;",
+            "if (acc > rig_U_MAX_f) acc = rig_U_MAX_f;",
+            "each uf clipped to [-2.5e-1, 2.5e-1]",
+        ] {
+            assert!(hl.contains(s), "header lacks {s}:\n{hl}");
+        }
+        assert_eq!(to_json(&sys, &limited).unwrap()["u_max"], json!(0.25));
         // Comments stay comments whatever the source path holds.
         let odd = ExportInfo {
             source: "/data/run*/x\n#error".into(),

@@ -8,6 +8,24 @@ use ndarray::{Array1, Array3};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// The `units` attribute of each dataset of a model file: in the units of
+/// the record's y and u (the root attribute `units` says which those are),
+/// over one sample of `dt`.
+const DATASET_UNITS: [(&str, &str); 6] = [
+    ("A", "1: state one sample (dt) later per state"),
+    ("B", "state per unit of u"),
+    ("C", "units of y per unit of state"),
+    ("D", "units of y per unit of u"),
+    (
+        "hankel_singular_values",
+        "units of y per unit of u (the Hankel operator's gains)",
+    ),
+    (
+        "markov",
+        "units of y per unit of u: Y_k, the response k samples after a unit pulse in u",
+    ),
+];
+
 #[derive(Debug, Clone)]
 pub struct ModelFile {
     pub sys: StateSpace,
@@ -31,6 +49,7 @@ impl ModelFile {
             }
             h5io::write_vector(f, "hankel_singular_values", &self.hankel_singular_values)?;
             h5io::write_array(f, "markov", self.markov.view())?;
+            h5io::write_dataset_units(f, &DATASET_UNITS)?;
             h5io::write_kind_and_str_attrs(f, h5io::kind::MODEL, &self.attrs)?;
             Ok(())
         })?;

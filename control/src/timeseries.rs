@@ -15,6 +15,9 @@ use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// The units of a signal whose record states none.
+const NO_UNITS: &str = "not given";
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct TimeSeries {
     /// Sampling interval (seconds, or nondimensional time for the cavity).
@@ -28,7 +31,8 @@ pub struct TimeSeries {
     pub uw: Option<Array2<f64>>,
     /// Feedback controller output, N x p (closed-loop records only).
     pub uf: Option<Array2<f64>>,
-    /// String attributes carried with the record (units, case, version, ...).
+    /// Text attributes carried with the record (units, case, version,
+    /// ...); `<dataset>/units` holds a dataset's own `units` attribute.
     pub attrs: BTreeMap<String, String>,
 }
 
@@ -316,7 +320,29 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
-        let attrs = r.str_attrs();
+        let mut attrs = r.str_attrs();
+        // Each signal's units, from the first dataset it was read from.
+        let first = |own: &str, picked: Option<&[Col]>| match picked {
+            None => Some(own.to_string()),
+            Some([Col::Name(n), ..]) => Some(n.clone()),
+            Some(_) => None,
+        };
+        let sources = [
+            ("time", time_name.clone()),
+            ("y", first("y", cols.map(|c| c.y.as_slice()))),
+            ("u", first("u", cols.map(|c| c.u.as_slice()))),
+            ("uw", first("uw", cols.map(|c| c.uw.as_slice()))),
+            ("uf", first("uf", cols.map(|c| c.uf.as_slice()))),
+        ];
+        for (signal, source) in sources {
+            // "not given" is what `units_of` says of a signal without any.
+            if let Some(units) = source
+                .and_then(|n| h5io::dataset_units(r.file(), &n))
+                .filter(|u| u != NO_UNITS)
+            {
+                attrs.insert(format!("{signal}/units"), units);
+            }
+        }
         let ts = TimeSeries {
             dt,
             time,
@@ -345,10 +371,32 @@ impl TimeSeries {
             if let Some(uf) = &self.uf {
                 h5io::write_matrix(f, "uf", uf)?;
             }
-            h5io::write_kind_and_str_attrs(f, h5io::kind::RECORD, &self.attrs)?;
+            let mut names = vec!["time", "y", "u"];
+            names.extend(self.uw.as_ref().map(|_| "uw"));
+            names.extend(self.uf.as_ref().map(|_| "uf"));
+            for name in names {
+                let ds = f.dataset(name)?;
+                h5io::write_str_attr(&ds, "units", &self.units_of(name))?;
+            }
+            h5io::write_kind_and_str_attrs(
+                f,
+                h5io::kind::RECORD,
+                self.attrs.iter().filter(|(k, _)| !k.contains('/')),
+            )?;
             Ok(())
         })?;
         Ok(())
+    }
+
+    /// The units of dataset `name` (`time`, `y`, `u`, `uw`, `uf`): the
+    /// attribute `<name>/units` of `attrs` (what the record's dataset said,
+    /// or what its writer set), `uw` and `uf` those of `u` when they have
+    /// none, else "not given".
+    pub fn units_of(&self, name: &str) -> String {
+        let get = |n: &str| self.attrs.get(&format!("{n}/units")).cloned();
+        get(name)
+            .or_else(|| matches!(name, "uw" | "uf").then(|| get("u")).flatten())
+            .unwrap_or_else(|| NO_UNITS.to_string())
     }
 
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {

@@ -20,6 +20,13 @@ use crate::solver::Solver;
 
 /// The conserved variables, by dataset name.
 const VARS: [&str; 4] = ["rho", "rho_u", "rho_v", "rho_E"];
+/// Each field's `units` attribute (nx * ny values, i fastest).
+const VAR_UNITS: [(&str, &str); 4] = [
+    ("rho", "rho_inf"),
+    ("rho_u", "rho_inf a_inf"),
+    ("rho_v", "rho_inf a_inf"),
+    ("rho_E", "rho_inf a_inf^2 (total energy per unit volume)"),
+];
 
 /// Errors of the output writers and readers (checkpoints, snapshots); the
 /// message names the file (`path: msg`).
@@ -80,7 +87,7 @@ impl Solver {
             h5io::write_str_attr(f, "program", &meta.program)?;
             h5io::write_str_attr(f, "units", crate::case::UNITS)?;
             h5io::write_str_attr(f, "loop_state", &meta.loop_state)?;
-            h5io::write_str_attr(f, "record_len", &meta.record_len.to_string())?;
+            h5io::write_scalar_attr(f, "record_len", meta.record_len)?;
             for b in self.blocks() {
                 let g = f.create_group(b.name)?;
                 h5io::write_scalar_attr(&g, "nx", b.nx as u64)?;
@@ -88,6 +95,7 @@ impl Solver {
                 for (c, name) in VARS.iter().enumerate() {
                     h5io::write_vector(&g, name, b.q[c].as_slice())?;
                 }
+                h5io::write_dataset_units(&g, &VAR_UNITS)?;
             }
             Ok(())
         })
@@ -151,7 +159,8 @@ impl Checkpoint {
         }
         let (step, time) = read_stamp(&f).map_err(err)?;
         let actuation = h5io::read_scalar_attr::<f64>(&f, "actuation").map_err(err)?;
-        let record_len = read_str(&f, "record_len")
+        // A number since 2026-12-21, a string before: both read.
+        let record_len = h5io::read_text_attr(&f, "record_len")
             .map_err(err)?
             .parse::<u64>()
             .map_err(|e| OutputError::new(path, format!("attribute record_len: {e}")))?;

@@ -53,6 +53,20 @@ fn deriv(s: &[f64], f: &[f64], out: &mut [f64]) {
     }
 }
 
+/// The `units` attribute of each snapshot field (ny x nx, the grid's
+/// nodes).
+fn field_units(name: &str) -> &'static str {
+    match name {
+        "x" | "y" => "D",
+        "rho" => "rho_inf",
+        "u" | "v" => "a_inf",
+        "p" => "rho_inf a_inf^2",
+        "T" => "T_inf",
+        "vorticity" | "dilatation" => "a_inf/D",
+        _ => "not given",
+    }
+}
+
 impl Solver {
     /// The block's primitive fields, vorticity and dilatation, and its
     /// coordinates, each ny x nx (see the module doc).
@@ -131,6 +145,8 @@ impl Solver {
                 let g = f.create_group(name)?;
                 for (dname, a) in data {
                     h5io::write_matrix(&g, dname, a)?;
+                    let ds = g.dataset(dname)?;
+                    h5io::write_str_attr(&ds, "units", field_units(dname))?;
                 }
             }
             Ok(())

@@ -60,6 +60,8 @@ pub struct Solver {
     a: f64,
     probes: Vec<ProbeLoc>,
     names: Vec<String>,
+    /// Where each probe is, (x, y) in units of D.
+    coords: Vec<[f64; 2]>,
 }
 
 impl Solver {

@@ -8,6 +8,8 @@
 use anyhow::{Context, Result, bail};
 use cavity::workflow::pipelines::design::{self as pdesign, finite};
 use cavity_control::StateSpace;
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::h5io::float_text;
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
 use serde_json::json;
@@ -63,6 +65,11 @@ pub struct Args {
     /// beyond the margin b.
     #[arg(long)]
     pub force: bool,
+    /// The regulator's output limit: |uf| <= U_MAX (units of u), applied by
+    /// `cavity run` and by the exported C and JSON regulators (stored as the
+    /// controller file's attribute `u_max`; a case's `u_max` overrides it).
+    #[arg(long, value_name = "U_MAX")]
+    pub u_max: Option<f64>,
     /// Where to write the controller HDF5 file (default: `<MODEL stem>-ctrl.h5`
     /// in the current directory).
     #[arg(long)]
@@ -73,6 +80,13 @@ pub struct Args {
     /// Bode magnitudes of C, P (with actuator) and the loop gain CP (Fig. 6).
     #[arg(long)]
     pub png: Option<PathBuf>,
+}
+
+/// Records the output limit `--u-max` (checked in `run`) in the file.
+fn limit(cf: &mut ControllerFile, u_max: Option<f64>) {
+    if let Some(u) = u_max {
+        cf.attrs.insert("u_max".into(), float_text(u));
+    }
 }
 
 /// Parses "WN,ZETA,K" (natural frequency in rad per model time unit,
@@ -112,6 +126,11 @@ pub fn run(args: Args) -> Result<()> {
         }
         Ok(())
     };
+    if let Some(u) = args.u_max
+        && !(u.is_finite() && u > 0.0)
+    {
+        bail!("--u-max {u}: expected a positive finite limit on |uf| (units of u)");
+    }
     match args.method {
         Method::Lqg => {
             only("--weight", args.weight.is_some(), "loop-shaping")?;
@@ -186,7 +205,8 @@ fn run_lqg(args: Args) -> Result<()> {
         )?;
     }
     {
-        let cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
+        let mut cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
+        limit(&mut cf, args.u_max);
         if let Err(e) = cf.write(out) {
             if let Some(png) = &args.png {
                 let _ = std::fs::remove_file(png);
@@ -400,13 +420,14 @@ fn run_loop_shaping(args: Args) -> Result<()> {
             "loop-shaping regulator C, plant P and loop gain CP",
         )?;
     }
-    let cf = pdesign::robust_controller_file(
+    let mut cf = pdesign::robust_controller_file(
         ls,
         &opt,
         &weight_text,
         args.model.display().to_string(),
         &model,
     );
+    limit(&mut cf, args.u_max);
     if let Err(e) = cf.write(out) {
         if let Some(png) = &args.png {
             let _ = std::fs::remove_file(png);

@@ -143,6 +143,13 @@ pub fn run(args: Args) -> Result<()> {
             join_f64(mean.as_slice().unwrap_or(&[])),
         );
         attrs.insert("outputs".to_string(), ts.attrs["outputs"].clone());
+        // The model's y, u and dt are the record's.
+        attrs.insert(
+            "units".to_string(),
+            ts.attrs.get("units").cloned().unwrap_or_else(|| {
+                "those of the record's y, u and time (the record states none)".to_string()
+            }),
+        );
         attrs.insert("skip".to_string(), format!("{}", args.skip.unwrap_or(0.0)));
         attrs.insert(
             "program".to_string(),

@@ -20,7 +20,9 @@ pub fn record_status(dir: &Path) -> Option<String> {
     }
     // Opened and closed here, in the one thread that spawns children, so no
     // child inherits an open HDF5 file (and its lock).
-    let f = hdf5::File::open(&path).ok()?;
+    // Verified first (a damaged file must not crash libhdf5 here), and
+    // without the lock, which a running child holds.
+    let f = cavity_control::h5io::open_verified(&path).ok()?;
     let attrs = cavity_control::h5io::read_str_attrs(&f);
     Some(attrs.get("status").cloned().unwrap_or_default())
 }

@@ -9,7 +9,10 @@
 //! with noise `y_clean` (N x q, the probes without it); with an actuator
 //! model `a` (N x 1, the body-force amplitude held over each interval).
 //! String attributes: `units`, `case`, `program`, `probe_names`, `status`
-//! and the meaning of the datasets.
+//! and the meaning of the datasets; numeric ones: `measurement_noise_*`,
+//! `initial_time`. Every dataset has a `units` attribute, and
+//! `probe_position` (q x d, the probes in `probe_names`' order) says where
+//! the probes are (its `axes` attribute names the coordinates).
 //!
 //! Rows are buffered in memory and written only at a flush (then the file
 //! is flushed), so between flushes the file is never touched.
@@ -46,6 +49,12 @@ impl Layout {
 /// every plant).
 pub struct Meaning<'a> {
     pub units: &'a str,
+    /// The `units` attributes of the datasets: of `time`, of `y` and
+    /// `y_clean`, and of `u`, `uw`, `uf` and `a`.
+    pub dataset_units: DatasetUnits<'a>,
+    /// Each probe's coordinates (one row per probe, in `probe_names`'
+    /// order).
+    pub probe_position: Array2<f64>,
     /// The effective case text.
     pub case: &'a str,
     pub probe_names: String,
@@ -55,6 +64,17 @@ pub struct Meaning<'a> {
     pub y_clean: &'a str,
     /// Meaning of `a` (written when the layout has an actuator).
     pub a: &'a str,
+}
+
+/// The units of a record's datasets, and of its probes' coordinates.
+#[derive(Debug, Clone, Copy)]
+pub struct DatasetUnits<'a> {
+    pub time: &'a str,
+    pub y: &'a str,
+    pub u: &'a str,
+    pub position: &'a str,
+    /// The names of `probe_position`'s columns.
+    pub position_axes: &'a str,
 }
 
 impl Meaning<'_> {
@@ -84,6 +104,11 @@ impl Meaning<'_> {
     }
 }
 
+/// Probe coordinates as the q x d matrix of `Meaning::probe_position`.
+pub fn probe_position<const D: usize>(coords: &[[f64; D]]) -> Array2<f64> {
+    Array2::from_shape_fn((coords.len(), D), |(i, j)| coords[i][j])
+}
+
 /// The record, written incrementally. Created with a 512-byte userblock;
 /// when the run lets go of it (any status: complete, interrupted, failed)
 /// the file is closed and sealed with its checksum
@@ -103,8 +128,15 @@ pub struct ProbeFile {
 const CHUNK_ROWS: usize = 512;
 
 impl ProbeFile {
-    /// Creates the file (replacing an old one) with its attributes.
-    pub fn create(path: &Path, dt: f64, layout: Layout, attrs: &[(&str, String)]) -> Result<Self> {
+    /// Creates the file (replacing an old one) with its attributes (root
+    /// `attrs`, and the datasets' units and probe positions of `meaning`).
+    pub fn create(
+        path: &Path,
+        dt: f64,
+        layout: Layout,
+        meaning: &Meaning,
+        attrs: &[(&str, String)],
+    ) -> Result<Self> {
         let err = || format!("{}: cannot create the probe record", path.display());
         let file = hdf5::File::with_options()
             .with_fcpl(|p| p.userblock(h5io::integrity::USERBLOCK))
@@ -135,6 +167,22 @@ impl ProbeFile {
             if layout.actuator {
                 two("a", 1)?;
             }
+            let du = &meaning.dataset_units;
+            let mut units = vec![("time", du.time), ("y", du.y), ("u", du.u)];
+            if layout.closed_loop {
+                units.extend([("uw", du.u), ("uf", du.u)]);
+            }
+            if layout.noisy {
+                units.push(("y_clean", du.y));
+            }
+            if layout.actuator {
+                units.push(("a", du.u));
+            }
+            h5io::write_dataset_units(&file, &units)?;
+            h5io::write_matrix(&file, "probe_position", &meaning.probe_position)?;
+            let pos = file.dataset("probe_position")?;
+            h5io::write_str_attr(&pos, "units", du.position)?;
+            h5io::write_str_attr(&pos, "axes", du.position_axes)?;
             h5io::write_kind_and_str_attrs(
                 &file,
                 h5io::kind::RECORD,

@@ -17,6 +17,10 @@ pub struct LtiController {
     /// Operating point subtracted from the sensors (the mean the model's
     /// identification removed).
     y_offset: Array1<f64>,
+    /// |uf| <= limit, each output (None: no limit). The state update does
+    /// not see the clip: the realization has no input for the applied
+    /// signal, so there is no anti-windup.
+    limit: Option<f64>,
 }
 
 impl LtiController {
@@ -27,7 +31,20 @@ impl LtiController {
             sys,
             x: Array1::zeros(n),
             y_offset: Array1::zeros(q),
+            limit: None,
         }
+    }
+    /// The controller with its outputs clipped to [-u_max, u_max].
+    pub fn with_limit(mut self, u_max: Option<f64>) -> Result<Self> {
+        if let Some(u) = u_max
+            && !(u.is_finite() && u > 0.0)
+        {
+            return Err(crate::error::ControlError::invalid(format!(
+                "u_max = {u}: expected a positive finite limit on |uf|"
+            )));
+        }
+        self.limit = u_max;
+        Ok(self)
     }
     /// The controller acting on y - offset.
     pub fn with_offset(mut self, offset: &[f64]) -> Result<Self> {
@@ -63,8 +80,11 @@ impl Controller for LtiController {
     }
     fn output(&mut self, _t: f64, y: &[f64]) -> Vec<f64> {
         let y = Array1::from(y[..self.sys.n_inputs()].to_vec()) - &self.y_offset;
-        let uf = self.sys.c.dot(&self.x) + self.sys.d.dot(&y);
+        let mut uf = self.sys.c.dot(&self.x) + self.sys.d.dot(&y);
         self.x = self.sys.a.dot(&self.x) + self.sys.b.dot(&y);
+        if let Some(m) = self.limit {
+            uf.mapv_inplace(|v| v.clamp(-m, m));
+        }
         uf.to_vec()
     }
     fn reset(&mut self) {
@@ -127,5 +147,36 @@ mod tests {
         let mut c = LtiController::new(sys.clone()).with_offset(&[0.7]).unwrap();
         assert_eq!(c.output(0.0, &[0.7]), vec![0.0]);
         assert!(LtiController::new(sys).with_offset(&[0.7, 0.1]).is_err());
+    }
+
+    #[test]
+    fn the_output_is_clipped_and_the_state_runs_on() {
+        let sys = StateSpace::new(
+            array![[1.0]],
+            array![[1.0]],
+            array![[1.0]],
+            array![[0.5]],
+            0.1,
+        )
+        .unwrap();
+        let mut c = LtiController::new(sys.clone())
+            .with_limit(Some(4.0))
+            .unwrap();
+        let out: Vec<f64> = (0..4).map(|_| c.output(0.0, &[2.0])[0]).collect();
+        assert_eq!(out, vec![1.0, 3.0, 4.0, 4.0]);
+        assert_eq!(c.state(), vec![8.0], "the unclipped recursion's state");
+        let mut c = LtiController::new(sys.clone())
+            .with_limit(Some(2.0))
+            .unwrap();
+        assert_eq!(c.output(0.0, &[-10.0]), vec![-2.0]);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = LtiController::new(sys.clone())
+                .with_limit(Some(bad))
+                .unwrap_err();
+            assert!(
+                e.to_string().contains("expected a positive finite limit"),
+                "{e}"
+            );
+        }
     }
 }

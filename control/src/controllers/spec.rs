@@ -60,6 +60,10 @@ pub enum FeedbackSpec {
         /// mean), else zero.
         #[serde(default)]
         y_offset: Option<Vec<f64>>,
+        /// Output limit |uf| <= u_max (units of u); default: the controller
+        /// file's `u_max` attribute, else none.
+        #[serde(default)]
+        u_max: Option<f64>,
         #[serde(default)]
         t_on: f64,
         #[serde(default)]
@@ -143,6 +147,7 @@ impl FeedbackSpec {
                 file,
                 y_offset,
                 checksum,
+                u_max,
                 ..
             } => {
                 let path = if file.is_absolute() {
@@ -163,6 +168,7 @@ impl FeedbackSpec {
                     }
                 }
                 let cf = ControllerFile::read(&path)?;
+                let limit = u_max.or_else(|| cf.u_max());
                 let sys = cf.controller;
                 if (sys.dt - dt).abs() > 1e-9 * dt.abs() {
                     return Err(ControlError::file(
@@ -196,6 +202,7 @@ impl FeedbackSpec {
                 };
                 let ctrl = LtiController::new(sys)
                     .with_offset(&offset)
+                    .and_then(|c| c.with_limit(limit))
                     .map_err(|e| ControlError::file(&path, e.to_string()))?;
                 Ok(wrap(Box::new(ctrl)))
             }

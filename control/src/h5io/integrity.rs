@@ -157,10 +157,24 @@ fn read_up_to(f: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
-/// Opens an HDF5 file for reading after [`verify`].
+/// Opens an HDF5 file for reading after [`verify`], without taking
+/// libhdf5's file lock: a record that a run is writing holds the lock for
+/// writing, and a reader that asked for it would be refused ("unable to
+/// lock file"). Reading without it is safe for the project's files: a
+/// record is only touched at a flush (rows buffered in memory between
+/// them), and every other file is written whole and renamed into place.
 pub fn open_verified(path: &Path) -> Result<hdf5::File, FileError> {
     verify(path)?;
-    hdf5::File::open(path).map_err(|e| FileError::new(path, e))
+    open_unlocked(path)
+}
+
+/// Opens an HDF5 file read-only without taking its lock (see
+/// [`open_verified`], which also checks the file first).
+pub fn open_unlocked(path: &Path) -> Result<hdf5::File, FileError> {
+    hdf5::File::with_options()
+        .with_fapl(|p| p.file_locking(false))
+        .open(path)
+        .map_err(|e| FileError::new(path, e))
 }
 
 #[cfg(test)]

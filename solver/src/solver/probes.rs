@@ -62,4 +62,9 @@ impl Solver {
     pub fn probe_names(&self) -> Vec<String> {
         self.names.clone()
     }
+
+    /// Each probe's (x, y), units of D (the sensor first).
+    pub fn probe_coords(&self) -> Vec<[f64; 2]> {
+        self.coords.clone()
+    }
 }

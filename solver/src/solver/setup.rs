@@ -173,6 +173,7 @@ impl Solver {
             a: 0.0,
             probes: Vec::new(),
             names: Vec::new(),
+            coords: Vec::new(),
         };
         s.init_fields()?;
         // Probes: the sensor first.
@@ -190,6 +191,7 @@ impl Solver {
             let loc = s.locate(x, y);
             s.probes.push(loc);
             s.names.push(name);
+            s.coords.push([x, y]);
         }
         Ok(s)
     }

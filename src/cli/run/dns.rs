@@ -20,7 +20,7 @@ use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{
     BlowUpGuard, Checkpointer, Record, Snapshots, StopSignal, every, snapshots,
 };
-use cavity::workflow::probe_file::{Layout, Meaning, ProbeFile};
+use cavity::workflow::probe_file::{DatasetUnits, Layout, Meaning, ProbeFile, probe_position};
 use cavity_control::closed_loop::LoopState;
 use cavity_control::plant::Plant;
 use cavity_solver::case::Case;
@@ -145,6 +145,16 @@ pub fn run(args: &Args, cf: &CaseFile, case: &Case, out: &Path) -> Result<()> {
             snapshots::existing(&snap_dir, None)?;
             let meaning = Meaning {
                 units: UNITS,
+                dataset_units: DatasetUnits {
+                    time: "D/a_inf",
+                    y: "rho_inf a_inf^2 (pressure)",
+                    u: "a_inf^2/D (the body-force amplitude a(t): the force per unit volume is \
+                        rho a(t) g(x, y), with g of peak 1)",
+                    position: "D",
+                    position_axes: "x (streamwise, from the cavity's upstream edge), y (up, \
+                                    from the cavity's lip)",
+                },
+                probe_position: probe_position(&solver.probe_coords()),
                 case: case_text,
                 probe_names: solver.probe_names().join(","),
                 y: "measured probe pressures (with the loop's measurement noise, as the \
@@ -159,7 +169,13 @@ pub fn run(args: &Args, cf: &CaseFile, case: &Case, out: &Path) -> Result<()> {
                 attrs.push(("initial_state", p.display().to_string()));
                 attrs.push(("initial_time", format!("{t0:e}")));
             }
-            ProbeFile::create(&probes_path, Plant::sample_dt(&solver), layout, &attrs)?
+            ProbeFile::create(
+                &probes_path,
+                Plant::sample_dt(&solver),
+                layout,
+                &meaning,
+                &attrs,
+            )?
         }
     };
     let snap_every = case.output.snapshot_dt.map(|s| every(s, dt));

@@ -9,7 +9,7 @@ use cavity::workflow::case::{CaseFile, CaseKind, load};
 use cavity::workflow::driver::{Outcome, drive};
 use cavity::workflow::observers::record::FLUSH_EVERY;
 use cavity::workflow::observers::{Record, StopSignal};
-use cavity::workflow::probe_file::{Layout, Meaning, ProbeFile};
+use cavity::workflow::probe_file::{DatasetUnits, Layout, Meaning, ProbeFile, probe_position};
 use cavity_control::plant::Plant;
 use cavity_solver::rijke::{RijkeCase, RijkePlant};
 use std::path::PathBuf;
@@ -80,6 +80,14 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     let layout = Layout::of(1, &case.control);
     let meaning = Meaning {
         units: "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V",
+        dataset_units: DatasetUnits {
+            time: "s",
+            y: "Pa",
+            u: "V",
+            position: "mm",
+            position_axes: "height above the tube's lower end",
+        },
+        probe_position: probe_position(&[[case.mic_mm]]),
         case: &cf.text,
         probe_names: "microphone".into(),
         y: "measured microphone pressure: band-passed, with the tube's sensor noise and the \
@@ -91,7 +99,7 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     };
     let attrs = meaning.attrs(layout, lp.noise());
     let path = out.join("probes.h5");
-    let probes = ProbeFile::create(&path, dt, layout, &attrs)?;
+    let probes = ProbeFile::create(&path, dt, layout, &meaning, &attrs)?;
     let mut record = Record::new(probes, FLUSH_EVERY);
     let mut stop = StopSignal::register()?;
     let mut progress = Progress::new(end);

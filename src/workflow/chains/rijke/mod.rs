@@ -161,6 +161,9 @@ impl Chain {
              pressure in Pa, u = uw - uf = loudspeaker voltage in V"
                 .into(),
         );
+        for (k, v) in [("time/units", "s"), ("y/units", "Pa"), ("u/units", "V")] {
+            ts.attrs.insert(k.into(), v.into());
+        }
         ts.attrs.insert("record".into(), what.into());
         ts.attrs.insert("case".into(), self.case_text.clone());
         ts.attrs.insert(
