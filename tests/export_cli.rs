@@ -286,7 +286,9 @@ fn a_controller_file_with_a_flipped_byte_is_refused_without_a_crash() {
         x ^= x << 13;
         x ^= x >> 7;
         x ^= x << 17;
-        let i = 512 + (x % (good.len() as u64 - 512)) as usize;
+        // Past the userblock (its checksum and parts table).
+        let ub = cavity_control::h5io::integrity::USERBLOCK;
+        let i = (ub + x % (good.len() as u64 - ub)) as usize;
         let mut b = good.clone();
         b[i] ^= 1 << (k % 8);
         std::fs::write(&bad, &b).unwrap();

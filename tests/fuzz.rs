@@ -7,7 +7,7 @@
 //!   derived quantities;
 //! - a model, a controller, a record and a checkpoint written by cavity,
 //!   through `design`, `export`, `identify` and `run --restart`: bytes
-//!   flipped, zeroed or cut. Past the 512-byte userblock every change must
+//!   flipped, zeroed or cut. Past the userblock (4,096 bytes) every change must
 //!   be refused by the file's checksum;
 //! - a lab-style record with no checksum (written by another program)
 //!   through `identify`: whatever it does, it exits with a code.
@@ -299,7 +299,11 @@ fn mutated_files_cavity_wrote_are_refused_by_their_checksum() {
         let bytes = std::fs::read(good).unwrap();
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         for _ in 0..count() / 4 {
-            let (m, i) = mutate_bytes(&mut rng, &bytes, 512);
+            let (m, i) = mutate_bytes(
+                &mut rng,
+                &bytes,
+                cavity_control::h5io::integrity::USERBLOCK as usize,
+            );
             std::fs::write(&bad, &m).unwrap();
             let o = cavity(&args);
             let what = format!("{} at byte {i} of {}", args[0], bytes.len());

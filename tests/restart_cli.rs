@@ -792,10 +792,15 @@ fn a_checkpoint_with_a_flipped_byte_is_refused_without_a_crash() {
             o.status.code().is_some(),
             "byte {i}: killed by a signal: {e}"
         );
-        if i >= 512 {
+        if i >= cavity_control::h5io::integrity::USERBLOCK as usize {
             assert!(!o.status.success(), "byte {i}: accepted");
             assert!(
                 e.contains(ck.to_str().unwrap()) && e.contains("fails its CRC-32 check"),
+                "byte {i}: {e}"
+            );
+            // The parts table names what the flip hit: a field or the rest.
+            assert!(
+                e.contains("damaged: dataset '") || e.contains("damaged: its HDF5 structure"),
                 "byte {i}: {e}"
             );
             assert!(!out.exists(), "byte {i}: {} was created", out.display());

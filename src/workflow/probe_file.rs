@@ -109,7 +109,8 @@ pub fn probe_position<const D: usize>(coords: &[[f64; D]]) -> Array2<f64> {
     Array2::from_shape_fn((coords.len(), D), |(i, j)| coords[i][j])
 }
 
-/// The record, written incrementally. Created with a 512-byte userblock;
+/// The record, written incrementally. Created with a userblock
+/// (`h5io::integrity::USERBLOCK` bytes);
 /// when the run lets go of it (any status: complete, interrupted, failed)
 /// the file is closed and sealed with its checksum
 /// (`cavity_control::h5io::integrity`), so readers refuse a damaged record
