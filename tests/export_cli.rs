@@ -70,6 +70,45 @@ int main(int argc, char **argv)
 }
 "#;
 
+/// Writes `raw` as the driver's input, compiles DRIVER against the header
+/// `ctrl.h` in `dir` (strict C99) and runs it: (double, float) uf per sample.
+fn run_driver(dir: &Path, raw: &[f64]) -> Vec<(f64, f64)> {
+    let rec = dir.join("y.txt");
+    let text: String = raw.iter().map(|v| format!("{v:.17e}\n")).collect();
+    std::fs::write(&rec, text).unwrap();
+    std::fs::write(dir.join("driver.c"), DRIVER).unwrap();
+    let exe = dir.join("driver");
+    let cc = Command::new("cc")
+        .current_dir(dir)
+        .args([
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+        ])
+        .args(["-ffp-contract=off", "driver.c", "-o"])
+        .arg(&exe)
+        .output()
+        .expect("cannot run cc");
+    assert!(
+        cc.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cc.stderr)
+    );
+    let run = Command::new(&exe).arg(&rec).output().unwrap();
+    assert!(run.status.success());
+    String::from_utf8(run.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut it = l.split_whitespace().map(|v| v.parse::<f64>().unwrap());
+            (it.next().unwrap(), it.next().unwrap())
+        })
+        .collect()
+}
+
 #[test]
 fn c_header_compiles_and_tracks_in_double_and_float() {
     let dir = tempfile::tempdir().unwrap();
@@ -115,41 +154,7 @@ fn c_header_compiles_and_tracks_in_double_and_float() {
     let fluct: Vec<f64> = (0..n).map(|k| (0.05 * k as f64).sin() + noise()).collect();
     // What the sensor reads: the operating point plus the fluctuation.
     let raw: Vec<f64> = fluct.iter().map(|v| v + OFFSET).collect();
-    let rec = dir.path().join("y.txt");
-    let text: String = raw.iter().map(|v| format!("{v:.17e}\n")).collect();
-    std::fs::write(&rec, text).unwrap();
-
-    std::fs::write(dir.path().join("driver.c"), DRIVER).unwrap();
-    let exe = dir.path().join("driver");
-    let cc = Command::new("cc")
-        .current_dir(dir.path())
-        .args([
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-        ])
-        .args(["-ffp-contract=off", "driver.c", "-o"])
-        .arg(&exe)
-        .output()
-        .expect("cannot run cc");
-    assert!(
-        cc.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cc.stderr)
-    );
-    let run = Command::new(&exe).arg(&rec).output().unwrap();
-    assert!(run.status.success());
-    let lines: Vec<(f64, f64)> = String::from_utf8(run.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut it = l.split_whitespace().map(|v| v.parse::<f64>().unwrap());
-            (it.next().unwrap(), it.next().unwrap())
-        })
-        .collect();
+    let lines = run_driver(dir.path(), &raw);
     assert_eq!(lines.len(), n);
 
     assert!(h.contains("rig* /ctrl.h5") && !h.contains("rig*/"), "{h}");
@@ -350,42 +355,7 @@ fn an_output_limit_is_exported_and_clipped_as_the_loop_clips_it() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let rec = dir.path().join("y.txt");
-    std::fs::write(
-        &rec,
-        raw.iter()
-            .map(|v| format!("{v:.17e}\n"))
-            .collect::<String>(),
-    )
-    .unwrap();
-    std::fs::write(dir.path().join("driver.c"), DRIVER).unwrap();
-    let exe = dir.path().join("driver");
-    let cc = Command::new("cc")
-        .current_dir(dir.path())
-        .args([
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-        ])
-        .args(["-ffp-contract=off", "driver.c", "-o"])
-        .arg(&exe)
-        .output()
-        .expect("cannot run cc");
-    assert!(
-        cc.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cc.stderr)
-    );
-    let run = Command::new(&exe).arg(&rec).output().unwrap();
-    assert!(run.status.success());
-    let c_out: Vec<f64> = String::from_utf8(run.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| l.split_whitespace().next().unwrap().parse().unwrap())
-        .collect();
+    let c_out: Vec<f64> = run_driver(dir.path(), &raw).iter().map(|l| l.0).collect();
     // The run's controller, built as a case's [control.feedback] builds it.
     let mut loop_ctrl = LtiController::new(cf.controller.clone())
         .with_offset(&[OFFSET])

@@ -32,13 +32,8 @@ fn records_checkpoints_and_snapshots_carry_units_numbers_and_probe_positions() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let case = root().join("cases/tiny.toml");
-    let r = cavity(&[
-        "run",
-        case.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--steps",
-        "40",
+    // Snapshots, an extra probe and measurement noise.
+    let sets = [
         "--set",
         "output.snapshot_dt=1.0",
         "--set",
@@ -47,7 +42,19 @@ fn records_checkpoints_and_snapshots_carry_units_numbers_and_probe_positions() {
         "control.noise.variance=1e-8",
         "--set",
         "control.noise.seed=7",
-    ]);
+    ];
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        args.extend(sets);
+        cavity(&args)
+    };
+    let r = run(&["--steps", "40"]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let rec = out.join("probes.h5");
     no_dataset_without_units(&rec);
@@ -114,24 +121,7 @@ fn records_checkpoints_and_snapshots_carry_units_numbers_and_probe_positions() {
     }
 
     // A restart from that checkpoint reads its numeric record_len.
-    let r = cavity(&[
-        "run",
-        case.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--restart",
-        ck.to_str().unwrap(),
-        "--steps",
-        "60",
-        "--set",
-        "output.snapshot_dt=1.0",
-        "--set",
-        "probes=[{name=\"floor\", x=1.0, y=-1.0}]",
-        "--set",
-        "control.noise.variance=1e-8",
-        "--set",
-        "control.noise.seed=7",
-    ]);
+    let r = run(&["--restart", ck.to_str().unwrap(), "--steps", "60"]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let ts = cavity_control::TimeSeries::read(&rec).unwrap();
     assert!(ts.len() > 8, "{} rows", ts.len());

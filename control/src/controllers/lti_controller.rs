@@ -105,17 +105,21 @@ mod tests {
     use super::*;
     use ndarray::array;
 
-    #[test]
-    fn integrator_with_feedthrough() {
-        // xc[k+1] = xc + y, uf = xc + 0.5 y: a discrete PI.
-        let sys = StateSpace::new(
+    /// xc[k+1] = xc + y, uf = xc + 0.5 y: a discrete PI.
+    fn pi() -> StateSpace {
+        StateSpace::new(
             array![[1.0]],
             array![[1.0]],
             array![[1.0]],
             array![[0.5]],
             0.1,
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn integrator_with_feedthrough() {
+        let sys = pi();
         let mut c = LtiController::new(sys);
         let out: Vec<f64> = (0..4).map(|_| c.output(0.0, &[2.0])[0]).collect();
         assert_eq!(out, vec![1.0, 3.0, 5.0, 7.0]);
@@ -128,14 +132,7 @@ mod tests {
 
     #[test]
     fn the_operating_point_is_subtracted() {
-        let sys = StateSpace::new(
-            array![[1.0]],
-            array![[1.0]],
-            array![[1.0]],
-            array![[0.5]],
-            0.1,
-        )
-        .unwrap();
+        let sys = pi();
         let mut c = LtiController::new(sys.clone()).with_offset(&[0.7]).unwrap();
         // y = 2.7 with the offset 0.7 is the y = 2 of the test above.
         let out: Vec<f64> = (0..4).map(|_| c.output(0.0, &[2.7])[0]).collect();
@@ -151,14 +148,7 @@ mod tests {
 
     #[test]
     fn the_output_is_clipped_and_the_state_runs_on() {
-        let sys = StateSpace::new(
-            array![[1.0]],
-            array![[1.0]],
-            array![[1.0]],
-            array![[0.5]],
-            0.1,
-        )
-        .unwrap();
+        let sys = pi();
         let mut c = LtiController::new(sys.clone())
             .with_limit(Some(4.0))
             .unwrap();
