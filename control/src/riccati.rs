@@ -41,6 +41,9 @@ pub struct DareSolution {
 /// large but finite X.
 const PBH_TOL: f64 = 1e-10;
 
+/// A relative residual at which the Newton polish stops.
+const POLISHED: f64 = 1e-14;
+
 /// Modes within this distance of the unit circle count as on it.
 const CIRCLE_TOL: f64 = 1e-10;
 
@@ -96,9 +99,13 @@ pub fn dare(
 
     let rib = linalg::solve(&r, &b.t().to_owned())?;
     let g0 = sym(&b.dot(&rib));
-    let (mut x, mut iterations) = sda(a, &g0, &q)?;
-    let mut newton_steps = 0;
-    if !stabilizes(a, b, &r, &x)? {
+    let (x, mut iterations) = sda(a, &g0, &q)?;
+    let (mut x, mut res, mut newton_steps) = polish(a, b, &q, &r, x)?;
+    // One eigenvalue computation in the usual case: the closed loop of the
+    // polished solution is checked once, and only a non-stabilizing one
+    // (the case below) costs a second.
+    let (mut k, mut radius) = gain_and_radius(a, b, &r, &x)?;
+    if radius >= 1.0 {
         // With an unstable mode that the cost does not see, SDA from H0 = Q
         // converges to a non-stabilizing solution. Start instead from the
         // solution for a slightly larger Q (detectable, hence stabilizing)
@@ -108,6 +115,7 @@ pub fn dare(
         let (x0, it0) = sda(a, &g0, &(&q + &(Array2::<f64>::eye(n) * delta)))?;
         iterations += it0;
         x = x0;
+        newton_steps = 0;
         for _ in 0..100 {
             let xn = hewer_step(a, b, &q, &r, &x)?;
             let change = norm_fro(&(&xn - &x));
@@ -117,29 +125,10 @@ pub fn dare(
                 break;
             }
         }
+        let (xp, rp, steps) = polish(a, b, &q, &r, x)?;
+        (x, res, newton_steps) = (xp, rp, newton_steps + steps);
+        (k, radius) = gain_and_radius(a, b, &r, &x)?;
     }
-
-    // Newton (Hewer) polish: each step solves a Stein equation with the
-    // current closed loop; keep a step only if it lowers the residual.
-    let mut res = residual(a, b, &q, &r, &x)?;
-    for _ in 0..2 {
-        let Ok(xn) = hewer_step(a, b, &q, &r, &x) else {
-            break;
-        };
-        let rn = residual(a, b, &q, &r, &xn)?;
-        if rn < res {
-            x = xn;
-            res = rn;
-            newton_steps += 1;
-        } else {
-            break;
-        }
-    }
-    let k = gain(a, b, &r, &x)?;
-    let radius = linalg::eigvals(&(a - &b.dot(&k)))?
-        .iter()
-        .map(|p| p.norm())
-        .fold(0.0, f64::max);
     if radius >= 1.0 {
         return Err(ControlError::NotStabilizable(format!(
             "dare: the computed solution does not stabilize A - B K (spectral radius {radius:.6})"
@@ -166,10 +155,12 @@ fn sda(a: &Array2<f64>, g0: &Array2<f64>, q: &Array2<f64>) -> Result<(Array2<f64
     for it in 1..=100 {
         iterations = it;
         let w = &id + &gk.dot(&hk);
-        let wa = linalg::solve(&w, &ak)
+        // One factorization of W for both right-hand sides.
+        let both = ndarray::concatenate![ndarray::Axis(1), ak, gk];
+        let sol = linalg::solve(&w, &both)
             .map_err(|e| ControlError::Numerical(format!("dare: SDA step {it}: {e}")))?;
-        let wg = linalg::solve(&w, &gk)
-            .map_err(|e| ControlError::Numerical(format!("dare: SDA step {it}: {e}")))?;
+        let wa = sol.slice(ndarray::s![.., ..n]).to_owned();
+        let wg = sol.slice(ndarray::s![.., n..]).to_owned();
         let h_new = sym(&(&hk + &ak.t().dot(&hk).dot(&wa)));
         let g_new = sym(&(&gk + &ak.dot(&wg).dot(&ak.t())));
         let a_new = ak.dot(&wa);
@@ -192,6 +183,54 @@ fn sda(a: &Array2<f64>, g0: &Array2<f64>, q: &Array2<f64>) -> Result<(Array2<f64
     )))
 }
 
+/// Newton (Hewer) polish: each step solves a Stein equation with the
+/// current closed loop; a step is kept only if it lowers the residual (at
+/// most two, none once the residual is below 1e-14: a step costs a Stein
+/// solve, about a quarter of a 150-state DARE, and from there it gains only
+/// round-off). Returns X, its residual and the steps kept.
+fn polish(
+    a: &Array2<f64>,
+    b: &Array2<f64>,
+    q: &Array2<f64>,
+    r: &Array2<f64>,
+    mut x: Array2<f64>,
+) -> Result<(Array2<f64>, f64, usize)> {
+    let mut res = residual(a, b, q, r, &x)?;
+    let mut steps = 0;
+    for _ in 0..2 {
+        if res <= POLISHED {
+            break;
+        }
+        let Ok(xn) = hewer_step(a, b, q, r, &x) else {
+            break;
+        };
+        let rn = residual(a, b, q, r, &xn)?;
+        if rn < res {
+            x = xn;
+            res = rn;
+            steps += 1;
+        } else {
+            break;
+        }
+    }
+    Ok((x, res, steps))
+}
+
+/// The gain of X and the spectral radius of A - B K.
+fn gain_and_radius(
+    a: &Array2<f64>,
+    b: &Array2<f64>,
+    r: &Array2<f64>,
+    x: &Array2<f64>,
+) -> Result<(Array2<f64>, f64)> {
+    let k = gain(a, b, r, x)?;
+    let radius = linalg::eigvals(&(a - &b.dot(&k)))?
+        .iter()
+        .map(|p| p.norm())
+        .fold(0.0, f64::max);
+    Ok((k, radius))
+}
+
 /// One Hewer step: K from X, then X+ solves X+ = Acl^T X+ Acl + Q + K^T R K.
 fn hewer_step(
     a: &Array2<f64>,
@@ -203,13 +242,6 @@ fn hewer_step(
     let k = gain(a, b, r, x)?;
     let acl = a - &b.dot(&k);
     stein(&acl, &sym(&(q + &k.t().dot(r).dot(&k))))
-}
-
-fn stabilizes(a: &Array2<f64>, b: &Array2<f64>, r: &Array2<f64>, x: &Array2<f64>) -> Result<bool> {
-    let k = gain(a, b, r, x)?;
-    Ok(linalg::eigvals(&(a - &b.dot(&k)))?
-        .iter()
-        .all(|p| p.norm() < 1.0))
 }
 
 /// K = (R + B^T X B)^-1 B^T X A.
