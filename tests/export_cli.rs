@@ -70,6 +70,28 @@ int main(int argc, char **argv)
 }
 "#;
 
+/// `cavity export CTRL --format c --name rig` into `dir/ctrl.h`, the
+/// header DRIVER includes; returns its path.
+fn export_header(ctrl: &Path, dir: &Path) -> std::path::PathBuf {
+    let header = dir.join("ctrl.h");
+    let out = cavity(&[
+        "export",
+        ctrl.to_str().unwrap(),
+        "--format",
+        "c",
+        "--name",
+        "rig",
+        "--out",
+        header.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    header
+}
+
 /// Writes `raw` as the driver's input, compiles DRIVER against the header
 /// `ctrl.h` in `dir` (strict C99) and runs it: (double, float) uf per sample.
 fn run_driver(dir: &Path, raw: &[f64]) -> Vec<(f64, f64)> {
@@ -122,22 +144,7 @@ fn c_header_compiles_and_tracks_in_double_and_float() {
     const OFFSET: f64 = 0.714_286;
     cf.attrs.insert("y_offset".into(), format!("{OFFSET:e}"));
     cf.write(&ctrl).unwrap();
-    let header = dir.path().join("ctrl.h");
-    let out = cavity(&[
-        "export",
-        ctrl.to_str().unwrap(),
-        "--format",
-        "c",
-        "--name",
-        "rig",
-        "--out",
-        header.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let header = export_header(&ctrl, dir.path());
     let h = std::fs::read_to_string(&header).unwrap();
     assert!(h.contains("u = uw - uf") && h.contains("8 states"), "{h}");
 
@@ -339,22 +346,7 @@ fn an_output_limit_is_exported_and_clipped_as_the_loop_clips_it() {
     cf.attrs.insert("u_max".into(), format!("{u_max:e}"));
     cf.write(&ctrl).unwrap();
     assert_eq!(ControllerFile::read(&ctrl).unwrap().u_max(), Some(u_max));
-    let header = dir.path().join("ctrl.h");
-    let out = cavity(&[
-        "export",
-        ctrl.to_str().unwrap(),
-        "--format",
-        "c",
-        "--name",
-        "rig",
-        "--out",
-        header.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    export_header(&ctrl, dir.path());
     let c_out: Vec<f64> = run_driver(dir.path(), &raw).iter().map(|l| l.0).collect();
     // The run's controller, built as a case's [control.feedback] builds it.
     let mut loop_ctrl = LtiController::new(cf.controller.clone())
