@@ -101,13 +101,19 @@ pub struct ControllerFile {
     pub attrs: BTreeMap<String, String>,
 }
 
-/// An output limit: a positive finite number.
+/// What an output limit must be, for every message that refuses one.
+pub const U_MAX_EXPECTED: &str = "expected a positive finite limit on |uf|";
+
+/// Whether `u` can be an output limit: positive and finite.
+pub fn valid_u_max(u: f64) -> bool {
+    u.is_finite() && u > 0.0
+}
+
+/// An output limit given as text.
 pub fn parse_u_max(text: &str) -> std::result::Result<f64, String> {
     match text.trim().parse::<f64>() {
-        Ok(u) if u.is_finite() && u > 0.0 => Ok(u),
-        _ => Err(format!(
-            "{text:?}: expected a positive finite limit on |uf|"
-        )),
+        Ok(u) if valid_u_max(u) => Ok(u),
+        _ => Err(format!("{text:?}: {U_MAX_EXPECTED}")),
     }
 }
 

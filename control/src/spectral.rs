@@ -239,6 +239,18 @@ struct Welch {
     scale: f64,
 }
 
+/// Periodic Hann window (as scipy's default), the usual choice for Welch.
+fn hann(nseg: usize) -> Vec<f64> {
+    (0..nseg)
+        .map(|k| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * k as f64 / nseg as f64).cos())
+        .collect()
+}
+
+/// Samples between the starts of consecutive Welch segments.
+fn segment_step(nseg: usize, overlap: f64) -> usize {
+    (((1.0 - overlap) * nseg as f64).round() as usize).max(1)
+}
+
 impl Welch {
     fn new(signals: &[&[f64]], dt: f64, opt: &WelchOptions) -> Result<Self> {
         if !(dt.is_finite() && dt > 0.0) {
@@ -275,11 +287,8 @@ impl Welch {
                 opt.segment_len
             )));
         }
-        let step = (((1.0 - opt.overlap) * nseg as f64).round() as usize).max(1);
-        // Periodic Hann window (as scipy's default), the usual choice for Welch.
-        let win: Vec<f64> = (0..nseg)
-            .map(|k| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * k as f64 / nseg as f64).cos())
-            .collect();
+        let step = segment_step(nseg, opt.overlap);
+        let win = hann(nseg);
         let wss: f64 = win.iter().map(|w| w * w).sum();
         let fft = FftPlanner::<f64>::new().plan_fft_forward(nseg);
         let nbin = nseg / 2 + 1;
@@ -356,11 +365,9 @@ pub fn welch_dof(n: usize, opt: &WelchOptions) -> Option<f64> {
     if nseg < 4 {
         return None;
     }
-    let step = (((1.0 - opt.overlap) * nseg as f64).round() as usize).max(1);
+    let step = segment_step(nseg, opt.overlap);
     let k = (n - nseg) / step + 1;
-    let win: Vec<f64> = (0..nseg)
-        .map(|t| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * t as f64 / nseg as f64).cos())
-        .collect();
+    let win = hann(nseg);
     let wss: f64 = win.iter().map(|w| w * w).sum();
     let mut denom = 1.0;
     for m in 1..k {

@@ -8,7 +8,7 @@
 use anyhow::{Context, Result, bail};
 use cavity::workflow::pipelines::design::{self as pdesign, finite};
 use cavity_control::StateSpace;
-use cavity_control::controller_io::ControllerFile;
+use cavity_control::controller_io::{self, ControllerFile};
 use cavity_control::h5io::float_text;
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
@@ -127,9 +127,12 @@ pub fn run(args: Args) -> Result<()> {
         Ok(())
     };
     if let Some(u) = args.u_max
-        && !(u.is_finite() && u > 0.0)
+        && !controller_io::valid_u_max(u)
     {
-        bail!("--u-max {u}: expected a positive finite limit on |uf| (units of u)");
+        bail!(
+            "--u-max {u}: {} (units of u)",
+            controller_io::U_MAX_EXPECTED
+        );
     }
     match args.method {
         Method::Lqg => {

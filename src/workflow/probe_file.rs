@@ -33,7 +33,36 @@ pub struct Layout {
     pub actuator: bool,
 }
 
+/// What a record's dataset holds, for its `units` attribute.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Signal {
+    Time,
+    Y,
+    U,
+}
+
 impl Layout {
+    /// The record's datasets in order: name, columns (None: the 1-D
+    /// `time`) and what each holds. `create` makes them, `append` checks
+    /// for them.
+    fn datasets(&self) -> Vec<(&'static str, Option<usize>, Signal)> {
+        let mut d = vec![
+            ("time", None, Signal::Time),
+            ("y", Some(self.q), Signal::Y),
+            ("u", Some(1), Signal::U),
+        ];
+        if self.closed_loop {
+            d.extend([("uw", Some(1), Signal::U), ("uf", Some(1), Signal::U)]);
+        }
+        if self.noisy {
+            d.push(("y_clean", Some(self.q), Signal::Y));
+        }
+        if self.actuator {
+            d.push(("a", Some(1), Signal::U));
+        }
+        d
+    }
+
     /// The record of a run with `q` outputs in the loop `control` builds.
     pub fn of(q: usize, control: &ControlConfig) -> Layout {
         Layout {
@@ -75,6 +104,16 @@ pub struct DatasetUnits<'a> {
     pub position: &'a str,
     /// The names of `probe_position`'s columns.
     pub position_axes: &'a str,
+}
+
+impl DatasetUnits<'_> {
+    fn of(&self, signal: Signal) -> &str {
+        match signal {
+            Signal::Time => self.time,
+            Signal::Y => self.y,
+            Signal::U => self.u,
+        }
+    }
 }
 
 impl Meaning<'_> {
@@ -145,41 +184,22 @@ impl ProbeFile {
             .with_context(err)?;
         (|| -> hdf5::Result<()> {
             h5io::write_scalar_attr(&file, "dt", dt)?;
-            let two = |name: &str, cols: usize| -> hdf5::Result<()> {
-                file.new_dataset::<f64>()
-                    .chunk((CHUNK_ROWS, cols))
-                    .shape((0.., cols))
-                    .create(name)?;
-                Ok(())
-            };
-            file.new_dataset::<f64>()
-                .chunk(CHUNK_ROWS)
-                .shape(0..)
-                .create("time")?;
-            two("y", layout.q)?;
-            two("u", 1)?;
-            if layout.closed_loop {
-                two("uw", 1)?;
-                two("uf", 1)?;
-            }
-            if layout.noisy {
-                two("y_clean", layout.q)?;
-            }
-            if layout.actuator {
-                two("a", 1)?;
-            }
             let du = &meaning.dataset_units;
-            let mut units = vec![("time", du.time), ("y", du.y), ("u", du.u)];
-            if layout.closed_loop {
-                units.extend([("uw", du.u), ("uf", du.u)]);
+            for (name, cols, signal) in layout.datasets() {
+                let ds = match cols {
+                    None => file
+                        .new_dataset::<f64>()
+                        .chunk(CHUNK_ROWS)
+                        .shape(0..)
+                        .create(name)?,
+                    Some(c) => file
+                        .new_dataset::<f64>()
+                        .chunk((CHUNK_ROWS, c))
+                        .shape((0.., c))
+                        .create(name)?,
+                };
+                h5io::write_str_attr(&ds, "units", du.of(signal))?;
             }
-            if layout.noisy {
-                units.push(("y_clean", du.y));
-            }
-            if layout.actuator {
-                units.push(("a", du.u));
-            }
-            h5io::write_dataset_units(&file, &units)?;
             h5io::write_matrix(&file, "probe_position", &meaning.probe_position)?;
             let pos = file.dataset("probe_position")?;
             h5io::write_str_attr(&pos, "units", du.position)?;
@@ -211,17 +231,7 @@ impl ProbeFile {
         let file = hdf5::File::open_rw(path).with_context(|| {
             format!("{}: cannot open the probe record to append", path.display())
         })?;
-        let mut names = vec!["time", "y", "u"];
-        if layout.closed_loop {
-            names.extend(["uw", "uf"]);
-        }
-        if layout.noisy {
-            names.push("y_clean");
-        }
-        if layout.actuator {
-            names.push("a");
-        }
-        for name in names {
+        for (name, _, _) in layout.datasets() {
             let ds = file.dataset(name).with_context(|| {
                 format!(
                     "{}: no dataset '{name}': the record was not written by this case's run",

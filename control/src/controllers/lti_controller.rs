@@ -36,11 +36,12 @@ impl LtiController {
     }
     /// The controller with its outputs clipped to [-u_max, u_max].
     pub fn with_limit(mut self, u_max: Option<f64>) -> Result<Self> {
+        use crate::controller_io::{U_MAX_EXPECTED, valid_u_max};
         if let Some(u) = u_max
-            && !(u.is_finite() && u > 0.0)
+            && !valid_u_max(u)
         {
             return Err(crate::error::ControlError::invalid(format!(
-                "u_max = {u}: expected a positive finite limit on |uf|"
+                "u_max = {u}: {U_MAX_EXPECTED}"
             )));
         }
         self.limit = u_max;

@@ -124,20 +124,38 @@ pub fn write_text_attr(loc: &hdf5::Location, name: &str, text: &str) -> hdf5::Re
             }
         }
         Some(Numeric::UInts) => {
-            let v: Result<Vec<u64>, _> = list_items(text).iter().map(|s| s.parse()).collect();
-            if let Ok(v) = v {
-                return loc.new_attr::<u64>().shape(v.len()).create(name)?.write(&v);
+            if let Some(r) = write_list_attr::<u64>(loc, name, text) {
+                return r;
             }
         }
         Some(Numeric::Floats) => {
-            let v: Result<Vec<f64>, _> = list_items(text).iter().map(|s| s.parse()).collect();
-            if let Ok(v) = v {
-                return loc.new_attr::<f64>().shape(v.len()).create(name)?.write(&v);
+            if let Some(r) = write_list_attr::<f64>(loc, name, text) {
+                return r;
             }
         }
         None => {}
     }
     write_str_attr(loc, name, text)
+}
+
+/// Writes `text` as a 1-D numeric attribute if every item parses as `T`
+/// (None: it does not, and nothing is written).
+fn write_list_attr<T: hdf5::H5Type + std::str::FromStr>(
+    loc: &hdf5::Location,
+    name: &str,
+    text: &str,
+) -> Option<hdf5::Result<()>> {
+    let v: Vec<T> = list_items(text)
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()
+        .ok()?;
+    Some(
+        loc.new_attr::<T>()
+            .shape(v.len())
+            .create(name)
+            .and_then(|a| a.write(&v)),
+    )
 }
 
 /// Reads a text attribute: a string, or a number of a [`numeric_key`] key

@@ -86,10 +86,7 @@ fn dataset_ranges(path: &Path) -> Vec<(String, u64, u64)> {
         }
     }
     let mut out = Vec::new();
-    if let Ok(f) = hdf5::File::with_options()
-        .with_fapl(|p| p.file_locking(false))
-        .open(path)
-    {
+    if let Ok(f) = open_unlocked(path) {
         walk(&f, &mut out);
     }
     out

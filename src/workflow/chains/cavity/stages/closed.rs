@@ -46,6 +46,14 @@ pub(crate) struct Outcome {
     pub(crate) nu_gap: Option<f64>,
 }
 
+impl Outcome {
+    /// The peak reduction and its 95% interval, for the tables.
+    pub(crate) fn reduction_text(&self) -> String {
+        let [lo, hi] = self.peak_reduction_ci95_db;
+        format!("{:.1} ({lo:.1} to {hi:.1})", self.peak_reduction_db)
+    }
+}
+
 pub(crate) fn closed_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     let runs = machs
         .iter()
@@ -158,12 +166,10 @@ pub(crate) fn noise_floor_db(ch: &Chain) -> f64 {
 
 pub(crate) fn fmt_outcome_row(o: &Outcome) -> String {
     format!(
-        "| {} | {} | {:.1} ({:.1} to {:.1}) | {} | {:.3e} | {:.3e} ({:.2} noise std) | {} |\n",
+        "| {} | {} | {} | {} | {:.3e} | {:.3e} ({:.2} noise std) | {} |\n",
         o.mach,
         if o.stable { "yes" } else { "no" },
-        o.peak_reduction_db,
-        o.peak_reduction_ci95_db[0],
-        o.peak_reduction_ci95_db[1],
+        o.reduction_text(),
         o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
         o.open_loop_rms,
         o.final_rms,

@@ -147,18 +147,14 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         let (o, c) = outcome_of(ch, dir, m, &robust_name(m))?;
         let (l, lc) = outcome_of(ch, dir, m, &closed_name(m))?;
         md.push_str(&format!(
-            "| {m} | {} | {:.1} ({:.1} to {:.1}) | {} | {:.3e} ({:.2} noise std) | {} | {:.1} ({:.1} to {:.1}) |\n",
+            "| {m} | {} | {} | {} | {:.3e} ({:.2} noise std) | {} | {} |\n",
             if o.stable { "yes" } else { "no" },
-            o.peak_reduction_db,
-            o.peak_reduction_ci95_db[0],
-            o.peak_reduction_ci95_db[1],
+            o.reduction_text(),
             o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             o.final_rms,
             o.final_rms_over_noise_std,
             if l.stable { "yes" } else { "no" },
-            l.peak_reduction_db,
-            l.peak_reduction_ci95_db[0],
-            l.peak_reduction_ci95_db[1],
+            l.reduction_text(),
         ));
         let mut lqg = lc[0].1.clone();
         lqg.label = format!("LQG, M = {m}");
