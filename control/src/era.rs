@@ -54,17 +54,87 @@ pub struct EraResult {
 /// Block Hankel matrix with blocks Y_(first+i+j), i < a, j < b: (a q) x (b p).
 pub fn hankel(markov: &Array3<f64>, first: usize, a: usize, b: usize) -> Array2<f64> {
     let (_, q, p) = markov.dim();
-    let mut h = Array2::zeros((a * q, b * p));
+    // Row by row into a flat buffer: a block copy per (i, j), or an index
+    // division per element, costs more than the data for SISO 1 x 1 blocks.
+    let flat = markov.as_standard_layout();
+    let flat = flat.as_slice().expect("standard layout");
+    let mut data = Vec::with_capacity(a * q * b * p);
     for i in 0..a {
-        for j in 0..b {
-            h.slice_mut(s![i * q..(i + 1) * q, j * p..(j + 1) * p])
-                .assign(&markov.slice(s![first + i + j, .., ..]));
+        for r in 0..q {
+            if p == 1 && q == 1 {
+                data.extend_from_slice(&flat[first + i..first + i + b]);
+                continue;
+            }
+            for j in 0..b {
+                let o = (first + i + j) * q * p + r * p;
+                data.extend_from_slice(&flat[o..o + p]);
+            }
         }
     }
-    h
+    Array2::from_shape_vec((a * q, b * p), data).expect("a q x b p elements")
+}
+
+/// The leading singular triplets of H(0) and all its singular values. A SISO
+/// Hankel matrix with a = b is symmetric, and its symmetric EVD gives the SVD
+/// (sigma = |lambda|, v = sign(lambda) u) at about a third of the cost, with
+/// only the n kept vectors formed: the whole list of singular values (the
+/// Hankel singular values, the order by energy, the H-inf bound) stays exact.
+enum HankelFactors {
+    Svd(Array2<f64>, Array1<f64>, Array2<f64>),
+    Symmetric(linalg::SymmetricEigen, Array1<f64>),
+}
+
+impl HankelFactors {
+    fn new(h0: &Array2<f64>, symmetric: bool) -> Result<Self> {
+        if symmetric {
+            let e = linalg::SymmetricEigen::new(h0)?;
+            let sv = e.values().iter().map(|v| v.abs()).collect();
+            Ok(HankelFactors::Symmetric(e, sv))
+        } else {
+            let (u, sv, v) = linalg::svd(h0)?;
+            Ok(HankelFactors::Svd(u, sv, v))
+        }
+    }
+
+    fn singular_values(&self) -> &Array1<f64> {
+        match self {
+            HankelFactors::Svd(_, sv, _) | HankelFactors::Symmetric(_, sv) => sv,
+        }
+    }
+
+    /// (U_n, V_n): the first n left and right singular vectors.
+    fn leading(&self, n: usize) -> (Array2<f64>, Array2<f64>) {
+        match self {
+            HankelFactors::Svd(u, _, v) => (
+                u.slice(s![.., ..n]).to_owned(),
+                v.slice(s![.., ..n]).to_owned(),
+            ),
+            HankelFactors::Symmetric(e, _) => {
+                let u = e.leading_vectors(n);
+                let mut v = u.clone();
+                for (j, lam) in e.values()[..n].iter().enumerate() {
+                    if *lam < 0.0 {
+                        v.column_mut(j).mapv_inplace(|x| -x);
+                    }
+                }
+                (u, v)
+            }
+        }
+    }
 }
 
 pub fn era(markov: &Array3<f64>, dt: f64, opt: &EraOptions) -> Result<EraResult> {
+    era_with(markov, dt, opt, true)
+}
+
+/// `symmetric_path`: whether a symmetric H(0) may go through the symmetric
+/// EVD (false forces the SVD, for the test that compares the two).
+fn era_with(
+    markov: &Array3<f64>,
+    dt: f64,
+    opt: &EraOptions,
+    symmetric_path: bool,
+) -> Result<EraResult> {
     let (k1, q, p) = markov.dim();
     if k1 < 3 || q == 0 || p == 0 {
         return Err(ControlError::invalid(format!(
@@ -84,8 +154,8 @@ pub fn era(markov: &Array3<f64>, dt: f64, opt: &EraOptions) -> Result<EraResult>
         )));
     }
     let h0 = hankel(markov, 1, a, b);
-    let h1 = hankel(markov, 2, a, b);
-    let (u, sv, v) = linalg::svd(&h0)?;
+    let factors = HankelFactors::new(&h0, symmetric_path && p == 1 && q == 1 && a == b)?;
+    let sv = factors.singular_values().clone();
     let smax = sv.first().copied().unwrap_or(0.0);
     let tol = smax * (h0.nrows().max(h0.ncols()) as f64) * f64::EPSILON;
     let rank = sv.iter().filter(|&&x| x > tol).count();
@@ -129,12 +199,13 @@ pub fn era(markov: &Array3<f64>, dt: f64, opt: &EraOptions) -> Result<EraResult>
             sv.get(n - 1).copied().unwrap_or(0.0)
         )));
     }
-    let un = u.slice(s![.., ..n]);
-    let vn = v.slice(s![.., ..n]);
+    let (un, vn) = factors.leading(n);
+    drop(factors);
     let sq: Array1<f64> = sv.slice(s![..n]).mapv(f64::sqrt);
     let isq = sq.mapv(|x| 1.0 / x);
-    // A = S^-1/2 U^T H1 V S^-1/2
-    let mut am = un.t().dot(&h1).dot(&vn);
+    // A = S^-1/2 U^T H1 V S^-1/2, H1 V first: the large product goes to faer.
+    let h1 = hankel(markov, 2, a, b);
+    let mut am = un.t().dot(&linalg::matmul(&h1, &vn));
     for i in 0..n {
         for j in 0..n {
             am[[i, j]] *= isq[i] * isq[j];
@@ -386,5 +457,74 @@ mod tests {
             .is_err()
         );
         assert!(era(&Array3::zeros((10, 1, 1)), 1.0, &EraOptions::order(1)).is_err());
+    }
+
+    /// Noisy SISO Markov parameters: 12 lightly damped modes plus white
+    /// noise, so the Hankel singular values have no gap (as from a record).
+    fn noisy_siso(k: usize, seed: u64) -> Array3<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let sys = random_sys(&mut rng, 6, 1, 1, 0.99);
+        let mut m = of_system(&sys, k);
+        for v in m.iter_mut() {
+            *v += 1e-3 * rng.random_range(-1.0..1.0);
+        }
+        m
+    }
+
+    #[test]
+    fn symmetric_path_gives_the_svd_values_and_the_same_model() {
+        // The SISO a = b Hankel matrix goes through the symmetric EVD; the
+        // forced SVD path is the reference. Issue 16 asks the kept values to
+        // 1e-8 relative. Measured: kept values within 1.5e-14 relative, all
+        // within 3.7e-15 sigma_1, Markov parameters within 6.4e-15 of their
+        // largest, though sigma_(n+1) / sigma_n is 0.997 (no gap at the cut).
+        for (seed, n) in [(3u64, 12usize), (4, 40), (5, 90)] {
+            let m = noisy_siso(400, seed);
+            let opt = EraOptions::order(n);
+            let fast = era_with(&m, 1.0, &opt, true).unwrap();
+            let full = era_with(&m, 1.0, &opt, false).unwrap();
+            let (sf, ss) = (&fast.hankel_singular_values, &full.hankel_singular_values);
+            assert_eq!(sf.len(), ss.len());
+            for i in 0..n {
+                let rel = (sf[i] - ss[i]).abs() / ss[i];
+                assert!(rel < 1e-8, "seed {seed}: sigma_{i} off by {rel:.2e}");
+            }
+            let worst = sf
+                .iter()
+                .zip(ss.iter())
+                .fold(0.0f64, |w, (a, b)| w.max((a - b).abs()));
+            assert!(worst < 1e-12 * ss[0], "seed {seed}: {worst:.2e}");
+            assert!((fast.hinf_bound - full.hinf_bound).abs() < 1e-10 * full.hinf_bound);
+            assert_eq!(fast.rank, full.rank);
+            // The two realizations differ by the signs of their states only:
+            // the same Markov parameters, the same poles.
+            let (mf, ms) = (of_system(&fast.sys, 300), of_system(&full.sys, 300));
+            let scale = ms.iter().fold(0.0f64, |w, v| w.max(v.abs()));
+            let dm = (&mf - &ms).iter().fold(0.0f64, |w, v| w.max(v.abs()));
+            assert!(
+                dm < 1e-9 * scale,
+                "seed {seed}, n {n}: Markov parameters differ by {dm:.2e}"
+            );
+            let pe = pole_err(&full.sys.poles().unwrap(), &fast.sys.poles().unwrap());
+            assert!(pe < 1e-8, "seed {seed}, n {n}: poles differ by {pe:.2e}");
+        }
+    }
+
+    #[test]
+    fn symmetric_path_keeps_the_sign_of_negative_eigenvalues() {
+        // y_k = (-0.8)^k has H(0) = rank one with a negative eigenvalue: the
+        // model must still reproduce it (v = sign(lambda) u).
+        let m = Array3::from_shape_fn((60, 1, 1), |(k, _, _)| {
+            if k == 0 {
+                0.0
+            } else {
+                (-0.8f64).powi(k as i32 - 1)
+            }
+        });
+        let r = era(&m, 1.0, &EraOptions::order(1)).unwrap();
+        assert!((r.sys.a[[0, 0]] + 0.8).abs() < 1e-12, "{}", r.sys.a[[0, 0]]);
+        let y = of_system(&r.sys, 59);
+        let d = (&y - &m).iter().fold(0.0f64, |w, v| w.max(v.abs()));
+        assert!(d < 1e-12, "{d:.2e}");
     }
 }

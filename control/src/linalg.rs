@@ -11,12 +11,24 @@ use num_complex::Complex64;
 
 /// Copies an ndarray matrix into a faer matrix.
 pub fn to_faer(a: &Array2<f64>) -> Mat<f64> {
-    Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[[i, j]])
+    match a.as_slice() {
+        // Row-major data: faer's blocked transposing copy, not element indexing
+        // (which costs as much as a small factorization for a 1000 x 1000 Hankel).
+        Some(data) => MatRef::from_row_major_slice(data, a.nrows(), a.ncols()).to_owned(),
+        None => Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[[i, j]]),
+    }
 }
 
-/// Copies a faer matrix (view) into an ndarray matrix.
+/// Copies a faer matrix (view) into a row-major ndarray matrix.
 pub fn from_faer(m: MatRef<'_, f64>) -> Array2<f64> {
-    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)])
+    let (r, c) = (m.nrows(), m.ncols());
+    // The transpose's columns are the rows, contiguous after one blocked copy.
+    let t = m.transpose().to_owned();
+    let mut data = Vec::with_capacity(r * c);
+    for i in 0..r {
+        data.extend_from_slice(t.col_as_slice(i));
+    }
+    Array2::from_shape_vec((r, c), data).expect("r x c elements")
 }
 
 fn check_finite(a: &Array2<f64>, what: &str) -> Result<()> {
@@ -49,18 +61,194 @@ pub fn svd(a: &Array2<f64>) -> Result<(Array2<f64>, Array1<f64>, Array2<f64>)> {
     Ok((from_faer(s.U()), sing, from_faer(s.V())))
 }
 
-/// Eigenvalues of a square matrix (complex, in faer's order).
-pub fn eigvals(a: &Array2<f64>) -> Result<Vec<Complex64>> {
-    square(a, "eigvals")?;
-    check_finite(a, "eigvals")?;
+/// The eigendecomposition of a symmetric matrix, kept factored so that only the
+/// eigenvectors asked for are formed: A = Q T Q^T (Householder
+/// tridiagonalization), T = Z diag(lambda) Z^T (divide and conquer). Forming a
+/// vector of A costs the back-transformation of one column of Z, so k of n
+/// vectors cost k/n of it. Written against faer's building blocks because
+/// neither faer nor another crate offers a partial symmetric EVD.
+pub struct SymmetricEigen {
+    /// Householder vectors of Q below the subdiagonal (faer's layout).
+    trid: Mat<f64>,
+    /// Block Householder factors of Q.
+    householder: Mat<f64>,
+    /// Eigenvectors of T, in the order of `values`.
+    z: Mat<f64>,
+    /// Eigenvalues, ordered by decreasing absolute value.
+    values: Vec<f64>,
+}
+
+impl SymmetricEigen {
+    /// Factors a symmetric matrix (only its lower triangle is read).
+    pub fn new(a: &Array2<f64>) -> Result<Self> {
+        use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+        use faer::linalg::evd::{self, tridiag};
+        square(a, "symmetric eigen")?;
+        check_finite(a, "symmetric eigen")?;
+        let n = a.nrows();
+        if n == 0 {
+            return Ok(SymmetricEigen {
+                trid: Mat::zeros(0, 0),
+                householder: Mat::zeros(0, 0),
+                z: Mat::zeros(0, 0),
+                values: Vec::new(),
+            });
+        }
+        let par = faer::get_global_parallelism();
+        let mut trid = to_faer(a);
+        let bs = faer::linalg::qr::no_pivoting::factor::recommended_block_size::<f64>(n, n);
+        let mut householder = Mat::<f64>::zeros(bs, n - 1);
+        let req = StackReq::any_of(&[
+            tridiag::tridiag_in_place_scratch::<f64>(n, par, Default::default()),
+            evd::self_adjoint_evd_scratch::<f64>(
+                n,
+                evd::ComputeEigenvectors::Yes,
+                par,
+                Default::default(),
+            ),
+        ]);
+        let mut buf = MemBuffer::new(req);
+        let stack = MemStack::new(&mut buf);
+        tridiag::tridiag_in_place(
+            trid.as_mut(),
+            householder.as_mut(),
+            par,
+            stack,
+            Default::default(),
+        );
+        let diag = Col::<f64>::from_fn(n, |i| trid[(i, i)]);
+        let sub = Col::<f64>::from_fn(n, |i| if i + 1 < n { trid[(i + 1, i)] } else { 0.0 });
+        let mut lam = faer::diag::Diag::<f64>::zeros(n);
+        let mut zt = Mat::<f64>::zeros(n, n);
+        evd::tridiagonal_self_adjoint_evd(
+            diag.as_diagonal(),
+            sub.as_diagonal(),
+            lam.as_mut(),
+            Some(zt.as_mut()),
+            par,
+            stack,
+            Default::default(),
+        )
+        .map_err(|e| ControlError::Numerical(format!("symmetric EVD did not converge: {e:?}")))?;
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&i, &j| lam[j].abs().total_cmp(&lam[i].abs()));
+        let values = order.iter().map(|&i| lam[i]).collect();
+        let z = Mat::from_fn(n, n, |i, j| zt[(i, order[j])]);
+        Ok(SymmetricEigen {
+            trid,
+            householder,
+            z,
+            values,
+        })
+    }
+
+    /// All eigenvalues, by decreasing absolute value.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// The eigenvectors of the k eigenvalues of largest absolute value (n x k,
+    /// orthonormal columns, in the order of `values`).
+    pub fn leading_vectors(&self, k: usize) -> Array2<f64> {
+        use faer::dyn_stack::{MemBuffer, MemStack};
+        use faer::linalg::householder;
+        let n = self.values.len();
+        let k = k.min(n);
+        let mut q = self.z.as_ref().subcols(0, k).to_owned();
+        if n > 1 && k > 0 {
+            let par = faer::get_global_parallelism();
+            let bs = self.householder.nrows();
+            let mut buf = MemBuffer::new(
+                householder::apply_block_householder_sequence_on_the_left_in_place_scratch::<f64>(
+                    n - 1,
+                    bs,
+                    k,
+                ),
+            );
+            householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
+                self.trid.as_ref().submatrix(1, 0, n - 1, n - 1),
+                self.householder.as_ref(),
+                faer::Conj::No,
+                q.as_mut().subrows_mut(1, n - 1),
+                par,
+                MemStack::new(&mut buf),
+            );
+        }
+        from_faer(q.as_ref())
+    }
+}
+
+/// C = A B through faer (blocked and parallel, where ndarray's `dot` is
+/// single-threaded): for the O(n^3) products of the large Hankel matrices.
+pub fn matmul(a: &Array2<f64>, b: &Array2<f64>) -> Array2<f64> {
+    assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions differ");
+    let c = to_faer(a) * to_faer(b);
+    from_faer(c.as_ref())
+}
+
+/// Eigenvalues of a symmetric matrix (its lower triangle), ascending: a
+/// fraction of the cost of `eigvals` on the same matrix.
+pub fn sym_eigvals(a: &Array2<f64>) -> Result<Vec<f64>> {
+    square(a, "sym_eigvals")?;
+    check_finite(a, "sym_eigvals")?;
     if a.nrows() == 0 {
         return Ok(Vec::new());
     }
+    to_faer(a)
+        .self_adjoint_eigenvalues(faer::Side::Lower)
+        .map_err(|e| {
+            ControlError::Numerical(format!("symmetric eigenvalues did not converge: {e:?}"))
+        })
+}
+
+/// Below this dimension the dense factorizations run on one thread: for the
+/// 150-state DARE of `cavity bench control`, faer's two threads took 0.065-0.069
+/// s against 0.054-0.058 s on one (20 runs each, 2026-12-22), the split
+/// costing more than it saves at that size.
+const PARALLEL_MIN_DIM: usize = 400;
+
+/// faer's parallelism for an n x n factorization.
+fn par_for(n: usize) -> faer::Par {
+    if n < PARALLEL_MIN_DIM {
+        faer::Par::Seq
+    } else {
+        faer::get_global_parallelism()
+    }
+}
+
+/// Eigenvalues of a square matrix (complex, in faer's order).
+pub fn eigvals(a: &Array2<f64>) -> Result<Vec<Complex64>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::evd;
+    square(a, "eigvals")?;
+    check_finite(a, "eigvals")?;
+    let n = a.nrows();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let par = par_for(n);
     let f = to_faer(a);
-    let ev = f
-        .eigenvalues()
-        .map_err(|e| ControlError::Numerical(format!("eigenvalues did not converge: {e:?}")))?;
-    Ok(ev.into_iter().map(|c| Complex64::new(c.re, c.im)).collect())
+    let mut re = faer::diag::Diag::<f64>::zeros(n);
+    let mut im = faer::diag::Diag::<f64>::zeros(n);
+    let mut buf = MemBuffer::new(evd::evd_scratch::<f64>(
+        n,
+        evd::ComputeEigenvectors::No,
+        evd::ComputeEigenvectors::No,
+        par,
+        Default::default(),
+    ));
+    evd::evd_real(
+        f.as_ref(),
+        re.as_mut(),
+        im.as_mut(),
+        None,
+        None,
+        par,
+        MemStack::new(&mut buf),
+        Default::default(),
+    )
+    .map_err(|e| ControlError::Numerical(format!("eigenvalues did not converge: {e:?}")))?;
+    Ok((0..n).map(|i| Complex64::new(re[i], im[i])).collect())
 }
 
 fn square(a: &Array2<f64>, what: &str) -> Result<()> {
@@ -90,20 +278,46 @@ pub fn solve(a: &Array2<f64>, b: &Array2<f64>) -> Result<Array2<f64>> {
     if n == 0 {
         return Ok(Array2::zeros((0, b.ncols())));
     }
-    let f = to_faer(a);
-    let lu = f.partial_piv_lu();
+    use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+    use faer::linalg::lu::partial_pivoting::{factor, solve as lu_solve};
+    let par = par_for(n);
+    // L (unit lower) and U share the factored matrix, as in LAPACK's getrf.
+    let mut lu = to_faer(a);
+    let mut fwd = vec![0usize; n];
+    let mut bwd = vec![0usize; n];
+    let mut buf = MemBuffer::new(StackReq::any_of(&[
+        factor::lu_in_place_scratch::<usize, f64>(n, n, par, Default::default()),
+        lu_solve::solve_in_place_scratch::<usize, f64>(n, b.ncols(), par),
+    ]));
+    let stack = MemStack::new(&mut buf);
+    let (_, perm) = factor::lu_in_place(
+        lu.as_mut(),
+        &mut fwd,
+        &mut bwd,
+        par,
+        stack,
+        Default::default(),
+    );
     // Partial pivoting keeps |L| <= 1, so a tiny pivot relative to the largest
     // entry of A means A is singular to working precision.
-    let u = lu.U();
     let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let umin = (0..n).fold(f64::INFINITY, |m, i| m.min(u[(i, i)].abs()));
+    let umin = (0..n).fold(f64::INFINITY, |m, i| m.min(lu[(i, i)].abs()));
     if amax == 0.0 || umin <= amax * (n as f64) * f64::EPSILON {
         return Err(ControlError::Numerical(format!(
             "solve: the {n} x {n} matrix is singular to working precision \
              (smallest pivot {umin:.3e}, largest entry {amax:.3e})"
         )));
     }
-    let x = lu.solve(to_faer(b));
+    let mut x = to_faer(b);
+    lu_solve::solve_in_place_with_conj(
+        lu.as_ref(),
+        lu.as_ref(),
+        perm,
+        faer::Conj::No,
+        x.as_mut(),
+        par,
+        stack,
+    );
     let x = from_faer(x.as_ref());
     check_finite(&x, "solve result")?;
     Ok(x)
@@ -268,6 +482,64 @@ mod tests {
         assert_eq!(f.nrows(), 2);
         assert_eq!(f[(1, 2)], 6.0);
         assert_eq!(from_faer(f.as_ref()), a);
+    }
+
+    #[test]
+    fn symmetric_eigen_matches_faer_and_forms_only_the_leading_vectors() {
+        let n = 300;
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let g = Array2::from_shape_fn((n, n), |_| rnd());
+        let a = &g + &g.t(); // symmetric, indefinite
+        let e = SymmetricEigen::new(&a).unwrap();
+        let mut want = to_faer(&a)
+            .self_adjoint_eigenvalues(faer::Side::Lower)
+            .unwrap();
+        let ascending = sym_eigvals(&a).unwrap();
+        for (x, w) in ascending.iter().zip(&want) {
+            assert!(
+                (x - w).abs() < 1e-12 * w.abs().max(1.0),
+                "sym_eigvals: {x} vs {w}"
+            );
+        }
+        want.sort_by(|x, y| y.abs().total_cmp(&x.abs()));
+        let scale = want[0].abs();
+        for (x, w) in e.values().iter().zip(&want) {
+            assert!((x - w).abs() < 1e-12 * scale, "{x} vs {w}");
+        }
+        let k = 40;
+        let q = e.leading_vectors(k);
+        assert_eq!(q.dim(), (n, k));
+        let qtq = q.t().dot(&q);
+        let aq = a.dot(&q);
+        for j in 0..k {
+            for i in 0..k {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((qtq[[i, j]] - want).abs() < 1e-12, "Q^T Q [{i},{j}]");
+            }
+            let lam = e.values()[j];
+            let res = (0..n).fold(0.0f64, |w, i| w.max((aq[[i, j]] - lam * q[[i, j]]).abs()));
+            assert!(res < 1e-12 * scale, "residual of vector {j}: {res:.2e}");
+        }
+    }
+
+    #[test]
+    fn layout_copies_round_trip() {
+        let a = Array2::from_shape_fn((7, 5), |(i, j)| (i * 10 + j) as f64);
+        let f = to_faer(&a);
+        assert_eq!(f[(3, 4)], 34.0);
+        assert_eq!(from_faer(f.as_ref()), a);
+        let t = a.t().to_owned(); // standard layout again
+        assert_eq!(from_faer(to_faer(&t).as_ref()), t);
+        let strided = a.slice(ndarray::s![..;2, ..]).to_owned();
+        assert_eq!(from_faer(to_faer(&strided).as_ref()), strided);
+        let fortran = a.t().as_standard_layout().t().to_owned();
+        assert_eq!(from_faer(to_faer(&fortran).as_ref()), a);
     }
 
     #[test]

@@ -41,8 +41,15 @@ pub struct DareSolution {
 /// large but finite X.
 const PBH_TOL: f64 = 1e-10;
 
-/// A relative residual at which the Newton polish stops.
-const POLISHED: f64 = 1e-14;
+/// The relative residual at which the Newton polish stops: 1e-14, or n eps
+/// for n states. Below n eps the residual is the round-off of forming it (its
+/// products sum n terms), and a Newton step, a Stein solve that costs about
+/// a third of a 150-state DARE, gains nothing the gain K can use. Measured
+/// on the bench's 150-state problem: SDA alone 2.1e-14 (n eps = 3.3e-14),
+/// scipy's solve_discrete_are 1.1e-14.
+fn polished(n: usize) -> f64 {
+    (n as f64 * f64::EPSILON).max(1e-14)
+}
 
 /// Modes within this distance of the unit circle count as on it.
 const CIRCLE_TOL: f64 = 1e-10;
@@ -185,7 +192,7 @@ fn sda(a: &Array2<f64>, g0: &Array2<f64>, q: &Array2<f64>) -> Result<(Array2<f64
 
 /// Newton (Hewer) polish: each step solves a Stein equation with the
 /// current closed loop; a step is kept only if it lowers the residual (at
-/// most two, none once the residual is below 1e-14: a step costs a Stein
+/// most two, none once the residual is below `polished`: a step costs a Stein
 /// solve, about a quarter of a 150-state DARE, and from there it gains only
 /// round-off). Returns X, its residual and the steps kept.
 fn polish(
@@ -198,7 +205,7 @@ fn polish(
     let mut res = residual(a, b, q, r, &x)?;
     let mut steps = 0;
     for _ in 0..2 {
-        if res <= POLISHED {
+        if res <= polished(a.nrows()) {
             break;
         }
         let Ok(xn) = hewer_step(a, b, q, r, &x) else {
@@ -310,9 +317,8 @@ fn min_sym_eig(m: &Array2<f64>) -> Result<f64> {
     if m.nrows() == 0 {
         return Ok(f64::INFINITY);
     }
-    Ok(linalg::eigvals(m)?
-        .iter()
-        .map(|e| e.re)
+    Ok(linalg::sym_eigvals(m)?
+        .into_iter()
         .fold(f64::INFINITY, f64::min))
 }
 

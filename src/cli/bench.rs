@@ -376,6 +376,26 @@ fn control(json: bool) -> Result<()> {
         ),
     ));
 
+    // (a') The same from noisy Markov parameters (seeded white noise at 1e-3
+    // of the largest), as from a record: the Hankel singular values then have
+    // no gap and the symmetric EVD deflates less, so this is the harder case.
+    let scale = markov.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let noise = white_noise(markov.len(), 1e-3 * scale, None, 1.0, 13);
+    let mut noisy = markov.clone();
+    noisy
+        .iter_mut()
+        .zip(noise.iter())
+        .for_each(|(y, e)| *y += e);
+    let (t, r) = best_of(2, || Ok(era(&noisy, 1.0, &opt)?))?;
+    runs.push((
+        "era_140_from_1000x1000_noisy".into(),
+        t,
+        format!(
+            "sigma_141/sigma_140 = {:.3}",
+            r.hankel_singular_values[140] / r.hankel_singular_values[139]
+        ),
+    ));
+
     // (b) OCID on 100,000 closed-loop samples.
     let (y, uw, uf) = closed_loop(100_000)?;
     let oopt = OkidOptions {
