@@ -3,8 +3,9 @@
 //!   X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q
 //!
 //! solved by the structure-preserving doubling algorithm (SDA; Chu, Fan, Lin
-//! & Wang 2004) and polished by one or two Newton (Hewer) steps, each a Stein
-//! equation solved by Smith doubling. faer has no real Schur form, which the
+//! & Wang 2004) and, unless its residual is already at round-off, polished by
+//! at most two Newton (Hewer) steps, each a Stein equation solved by Smith
+//! doubling. faer has no real Schur form, which the
 //! classical Laub/Van Dooren pencil method needs; SDA needs only products and
 //! LU solves and converges quadratically. R must be positive definite.
 //!
