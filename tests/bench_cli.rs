@@ -1,6 +1,6 @@
 //! `cavity bench solver` on the tiny grid: the JSON shape, the repeats and
 //! their min and median, the CPU, the ISA path and the triad (not the
-//! timing).
+//! timing); `cavity bench control`: its names.
 
 use std::process::Command;
 
@@ -76,4 +76,35 @@ fn bench_rejects_an_unknown_grid() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--grid") && err.contains("huge"), "{err}");
+}
+
+/// `cavity bench control --json`: the names issue 16 asks to keep (and the
+/// noisy ERA case beside them), each with a finite positive time.
+#[test]
+fn bench_control_json_keeps_its_names() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(["bench", "control", "--json"])
+        .output()
+        .expect("the cavity binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let runs = v["runs"].as_array().expect("runs: an array");
+    let names: Vec<&str> = runs.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "era_140_from_1000x1000",
+            "era_140_from_1000x1000_noisy",
+            "ocid_100000_samples_p40",
+            "dare_150_states"
+        ]
+    );
+    for r in runs {
+        let s = r["seconds"].as_f64().unwrap();
+        assert!(s.is_finite() && s > 0.0, "{r}");
+    }
 }
