@@ -76,13 +76,33 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut md = String::new();
     let mut detail = Vec::new();
     let mut models: Vec<(f64, StateSpace)> = Vec::new();
+    let mut failed: Vec<Value> = Vec::new();
     for &m in &ok {
         let name = format!("nugap-{}", mach_label(m));
         let ts = ch.record(dir, &name)?;
         let fit = sensor_rows(&ts, ch.samples(ch.s.id_skip));
         let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
-        let (markov, rel, method) = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov)?;
-        let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
+        // A short off-design record may not identify (OCID's Markov recursion
+        // can diverge on it): that Mach number is reported without a model
+        // and the chain goes on, as for one the regulator does not hold.
+        let identified = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov).and_then(
+            |(markov, rel, method)| {
+                let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
+                Ok((markov, rel, method, r))
+            },
+        );
+        let (markov, rel, method, r) = match identified {
+            Ok(v) => v,
+            Err(e) => {
+                md.push_str(&format!(
+                    "M = {m}: not identified: OCID + ERA failed on its {} time units of record \
+                     ({e:#}).\n\n",
+                    ch.s.nugap_t
+                ));
+                failed.push(json!({"mach": m, "error": format!("{e:#}")}));
+                continue;
+            }
+        };
         let file = format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order);
         write_model(
             &dir.join(&file),
@@ -195,7 +215,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     md.push_str(&table);
     Ok(StageResult {
-        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "pairs": pairs, "not_identified": skipped}}),
+        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "pairs": pairs, "not_identified": skipped, "identification_failed": failed}}),
         markdown: md,
         files: detail
             .iter()
