@@ -4,11 +4,11 @@
 
 use std::process::Command;
 
-#[test]
-fn bench_solver_json_on_the_tiny_grid() {
+/// `cavity bench ARGS`, which must succeed, and its JSON output.
+fn bench_json(args: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(["bench", "solver", "--json", "--grid", "tiny"])
-        .args(["--threads", "1,2", "--seconds", "0.05", "--repeats", "3"])
+        .arg("bench")
+        .args(args)
         .output()
         .expect("the cavity binary runs");
     assert!(
@@ -16,7 +16,23 @@ fn bench_solver_json_on_the_tiny_grid() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn bench_solver_json_on_the_tiny_grid() {
+    let v = bench_json(&[
+        "solver",
+        "--json",
+        "--grid",
+        "tiny",
+        "--threads",
+        "1,2",
+        "--seconds",
+        "0.05",
+        "--repeats",
+        "3",
+    ]);
     assert!(v["cpu"].as_str().is_some_and(|c| !c.is_empty()), "{v}");
     assert!(["avx2", "sse2", "scalar"].contains(&v["isa"].as_str().unwrap()));
     assert_eq!(v["repeats"], 3);
@@ -82,16 +98,7 @@ fn bench_rejects_an_unknown_grid() {
 /// noisy ERA case beside them), each with a finite positive time.
 #[test]
 fn bench_control_json_keeps_its_names() {
-    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(["bench", "control", "--json"])
-        .output()
-        .expect("the cavity binary runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let v = bench_json(&["control", "--json"]);
     let runs = v["runs"].as_array().expect("runs: an array");
     let names: Vec<&str> = runs.iter().map(|r| r["name"].as_str().unwrap()).collect();
     assert_eq!(
