@@ -60,11 +60,13 @@ pub fn hankel(markov: &Array3<f64>, first: usize, a: usize, b: usize) -> Array2<
     let flat = flat.as_slice().expect("standard layout");
     let mut data = Vec::with_capacity(a * q * b * p);
     for i in 0..a {
+        if q == 1 {
+            // One output: block row i is Y_(first+i) .. Y_(first+i+b-1), contiguous.
+            let o = (first + i) * p;
+            data.extend_from_slice(&flat[o..o + b * p]);
+            continue;
+        }
         for r in 0..q {
-            if p == 1 && q == 1 {
-                data.extend_from_slice(&flat[first + i..first + i + b]);
-                continue;
-            }
             for j in 0..b {
                 let o = (first + i + j) * q * p + r * p;
                 data.extend_from_slice(&flat[o..o + p]);

@@ -194,7 +194,7 @@ fn sda(a: &Array2<f64>, g0: &Array2<f64>, q: &Array2<f64>) -> Result<(Array2<f64
 /// Newton (Hewer) polish: each step solves a Stein equation with the
 /// current closed loop; a step is kept only if it lowers the residual (at
 /// most two, none once the residual is below `polished`: a step costs a Stein
-/// solve, about a quarter of a 150-state DARE, and from there it gains only
+/// solve, about a third of a 150-state DARE, and from there it gains only
 /// round-off). Returns X, its residual and the steps kept.
 fn polish(
     a: &Array2<f64>,

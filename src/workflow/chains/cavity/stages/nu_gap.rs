@@ -91,9 +91,13 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 Ok((markov, rel, method, r))
             },
         );
+        let file = format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order);
         let (markov, rel, method, r) = match identified {
             Ok(v) => v,
             Err(e) => {
+                // A model of an earlier pass must not stand in for this one:
+                // stage 11 takes every model file it finds.
+                let _ = std::fs::remove_file(dir.join(&file));
                 md.push_str(&format!(
                     "M = {m}: not identified: OCID + ERA failed on its {} time units of record \
                      ({e:#}).\n\n",
@@ -103,7 +107,6 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 continue;
             }
         };
-        let file = format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order);
         write_model(
             &dir.join(&file),
             &r,
