@@ -142,6 +142,14 @@ fn tables() -> Vec<Table> {
             &["control", "forcing", "components"],
         ),
         tagged(
+            "[[control.forcing.components]] kind = \"shaped_noise\"",
+            component(
+                "kind = \"shaped_noise\", std = 1e-3, shape = [[0.1, 1.0], [1.0, 0.5]], seed = 1, \
+                 duration = 1.0",
+            ),
+            &["control", "forcing", "components"],
+        ),
+        tagged(
             "[[control.forcing.components]] kind = \"chirp_linear\"",
             component(
                 "kind = \"chirp_linear\", amplitude = 1.0, f0 = 0.1, f1 = 1.0, duration = 1.0",

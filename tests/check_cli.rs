@@ -113,6 +113,19 @@ fn check_refuses_a_bad_reproduce_table() {
             "refine = true\nrefine_t = 30.0",
             "[reproduce]: bad value of refine_t",
         ),
+        (
+            "refine_forcing = \"psd\"",
+            "[reproduce]: bad value of refine_forcing",
+        ),
+        // "snr" designs over forcing_band, which tiny.toml's chain has not.
+        (
+            "refine_forcing = \"snr\"",
+            "[reproduce]: bad value of refine_forcing",
+        ),
+        (
+            "refine_forcing_std = -1.0",
+            "[reproduce]: bad value of refine_forcing_std",
+        ),
         ("observer_orders = [0, 60]", "bad value of observer_orders"),
     ] {
         let p = dir.path().join("case.toml");

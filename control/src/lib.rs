@@ -14,6 +14,7 @@ pub mod error;
 pub mod export;
 pub mod filters;
 pub mod h5io;
+pub mod input_design;
 pub mod linalg;
 pub mod linearity;
 pub mod loop_shaping;

@@ -81,6 +81,89 @@ pub fn white_noise(n: usize, std: f64, band: Option<(f64, f64)>, dt: f64, seed: 
     x.iter().map(|v| (v - mean) * std / sd).collect()
 }
 
+/// Gaussian noise of standard deviation `std` whose amplitude spectrum
+/// follows `shape`: breakpoints (f Hz, relative amplitude >= 0), f strictly
+/// increasing, linearly interpolated between them and zero outside
+/// [f_first, f_last]. The same seed and length give the same white noise as
+/// [`white_noise`], weighted bin by bin in the FFT (no phase distortion),
+/// then rescaled so the sample standard deviation is exactly `std`. So the
+/// PSD is proportional to the shape squared: an input designed bin by bin,
+/// e.g. strong where a plant's gain is low. A shape that weights no FFT bin
+/// of the record gives zeros. Callers check `shape` with [`check_shape`].
+pub fn shaped_noise(n: usize, std: f64, shape: &[(f64, f64)], dt: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, 1.0).expect("unit normal");
+    let x: Vec<f64> = (0..n).map(|_| normal.sample(&mut rng)).collect();
+    if n == 0 || shape.is_empty() {
+        return vec![0.0; n];
+    }
+    let mut planner = FftPlanner::<f64>::new();
+    let mut buf: Vec<Complex64> = x.iter().map(|&v| Complex64::new(v, 0.0)).collect();
+    planner.plan_fft_forward(n).process(&mut buf);
+    let df = 1.0 / (n as f64 * dt);
+    for (k, b) in buf.iter_mut().enumerate() {
+        // Bin k and bin n-k hold the same |frequency|, so the result stays real.
+        *b *= shape_at(shape, k.min(n - k) as f64 * df);
+    }
+    planner.plan_fft_inverse(n).process(&mut buf);
+    let x: Vec<f64> = buf.iter().map(|c| c.re / n as f64).collect();
+    let mean = x.iter().sum::<f64>() / n as f64;
+    let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    if sd == 0.0 {
+        return vec![0.0; n];
+    }
+    x.iter().map(|v| (v - mean) * std / sd).collect()
+}
+
+/// The relative amplitude of `shape` at f: linear between breakpoints, zero
+/// outside them.
+pub fn shape_at(shape: &[(f64, f64)], f: f64) -> f64 {
+    let (Some(first), Some(last)) = (shape.first(), shape.last()) else {
+        return 0.0;
+    };
+    if f < first.0 || f > last.0 {
+        return 0.0;
+    }
+    let i = shape.partition_point(|p| p.0 <= f);
+    if i == 0 || i >= shape.len() {
+        // f is the first or the last breakpoint (or a one-point shape).
+        return if i == 0 { first.1 } else { last.1 };
+    }
+    let (a, b) = (shape[i - 1], shape[i]);
+    a.1 + (b.1 - a.1) * (f - a.0) / (b.0 - a.0)
+}
+
+/// Checks a shape for [`shaped_noise`]: at least two breakpoints, f strictly
+/// increasing within [0, Nyquist], amplitudes finite and >= 0, one positive.
+pub fn check_shape(n: usize, dt: f64, shape: &[(f64, f64)]) -> Result<()> {
+    let freqs: Vec<f64> = shape.iter().map(|p| p.0).collect();
+    check_signal(n, dt, &freqs)?;
+    if shape.len() < 2 {
+        return Err(ControlError::invalid(format!(
+            "shape has {} breakpoint(s): it needs at least two [f, amplitude] pairs",
+            shape.len()
+        )));
+    }
+    if let Some(w) = shape.windows(2).find(|w| w[1].0 <= w[0].0) {
+        return Err(ControlError::invalid(format!(
+            "shape frequencies {} then {}: they must increase strictly",
+            w[0].0, w[1].0
+        )));
+    }
+    if let Some(p) = shape.iter().find(|p| !(p.1.is_finite() && p.1 >= 0.0)) {
+        return Err(ControlError::invalid(format!(
+            "shape amplitude {} at f = {}: it must be finite and >= 0",
+            p.1, p.0
+        )));
+    }
+    if shape.iter().all(|p| p.1 == 0.0) {
+        return Err(ControlError::invalid(
+            "shape amplitudes are all zero: at least one must be positive",
+        ));
+    }
+    Ok(())
+}
+
 /// Linear chirp from f0 to f1 Hz over the record: phase 2 pi (f0 t + (f1-f0) t^2 / (2T)).
 pub fn chirp_linear(n: usize, dt: f64, f0: f64, f1: f64, amp: f64) -> Vec<f64> {
     let (f0, f1) = (clamp_f(f0, dt), clamp_f(f1, dt));
@@ -178,6 +261,65 @@ mod tests {
         assert!(check_signal(100, dt, &[10.0, 600.0]).is_err());
         assert!(check_signal(100, dt, &[10.0, 500.0]).is_ok());
         assert!(check_signal(0, dt, &[]).is_err());
+    }
+
+    #[test]
+    fn shaped_noise_has_the_shape_squared_as_its_psd() {
+        let dt = 1e-3;
+        let n = 1 << 16;
+        // Amplitude 1 over 50-100 Hz, rising linearly to 3 at 200 Hz.
+        let shape = [(50.0, 1.0), (100.0, 1.0), (200.0, 3.0)];
+        check_shape(n, dt, &shape).unwrap();
+        let a = shaped_noise(n, 0.2, &shape, dt, 5);
+        assert_eq!(a, shaped_noise(n, 0.2, &shape, dt, 5));
+        assert_ne!(a, shaped_noise(n, 0.2, &shape, dt, 6));
+        let sd = (a.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
+        assert!((sd - 0.2).abs() < 1e-12, "{sd}");
+        let s = psd(&a, dt, &WelchOptions::default()).unwrap();
+        let mean_in = |lo: f64, hi: f64| {
+            let v: Vec<f64> = s
+                .freq
+                .iter()
+                .zip(&s.value)
+                .filter(|(f, _)| (lo..hi).contains(*f))
+                .map(|(_, v)| *v)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        // PSD ratios follow amplitude squared: 190-200 Hz (amplitude ~2.9)
+        // over 60-90 Hz (1). Welch scatter over ~40 segments and a few bins
+        // each: measured within 10%.
+        let ratio = mean_in(190.0, 200.0) / mean_in(60.0, 90.0);
+        let expect = 2.9f64.powi(2);
+        assert!((ratio / expect - 1.0).abs() < 0.2, "{ratio} vs {expect}");
+        let out = mean_in(250.0, 500.0) + mean_in(0.0, 40.0);
+        assert!(out < 1e-3 * mean_in(60.0, 90.0), "out of band {out}");
+        // shape_at: interpolation and edges.
+        assert_eq!(shape_at(&shape, 150.0), 2.0);
+        assert_eq!(shape_at(&shape, 50.0), 1.0);
+        assert_eq!(shape_at(&shape, 200.0), 3.0);
+        assert_eq!(shape_at(&shape, 49.0), 0.0);
+        assert_eq!(shape_at(&shape, 201.0), 0.0);
+        // A flat shape over a band is the band-limited white noise.
+        let flat = shaped_noise(1 << 12, 0.3, &[(50.0, 2.0), (120.0, 2.0)], dt, 9);
+        let band = white_noise(1 << 12, 0.3, Some((50.0, 120.0)), dt, 9);
+        let diff = flat
+            .iter()
+            .zip(&band)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(diff < 1e-12, "{diff}");
+    }
+
+    #[test]
+    fn bad_shapes_are_refused_with_the_reason() {
+        let msg = |s: &[(f64, f64)]| check_shape(1000, 1e-3, s).unwrap_err().to_string();
+        assert!(msg(&[(10.0, 1.0)]).contains("at least two"));
+        assert!(msg(&[(10.0, 1.0), (10.0, 2.0)]).contains("increase strictly"));
+        assert!(msg(&[(10.0, 1.0), (20.0, -1.0)]).contains(">= 0"));
+        assert!(msg(&[(10.0, 0.0), (20.0, 0.0)]).contains("all zero"));
+        assert!(msg(&[(10.0, 1.0), (600.0, 1.0)]).contains("Nyquist"));
+        assert!(check_shape(1000, 1e-3, &[(10.0, 0.0), (20.0, 1.0)]).is_ok());
     }
 
     #[test]

@@ -34,6 +34,17 @@ pub enum ForcingComponent {
         t_start: f64,
         duration: f64,
     },
+    /// Gaussian noise of standard deviation `std` whose amplitude spectrum
+    /// follows `shape = [[f, amplitude], ...]` (f increasing; linear between
+    /// the breakpoints, zero outside them): `signals::shaped_noise`.
+    ShapedNoise {
+        std: f64,
+        shape: Vec<(f64, f64)>,
+        seed: u64,
+        #[serde(default)]
+        t_start: f64,
+        duration: f64,
+    },
     /// Linear sweep from f0 to f1 over the window.
     ChirpLinear {
         amplitude: f64,
@@ -166,6 +177,7 @@ impl ForcingComponent {
         match self {
             ForcingComponent::Impulse { .. } => "impulse",
             ForcingComponent::WhiteNoise { .. } => "white_noise",
+            ForcingComponent::ShapedNoise { .. } => "shaped_noise",
             ForcingComponent::ChirpLinear { .. } => "chirp_linear",
             ForcingComponent::ChirpLog { .. } => "chirp_log",
             ForcingComponent::Multisine { .. } => "multisine",
@@ -234,6 +246,22 @@ fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
                 }
             }
             Ok((start, signals::white_noise(n, *std, *band, dt, *seed)))
+        }
+        ShapedNoise {
+            std,
+            shape,
+            seed,
+            t_start,
+            duration,
+        } => {
+            if !(std.is_finite() && *std >= 0.0) {
+                return Err(ControlError::invalid(format!(
+                    "std = {std}: it must be >= 0"
+                )));
+            }
+            let (start, n) = window(*t_start, *duration, dt)?;
+            signals::check_shape(n, dt, shape)?;
+            Ok((start, signals::shaped_noise(n, *std, shape, dt, *seed)))
         }
         ChirpLinear {
             amplitude,
@@ -357,5 +385,27 @@ mod tests {
         assert!(e.contains("oops"), "{e}");
         let s = spec(r#"{"channel": 1}"#);
         assert!(Forcing::new(&s, 0.1, 1).is_err());
+    }
+
+    #[test]
+    fn shaped_noise_reads_from_the_case_and_names_a_bad_shape() {
+        let s = spec(
+            r#"{"components": [{"kind": "shaped_noise", "std": 0.01, "seed": 4,
+                "shape": [[0.5, 1.0], [2.0, 3.0]], "duration": 40.0}]}"#,
+        );
+        let f = Forcing::new(&s, 0.05, 1).unwrap();
+        let want = signals::shaped_noise(800, 0.01, &[(0.5, 1.0), (2.0, 3.0)], 0.05, 4);
+        for (k, w) in want.iter().enumerate() {
+            assert_eq!(f.value(k as u64)[0], *w);
+        }
+        let s = spec(
+            r#"{"components": [{"kind": "shaped_noise", "std": 0.01, "seed": 4,
+                "shape": [[2.0, 1.0], [0.5, 3.0]], "duration": 40.0}]}"#,
+        );
+        let e = Forcing::new(&s, 0.05, 1).unwrap_err().to_string();
+        assert!(
+            e.contains("component 0") && e.contains("shaped_noise") && e.contains("increase"),
+            "{e}"
+        );
     }
 }

@@ -6,6 +6,16 @@ use anyhow::Result;
 use cavity_control::controllers::spec::file_checksum;
 use std::path::Path;
 
+/// What a forcing run's uw is made of, besides its (std, seed) pairs.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum Shape<'a> {
+    /// White in `forcing_band`, the floor and the `forcing_extra` bands.
+    Bands,
+    /// `shaped_noise` of these (f, amplitude) breakpoints, and the floor:
+    /// stage 4b with `refine_forcing = "snr"`.
+    Table(&'a [(f64, f64)]),
+}
+
 impl Chain {
     /// A run's case text: the base case at Mach `mach`, run to `t_end`, with
     /// `[control]` and checkpoints every 10 time units at most.
@@ -125,38 +135,58 @@ impl Chain {
         Ok(c)
     }
 
-    /// `[control.forcing]` of `comps` (std, seed) over `duration`: white
-    /// noise in `forcing_band` (if set), each with a white floor up to
-    /// Nyquist of `forcing_floor` times its std (seed + 1000) when the band
-    /// is set and the floor is not zero: the forcing shaped strong where the
-    /// model is compared and weaker, not absent, elsewhere (OKID/OCID need
-    /// every frequency excited).
-    pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64) -> toml::Table {
+    /// `[control.forcing]` of `comps` (std, seed) over `duration`. With
+    /// `Shape::Bands`: white noise in `forcing_band` (if set), each with a
+    /// white floor up to Nyquist of `forcing_floor` times its std (seed +
+    /// 1000) when the band is set and the floor is not zero, and the
+    /// `forcing_extra` bands: the forcing shaped strong where the model is
+    /// compared and weaker, not absent, elsewhere (OKID/OCID need every
+    /// frequency excited). With `Shape::Table`: one `shaped_noise` of that
+    /// amplitude spectrum per pair, with the same floor.
+    pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64, shape: Shape) -> toml::Table {
         let mut f = toml::Table::new();
         f.insert("amplitude".into(), 1.0.into());
-        let white = |std: f64, band: Option<[f64; 2]>, seed: u64| {
+        let component = |kind: &str, std: f64, seed: u64| {
             let mut c = toml::Table::new();
-            c.insert("kind".into(), "white_noise".into());
+            c.insert("kind".into(), kind.into());
             c.insert("std".into(), std.into());
+            c.insert("seed".into(), (seed as i64).into());
+            c.insert("t_start".into(), 0.0.into());
+            c.insert("duration".into(), duration.into());
+            c
+        };
+        let white = |std: f64, band: Option<[f64; 2]>, seed: u64| {
+            let mut c = component("white_noise", std, seed);
             if let Some([lo, hi]) = band {
                 c.insert(
                     "band".into(),
                     toml::Value::Array(vec![lo.into(), hi.into()]),
                 );
             }
-            c.insert("seed".into(), (seed as i64).into());
-            c.insert("t_start".into(), 0.0.into());
-            c.insert("duration".into(), duration.into());
             toml::Value::Table(c)
         };
+        let floor = self.s.forcing_band.is_some() && self.s.forcing_floor > 0.0;
         let mut list = Vec::new();
         for &(std, seed) in comps {
-            list.push(white(std, self.s.forcing_band, seed));
-            if self.s.forcing_band.is_some() && self.s.forcing_floor > 0.0 {
+            match shape {
+                Shape::Bands => list.push(white(std, self.s.forcing_band, seed)),
+                Shape::Table(points) => {
+                    let mut c = component("shaped_noise", std, seed);
+                    let pts = points
+                        .iter()
+                        .map(|&(f, a)| toml::Value::Array(vec![f.into(), a.into()]))
+                        .collect();
+                    c.insert("shape".into(), toml::Value::Array(pts));
+                    list.push(toml::Value::Table(c));
+                }
+            }
+            if floor {
                 list.push(white(std * self.s.forcing_floor, None, seed + 1000));
             }
-            for (i, &[lo, hi, ratio]) in self.s.forcing_extra.iter().enumerate() {
-                list.push(white(std * ratio, Some([lo, hi]), seed + 2000 + i as u64));
+            if let Shape::Bands = shape {
+                for (i, &[lo, hi, ratio]) in self.s.forcing_extra.iter().enumerate() {
+                    list.push(white(std * ratio, Some([lo, hi]), seed + 2000 + i as u64));
+                }
             }
         }
         f.insert("components".into(), toml::Value::Array(list));
@@ -177,4 +207,62 @@ fn lti_feedback(dir: &Path, file: &str, t_on: f64) -> Result<toml::Value> {
     f.insert("checksum".into(), file_checksum(&file)?.into());
     f.insert("t_on".into(), t_on.into());
     Ok(toml::Value::Table(f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cavity_control::controllers::{Forcing, ForcingSpec};
+    use cavity_control::spectral::{WelchOptions, psd};
+
+    fn tiny_chain() -> Chain {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/tiny-reproduce.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        Chain::load(&path, &text, &[], false).unwrap()
+    }
+
+    /// The forcing table the chain writes is one the loop reads: a
+    /// `shaped_noise` of the table plus the white floor, whose sum has the
+    /// table's spectrum over the floor's.
+    #[test]
+    fn a_shaped_forcing_reaches_the_loop_with_its_spectrum() {
+        let ch = tiny_chain();
+        let table = [(0.1, 1.0), (0.3, 1.0), (0.31, 0.25), (0.6, 0.25)];
+        let t = ch.forcing(&[(0.02, 21)], 2000.0, Shape::Table(&table));
+        let text = toml::to_string(&t).unwrap();
+        assert!(text.contains("kind = \"shaped_noise\""), "{text}");
+        let spec: ForcingSpec = toml::from_str(&text).unwrap();
+        // The tiny case's floor is off (forcing_floor = 0), so one component.
+        assert_eq!(spec.components.len(), 1, "{text}");
+        let dt = 0.2;
+        let f = Forcing::new(&spec, dt, 1).unwrap();
+        let uw: Vec<f64> = (0..f.len() as u64).map(|k| f.value(k)[0]).collect();
+        let sd = (uw.iter().map(|v| v * v).sum::<f64>() / uw.len() as f64).sqrt();
+        assert!((sd - 0.02).abs() < 1e-12, "{sd}");
+        let opt = WelchOptions {
+            segment_len: 512,
+            ..WelchOptions::default()
+        };
+        let s = psd(&uw, dt, &opt).unwrap();
+        let mean = |lo: f64, hi: f64| {
+            let v: Vec<f64> = s
+                .freq
+                .iter()
+                .zip(&s.value)
+                .filter(|(f, _)| (lo..hi).contains(*f))
+                .map(|(_, v)| *v)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        // Amplitude 1 against 0.25: 16 in PSD. Welch scatter over 18
+        // segments and ~50 bins each: measured 15.9.
+        let ratio = mean(0.12, 0.28) / mean(0.35, 0.55);
+        assert!((ratio / 16.0 - 1.0).abs() < 0.2, "{ratio}");
+        // The bands forcing of the same pair is the white band (as before).
+        let b = toml::to_string(&ch.forcing(&[(0.02, 21)], 100.0, Shape::Bands)).unwrap();
+        assert!(
+            b.contains("kind = \"white_noise\"") && !b.contains("shaped"),
+            "{b}"
+        );
+    }
 }

@@ -137,6 +137,19 @@ impl Settings {
                 s.refine && !(positive(s.refine_t - s.refine_skip) && s.refine_t > s.lin_t),
             ),
             (
+                "refine_forcing",
+                !(s.refine_forcing == "bands"
+                    || (s.refine_forcing == "snr" && s.forcing_band.is_some())),
+            ),
+            (
+                "refine_shape_range_db",
+                !(s.refine_shape_range_db.is_finite() && s.refine_shape_range_db >= 0.0),
+            ),
+            (
+                "refine_forcing_std",
+                s.refine_forcing_std.is_some_and(|v| !positive(v)),
+            ),
+            (
                 "robust_gains",
                 s.robust
                     && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
@@ -161,7 +174,9 @@ impl Settings {
                  large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
                  0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
                  observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
-                 ratio > 0, refine_t > refine_skip and refine_t > lin_t, robust_gains a \
+                 ratio > 0, refine_t > refine_skip and refine_t > lin_t, refine_forcing \
+                 \"bands\" or \"snr\" (\"snr\" needs forcing_band), refine_shape_range_db >= 0, \
+                 refine_forcing_std > 0, robust_gains a \
                  non-empty list of positive numbers, robust_gamma_factor > 1, band_st = [lo, hi] \
                  with 0 < lo < hi)",
                 errs.join(", ")

@@ -49,6 +49,18 @@ pub struct Settings {
     pub refine: bool,
     pub refine_t: f64,
     pub refine_skip: f64,
+    /// The refined identification's forcing: "bands" (stage 4's) or "snr",
+    /// designed from the pilot model G and the pilot regulator K
+    /// (`cavity_control::input_design`): PSD proportional to
+    /// max(1/|G|^2, |K|^2) over `forcing_band`, so that output and input
+    /// clear the sensor noise alike, clipped `refine_shape_range_db` above
+    /// its least value; plus the `forcing_floor` up to Nyquist.
+    pub refine_forcing: String,
+    pub refine_shape_range_db: f64,
+    /// First forcing std of the refined loop's linearity check (halved on
+    /// failure; default: `forcing_std`). With "snr" it is the shaped
+    /// component's std.
+    pub refine_forcing_std: Option<f64>,
     /// Seed of the held-out record's forcing (the identification record
     /// uses 21); 0: no held-out record.
     pub validation_seed: u64,
@@ -145,6 +157,9 @@ impl Default for Settings {
             refine: false,
             refine_t: 800.0,
             refine_skip: 50.0,
+            refine_forcing: "bands".into(),
+            refine_shape_range_db: 10.0,
+            refine_forcing_std: None,
             validation_seed: 0,
             observer_orders: Vec::new(),
             fit_band: [0.02, 1.0],

@@ -1,6 +1,7 @@
 //! The eleven stages of the cavity chain, in groups.
 
 mod closed;
+mod forcing_design;
 mod identification_md;
 mod model;
 mod nu_gap;

@@ -1,10 +1,12 @@
 //! Stages 4-5: identification (OCID/OKID + ERA, Fig. 5) and the LQG
 //! design with the actuator (Fig. 6).
 
+use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
 use super::super::{Chain, forcing_std, lin_name, lin_name_in, lqg_options, stabilized_start};
+use super::forcing_design::{FORCING_DESIGN_FILE, snr_shape};
 use super::identification_md::identification_md;
-use super::open::linearity_runs;
+use super::open::{LinForcing, linearity_runs};
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
@@ -83,11 +85,12 @@ fn forcing_run(
     (std, seed): (f64, u64),
     t: f64,
     start: Start,
+    shape: Shape,
 ) -> Run {
     let mut control = control.clone();
     control.insert(
         "forcing".into(),
-        toml::Value::Table(ch.forcing(&[(std, seed)], t)),
+        toml::Value::Table(ch.forcing(&[(std, seed)], t, shape)),
     );
     Run {
         name: name.into(),
@@ -143,6 +146,7 @@ fn record_pair(
     names: (&str, &str),
     first: PathBuf,
     held: Option<PathBuf>,
+    shape: Shape,
 ) -> Result<(TimeSeries, Option<TimeSeries>)> {
     let mut runs = vec![forcing_run(
         ch,
@@ -151,6 +155,7 @@ fn record_pair(
         (std, 21),
         t,
         Start::Continue(first),
+        shape,
     )];
     let held = held.filter(|_| ch.s.validation_seed != 0);
     if let Some(from) = &held {
@@ -161,6 +166,7 @@ fn record_pair(
             (std, ch.s.validation_seed),
             t,
             Start::Initial(from.clone()),
+            shape,
         ));
     }
     ch.run_all(dir, runs)?;
@@ -186,6 +192,11 @@ fn design_file(
     let designed = pdesign::design(&file.sys, &opt, || format!("LQG on {model}"))?;
     pdesign::controller_file(&designed.lqg, &opt, model.to_string(), &file).write(dir.join(out))?;
     Ok((file, designed))
+}
+
+/// The pilot's large model file (refine = true).
+pub(crate) fn pilot_model_file(ch: &Chain) -> String {
+    format!("pilot-model-{}.h5", ch.s.orders[0])
 }
 
 /// The pilot regulator's file (refine = true).
@@ -216,6 +227,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ("identification", "validation"),
         ch.checkpoint(dir, &first)?,
         held_from,
+        Shape::Bands,
     )?;
     let records = Records {
         fit: &fit,
@@ -285,8 +297,36 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     let control = ch.regulator_control(dir, &pilot_lqg_file(ch))?;
     let from = stabilized_start(ch, dir)?;
-    let lc = linearity_runs(ch, dir, &control, &from, "rlin", ch.s.refine_t, true)?;
+    let design = match ch.s.refine_forcing.as_str() {
+        "snr" => Some(snr_shape(ch, dir, &pilot_lqg_file(ch))?),
+        _ => None,
+    };
+    let shape = design
+        .as_ref()
+        .map_or(Shape::Bands, |d| Shape::Table(&d.shape));
+    let start_std = ch.s.refine_forcing_std.unwrap_or(ch.s.forcing_std);
+    let lc = linearity_runs(
+        ch,
+        dir,
+        &control,
+        &from,
+        "rlin",
+        true,
+        LinForcing {
+            start_std,
+            shape,
+            window: ch.s.refine_t,
+        },
+    )?;
     let std = lc.std;
+    // Written before the records, so a record that fails to identify still
+    // leaves its forcing's design to look at.
+    if let Some(d) = &design {
+        std::fs::write(
+            dir.join(FORCING_DESIGN_FILE),
+            serde_json::to_string_pretty(&d.json(ch, std))?,
+        )?;
+    }
     let (fit, held) = record_pair(
         ch,
         dir,
@@ -297,6 +337,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ("reidentification", "revalidation"),
         ch.checkpoint(dir, &lin_name_in("rlin", std, "u1"))?,
         Some(from),
+        shape,
     )?;
     let records = Records {
         fit: &fit,
@@ -317,15 +358,23 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "identification",
     )?;
     r.summary["identification"]["loop"] = json!("pilot regulator");
+    if let Some(d) = &design {
+        r.summary["identification"]["forcing_design"] = d.summary(ch, std);
+        r.files.push(FORCING_DESIGN_FILE.to_string());
+    }
     let mut lin = lc.summary(ch);
     lin["loop"] = json!("pilot regulator");
     r.summary["identification"]["linearity"] = lin;
     r.markdown = format!(
         "In the loop of the pilot regulator {} (no actuator model, on from the stabilized \
-         state): linearity over {} time units, additivity error {:.2e}, homogeneity error \
-         {:.2e} (tolerance {}).\n\n{}",
+         state): {}linearity over {} time units at forcing std {:e}, additivity error {:.2e}, \
+         homogeneity error {:.2e} (tolerance {}).\n\n{}",
         pilot_lqg_file(ch),
+        design
+            .as_ref()
+            .map_or(String::new(), |d| format!("{} ", d.markdown(ch, std))),
         ch.s.lin_t,
+        std,
         lc.lin.additivity_err,
         lc.lin.homogeneity_err,
         ch.s.lin_tol,

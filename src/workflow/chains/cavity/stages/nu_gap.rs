@@ -1,6 +1,7 @@
 //! Stage 9: off-design identification in the LQG loop and the nu-gap to
 //! the design model.
 
+use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
 use super::super::{Chain, closed_name, forcing_std, lqg_options, mach_label};
 use super::closed::{TABLE_HEAD, fmt_outcome_row, outcome};
@@ -62,7 +63,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             let mut c = ch.lqg_control(dir, ch.s.nugap_lqg_t_on)?;
             c.insert(
                 "forcing".into(),
-                toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t)),
+                toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t, Shape::Bands)),
             );
             Ok(Run {
                 name: format!("nugap-{}", mach_label(m)),

@@ -1,6 +1,7 @@
 //! Stages 1-3: the open-loop runs to the limit cycle, the dynamic phasor
 //! switched on, and the linearity check of the stabilized loop.
 
+use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
 use super::super::{Chain, lin_name_in, open_name, stabilized_start};
 use crate::plot::{Curve, lines};
@@ -279,26 +280,39 @@ impl LinearityCheck {
     }
 }
 
+/// Runs of one linearity check: unforced, u1, u2, their sum, u1 scaled.
+pub(crate) const LINEARITY_RUNS: usize = 5;
+
+/// The forcing of a linearity check: the first std tried (halved on
+/// failure), its shape, and the window its components are generated over
+/// (the record the first run is continued into).
+pub(crate) struct LinForcing<'a> {
+    pub(crate) start_std: f64,
+    pub(crate) shape: Shape<'a>,
+    pub(crate) window: f64,
+}
+
 /// The linearity runs (zero, u1, u2, u1 + u2, 2 u1, each `lin_t` long)
 /// of the loop `control` from the checkpoint `from`, named `prefix-...`;
 /// forcing windows `window` long so that u1 can be continued into a
 /// record. Halves the std (up to `lin_tries` times when `retry`) until
 /// both errors are under `lin_tol`; errors if they never are.
-/// Runs of one linearity check: unforced, u1, u2, their sum, u1 scaled.
-pub(crate) const LINEARITY_RUNS: usize = 5;
-
 pub(crate) fn linearity_runs(
     ch: &Chain,
     dir: &Path,
     control: &toml::Table,
     from: &Path,
     prefix: &str,
-    window: f64,
     retry: bool,
+    LinForcing {
+        start_std,
+        shape,
+        window,
+    }: LinForcing,
 ) -> Result<LinearityCheck> {
     let m = ch.design_mach;
     let a = SCALE;
-    let mut std = ch.s.forcing_std;
+    let mut std = start_std;
     let mut tried = Vec::new();
     let n = ch.samples(ch.s.lin_t);
     let run = |name: String, comps: &[(f64, u64)], t_end: f64| Run {
@@ -311,7 +325,7 @@ pub(crate) fn linearity_runs(
                 if !comps.is_empty() {
                     c.insert(
                         "forcing".into(),
-                        toml::Value::Table(ch.forcing(comps, window)),
+                        toml::Value::Table(ch.forcing(comps, window, shape)),
                     );
                 }
                 c
@@ -382,8 +396,12 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &ch.forcing_control(dir)?,
         &from,
         "lin",
-        ch.s.id_t,
         true,
+        LinForcing {
+            start_std: ch.s.forcing_std,
+            shape: Shape::Bands,
+            window: ch.s.id_t,
+        },
     )?;
     let LinearityCheck { lin, std, tried } = &check;
     std::fs::write(

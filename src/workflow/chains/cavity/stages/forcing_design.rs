@@ -1,0 +1,178 @@
+//! Stage 4b's forcing with `refine_forcing = "snr"`: designed from the
+//! pilot's large model G and the pilot regulator K so that, in the
+//! regulator's loop, the output and the input clear the sensor noise alike
+//! at every frequency of `forcing_band` (`cavity_control::input_design`).
+//!
+//! Why (measured on the chain of 2026-12-22, docs/reproduce-section4.md): at
+//! the linearity limit, the bands forcing left 42% of the Fig. 5 bins well
+//! measured, while the same record's noise-free sensor (y_clean) had 73%:
+//! the sensor noise, not the flow, set the coherence where the plant's gain
+//! is low (St 0.46-0.64, 1.08-1.2) and where the regulator's gain is high.
+
+use super::super::Chain;
+use super::model::pilot_model_file;
+use anyhow::{Context, Result};
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::input_design::{predicted_coherence, snr_psd_shape};
+use cavity_control::model_io::ModelFile;
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// Where the design is written (in DIR).
+pub(crate) const FORCING_DESIGN_FILE: &str = "refine_forcing.json";
+
+/// The designed forcing: its amplitude table and what it predicts.
+pub(crate) struct SnrDesign {
+    /// (f in a_inf/D, relative amplitude): the `shaped_noise` table.
+    pub(crate) shape: Vec<(f64, f64)>,
+    g_mag: Vec<f64>,
+    k_mag: Vec<f64>,
+    psd: Vec<f64>,
+    model: String,
+    regulator: String,
+}
+
+/// Designs the forcing from `pilot-model-{large}.h5` and the regulator
+/// `regulator` (both in DIR) on a grid of half the Fig. 5 resolution over
+/// `forcing_band`.
+pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDesign> {
+    let [lo, hi] =
+        ch.s.forcing_band
+            .context("refine_forcing = \"snr\" needs forcing_band")?;
+    let model = pilot_model_file(ch);
+    let g = ModelFile::read(dir.join(&model))
+        .with_context(|| format!("the pilot model {model}"))?
+        .sys;
+    let k = ControllerFile::read(dir.join(regulator))
+        .with_context(|| format!("the pilot regulator {regulator}"))?
+        .controller;
+    let df = ch.s.fit_st_resolution / ch.st(ch.design_mach) / 2.0;
+    let n = ((hi - lo) / df).ceil() as usize + 1;
+    let freqs: Vec<f64> = (0..n)
+        .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+        .collect();
+    let mag = |sys: &cavity_control::StateSpace| -> Result<Vec<f64>> {
+        Ok(sys
+            .freqresp(&freqs)?
+            .iter()
+            .map(|m| m[[0, 0]].norm())
+            .collect())
+    };
+    let (g_mag, k_mag) = (mag(&g)?, mag(&k)?);
+    let psd = snr_psd_shape(&g_mag, &k_mag, ch.s.refine_shape_range_db)?;
+    let shape = freqs
+        .iter()
+        .zip(&psd)
+        .map(|(f, p)| (*f, p.sqrt()))
+        .collect();
+    Ok(SnrDesign {
+        shape,
+        g_mag,
+        k_mag,
+        psd,
+        model,
+        regulator: regulator.to_string(),
+    })
+}
+
+impl SnrDesign {
+    /// The forcing PSD (one-sided, per a_inf/D) of the shaped component at
+    /// std `std` plus the white floor, at the design's frequencies.
+    fn s_uw(&self, ch: &Chain, std: f64) -> Vec<f64> {
+        // Trapezoid of the PSD table: the shaped component's variance.
+        let integral: f64 = self
+            .shape
+            .windows(2)
+            .zip(self.psd.windows(2))
+            .map(|(f, p)| 0.5 * (p[0] + p[1]) * (f[1].0 - f[0].0))
+            .sum();
+        let floor = 2.0 * (ch.s.forcing_floor * std).powi(2) * ch.sample_dt;
+        self.psd
+            .iter()
+            .map(|p| std * std * p / integral + floor)
+            .collect()
+    }
+
+    /// The coherences the design predicts at std `std` against the sensor
+    /// noise alone, in the Fig. 5 band: (fraction of its frequencies with
+    /// both at least `fit_min_coherence`, median uw-y, median uw-u).
+    fn predicted(&self, ch: &Chain, std: f64) -> (f64, f64, f64) {
+        let noise = 2.0 * ch.s.noise_var * ch.sample_dt;
+        let c = predicted_coherence(&self.g_mag, &self.k_mag, &self.s_uw(ch, std), noise);
+        let scale = ch.st(ch.design_mach);
+        let [st_lo, st_hi] = ch.s.fit_st_band;
+        let inband: Vec<(f64, f64)> = self
+            .shape
+            .iter()
+            .zip(&c)
+            .filter(|((f, _), _)| (st_lo..=st_hi).contains(&(f * scale)))
+            .map(|(_, c)| *c)
+            .collect();
+        let min = ch.s.fit_min_coherence;
+        let frac = inband
+            .iter()
+            .filter(|(y, u)| *y >= min && *u >= min)
+            .count() as f64
+            / inband.len().max(1) as f64;
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        (
+            frac,
+            median(inband.iter().map(|c| c.0).collect()),
+            median(inband.iter().map(|c| c.1).collect()),
+        )
+    }
+
+    /// refine_forcing.json: the table, |G|, |K| and the prediction at `std`.
+    pub(crate) fn json(&self, ch: &Chain, std: f64) -> Value {
+        let db = |v: &[f64]| v.iter().map(|x| 20.0 * x.log10()).collect::<Vec<_>>();
+        json!({
+            "rule": "forcing PSD proportional to max(1/|G|^2, |K|^2), clipped range_db above its least value",
+            "model": self.model,
+            "regulator": self.regulator,
+            "range_db": ch.s.refine_shape_range_db,
+            "units": "f in a_inf/D; amplitude relative (the PSD is its square); gains in dB",
+            "f": self.shape.iter().map(|p| p.0).collect::<Vec<_>>(),
+            "amplitude": self.shape.iter().map(|p| p.1).collect::<Vec<_>>(),
+            "g_db": db(&self.g_mag),
+            "k_db": db(&self.k_mag),
+            "predicted": self.summary(ch, std)["predicted"],
+        })
+    }
+
+    /// The summary's `identification.forcing_design`.
+    pub(crate) fn summary(&self, ch: &Chain, std: f64) -> Value {
+        let (frac, cy, cu) = self.predicted(ch, std);
+        json!({
+            "method": "snr",
+            "range_db": ch.s.refine_shape_range_db,
+            "std": std,
+            "points": self.shape.len(),
+            "predicted": {
+                "note": "against the sensor noise alone: an upper bound where the flow's own disturbances add",
+                "well_measured_fraction": frac,
+                "median_coherence_uw_y": cy,
+                "median_coherence_uw_u": cu,
+            },
+        })
+    }
+
+    pub(crate) fn markdown(&self, ch: &Chain, std: f64) -> String {
+        let (frac, cy, cu) = self.predicted(ch, std);
+        format!(
+            "Forcing designed from {} and {} (refine_forcing = \"snr\"): PSD proportional to \
+             max(1/|G|^2, |K|^2) over forcing_band, clipped {} dB above its least value, {} \
+             points ({FORCING_DESIGN_FILE}). Against the sensor noise alone it predicts {:.0}% \
+             of the Fig. 5 bins well measured (median coherence uw-y {:.2}, uw-u {:.2}).",
+            self.model,
+            self.regulator,
+            ch.s.refine_shape_range_db,
+            self.shape.len(),
+            100.0 * frac,
+            cy,
+            cu
+        )
+    }
+}
