@@ -39,6 +39,19 @@ pub struct Spectrum {
     pub value: Vec<f64>,
 }
 
+impl Spectrum {
+    /// The mean value over the frequencies in [lo, hi) (NaN if none).
+    pub fn band_mean(&self, lo: f64, hi: f64) -> f64 {
+        let (sum, n) = self
+            .freq
+            .iter()
+            .zip(&self.value)
+            .filter(|(f, _)| (lo..hi).contains(*f))
+            .fold((0.0, 0usize), |(s, n), (_, v)| (s + v, n + 1));
+        sum / n as f64
+    }
+}
+
 /// A transfer-function estimate with the coherence that says where to trust it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TfEstimate {

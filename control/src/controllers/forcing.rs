@@ -206,6 +206,16 @@ fn window(t_start: f64, duration: f64, dt: f64) -> Result<(usize, usize)> {
     Ok(((t_start / dt).round() as usize, n))
 }
 
+fn check_std(std: f64) -> Result<()> {
+    if std.is_finite() && std >= 0.0 {
+        Ok(())
+    } else {
+        Err(ControlError::invalid(format!(
+            "std = {std}: it must be >= 0"
+        )))
+    }
+}
+
 fn finite(name: &str, v: f64) -> Result<()> {
     if v.is_finite() {
         Ok(())
@@ -231,11 +241,7 @@ fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
             t_start,
             duration,
         } => {
-            if !(std.is_finite() && *std >= 0.0) {
-                return Err(ControlError::invalid(format!(
-                    "std = {std}: it must be >= 0"
-                )));
-            }
+            check_std(*std)?;
             let (start, n) = window(*t_start, *duration, dt)?;
             if let Some((lo, hi)) = band {
                 signals::check_signal(n, dt, &[*lo, *hi])?;
@@ -254,11 +260,7 @@ fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
             t_start,
             duration,
         } => {
-            if !(std.is_finite() && *std >= 0.0) {
-                return Err(ControlError::invalid(format!(
-                    "std = {std}: it must be >= 0"
-                )));
-            }
+            check_std(*std)?;
             let (start, n) = window(*t_start, *duration, dt)?;
             signals::check_shape(n, dt, shape)?;
             Ok((start, signals::shaped_noise(n, *std, shape, dt, *seed)))

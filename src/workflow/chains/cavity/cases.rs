@@ -244,16 +244,7 @@ mod tests {
             ..WelchOptions::default()
         };
         let s = psd(&uw, dt, &opt).unwrap();
-        let mean = |lo: f64, hi: f64| {
-            let v: Vec<f64> = s
-                .freq
-                .iter()
-                .zip(&s.value)
-                .filter(|(f, _)| (lo..hi).contains(*f))
-                .map(|(_, v)| *v)
-                .collect();
-            v.iter().sum::<f64>() / v.len() as f64
-        };
+        let mean = |lo: f64, hi: f64| s.band_mean(lo, hi);
         // Amplitude 1 against 0.25: 16 in PSD. Welch scatter over 18
         // segments and ~50 bins each: measured 15.9.
         let ratio = mean(0.12, 0.28) / mean(0.35, 0.55);
