@@ -57,6 +57,9 @@ pub struct Settings {
     /// its least value; plus the `forcing_floor` up to Nyquist.
     pub refine_forcing: String,
     pub refine_shape_range_db: f64,
+    /// With "snr": outside `fit_st_band`, where no model is judged, the
+    /// PSD at its least value (weaker, not absent) instead of the rule's.
+    pub refine_shape_in_fit_band: bool,
     /// First forcing std of the refined loop's linearity check (halved on
     /// failure; default: `forcing_std`). With "snr" it is the shaped
     /// component's std.
@@ -159,6 +162,7 @@ impl Default for Settings {
             refine_skip: 50.0,
             refine_forcing: "bands".into(),
             refine_shape_range_db: 10.0,
+            refine_shape_in_fit_band: false,
             refine_forcing_std: None,
             validation_seed: 0,
             observer_orders: Vec::new(),

@@ -59,7 +59,11 @@ pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDe
             .collect())
     };
     let (g_mag, k_mag) = (mag(&g)?, mag(&k)?);
-    let psd = snr_psd_shape(&g_mag, &k_mag, ch.s.refine_shape_range_db)?;
+    let mut psd = snr_psd_shape(&g_mag, &k_mag, ch.s.refine_shape_range_db)?;
+    if ch.s.refine_shape_in_fit_band {
+        let [lo, hi] = ch.s.fit_st_band;
+        least_outside(&mut psd, &freqs, ch.st(ch.design_mach), [lo, hi]);
+    }
     let shape = freqs
         .iter()
         .zip(&psd)
@@ -73,6 +77,18 @@ pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDe
         model,
         regulator: regulator.to_string(),
     })
+}
+
+/// Sets the PSD at frequencies whose St (f x `scale`) lies outside `band` to
+/// the least value of the whole table. Measured on the fast default's design
+/// of 2026-12-22: 41% of its variance lay outside St 0.25-1.2.
+fn least_outside(psd: &mut [f64], freqs: &[f64], scale: f64, [lo, hi]: [f64; 2]) {
+    let least = psd.iter().cloned().fold(f64::INFINITY, f64::min);
+    for (p, f) in psd.iter_mut().zip(freqs) {
+        if !(lo..=hi).contains(&(f * scale)) {
+            *p = least;
+        }
+    }
 }
 
 impl SnrDesign {
@@ -133,6 +149,7 @@ impl SnrDesign {
             "model": self.model,
             "regulator": self.regulator,
             "range_db": ch.s.refine_shape_range_db,
+            "in_fit_band": ch.s.refine_shape_in_fit_band,
             "units": "f in a_inf/D; amplitude relative (the PSD is its square); gains in dB",
             "f": self.shape.iter().map(|p| p.0).collect::<Vec<_>>(),
             "amplitude": self.shape.iter().map(|p| p.1).collect::<Vec<_>>(),
@@ -174,5 +191,19 @@ impl SnrDesign {
             cy,
             cu
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::least_outside;
+
+    #[test]
+    fn outside_the_band_the_psd_takes_its_least_value() {
+        let mut psd = vec![1.0, 0.5, 0.1, 0.8, 1.0];
+        let f = [0.1, 0.2, 0.3, 0.4, 0.5];
+        // St = 10 f: the band St 2-4 keeps f 0.2-0.4.
+        least_outside(&mut psd, &f, 10.0, [2.0, 4.0]);
+        assert_eq!(psd, vec![0.1, 0.5, 0.1, 0.8, 0.1]);
     }
 }
