@@ -52,26 +52,59 @@ pub fn impulse(n: usize, amp: f64) -> Vec<f64> {
 /// standard deviation is exactly `std`. A band that holds no FFT bin of the
 /// record gives zeros.
 pub fn white_noise(n: usize, std: f64, band: Option<(f64, f64)>, dt: f64, seed: u64) -> Vec<f64> {
+    match band {
+        Some((lo, hi)) => {
+            weighted_noise(
+                n,
+                std,
+                dt,
+                seed,
+                |f| {
+                    if f < lo || f > hi { 0.0 } else { 1.0 }
+                },
+            )
+        }
+        None => rescaled(unit_normal(n, seed), std),
+    }
+}
+
+/// n samples of unit Gaussian white noise from `seed`.
+fn unit_normal(n: usize, seed: u64) -> Vec<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, 1.0).expect("unit normal");
-    let mut x: Vec<f64> = (0..n).map(|_| normal.sample(&mut rng)).collect();
+    (0..n).map(|_| normal.sample(&mut rng)).collect()
+}
+
+/// Unit white noise of `seed` with each FFT bin at frequency f (Hz)
+/// multiplied by `weight(f)` (no phase distortion), rescaled to `std`.
+fn weighted_noise(n: usize, std: f64, dt: f64, seed: u64, weight: impl Fn(f64) -> f64) -> Vec<f64> {
+    let x = unit_normal(n, seed);
     if n == 0 {
         return x;
     }
-    if let Some((lo, hi)) = band {
-        let mut planner = FftPlanner::<f64>::new();
-        let mut buf: Vec<Complex64> = x.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-        planner.plan_fft_forward(n).process(&mut buf);
-        let df = 1.0 / (n as f64 * dt);
-        for (k, b) in buf.iter_mut().enumerate() {
-            // Bin k and bin n-k hold the same |frequency|, so the result stays real.
-            let f = k.min(n - k) as f64 * df;
-            if f < lo || f > hi {
-                *b = Complex64::new(0.0, 0.0);
-            }
-        }
-        planner.plan_fft_inverse(n).process(&mut buf);
-        x = buf.iter().map(|c| c.re / n as f64).collect();
+    let mut planner = FftPlanner::<f64>::new();
+    let mut buf: Vec<Complex64> = x.iter().map(|&v| Complex64::new(v, 0.0)).collect();
+    planner.plan_fft_forward(n).process(&mut buf);
+    let df = 1.0 / (n as f64 * dt);
+    for (k, b) in buf.iter_mut().enumerate() {
+        // Bin k and bin n-k hold the same |frequency|, so the result stays real.
+        let w = weight(k.min(n - k) as f64 * df);
+        *b = if w == 0.0 {
+            Complex64::new(0.0, 0.0)
+        } else {
+            *b * w
+        };
+    }
+    planner.plan_fft_inverse(n).process(&mut buf);
+    rescaled(buf.iter().map(|c| c.re / n as f64).collect(), std)
+}
+
+/// `x` less its mean, scaled to standard deviation `std` (zeros if `x` is
+/// constant).
+fn rescaled(x: Vec<f64>, std: f64) -> Vec<f64> {
+    let n = x.len();
+    if n == 0 {
+        return x;
     }
     let mean = x.iter().sum::<f64>() / n as f64;
     let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
@@ -91,28 +124,7 @@ pub fn white_noise(n: usize, std: f64, band: Option<(f64, f64)>, dt: f64, seed: 
 /// e.g. strong where a plant's gain is low. A shape that weights no FFT bin
 /// of the record gives zeros. Callers check `shape` with [`check_shape`].
 pub fn shaped_noise(n: usize, std: f64, shape: &[(f64, f64)], dt: f64, seed: u64) -> Vec<f64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, 1.0).expect("unit normal");
-    let x: Vec<f64> = (0..n).map(|_| normal.sample(&mut rng)).collect();
-    if n == 0 || shape.is_empty() {
-        return vec![0.0; n];
-    }
-    let mut planner = FftPlanner::<f64>::new();
-    let mut buf: Vec<Complex64> = x.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-    planner.plan_fft_forward(n).process(&mut buf);
-    let df = 1.0 / (n as f64 * dt);
-    for (k, b) in buf.iter_mut().enumerate() {
-        // Bin k and bin n-k hold the same |frequency|, so the result stays real.
-        *b *= shape_at(shape, k.min(n - k) as f64 * df);
-    }
-    planner.plan_fft_inverse(n).process(&mut buf);
-    let x: Vec<f64> = buf.iter().map(|c| c.re / n as f64).collect();
-    let mean = x.iter().sum::<f64>() / n as f64;
-    let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-    if sd == 0.0 {
-        return vec![0.0; n];
-    }
-    x.iter().map(|v| (v - mean) * std / sd).collect()
+    weighted_noise(n, std, dt, seed, |f| shape_at(shape, f))
 }
 
 /// The relative amplitude of `shape` at f: linear between breakpoints, zero

@@ -11,6 +11,8 @@
 
 use super::super::Chain;
 use super::model::pilot_model_file;
+use crate::workflow::pipelines::response::siso;
+use crate::workflow::pipelines::stats::median;
 use anyhow::{Context, Result};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::input_design::{predicted_coherence, snr_psd_shape};
@@ -52,17 +54,12 @@ pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDe
         .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
         .collect();
     let mag = |sys: &cavity_control::StateSpace| -> Result<Vec<f64>> {
-        Ok(sys
-            .freqresp(&freqs)?
-            .iter()
-            .map(|m| m[[0, 0]].norm())
-            .collect())
+        Ok(siso(sys, &freqs)?.iter().map(|g| g.norm()).collect())
     };
     let (g_mag, k_mag) = (mag(&g)?, mag(&k)?);
     let mut psd = snr_psd_shape(&g_mag, &k_mag, ch.s.refine_shape_range_db)?;
     if ch.s.refine_shape_in_fit_band {
-        let [lo, hi] = ch.s.fit_st_band;
-        least_outside(&mut psd, &freqs, ch.st(ch.design_mach), [lo, hi]);
+        least_outside(&mut psd, &freqs, ch.st(ch.design_mach), ch.s.fit_st_band);
     }
     let shape = freqs
         .iter()
@@ -82,13 +79,18 @@ pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDe
 /// Sets the PSD at frequencies whose St (f x `scale`) lies outside `band` to
 /// the least value of the whole table. Measured on the fast default's design
 /// of 2026-12-22: 41% of its variance lay outside St 0.25-1.2.
-fn least_outside(psd: &mut [f64], freqs: &[f64], scale: f64, [lo, hi]: [f64; 2]) {
+fn least_outside(psd: &mut [f64], freqs: &[f64], scale: f64, band: [f64; 2]) {
     let least = psd.iter().cloned().fold(f64::INFINITY, f64::min);
     for (p, f) in psd.iter_mut().zip(freqs) {
-        if !(lo..=hi).contains(&(f * scale)) {
+        if !in_st_band(*f, scale, band) {
             *p = least;
         }
     }
+}
+
+/// Whether frequency `f` (St = f x `scale`) lies in the St band [lo, hi].
+fn in_st_band(f: f64, scale: f64, [lo, hi]: [f64; 2]) -> bool {
+    (lo..=hi).contains(&(f * scale))
 }
 
 impl SnrDesign {
@@ -116,12 +118,11 @@ impl SnrDesign {
         let noise = 2.0 * ch.s.noise_var * ch.sample_dt;
         let c = predicted_coherence(&self.g_mag, &self.k_mag, &self.s_uw(ch, std), noise);
         let scale = ch.st(ch.design_mach);
-        let [st_lo, st_hi] = ch.s.fit_st_band;
         let inband: Vec<(f64, f64)> = self
             .shape
             .iter()
             .zip(&c)
-            .filter(|((f, _), _)| (st_lo..=st_hi).contains(&(f * scale)))
+            .filter(|((f, _), _)| in_st_band(*f, scale, ch.s.fit_st_band))
             .map(|(_, c)| *c)
             .collect();
         let min = ch.s.fit_min_coherence;
@@ -130,15 +131,9 @@ impl SnrDesign {
             .filter(|(y, u)| *y >= min && *u >= min)
             .count() as f64
             / inband.len().max(1) as f64;
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-        };
-        (
-            frac,
-            median(inband.iter().map(|c| c.0).collect()),
-            median(inband.iter().map(|c| c.1).collect()),
-        )
+        let ys: Vec<f64> = inband.iter().map(|c| c.0).collect();
+        let us: Vec<f64> = inband.iter().map(|c| c.1).collect();
+        (frac, median(&ys), median(&us))
     }
 
     /// refine_forcing.json: the table, |G|, |K| and the prediction at `std`.
