@@ -417,8 +417,14 @@ pub(super) fn lin_name(std: f64, what: &str) -> String {
     lin_name_in("lin", std, what)
 }
 
+/// The run `what` of a linearity check at forcing std `std`. The unforced
+/// run is the same case at every std, so it has one name and runs once.
 pub(super) fn lin_name_in(prefix: &str, std: f64, what: &str) -> String {
-    format!("{prefix}-{std:e}-{what}")
+    if what == "zero" {
+        format!("{prefix}-zero")
+    } else {
+        format!("{prefix}-{std:e}-{what}")
+    }
 }
 
 pub(super) fn forcing_std(dir: &Path) -> Result<f64> {

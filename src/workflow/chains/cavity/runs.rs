@@ -27,35 +27,56 @@ pub(crate) struct Run {
 
 impl Chain {
     /// Runs the DNS runs (`jobs` at a time), skipping finished ones and
-    /// restarting unfinished ones from their checkpoints.
+    /// restarting unfinished ones from their checkpoints. When the runs to
+    /// do do not fill the last round, the odd ones go first, alone with all
+    /// the cores, and the rest in full rounds: a lone last run on its share
+    /// of the cores would leave the others idle for a whole run (measured:
+    /// two 1-thread runs side by side make 430 steps/s, one 2-thread run
+    /// 370, so 5 equal runs take 2.58 rounds instead of 3).
     pub(super) fn run_all(&self, dir: &Path, runs: Vec<Run>) -> Result<()> {
-        let jobs = self.s.jobs.min(runs.len()).max(1);
-        // Always set for the children: the message names the count.
-        let threads = pool::child_threads(jobs)
-            .or_else(|| std::env::var("RAYON_NUM_THREADS").ok())
-            .unwrap_or_else(|| "1".into());
-        let mut handler = ChainRuns {
-            chain: self,
-            dir,
-            threads,
-            failed: Vec::new(),
-        };
-        pool::run(jobs, Duration::from_millis(200), runs, &mut handler)?;
-        if !handler.failed.is_empty() {
-            bail!("DNS run(s) failed: {}", handler.failed.join("; "));
+        let (done, mut todo): (Vec<Run>, Vec<Run>) =
+            runs.into_iter().partition(|r| self.is_done(dir, r));
+        for r in &done {
+            eprintln!("  run {}: complete before, skipped", r.name);
+        }
+        let mut failed = Vec::new();
+        for (n, jobs) in batches(todo.len(), self.s.jobs) {
+            let rest = todo.split_off(n);
+            let batch = std::mem::replace(&mut todo, rest);
+            // Always set for the children: the message names the count.
+            let threads = pool::child_threads(jobs)
+                .or_else(|| std::env::var("RAYON_NUM_THREADS").ok())
+                .unwrap_or_else(|| "1".into());
+            let mut handler = ChainRuns {
+                chain: self,
+                dir,
+                threads,
+                failed: Vec::new(),
+            };
+            pool::run(jobs, Duration::from_millis(200), batch, &mut handler)?;
+            failed.append(&mut handler.failed);
+        }
+        if !failed.is_empty() {
+            bail!("DNS run(s) failed: {}", failed.join("; "));
         }
         Ok(())
     }
 
-    pub(super) fn start(&self, dir: &Path, r: &Run, threads: &str) -> Result<Option<Child>> {
+    /// Whether run `r` finished before with the same case text.
+    fn is_done(&self, dir: &Path, r: &Run) -> bool {
+        let rd = dir.join("runs").join(&r.name);
+        std::fs::read_to_string(rd.join("case.toml"))
+            .ok()
+            .as_deref()
+            == Some(r.case.as_str())
+            && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s))
+    }
+
+    fn start(&self, dir: &Path, r: &Run, threads: &str) -> Result<Child> {
         let rd = dir.join("runs").join(&r.name);
         std::fs::create_dir_all(&rd).with_context(|| format!("cannot create {}", rd.display()))?;
         let case_path = rd.join("case.toml");
         let same = std::fs::read_to_string(&case_path).ok().as_deref() == Some(r.case.as_str());
-        if same && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s)) {
-            eprintln!("  run {}: complete before, skipped", r.name);
-            return Ok(None);
-        }
         let own = rd.join("checkpoint.h5");
         // A run of the same case but a later t_end (a longer setting) is
         // continued from its checkpoint, not run again.
@@ -95,7 +116,7 @@ impl Chain {
         let child = pool::spawn_logged(cmd, &log_path, "cavity reproduce", Some(threads), || {
             eprintln!("  run {}: {how} ({threads} thread(s))", r.name)
         })?;
-        Ok(Some(child))
+        Ok(child)
     }
 
     pub(super) fn record(&self, dir: &Path, name: &str) -> Result<TimeSeries> {
@@ -108,6 +129,17 @@ impl Chain {
             dir.join("runs").join(name).join("checkpoint.h5"),
         )?)
     }
+}
+
+/// How `n` runs to do go through `jobs` slots: (runs, children at a time)
+/// per batch, the odd runs first so that every later round is full.
+fn batches(n: usize, jobs: usize) -> Vec<(usize, usize)> {
+    let jobs = jobs.min(n).max(1);
+    let lone = n % jobs;
+    [(lone, lone), (n - lone, jobs)]
+        .into_iter()
+        .filter(|&(n, _)| n > 0)
+        .collect()
 }
 
 /// The pool's view of a list of chain runs: starts each (or skips it),
@@ -123,7 +155,7 @@ impl Jobs for ChainRuns<'_> {
     type Job = Run;
 
     fn start(&mut self, r: &Run) -> Result<Option<Child>> {
-        self.chain.start(self.dir, r, &self.threads)
+        self.chain.start(self.dir, r, &self.threads).map(Some)
     }
 
     fn finished(&mut self, r: Run, exit: ExitStatus, wall_s: f64) -> Result<()> {
@@ -138,5 +170,21 @@ impl Jobs for ChainRuns<'_> {
                 .push(format!("{name} ({}: {last})", log.display()));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::batches;
+
+    #[test]
+    fn odd_runs_go_first_and_alone() {
+        assert_eq!(batches(5, 2), vec![(1, 1), (4, 2)]);
+        assert_eq!(batches(4, 2), vec![(4, 2)]);
+        assert_eq!(batches(1, 2), vec![(1, 1)]);
+        assert_eq!(batches(7, 3), vec![(1, 1), (6, 3)]);
+        assert_eq!(batches(8, 3), vec![(2, 2), (6, 3)]);
+        assert_eq!(batches(3, 1), vec![(3, 1)]);
+        assert!(batches(0, 2).is_empty());
     }
 }
