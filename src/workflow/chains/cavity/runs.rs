@@ -142,8 +142,8 @@ fn batches(n: usize, jobs: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
-/// The pool's view of a list of chain runs: starts each (or skips it),
-/// reports each end and collects the failures.
+/// The pool's view of a list of chain runs (the finished ones left out):
+/// starts each, reports each end and collects the failures.
 struct ChainRuns<'a> {
     chain: &'a Chain,
     dir: &'a Path,
