@@ -65,18 +65,14 @@ impl Chain {
     /// Whether run `r` finished before with the same case text.
     fn is_done(&self, dir: &Path, r: &Run) -> bool {
         let rd = dir.join("runs").join(&r.name);
-        std::fs::read_to_string(rd.join("case.toml"))
-            .ok()
-            .as_deref()
-            == Some(r.case.as_str())
-            && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s))
+        same_case(&rd, r) && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s))
     }
 
     fn start(&self, dir: &Path, r: &Run, threads: &str) -> Result<Child> {
         let rd = dir.join("runs").join(&r.name);
         std::fs::create_dir_all(&rd).with_context(|| format!("cannot create {}", rd.display()))?;
         let case_path = rd.join("case.toml");
-        let same = std::fs::read_to_string(&case_path).ok().as_deref() == Some(r.case.as_str());
+        let same = same_case(&rd, r);
         let own = rd.join("checkpoint.h5");
         // A run of the same case but a later t_end (a longer setting) is
         // continued from its checkpoint, not run again.
@@ -129,6 +125,14 @@ impl Chain {
             dir.join("runs").join(name).join("checkpoint.h5"),
         )?)
     }
+}
+
+/// Whether run directory `rd` holds `r`'s case text.
+fn same_case(rd: &Path, r: &Run) -> bool {
+    std::fs::read_to_string(rd.join("case.toml"))
+        .ok()
+        .as_deref()
+        == Some(r.case.as_str())
 }
 
 /// How `n` runs to do go through `jobs` slots: (runs, children at a time)
