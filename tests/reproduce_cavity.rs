@@ -184,14 +184,30 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     let rd = &s["robust"]["design"];
     let (b, bmax) = (num(&rd["b"], "robust b"), num(&rd["b_max"], "robust b_max"));
     assert!(b > 0.2 && b <= bmax, "{rd}");
-    assert_eq!(rd["gain_scan"].as_array().map(|v| v.len()), Some(41));
-    let gmax = rd["gain_scan"]
-        .as_array()
-        .unwrap()
+    // 41 gains at each of robust_orders = [6, 12]; the design keeps the
+    // largest b among the designs whose loop holds the 20-state model.
+    let scan = rd["gain_scan"].as_array().unwrap();
+    assert_eq!(scan.len(), 82);
+    for o in [6, 12] {
+        assert_eq!(scan.iter().filter(|r| r["order"] == o).count(), 41, "{o}");
+    }
+    let held = |r: &&Value| {
+        r["large_model_spectral_radius"]
+            .as_f64()
+            .is_some_and(|x| x < 1.0)
+    };
+    let gmax = scan
         .iter()
+        .filter(held)
         .filter_map(|r| r["b"].as_f64())
         .fold(0.0, f64::max);
-    assert_eq!(gmax, b, "the scan keeps the largest b");
+    assert_eq!(
+        gmax, b,
+        "the scan keeps the largest b that holds the large model"
+    );
+    let chosen = scan.iter().find(|r| r["b"].as_f64() == Some(b)).unwrap();
+    assert_eq!(rd["design_order"], chosen["order"], "{rd}");
+    assert_eq!(rd["weight_gain"], chosen["gain"], "{rd}");
     let rc = s["robust"]["closed_loop"].as_array().unwrap();
     assert_eq!(rc.len(), 2);
     assert_eq!(rc[1]["mach"], 0.6);

@@ -155,6 +155,10 @@ impl Settings {
                     && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
             ),
             (
+                "robust_orders",
+                s.robust_orders.iter().any(|&o| o == 0 || o > s.orders[0]),
+            ),
+            (
                 "band_st",
                 !(positive(s.band_st[0]) && s.band_st[1] > s.band_st[0]),
             ),
@@ -177,7 +181,8 @@ impl Settings {
                  ratio > 0, refine_t > refine_skip and refine_t > lin_t, refine_forcing \
                  \"bands\" or \"snr\" (\"snr\" needs forcing_band), refine_shape_range_db >= 0, \
                  refine_forcing_std > 0, robust_gains a \
-                 non-empty list of positive numbers, robust_gamma_factor > 1, band_st = [lo, hi] \
+                 non-empty list of positive numbers, robust_orders from 1 to orders[0], \
+                 robust_gamma_factor > 1, band_st = [lo, hi] \
                  with 0 < lo < hi)",
                 errs.join(", ")
             );

@@ -138,6 +138,10 @@ pub struct Settings {
     /// Scalar gains k of the weight k W1 tried; the design keeps the one
     /// with the largest achieved margin b.
     pub robust_gains: Vec<f64>,
+    /// Design-model orders tried for it (ERA on the design model's Markov
+    /// parameters; empty: the design model's own order only). With the
+    /// gains, the largest achieved b whose loop holds the large model wins.
+    pub robust_orders: Vec<usize>,
     pub robust_gamma_factor: f64,
 }
 
@@ -207,6 +211,7 @@ impl Default for Settings {
             robust_gains: (0..=40)
                 .map(|i| 10f64.powf(-2.0 + 0.1 * i as f64))
                 .collect(),
+            robust_orders: Vec::new(),
             robust_gamma_factor: 1.1,
         }
     }

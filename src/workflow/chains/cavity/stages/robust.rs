@@ -9,8 +9,10 @@ use super::closed::{Outcome, outcome_of};
 use crate::plot::grid;
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{Robust, loop_shaping, robust_controller_file};
+use crate::workflow::pipelines::identify;
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;
+use cavity_control::era::Order;
 use cavity_control::loop_shaping::{LoopShapingOptions, parse_weight};
 use cavity_control::lqg::Actuator;
 use cavity_control::model_io::ModelFile;
@@ -23,6 +25,29 @@ pub(crate) fn robust_file(ch: &Chain) -> String {
 
 fn robust_name(m: f64) -> String {
     format!("robust-{}", mach_label(m))
+}
+
+/// The design models tried: the chain's design model (order `n`) and, for
+/// each other order of `robust_orders`, ERA on its Markov parameters at that
+/// order. A model that keeps a stable resonance the off-design flows move
+/// onto lowers the regulator's gain there (measured: docs/reproduce-section4.md).
+fn design_models(ch: &Chain, model: &ModelFile, n: usize) -> Result<Vec<(usize, StateSpace)>> {
+    let orders = if ch.s.robust_orders.is_empty() {
+        vec![n]
+    } else {
+        ch.s.robust_orders.clone()
+    };
+    orders
+        .into_iter()
+        .map(|o| -> Result<(usize, StateSpace)> {
+            if o == n {
+                return Ok((o, model.sys.clone()));
+            }
+            let r = identify::model(&model.markov, ch.sample_dt, Order::Fixed(o))
+                .with_context(|| format!("[reproduce] robust_orders: ERA at {o} states"))?;
+            Ok((o, r.sys))
+        })
+        .collect()
 }
 
 /// The design options of weight gain k (the actuator in the design plant).
@@ -58,31 +83,52 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
             others.push((format!("M = {m}"), ModelFile::read(&f)?.sys));
         }
     }
-    // The weight's gain: the largest achieved margin b. Not b minus the
-    // largest gap: at a small weight gain both vanish (the plants all look
-    // like zero), so that score peaked at the smallest gain on the tiny
-    // chain, b = 0.001, a regulator that did not hold the DNS.
-    let mut best: Option<(f64, Robust)> = None;
+    // The large model of the same record, with the actuator: what each
+    // candidate's loop must hold before its b counts.
+    let [wn, zeta, ka] = ch.s.actuator;
+    let large = StateSpace::actuator(wn, zeta, ka, ch.sample_dt)?
+        .series(&ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[0])))?.sys)?;
+    let candidates = design_models(ch, &model, n)?;
+    // The weight's gain and the design model's order: the largest achieved
+    // margin b among the designs whose loop holds the large model. Not b
+    // minus the largest gap: at a small weight gain both vanish (the plants
+    // all look like zero), so that score peaked at the smallest gain on the
+    // tiny chain, b = 0.001, a regulator that did not hold the DNS.
+    let mut best: Option<(usize, f64, Robust)> = None;
     let mut scan = Vec::new();
-    for &g in &ch.s.robust_gains {
-        match loop_shaping(&model.sys, &options(ch, &weight, g), &others) {
-            Ok(r) => {
-                scan.push(json!({"gain": g, "b": r.ls.b, "b_max": r.ls.b_max(), "largest_nu_gap": r.largest_gap()}));
-                if best.as_ref().is_none_or(|(_, b)| r.ls.b > b.ls.b) {
-                    best = Some((g, r));
+    for (order, sys) in &candidates {
+        for &g in &ch.s.robust_gains {
+            match loop_shaping(sys, &options(ch, &weight, g), &others) {
+                Ok(r) => {
+                    let held = large.feedback(&r.ls.controller, -1.0)?.spectral_radius()?;
+                    scan.push(
+                        json!({"order": order, "gain": g, "b": r.ls.b, "b_max": r.ls.b_max(),
+                                     "largest_nu_gap": r.largest_gap(),
+                                     "large_model_spectral_radius": held}),
+                    );
+                    if held < 1.0 && best.as_ref().is_none_or(|(_, _, b)| r.ls.b > b.ls.b) {
+                        best = Some((*order, g, r));
+                    }
                 }
+                Err(e) => scan.push(json!({"order": order, "gain": g, "error": format!("{e:#}")})),
             }
-            Err(e) => scan.push(json!({"gain": g, "error": format!("{e:#}")})),
         }
     }
-    let (gain, r) = best.context("[reproduce] robust_gains: no gain gave a loop-shaping design")?;
+    let (order, gain, r) = best.context(
+        "[reproduce] robust_gains, robust_orders: no loop-shaping design held the large model",
+    )?;
+    let design_name = if order == n {
+        model_name.clone()
+    } else {
+        format!("{model_name} reduced by ERA to {order} states")
+    };
     let ls = &r.ls;
     let weight_text = format!("{gain} x ({})", ch.s.robust_weight);
     robust_controller_file(
         ls,
         &options(ch, &weight, gain),
         &weight_text,
-        model_name.clone(),
+        design_name.clone(),
         &model,
     )
     .write(dir.join(robust_file(ch)))?;
@@ -107,12 +153,14 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut rows: Vec<Outcome> = Vec::new();
     let mut panels = Vec::new();
     let mut md = format!(
-        "H-infinity loop shaping (normalized coprime factors, discrete time) on {model_name} with \
-         the actuator, weight {weight_text} (the gain k chosen from {} values for the largest \
-         achieved b), gamma = {} gamma_min: gamma_min {:.3} \
+        "H-infinity loop shaping (normalized coprime factors, discrete time) on {design_name} with \
+         the actuator, weight {weight_text} (the gain k from {} values and the order from {:?}: the \
+         largest achieved b whose loop holds model-{}.h5), gamma = {} gamma_min: gamma_min {:.3} \
          (b_max {:.3}), achieved b = {:.3} on the shaped plant ({:.3} unshaped); a \
          {}-state regulator.\n\n",
         ch.s.robust_gains.len(),
+        candidates.iter().map(|(o, _)| *o).collect::<Vec<_>>(),
+        ch.s.orders[0],
         ch.s.robust_gamma_factor,
         ls.gamma_min,
         ls.b_max(),
@@ -202,6 +250,7 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         summary: json!({"robust": {
             "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
                        "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": gain,
+                       "design_order": order,
                        "weight": ch.s.robust_weight, "nu_gaps": gaps, "gain_scan": scan,
                        "controller_states": ls.controller.n_states()},
             "closed_loop": closed,
