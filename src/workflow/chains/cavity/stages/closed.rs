@@ -3,14 +3,15 @@
 
 use super::super::runs::{Run, Start};
 use super::super::{Chain, closed_name, mach_label, open_name};
-use super::open::{open_loop_record, peaks, shifted_time};
+use super::open::{open_loop_record, shifted_time};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
+use crate::workflow::pipelines::spectra;
 use crate::workflow::pipelines::stats::{max_abs, moving_std, std_dev};
 use anyhow::{Context, Result};
 use cavity_control::h5io;
-use cavity_control::spectral::{psd, psd_interval_db, to_db, welch_dof};
+use cavity_control::spectral::{Spectrum, psd, psd_interval_db, to_db, welch_dof};
 use serde::Serialize;
 use serde_json::json;
 use std::path::Path;
@@ -42,6 +43,9 @@ pub(crate) struct Outcome {
     /// the measurement's resolution. The open-loop tone is taken as exact.
     pub(crate) peak_reduction_ci95_db: [f64; 2],
     pub(crate) closed_loop_dof: f64,
+    /// The Welch segment (samples) of both spectra: `segment`, or less
+    /// where the open loop's record after its limit cycle is shorter.
+    pub(crate) segment: usize,
     pub(crate) max_abs_u: f64,
     pub(crate) nu_gap: Option<f64>,
 }
@@ -66,6 +70,34 @@ pub(crate) fn closed_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
         })
         .collect::<Result<Vec<_>>>()?;
     ch.run_all(dir, runs)
+}
+
+/// The open-loop spectrum (and its peaks), the closed-loop one and the bin
+/// of the open loop's strongest peak, both on one frequency grid: Welch
+/// segments of `segment` samples, or fewer for both where a record is
+/// shorter. With a segment of its own, a shorter open-loop record put its
+/// tone's bin at another frequency of the closed loop's grid (at M = 0.5 of
+/// the chain of 2026-12-22: 762 samples after the limit cycle, the tone at
+/// f 0.105 against the closed loop's bin at 0.078).
+fn tone_spectra(
+    open: &[f64],
+    closed: &[f64],
+    segment: usize,
+    dt: f64,
+) -> Result<(usize, spectra::Peaks, Spectrum, usize)> {
+    let segment = segment.min(open.len()).min(closed.len());
+    let welch = spectra::welch(segment);
+    let po = spectra::peaks(open, dt, &welch, 2)?;
+    let pc = psd(closed, dt, &welch)?;
+    let i = po
+        .spectrum
+        .value
+        .iter()
+        .enumerate()
+        .skip(1)
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(1, |(i, _)| i);
+    Ok((segment, po, pc, i))
 }
 
 pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(String, Curve)>)> {
@@ -95,19 +127,11 @@ pub(crate) fn outcome_of(
         .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.lqg_t_on);
     let fin = std_dev(&y[y.len() - w..]);
     let stable = fin <= 1.5 * sigma;
-    let po = peaks(ch, xo, m)?;
     let settled = &y[ch.samples(ch.s.lqg_t_on + ch.s.settle_t).min(y.len() - 32)..];
-    let pc = psd(settled, ch.sample_dt, &ch.welch())?;
-    let i = po
-        .spectrum
-        .value
-        .iter()
-        .enumerate()
-        .skip(1)
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .map_or(1, |(i, _)| i);
+    let (segment, po, pc, i) = tone_spectra(xo, settled, ch.s.segment, ch.sample_dt)?;
+    let welch = spectra::welch(segment);
     let (lo, lc) = (to_db(po.spectrum.value[i]), to_db(pc.value[i]));
-    let dof = welch_dof(settled.len(), &ch.welch()).unwrap_or(2.0);
+    let dof = welch_dof(settled.len(), &welch).unwrap_or(2.0);
     let (ci_lo, ci_hi) = psd_interval_db(dof);
     let out = Outcome {
         mach: m,
@@ -118,6 +142,7 @@ pub(crate) fn outcome_of(
         final_rms: fin,
         final_rms_over_noise_std: fin / sigma,
         peak_st: po.spectrum.freq[i] * ch.st(m),
+        segment,
         open_loop_peak_db: lo,
         closed_loop_db: lc,
         noise_floor_bound_db: lo - noise_floor_db(ch),
@@ -273,7 +298,7 @@ pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
 pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut files = Vec::new();
     let mut md = String::from(
-        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | stable | time to noise |\n|---|---|---|---|---|---|---|---|\n",
+        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | Welch segment | stable | time to noise |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let floor = noise_floor_db(ch);
     let mut rows = Vec::new();
@@ -323,16 +348,17 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
             )?;
             files.push(name);
             md.push_str(&format!(
-                "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+                "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} |\n",
                 o.peak_st,
                 o.open_loop_peak_db,
                 o.closed_loop_db,
                 o.peak_reduction_db,
                 o.noise_floor_bound_db,
+                o.segment,
                 if o.stable { "yes" } else { "no" },
                 o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             ));
-            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st, "noise_floor_bound_db": o.noise_floor_bound_db}));
+            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st, "noise_floor_bound_db": o.noise_floor_bound_db, "segment": o.segment}));
         }
         h5io::write_str_attr(
             h5,
@@ -343,8 +369,10 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })?;
     files.push("spectra.h5".into());
     md.push_str(&format!(
-        "\nWelch PSD with {} samples per segment (open loop from the limit cycle, closed loop \
-         from {} after switch-on); the measurement noise floor is {floor:.1} dB; the bound is \
+        "\nWelch PSD with {} samples per segment, or fewer for both where the open loop's \
+         record after its limit cycle is shorter (the segment column), so that both are on one \
+         frequency grid (open loop from the limit cycle, closed loop from {} after switch-on); \
+         the measurement noise floor is {floor:.1} dB; the bound is \
          the open-loop peak over that floor, the largest reduction the record could show. \
          The paper: 41 dB at M = 0.6, 44 dB at 0.5, 37 dB at 0.7; stable for 0.4 <= M <= 0.7, only \
          slightly reduced at 0.8.\n\nFiles: {}",
@@ -357,4 +385,42 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
         markdown: md,
         files,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tone at f0 over white noise, n samples at dt.
+    fn tone(n: usize, f0: f64, amp: f64, noise: f64, seed: u64) -> Vec<f64> {
+        let w = cavity_control::signals::white_noise(n, noise, None, 0.1, seed);
+        (0..n)
+            .map(|k| amp * (2.0 * std::f64::consts::PI * f0 * k as f64 * 0.1).sin() + w[k])
+            .collect()
+    }
+
+    #[test]
+    fn a_short_open_loop_record_is_compared_at_its_tone() {
+        // The chain's M = 0.5 case: 762 open-loop samples, 2,051 closed-loop
+        // ones, segments of 1,024; the closed loop keeps the tone 40 dB down.
+        let (f0, noise) = (0.105, 1e-4);
+        let open = tone(762, f0, 1e-2, noise, 1);
+        let closed = tone(2051, f0, 1e-4, noise, 2);
+        let (seg, po, pc, i) = tone_spectra(&open, &closed, 1024, 0.1).unwrap();
+        assert_eq!(seg, 762);
+        assert_eq!(po.spectrum.freq[i], pc.freq[i], "one frequency grid");
+        assert!(
+            (po.spectrum.freq[i] - f0).abs() < 10.0 / 762.0,
+            "{}",
+            po.spectrum.freq[i]
+        );
+        // Measured: 40.5 dB (the tone's 40 dB, give or take the closed loop's
+        // noise in that bin); the closed loop on a grid of its own, as
+        // before, gave 63.1: the noise at another frequency.
+        let red = to_db(po.spectrum.value[i]) - to_db(pc.value[i]);
+        assert!((38.0..42.0).contains(&red), "{red}");
+        // A full-length open loop keeps the chain's segment.
+        let open = tone(1500, f0, 1e-2, noise, 1);
+        assert_eq!(tone_spectra(&open, &closed, 1024, 0.1).unwrap().0, 1024);
+    }
 }

@@ -243,7 +243,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
                    "time_to_noise": o.time_to_noise, "final_rms": o.final_rms,
                    "noise_floor_bound_db": o.noise_floor_bound_db,
                    "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
-                   "closed_loop_dof": o.closed_loop_dof, "max_abs_u": o.max_abs_u})
+                   "closed_loop_dof": o.closed_loop_dof, "segment": o.segment,
+                   "max_abs_u": o.max_abs_u})
         })
         .collect();
     Ok(StageResult {
