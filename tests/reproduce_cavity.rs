@@ -84,6 +84,18 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         }
     }
 
+    // Stage 1's records go on past the branch point (open_record_t = 115)
+    // in runs of their own, from the start: the branches start at 100.
+    for m in ["M0.5", "M0.6"] {
+        let rec = TimeSeries::read(out.join(format!("runs/open-{m}-record/probes.h5"))).unwrap();
+        let (t0, t1) = (rec.time[0], rec.time[rec.time.len() - 1]);
+        assert!(t0 < 1.0 && (t1 - 115.0).abs() < 1e-6, "{m}: {t0} .. {t1}");
+    }
+    for r in rows {
+        let seg = r["segment"].as_u64().unwrap_or(0);
+        assert!(seg > 16 && seg <= 128, "segment {seg} in {r}");
+    }
+
     // Stage 1: the tiny limit cycle's two peaks (St 0.40 and 0.72 measured).
     let st = s["open_loop"]["st_peaks"].as_array().expect("st_peaks");
     assert_eq!(st.len(), 2, "{st:?}");

@@ -105,6 +105,10 @@ impl Settings {
         let errs: Vec<String> = [
             ("jobs", s.jobs == 0),
             ("open_t", !positive(s.open_t)),
+            (
+                "open_record_t",
+                s.open_record_t.is_some_and(|t| !(t.is_finite() && t >= s.open_t)),
+            ),
             ("noise_var", !positive(s.noise_var)),
             ("forcing_std", !positive(s.forcing_std)),
             ("lin_t", !positive(s.lin_t)),
@@ -173,7 +177,7 @@ impl Settings {
         .collect();
         if !errs.is_empty() {
             bail!(
-                "{origin}: [reproduce]: bad value of {} (jobs >= 1, positive times and std, \
+                "{origin}: [reproduce]: bad value of {} (jobs >= 1, positive times and std, open_record_t >= open_t, \
                  id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
                  large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
                  0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \

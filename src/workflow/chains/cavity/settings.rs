@@ -13,6 +13,12 @@ pub struct Settings {
     pub jobs: usize,
     /// Open-loop run length: start to the limit cycle, where branches start.
     pub open_t: f64,
+    /// Open-loop record length for the spectra: past `open_t`, where the
+    /// branches start, each open-loop run continues in runs/open-M*-record
+    /// (default: `open_t`, no continuation). The reductions compare one
+    /// Welch segment length of open and closed loop, so a record shorter
+    /// than `segment` after its limit cycle lowers the resolution.
+    pub open_record_t: Option<f64>,
     /// Measurement noise variance, (rho_inf a_inf^2)^2 (the paper's 7.5e-7).
     pub noise_var: f64,
     pub noise_seed: u64,
@@ -151,6 +157,7 @@ impl Default for Settings {
             machs: vec![0.4, 0.5, 0.6, 0.7, 0.8],
             jobs: 2,
             open_t: 130.0,
+            open_record_t: None,
             noise_var: 7.5e-7,
             noise_seed: 1,
             stabilizer: "dynamic_phasor".into(),

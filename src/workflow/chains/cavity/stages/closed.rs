@@ -152,8 +152,15 @@ pub(crate) fn outcome_of(
         nu_gap: None,
     };
     let st = ch.st(m);
-    let mut t_all = ol.ts.time.to_vec();
-    let mut y_all = yo.clone();
+    // The trace: the open loop up to the branch point, then the branch.
+    let n_branch = ol
+        .ts
+        .time
+        .iter()
+        .take_while(|&&t| t <= ch.s.open_t + 1e-9)
+        .count();
+    let mut t_all = ol.ts.time.to_vec()[..n_branch].to_vec();
+    let mut y_all = yo[..n_branch].to_vec();
     t_all.extend(shifted_time(&ts));
     y_all.extend(&y);
     // Fluctuations about the open-loop limit cycle's mean (the sensor reads p).

@@ -43,8 +43,17 @@ pub(crate) struct OpenLoop {
     pub(crate) first: usize,
 }
 
+/// The open-loop run whose record the spectra read: the continuation to
+/// `open_record_t` if there is one, else the run itself.
+fn record_name(ch: &Chain, m: f64) -> String {
+    match ch.s.open_record_t {
+        Some(t) if t > ch.s.open_t => format!("{}-record", open_name(m)),
+        _ => open_name(m),
+    }
+}
+
 pub(crate) fn open_loop_record(ch: &Chain, dir: &Path, m: f64) -> Result<OpenLoop> {
-    let ts = ch.record(dir, &open_name(m))?;
+    let ts = ch.record(dir, &record_name(ch, m))?;
     let y = col(&ts, "y");
     let time = ts.time.to_vec();
     let w = ch.samples(20.0).min(y.len() / 4).max(2);
@@ -73,6 +82,21 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
             })
             .collect();
     ch.run_all(dir, runs)?;
+    // The continuations for the spectra, from each run's end (its
+    // checkpoint, where the branches start, stays as it was).
+    let more =
+        ch.s.machs
+            .iter()
+            .filter(|&&m| record_name(ch, m) != open_name(m))
+            .map(|&m| -> Result<Run> {
+                Ok(Run {
+                    name: record_name(ch, m),
+                    case: ch.case_for(m, ch.s.open_record_t.unwrap_or(ch.s.open_t), None),
+                    start: Start::Continue(ch.checkpoint(dir, &open_name(m))?),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, more)?;
     let mut rows = Vec::new();
     let mut curves = Vec::new();
     let mut md = String::from(
@@ -141,11 +165,13 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &curves,
     )?;
     md.push_str(&format!(
-        "\nOpen-loop runs of {} time units from the case's initial state; spectra (Welch, {} \
-         samples per segment) from the limit-cycle time (moving RMS over 20 at 90% of the last; \
+        "\nOpen-loop runs of {} time units from the case's initial state (records to {} for the \
+         spectra); spectra (Welch, {} samples per segment) from the limit-cycle time (moving RMS over 20 at 90% of the last; \
          at most the last third of the run).\n\nFiles: open_loop_trace.png, \
          open_loop_spectra.png, runs/open-M*/probes.h5",
-        ch.s.open_t, ch.s.segment
+        ch.s.open_t,
+        ch.s.open_record_t.unwrap_or(ch.s.open_t),
+        ch.s.segment
     ));
     Ok(StageResult {
         summary: json!({"open_loop": {
