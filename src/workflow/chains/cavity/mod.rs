@@ -107,7 +107,8 @@ impl Settings {
             ("open_t", !positive(s.open_t)),
             (
                 "open_record_t",
-                s.open_record_t.is_some_and(|t| !(t.is_finite() && t >= s.open_t)),
+                s.open_record_t
+                    .is_some_and(|t| !(t.is_finite() && t >= s.open_t)),
             ),
             ("noise_var", !positive(s.noise_var)),
             ("forcing_std", !positive(s.forcing_std)),
