@@ -32,9 +32,11 @@ pub(crate) struct Outcome {
     pub(crate) peak_st: f64,
     pub(crate) open_loop_peak_db: f64,
     pub(crate) closed_loop_db: f64,
-    /// The largest reduction the measurement could show: the open-loop peak
-    /// over the noise floor 2 sigma^2 dt, at the same resolution. A tone's
-    /// PSD peak grows with the segment length, the floor does not.
+    /// The reduction at which the closed loop reads the sensor-noise floor:
+    /// the open-loop peak over 2 sigma^2 dt, at the same resolution. A
+    /// tone's PSD peak grows with the segment length, the floor does not. A
+    /// loop with |S| < 1 at the tone reads below the floor (the measured
+    /// y = n / (1 + PK) there), so the reduction can pass it.
     pub(crate) noise_floor_bound_db: f64,
     /// The 95% interval of the reduction from the closed-loop estimate's
     /// own scatter: that bin of a noise-level spectrum is chi-square with
@@ -380,7 +382,8 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
          record after its limit cycle is shorter (the segment column), so that both are on one \
          frequency grid (open loop from the limit cycle, closed loop from {} after switch-on); \
          the measurement noise floor is {floor:.1} dB; the bound is \
-         the open-loop peak over that floor, the largest reduction the record could show. \
+         the open-loop peak over that floor: the reduction of a loop that reads the floor at the \
+         tone (one with |S| < 1 there reads below it, the measured y being n / (1 + PK)). \
          The paper: 41 dB at M = 0.6, 44 dB at 0.5, 37 dB at 0.7; stable for 0.4 <= M <= 0.7, only \
          slightly reduced at 0.8.\n\nFiles: {}",
         ch.s.segment,

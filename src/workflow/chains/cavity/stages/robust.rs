@@ -156,8 +156,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "H-infinity loop shaping (normalized coprime factors, discrete time) on {design_name} with \
          the actuator, weight {weight_text} (the gain k from {} values and the order from {:?}: the \
          largest achieved b whose loop holds model-{}.h5), gamma = {} gamma_min: gamma_min {:.3} \
-         (b_max {:.3}), achieved b = {:.3} on the shaped plant ({:.3} unshaped); a \
-         {}-state regulator.\n\n",
+         (b_max {:.3}), achieved b = {:.3} on the shaped plant ({:.3} unshaped); the \
+         regulator has {} states.\n\n",
         ch.s.robust_gains.len(),
         candidates.iter().map(|(o, _)| *o).collect::<Vec<_>>(),
         ch.s.orders[0],
