@@ -311,6 +311,18 @@ impl Chain {
         format!("lqg-{}.h5", self.s.orders[1])
     }
 
+    /// The actuator L(s) of `[reproduce] actuator` at the chain's sample
+    /// time: what stands before a flow-only model in the design plant.
+    pub(super) fn actuator(&self) -> Result<cavity_control::StateSpace> {
+        let [wn, zeta, k] = self.s.actuator;
+        Ok(cavity_control::StateSpace::actuator(
+            wn,
+            zeta,
+            k,
+            self.sample_dt,
+        )?)
+    }
+
     pub(super) fn welch(&self) -> WelchOptions {
         crate::workflow::pipelines::spectra::welch(self.s.segment)
     }

@@ -41,9 +41,7 @@ fn unstable_st(sys: &StateSpace, st_per_freq: f64) -> Result<Vec<[f64; 2]>> {
 pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let std = forcing_std(dir)?;
     let design = ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[1])))?;
-    let [wn, zeta, k] = ch.s.actuator;
-    let act = StateSpace::actuator(wn, zeta, k, ch.sample_dt)?;
-    let design_la = act.series(&design.sys)?;
+    let design_la = ch.actuator()?.series(&design.sys)?;
     let d = lqg::design(&design.sys, &lqg_options(ch))?;
     let b = stability_margin(&d.plant, &d.controller)?;
     // Identify where the regulator held the loop (OCID needs a stabilizer).

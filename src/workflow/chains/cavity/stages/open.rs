@@ -43,12 +43,18 @@ pub(crate) struct OpenLoop {
     pub(crate) first: usize,
 }
 
+/// Where the open-loop records end: `open_record_t`, or `open_t` without one.
+fn record_end(ch: &Chain) -> f64 {
+    ch.s.open_record_t.unwrap_or(ch.s.open_t)
+}
+
 /// The open-loop run whose record the spectra read: the continuation to
 /// `open_record_t` if there is one, else the run itself.
 fn record_name(ch: &Chain, m: f64) -> String {
-    match ch.s.open_record_t {
-        Some(t) if t > ch.s.open_t => format!("{}-record", open_name(m)),
-        _ => open_name(m),
+    if record_end(ch) > ch.s.open_t {
+        format!("{}-record", open_name(m))
+    } else {
+        open_name(m)
     }
 }
 
@@ -91,7 +97,7 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .map(|&m| -> Result<Run> {
                 Ok(Run {
                     name: record_name(ch, m),
-                    case: ch.case_for(m, ch.s.open_record_t.unwrap_or(ch.s.open_t), None),
+                    case: ch.case_for(m, record_end(ch), None),
                     start: Start::Continue(ch.checkpoint(dir, &open_name(m))?),
                 })
             })
@@ -170,7 +176,7 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
          at most the last third of the run).\n\nFiles: open_loop_trace.png, \
          open_loop_spectra.png, runs/open-M*/probes.h5",
         ch.s.open_t,
-        ch.s.open_record_t.unwrap_or(ch.s.open_t),
+        record_end(ch),
         ch.s.segment
     ));
     Ok(StageResult {

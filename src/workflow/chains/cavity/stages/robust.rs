@@ -85,8 +85,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     // The large model of the same record, with the actuator: what each
     // candidate's loop must hold before its b counts.
-    let [wn, zeta, ka] = ch.s.actuator;
-    let large = StateSpace::actuator(wn, zeta, ka, ch.sample_dt)?
+    let large = ch
+        .actuator()?
         .series(&ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[0])))?.sys)?;
     let candidates = design_models(ch, &model, n)?;
     // The weight's gain and the design model's order: the largest achieved
