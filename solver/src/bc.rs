@@ -38,7 +38,7 @@ pub(crate) struct BcView<'a> {
     pub bot: Cols,
     pub top: Cols,
     pub walls: &'a [WallPoint],
-    pub any_sponge: bool,
+    pub sponge_runs: &'a [Vec<(usize, usize)>],
 }
 
 /// The far-field penalty at flat index `idx` (outward normal (nxo, nyo),
@@ -121,13 +121,18 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
             }
         }
     }
-    if b.any_sponge {
-        let s = &b.sigma[o..o + nx];
+    for &(a, e) in &b.sponge_runs[j] {
+        let s = &b.sigma[o + a..o + e];
         for (c, k) in [&mut *k0, &mut *k1, &mut *k2, &mut *k3]
             .into_iter()
             .enumerate()
         {
-            sponge_row(s, &b.q[c][o..o + nx], &b.target[c][o..o + nx], k);
+            sponge_row(
+                s,
+                &b.q[c][o + a..o + e],
+                &b.target[c][o + a..o + e],
+                &mut k[a..e],
+            );
         }
     }
     // Walls (sorted by index) of this row.

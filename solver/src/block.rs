@@ -71,7 +71,12 @@ pub struct Block {
     pub target: [Field; 4],
     pub sigma: Field,
     pub act: Field,
-    pub any_sponge: bool,
+    /// Per owned row, the column runs [a, b) where sigma > 0: the sponge
+    /// touches only those (most rows have a short run or none).
+    pub sponge_runs: Vec<Vec<(usize, usize)>>,
+    /// Per owned row, the column runs where the actuator profile exceeds
+    /// 1e-14 (the threshold below which the body force is skipped).
+    pub act_runs: Vec<Vec<(usize, usize)>>,
 }
 
 impl Block {
@@ -165,8 +170,38 @@ impl Block {
             target: z4(),
             sigma: z(),
             act: z(),
-            any_sponge: false,
+            sponge_runs: vec![Vec::new(); ny],
+            act_runs: vec![Vec::new(); ny],
         }
+    }
+
+    /// Recomputes `sponge_runs` and `act_runs` from `sigma` and `act`
+    /// (after either is set).
+    pub fn set_runs(&mut self) {
+        let nx = self.nx;
+        let runs = |f: &Field, j: usize, keep: fn(f64) -> bool| {
+            let row = &f[(j + G) * nx..(j + G + 1) * nx];
+            let mut out = Vec::new();
+            let mut i = 0;
+            while i < nx {
+                if keep(row[i]) {
+                    let a = i;
+                    while i < nx && keep(row[i]) {
+                        i += 1;
+                    }
+                    out.push((a, i));
+                } else {
+                    i += 1;
+                }
+            }
+            out
+        };
+        self.sponge_runs = (0..self.ny)
+            .map(|j| runs(&self.sigma, j, |s| s > 0.0))
+            .collect();
+        self.act_runs = (0..self.ny)
+            .map(|j| runs(&self.act, j, |g| g > 1e-14))
+            .collect();
     }
 
     /// Flat index of owned point (i, j); j may be a ghost row (-G..ny+G).
@@ -186,5 +221,43 @@ impl Block {
 
     pub fn points(&self) -> usize {
         self.nx * self.owned_rows()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs of a row with a sponge at both ends and none in the middle,
+    /// one covering the whole row, and none; ghost rows are ignored.
+    #[test]
+    fn runs_split_rows_where_the_profile_vanishes() {
+        let far = Edges {
+            left: EdgeKind::Far,
+            right: EdgeKind::Far,
+            bottom: EdgeKind::Wall,
+            top: EdgeKind::Far,
+        };
+        let x: Vec<f64> = (0..16).map(|i| i as f64).collect();
+        let y: Vec<f64> = (0..12 + 2 * G).map(|j| j as f64).collect();
+        let mut b = Block::new("t", x, &y, None, None, far, false);
+        let nx = b.nx;
+        let row = |j: usize| (j + G) * nx;
+        b.sigma.fill(1.0); // ghost rows too: they must not count
+        b.sigma[row(0)..row(0) + nx].fill(0.0);
+        for i in [0, 1, 2, 13, 15] {
+            b.sigma[row(0) + i] = 0.5;
+        }
+        b.sigma[row(2)..row(12)].fill(0.0);
+        b.act[row(1) + 7] = 1.0;
+        b.act[row(1) + 8] = 1e-15;
+        b.set_runs();
+        let mut want = vec![vec![]; 12];
+        want[0] = vec![(0, 3), (13, 14), (15, 16)];
+        want[1] = vec![(0, 16)];
+        assert_eq!(b.sponge_runs, want);
+        let mut want = vec![vec![]; 12];
+        want[1] = vec![(7, 8)];
+        assert_eq!(b.act_runs, want);
     }
 }

@@ -220,13 +220,22 @@ fn dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64]) {
 /// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`; the sum runs in
 /// the order of `dy_row`'s general path, so both give identical bits.
 #[inline(always)]
-fn dy_centred(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
+fn dy_centred<const SUB: bool>(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
     let n = out.len();
     let [r0, r1, r2, r3, r4, r5] = r.map(|x| &x[..n]);
     let (a, b, c) = (C6[0], C6[1], C6[2]);
     for i in 0..n {
-        out[i] = (-c * r0[i] + -b * r1[i] + -a * r2[i] + a * r3[i] + b * r4[i] + c * r5[i]) * inv;
+        let d = (-c * r0[i] + -b * r1[i] + -a * r2[i] + a * r3[i] + b * r4[i] + c * r5[i]) * inv;
+        out[i] = put::<SUB>(out[i], d);
     }
+}
+
+/// What a y-derivative row kernel leaves at a point: the derivative `d`,
+/// or with `SUB`, -old - d (the divergence's update, fused so that the
+/// derivative needs no row buffer and pass of its own).
+#[inline(always)]
+fn put<const SUB: bool>(old: f64, d: f64) -> f64 {
+    if SUB { -old - d } else { d }
 }
 
 /// A column range [start, end) of a block edge that is an interface (ghost
@@ -288,9 +297,57 @@ avx2_dispatch! {
     )
 }
 
+avx2_dispatch! {
+    /// `dy_row` fused with the divergence's update: out = -out - d/dy.
+    #[allow(clippy::too_many_arguments)]
+    pub fn dy_row_neg_sub = dy_row_neg_sub_imp(
+        field: &[f64],
+        nx: usize,
+        ny: usize,
+        j: usize,
+        bot: Cols,
+        top: Cols,
+        inv_b: f64,
+        inv_i: f64,
+        out: &mut [f64],
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn dy_row_imp(
+    field: &[f64],
+    nx: usize,
+    ny: usize,
+    j: usize,
+    bot: Cols,
+    top: Cols,
+    inv_b: f64,
+    inv_i: f64,
+    out: &mut [f64],
+) {
+    dy_row_gen::<false>(field, nx, ny, j, bot, top, inv_b, inv_i, out)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn dy_row_neg_sub_imp(
+    field: &[f64],
+    nx: usize,
+    ny: usize,
+    j: usize,
+    bot: Cols,
+    top: Cols,
+    inv_b: f64,
+    inv_i: f64,
+    out: &mut [f64],
+) {
+    dy_row_gen::<true>(field, nx, ny, j, bot, top, inv_b, inv_i, out)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn dy_row_gen<const SUB: bool>(
     field: &[f64],
     nx: usize,
     ny: usize,
@@ -308,7 +365,7 @@ fn dy_row_imp(
     if !(near_bot || near_top) {
         let j = j as isize;
         let rows = [-3, -2, -1, 1, 2, 3].map(|o| row(j + o));
-        dy_centred(rows, inv_b, &mut out[..nx]);
+        dy_centred::<SUB>(rows, inv_b, &mut out[..nx]);
         return;
     }
     // Split the columns into runs with one stencil each.
@@ -365,11 +422,11 @@ fn dy_row_imp(
         }
         let o = &mut out[a..b];
         match nz {
-            5 => sum_rows::<5>(&cs, &rs, inv, o),
-            6 => sum_rows::<6>(&cs, &rs, inv, o),
-            7 => sum_rows::<7>(&cs, &rs, inv, o),
-            8 => sum_rows::<8>(&cs, &rs, inv, o),
-            9 => sum_rows::<9>(&cs, &rs, inv, o),
+            5 => sum_rows::<5, SUB>(&cs, &rs, inv, o),
+            6 => sum_rows::<6, SUB>(&cs, &rs, inv, o),
+            7 => sum_rows::<7, SUB>(&cs, &rs, inv, o),
+            8 => sum_rows::<8, SUB>(&cs, &rs, inv, o),
+            9 => sum_rows::<9, SUB>(&cs, &rs, inv, o),
             _ => unreachable!("the SBP and centred stencils have 5 to 9 nonzero terms"),
         }
     }
@@ -379,7 +436,12 @@ fn dy_row_imp(
 /// from 0 in order (the same bits as adding the rows one by one into a
 /// zeroed row), in one pass over the row.
 #[inline(always)]
-fn sum_rows<const M: usize>(c: &[f64; 9], r: &[&[f64]; 9], inv: f64, out: &mut [f64]) {
+fn sum_rows<const M: usize, const SUB: bool>(
+    c: &[f64; 9],
+    r: &[&[f64]; 9],
+    inv: f64,
+    out: &mut [f64],
+) {
     let n = out.len();
     let r: [&[f64]; M] = std::array::from_fn(|t| &r[t][..n]);
     for i in 0..n {
@@ -387,7 +449,7 @@ fn sum_rows<const M: usize>(c: &[f64; 9], r: &[&[f64]; 9], inv: f64, out: &mut [
         for t in 0..M {
             s += c[t] * r[t][i];
         }
-        out[i] = s * inv;
+        out[i] = put::<SUB>(out[i], s * inv);
     }
 }
 

@@ -269,18 +269,6 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
         });
 }
 
-avx2_dispatch! {
-    /// out = -out - d.
-    fn neg_sub = neg_sub_imp(out: &mut [f64], d: &[f64])
-}
-
-#[inline(always)]
-fn neg_sub_imp(out: &mut [f64], d: &[f64]) {
-    for (oi, di) in out.iter_mut().zip(d) {
-        *oi = -*oi - di;
-    }
-}
-
 /// One RK4 stage's update, applied row by row by `divergence`.
 #[derive(Debug, Clone, Copy)]
 pub struct RkStage {
@@ -319,6 +307,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
     let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
     let fy = &b.fy;
     let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
+    let act_runs = &b.act_runs;
     let view = bc::BcView {
         nx,
         ny,
@@ -334,7 +323,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
         bot,
         top,
         walls: &b.walls,
-        any_sponge: b.any_sponge,
+        sponge_runs: &b.sponge_runs,
     };
     let q = &b.q;
     tasks4(&mut b.k, nx, ny)
@@ -342,8 +331,8 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
         .zip(tasks4(&mut b.acc, nx, ny))
         .zip(tasks4(&mut b.qn, nx, ny))
         .enumerate()
-        .for_each(|(task, (((mut ks, mut q0s), mut accs), mut qns))| {
-            with_scratch(nx, |tmp| {
+        .for_each(|(task, (((mut ks, q0s), accs), qns))| {
+            {
                 for jl in 0..ks[0].len() / nx {
                     let j = task * ROWS + jl;
                     let o = (j + G) * nx;
@@ -352,17 +341,26 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
                         // G_0 = rho v: the state's ghost rows hold the
                         // neighbour's values as fy's would.
                         let g = if c == 0 { rv } else { &fy[c] };
-                        ops::dy_row(g, nx, ny, j, bot, top, ib[j], ii[j], tmp);
-                        neg_sub(&mut kc[r.clone()], tmp);
+                        ops::dy_row_neg_sub(
+                            g,
+                            nx,
+                            ny,
+                            j,
+                            bot,
+                            top,
+                            ib[j],
+                            ii[j],
+                            &mut kc[r.clone()],
+                        );
                     }
                     if a != 0.0 {
                         let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
                         let [_, _, k2, k3] = &mut ks;
                         let (k2, k3) = (&mut k2[r.clone()], &mut k3[r.clone()]);
-                        for i in 0..nx {
-                            let g = act[i];
-                            if g > 1e-14 {
-                                let f = rho[i] * a * g;
+                        // Only where the profile exceeds 1e-14 (`act_runs`).
+                        for &(c0, c1) in &act_runs[j] {
+                            for i in c0..c1 {
+                                let f = rho[i] * a * act[i];
                                 k2[i] += f;
                                 k3[i] += f * v[i];
                             }
@@ -393,7 +391,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
                         }
                     }
                 }
-            })
+            }
         });
 }
 

@@ -266,7 +266,6 @@ impl Solver {
         let l = g.l_over_d;
         let w = case.actuator.width;
         for b in self.blocks.iter_mut() {
-            let mut any = false;
             for jj in 0..b.ny + 2 * G {
                 let j = (jj as isize - G as isize).clamp(0, b.ny as isize - 1) as usize;
                 for i in 0..b.nx {
@@ -289,12 +288,11 @@ impl Solver {
                     }
                     let k = jj * b.nx + i;
                     b.sigma[k] = sp.strength * s;
-                    any |= s > 0.0;
                     let r2 = (x - l / 20.0).powi(2) + y * y;
                     b.act[k] = (-r2 / (2.0 * w * w)).exp();
                 }
             }
-            b.any_sponge = any && sp.strength > 0.0;
+            b.set_runs();
         }
         self.set_target_to_state();
         Ok(())
