@@ -237,3 +237,77 @@ mod x86 {
         _mm256_castpd_si256
     );
 }
+
+/// Two registers of `L` side by side: each operation on both, in
+/// interleaved order. The same bits as `L` on each half; it exposes two
+/// independent dependency chains to the CPU where one kernel is a long
+/// chain (the polynomials of `viscosity`, latency-bound on one register).
+#[derive(Clone, Copy)]
+pub(crate) struct Pair<L>(pub L, pub L);
+
+impl<L: Lanes> Lanes for Pair<L> {
+    const N: usize = 2 * L::N;
+    #[inline(always)]
+    unsafe fn splat(v: f64) -> Self {
+        unsafe { Pair(L::splat(v), L::splat(v)) }
+    }
+    #[inline(always)]
+    unsafe fn splat_bits(v: u64) -> Self {
+        unsafe { Pair(L::splat_bits(v), L::splat_bits(v)) }
+    }
+    #[inline(always)]
+    unsafe fn load(s: &[f64]) -> Self {
+        unsafe { Pair(L::load(s), L::load(&s[L::N..])) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, d: &mut [f64]) {
+        unsafe {
+            self.0.store(d);
+            self.1.store(&mut d[L::N..]);
+        }
+    }
+    #[inline(always)]
+    unsafe fn add(self, o: Self) -> Self {
+        unsafe { Pair(self.0.add(o.0), self.1.add(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn sub(self, o: Self) -> Self {
+        unsafe { Pair(self.0.sub(o.0), self.1.sub(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn mul(self, o: Self) -> Self {
+        unsafe { Pair(self.0.mul(o.0), self.1.mul(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn div(self, o: Self) -> Self {
+        unsafe { Pair(self.0.div(o.0), self.1.div(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        unsafe { Pair(self.0.and(o.0), self.1.and(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn or(self, o: Self) -> Self {
+        unsafe { Pair(self.0.or(o.0), self.1.or(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn andnot(self, o: Self) -> Self {
+        unsafe { Pair(self.0.andnot(o.0), self.1.andnot(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn gt(self, o: Self) -> Self {
+        unsafe { Pair(self.0.gt(o.0), self.1.gt(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn add_bits(self, o: Self) -> Self {
+        unsafe { Pair(self.0.add_bits(o.0), self.1.add_bits(o.1)) }
+    }
+    #[inline(always)]
+    unsafe fn shr52(self) -> Self {
+        unsafe { Pair(self.0.shr52(), self.1.shr52()) }
+    }
+    #[inline(always)]
+    unsafe fn shl52(self) -> Self {
+        unsafe { Pair(self.0.shl52(), self.1.shl52()) }
+    }
+}
