@@ -278,86 +278,54 @@ fn y_stencil(
     }
 }
 
+/// Where one output row of d/dy lies: owned row `j` of a block of `ny`
+/// rows of `nx`, the interface column ranges `bot`/`top`, and the inverse
+/// metrics of boundary-closure and interface columns at that row.
+#[derive(Debug, Clone, Copy)]
+pub struct YRow {
+    pub nx: usize,
+    pub ny: usize,
+    pub j: usize,
+    pub bot: Cols,
+    pub top: Cols,
+    pub inv_b: f64,
+    pub inv_i: f64,
+}
+
 avx2_dispatch! {
     /// One output row of d/dy: `field` is the whole array (G ghost rows
-    /// below and above, rows of length nx), j an owned row. Columns inside
-    /// `bot`/`top` use the ghost (interface) stencil near that edge, the
-    /// others the boundary closure; each with its own inverse metric.
-    #[allow(clippy::too_many_arguments)]
-    pub fn dy_row = dy_row_imp(
-        field: &[f64],
-        nx: usize,
-        ny: usize,
-        j: usize,
-        bot: Cols,
-        top: Cols,
-        inv_b: f64,
-        inv_i: f64,
-        out: &mut [f64],
-    )
+    /// below and above, rows of length nx). Columns inside `bot`/`top` use
+    /// the ghost (interface) stencil near that edge, the others the
+    /// boundary closure; each with its own inverse metric.
+    pub fn dy_row = dy_row_imp(field: &[f64], y: YRow, out: &mut [f64])
 }
 
 avx2_dispatch! {
     /// `dy_row` fused with the divergence's update: out = -out - d/dy.
-    #[allow(clippy::too_many_arguments)]
-    pub fn dy_row_neg_sub = dy_row_neg_sub_imp(
-        field: &[f64],
-        nx: usize,
-        ny: usize,
-        j: usize,
-        bot: Cols,
-        top: Cols,
-        inv_b: f64,
-        inv_i: f64,
-        out: &mut [f64],
-    )
+    pub fn dy_row_neg_sub = dy_row_neg_sub_imp(field: &[f64], y: YRow, out: &mut [f64])
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn dy_row_imp(
-    field: &[f64],
-    nx: usize,
-    ny: usize,
-    j: usize,
-    bot: Cols,
-    top: Cols,
-    inv_b: f64,
-    inv_i: f64,
-    out: &mut [f64],
-) {
-    dy_row_gen::<false>(field, nx, ny, j, bot, top, inv_b, inv_i, out)
+fn dy_row_imp(field: &[f64], y: YRow, out: &mut [f64]) {
+    dy_row_gen::<false>(field, y, out)
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn dy_row_neg_sub_imp(
-    field: &[f64],
-    nx: usize,
-    ny: usize,
-    j: usize,
-    bot: Cols,
-    top: Cols,
-    inv_b: f64,
-    inv_i: f64,
-    out: &mut [f64],
-) {
-    dy_row_gen::<true>(field, nx, ny, j, bot, top, inv_b, inv_i, out)
+fn dy_row_neg_sub_imp(field: &[f64], y: YRow, out: &mut [f64]) {
+    dy_row_gen::<true>(field, y, out)
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn dy_row_gen<const SUB: bool>(
-    field: &[f64],
-    nx: usize,
-    ny: usize,
-    j: usize,
-    bot: Cols,
-    top: Cols,
-    inv_b: f64,
-    inv_i: f64,
-    out: &mut [f64],
-) {
+fn dy_row_gen<const SUB: bool>(field: &[f64], y: YRow, out: &mut [f64]) {
+    let YRow {
+        nx,
+        ny,
+        j,
+        bot,
+        top,
+        inv_b,
+        inv_i,
+    } = y;
     let near_bot = j < 6;
     let near_top = ny - 1 - j < 6;
     let row =

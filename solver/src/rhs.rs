@@ -148,6 +148,19 @@ fn primitives_rows_imp(
     }
 }
 
+/// The block's `ops::YRow` at row 0 (each row sets its j and metrics).
+fn y_row0(b: &Block) -> ops::YRow {
+    ops::YRow {
+        nx: b.nx,
+        ny: b.ny,
+        j: 0,
+        bot: b.bot,
+        top: b.top,
+        inv_b: b.inv_yeta_b[0],
+        inv_i: b.inv_yeta_i[0],
+    }
+}
+
 /// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
 /// y-stencils at interfaces read), then in one fused pass per row the
 /// velocity and temperature gradients (in per-thread row buffers), the wall
@@ -177,7 +190,7 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
                 primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
             });
     }
-    let (bot, top) = (b.bot, b.top);
+    let y0 = y_row0(b);
     let kappa_f = 1.0 / (gm1 * gas.prandtl);
     let wall = gas.wall;
     let walls = &b.walls;
@@ -206,13 +219,19 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
                 for (jl, o_loc) in (0..g1.len() / nx).map(|jl| (jl, jl * nx)) {
                     let j = task * ROWS + jl;
                     let o = (j + G) * nx;
+                    let yr = ops::YRow {
+                        j,
+                        inv_b: ib[j],
+                        inv_i: ii[j],
+                        ..y0
+                    };
                     for (src, dx, dy) in [
                         (u, &mut *ux, &mut *uy),
                         (v, &mut *vx, &mut *vy),
                         (t, &mut *tx, &mut *ty),
                     ] {
                         ops::dx_row(&src[o..o + nx], ix, dx);
-                        ops::dy_row(src, nx, ny, j, bot, top, ib[j], ii[j], dy);
+                        ops::dy_row(src, yr, dy);
                     }
                     // Wall conditions on the viscous fluxes: zero normal heat
                     // flux at adiabatic and slip walls, zero shear stress at
@@ -305,6 +324,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
     let ny = b.ny;
     let (bot, top) = (b.bot, b.top);
     let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
+    let y0 = y_row0(b);
     let fy = &b.fy;
     let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
     let act_runs = &b.act_runs;
@@ -337,21 +357,17 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
                     let j = task * ROWS + jl;
                     let o = (j + G) * nx;
                     let r = jl * nx..(jl + 1) * nx;
+                    let yr = ops::YRow {
+                        j,
+                        inv_b: ib[j],
+                        inv_i: ii[j],
+                        ..y0
+                    };
                     for (c, kc) in ks.iter_mut().enumerate() {
                         // G_0 = rho v: the state's ghost rows hold the
                         // neighbour's values as fy's would.
                         let g = if c == 0 { rv } else { &fy[c] };
-                        ops::dy_row_neg_sub(
-                            g,
-                            nx,
-                            ny,
-                            j,
-                            bot,
-                            top,
-                            ib[j],
-                            ii[j],
-                            &mut kc[r.clone()],
-                        );
+                        ops::dy_row_neg_sub(g, yr, &mut kc[r.clone()]);
                     }
                     if a != 0.0 {
                         let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);

@@ -245,6 +245,24 @@ mod x86 {
 #[derive(Clone, Copy)]
 pub(crate) struct Pair<L>(pub L, pub L);
 
+/// Stamps `Pair`'s operations that act on each half alike.
+macro_rules! pair_ops {
+    ($($bin:ident),*; $($un:ident),*) => {
+        $(
+            #[inline(always)]
+            unsafe fn $bin(self, o: Self) -> Self {
+                unsafe { Pair(self.0.$bin(o.0), self.1.$bin(o.1)) }
+            }
+        )*
+        $(
+            #[inline(always)]
+            unsafe fn $un(self) -> Self {
+                unsafe { Pair(self.0.$un(), self.1.$un()) }
+            }
+        )*
+    };
+}
+
 impl<L: Lanes> Lanes for Pair<L> {
     const N: usize = 2 * L::N;
     #[inline(always)]
@@ -266,48 +284,5 @@ impl<L: Lanes> Lanes for Pair<L> {
             self.1.store(&mut d[L::N..]);
         }
     }
-    #[inline(always)]
-    unsafe fn add(self, o: Self) -> Self {
-        unsafe { Pair(self.0.add(o.0), self.1.add(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn sub(self, o: Self) -> Self {
-        unsafe { Pair(self.0.sub(o.0), self.1.sub(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn mul(self, o: Self) -> Self {
-        unsafe { Pair(self.0.mul(o.0), self.1.mul(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn div(self, o: Self) -> Self {
-        unsafe { Pair(self.0.div(o.0), self.1.div(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn and(self, o: Self) -> Self {
-        unsafe { Pair(self.0.and(o.0), self.1.and(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn or(self, o: Self) -> Self {
-        unsafe { Pair(self.0.or(o.0), self.1.or(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn andnot(self, o: Self) -> Self {
-        unsafe { Pair(self.0.andnot(o.0), self.1.andnot(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn gt(self, o: Self) -> Self {
-        unsafe { Pair(self.0.gt(o.0), self.1.gt(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn add_bits(self, o: Self) -> Self {
-        unsafe { Pair(self.0.add_bits(o.0), self.1.add_bits(o.1)) }
-    }
-    #[inline(always)]
-    unsafe fn shr52(self) -> Self {
-        unsafe { Pair(self.0.shr52(), self.1.shr52()) }
-    }
-    #[inline(always)]
-    unsafe fn shl52(self) -> Self {
-        unsafe { Pair(self.0.shl52(), self.1.shl52()) }
-    }
+    pair_ops!(add, sub, mul, div, and, or, andnot, gt, add_bits; shr52, shl52);
 }
