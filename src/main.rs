@@ -44,6 +44,10 @@ enum Cmd {
 
 fn main() {
     let cli = Cli::parse();
+    if let Err(e) = cavity_solver::ops::check_isa_override() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
     // faer splits its dense work (SVD, eigen, products) into as many parts as
     // its parallelism says, and sums in that order: by default the rayon
     // pool's size, so a model identified on 1 core and on 2 differed in the

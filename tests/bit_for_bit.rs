@@ -120,6 +120,64 @@ fn run(case: &Path, out: &Path) {
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
+/// `run` with the kernels' ISA path forced by `CAVITY_ISA`.
+fn run_on(isa: &str, case: &Path, out: &Path) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args([
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("CAVITY_ISA", isa)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
+
+/// The SSE2 kernels (two points per instruction) give the reference's
+/// bits too, the loop case included: the AVX2 path that the other tests
+/// take on a CPU with AVX2 and the SSE2 path share their source and do the
+/// same IEEE operations in the same order.
+#[test]
+#[cfg(target_arch = "x86_64")]
+fn the_sse2_kernels_give_the_same_bits() {
+    for (case, reference) in [
+        ("cases/tiny.toml", "tests/reference/tiny-open"),
+        (
+            "tests/reference/tiny-loop.toml",
+            "tests/reference/tiny-loop",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        run_on("sse2", &root().join(case), dir.path());
+        for f in ["probes.h5", "checkpoint.h5"] {
+            same_file(&root().join(reference).join(f), &dir.path().join(f));
+        }
+    }
+}
+
+/// An unknown path in CAVITY_ISA is refused with the variable, the value
+/// and what was expected, before anything is written.
+#[test]
+fn an_unknown_isa_override_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(["run", root().join("cases/tiny.toml").to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .env("CAVITY_ISA", "avx512")
+        .output()
+        .unwrap();
+    let err = text(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("CAVITY_ISA=\"avx512\"") && err.contains("expected \"sse2\" or \"avx2\""),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing is written");
+}
+
 #[test]
 fn tiny_open_loop_run_is_unchanged() {
     let dir = tempfile::tempdir().unwrap();

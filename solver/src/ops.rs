@@ -16,21 +16,22 @@
 //! (dissipative) in the H norm and conserves sum_i H_i q_i exactly.
 
 /// Defines `fn $name(args)` running `$imp(args)` compiled for AVX2 when the
-/// CPU has it (checked at run time, so the binary still runs on any x86_64)
-/// and as plain SSE2 code otherwise. The kernels are plain arithmetic
-/// without FMA, so both give the same bits; AVX2 only does 4 points per
-/// instruction instead of 2. `$imp` should be `#[inline(always)]`.
+/// kernels take that path (`use_avx2`: checked at run time, so the binary
+/// still runs on any x86_64) and as plain SSE2 code otherwise. The kernels
+/// are plain arithmetic without FMA, so both give the same bits; AVX2 only
+/// does 4 points per instruction instead of 2. `$imp` should be
+/// `#[inline(always)]`.
 macro_rules! avx2_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($a: $t),*) {
             #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if crate::ops::use_avx2() {
                 #[target_feature(enable = "avx2")]
                 fn avx2($($a: $t),*) {
                     $imp($($a),*)
                 }
-                // SAFETY: the CPU has AVX2 (checked just above).
+                // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
                 return unsafe { avx2($($a),*) };
             }
             $imp($($a),*)
@@ -39,19 +40,56 @@ macro_rules! avx2_dispatch {
 }
 pub(crate) use avx2_dispatch;
 
-/// The instruction set the dispatched kernels run on this CPU: "avx2" (x86-64
-/// with AVX2), "sse2" (x86-64 without it) or "scalar" (other targets).
-pub fn kernel_isa() -> &'static str {
+/// The environment variable that selects the kernels' path: `sse2` forces
+/// the SSE2 kernels on a CPU with AVX2, to check that both paths give the
+/// same bits (tests/bit_for_bit.rs); `avx2`, or unset, takes AVX2 where the
+/// CPU has it. The binary refuses other values (`check_isa_override`).
+pub const ISA_ENV: &str = "CAVITY_ISA";
+
+/// Whether the dispatched kernels run their AVX2 code: the CPU has AVX2
+/// and `ISA_ENV` does not ask for SSE2 (read once per process).
+pub fn use_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            "avx2"
-        } else {
-            "sse2"
-        }
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| {
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::env::var(ISA_ENV).as_deref() != Ok("sse2")
+        })
     }
     #[cfg(not(target_arch = "x86_64"))]
-    {
+    false
+}
+
+/// The override in `ISA_ENV`, checked: `Err` names the variable, its value
+/// and what was expected (an unknown path, or `avx2` on a CPU without it).
+pub fn check_isa_override() -> Result<(), String> {
+    let Ok(v) = std::env::var(ISA_ENV) else {
+        return Ok(());
+    };
+    #[cfg(target_arch = "x86_64")]
+    let has_avx2 = std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let has_avx2 = false;
+    match v.as_str() {
+        "sse2" if cfg!(target_arch = "x86_64") => Ok(()),
+        "avx2" if has_avx2 => Ok(()),
+        "avx2" => Err(format!("{ISA_ENV}=avx2, but this CPU has no AVX2")),
+        _ => Err(format!(
+            "{ISA_ENV}={v:?}: expected \"sse2\" or \"avx2\" (x86_64), or unset"
+        )),
+    }
+}
+
+/// The instruction set the dispatched kernels run on: "avx2" (x86-64 with
+/// AVX2, unless `ISA_ENV` forces SSE2), "sse2" (x86-64 otherwise) or
+/// "scalar" (other targets).
+pub fn kernel_isa() -> &'static str {
+    if use_avx2() {
+        "avx2"
+    } else if cfg!(target_arch = "x86_64") {
+        "sse2"
+    } else {
         "scalar"
     }
 }

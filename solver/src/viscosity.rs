@@ -39,8 +39,8 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
+    if crate::ops::use_avx2() {
+        // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
         unsafe { viscosity_row_avx2(t, mu_inf, n, mu) }
     } else {
         // SAFETY: SSE2 is part of the x86_64 baseline.
