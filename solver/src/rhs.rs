@@ -352,59 +352,57 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
         .zip(tasks4(&mut b.qn, nx, ny))
         .enumerate()
         .for_each(|(task, (((mut ks, q0s), accs), qns))| {
-            {
-                for jl in 0..ks[0].len() / nx {
-                    let j = task * ROWS + jl;
-                    let o = (j + G) * nx;
-                    let r = jl * nx..(jl + 1) * nx;
-                    let yr = ops::YRow {
-                        j,
-                        inv_b: ib[j],
-                        inv_i: ii[j],
-                        ..y0
-                    };
-                    for (c, kc) in ks.iter_mut().enumerate() {
-                        // G_0 = rho v: the state's ghost rows hold the
-                        // neighbour's values as fy's would.
-                        let g = if c == 0 { rv } else { &fy[c] };
-                        ops::dy_row_neg_sub(g, yr, &mut kc[r.clone()]);
-                    }
-                    if a != 0.0 {
-                        let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
-                        let [_, _, k2, k3] = &mut ks;
-                        let (k2, k3) = (&mut k2[r.clone()], &mut k3[r.clone()]);
-                        // Only where the profile exceeds 1e-14 (`act_runs`).
-                        for &(c0, c1) in &act_runs[j] {
-                            for i in c0..c1 {
-                                let f = rho[i] * a * act[i];
-                                k2[i] += f;
-                                k3[i] += f * v[i];
-                            }
+            for jl in 0..ks[0].len() / nx {
+                let j = task * ROWS + jl;
+                let o = (j + G) * nx;
+                let r = jl * nx..(jl + 1) * nx;
+                let yr = ops::YRow {
+                    j,
+                    inv_b: ib[j],
+                    inv_i: ii[j],
+                    ..y0
+                };
+                for (c, kc) in ks.iter_mut().enumerate() {
+                    // G_0 = rho v: the state's ghost rows hold the
+                    // neighbour's values as fy's would.
+                    let g = if c == 0 { rv } else { &fy[c] };
+                    ops::dy_row_neg_sub(g, yr, &mut kc[r.clone()]);
+                }
+                if a != 0.0 {
+                    let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
+                    let [_, _, k2, k3] = &mut ks;
+                    let (k2, k3) = (&mut k2[r.clone()], &mut k3[r.clone()]);
+                    // Only where the profile exceeds 1e-14 (`act_runs`).
+                    for &(c0, c1) in &act_runs[j] {
+                        for i in c0..c1 {
+                            let f = rho[i] * a * act[i];
+                            k2[i] += f;
+                            k3[i] += f * v[i];
                         }
                     }
-                    let [k0, k1, k2, k3] = &mut ks;
-                    bc::row_rhs(
-                        &view,
-                        gas,
-                        j,
-                        [
-                            &mut k0[r.clone()],
-                            &mut k1[r.clone()],
-                            &mut k2[r.clone()],
-                            &mut k3[r.clone()],
-                        ],
-                    );
-                    if let Some(rk) = rk {
-                        for c in 0..4 {
-                            rk_row(
-                                rk,
-                                &q[c][o..o + nx],
-                                &ks[c][r.clone()],
-                                &mut q0s[c][r.clone()],
-                                &mut accs[c][r.clone()],
-                                &mut qns[c][r.clone()],
-                            );
-                        }
+                }
+                let [k0, k1, k2, k3] = &mut ks;
+                bc::row_rhs(
+                    &view,
+                    gas,
+                    j,
+                    [
+                        &mut k0[r.clone()],
+                        &mut k1[r.clone()],
+                        &mut k2[r.clone()],
+                        &mut k3[r.clone()],
+                    ],
+                );
+                if let Some(rk) = rk {
+                    for c in 0..4 {
+                        rk_row(
+                            rk,
+                            &q[c][o..o + nx],
+                            &ks[c][r.clone()],
+                            &mut q0s[c][r.clone()],
+                            &mut accs[c][r.clone()],
+                            &mut qns[c][r.clone()],
+                        );
                     }
                 }
             }
