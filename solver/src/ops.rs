@@ -316,54 +316,53 @@ fn y_stencil(
     }
 }
 
-/// Where one output row of d/dy lies: owned row `j` of a block of `ny`
-/// rows of `nx`, the interface column ranges `bot`/`top`, and the inverse
-/// metrics of boundary-closure and interface columns at that row.
+/// What the y-derivative reads of a block besides the field: `ny` rows of
+/// `nx`, the interface column ranges `bot`/`top`, and per row the inverse
+/// metrics of boundary-closure (`inv_b`) and interface (`inv_i`) columns.
 #[derive(Debug, Clone, Copy)]
-pub struct YRow {
+pub struct YGrid<'a> {
     pub nx: usize,
     pub ny: usize,
-    pub j: usize,
     pub bot: Cols,
     pub top: Cols,
-    pub inv_b: f64,
-    pub inv_i: f64,
+    pub inv_b: &'a [f64],
+    pub inv_i: &'a [f64],
 }
 
 avx2_dispatch! {
-    /// One output row of d/dy: `field` is the whole array (G ghost rows
+    /// Owned row j of d/dy: `field` is the whole array (G ghost rows
     /// below and above, rows of length nx). Columns inside `bot`/`top` use
     /// the ghost (interface) stencil near that edge, the others the
     /// boundary closure; each with its own inverse metric.
-    pub fn dy_row = dy_row_imp(field: &[f64], y: YRow, out: &mut [f64])
+    pub fn dy_row = dy_row_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64])
 }
 
 avx2_dispatch! {
     /// `dy_row` fused with the divergence's update: out = -out - d/dy.
-    pub fn dy_row_neg_sub = dy_row_neg_sub_imp(field: &[f64], y: YRow, out: &mut [f64])
+    pub fn dy_row_neg_sub = dy_row_neg_sub_imp(
+        field: &[f64],
+        y: &YGrid<'_>,
+        j: usize,
+        out: &mut [f64],
+    )
 }
 
 #[inline(always)]
-fn dy_row_imp(field: &[f64], y: YRow, out: &mut [f64]) {
-    dy_row_gen::<false>(field, y, out)
+fn dy_row_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<false>(field, y, j, out)
 }
 
 #[inline(always)]
-fn dy_row_neg_sub_imp(field: &[f64], y: YRow, out: &mut [f64]) {
-    dy_row_gen::<true>(field, y, out)
+fn dy_row_neg_sub_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<true>(field, y, j, out)
 }
 
 #[inline(always)]
-fn dy_row_gen<const SUB: bool>(field: &[f64], y: YRow, out: &mut [f64]) {
-    let YRow {
-        nx,
-        ny,
-        j,
-        bot,
-        top,
-        inv_b,
-        inv_i,
-    } = y;
+fn dy_row_gen<const SUB: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    let YGrid {
+        nx, ny, bot, top, ..
+    } = *y;
+    let (inv_b, inv_i) = (y.inv_b[j], y.inv_i[j]);
     let near_bot = j < 6;
     let near_top = ny - 1 - j < 6;
     let row =

@@ -148,19 +148,6 @@ fn primitives_rows_imp(
     }
 }
 
-/// The block's `ops::YRow` at row 0 (each row sets its j and metrics).
-fn y_row0(b: &Block) -> ops::YRow {
-    ops::YRow {
-        nx: b.nx,
-        ny: b.ny,
-        j: 0,
-        bot: b.bot,
-        top: b.top,
-        inv_b: b.inv_yeta_b[0],
-        inv_i: b.inv_yeta_i[0],
-    }
-}
-
 /// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
 /// y-stencils at interfaces read), then in one fused pass per row the
 /// velocity and temperature gradients (in per-thread row buffers), the wall
@@ -190,13 +177,21 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
                 primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
             });
     }
-    let y0 = y_row0(b);
+    // From the fields, not a method on `b`: fy and k are written below.
+    let yg = ops::YGrid {
+        nx,
+        ny,
+        bot: b.bot,
+        top: b.top,
+        inv_b: &b.inv_yeta_b,
+        inv_i: &b.inv_yeta_i,
+    };
     let kappa_f = 1.0 / (gm1 * gas.prandtl);
     let wall = gas.wall;
     let walls = &b.walls;
     let [_, ru, rv, re] = &b.q;
     let (u, v, t, p) = (&b.u, &b.v, &b.t, &b.p);
-    let (ix, ib, ii) = (&b.inv_xxi, &b.inv_yeta_b, &b.inv_yeta_i);
+    let ix = &b.inv_xxi;
     // fy[0] = rho v is not stored: `divergence` reads q[2].
     let [_, g1, g2, g3] = &mut b.fy;
     let [k0, k1, k2, k3] = &mut b.k;
@@ -219,19 +214,13 @@ pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
                 for (jl, o_loc) in (0..g1.len() / nx).map(|jl| (jl, jl * nx)) {
                     let j = task * ROWS + jl;
                     let o = (j + G) * nx;
-                    let yr = ops::YRow {
-                        j,
-                        inv_b: ib[j],
-                        inv_i: ii[j],
-                        ..y0
-                    };
                     for (src, dx, dy) in [
                         (u, &mut *ux, &mut *uy),
                         (v, &mut *vx, &mut *vy),
                         (t, &mut *tx, &mut *ty),
                     ] {
                         ops::dx_row(&src[o..o + nx], ix, dx);
-                        ops::dy_row(src, yr, dy);
+                        ops::dy_row(src, &yg, j, dy);
                     }
                     // Wall conditions on the viscous fluxes: zero normal heat
                     // flux at adiabatic and slip walls, zero shear stress at
@@ -323,8 +312,16 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
     let nx = b.nx;
     let ny = b.ny;
     let (bot, top) = (b.bot, b.top);
-    let (ib, ii) = (&b.inv_yeta_b, &b.inv_yeta_i);
-    let y0 = y_row0(b);
+    // From the fields, not a method on `b`: k, q0, acc and qn are written
+    // below.
+    let yg = ops::YGrid {
+        nx,
+        ny,
+        bot,
+        top,
+        inv_b: &b.inv_yeta_b,
+        inv_i: &b.inv_yeta_i,
+    };
     let fy = &b.fy;
     let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
     let act_runs = &b.act_runs;
@@ -356,17 +353,11 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
                 let j = task * ROWS + jl;
                 let o = (j + G) * nx;
                 let r = jl * nx..(jl + 1) * nx;
-                let yr = ops::YRow {
-                    j,
-                    inv_b: ib[j],
-                    inv_i: ii[j],
-                    ..y0
-                };
                 for (c, kc) in ks.iter_mut().enumerate() {
                     // G_0 = rho v: the state's ghost rows hold the
                     // neighbour's values as fy's would.
                     let g = if c == 0 { rv } else { &fy[c] };
-                    ops::dy_row_neg_sub(g, yr, &mut kc[r.clone()]);
+                    ops::dy_row_neg_sub(g, &yg, j, &mut kc[r.clone()]);
                 }
                 if a != 0.0 {
                     let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
