@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 mod common;
-use common::{cavity, root, text};
+use common::{cavity_env, root, text};
 
 #[derive(Debug, PartialEq)]
 enum Value {
@@ -111,27 +111,13 @@ fn same_file(reference: &Path, got: &Path) {
 }
 
 fn run(case: &Path, out: &Path) {
-    let o = cavity(&[
-        "run",
-        case.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    run_env(case, out, &[]);
 }
 
-/// `run` with the kernels' ISA path forced by `CAVITY_ISA`.
-fn run_on(isa: &str, case: &Path, out: &Path) {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args([
-            "run",
-            case.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .env("CAVITY_ISA", isa)
-        .output()
-        .unwrap();
+/// `run` with environment variables set (the kernels' `CAVITY_ISA`).
+fn run_env(case: &Path, out: &Path, env: &[(&str, &str)]) {
+    let (case, out) = (case.to_str().unwrap(), out.to_str().unwrap());
+    let o = cavity_env(&["run", case, "--out", out], env);
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
@@ -150,7 +136,7 @@ fn the_sse2_kernels_give_the_same_bits() {
         ),
     ] {
         let dir = tempfile::tempdir().unwrap();
-        run_on("sse2", &root().join(case), dir.path());
+        run_env(&root().join(case), dir.path(), &[("CAVITY_ISA", "sse2")]);
         for f in ["probes.h5", "checkpoint.h5"] {
             same_file(&root().join(reference).join(f), &dir.path().join(f));
         }
@@ -163,12 +149,16 @@ fn the_sse2_kernels_give_the_same_bits() {
 fn an_unknown_isa_override_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(["run", root().join("cases/tiny.toml").to_str().unwrap()])
-        .args(["--out", out.to_str().unwrap()])
-        .env("CAVITY_ISA", "avx512")
-        .output()
-        .unwrap();
+    let case = root().join("cases/tiny.toml");
+    let o = cavity_env(
+        &[
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[("CAVITY_ISA", "avx512")],
+    );
     let err = text(&o.stderr);
     assert!(!o.status.success());
     assert!(

@@ -9,14 +9,12 @@ use ndarray::{Array2, array, s};
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+
 fn cavity(args: &[&str]) -> Output {
     // The other test of this process may still hold an HDF5 lock while
     // writing its own file; the child only reads, so locking is not needed.
-    Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .env("HDF5_USE_FILE_LOCKING", "FALSE")
-        .args(args)
-        .output()
-        .expect("cannot run the cavity binary")
+    common::cavity_env(args, &[("HDF5_USE_FILE_LOCKING", "FALSE")])
 }
 
 /// Four lightly damped modes, one growing (|z| = 1.005), like a resonance

@@ -9,17 +9,13 @@ use cavity_control::signals::white_noise;
 use ndarray::{Array1, Array2, array};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
+mod common;
 
 const DT: f64 = 0.01;
 
 fn cavity(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
-        .args(args)
-        // Tests run in parallel threads; HDF5 file locks would collide.
-        .env("HDF5_USE_FILE_LOCKING", "FALSE")
-        .output()
-        .unwrap();
+    // Tests run in parallel threads; HDF5 file locks would collide.
+    let out = common::cavity_env(args, &[("HDF5_USE_FILE_LOCKING", "FALSE")]);
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),

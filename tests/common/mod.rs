@@ -11,8 +11,14 @@ pub fn root() -> PathBuf {
 
 /// Runs the cavity binary with `args` and collects its output.
 pub fn cavity(args: &[&str]) -> Output {
+    cavity_env(args, &[])
+}
+
+/// `cavity` with environment variables set for the child.
+pub fn cavity_env(args: &[&str], env: &[(&str, &str)]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_cavity"))
         .args(args)
+        .envs(env.iter().copied())
         .output()
         .expect("the cavity binary runs")
 }

@@ -161,7 +161,7 @@ pub(crate) fn outcome_of(
         .iter()
         .take_while(|&&t| t <= ch.s.open_t + 1e-9)
         .count();
-    let mut t_all = ol.ts.time.to_vec()[..n_branch].to_vec();
+    let mut t_all: Vec<f64> = ol.ts.time.iter().take(n_branch).copied().collect();
     let mut y_all = yo[..n_branch].to_vec();
     t_all.extend(shifted_time(&ts));
     y_all.extend(&y);
