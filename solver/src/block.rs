@@ -65,8 +65,8 @@ pub struct Block {
     pub p: Field,
     /// The next RK stage's state (swapped with q after each stage).
     pub qn: [Field; 4],
-    /// Total (inviscid minus viscous) y-fluxes; [0] is unused (rho v is
-    /// read from q).
+    /// Total (inviscid minus viscous) y-fluxes; [0] stays empty (rho v is
+    /// read from q), which saves one field of the block's 34.
     pub fy: [Field; 4],
     pub target: [Field; 4],
     pub sigma: Field,
@@ -166,7 +166,7 @@ impl Block {
             t: z(),
             p: z(),
             qn: z4(),
-            fy: z4(),
+            fy: [Vec::new(), z(), z(), z()],
             target: z4(),
             sigma: z(),
             act: z(),

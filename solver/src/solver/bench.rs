@@ -4,13 +4,14 @@ use super::{Solver, SolverError};
 use crate::case::Case;
 
 /// Doubles held per grid point by the solver's blocks: state, RK start copy,
-/// accumulator, stage derivative, next stage's state, y-fluxes and sponge
-/// target of the 4 conserved variables (28); u, v, T, p (4); sponge rate and
+/// accumulator, stage derivative, next stage's state and sponge target of the
+/// 4 conserved variables (24); the y-fluxes of rho u, rho v and rho E (3; the
+/// continuity flux rho v is read from the state); u, v, T, p (4); sponge rate and
 /// actuator profile (2), on every row including the ghost rows. mu, the
 /// gradients and the x-fluxes live in per-thread row buffers. An estimate
 /// from the layout (`cavity check`'s memory estimate, `cavity bench`'s
 /// traffic model), not a measurement.
-pub const DOUBLES_PER_POINT: usize = 34;
+pub const DOUBLES_PER_POINT: usize = 33;
 
 /// One benchmark measurement (see `bench`).
 #[derive(Debug, Clone, Copy)]
