@@ -110,6 +110,8 @@ fn relative_links_and_their_sections_exist() {
     let root = common::root();
     let mut broken = Vec::new();
     let mut checked = 0;
+    // Each linked file's anchors, parsed once.
+    let mut sections: HashMap<PathBuf, HashSet<String>> = HashMap::new();
     for file in markdown_files(&root) {
         let text = fs::read_to_string(&file).expect("readable markdown");
         let dir = file.parent().expect("a parent directory");
@@ -137,8 +139,10 @@ fn relative_links_and_their_sections_exist() {
                 if dest.extension().is_none_or(|e| e != "md") {
                     continue;
                 }
-                let dest_text = fs::read_to_string(&dest).expect("readable markdown");
-                if !anchors(&dest_text).contains(anchor) {
+                let known = sections.entry(dest.clone()).or_insert_with(|| {
+                    anchors(&fs::read_to_string(&dest).expect("readable markdown"))
+                });
+                if !known.contains(anchor) {
                     broken.push(format!(
                         "{name}:{k}: no section #{anchor} in {}",
                         dest.strip_prefix(&root).unwrap_or(&dest).display()

@@ -66,7 +66,7 @@ pub struct Block {
     /// The next RK stage's state (swapped with q after each stage).
     pub qn: [Field; 4],
     /// Total (inviscid minus viscous) y-fluxes; [0] stays empty (rho v is
-    /// read from q), which saves one field of the block's 34.
+    /// read from q): one field per point less.
     pub fy: [Field; 4],
     pub target: [Field; 4],
     pub sigma: Field,
