@@ -121,24 +121,31 @@ fn run_env(case: &Path, out: &Path, env: &[(&str, &str)]) {
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
-/// The SSE2 kernels (two points per instruction) give the reference's
-/// bits too, the loop case included: the AVX2 path that the other tests
-/// take on a CPU with AVX2 and the SSE2 path share their source and do the
-/// same IEEE operations in the same order.
+/// The SSE2 kernels (two points per instruction) and, where the CPU has
+/// it, the AVX2 ones (four) give the reference's bits too, the loop case
+/// included: the widest path, which the other tests take (AVX-512, eight
+/// points, where the CPU has it), and the narrower ones share their source
+/// and do the same IEEE operations in the same order.
 #[test]
 #[cfg(target_arch = "x86_64")]
-fn the_sse2_kernels_give_the_same_bits() {
-    for (case, reference) in [
-        ("cases/tiny.toml", "tests/reference/tiny-open"),
-        (
-            "tests/reference/tiny-loop.toml",
-            "tests/reference/tiny-loop",
-        ),
-    ] {
-        let dir = tempfile::tempdir().unwrap();
-        run_env(&root().join(case), dir.path(), &[("CAVITY_ISA", "sse2")]);
-        for f in ["probes.h5", "checkpoint.h5"] {
-            same_file(&root().join(reference).join(f), &dir.path().join(f));
+fn the_narrower_kernels_give_the_same_bits() {
+    let mut paths = vec!["sse2"];
+    if std::arch::is_x86_feature_detected!("avx2") {
+        paths.push("avx2");
+    }
+    for isa in paths {
+        for (case, reference) in [
+            ("cases/tiny.toml", "tests/reference/tiny-open"),
+            (
+                "tests/reference/tiny-loop.toml",
+                "tests/reference/tiny-loop",
+            ),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            run_env(&root().join(case), dir.path(), &[("CAVITY_ISA", isa)]);
+            for f in ["probes.h5", "checkpoint.h5"] {
+                same_file(&root().join(reference).join(f), &dir.path().join(f));
+            }
         }
     }
 }
@@ -157,12 +164,13 @@ fn an_unknown_isa_override_is_refused() {
             "--out",
             out.to_str().unwrap(),
         ],
-        &[("CAVITY_ISA", "avx512")],
+        &[("CAVITY_ISA", "avx1024")],
     );
     let err = text(&o.stderr);
     assert!(!o.status.success());
     assert!(
-        err.contains("CAVITY_ISA=\"avx512\"") && err.contains("expected \"sse2\" or \"avx2\""),
+        err.contains("CAVITY_ISA=\"avx1024\"")
+            && err.contains("expected \"sse2\", \"avx2\" or \"avx512\""),
         "{err}"
     );
     assert!(!out.exists(), "nothing is written");

@@ -15,82 +15,141 @@
 //! it degrades gracefully, stays symmetric positive semi-definite
 //! (dissipative) in the H norm and conserves sum_i H_i q_i exactly.
 
-/// Defines `fn $name(args)` running `$imp(args)` compiled for AVX2 when the
-/// kernels take that path (`use_avx2`: checked at run time, so the binary
-/// still runs on any x86_64) and as plain SSE2 code otherwise. The kernels
-/// are plain arithmetic without FMA, so both give the same bits; AVX2 only
-/// does 4 points per instruction instead of 2. `$imp` should be
-/// `#[inline(always)]`.
-macro_rules! avx2_dispatch {
+/// Defines `fn $name(args)` running `$imp(args)` compiled for AVX-512 or
+/// AVX2 when the kernels take that path (`use_avx512`, `use_avx2`: checked
+/// at run time, so the binary still runs on any x86_64) and as plain SSE2
+/// code otherwise. The kernels are plain arithmetic without FMA, so every
+/// path gives the same bits; the wider sets only do 8 or 4 points per
+/// instruction instead of 2. `$imp` should be `#[inline(always)]`.
+macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($a: $t),*) {
             #[cfg(target_arch = "x86_64")]
-            if crate::ops::use_avx2() {
-                #[target_feature(enable = "avx2")]
-                fn avx2($($a: $t),*) {
-                    $imp($($a),*)
+            {
+                if crate::ops::use_avx512() {
+                    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+                    fn avx512($($a: $t),*) {
+                        $imp($($a),*)
+                    }
+                    // SAFETY: the CPU has these sets (`use_avx512` checked).
+                    return unsafe { avx512($($a),*) };
                 }
-                // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
-                return unsafe { avx2($($a),*) };
+                if crate::ops::use_avx2() {
+                    #[target_feature(enable = "avx2")]
+                    fn avx2($($a: $t),*) {
+                        $imp($($a),*)
+                    }
+                    // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
+                    return unsafe { avx2($($a),*) };
+                }
             }
             $imp($($a),*)
         }
     };
 }
-pub(crate) use avx2_dispatch;
+pub(crate) use simd_dispatch;
 
-/// The environment variable that selects the kernels' path: `sse2` forces
-/// the SSE2 kernels on a CPU with AVX2, to check that both paths give the
-/// same bits (tests/bit_for_bit.rs); `avx2`, or unset, takes AVX2 where the
-/// CPU has it. The binary refuses other values (`check_isa_override`).
+/// The environment variable that selects the kernels' path: `sse2` or
+/// `avx2` force that path on a CPU with a wider one, to check that every
+/// path gives the same bits (tests/bit_for_bit.rs) or to time them;
+/// `avx512`, or unset, takes the widest path the CPU has. The binary
+/// refuses other values (`check_isa_override`).
 pub const ISA_ENV: &str = "CAVITY_ISA";
 
-/// Whether the dispatched kernels run their AVX2 code: the CPU has AVX2
-/// and `ISA_ENV` does not ask for SSE2 (read once per process).
-pub fn use_avx2() -> bool {
+/// The kernels' paths, narrowest first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Isa {
+    #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+    Scalar,
+    Sse2,
+    Avx2,
+    Avx512,
+}
+
+/// The widest path this CPU has (AVX-512 means F, DQ and VL: DQ holds the
+/// packed logic and mask moves the kernels use).
+fn cpu_isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
-        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *ON.get_or_init(|| {
-            std::arch::is_x86_feature_detected!("avx2")
-                && std::env::var(ISA_ENV).as_deref() != Ok("sse2")
-        })
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2") {
+            Isa::Avx512
+        } else if has!("avx2") {
+            Isa::Avx2
+        } else {
+            Isa::Sse2
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    false
+    Isa::Scalar
+}
+
+/// The path taken: the CPU's widest, or narrower if `ISA_ENV` asks for it
+/// (read once per process; an unknown value is refused by the binary
+/// through `check_isa_override` and ignored here).
+fn isa() -> Isa {
+    static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| {
+        let cpu = cpu_isa();
+        let asked = match std::env::var(ISA_ENV).as_deref() {
+            Ok("sse2") => Isa::Sse2,
+            Ok("avx2") => Isa::Avx2,
+            _ => cpu,
+        };
+        cpu.min(asked)
+    })
+}
+
+/// Whether the dispatched kernels run their AVX-512 code.
+pub fn use_avx512() -> bool {
+    isa() == Isa::Avx512
+}
+
+/// Whether the dispatched kernels run their AVX2 code (not AVX-512).
+pub fn use_avx2() -> bool {
+    isa() == Isa::Avx2
 }
 
 /// The override in `ISA_ENV`, checked: `Err` names the variable, its value
-/// and what was expected (an unknown path, or `avx2` on a CPU without it).
+/// and what was expected (an unknown path, or one this CPU lacks).
 pub fn check_isa_override() -> Result<(), String> {
     let Ok(v) = std::env::var(ISA_ENV) else {
         return Ok(());
     };
-    #[cfg(target_arch = "x86_64")]
-    let has_avx2 = std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let has_avx2 = false;
-    match v.as_str() {
-        "sse2" if cfg!(target_arch = "x86_64") => Ok(()),
-        "avx2" if has_avx2 => Ok(()),
-        "avx2" => Err(format!("{ISA_ENV}=avx2, but this CPU has no AVX2")),
-        _ => Err(format!(
-            "{ISA_ENV}={v:?}: expected \"sse2\" or \"avx2\" (x86_64), or unset"
-        )),
+    let cpu = cpu_isa();
+    let want = match v.as_str() {
+        "sse2" if cfg!(target_arch = "x86_64") => Isa::Sse2,
+        "avx2" if cfg!(target_arch = "x86_64") => Isa::Avx2,
+        "avx512" if cfg!(target_arch = "x86_64") => Isa::Avx512,
+        _ => {
+            return Err(format!(
+                "{ISA_ENV}={v:?}: expected \"sse2\", \"avx2\" or \"avx512\" (x86_64), or unset"
+            ));
+        }
+    };
+    if want > cpu {
+        return Err(format!(
+            "{ISA_ENV}={v}, but this CPU has no {}",
+            if want == Isa::Avx512 {
+                "AVX-512 (F, DQ and VL)"
+            } else {
+                "AVX2"
+            }
+        ));
     }
+    Ok(())
 }
 
-/// The instruction set the dispatched kernels run on: "avx2" (x86-64 with
-/// AVX2, unless `ISA_ENV` forces SSE2), "sse2" (x86-64 otherwise) or
-/// "scalar" (other targets).
+/// The instruction set the dispatched kernels run on: "avx512", "avx2",
+/// "sse2" (x86-64 without AVX2, or forced by `ISA_ENV`) or "scalar"
+/// (other targets).
 pub fn kernel_isa() -> &'static str {
-    if use_avx2() {
-        "avx2"
-    } else if cfg!(target_arch = "x86_64") {
-        "sse2"
-    } else {
-        "scalar"
+    match isa() {
+        Isa::Avx512 => "avx512",
+        Isa::Avx2 => "avx2",
+        Isa::Sse2 => "sse2",
+        Isa::Scalar => "scalar",
     }
 }
 
@@ -227,7 +286,7 @@ pub fn d1_at(f: impl Fn(isize) -> f64, k: usize, n: usize, lo: End, hi: End) -> 
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// d/dxi along a contiguous row with boundary closures at both ends,
     /// times the inverse metric: out[i] = inv[i] * (D f)_i.
     pub fn dx_row = dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64])
@@ -329,7 +388,7 @@ pub struct YGrid<'a> {
     pub inv_i: &'a [f64],
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// Owned row j of d/dy: `field` is the whole array (G ghost rows
     /// below and above, rows of length nx). Columns inside `bot`/`top` use
     /// the ghost (interface) stencil near that edge, the others the
@@ -337,7 +396,7 @@ avx2_dispatch! {
     pub fn dy_row = dy_row_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64])
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// `dy_row` fused with the divergence's update: out = -out - d/dy.
     pub fn dy_row_neg_sub = dy_row_neg_sub_imp(
         field: &[f64],

@@ -8,8 +8,8 @@
 //!    actuator body force rho a g (y-momentum) and its work rho v a g, then
 //!    per row the boundary conditions and (during a step) the RK update.
 //!
-//! The row kernels run as AVX2 code where the CPU has it and as SSE2 code
-//! otherwise (`ops::avx2_dispatch`), with the same bits either way.
+//! The row kernels run as AVX-512 or AVX2 code where the CPU has it and as
+//! SSE2 code otherwise (`ops::simd_dispatch`), with the same bits every way.
 //!
 //! Nondimensional (see `case`): p = rho T / gamma, e = T / (gamma (gamma-1)),
 //! mu = mu_inf T^n, heat conductivity mu / ((gamma - 1) Pr).
@@ -22,7 +22,7 @@ use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
 use crate::gas::Gas;
-use crate::ops::{self, G, avx2_dispatch};
+use crate::ops::{self, G, simd_dispatch};
 use crate::viscosity::viscosity_row;
 
 /// Rows per parallel task: enough work per task (4 rows of the paper's
@@ -52,7 +52,7 @@ fn row_tasks(f: &mut Field, nx: usize, ny: usize) -> rayon::slice::ChunksMut<'_,
     f[G * nx..(G + ny) * nx].par_chunks_mut(ROWS * nx)
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// The total fluxes of one row but the mass fluxes (rho u, rho v: read
     /// from the state directly). In: rho u, rho v, rho E, u, v, p, mu and
     /// the gradients u_x, u_y, v_x, v_y, T_x, T_y; out: F_1..3, G_1..3. A
@@ -110,7 +110,7 @@ fn flux_row_imp(
     }
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// u, v, T, p from the conserved variables (rho, rho u, rho v, rho E).
     fn primitives_rows = primitives_rows_imp(
         gamma: f64,
@@ -400,7 +400,7 @@ pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
         });
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// One RK4 stage on one row of one component: stage 0 saves q in q0.
     fn rk_row = rk_row_imp(
         rk: RkStage,

@@ -1,7 +1,7 @@
 //! One source for scalar, SSE2 and AVX2 code of the hand-vectorized
 //! kernels: `Lanes` is a register of f64 lanes with the few operations they
-//! need, for `f64` (one lane), `__m128d` (two, SSE2) and `__m256d` (four,
-//! AVX2). A kernel written once over `L: Lanes` and `#[inline(always)]`,
+//! need, for `f64` (one lane), `__m128d` (two, SSE2), `__m256d` (four,
+//! AVX2) and `__m512d` (eight, AVX-512). A kernel written once over `L: Lanes` and `#[inline(always)]`,
 //! called from thin wrappers compiled for each instruction set, gives the
 //! same bits at every width: each operation is the same IEEE operation (no
 //! FMA), in the same order.
@@ -236,6 +236,35 @@ mod x86 {
         _mm256_castsi256_pd,
         _mm256_castpd_si256
     );
+    x86_lanes!(
+        __m512d,
+        8,
+        _mm512_set1_pd,
+        _mm512_set1_epi64,
+        _mm512_loadu_pd,
+        _mm512_storeu_pd,
+        _mm512_add_pd,
+        _mm512_sub_pd,
+        _mm512_mul_pd,
+        _mm512_div_pd,
+        _mm512_and_pd,
+        _mm512_or_pd,
+        _mm512_andnot_pd,
+        gt512,
+        _mm512_add_epi64,
+        _mm512_srli_epi64,
+        _mm512_slli_epi64,
+        _mm512_castsi512_pd,
+        _mm512_castpd_si512
+    );
+
+    /// AVX-512 compares into a mask register: widened to lanes of all-ones
+    /// or all-zero bits, as `Lanes` masks are.
+    #[inline(always)]
+    unsafe fn gt512(a: __m512d, b: __m512d) -> __m512d {
+        // SAFETY: the caller's (AVX-512 F and DQ).
+        unsafe { _mm512_castsi512_pd(_mm512_movm_epi64(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b))) }
+    }
 }
 
 /// Two registers of `L` side by side: each operation on both, in

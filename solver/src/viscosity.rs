@@ -1,6 +1,6 @@
 //! The viscosity law mu = mu_inf T^n along a row: `pow_pos`, written once
-//! over `simd::Lanes` and run as scalar, SSE2 (two points) or AVX2 (four
-//! points) code with the same bits. LLVM leaves a scalar `pow_pos` loop
+//! over `simd::Lanes` and run as scalar, SSE2 (two points), AVX2 (four)
+//! or AVX-512 (eight) code with the same bits. LLVM leaves a scalar `pow_pos` loop
 //! scalar, and it was the largest single cost of the flux pass.
 
 use crate::simd::{Lanes, Pair};
@@ -29,8 +29,9 @@ const INV_FACT: [f64; 15] = {
     a
 };
 
-/// mu = mu_inf T^n along a row, four points at a time with AVX2 where the
-/// CPU has it, else two with SSE2 (which every x86_64 has).
+/// mu = mu_inf T^n along a row, eight points at a time with AVX-512 or
+/// four with AVX2 where the CPU has them, else two with SSE2 (which every
+/// x86_64 has).
 #[inline(never)]
 pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     let mu = &mut mu[..t.len()];
@@ -39,7 +40,10 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if crate::ops::use_avx2() {
+    if crate::ops::use_avx512() {
+        // SAFETY: the CPU has AVX-512 F and DQ (`use_avx512` checked it).
+        unsafe { viscosity_row_avx512(t, mu_inf, n, mu) }
+    } else if crate::ops::use_avx2() {
         // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
         unsafe { viscosity_row_avx2(t, mu_inf, n, mu) }
     } else {
@@ -58,6 +62,13 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
 fn viscosity_row_sse2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     // SAFETY: this function is compiled for, and only called with, SSE2.
     unsafe { viscosity_lanes::<std::arch::x86_64::__m128d>(t, mu_inf, n, mu) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+fn viscosity_row_avx512(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    // SAFETY: this function is compiled for, and only called with, AVX-512.
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m512d>(t, mu_inf, n, mu) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -192,8 +203,9 @@ mod tests {
         assert_eq!(super::pow_pos(1.0, 0.76), 1.0);
     }
 
-    /// The SSE2 (two-lane) and, where the CPU has it, AVX2 (four-lane) row
-    /// versions give the scalar `pow_pos` bit for bit, NaN included, on
+    /// The SSE2 (two-lane), AVX2 (four-lane) and AVX-512 (eight-lane, the
+    /// default row where the CPU has it) versions give the scalar `pow_pos`
+    /// bit for bit, NaN included, on
     /// rows whose lengths take every path: groups of four registers, single
     /// registers and single points (the last points of the row, where the
     /// special values sit).
@@ -208,6 +220,11 @@ mod tests {
         // SAFETY: SSE2 is part of the x86_64 baseline.
         #[cfg(target_arch = "x86_64")]
         rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_sse2(t, mu_inf, n, mu) });
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_avx2(t, mu_inf, n, mu) });
+        }
         for len in [20_008, 20_007, 20_005, 20_001, 23, 15, 7, 3] {
             let t = &all[all.len() - len..];
             for (n, row) in [0.5, 0.76, 1.5]

@@ -39,7 +39,7 @@ pub(super) fn filter_block(b: &mut Block, eps: f64) {
     std::mem::swap(&mut b.q, &mut b.q0);
 }
 
-ops::avx2_dispatch! {
+ops::simd_dispatch! {
     /// The filter of one task's rows (`rhs::ROWS` from row task * ROWS)
     /// of the four components of q into `outs`.
     #[allow(clippy::too_many_arguments)]
