@@ -110,8 +110,26 @@ fn same_file(reference: &Path, got: &Path) {
     }
 }
 
+/// The reference bits come from every path without FMA; on a CPU whose
+/// default path fuses (AVX-512 with FMA), `run` pins plain AVX-512.
 fn run(case: &Path, out: &Path) {
-    run_env(case, out, &[]);
+    run_env(case, out, reference_env());
+}
+
+fn reference_env() -> &'static [(&'static str, &'static str)] {
+    #[cfg(target_arch = "x86_64")]
+    if fma_path_is_default() {
+        return &[("CAVITY_ISA", "avx512")];
+    }
+    &[]
+}
+
+/// Whether this CPU's default kernels are the AVX-512 + FMA path (the
+/// detection of `cavity_solver::ops`).
+#[cfg(target_arch = "x86_64")]
+fn fma_path_is_default() -> bool {
+    use std::arch::is_x86_feature_detected as has;
+    has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2") && has!("fma")
 }
 
 /// `run` with environment variables set (the kernels' `CAVITY_ISA`).
@@ -133,6 +151,9 @@ fn the_narrower_kernels_give_the_same_bits() {
     if std::arch::is_x86_feature_detected!("avx2") {
         paths.push("avx2");
     }
+    if fma_path_is_default() {
+        paths.push("avx512");
+    }
     for isa in paths {
         for (case, reference) in [
             ("cases/tiny.toml", "tests/reference/tiny-open"),
@@ -148,6 +169,79 @@ fn the_narrower_kernels_give_the_same_bits() {
             }
         }
     }
+}
+
+/// Every dataset of a file as f64 values, by path.
+fn values(path: &Path) -> BTreeMap<String, Vec<f64>> {
+    contents(path)
+        .into_iter()
+        .filter_map(|(k, v)| match v {
+            Value::Bits(b) if !k.contains('@') => {
+                Some((k, b.into_iter().map(f64::from_bits).collect()))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The FMA path (AVX-512 with fused multiply-adds and regrouped sums: not
+/// the reference's bits) gives the reference's tiny runs, open loop and
+/// with the whole loop in it, to round-off: every dataset of the probe
+/// record and of the final checkpoint (the state) within 1e-10 of its
+/// largest magnitude. Measured on 2026-12-24 (AMD EPYC, Zen 5): the worst
+/// is 8.5e-14 (see the message), three orders below the bound; a
+/// real error in an FMA kernel (a wrong coefficient, a dropped term) moves
+/// the state by far more than 1e-10 in the first step. Only where the CPU
+/// has that path; everywhere else it is not taken.
+#[test]
+#[cfg(target_arch = "x86_64")]
+fn the_fma_path_matches_the_reference_to_round_off() {
+    if !fma_path_is_default() {
+        eprintln!("this CPU has no AVX-512 with FMA: no FMA path to compare");
+        return;
+    }
+    let mut worst = (0.0_f64, String::new());
+    for (case, reference) in [
+        ("cases/tiny.toml", "tests/reference/tiny-open"),
+        (
+            "tests/reference/tiny-loop.toml",
+            "tests/reference/tiny-loop",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        run_env(
+            &root().join(case),
+            dir.path(),
+            &[("CAVITY_ISA", "avx512-fma")],
+        );
+        let mut differs = false;
+        for f in ["probes.h5", "checkpoint.h5"] {
+            let (a, b) = (
+                values(&root().join(reference).join(f)),
+                values(&dir.path().join(f)),
+            );
+            for (k, ra) in &a {
+                let rb = &b[k];
+                assert_eq!(ra.len(), rb.len(), "{f}: {k}");
+                let scale = ra.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+                let d = ra
+                    .iter()
+                    .zip(rb)
+                    .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()));
+                differs |= d > 0.0;
+                let rel = if scale > 0.0 { d / scale } else { d };
+                if rel > worst.0 {
+                    worst = (rel, format!("{case}: {f} {k}"));
+                }
+            }
+        }
+        assert!(
+            differs,
+            "{case}: the FMA path gave the reference's very bits"
+        );
+    }
+    eprintln!("worst relative difference {:.2e} ({})", worst.0, worst.1);
+    assert!(worst.0 < 1e-10, "{:e} in {}", worst.0, worst.1);
 }
 
 /// An unknown path in CAVITY_ISA is refused with the variable, the value
@@ -170,7 +264,7 @@ fn an_unknown_isa_override_is_refused() {
     assert!(!o.status.success());
     assert!(
         err.contains("CAVITY_ISA=\"avx1024\"")
-            && err.contains("expected \"sse2\", \"avx2\" or \"avx512\""),
+            && err.contains("expected \"sse2\", \"avx2\", \"avx512\" or \"avx512-fma\""),
         "{err}"
     );
     assert!(!out.exists(), "nothing is written");

@@ -169,7 +169,7 @@ ops::simd_dispatch! {
 }
 
 #[inline(always)]
-fn sponge_row_imp(s: &[f64], q: &[f64], t: &[f64], k: &mut [f64]) {
+fn sponge_row_imp<const FMA: bool>(s: &[f64], q: &[f64], t: &[f64], k: &mut [f64]) {
     let n = k.len();
     let (s, q, t) = (&s[..n], &q[..n], &t[..n]);
     // A select rather than a branch, so that the loop vectorizes.

@@ -15,22 +15,32 @@
 //! it degrades gracefully, stays symmetric positive semi-definite
 //! (dissipative) in the H norm and conserves sum_i H_i q_i exactly.
 
-/// Defines `fn $name(args)` running `$imp(args)` compiled for AVX-512 or
-/// AVX2 when the kernels take that path (`use_avx512`, `use_avx2`: checked
-/// at run time, so the binary still runs on any x86_64) and as plain SSE2
-/// code otherwise. The kernels are plain arithmetic without FMA, so every
-/// path gives the same bits; the wider sets only do 8 or 4 points per
-/// instruction instead of 2. `$imp` should be `#[inline(always)]`.
+/// Defines `fn $name(args)` running `$imp::<FMA>(args)` compiled for the
+/// kernels' path (`isa`, checked at run time, so the binary still runs on
+/// any x86_64): AVX-512 with FMA (`FMA` = true, the only path where it
+/// is), AVX-512 or AVX2 without, or plain SSE2. Without FMA every path does
+/// the same IEEE operations in the same order, so they give the same bits;
+/// the wider sets only do 8 or 4 points per instruction instead of 2. With
+/// FMA a kernel may also regroup its sums (see `madd`), so that path
+/// differs in the last bits. `$imp` should be `#[inline(always)]`.
 macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($a: $t),*) {
             #[cfg(target_arch = "x86_64")]
             {
+                if crate::ops::use_fma() {
+                    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+                    fn avx512_fma($($a: $t),*) {
+                        $imp::<true>($($a),*)
+                    }
+                    // SAFETY: the CPU has these sets (`use_fma` checked).
+                    return unsafe { avx512_fma($($a),*) };
+                }
                 if crate::ops::use_avx512() {
                     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
                     fn avx512($($a: $t),*) {
-                        $imp($($a),*)
+                        $imp::<false>($($a),*)
                     }
                     // SAFETY: the CPU has these sets (`use_avx512` checked).
                     return unsafe { avx512($($a),*) };
@@ -38,13 +48,13 @@ macro_rules! simd_dispatch {
                 if crate::ops::use_avx2() {
                     #[target_feature(enable = "avx2")]
                     fn avx2($($a: $t),*) {
-                        $imp($($a),*)
+                        $imp::<false>($($a),*)
                     }
                     // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
                     return unsafe { avx2($($a),*) };
                 }
             }
-            $imp($($a),*)
+            $imp::<false>($($a),*)
         }
     };
 }
@@ -65,6 +75,8 @@ enum Isa {
     Sse2,
     Avx2,
     Avx512,
+    /// AVX-512 with FMA and regrouped sums: last bits differ from the rest.
+    Avx512Fma,
 }
 
 /// The widest path this CPU has (AVX-512 means F, DQ and VL: DQ holds the
@@ -73,7 +85,10 @@ fn cpu_isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::is_x86_feature_detected as has;
-        if has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2") {
+        let avx512 = has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2");
+        if avx512 && has!("fma") {
+            Isa::Avx512Fma
+        } else if avx512 {
             Isa::Avx512
         } else if has!("avx2") {
             Isa::Avx2
@@ -95,13 +110,20 @@ fn isa() -> Isa {
         let asked = match std::env::var(ISA_ENV).as_deref() {
             Ok("sse2") => Isa::Sse2,
             Ok("avx2") => Isa::Avx2,
+            Ok("avx512") => Isa::Avx512,
+            Ok("avx512-fma") => Isa::Avx512Fma,
             _ => cpu,
         };
         cpu.min(asked)
     })
 }
 
-/// Whether the dispatched kernels run their AVX-512 code.
+/// Whether the dispatched kernels run their AVX-512 code with FMA.
+pub fn use_fma() -> bool {
+    isa() == Isa::Avx512Fma
+}
+
+/// Whether the dispatched kernels run their AVX-512 code without FMA.
 pub fn use_avx512() -> bool {
     isa() == Isa::Avx512
 }
@@ -122,19 +144,21 @@ pub fn check_isa_override() -> Result<(), String> {
         "sse2" if cfg!(target_arch = "x86_64") => Isa::Sse2,
         "avx2" if cfg!(target_arch = "x86_64") => Isa::Avx2,
         "avx512" if cfg!(target_arch = "x86_64") => Isa::Avx512,
+        "avx512-fma" if cfg!(target_arch = "x86_64") => Isa::Avx512Fma,
         _ => {
             return Err(format!(
-                "{ISA_ENV}={v:?}: expected \"sse2\", \"avx2\" or \"avx512\" (x86_64), or unset"
+                "{ISA_ENV}={v:?}: expected \"sse2\", \"avx2\", \"avx512\" or \"avx512-fma\" \
+                 (x86_64), or unset"
             ));
         }
     };
     if want > cpu {
         return Err(format!(
             "{ISA_ENV}={v}, but this CPU has no {}",
-            if want == Isa::Avx512 {
-                "AVX-512 (F, DQ and VL)"
-            } else {
-                "AVX2"
+            match want {
+                Isa::Avx512Fma => "AVX-512 (F, DQ and VL) with FMA",
+                Isa::Avx512 => "AVX-512 (F, DQ and VL)",
+                _ => "AVX2",
             }
         ));
     }
@@ -146,11 +170,22 @@ pub fn check_isa_override() -> Result<(), String> {
 /// (other targets).
 pub fn kernel_isa() -> &'static str {
     match isa() {
+        Isa::Avx512Fma => "avx512-fma",
         Isa::Avx512 => "avx512",
         Isa::Avx2 => "avx2",
         Isa::Sse2 => "sse2",
         Isa::Scalar => "scalar",
     }
+}
+
+/// a * b + c: fused, with one rounding, on the FMA path (`FMA` = true,
+/// only instantiated inside an FMA `target_feature` function, where
+/// `mul_add` is one instruction), else a product and a sum. With `FMA` =
+/// false it gives exactly `a * b + c`, and as IEEE addition commutes, also
+/// `c + a * b`: kernels written with it keep their reference bits.
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// Ghost rows above and below every block (the filter needs 4).
@@ -293,7 +328,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64]) {
+fn dx_row_imp<const FMA: bool>(f: &[f64], inv: &[f64], out: &mut [f64]) {
     let n = f.len();
     let (inv, out) = (&inv[..n], &mut out[..n]);
     for k in 0..6 {
@@ -309,20 +344,28 @@ fn dx_row_imp(f: &[f64], inv: &[f64], out: &mut [f64]) {
     let (fp1, fp2, fp3) = (&f[7..7 + m], &f[8..8 + m], &f[9..9 + m]);
     let (inv, out) = (&inv[6..6 + m], &mut out[6..6 + m]);
     for i in 0..m {
-        out[i] = inv[i] * (a * (fp1[i] - fm1[i]) + b * (fp2[i] - fm2[i]) + c * (fp3[i] - fm3[i]));
+        let d = madd::<FMA>(b, fp2[i] - fm2[i], a * (fp1[i] - fm1[i]));
+        out[i] = inv[i] * madd::<FMA>(c, fp3[i] - fm3[i], d);
     }
 }
 
 /// The centred y-derivative of one row from the rows at offsets -3..3
-/// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`; the sum runs in
-/// the order of `dy_row`'s general path, so both give identical bits.
+/// (`r[0..6]` = offsets -3, -2, -1, 1, 2, 3), times `inv`. Without FMA the
+/// sum runs in the order of `dy_row`'s general path, so both give
+/// identical bits; with it, as the antisymmetric differences of `dx_row`
+/// (7 operations, not 12).
 #[inline(always)]
-fn dy_centred<const SUB: bool>(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
+fn dy_centred<const SUB: bool, const FMA: bool>(r: [&[f64]; 6], inv: f64, out: &mut [f64]) {
     let n = out.len();
     let [r0, r1, r2, r3, r4, r5] = r.map(|x| &x[..n]);
     let (a, b, c) = (C6[0], C6[1], C6[2]);
     for i in 0..n {
-        let d = (-c * r0[i] + -b * r1[i] + -a * r2[i] + a * r3[i] + b * r4[i] + c * r5[i]) * inv;
+        let d = if FMA {
+            let s = madd::<FMA>(b, r4[i] - r1[i], a * (r3[i] - r2[i]));
+            madd::<FMA>(c, r5[i] - r0[i], s) * inv
+        } else {
+            (-c * r0[i] + -b * r1[i] + -a * r2[i] + a * r3[i] + b * r4[i] + c * r5[i]) * inv
+        };
         out[i] = put::<SUB>(out[i], d);
     }
 }
@@ -407,17 +450,22 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn dy_row_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
-    dy_row_gen::<false>(field, y, j, out)
+fn dy_row_imp<const FMA: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<false, FMA>(field, y, j, out)
 }
 
 #[inline(always)]
-fn dy_row_neg_sub_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
-    dy_row_gen::<true>(field, y, j, out)
+fn dy_row_neg_sub_imp<const FMA: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<true, FMA>(field, y, j, out)
 }
 
 #[inline(always)]
-fn dy_row_gen<const SUB: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+fn dy_row_gen<const SUB: bool, const FMA: bool>(
+    field: &[f64],
+    y: &YGrid<'_>,
+    j: usize,
+    out: &mut [f64],
+) {
     let YGrid {
         nx, ny, bot, top, ..
     } = *y;
@@ -429,7 +477,7 @@ fn dy_row_gen<const SUB: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut
     if !(near_bot || near_top) {
         let j = j as isize;
         let rows = [-3, -2, -1, 1, 2, 3].map(|o| row(j + o));
-        dy_centred::<SUB>(rows, inv_b, &mut out[..nx]);
+        dy_centred::<SUB, FMA>(rows, inv_b, &mut out[..nx]);
         return;
     }
     // Split the columns into runs with one stencil each.
@@ -486,11 +534,11 @@ fn dy_row_gen<const SUB: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut
         }
         let o = &mut out[a..b];
         match nz {
-            5 => sum_rows::<5, SUB>(&cs, &rs, inv, o),
-            6 => sum_rows::<6, SUB>(&cs, &rs, inv, o),
-            7 => sum_rows::<7, SUB>(&cs, &rs, inv, o),
-            8 => sum_rows::<8, SUB>(&cs, &rs, inv, o),
-            9 => sum_rows::<9, SUB>(&cs, &rs, inv, o),
+            5 => sum_rows::<5, SUB, FMA>(&cs, &rs, inv, o),
+            6 => sum_rows::<6, SUB, FMA>(&cs, &rs, inv, o),
+            7 => sum_rows::<7, SUB, FMA>(&cs, &rs, inv, o),
+            8 => sum_rows::<8, SUB, FMA>(&cs, &rs, inv, o),
+            9 => sum_rows::<9, SUB, FMA>(&cs, &rs, inv, o),
             _ => unreachable!("the SBP and centred stencils have 5 to 9 nonzero terms"),
         }
     }
@@ -500,7 +548,7 @@ fn dy_row_gen<const SUB: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut
 /// from 0 in order (the same bits as adding the rows one by one into a
 /// zeroed row), in one pass over the row.
 #[inline(always)]
-fn sum_rows<const M: usize, const SUB: bool>(
+fn sum_rows<const M: usize, const SUB: bool, const FMA: bool>(
     c: &[f64; 9],
     r: &[&[f64]; 9],
     inv: f64,
@@ -511,7 +559,7 @@ fn sum_rows<const M: usize, const SUB: bool>(
     for i in 0..n {
         let mut s = 0.0;
         for t in 0..M {
-            s += c[t] * r[t][i];
+            s = madd::<FMA>(c[t], r[t][i], s);
         }
         out[i] = put::<SUB>(out[i], s * inv);
     }

@@ -22,7 +22,7 @@ use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
 use crate::gas::Gas;
-use crate::ops::{self, G, simd_dispatch};
+use crate::ops::{self, G, madd, simd_dispatch};
 use crate::viscosity::viscosity_row;
 
 /// Rows per parallel task: enough work per task (4 rows of the paper's
@@ -73,7 +73,7 @@ simd_dispatch! {
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn flux_row_imp(
+fn flux_row_imp<const FMA: bool>(
     kappa_f: f64,
     ins: [&[f64]; 13],
     f1: &mut [f64],
@@ -101,12 +101,16 @@ fn flux_row_imp(
         let kap = m * kappa_f;
         let (uu, vv, pp) = (u[i], v[i], p[i]);
         let h = re[i] + pp;
-        f1[i] = ru[i] * uu + pp - txx;
-        f2[i] = ru[i] * vv - txy;
-        f3[i] = uu * h - uu * txx - vv * txy - kap * tx[i];
-        g1[i] = rv[i] * uu - txy;
-        g2[i] = rv[i] * vv + pp - tyy;
-        g3[i] = vv * h - uu * txy - vv * tyy - kap * ty[i];
+        // `madd` with a negated factor is the reference's subtraction
+        // exactly (negation is exact, and a + -b is a - b).
+        f1[i] = madd::<FMA>(ru[i], uu, pp) - txx;
+        f2[i] = madd::<FMA>(ru[i], vv, -txy);
+        let f3i = madd::<FMA>(-vv, txy, madd::<FMA>(-uu, txx, uu * h));
+        f3[i] = madd::<FMA>(-kap, tx[i], f3i);
+        g1[i] = madd::<FMA>(rv[i], uu, -txy);
+        g2[i] = madd::<FMA>(rv[i], vv, pp) - tyy;
+        let g3i = madd::<FMA>(-vv, tyy, madd::<FMA>(-uu, txy, vv * h));
+        g3[i] = madd::<FMA>(-kap, ty[i], g3i);
     }
 }
 
@@ -123,7 +127,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn primitives_rows_imp(
+fn primitives_rows_imp<const FMA: bool>(
     gamma: f64,
     q: [&[f64]; 4],
     u: &mut [f64],
@@ -140,7 +144,7 @@ fn primitives_rows_imp(
         let inv = 1.0 / rho;
         let uu = ru[i] * inv;
         let vv = rv[i] * inv;
-        let pp = gm1 * (re[i] - 0.5 * rho * (uu * uu + vv * vv));
+        let pp = gm1 * (re[i] - 0.5 * rho * madd::<FMA>(uu, uu, vv * vv));
         u[i] = uu;
         v[i] = vv;
         p[i] = pp;
@@ -413,7 +417,14 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn rk_row_imp(rk: RkStage, q: &[f64], k: &[f64], q0: &mut [f64], acc: &mut [f64], qn: &mut [f64]) {
+fn rk_row_imp<const FMA: bool>(
+    rk: RkStage,
+    q: &[f64],
+    k: &[f64],
+    q0: &mut [f64],
+    acc: &mut [f64],
+    qn: &mut [f64],
+) {
     let m = q.len();
     let (k, q0, acc, qn) = (&k[..m], &mut q0[..m], &mut acc[..m], &mut qn[..m]);
     let RkStage {
@@ -427,18 +438,18 @@ fn rk_row_imp(rk: RkStage, q: &[f64], k: &[f64], q0: &mut [f64], acc: &mut [f64]
             for i in 0..m {
                 q0[i] = q[i];
                 acc[i] = w_acc * k[i];
-                qn[i] = q0[i] + w_q * k[i];
+                qn[i] = madd::<FMA>(w_q, k[i], q0[i]);
             }
         }
         1 | 2 => {
             for i in 0..m {
-                acc[i] += w_acc * k[i];
-                qn[i] = q0[i] + w_q * k[i];
+                acc[i] = madd::<FMA>(w_acc, k[i], acc[i]);
+                qn[i] = madd::<FMA>(w_q, k[i], q0[i]);
             }
         }
         _ => {
             for i in 0..m {
-                qn[i] = q0[i] + dt * (acc[i] + w_acc * k[i]);
+                qn[i] = madd::<FMA>(dt, madd::<FMA>(w_acc, k[i], acc[i]), q0[i]);
             }
         }
     }

@@ -27,6 +27,9 @@ pub(crate) trait Lanes: Copy {
     unsafe fn sub(self, o: Self) -> Self;
     unsafe fn mul(self, o: Self) -> Self;
     unsafe fn div(self, o: Self) -> Self;
+    /// self * b + c with one rounding. On x86_64 it needs FMA besides the
+    /// lanes' set: call it only from an FMA `target_feature` function.
+    unsafe fn mul_add(self, b: Self, c: Self) -> Self;
     unsafe fn and(self, o: Self) -> Self;
     unsafe fn or(self, o: Self) -> Self;
     /// !self & o.
@@ -83,6 +86,10 @@ impl Lanes for f64 {
         self / o
     }
     #[inline(always)]
+    unsafe fn mul_add(self, b: Self, c: Self) -> Self {
+        f64::mul_add(self, b, c)
+    }
+    #[inline(always)]
     unsafe fn and(self, o: Self) -> Self {
         f64::from_bits(self.to_bits() & o.to_bits())
     }
@@ -117,7 +124,7 @@ impl Lanes for f64 {
 #[cfg(target_arch = "x86_64")]
 macro_rules! x86_lanes {
     ($t:ty, $n:expr, $set1:ident, $set1i:ident, $loadu:ident, $storeu:ident, $add:ident,
-     $sub:ident, $mul:ident, $div:ident, $and:ident, $or:ident, $andnot:ident,
+     $sub:ident, $mul:ident, $div:ident, $fmadd:ident, $and:ident, $or:ident, $andnot:ident,
      $gt:expr, $addi:ident, $srli:ident, $slli:ident, $topd:ident, $tosi:ident) => {
         impl Lanes for $t {
             const N: usize = $n;
@@ -156,6 +163,10 @@ macro_rules! x86_lanes {
             #[inline(always)]
             unsafe fn div(self, o: Self) -> Self {
                 unsafe { $div(self, o) }
+            }
+            #[inline(always)]
+            unsafe fn mul_add(self, b: Self, c: Self) -> Self {
+                unsafe { $fmadd(self, b, c) }
             }
             #[inline(always)]
             unsafe fn and(self, o: Self) -> Self {
@@ -205,6 +216,7 @@ mod x86 {
         _mm_sub_pd,
         _mm_mul_pd,
         _mm_div_pd,
+        _mm_fmadd_pd,
         _mm_and_pd,
         _mm_or_pd,
         _mm_andnot_pd,
@@ -226,6 +238,7 @@ mod x86 {
         _mm256_sub_pd,
         _mm256_mul_pd,
         _mm256_div_pd,
+        _mm256_fmadd_pd,
         _mm256_and_pd,
         _mm256_or_pd,
         _mm256_andnot_pd,
@@ -247,6 +260,7 @@ mod x86 {
         _mm512_sub_pd,
         _mm512_mul_pd,
         _mm512_div_pd,
+        _mm512_fmadd_pd,
         _mm512_and_pd,
         _mm512_or_pd,
         _mm512_andnot_pd,
@@ -314,4 +328,8 @@ impl<L: Lanes> Lanes for Pair<L> {
         }
     }
     pair_ops!(add, sub, mul, div, and, or, andnot, gt, add_bits; shr52, shl52);
+    #[inline(always)]
+    unsafe fn mul_add(self, b: Self, c: Self) -> Self {
+        unsafe { Pair(self.0.mul_add(b.0, c.0), self.1.mul_add(b.1, c.1)) }
+    }
 }

@@ -40,7 +40,10 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if crate::ops::use_avx512() {
+    if crate::ops::use_fma() {
+        // SAFETY: the CPU has AVX-512 F and DQ and FMA (`use_fma` checked).
+        unsafe { viscosity_row_avx512_fma(t, mu_inf, n, mu) }
+    } else if crate::ops::use_avx512() {
         // SAFETY: the CPU has AVX-512 F and DQ (`use_avx512` checked it).
         unsafe { viscosity_row_avx512(t, mu_inf, n, mu) }
     } else if crate::ops::use_avx2() {
@@ -53,7 +56,7 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     #[cfg(not(target_arch = "x86_64"))]
     // SAFETY: f64 lanes need no instruction set.
     unsafe {
-        viscosity_lanes::<f64>(t, mu_inf, n, mu)
+        viscosity_lanes::<f64, false>(t, mu_inf, n, mu)
     }
 }
 
@@ -61,21 +64,29 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
 #[target_feature(enable = "sse2")]
 fn viscosity_row_sse2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     // SAFETY: this function is compiled for, and only called with, SSE2.
-    unsafe { viscosity_lanes::<std::arch::x86_64::__m128d>(t, mu_inf, n, mu) }
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m128d, false>(t, mu_inf, n, mu) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+fn viscosity_row_avx512_fma(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+    // SAFETY: this function is compiled for, and only called with,
+    // AVX-512 and FMA.
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m512d, true>(t, mu_inf, n, mu) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
 fn viscosity_row_avx512(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     // SAFETY: this function is compiled for, and only called with, AVX-512.
-    unsafe { viscosity_lanes::<std::arch::x86_64::__m512d>(t, mu_inf, n, mu) }
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m512d, false>(t, mu_inf, n, mu) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn viscosity_row_avx2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
     // SAFETY: this function is compiled for, and only called with, AVX2.
-    unsafe { viscosity_lanes::<std::arch::x86_64::__m256d>(t, mu_inf, n, mu) }
+    unsafe { viscosity_lanes::<std::arch::x86_64::__m256d, false>(t, mu_inf, n, mu) }
 }
 
 /// The row in groups of four registers of `L` (`Pair<Pair<L>>`), then
@@ -89,13 +100,18 @@ fn viscosity_row_avx2(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
 ///
 /// The CPU must have `L`'s instruction set (see `Lanes`).
 #[inline(always)]
-unsafe fn viscosity_lanes<L: Lanes>(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
+unsafe fn viscosity_lanes<L: Lanes, const FMA: bool>(
+    t: &[f64],
+    mu_inf: f64,
+    n: f64,
+    mu: &mut [f64],
+) {
     // SAFETY: the caller's.
     unsafe {
-        let (t, mu) = rows_in::<Pair<Pair<L>>>(t, mu_inf, n, mu);
-        let (t, mu) = rows_in::<L>(t, mu_inf, n, mu);
+        let (t, mu) = rows_in::<Pair<Pair<L>>, FMA>(t, mu_inf, n, mu);
+        let (t, mu) = rows_in::<L, FMA>(t, mu_inf, n, mu);
         for (m, &t) in mu.iter_mut().zip(t) {
-            *m = mu_inf * pow_pos(t, n);
+            *m = mu_inf * pow_lanes::<f64, FMA>(t, n);
         }
     }
 }
@@ -106,7 +122,7 @@ unsafe fn viscosity_lanes<L: Lanes>(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f6
 ///
 /// The CPU must have `L`'s instruction set (see `Lanes`).
 #[inline(always)]
-unsafe fn rows_in<'a, 'b, L: Lanes>(
+unsafe fn rows_in<'a, 'b, L: Lanes, const FMA: bool>(
     t: &'a [f64],
     mu_inf: f64,
     n: f64,
@@ -119,7 +135,7 @@ unsafe fn rows_in<'a, 'b, L: Lanes>(
         let (t, t_rest) = t.split_at(whole);
         let (mu, mu_rest) = mu.split_at_mut(whole);
         for (m, t) in mu.chunks_exact_mut(L::N).zip(t.chunks_exact(L::N)) {
-            mi.mul(pow_lanes(L::load(t), ni)).store(m);
+            mi.mul(pow_lanes::<L, FMA>(L::load(t), ni)).store(m);
         }
         (t_rest, mu_rest)
     }
@@ -132,18 +148,27 @@ unsafe fn rows_in<'a, 'b, L: Lanes>(
 #[inline(always)]
 pub fn pow_pos(t: f64, n: f64) -> f64 {
     // SAFETY: f64 lanes need no instruction set.
-    unsafe { pow_lanes(t, n) }
+    unsafe { pow_lanes::<f64, false>(t, n) }
 }
 
-/// `pow_pos` on each lane.
+/// `pow_pos` on each lane; with `FMA`, its polynomials and reduction in
+/// fused operations (last bits differ).
 ///
 /// # Safety
 ///
 /// The CPU must have `L`'s instruction set (see `Lanes`).
 #[inline(always)]
-unsafe fn pow_lanes<L: Lanes>(t: L, n: L) -> L {
+unsafe fn pow_lanes<L: Lanes, const FMA: bool>(t: L, n: L) -> L {
     // SAFETY: the caller's.
     unsafe {
+        // a * b + c; without FMA the reference's product and sum.
+        let ma = |a: L, b: L, c: L| {
+            if FMA {
+                a.mul_add(b, c)
+            } else {
+                a.mul(b).add(c)
+            }
+        };
         let c = |v: f64| L::splat(v);
         let ci = |v: u64| L::splat_bits(v);
         // t = m 2^e with m in [sqrt(1/2), sqrt(2)). Integers travel as f64
@@ -163,7 +188,7 @@ unsafe fn pow_lanes<L: Lanes>(t: L, n: L) -> L {
         let z = s.mul(s);
         let mut p = c(1.0 / 23.0);
         for k in (0..11).rev() {
-            p = p.mul(z).add(c(1.0 / (2 * k + 1) as f64));
+            p = ma(p, z, c(1.0 / (2 * k + 1) as f64));
         }
         let y = n
             .mul(ef.mul(c(LN2_HI)))
@@ -174,7 +199,7 @@ unsafe fn pow_lanes<L: Lanes>(t: L, n: L) -> L {
         let r = y.sub(kf.mul(c(LN2_HI))).sub(kf.mul(c(LN2_LO)));
         let mut q = c(INV_FACT[14]);
         for &f in INV_FACT[..14].iter().rev() {
-            q = q.mul(r).add(c(f));
+            q = ma(q, r, c(f));
         }
         // 2^k: the low 12 bits of k + 1023 shifted into the exponent field
         // (k's bits sit in kt's mantissa, above them bit 51 and the
@@ -203,9 +228,42 @@ mod tests {
         assert_eq!(super::pow_pos(1.0, 0.76), 1.0);
     }
 
-    /// The SSE2 (two-lane), AVX2 (four-lane) and AVX-512 (eight-lane, the
-    /// default row where the CPU has it) versions give the scalar `pow_pos`
-    /// bit for bit, NaN included, on
+    /// The FMA row (AVX-512 with fused polynomials, where the CPU has
+    /// it) is not the reference's bits but as accurate: within 6 ulp of
+    /// `powf` (measured worst: see the message), NaN where T <= 0.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_fma_row_matches_powf() {
+        use std::arch::is_x86_feature_detected as has;
+        if !(has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("fma")) {
+            eprintln!("this CPU has no AVX-512 with FMA");
+            return;
+        }
+        let mut t: Vec<f64> = (0..100_003)
+            .map(|i| 0.05 + 20.0 * i as f64 / 100_000.0)
+            .collect();
+        t.extend([0.0, -1.0]);
+        let mut worst: f64 = 0.0;
+        for n in [0.5, 0.76, 1.5, 2.0] {
+            let mut mu = vec![0.0; t.len()];
+            // SAFETY: the CPU has AVX-512 F, DQ, VL and FMA (checked above).
+            unsafe { super::viscosity_row_avx512_fma(&t, 1.0, n, &mut mu) };
+            for (&ti, &mi) in t.iter().zip(&mu) {
+                if ti <= 0.0 {
+                    assert!(mi.is_nan(), "T = {ti}: {mi}");
+                    continue;
+                }
+                let want = ti.powf(n);
+                worst = worst.max(((mi - want) / want).abs());
+            }
+        }
+        eprintln!("worst relative error {worst:.2e}");
+        assert!(worst < 6.0 * f64::EPSILON, "{worst:e}");
+    }
+
+    /// The SSE2 (two-lane), AVX2 (four-lane) and AVX-512 (eight-lane)
+    /// versions, and the default row unless it is the FMA one, give the
+    /// scalar `pow_pos` bit for bit, NaN included, on
     /// rows whose lengths take every path: groups of four registers, single
     /// registers and single points (the last points of the row, where the
     /// special values sit).
@@ -216,7 +274,10 @@ mod tests {
             .collect();
         all.extend([1.0, 0.5, 2.0, f64::MIN_POSITIVE, 1e300, 0.0, -1.0]);
         type Row = fn(&[f64], f64, f64, &mut [f64]);
-        let mut rows: Vec<Row> = vec![super::viscosity_row];
+        let mut rows: Vec<Row> = Vec::new();
+        if !crate::ops::use_fma() {
+            rows.push(super::viscosity_row);
+        }
         // SAFETY: SSE2 is part of the x86_64 baseline.
         #[cfg(target_arch = "x86_64")]
         rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_sse2(t, mu_inf, n, mu) });
@@ -224,6 +285,14 @@ mod tests {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked on the line above).
             rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_avx2(t, mu_inf, n, mu) });
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has AVX-512 F, DQ and VL (checked above).
+            rows.push(|t, mu_inf, n, mu| unsafe { super::viscosity_row_avx512(t, mu_inf, n, mu) });
         }
         for len in [20_008, 20_007, 20_005, 20_001, 23, 15, 7, 3] {
             let t = &all[all.len() - len..];

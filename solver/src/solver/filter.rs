@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use crate::block::{Block, Field};
-use crate::ops::{self, End, G};
+use crate::ops::{self, End, G, madd};
 use crate::rhs;
 
 /// Rows `own` of a field in parallel tasks of `rhs::ROWS` rows.
@@ -39,6 +39,27 @@ pub(super) fn filter_block(b: &mut Block, eps: f64) {
     std::mem::swap(&mut b.q, &mut b.q0);
 }
 
+/// The 8th undivided difference sum_t C8[t] w(t) of 9 points. Without FMA
+/// term by term from 0 (the reference bits); with it, the symmetric pairs
+/// first (4 sums, 4 fused products and one product, not 9 and 9).
+#[inline(always)]
+fn d8<const FMA: bool>(w: impl Fn(usize) -> f64) -> f64 {
+    if FMA {
+        let s = madd::<FMA>(-56.0, w(3) + w(5), 70.0 * w(4));
+        let s = madd::<FMA>(28.0, w(2) + w(6), s);
+        let s = madd::<FMA>(-8.0, w(1) + w(7), s);
+        (w(0) + w(8)) + s
+    } else {
+        let mut s = 0.0;
+        for (t, ct) in C8.iter().enumerate() {
+            s += ct * w(t);
+        }
+        s
+    }
+}
+
+const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
+
 ops::simd_dispatch! {
     /// The filter of one task's rows (`rhs::ROWS` from row task * ROWS)
     /// of the four components of q into `outs`.
@@ -57,7 +78,7 @@ ops::simd_dispatch! {
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn filter_task_imp(
+fn filter_task_imp<const FMA: bool>(
     q: &[Field; 4],
     mut outs: [&mut [f64]; 4],
     task: usize,
@@ -68,7 +89,6 @@ fn filter_task_imp(
     eps: f64,
 ) {
     let in_range = |r: ops::Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
-    const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
     let s8 = -eps / 256.0;
     {
         {
@@ -98,11 +118,8 @@ fn filter_task_imp(
                         let w: [&[f64]; 9] = std::array::from_fn(|t| &qr[2 + t..2 + t + m]);
                         let (oi, qi) = (&mut o[6..6 + m], &qr[6..6 + m]);
                         for i in 0..m {
-                            let mut s = 0.0;
-                            for (t, ct) in C8.iter().enumerate() {
-                                s += ct * w[t][i];
-                            }
-                            oi[i] = qi[i] + s8 * s;
+                            let s = d8::<FMA>(|t| w[t][i]);
+                            oi[i] = madd::<FMA>(s8, s, qi[i]);
                         }
                     }
                     let j_i = j as isize;
@@ -112,11 +129,8 @@ fn filter_task_imp(
                             &q[r..r + nx]
                         });
                         for i in 0..nx {
-                            let mut s = 0.0;
-                            for (t, ct) in C8.iter().enumerate() {
-                                s += ct * w[t][i];
-                            }
-                            o[i] += s8 * s;
+                            let s = d8::<FMA>(|t| w[t][i]);
+                            o[i] = madd::<FMA>(s8, s, o[i]);
                         }
                         continue;
                     }
