@@ -34,7 +34,9 @@ fn bench_solver_json_on_the_tiny_grid() {
         "3",
     ]);
     assert!(v["cpu"].as_str().is_some_and(|c| !c.is_empty()), "{v}");
-    assert!(["avx512", "avx2", "sse2", "scalar"].contains(&v["isa"].as_str().unwrap()));
+    assert!(
+        ["avx512-fma", "avx512", "avx2", "sse2", "scalar"].contains(&v["isa"].as_str().unwrap())
+    );
     assert_eq!(v["repeats"], 3);
     for t in ["1", "2"] {
         let gb = v["triad_gb_s"][t].as_f64().unwrap();

@@ -205,6 +205,33 @@ fn single_block_equals_split_blocks() {
     assert!(worst < 1e-13, "{worst}");
 }
 
+/// The fused flux and divergence pass gives the same bits however the
+/// owned rows are split into parts (each part computes the flux rows
+/// beyond its ends again): parts of 1, 5 and 13 rows against one part per
+/// block, over 5 steps of a disturbed cavity flow with the actuator on,
+/// so that the rows at both walls, both interface sides and the part ends
+/// all take part.
+#[test]
+fn flux_parts_do_not_change_the_bits() {
+    let case = small_cavity("adiabatic");
+    let run = |part: Option<usize>| {
+        let mut s = Solver::new(&case).unwrap();
+        s.part_rows = part;
+        s.set_actuation(0.05);
+        for _ in 0..5 {
+            s.step().unwrap();
+        }
+        s.blocks()
+            .iter()
+            .flat_map(|b| b.q.iter().flat_map(|f| f.iter().map(|x| x.to_bits())))
+            .collect::<Vec<u64>>()
+    };
+    let one = run(Some(usize::MAX));
+    for part in [1, 5, 13] {
+        assert!(run(Some(part)) == one, "parts of {part} rows");
+    }
+}
+
 /// Paper grid (240 x 96 cavity, 1008 x 384 upper): ns per point per RK
 /// stage with 1 and 2 threads. Run with --ignored (takes ~a minute).
 #[test]

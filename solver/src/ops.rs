@@ -431,18 +431,77 @@ pub struct YGrid<'a> {
     pub inv_i: &'a [f64],
 }
 
+/// The rows the y-stencils of owned row j can read, [lo, hi]: the centred
+/// and interface stencil's j-3..j+3 (ghost rows below 0 or from ny), and
+/// the closures' first or last 9 rows near a physical end.
+pub fn y_rows(j: usize, ny: usize) -> (isize, isize) {
+    let (j, n) = (j as isize, ny as isize);
+    let mut lo = j - 3;
+    let mut hi = j + 3;
+    if j < 6 {
+        lo = lo.min(0);
+        hi = hi.max(8);
+    }
+    if n - 1 - j < 6 {
+        lo = lo.min(n - 9);
+        hi = hi.max(n - 1);
+    }
+    (lo, hi)
+}
+
+/// Most rows `y_rows` spans: 12 from ny = 12 on (j = 0: -3..8), ny + 6 below.
+pub const Y_ROWS_MAX: usize = 20;
+
+/// The rows `y_rows(j, ny)` of one field, wherever they are stored (a
+/// whole field with its ghost rows, or a ring of computed rows): `rows[r -
+/// lo]` is row r, each of nx values.
+#[derive(Clone, Copy)]
+pub struct YRows<'a> {
+    pub lo: isize,
+    pub rows: [&'a [f64]; Y_ROWS_MAX],
+}
+
+impl<'a> YRows<'a> {
+    /// Row r (of `y_rows`' range) from `get`.
+    pub fn gather(j: usize, ny: usize, get: impl Fn(isize) -> &'a [f64]) -> Self {
+        let (lo, hi) = y_rows(j, ny);
+        assert!(
+            (hi - lo + 1) as usize <= Y_ROWS_MAX,
+            "ny = {ny}: the y-stencils need more than {Y_ROWS_MAX} rows"
+        );
+        let mut rows: [&[f64]; Y_ROWS_MAX] = [&[]; Y_ROWS_MAX];
+        for r in lo..=hi {
+            rows[(r - lo) as usize] = get(r);
+        }
+        YRows { lo, rows }
+    }
+
+    /// The rows from a whole field (G ghost rows below and above, rows of
+    /// length nx).
+    pub fn of_field(field: &'a [f64], nx: usize, ny: usize, j: usize) -> Self {
+        Self::gather(j, ny, |r| {
+            let o = (r + G as isize) as usize * nx;
+            &field[o..o + nx]
+        })
+    }
+
+    #[inline]
+    fn row(&self, r: isize) -> &'a [f64] {
+        self.rows[(r - self.lo) as usize]
+    }
+}
+
 simd_dispatch! {
-    /// Owned row j of d/dy: `field` is the whole array (G ghost rows
-    /// below and above, rows of length nx). Columns inside `bot`/`top` use
-    /// the ghost (interface) stencil near that edge, the others the
-    /// boundary closure; each with its own inverse metric.
-    pub fn dy_row = dy_row_imp(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64])
+    /// Owned row j of d/dy from the rows `f` (`YRows` of j). Columns inside
+    /// `bot`/`top` use the ghost (interface) stencil near that edge, the
+    /// others the boundary closure; each with its own inverse metric.
+    pub fn dy_row = dy_row_imp(f: &YRows<'_>, y: &YGrid<'_>, j: usize, out: &mut [f64])
 }
 
 simd_dispatch! {
     /// `dy_row` fused with the divergence's update: out = -out - d/dy.
     pub fn dy_row_neg_sub = dy_row_neg_sub_imp(
-        field: &[f64],
+        f: &YRows<'_>,
         y: &YGrid<'_>,
         j: usize,
         out: &mut [f64],
@@ -450,18 +509,18 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn dy_row_imp<const FMA: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
-    dy_row_gen::<false, FMA>(field, y, j, out)
+fn dy_row_imp<const FMA: bool>(f: &YRows<'_>, y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<false, FMA>(f, y, j, out)
 }
 
 #[inline(always)]
-fn dy_row_neg_sub_imp<const FMA: bool>(field: &[f64], y: &YGrid<'_>, j: usize, out: &mut [f64]) {
-    dy_row_gen::<true, FMA>(field, y, j, out)
+fn dy_row_neg_sub_imp<const FMA: bool>(f: &YRows<'_>, y: &YGrid<'_>, j: usize, out: &mut [f64]) {
+    dy_row_gen::<true, FMA>(f, y, j, out)
 }
 
 #[inline(always)]
 fn dy_row_gen<const SUB: bool, const FMA: bool>(
-    field: &[f64],
+    f: &YRows<'_>,
     y: &YGrid<'_>,
     j: usize,
     out: &mut [f64],
@@ -472,8 +531,7 @@ fn dy_row_gen<const SUB: bool, const FMA: bool>(
     let (inv_b, inv_i) = (y.inv_b[j], y.inv_i[j]);
     let near_bot = j < 6;
     let near_top = ny - 1 - j < 6;
-    let row =
-        |r: isize| &field[((r + G as isize) as usize) * nx..((r + G as isize) as usize + 1) * nx];
+    let row = |r: isize| &f.row(r)[..nx];
     if !(near_bot || near_top) {
         let j = j as isize;
         let rows = [-3, -2, -1, 1, 2, 3].map(|o| row(j + o));

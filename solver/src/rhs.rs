@@ -1,12 +1,14 @@
-//! The Navier-Stokes right-hand side on one block, in two phases so the
-//! driver can exchange the y-fluxes across interfaces in between:
+//! The Navier-Stokes right-hand side on one block, in two parallel passes
+//! with the exchange of the interfaces' y-fluxes in between:
 //!
-//! 1. `primitives_and_fluxes`: u, v, T, p on all rows (ghosts included),
-//!    then per row mu, the velocity and temperature gradients, the total
-//!    fluxes F = F_inv - F_visc and G = G_inv - G_visc, and D_xi F.
-//! 2. `divergence`: dq/dt = -(1/x_xi) D_xi F - (1/y_eta) D_eta G + the
-//!    actuator body force rho a g (y-momentum) and its work rho v a g, then
-//!    per row the boundary conditions and (during a step) the RK update.
+//! 1. `primitives`: u, v, T, p on all rows (ghosts included); then
+//!    `edge_fluxes`: the y-fluxes of the rows the exchange sends.
+//! 2. `fluxes_and_divergence`: per row mu, the velocity and temperature
+//!    gradients, the total fluxes F = F_inv - F_visc and G = G_inv - G_visc
+//!    and D_xi F, kept in per-thread rings of rows; then dq/dt =
+//!    -(1/x_xi) D_xi F - (1/y_eta) D_eta G + the actuator body force
+//!    rho a g (y-momentum) and its work rho v a g, the boundary conditions
+//!    and (during a step) the RK update.
 //!
 //! The row kernels run as AVX-512 or AVX2 code where the CPU has it and as
 //! SSE2 code otherwise (`ops::simd_dispatch`), with the same bits every way.
@@ -47,9 +49,9 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
     })
 }
 
-/// The owned rows of a field in tasks of `ROWS` rows.
-fn row_tasks(f: &mut Field, nx: usize, ny: usize) -> rayon::slice::ChunksMut<'_, f64> {
-    f[G * nx..(G + ny) * nx].par_chunks_mut(ROWS * nx)
+/// The owned rows of a field in tasks of `rows` rows.
+fn row_tasks(f: &mut Field, nx: usize, ny: usize, rows: usize) -> rayon::slice::ChunksMut<'_, f64> {
+    f[G * nx..(G + ny) * nx].par_chunks_mut(rows * nx)
 }
 
 simd_dispatch! {
@@ -152,133 +154,186 @@ fn primitives_rows_imp<const FMA: bool>(
     }
 }
 
-/// Phase 1: primitives u, v, T, p (rows -3..ny+3, what the centred
-/// y-stencils at interfaces read), then in one fused pass per row the
-/// velocity and temperature gradients (in per-thread row buffers), the wall
-/// conditions on them, the total fluxes, G = G_inv - G_visc into `b.fy`
-/// and the x-derivative of F = F_inv - F_visc into `b.k` (its y-derivative
-/// and sign are added by `divergence`, after the y-flux exchange).
-pub fn primitives_and_fluxes(b: &mut Block, gas: &Gas) {
+/// Phase 1a: the primitives u, v, T, p on rows -3..ny+3 (what the
+/// centred y-stencils at interfaces read).
+pub fn primitives(b: &mut Block, gas: &Gas) {
     let nx = b.nx;
     let ny = b.ny;
-    let gm1 = gas.gamma - 1.0;
     let gamma = gas.gamma;
-    let (mu_inf, n) = (gas.mu_inf, gas.visc_exp);
+    let [r, ru, rv, re] = &b.q;
+    let lo = (G - 3) * nx;
+    let hi = (G + ny + 3) * nx;
+    b.u[lo..hi]
+        .par_chunks_mut(ROWS * nx)
+        .zip(b.v[lo..hi].par_chunks_mut(ROWS * nx))
+        .zip(b.t[lo..hi].par_chunks_mut(ROWS * nx))
+        .zip(b.p[lo..hi].par_chunks_mut(ROWS * nx))
+        .enumerate()
+        .for_each(|(task, (((u, v), t), p))| {
+            let o = lo + task * ROWS * nx;
+            let m = u.len();
+            let (r, ru, rv, re) = (&r[o..o + m], &ru[o..o + m], &rv[o..o + m], &re[o..o + m]);
+            primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
+        });
+}
+
+/// What the flux rows read of a block (borrowed apart from the fields the
+/// passes write).
+struct FluxRows<'a> {
+    nx: usize,
+    ny: usize,
+    yg: ops::YGrid<'a>,
+    kappa_f: f64,
+    mu_inf: f64,
+    visc_exp: f64,
+    wall: Wall,
+    walls: &'a [crate::block::WallPoint],
+    q: &'a [Field; 4],
+    u: &'a Field,
+    v: &'a Field,
+    t: &'a Field,
+    p: &'a Field,
+    inv_xxi: &'a [f64],
+}
+
+/// Values per point of `FluxRows::row`'s scratch: the six gradients, the
+/// x-fluxes F_1..3 and mu.
+const FLUX_SCRATCH: usize = 10;
+
+impl<'a> FluxRows<'a> {
+    fn of(b: &'a Block, gas: &Gas) -> Self {
+        FluxRows {
+            nx: b.nx,
+            ny: b.ny,
+            yg: ops::YGrid {
+                nx: b.nx,
+                ny: b.ny,
+                bot: b.bot,
+                top: b.top,
+                inv_b: &b.inv_yeta_b,
+                inv_i: &b.inv_yeta_i,
+            },
+            kappa_f: 1.0 / ((gas.gamma - 1.0) * gas.prandtl),
+            mu_inf: gas.mu_inf,
+            visc_exp: gas.visc_exp,
+            wall: gas.wall,
+            walls: &b.walls,
+            q: &b.q,
+            u: &b.u,
+            v: &b.v,
+            t: &b.t,
+            p: &b.p,
+            inv_xxi: &b.inv_xxi,
+        }
+    }
+
+    /// Owned row j's total y-fluxes G_1..3 into `g` and, with `dxf`, the
+    /// x-derivatives of F_0..3 (F_0 = rho u) times 1/x_xi: the velocity and
+    /// temperature gradients (in `buf`, `FLUX_SCRATCH` rows of nx), the
+    /// wall conditions on them, mu and the fluxes F = F_inv - F_visc and
+    /// G = G_inv - G_visc.
+    fn row(&self, j: usize, g: [&mut [f64]; 3], dxf: Option<[&mut [f64]; 4]>, buf: &mut [f64]) {
+        let nx = self.nx;
+        let o = (j + G) * nx;
+        let (grads, fx) = buf.split_at_mut(6 * nx);
+        let (fx, mu) = fx.split_at_mut(3 * nx);
+        let mut gr = grads.chunks_exact_mut(nx);
+        let [ux, uy, vx, vy, tx, ty] = std::array::from_fn(|_| gr.next().expect("6 rows"));
+        let mut fr = fx.chunks_exact_mut(nx);
+        let [f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("3 rows"));
+        for (src, dx, dy) in [
+            (self.u, &mut *ux, &mut *uy),
+            (self.v, &mut *vx, &mut *vy),
+            (self.t, &mut *tx, &mut *ty),
+        ] {
+            ops::dx_row(&src[o..o + nx], self.inv_xxi, dx);
+            ops::dy_row(&ops::YRows::of_field(src, nx, self.ny, j), &self.yg, j, dy);
+        }
+        // Wall conditions on the viscous fluxes: zero normal heat flux at
+        // adiabatic and slip walls, zero shear stress at slip walls
+        // (`walls` is sorted by index).
+        if self.wall != Wall::Isothermal {
+            let w0 = self.walls.partition_point(|w| w.idx < o);
+            for w in self.walls[w0..].iter().take_while(|w| w.idx < o + nx) {
+                let i = w.idx - o;
+                if w.horizontal {
+                    ty[i] = 0.0;
+                }
+                if w.vertical {
+                    tx[i] = 0.0;
+                }
+                if self.wall == Wall::Slip {
+                    uy[i] = 0.0;
+                    vx[i] = 0.0;
+                }
+            }
+        }
+        let [_, ru, rv, re] = self.q;
+        let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
+        let (u, v, t, p) = (
+            &self.u[o..o + nx],
+            &self.v[o..o + nx],
+            &self.t[o..o + nx],
+            &self.p[o..o + nx],
+        );
+        viscosity_row(t, self.mu_inf, self.visc_exp, mu);
+        let [g1, g2, g3] = g;
+        flux_row(
+            self.kappa_f,
+            [ru, rv, re, u, v, p, mu, ux, uy, vx, vy, tx, ty],
+            f1,
+            f2,
+            f3,
+            g1,
+            g2,
+            g3,
+        );
+        if let Some([k0, k1, k2, k3]) = dxf {
+            let ix = self.inv_xxi;
+            // F_0 = rho u itself.
+            ops::dx_row(ru, ix, k0);
+            ops::dx_row(f1, ix, k1);
+            ops::dx_row(f2, ix, k2);
+            ops::dx_row(f3, ix, k3);
+        }
+    }
+}
+
+/// Phase 1b: the y-fluxes G_1..3 of owned `rows` into `b.fy` (the rows
+/// an interface exchange copies into the neighbour's ghost rows; every
+/// other row's fluxes live only inside `fluxes_and_divergence`).
+pub fn edge_fluxes(b: &mut Block, gas: &Gas, rows: &[usize]) {
+    let nx = b.nx;
+    let mut fy = std::mem::take(&mut b.fy);
     {
-        let [r, ru, rv, re] = &b.q;
-        let lo = (G - 3) * nx;
-        let hi = (G + ny + 3) * nx;
-        b.u[lo..hi]
-            .par_chunks_mut(ROWS * nx)
-            .zip(b.v[lo..hi].par_chunks_mut(ROWS * nx))
-            .zip(b.t[lo..hi].par_chunks_mut(ROWS * nx))
-            .zip(b.p[lo..hi].par_chunks_mut(ROWS * nx))
-            .enumerate()
-            .for_each(|(task, (((u, v), t), p))| {
-                let o = lo + task * ROWS * nx;
-                let m = u.len();
-                let (r, ru, rv, re) = (&r[o..o + m], &ru[o..o + m], &rv[o..o + m], &re[o..o + m]);
-                primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
+        let fr = FluxRows::of(b, gas);
+        let [_, g1, g2, g3] = &mut fy;
+        let mut out: Vec<[&mut [f64]; 3]> = Vec::with_capacity(rows.len());
+        // Rows in increasing order, so each can be split off the rest.
+        let mut rest = [g1.as_mut_slice(), g2.as_mut_slice(), g3.as_mut_slice()];
+        let mut at = 0;
+        let mut sorted = rows.to_vec();
+        sorted.sort_unstable();
+        sorted.dedup();
+        for &j in &sorted {
+            let o = (j + G) * nx - at;
+            let parts = rest.map(|f| {
+                let (_, tail) = f.split_at_mut(o);
+                tail.split_at_mut(nx)
+            });
+            let [(a1, r1), (a2, r2), (a3, r3)] = parts;
+            out.push([a1, a2, a3]);
+            rest = [r1, r2, r3];
+            at = (j + G + 1) * nx;
+        }
+        sorted
+            .par_iter()
+            .zip(out.into_par_iter())
+            .for_each(|(&j, g)| {
+                with_scratch(FLUX_SCRATCH * nx, |buf| fr.row(j, g, None, buf));
             });
     }
-    // From the fields, not a method on `b`: fy and k are written below.
-    let yg = ops::YGrid {
-        nx,
-        ny,
-        bot: b.bot,
-        top: b.top,
-        inv_b: &b.inv_yeta_b,
-        inv_i: &b.inv_yeta_i,
-    };
-    let kappa_f = 1.0 / (gm1 * gas.prandtl);
-    let wall = gas.wall;
-    let walls = &b.walls;
-    let [_, ru, rv, re] = &b.q;
-    let (u, v, t, p) = (&b.u, &b.v, &b.t, &b.p);
-    let ix = &b.inv_xxi;
-    // fy[0] = rho v is not stored: `divergence` reads q[2].
-    let [_, g1, g2, g3] = &mut b.fy;
-    let [k0, k1, k2, k3] = &mut b.k;
-    row_tasks(g1, nx, ny)
-        .zip(row_tasks(g2, nx, ny))
-        .zip(row_tasks(g3, nx, ny))
-        .zip(row_tasks(k0, nx, ny))
-        .zip(row_tasks(k1, nx, ny))
-        .zip(row_tasks(k2, nx, ny))
-        .zip(row_tasks(k3, nx, ny))
-        .enumerate()
-        .for_each(|(task, ((((((g1, g2), g3), k0), k1), k2), k3))| {
-            with_scratch(10 * nx, |buf| {
-                let (grads, fx) = buf.split_at_mut(6 * nx);
-                let (fx, mu) = fx.split_at_mut(3 * nx);
-                let mut gr = grads.chunks_exact_mut(nx);
-                let [ux, uy, vx, vy, tx, ty] = std::array::from_fn(|_| gr.next().expect("6 rows"));
-                let mut fr = fx.chunks_exact_mut(nx);
-                let [f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("3 rows"));
-                for (jl, o_loc) in (0..g1.len() / nx).map(|jl| (jl, jl * nx)) {
-                    let j = task * ROWS + jl;
-                    let o = (j + G) * nx;
-                    for (src, dx, dy) in [
-                        (u, &mut *ux, &mut *uy),
-                        (v, &mut *vx, &mut *vy),
-                        (t, &mut *tx, &mut *ty),
-                    ] {
-                        ops::dx_row(&src[o..o + nx], ix, dx);
-                        ops::dy_row(src, &yg, j, dy);
-                    }
-                    // Wall conditions on the viscous fluxes: zero normal heat
-                    // flux at adiabatic and slip walls, zero shear stress at
-                    // slip walls (`walls` is sorted by index).
-                    if wall != Wall::Isothermal {
-                        let w0 = walls.partition_point(|w| w.idx < o);
-                        for w in walls[w0..].iter().take_while(|w| w.idx < o + nx) {
-                            let i = w.idx - o;
-                            if w.horizontal {
-                                ty[i] = 0.0;
-                            }
-                            if w.vertical {
-                                tx[i] = 0.0;
-                            }
-                            if wall == Wall::Slip {
-                                uy[i] = 0.0;
-                                vx[i] = 0.0;
-                            }
-                        }
-                    }
-                    let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
-                    let (u, v, t, p) = (&u[o..o + nx], &v[o..o + nx], &t[o..o + nx], &p[o..o + nx]);
-                    let r = o_loc..o_loc + nx;
-                    let (g1, g2, g3) = (&mut g1[r.clone()], &mut g2[r.clone()], &mut g3[r.clone()]);
-                    let (ux, uy, vx, vy, tx, ty) = (
-                        &ux[..nx],
-                        &uy[..nx],
-                        &vx[..nx],
-                        &vy[..nx],
-                        &tx[..nx],
-                        &ty[..nx],
-                    );
-                    let (f1, f2, f3) = (&mut f1[..nx], &mut f2[..nx], &mut f3[..nx]);
-                    viscosity_row(t, mu_inf, n, mu);
-                    let mu = &mu[..nx];
-                    flux_row(
-                        kappa_f,
-                        [ru, rv, re, u, v, p, mu, ux, uy, vx, vy, tx, ty],
-                        f1,
-                        f2,
-                        f3,
-                        g1,
-                        g2,
-                        g3,
-                    );
-                    let r = o_loc..o_loc + nx;
-                    // F_0 = rho u itself.
-                    ops::dx_row(ru, ix, &mut k0[r.clone()]);
-                    ops::dx_row(f1, ix, &mut k1[r.clone()]);
-                    ops::dx_row(f2, ix, &mut k2[r.clone()]);
-                    ops::dx_row(f3, ix, &mut k3[r]);
-                }
-            })
-        });
+    b.fy = fy;
 }
 
 /// One RK4 stage's update, applied row by row by `divergence`.
@@ -292,116 +347,193 @@ pub struct RkStage {
     pub dt: f64,
 }
 
-/// The four components of a field in parallel tasks of `ROWS` owned rows.
+/// The four components of a field in parallel tasks of `rows` owned rows.
 fn tasks4(
     f: &mut [Field; 4],
     nx: usize,
     ny: usize,
+    rows: usize,
 ) -> impl IndexedParallelIterator<Item = [&mut [f64]; 4]> {
     let [a, b, c, d] = f;
-    row_tasks(a, nx, ny)
-        .zip(row_tasks(b, nx, ny))
-        .zip(row_tasks(c, nx, ny))
-        .zip(row_tasks(d, nx, ny))
+    row_tasks(a, nx, ny, rows)
+        .zip(row_tasks(b, nx, ny, rows))
+        .zip(row_tasks(c, nx, ny, rows))
+        .zip(row_tasks(d, nx, ny, rows))
         .map(|(((a, b), c), d)| [a, b, c, d])
 }
 
-/// Phase 2, row by row in one parallel pass: dq/dt = -(x-derivative of F,
-/// left in `b.k` by phase 1) - the y-derivative of G, plus the actuator
-/// source, then the far-field penalties, sponge and wall conditions
-/// (`bc::row_rhs`), into `b.k`; with `rk`, also that RK stage's update of
-/// the row into `b.qn` (stage 0 first saves the row in q0). q itself is
-/// only read, as the y-stencils of rho v need neighbouring rows of it.
-pub fn divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>) {
+/// Slots of the per-thread rings of flux rows in `fluxes_and_divergence`:
+/// at most `y_rows`' span of computed rows is live at once (9 rows from
+/// ny = 12 on, ny below), and the x-flux derivatives of a row wait at most
+/// as long.
+const RING: usize = 12;
+
+/// Owned rows per parallel part of `fluxes_and_divergence`: one part per
+/// thread (at least 32 rows), as each part computes the fluxes of the 3
+/// rows beyond each of its ends again. Measured on the paper and medium
+/// grids (2 threads, 2026-12-24): parts of ny / 4 rows were no faster.
+pub fn part_rows(ny: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    ny.div_ceil(threads).max(32).min(ny)
+}
+
+/// Phase 2, the rest of the stage in one parallel pass over parts of the
+/// owned rows, each swept upwards in order with the flux rows it needs in
+/// per-thread rings (so that neither the y-fluxes nor the x-flux
+/// derivatives go to memory): the fluxes of each row as the y-stencils
+/// come to need it, then per row dq/dt = -(x-derivative of F) - the
+/// y-derivative of G (the ghost rows of G, and the shared top row's
+/// interface columns, from `b.fy` after the exchange of `edge_fluxes`'
+/// rows), plus the actuator source, then the far-field penalties, sponge
+/// and wall conditions (`bc::row_rhs`). With `rk`, that RK stage's update
+/// of the row into `b.qn` (stage 0 first saves the row in q0); without,
+/// dq/dt into `b.k`. q itself is only read. Parts are `part` rows
+/// (`part_rows`); each flux row is computed from the same values however
+/// the rows are split, so the result depends on neither the part size nor
+/// the thread count.
+pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>, part: usize) {
     let nx = b.nx;
     let ny = b.ny;
-    let (bot, top) = (b.bot, b.top);
-    // From the fields, not a method on `b`: k, q0, acc and qn are written
-    // below.
-    let yg = ops::YGrid {
-        nx,
-        ny,
-        bot,
-        top,
-        inv_b: &b.inv_yeta_b,
-        inv_i: &b.inv_yeta_i,
-    };
-    let fy = &b.fy;
-    let (rho, rv, v, act) = (&b.q[0], &b.q[2], &b.v, &b.act);
-    let act_runs = &b.act_runs;
-    let view = bc::BcView {
-        nx,
-        ny,
-        q: &b.q,
-        u: &b.u,
-        v: &b.v,
-        p: &b.p,
-        target: &b.target,
-        sigma: &b.sigma,
-        inv_xxi: &b.inv_xxi,
-        inv_yeta_b: &b.inv_yeta_b,
-        edges: b.edges,
-        bot,
-        top,
-        walls: &b.walls,
-        sponge_runs: &b.sponge_runs,
-    };
-    let q = &b.q;
-    tasks4(&mut b.k, nx, ny)
-        .zip(tasks4(&mut b.q0, nx, ny))
-        .zip(tasks4(&mut b.acc, nx, ny))
-        .zip(tasks4(&mut b.qn, nx, ny))
-        .enumerate()
-        .for_each(|(task, (((mut ks, q0s), accs), qns))| {
-            for jl in 0..ks[0].len() / nx {
-                let j = task * ROWS + jl;
-                let o = (j + G) * nx;
-                let r = jl * nx..(jl + 1) * nx;
-                for (c, kc) in ks.iter_mut().enumerate() {
-                    // G_0 = rho v: the state's ghost rows hold the
-                    // neighbour's values as fy's would.
-                    let g = if c == 0 { rv } else { &fy[c] };
-                    ops::dy_row_neg_sub(g, &yg, j, &mut kc[r.clone()]);
-                }
-                if a != 0.0 {
-                    let (act, rho, v) = (&act[o..o + nx], &rho[o..o + nx], &v[o..o + nx]);
-                    let [_, _, k2, k3] = &mut ks;
-                    let (k2, k3) = (&mut k2[r.clone()], &mut k3[r.clone()]);
-                    // Only where the profile exceeds 1e-14 (`act_runs`).
-                    for &(c0, c1) in &act_runs[j] {
-                        for i in c0..c1 {
-                            let f = rho[i] * a * act[i];
-                            k2[i] += f;
-                            k3[i] += f * v[i];
+    let part = part.clamp(1, ny);
+    let mut k = std::mem::take(&mut b.k);
+    let mut q0 = std::mem::take(&mut b.q0);
+    let mut acc = std::mem::take(&mut b.acc);
+    let mut qn = std::mem::take(&mut b.qn);
+    {
+        let b = &*b;
+        let fr = FluxRows::of(b, gas);
+        let view = bc::BcView {
+            nx,
+            ny,
+            q: &b.q,
+            u: &b.u,
+            v: &b.v,
+            p: &b.p,
+            target: &b.target,
+            sigma: &b.sigma,
+            inv_xxi: &b.inv_xxi,
+            inv_yeta_b: &b.inv_yeta_b,
+            edges: b.edges,
+            bot: b.bot,
+            top: b.top,
+            walls: &b.walls,
+            sponge_runs: &b.sponge_runs,
+        };
+        let shared_top = if b.top_row_shared { b.top } else { None };
+        let fy_row = |c: usize, r: isize| {
+            let o = (r + G as isize) as usize * nx;
+            &b.fy[c][o..o + nx]
+        };
+        tasks4(&mut k, nx, ny, part)
+            .zip(tasks4(&mut q0, nx, ny, part))
+            .zip(tasks4(&mut acc, nx, ny, part))
+            .zip(tasks4(&mut qn, nx, ny, part))
+            .enumerate()
+            .for_each(|(task, (((mut ks, q0s), accs), qns))| {
+                let p0 = task * part;
+                let p1 = p0 + ks[0].len() / nx;
+                with_scratch((FLUX_SCRATCH + 7 * RING) * nx, |buf| {
+                    let (fbuf, rings) = buf.split_at_mut(FLUX_SCRATCH * nx);
+                    let (gring, dring) = rings.split_at_mut(3 * RING * nx);
+                    let mut held = [usize::MAX; RING];
+                    // The next flux row to compute.
+                    let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
+                    for j in p0..p1 {
+                        let hi = (ops::y_rows(j, ny).1 as usize).min(ny - 1);
+                        while next <= hi {
+                            let r = next;
+                            let s = r % RING;
+                            let g: [&mut [f64]; 3] = {
+                                let mut it = gring.chunks_exact_mut(nx).skip(3 * s);
+                                std::array::from_fn(|_| it.next().expect("ring slot"))
+                            };
+                            let d = (p0..p1).contains(&r).then(|| {
+                                let mut it = dring.chunks_exact_mut(nx).skip(4 * s);
+                                std::array::from_fn(|_| it.next().expect("ring slot"))
+                            });
+                            fr.row(r, g, d, fbuf);
+                            if r == ny - 1
+                                && let Some((c0, c1)) = shared_top
+                            {
+                                // The neighbour's values, as the exchange
+                                // left them in fy's shared row.
+                                for c in 0..3 {
+                                    let o = (3 * s + c) * nx;
+                                    gring[o + c0..o + c1]
+                                        .copy_from_slice(&fy_row(c + 1, r as isize)[c0..c1]);
+                                }
+                            }
+                            held[s] = r;
+                            next += 1;
+                        }
+                        let gring = &*gring;
+                        let g_rows = |c: usize| {
+                            ops::YRows::gather(j, ny, |r| {
+                                if r < 0 || r >= ny as isize {
+                                    return fy_row(c, r);
+                                }
+                                let s = r as usize % RING;
+                                assert_eq!(held[s], r as usize, "flux ring: row {r} not held");
+                                let o = (3 * s + c - 1) * nx;
+                                &gring[o..o + nx]
+                            })
+                        };
+                        let s = j % RING;
+                        let mut kr: [&mut [f64]; 4] = {
+                            let mut it = dring.chunks_exact_mut(nx).skip(4 * s);
+                            std::array::from_fn(|_| it.next().expect("ring slot"))
+                        };
+                        for (c, kc) in kr.iter_mut().enumerate() {
+                            // G_0 = rho v: the state's ghost rows hold the
+                            // neighbour's values as fy's would.
+                            let rows = if c == 0 {
+                                ops::YRows::of_field(&b.q[2], nx, ny, j)
+                            } else {
+                                g_rows(c)
+                            };
+                            ops::dy_row_neg_sub(&rows, &fr.yg, j, kc);
+                        }
+                        let o = (j + G) * nx;
+                        if a != 0.0 {
+                            let (act, rho, v) =
+                                (&b.act[o..o + nx], &b.q[0][o..o + nx], &b.v[o..o + nx]);
+                            let [_, _, k2, k3] = &mut kr;
+                            // Only where the profile exceeds 1e-14 (`act_runs`).
+                            for &(c0, c1) in &b.act_runs[j] {
+                                for i in c0..c1 {
+                                    let f = rho[i] * a * act[i];
+                                    k2[i] += f;
+                                    k3[i] += f * v[i];
+                                }
+                            }
+                        }
+                        {
+                            let [k0, k1, k2, k3] = &mut kr;
+                            bc::row_rhs(&view, gas, j, [k0, k1, k2, k3]);
+                        }
+                        let jl = j - p0;
+                        let r = jl * nx..(jl + 1) * nx;
+                        for c in 0..4 {
+                            match rk {
+                                Some(rk) => rk_row(
+                                    rk,
+                                    &b.q[c][o..o + nx],
+                                    kr[c],
+                                    &mut q0s[c][r.clone()],
+                                    &mut accs[c][r.clone()],
+                                    &mut qns[c][r.clone()],
+                                ),
+                                None => ks[c][r.clone()].copy_from_slice(kr[c]),
+                            }
                         }
                     }
-                }
-                let [k0, k1, k2, k3] = &mut ks;
-                bc::row_rhs(
-                    &view,
-                    gas,
-                    j,
-                    [
-                        &mut k0[r.clone()],
-                        &mut k1[r.clone()],
-                        &mut k2[r.clone()],
-                        &mut k3[r.clone()],
-                    ],
-                );
-                if let Some(rk) = rk {
-                    for c in 0..4 {
-                        rk_row(
-                            rk,
-                            &q[c][o..o + nx],
-                            &ks[c][r.clone()],
-                            &mut q0s[c][r.clone()],
-                            &mut accs[c][r.clone()],
-                            &mut qns[c][r.clone()],
-                        );
-                    }
-                }
-            }
-        });
+                })
+            });
+    }
+    b.k = k;
+    b.q0 = q0;
+    b.acc = acc;
+    b.qn = qn;
 }
 
 simd_dispatch! {

@@ -62,6 +62,9 @@ pub struct Solver {
     names: Vec<String>,
     /// Where each probe is, (x, y) in units of D.
     coords: Vec<[f64; 2]>,
+    /// For tests: the owned rows per part of `rhs::fluxes_and_divergence`
+    /// (else `rhs::part_rows`, from the thread count).
+    pub(crate) part_rows: Option<usize>,
 }
 
 impl Solver {

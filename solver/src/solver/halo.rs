@@ -40,6 +40,20 @@ impl Solver {
     }
 }
 
+/// The owned rows of `b` whose y-fluxes `exchange_fy` copies into a
+/// neighbour's ghost rows: rows 0..3 under a bottom interface, ny-4..ny-1
+/// under a top one (`copy_rows`' sources at depth 3).
+pub(super) fn fy_source_rows(b: &Block) -> Vec<usize> {
+    let mut rows = Vec::new();
+    if b.bot.is_some() {
+        rows.extend(0..3);
+    }
+    if b.top.is_some() {
+        rows.extend(b.ny - 4..b.ny - 1);
+    }
+    rows
+}
+
 fn pair(blocks: &mut [Block], lower: usize, upper: usize) -> (&mut Block, &mut Block) {
     if lower < upper {
         let (a, b) = blocks.split_at_mut(upper);

@@ -5,7 +5,7 @@
 
 use rayon::prelude::*;
 
-use super::{Solver, SolverError, filter};
+use super::{Solver, SolverError, filter, halo};
 use crate::bc;
 use crate::ops::G;
 use crate::rhs;
@@ -24,11 +24,13 @@ impl Solver {
     fn stage(&mut self, rk: Option<rhs::RkStage>) {
         self.exchange_q();
         let gas = self.gas;
-        self.blocks
-            .par_iter_mut()
-            .for_each(|b| rhs::primitives_and_fluxes(b, &gas));
+        self.blocks.par_iter_mut().for_each(|b| {
+            rhs::primitives(b, &gas);
+            rhs::edge_fluxes(b, &gas, &halo::fy_source_rows(b));
+        });
         self.exchange_fy();
         let a = self.a;
+        let part = self.part_rows;
         self.blocks.par_iter_mut().for_each(|b| {
             if rk.is_some_and(|rk| rk.stage == 0) {
                 // q0 and qn as full copies of q: their ghost rows become
@@ -42,7 +44,8 @@ impl Solver {
                     }
                 }
             }
-            rhs::divergence(b, a, &gas, rk);
+            let part = part.unwrap_or_else(|| rhs::part_rows(b.ny));
+            rhs::fluxes_and_divergence(b, a, &gas, rk, part);
             if rk.is_some() {
                 std::mem::swap(&mut b.q, &mut b.qn);
             }

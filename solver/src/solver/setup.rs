@@ -174,6 +174,7 @@ impl Solver {
             probes: Vec::new(),
             names: Vec::new(),
             coords: Vec::new(),
+            part_rows: None,
         };
         s.init_fields()?;
         // Probes: the sensor first.
