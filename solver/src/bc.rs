@@ -27,9 +27,6 @@ pub(crate) struct BcView<'a> {
     pub nx: usize,
     pub ny: usize,
     pub q: &'a [Field; 4],
-    pub u: &'a Field,
-    pub v: &'a Field,
-    pub p: &'a Field,
     pub target: &'a [Field; 4],
     pub sigma: &'a Field,
     pub inv_xxi: &'a [f64],
@@ -41,13 +38,20 @@ pub(crate) struct BcView<'a> {
     pub sponge_runs: &'a [Vec<(usize, usize)>],
 }
 
-/// The far-field penalty at flat index `idx` (outward normal (nxo, nyo),
-/// spacing h): what to subtract from k there.
+/// The far-field penalty at flat index `idx`, where the primitives are
+/// `(u, v, p)` (outward normal (nxo, nyo), spacing h): what to subtract
+/// from k there.
 #[inline]
-fn penalty(b: &BcView, idx: usize, nxo: f64, nyo: f64, h: f64, gamma: f64) -> [f64; 4] {
+fn penalty(
+    b: &BcView,
+    idx: usize,
+    (u, v, p): (f64, f64, f64),
+    (nxo, nyo): (f64, f64),
+    h: f64,
+    gamma: f64,
+) -> [f64; 4] {
     let pen = 1.0 / (ops::H[0] * h);
     let rho = b.q[0][idx];
-    let (u, v, p) = (b.u[idx], b.v[idx], b.p[idx]);
     let tr = b.target[0][idx];
     let tu = b.target[1][idx] / tr;
     let tv = b.target[2][idx] / tr;
@@ -84,9 +88,11 @@ fn penalty(b: &BcView, idx: usize, nxo: f64, nyo: f64, h: f64, gamma: f64) -> [f
 /// right-hand side (`k`: that row of the four components), in this order
 /// at each point: left, right, top and bottom penalties, sponge, walls.
 /// Row-wise so that the divergence pass applies them while the row is in
-/// cache, in parallel.
-pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
+/// cache, in parallel. `uvp`: the row's u, v and p.
+pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4], uvp: [&[f64]; 3]) {
     let (nx, ny) = (b.nx, b.ny);
+    let [u, v, p] = uvp;
+    let at = |i: usize| (u[i], v[i], p[i]);
     let gamma = gas.gamma;
     let o = (j + G) * nx;
     let [k0, k1, k2, k3] = k.map(|r| &mut r[..nx]);
@@ -98,18 +104,21 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
     };
     if b.edges.left == EdgeKind::Far {
         let h = 1.0 / b.inv_xxi[0];
-        sub(0, penalty(b, o, -1.0, 0.0, h, gamma));
+        sub(0, penalty(b, o, at(0), (-1.0, 0.0), h, gamma));
     }
     if b.edges.right == EdgeKind::Far {
         let h = 1.0 / b.inv_xxi[nx - 1];
-        sub(nx - 1, penalty(b, o + nx - 1, 1.0, 0.0, h, gamma));
+        sub(
+            nx - 1,
+            penalty(b, o + nx - 1, at(nx - 1), (1.0, 0.0), h, gamma),
+        );
     }
     let in_range = |r: Cols, i: usize| r.is_some_and(|(a, c)| i >= a && i < c);
     if b.edges.top == EdgeKind::Far && j == ny - 1 {
         let h = 1.0 / b.inv_yeta_b[ny - 1];
         for i in 0..nx {
             if !in_range(b.top, i) {
-                sub(i, penalty(b, o + i, 0.0, 1.0, h, gamma));
+                sub(i, penalty(b, o + i, at(i), (0.0, 1.0), h, gamma));
             }
         }
     }
@@ -117,7 +126,7 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4]) {
         let h = 1.0 / b.inv_yeta_b[0];
         for i in 0..nx {
             if !in_range(b.bot, i) {
-                sub(i, penalty(b, o + i, 0.0, -1.0, h, gamma));
+                sub(i, penalty(b, o + i, at(i), (0.0, -1.0), h, gamma));
             }
         }
     }

@@ -58,11 +58,8 @@ pub struct Block {
     pub q0: [Field; 4],
     pub acc: [Field; 4],
     pub k: [Field; 4],
-    // Primitives (mu and the gradients live in per-thread row buffers).
-    pub u: Field,
-    pub v: Field,
-    pub t: Field,
-    pub p: Field,
+    // The primitives, mu, the gradients and the fluxes of most rows live
+    // in per-thread rings of rows (`rhs`), never as whole fields.
     /// The next RK stage's state (swapped with q after each stage).
     pub qn: [Field; 4],
     /// Total (inviscid minus viscous) y-fluxes; [0] stays empty (rho v is
@@ -161,10 +158,6 @@ impl Block {
             q0: z4(),
             acc: z4(),
             k: z4(),
-            u: z(),
-            v: z(),
-            t: z(),
-            p: z(),
             qn: z4(),
             fy: [Vec::new(), z(), z(), z()],
             target: z4(),

@@ -1,11 +1,12 @@
-//! The Navier-Stokes right-hand side on one block, in two parallel passes
-//! with the exchange of the interfaces' y-fluxes in between:
+//! The Navier-Stokes right-hand side on one block, in two passes with the
+//! exchange of the interfaces' y-fluxes in between:
 //!
-//! 1. `primitives`: u, v, T, p on all rows (ghosts included); then
-//!    `edge_fluxes`: the y-fluxes of the rows the exchange sends.
-//! 2. `fluxes_and_divergence`: per row mu, the velocity and temperature
-//!    gradients, the total fluxes F = F_inv - F_visc and G = G_inv - G_visc
-//!    and D_xi F, kept in per-thread rings of rows; then dq/dt =
+//! 1. `edge_fluxes`: the y-fluxes of the rows the exchange sends.
+//! 2. `fluxes_and_divergence`, in parallel: per row u, v, T, p, mu, the
+//!    velocity and temperature gradients, the total fluxes F = F_inv -
+//!    F_visc and G = G_inv - G_visc and D_xi F, kept in per-thread rings of
+//!    rows (so the stage reads the state and writes the RK fields, and
+//!    nothing else goes to memory); then dq/dt =
 //!    -(1/x_xi) D_xi F - (1/y_eta) D_eta G + the actuator body force
 //!    rho a g (y-momentum) and its work rho v a g, the boundary conditions
 //!    and (during a step) the RK update.
@@ -154,27 +155,65 @@ fn primitives_rows_imp<const FMA: bool>(
     }
 }
 
-/// Phase 1a: the primitives u, v, T, p on rows -3..ny+3 (what the
-/// centred y-stencils at interfaces read).
-pub fn primitives(b: &mut Block, gas: &Gas) {
-    let nx = b.nx;
-    let ny = b.ny;
-    let gamma = gas.gamma;
-    let [r, ru, rv, re] = &b.q;
-    let lo = (G - 3) * nx;
-    let hi = (G + ny + 3) * nx;
-    b.u[lo..hi]
-        .par_chunks_mut(ROWS * nx)
-        .zip(b.v[lo..hi].par_chunks_mut(ROWS * nx))
-        .zip(b.t[lo..hi].par_chunks_mut(ROWS * nx))
-        .zip(b.p[lo..hi].par_chunks_mut(ROWS * nx))
-        .enumerate()
-        .for_each(|(task, (((u, v), t), p))| {
-            let o = lo + task * ROWS * nx;
-            let m = u.len();
-            let (r, ru, rv, re) = (&r[o..o + m], &ru[o..o + m], &rv[o..o + m], &re[o..o + m]);
-            primitives_rows(gamma, [r, ru, rv, re], u, v, t, p);
-        });
+/// Slots of the per-thread ring of primitive rows: the rows live at once
+/// span at most 17 (j = 0 of a block with ny = 12..14 holds rows -3..13
+/// for its flux rows 0..8), so a row is computed once per pass.
+const PRIM_RING: usize = 18;
+
+/// Values per point of a `PrimRing`'s buffer.
+const PRIM_SCRATCH: usize = 4 * PRIM_RING;
+
+/// A ring of rows of the primitives u, v, T, p (rows -3..ny+2: the
+/// centred y-stencils at interfaces read 3 ghost rows), each computed from
+/// q when first asked for. They never go to memory as whole fields.
+struct PrimRing<'s> {
+    nx: usize,
+    buf: &'s mut [f64],
+    held: [isize; PRIM_RING],
+}
+
+impl<'s> PrimRing<'s> {
+    fn new(nx: usize, buf: &'s mut [f64]) -> Self {
+        PrimRing {
+            nx,
+            buf: &mut buf[..PRIM_SCRATCH * nx],
+            held: [isize::MIN; PRIM_RING],
+        }
+    }
+
+    fn slot(r: isize) -> usize {
+        (r + 3) as usize % PRIM_RING
+    }
+
+    /// Row r's primitives, computed unless held.
+    fn ensure(&mut self, q: &[Field; 4], gamma: f64, r: isize) {
+        let s = Self::slot(r);
+        if self.held[s] == r {
+            return;
+        }
+        let nx = self.nx;
+        let o = (r + G as isize) as usize * nx;
+        let mut rows = self.buf[4 * s * nx..4 * (s + 1) * nx].chunks_exact_mut(nx);
+        let [u, v, t, p] = std::array::from_fn(|_| rows.next().expect("4 rows"));
+        primitives_rows(gamma, q.each_ref().map(|f| &f[o..o + nx]), u, v, t, p);
+        self.held[s] = r;
+    }
+
+    /// The primitives that flux row j reads: rows `y_rows(j)`.
+    fn ensure_for(&mut self, q: &[Field; 4], gamma: f64, j: usize, ny: usize) {
+        let (lo, hi) = ops::y_rows(j, ny);
+        for r in lo..=hi {
+            self.ensure(q, gamma, r);
+        }
+    }
+
+    /// Component c (u, v, T, p) of row r, which must be held.
+    fn get(&self, c: usize, r: isize) -> &[f64] {
+        let s = Self::slot(r);
+        assert_eq!(self.held[s], r, "primitive ring: row {r} not held");
+        let o = (4 * s + c) * self.nx;
+        &self.buf[o..o + self.nx]
+    }
 }
 
 /// What the flux rows read of a block (borrowed apart from the fields the
@@ -188,11 +227,8 @@ struct FluxRows<'a> {
     visc_exp: f64,
     wall: Wall,
     walls: &'a [crate::block::WallPoint],
+    gamma: f64,
     q: &'a [Field; 4],
-    u: &'a Field,
-    v: &'a Field,
-    t: &'a Field,
-    p: &'a Field,
     inv_xxi: &'a [f64],
 }
 
@@ -218,11 +254,8 @@ impl<'a> FluxRows<'a> {
             visc_exp: gas.visc_exp,
             wall: gas.wall,
             walls: &b.walls,
+            gamma: gas.gamma,
             q: &b.q,
-            u: &b.u,
-            v: &b.v,
-            t: &b.t,
-            p: &b.p,
             inv_xxi: &b.inv_xxi,
         }
     }
@@ -231,9 +264,18 @@ impl<'a> FluxRows<'a> {
     /// x-derivatives of F_0..3 (F_0 = rho u) times 1/x_xi: the velocity and
     /// temperature gradients (in `buf`, `FLUX_SCRATCH` rows of nx), the
     /// wall conditions on them, mu and the fluxes F = F_inv - F_visc and
-    /// G = G_inv - G_visc.
-    fn row(&self, j: usize, g: [&mut [f64]; 3], dxf: Option<[&mut [f64]; 4]>, buf: &mut [f64]) {
+    /// G = G_inv - G_visc. The primitives come from `pr`, which must hold
+    /// rows `y_rows(j)` (`PrimRing::ensure_for`).
+    fn row(
+        &self,
+        j: usize,
+        pr: &PrimRing<'_>,
+        g: [&mut [f64]; 3],
+        dxf: Option<[&mut [f64]; 4]>,
+        buf: &mut [f64],
+    ) {
         let nx = self.nx;
+        let ji = j as isize;
         let o = (j + G) * nx;
         let (grads, fx) = buf.split_at_mut(6 * nx);
         let (fx, mu) = fx.split_at_mut(3 * nx);
@@ -241,13 +283,14 @@ impl<'a> FluxRows<'a> {
         let [ux, uy, vx, vy, tx, ty] = std::array::from_fn(|_| gr.next().expect("6 rows"));
         let mut fr = fx.chunks_exact_mut(nx);
         let [f1, f2, f3] = std::array::from_fn(|_| fr.next().expect("3 rows"));
-        for (src, dx, dy) in [
-            (self.u, &mut *ux, &mut *uy),
-            (self.v, &mut *vx, &mut *vy),
-            (self.t, &mut *tx, &mut *ty),
+        for (c, dx, dy) in [
+            (0, &mut *ux, &mut *uy),
+            (1, &mut *vx, &mut *vy),
+            (2, &mut *tx, &mut *ty),
         ] {
-            ops::dx_row(&src[o..o + nx], self.inv_xxi, dx);
-            ops::dy_row(&ops::YRows::of_field(src, nx, self.ny, j), &self.yg, j, dy);
+            ops::dx_row(pr.get(c, ji), self.inv_xxi, dx);
+            let rows = ops::YRows::gather(j, self.ny, |r| pr.get(c, r));
+            ops::dy_row(&rows, &self.yg, j, dy);
         }
         // Wall conditions on the viscous fluxes: zero normal heat flux at
         // adiabatic and slip walls, zero shear stress at slip walls
@@ -270,12 +313,7 @@ impl<'a> FluxRows<'a> {
         }
         let [_, ru, rv, re] = self.q;
         let (ru, rv, re) = (&ru[o..o + nx], &rv[o..o + nx], &re[o..o + nx]);
-        let (u, v, t, p) = (
-            &self.u[o..o + nx],
-            &self.v[o..o + nx],
-            &self.t[o..o + nx],
-            &self.p[o..o + nx],
-        );
+        let [u, v, t, p] = std::array::from_fn(|c| pr.get(c, ji));
         viscosity_row(t, self.mu_inf, self.visc_exp, mu);
         let [g1, g2, g3] = g;
         flux_row(
@@ -299,39 +337,25 @@ impl<'a> FluxRows<'a> {
     }
 }
 
-/// Phase 1b: the y-fluxes G_1..3 of owned `rows` into `b.fy` (the rows
-/// an interface exchange copies into the neighbour's ghost rows; every
-/// other row's fluxes live only inside `fluxes_and_divergence`).
+/// Phase 1: the y-fluxes G_1..3 of owned `rows` into `b.fy` (the rows an
+/// interface exchange copies into the neighbour's ghost rows; every other
+/// row's fluxes live only inside `fluxes_and_divergence`).
 pub fn edge_fluxes(b: &mut Block, gas: &Gas, rows: &[usize]) {
     let nx = b.nx;
     let mut fy = std::mem::take(&mut b.fy);
     {
         let fr = FluxRows::of(b, gas);
         let [_, g1, g2, g3] = &mut fy;
-        let mut out: Vec<[&mut [f64]; 3]> = Vec::with_capacity(rows.len());
-        // Rows in increasing order, so each can be split off the rest.
-        let mut rest = [g1.as_mut_slice(), g2.as_mut_slice(), g3.as_mut_slice()];
-        let mut at = 0;
-        let mut sorted = rows.to_vec();
-        sorted.sort_unstable();
-        sorted.dedup();
-        for &j in &sorted {
-            let o = (j + G) * nx - at;
-            let parts = rest.map(|f| {
-                let (_, tail) = f.split_at_mut(o);
-                tail.split_at_mut(nx)
-            });
-            let [(a1, r1), (a2, r2), (a3, r3)] = parts;
-            out.push([a1, a2, a3]);
-            rest = [r1, r2, r3];
-            at = (j + G + 1) * nx;
-        }
-        sorted
-            .par_iter()
-            .zip(out.into_par_iter())
-            .for_each(|(&j, g)| {
-                with_scratch(FLUX_SCRATCH * nx, |buf| fr.row(j, g, None, buf));
-            });
+        with_scratch((FLUX_SCRATCH + PRIM_SCRATCH) * nx, |buf| {
+            let (fbuf, pbuf) = buf.split_at_mut(FLUX_SCRATCH * nx);
+            let mut pr = PrimRing::new(nx, pbuf);
+            for &j in rows {
+                pr.ensure_for(fr.q, fr.gamma, j, fr.ny);
+                let o = (j + G) * nx;
+                let g = [&mut g1[o..o + nx], &mut g2[o..o + nx], &mut g3[o..o + nx]];
+                fr.row(j, &pr, g, None, fbuf);
+            }
+        });
     }
     b.fy = fy;
 }
@@ -406,9 +430,6 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
             nx,
             ny,
             q: &b.q,
-            u: &b.u,
-            v: &b.v,
-            p: &b.p,
             target: &b.target,
             sigma: &b.sigma,
             inv_xxi: &b.inv_xxi,
@@ -432,9 +453,11 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
             .for_each(|(task, (((mut ks, q0s), accs), qns))| {
                 let p0 = task * part;
                 let p1 = p0 + ks[0].len() / nx;
-                with_scratch((FLUX_SCRATCH + 7 * RING) * nx, |buf| {
+                with_scratch((FLUX_SCRATCH + 7 * RING + PRIM_SCRATCH) * nx, |buf| {
                     let (fbuf, rings) = buf.split_at_mut(FLUX_SCRATCH * nx);
-                    let (gring, dring) = rings.split_at_mut(3 * RING * nx);
+                    let (gring, rings) = rings.split_at_mut(3 * RING * nx);
+                    let (dring, pbuf) = rings.split_at_mut(4 * RING * nx);
+                    let mut pr = PrimRing::new(nx, pbuf);
                     let mut held = [usize::MAX; RING];
                     // The next flux row to compute.
                     let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
@@ -451,7 +474,8 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
                                 let mut it = dring.chunks_exact_mut(nx).skip(4 * s);
                                 std::array::from_fn(|_| it.next().expect("ring slot"))
                             });
-                            fr.row(r, g, d, fbuf);
+                            pr.ensure_for(&b.q, gas.gamma, r, ny);
+                            fr.row(r, &pr, g, d, fbuf);
                             if r == ny - 1
                                 && let Some((c0, c1)) = shared_top
                             {
@@ -494,9 +518,10 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
                             ops::dy_row_neg_sub(&rows, &fr.yg, j, kc);
                         }
                         let o = (j + G) * nx;
+                        let ji = j as isize;
                         if a != 0.0 {
                             let (act, rho, v) =
-                                (&b.act[o..o + nx], &b.q[0][o..o + nx], &b.v[o..o + nx]);
+                                (&b.act[o..o + nx], &b.q[0][o..o + nx], pr.get(1, ji));
                             let [_, _, k2, k3] = &mut kr;
                             // Only where the profile exceeds 1e-14 (`act_runs`).
                             for &(c0, c1) in &b.act_runs[j] {
@@ -509,7 +534,8 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
                         }
                         {
                             let [k0, k1, k2, k3] = &mut kr;
-                            bc::row_rhs(&view, gas, j, [k0, k1, k2, k3]);
+                            let uvp = [0, 1, 3].map(|c| pr.get(c, ji));
+                            bc::row_rhs(&view, gas, j, [k0, k1, k2, k3], uvp);
                         }
                         let jl = j - p0;
                         let r = jl * nx..(jl + 1) * nx;

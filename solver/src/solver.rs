@@ -16,7 +16,7 @@ mod plant;
 mod probes;
 mod setup;
 
-pub use bench::{BenchResult, DOUBLES_PER_POINT, bench, bench_rhs};
+pub use bench::{BenchResult, DOUBLES_PER_POINT, STREAMED_PER_POINT_STAGE, bench, bench_rhs};
 
 use crate::block::Block;
 use crate::case::{Case, CaseError};

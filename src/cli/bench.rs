@@ -174,10 +174,10 @@ fn solver(args: &Args) -> Result<()> {
             sorted.sort_by(f64::total_cmp);
             let (min, median) = (sorted[0], sorted[sorted.len() / 2]);
             let triad = triads[&t.to_string()].as_f64().unwrap_or(f64::NAN);
-            // Traffic model: each RK stage streams the solver's arrays once
-            // (DOUBLES_PER_POINT doubles per point); the true traffic is at
-            // least this, so the fraction is a lower bound.
-            let streamed = (cavity_solver::solver::DOUBLES_PER_POINT * 8) as f64 / min;
+            // Traffic model: what each RK stage must stream at the least
+            // (STREAMED_PER_POINT_STAGE doubles per point); the true
+            // traffic is at least this, so the fraction is a lower bound.
+            let streamed = (cavity_solver::solver::STREAMED_PER_POINT_STAGE * 8) as f64 / min;
             let v = serde_json::json!({
                 "grid": g,
                 "points": points,
@@ -216,8 +216,8 @@ fn solver(args: &Args) -> Result<()> {
                 "repeats": args.repeats,
                 "triad_gb_s": triads,
                 "traffic_model": format!(
-                    "{} doubles per point streamed once per RK stage",
-                    cavity_solver::solver::DOUBLES_PER_POINT
+                    "{} doubles per point streamed per RK stage",
+                    cavity_solver::solver::STREAMED_PER_POINT_STAGE
                 ),
                 "runs": runs,
             })
@@ -225,9 +225,9 @@ fn solver(args: &Args) -> Result<()> {
     } else {
         println!(
             "ns/pt/stage: min and median of {} runs; fraction: the kernel's streamed bandwidth \
-             ({} doubles per point once per stage, a lower bound) over the triad's",
+             ({} doubles per point per stage, a lower bound) over the triad's",
             args.repeats,
-            cavity_solver::solver::DOUBLES_PER_POINT
+            cavity_solver::solver::STREAMED_PER_POINT_STAGE
         );
     }
     Ok(())

@@ -6,12 +6,23 @@ use crate::case::Case;
 /// Doubles held per grid point by the solver's blocks: state, RK start copy,
 /// accumulator, stage derivative, next stage's state and sponge target of the
 /// 4 conserved variables (24); the y-fluxes of rho u, rho v and rho E (3; the
-/// continuity flux rho v is read from the state); u, v, T, p (4); sponge rate and
-/// actuator profile (2), on every row including the ghost rows. mu, the
-/// gradients and the x-fluxes live in per-thread row buffers. An estimate
+/// continuity flux rho v is read from the state; only the interface rows are
+/// written); sponge rate and actuator profile (2), on every row including the
+/// ghost rows. The primitives, mu, the gradients and the fluxes live in
+/// per-thread rings of rows. An estimate
 /// from the layout (`cavity check`'s memory estimate, `cavity bench`'s
 /// traffic model), not a measurement.
-pub const DOUBLES_PER_POINT: usize = 33;
+pub const DOUBLES_PER_POINT: usize = 29;
+
+/// Doubles per grid point that one RK stage must move between memory and
+/// the cores, at the least: it reads the state q and writes the next
+/// stage's qn, and reads or writes the RK start copy q0 and the
+/// accumulator (4 each, 16); the once-per-step filter reads q and writes
+/// its result (8 per step, 2 per stage). Everything else a stage touches
+/// lives in per-thread rings or only on a few rows (the sponge target, the
+/// actuator profile, the interface fluxes). The traffic model of `cavity
+/// bench` (a lower bound: a read-modify-write of acc moves it twice).
+pub const STREAMED_PER_POINT_STAGE: usize = 18;
 
 /// One benchmark measurement (see `bench`).
 #[derive(Debug, Clone, Copy)]

@@ -25,7 +25,6 @@ impl Solver {
         self.exchange_q();
         let gas = self.gas;
         self.blocks.par_iter_mut().for_each(|b| {
-            rhs::primitives(b, &gas);
             rhs::edge_fluxes(b, &gas, &halo::fy_source_rows(b));
         });
         self.exchange_fy();
