@@ -410,7 +410,7 @@ pub fn part_rows(ny: usize) -> usize {
 /// interface columns, from `b.fy` after the exchange of `edge_fluxes`'
 /// rows), plus the actuator source, then the far-field penalties, sponge
 /// and wall conditions (`bc::row_rhs`). With `rk`, that RK stage's update
-/// of the row into `b.qn` (stage 0 first saves the row in q0); without,
+/// of the row into `b.qn` (from q at stage 0, from q0 after); without,
 /// dq/dt into `b.k`. q itself is only read. Parts are `part` rows
 /// (`part_rows`); each flux row is computed from the same values however
 /// the rows are split, so the result depends on neither the part size nor
@@ -420,7 +420,6 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
     let ny = b.ny;
     let part = part.clamp(1, ny);
     let mut k = std::mem::take(&mut b.k);
-    let mut q0 = std::mem::take(&mut b.q0);
     let mut acc = std::mem::take(&mut b.acc);
     let mut qn = std::mem::take(&mut b.qn);
     {
@@ -446,11 +445,10 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
             &b.fy[c][o..o + nx]
         };
         tasks4(&mut k, nx, ny, part)
-            .zip(tasks4(&mut q0, nx, ny, part))
             .zip(tasks4(&mut acc, nx, ny, part))
             .zip(tasks4(&mut qn, nx, ny, part))
             .enumerate()
-            .for_each(|(task, (((mut ks, q0s), accs), qns))| {
+            .for_each(|(task, ((mut ks, accs), qns))| {
                 let p0 = task * part;
                 let p1 = p0 + ks[0].len() / nx;
                 with_scratch((FLUX_SCRATCH + 7 * RING + PRIM_SCRATCH) * nx, |buf| {
@@ -545,7 +543,7 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
                                     rk,
                                     &b.q[c][o..o + nx],
                                     kr[c],
-                                    &mut q0s[c][r.clone()],
+                                    &b.q0[c][o..o + nx],
                                     &mut accs[c][r.clone()],
                                     &mut qns[c][r.clone()],
                                 ),
@@ -557,18 +555,18 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
             });
     }
     b.k = k;
-    b.q0 = q0;
     b.acc = acc;
     b.qn = qn;
 }
 
 simd_dispatch! {
-    /// One RK4 stage on one row of one component: stage 0 saves q in q0.
+    /// One RK4 stage on one row of one component (stage 0 starts from q,
+    /// the others from q0).
     fn rk_row = rk_row_imp(
         rk: RkStage,
         q: &[f64],
         k: &[f64],
-        q0: &mut [f64],
+        q0: &[f64],
         acc: &mut [f64],
         qn: &mut [f64],
     )
@@ -579,12 +577,12 @@ fn rk_row_imp<const FMA: bool>(
     rk: RkStage,
     q: &[f64],
     k: &[f64],
-    q0: &mut [f64],
+    q0: &[f64],
     acc: &mut [f64],
     qn: &mut [f64],
 ) {
     let m = q.len();
-    let (k, q0, acc, qn) = (&k[..m], &mut q0[..m], &mut acc[..m], &mut qn[..m]);
+    let (k, q0, acc, qn) = (&k[..m], &q0[..m], &mut acc[..m], &mut qn[..m]);
     let RkStage {
         stage,
         w_acc,
@@ -594,9 +592,8 @@ fn rk_row_imp<const FMA: bool>(
     match stage {
         0 => {
             for i in 0..m {
-                q0[i] = q[i];
                 acc[i] = w_acc * k[i];
-                qn[i] = madd::<FMA>(w_q, k[i], q0[i]);
+                qn[i] = madd::<FMA>(w_q, k[i], q[i]);
             }
         }
         1 | 2 => {

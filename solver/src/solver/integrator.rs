@@ -32,8 +32,8 @@ impl Solver {
         let part = self.part_rows;
         self.blocks.par_iter_mut().for_each(|b| {
             if rk.is_some_and(|rk| rk.stage == 0) {
-                // q0 and qn as full copies of q: their ghost rows become
-                // q's when they are swapped in (filter, next stage).
+                // q's ghost rows into the other two state buffers, which
+                // take turns as q (next stages, filter).
                 let own = G * b.nx..(G + b.ny) * b.nx;
                 for c in 0..4 {
                     let q = &b.q[c];
@@ -45,7 +45,13 @@ impl Solver {
             }
             let part = part.unwrap_or_else(|| rhs::part_rows(b.ny));
             rhs::fluxes_and_divergence(b, a, &gas, rk, part);
-            if rk.is_some() {
+            if let Some(rk) = rk {
+                if rk.stage == 0 {
+                    // The step's start state is q itself (stage 0 reads q
+                    // where the others read q0): it becomes q0 without a
+                    // copy, and q0's old buffer the spare.
+                    std::mem::swap(&mut b.q0, &mut b.q);
+                }
                 std::mem::swap(&mut b.q, &mut b.qn);
             }
         });
