@@ -16,13 +16,14 @@ pub const DOUBLES_PER_POINT: usize = 29;
 
 /// Doubles per grid point that one RK stage must move between memory and
 /// the cores, at the least: it reads the state q and writes the next
-/// stage's qn, and reads or writes the RK start copy q0 and the
-/// accumulator (4 each, 16); the once-per-step filter reads q and writes
-/// its result (8 per step, 2 per stage). Everything else a stage touches
+/// stage's qn and the accumulator (12), and stages 1-3 read the RK start
+/// state q0 (4 more; stage 0 reads q in its place), 15 on average; the
+/// once-per-step filter reads q and writes its result (8 per step, 2 per
+/// stage). Everything else a stage touches
 /// lives in per-thread rings or only on a few rows (the sponge target, the
 /// actuator profile, the interface fluxes). The traffic model of `cavity
 /// bench` (a lower bound: a read-modify-write of acc moves it twice).
-pub const STREAMED_PER_POINT_STAGE: usize = 18;
+pub const STREAMED_PER_POINT_STAGE: usize = 17;
 
 /// One benchmark measurement (see `bench`).
 #[derive(Debug, Clone, Copy)]
