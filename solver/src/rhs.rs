@@ -401,20 +401,150 @@ pub fn part_rows(ny: usize) -> usize {
     ny.div_ceil(threads).max(32).min(ny)
 }
 
+/// A per-thread ring of flux rows: per slot the y-fluxes G_1..3 and the
+/// x-flux derivatives D_xi F_0..3 of one owned row.
+struct FluxRing<'s> {
+    nx: usize,
+    g: &'s mut [f64],
+    d: &'s mut [f64],
+    held: [usize; RING],
+}
+
+/// Values per point of a `FluxRing`'s buffer.
+const FLUX_RING_SCRATCH: usize = 7 * RING;
+
+impl<'s> FluxRing<'s> {
+    fn new(nx: usize, buf: &'s mut [f64]) -> Self {
+        let (g, d) = buf[..FLUX_RING_SCRATCH * nx].split_at_mut(3 * RING * nx);
+        FluxRing {
+            nx,
+            g,
+            d,
+            held: [usize::MAX; RING],
+        }
+    }
+
+    /// `N` consecutive rows of `buf` from row `first`.
+    fn rows<const N: usize>(buf: &mut [f64], nx: usize, first: usize) -> [&mut [f64]; N] {
+        let mut it = buf[first * nx..(first + N) * nx].chunks_exact_mut(nx);
+        std::array::from_fn(|_| it.next().expect("ring slot"))
+    }
+
+    /// Row r's slots, to compute it into: G_1..3 and, with `dxf`, the
+    /// x-flux derivatives. Marks r held.
+    #[allow(clippy::type_complexity)]
+    fn slots(&mut self, r: usize, dxf: bool) -> ([&mut [f64]; 3], Option<[&mut [f64]; 4]>) {
+        let s = r % RING;
+        self.held[s] = r;
+        let g = Self::rows::<3>(self.g, self.nx, 3 * s);
+        let d = dxf.then(|| Self::rows::<4>(self.d, self.nx, 4 * s));
+        (g, d)
+    }
+
+    /// Row j's x-flux derivatives (to finish into dq/dt in place) and the
+    /// ring's y-fluxes to read.
+    fn dxf_and_g(&mut self, j: usize) -> ([&mut [f64]; 4], FluxRingG<'_>) {
+        assert_eq!(self.held[j % RING], j, "flux ring: row {j} not held");
+        let d = Self::rows::<4>(self.d, self.nx, 4 * (j % RING));
+        let g = FluxRingG {
+            nx: self.nx,
+            g: self.g,
+            held: &self.held,
+        };
+        (d, g)
+    }
+}
+
+/// The y-fluxes held in a `FluxRing`.
+struct FluxRingG<'a> {
+    nx: usize,
+    g: &'a [f64],
+    held: &'a [usize; RING],
+}
+
+impl<'a> FluxRingG<'a> {
+    /// G_c (c = 1..3) of owned row r, which must be held.
+    fn row(&self, c: usize, r: usize) -> &'a [f64] {
+        let s = r % RING;
+        assert_eq!(self.held[s], r, "flux ring: row {r} not held");
+        let o = (3 * s + c - 1) * self.nx;
+        &self.g[o..o + self.nx]
+    }
+}
+
+/// What the divergence rows read of a block besides the rings.
+struct DivRows<'a> {
+    b: &'a Block,
+    gas: &'a Gas,
+    yg: ops::YGrid<'a>,
+    view: bc::BcView<'a>,
+    /// The body-force amplitude a(t).
+    a: f64,
+}
+
+impl DivRows<'_> {
+    /// G_c of row r, owned or ghost: ghost rows (and the interface columns
+    /// of the shared top row, patched into the ring) hold the neighbour's
+    /// values from the exchange.
+    fn fy_row(&self, c: usize, r: isize) -> &[f64] {
+        let nx = self.b.nx;
+        let o = (r + G as isize) as usize * nx;
+        &self.b.fy[c][o..o + nx]
+    }
+
+    /// Owned row j of dq/dt into `k`, which holds D_xi F (x-derivatives
+    /// times 1/x_xi): k = -k - D_eta G / y_eta, plus the actuator source,
+    /// then the boundary conditions. The primitives of row j from `pr`.
+    fn row(&self, j: usize, k: [&mut [f64]; 4], g: &FluxRingG<'_>, pr: &PrimRing<'_>) {
+        let (b, nx, ny) = (self.b, self.b.nx, self.b.ny);
+        let mut k = k;
+        for (c, kc) in k.iter_mut().enumerate() {
+            // G_0 = rho v: the state's ghost rows hold the neighbour's
+            // values as fy's would.
+            let rows = if c == 0 {
+                ops::YRows::of_field(&b.q[2], nx, ny, j)
+            } else {
+                ops::YRows::gather(j, ny, |r| {
+                    if r < 0 || r >= ny as isize {
+                        self.fy_row(c, r)
+                    } else {
+                        g.row(c, r as usize)
+                    }
+                })
+            };
+            ops::dy_row_neg_sub(&rows, &self.yg, j, kc);
+        }
+        let o = (j + G) * nx;
+        let ji = j as isize;
+        let a = self.a;
+        if a != 0.0 {
+            let (act, rho, v) = (&b.act[o..o + nx], &b.q[0][o..o + nx], pr.get(1, ji));
+            let [_, _, k2, k3] = &mut k;
+            // Only where the profile exceeds 1e-14 (`act_runs`).
+            for &(c0, c1) in &b.act_runs[j] {
+                for i in c0..c1 {
+                    let f = rho[i] * a * act[i];
+                    k2[i] += f;
+                    k3[i] += f * v[i];
+                }
+            }
+        }
+        let uvp = [0, 1, 3].map(|c| pr.get(c, ji));
+        bc::row_rhs(&self.view, self.gas, j, k, uvp);
+    }
+}
+
 /// Phase 2, the rest of the stage in one parallel pass over parts of the
-/// owned rows, each swept upwards in order with the flux rows it needs in
-/// per-thread rings (so that neither the y-fluxes nor the x-flux
-/// derivatives go to memory): the fluxes of each row as the y-stencils
-/// come to need it, then per row dq/dt = -(x-derivative of F) - the
-/// y-derivative of G (the ghost rows of G, and the shared top row's
-/// interface columns, from `b.fy` after the exchange of `edge_fluxes`'
-/// rows), plus the actuator source, then the far-field penalties, sponge
-/// and wall conditions (`bc::row_rhs`). With `rk`, that RK stage's update
-/// of the row into `b.qn` (from q at stage 0, from q0 after); without,
-/// dq/dt into `b.k`. q itself is only read. Parts are `part` rows
-/// (`part_rows`); each flux row is computed from the same values however
-/// the rows are split, so the result depends on neither the part size nor
-/// the thread count.
+/// owned rows, each swept upwards with what the y-stencils need in
+/// per-thread rings of rows (`PrimRing`, `FluxRing`), so that neither the
+/// primitives nor the fluxes go to memory: per row, once the stencils come
+/// to need it, u, v, T, p and the fluxes (`FluxRows::row`); then per row
+/// dq/dt (`DivRows::row`: the divergence, the actuator, the boundary
+/// conditions) and, with `rk`, that RK stage's update of the row into
+/// `b.qn` (from q at stage 0, from q0 after); without, dq/dt into `b.k`.
+/// q itself is only read. Parts are `part` rows (`part_rows`); each flux
+/// row is computed from the same values however the rows are split, so the
+/// result depends on neither the part size nor the thread count.
 pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>, part: usize) {
     let nx = b.nx;
     let ny = b.ny;
@@ -425,133 +555,84 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
     {
         let b = &*b;
         let fr = FluxRows::of(b, gas);
-        let view = bc::BcView {
-            nx,
-            ny,
-            q: &b.q,
-            target: &b.target,
-            sigma: &b.sigma,
-            inv_xxi: &b.inv_xxi,
-            inv_yeta_b: &b.inv_yeta_b,
-            edges: b.edges,
-            bot: b.bot,
-            top: b.top,
-            walls: &b.walls,
-            sponge_runs: &b.sponge_runs,
+        let div = DivRows {
+            b,
+            gas,
+            yg: fr.yg,
+            view: bc::BcView {
+                nx,
+                ny,
+                q: &b.q,
+                target: &b.target,
+                sigma: &b.sigma,
+                inv_xxi: &b.inv_xxi,
+                inv_yeta_b: &b.inv_yeta_b,
+                edges: b.edges,
+                bot: b.bot,
+                top: b.top,
+                walls: &b.walls,
+                sponge_runs: &b.sponge_runs,
+            },
+            a,
         };
         let shared_top = if b.top_row_shared { b.top } else { None };
-        let fy_row = |c: usize, r: isize| {
-            let o = (r + G as isize) as usize * nx;
-            &b.fy[c][o..o + nx]
-        };
         tasks4(&mut k, nx, ny, part)
             .zip(tasks4(&mut acc, nx, ny, part))
             .zip(tasks4(&mut qn, nx, ny, part))
             .enumerate()
-            .for_each(|(task, ((mut ks, accs), qns))| {
+            .for_each(|(task, ((ks, accs), qns))| {
                 let p0 = task * part;
                 let p1 = p0 + ks[0].len() / nx;
-                with_scratch((FLUX_SCRATCH + 7 * RING + PRIM_SCRATCH) * nx, |buf| {
-                    let (fbuf, rings) = buf.split_at_mut(FLUX_SCRATCH * nx);
-                    let (gring, rings) = rings.split_at_mut(3 * RING * nx);
-                    let (dring, pbuf) = rings.split_at_mut(4 * RING * nx);
-                    let mut pr = PrimRing::new(nx, pbuf);
-                    let mut held = [usize::MAX; RING];
-                    // The next flux row to compute.
-                    let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
-                    for j in p0..p1 {
-                        let hi = (ops::y_rows(j, ny).1 as usize).min(ny - 1);
-                        while next <= hi {
-                            let r = next;
-                            let s = r % RING;
-                            let g: [&mut [f64]; 3] = {
-                                let mut it = gring.chunks_exact_mut(nx).skip(3 * s);
-                                std::array::from_fn(|_| it.next().expect("ring slot"))
-                            };
-                            let d = (p0..p1).contains(&r).then(|| {
-                                let mut it = dring.chunks_exact_mut(nx).skip(4 * s);
-                                std::array::from_fn(|_| it.next().expect("ring slot"))
-                            });
-                            pr.ensure_for(&b.q, gas.gamma, r, ny);
-                            fr.row(r, &pr, g, d, fbuf);
-                            if r == ny - 1
-                                && let Some((c0, c1)) = shared_top
-                            {
-                                // The neighbour's values, as the exchange
-                                // left them in fy's shared row.
-                                for c in 0..3 {
-                                    let o = (3 * s + c) * nx;
-                                    gring[o + c0..o + c1]
-                                        .copy_from_slice(&fy_row(c + 1, r as isize)[c0..c1]);
+                with_scratch(
+                    (FLUX_SCRATCH + FLUX_RING_SCRATCH + PRIM_SCRATCH) * nx,
+                    |buf| {
+                        let (fbuf, rest) = buf.split_at_mut(FLUX_SCRATCH * nx);
+                        let (rbuf, pbuf) = rest.split_at_mut(FLUX_RING_SCRATCH * nx);
+                        let mut ring = FluxRing::new(nx, rbuf);
+                        let mut pr = PrimRing::new(nx, pbuf);
+                        // The next flux row to compute.
+                        let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
+                        for j in p0..p1 {
+                            let hi = (ops::y_rows(j, ny).1 as usize).min(ny - 1);
+                            for r in next..=hi {
+                                pr.ensure_for(&b.q, gas.gamma, r, ny);
+                                // D_xi F only for the part's own rows.
+                                let (mut g, d) = ring.slots(r, (p0..p1).contains(&r));
+                                let [g1, g2, g3] = &mut g;
+                                fr.row(r, &pr, [g1, g2, g3], d, fbuf);
+                                if r == ny - 1
+                                    && let Some((c0, c1)) = shared_top
+                                {
+                                    // The neighbour's values in the interface
+                                    // columns, as the exchange left them in fy.
+                                    for (c, gc) in g.iter_mut().enumerate() {
+                                        let src = div.fy_row(c + 1, r as isize);
+                                        gc[c0..c1].copy_from_slice(&src[c0..c1]);
+                                    }
                                 }
                             }
-                            held[s] = r;
-                            next += 1;
-                        }
-                        let gring = &*gring;
-                        let g_rows = |c: usize| {
-                            ops::YRows::gather(j, ny, |r| {
-                                if r < 0 || r >= ny as isize {
-                                    return fy_row(c, r);
-                                }
-                                let s = r as usize % RING;
-                                assert_eq!(held[s], r as usize, "flux ring: row {r} not held");
-                                let o = (3 * s + c - 1) * nx;
-                                &gring[o..o + nx]
-                            })
-                        };
-                        let s = j % RING;
-                        let mut kr: [&mut [f64]; 4] = {
-                            let mut it = dring.chunks_exact_mut(nx).skip(4 * s);
-                            std::array::from_fn(|_| it.next().expect("ring slot"))
-                        };
-                        for (c, kc) in kr.iter_mut().enumerate() {
-                            // G_0 = rho v: the state's ghost rows hold the
-                            // neighbour's values as fy's would.
-                            let rows = if c == 0 {
-                                ops::YRows::of_field(&b.q[2], nx, ny, j)
-                            } else {
-                                g_rows(c)
-                            };
-                            ops::dy_row_neg_sub(&rows, &fr.yg, j, kc);
-                        }
-                        let o = (j + G) * nx;
-                        let ji = j as isize;
-                        if a != 0.0 {
-                            let (act, rho, v) =
-                                (&b.act[o..o + nx], &b.q[0][o..o + nx], pr.get(1, ji));
-                            let [_, _, k2, k3] = &mut kr;
-                            // Only where the profile exceeds 1e-14 (`act_runs`).
-                            for &(c0, c1) in &b.act_runs[j] {
-                                for i in c0..c1 {
-                                    let f = rho[i] * a * act[i];
-                                    k2[i] += f;
-                                    k3[i] += f * v[i];
+                            next = next.max(hi + 1);
+                            let (kr, g) = ring.dxf_and_g(j);
+                            let [k0, k1, k2, k3] = kr;
+                            div.row(j, [&mut *k0, &mut *k1, &mut *k2, &mut *k3], &g, &pr);
+                            let o = (j + G) * nx;
+                            let r = (j - p0) * nx..(j - p0 + 1) * nx;
+                            for (c, kc) in [&*k0, &*k1, &*k2, &*k3].into_iter().enumerate() {
+                                match rk {
+                                    Some(rk) => rk_row(
+                                        rk,
+                                        &b.q[c][o..o + nx],
+                                        kc,
+                                        &b.q0[c][o..o + nx],
+                                        &mut accs[c][r.clone()],
+                                        &mut qns[c][r.clone()],
+                                    ),
+                                    None => ks[c][r.clone()].copy_from_slice(kc),
                                 }
                             }
                         }
-                        {
-                            let [k0, k1, k2, k3] = &mut kr;
-                            let uvp = [0, 1, 3].map(|c| pr.get(c, ji));
-                            bc::row_rhs(&view, gas, j, [k0, k1, k2, k3], uvp);
-                        }
-                        let jl = j - p0;
-                        let r = jl * nx..(jl + 1) * nx;
-                        for c in 0..4 {
-                            match rk {
-                                Some(rk) => rk_row(
-                                    rk,
-                                    &b.q[c][o..o + nx],
-                                    kr[c],
-                                    &b.q0[c][o..o + nx],
-                                    &mut accs[c][r.clone()],
-                                    &mut qns[c][r.clone()],
-                                ),
-                                None => ks[c][r.clone()].copy_from_slice(kr[c]),
-                            }
-                        }
-                    }
-                })
+                    },
+                )
             });
     }
     b.k = k;
