@@ -621,11 +621,13 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
                                 match rk {
                                     Some(rk) => rk_row(
                                         rk,
-                                        &b.q[c][o..o + nx],
-                                        kc,
-                                        &b.q0[c][o..o + nx],
-                                        &mut accs[c][r.clone()],
-                                        &mut qns[c][r.clone()],
+                                        RkRow {
+                                            q: &b.q[c][o..o + nx],
+                                            k: kc,
+                                            q0: &b.q0[c][o..o + nx],
+                                            acc: &mut accs[c][r.clone()],
+                                            qn: &mut qns[c][r.clone()],
+                                        },
                                     ),
                                     None => ks[c][r.clone()].copy_from_slice(kc),
                                 }
@@ -640,28 +642,26 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
     b.qn = qn;
 }
 
+/// One row of one component for `rk_row`: the stage's state q, its
+/// dq/dt k, the step's start state q0; the accumulator and the next
+/// stage's state, written.
+struct RkRow<'a> {
+    q: &'a [f64],
+    k: &'a [f64],
+    q0: &'a [f64],
+    acc: &'a mut [f64],
+    qn: &'a mut [f64],
+}
+
 simd_dispatch! {
     /// One RK4 stage on one row of one component (stage 0 starts from q,
     /// the others from q0).
-    fn rk_row = rk_row_imp(
-        rk: RkStage,
-        q: &[f64],
-        k: &[f64],
-        q0: &[f64],
-        acc: &mut [f64],
-        qn: &mut [f64],
-    )
+    fn rk_row = rk_row_imp(rk: RkStage, row: RkRow<'_>)
 }
 
 #[inline(always)]
-fn rk_row_imp<const FMA: bool>(
-    rk: RkStage,
-    q: &[f64],
-    k: &[f64],
-    q0: &[f64],
-    acc: &mut [f64],
-    qn: &mut [f64],
-) {
+fn rk_row_imp<const FMA: bool>(rk: RkStage, row: RkRow<'_>) {
+    let RkRow { q, k, q0, acc, qn } = row;
     let m = q.len();
     let (k, q0, acc, qn) = (&k[..m], &q0[..m], &mut acc[..m], &mut qn[..m]);
     let RkStage {
