@@ -65,10 +65,13 @@ fn contents(path: &Path) -> BTreeMap<String, Value> {
 }
 
 /// Items a file may have gained since the reference was written, and only
-/// these (issue 14, 2026-12-21): a `units` attribute on every dataset, and
-/// the record's probe positions.
+/// these: a `units` attribute on every dataset, and the record's probe
+/// positions (issue 14, 2026-12-21); the record's `kernels` path
+/// (2026-12-24).
 fn added_since_the_reference(key: &str) -> bool {
-    key.ends_with("@units") && !key.starts_with("/@") || key.starts_with("/probe_position")
+    key.ends_with("@units") && !key.starts_with("/@")
+        || key.starts_with("/probe_position")
+        || key == "/@kernels"
 }
 
 /// The same value, where an attribute the reference stored as text is now
@@ -167,6 +170,9 @@ fn the_narrower_kernels_give_the_same_bits() {
             for f in ["probes.h5", "checkpoint.h5"] {
                 same_file(&root().join(reference).join(f), &dir.path().join(f));
             }
+            // The record names the path that made it.
+            let rec = contents(&dir.path().join("probes.h5"));
+            assert_eq!(rec["/@kernels"], Value::Text(isa.to_string()), "{case}");
         }
     }
 }
