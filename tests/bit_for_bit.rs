@@ -113,24 +113,15 @@ fn same_file(reference: &Path, got: &Path) {
     }
 }
 
-/// The reference bits come from every path without FMA; on a CPU whose
-/// default path fuses (AVX-512 with FMA), `run` pins plain AVX-512.
+/// The default path (the widest without FMA) gives the reference bits.
 fn run(case: &Path, out: &Path) {
-    run_env(case, out, reference_env());
+    run_env(case, out, &[]);
 }
 
-fn reference_env() -> &'static [(&'static str, &'static str)] {
-    #[cfg(target_arch = "x86_64")]
-    if fma_path_is_default() {
-        return &[("CAVITY_ISA", "avx512")];
-    }
-    &[]
-}
-
-/// Whether this CPU's default kernels are the AVX-512 + FMA path (the
-/// detection of `cavity_solver::ops`).
+/// Whether this CPU has the AVX-512 + FMA path (the detection of
+/// `cavity_solver::ops`).
 #[cfg(target_arch = "x86_64")]
-fn fma_path_is_default() -> bool {
+fn cpu_has_fma_path() -> bool {
     use std::arch::is_x86_feature_detected as has;
     has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2") && has!("fma")
 }
@@ -143,9 +134,8 @@ fn run_env(case: &Path, out: &Path, env: &[(&str, &str)]) {
 }
 
 /// The SSE2 kernels (two points per instruction) and, where the CPU has
-/// it, the AVX2 ones (four) give the reference's bits too, the loop case
-/// included: the widest path, which the other tests take (AVX-512, eight
-/// points, where the CPU has it), and the narrower ones share their source
+/// them, the AVX2 (four) and AVX-512 ones (eight) give the reference's bits
+/// too, the loop case included: the paths without FMA share their source
 /// and do the same IEEE operations in the same order.
 #[test]
 #[cfg(target_arch = "x86_64")]
@@ -154,7 +144,7 @@ fn the_narrower_kernels_give_the_same_bits() {
     if std::arch::is_x86_feature_detected!("avx2") {
         paths.push("avx2");
     }
-    if fma_path_is_default() {
+    if cpu_has_fma_path() {
         paths.push("avx512");
     }
     for isa in paths {
@@ -202,7 +192,7 @@ fn values(path: &Path) -> BTreeMap<String, Vec<f64>> {
 #[test]
 #[cfg(target_arch = "x86_64")]
 fn the_fma_path_matches_the_reference_to_round_off() {
-    if !fma_path_is_default() {
+    if !cpu_has_fma_path() {
         eprintln!("this CPU has no AVX-512 with FMA: no FMA path to compare");
         return;
     }

@@ -63,8 +63,9 @@ pub(crate) use simd_dispatch;
 /// The environment variable that selects the kernels' path: `sse2` or
 /// `avx2` force that path on a CPU with a wider one, to check that every
 /// path gives the same bits (tests/bit_for_bit.rs) or to time them;
-/// `avx512`, or unset, takes the widest path the CPU has. The binary
-/// refuses other values (`check_isa_override`).
+/// `avx512`, or unset, takes the widest path without FMA the CPU has;
+/// `avx512-fma` the fastest, whose last bits differ. The binary refuses
+/// other values, and paths the CPU lacks (`check_isa_override`).
 pub const ISA_ENV: &str = "CAVITY_ISA";
 
 /// The kernels' paths, narrowest first.
@@ -100,9 +101,12 @@ fn cpu_isa() -> Isa {
     Isa::Scalar
 }
 
-/// The path taken: the CPU's widest, or narrower if `ISA_ENV` asks for it
-/// (read once per process; an unknown value is refused by the binary
-/// through `check_isa_override` and ignored here).
+/// The path taken: by default the CPU's widest without FMA, so that every
+/// machine gives the reference bits; the FMA path, or a narrower one, when
+/// `ISA_ENV` asks for it (read once per process; an unknown value is
+/// refused by the binary through `check_isa_override` and ignored here).
+/// FMA is not the default because round-off changes a run's realization of
+/// the flow, and the chain's statistics with it (docs/performance.md).
 fn isa() -> Isa {
     static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *ISA.get_or_init(|| {
@@ -110,9 +114,8 @@ fn isa() -> Isa {
         let asked = match std::env::var(ISA_ENV).as_deref() {
             Ok("sse2") => Isa::Sse2,
             Ok("avx2") => Isa::Avx2,
-            Ok("avx512") => Isa::Avx512,
             Ok("avx512-fma") => Isa::Avx512Fma,
-            _ => cpu,
+            _ => Isa::Avx512,
         };
         cpu.min(asked)
     })
