@@ -605,6 +605,21 @@ fn dy_row_gen<const SUB: bool, const FMA: bool>(
     }
 }
 
+/// `[f(0), .., f(M - 1)]`, always inlined: the kernels' loops vectorize only
+/// where the slices' lengths are known, and `std::array::from_fn`'s inlining
+/// into the `target_feature` functions depended on the codegen units (an
+/// unrelated change in rhs.rs once left `filter_task` and `dy_row` calling
+/// it, and the filter without AVX-512 code, 1.7 times slower).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub fn slices<'a, const M: usize>(f: impl Fn(usize) -> &'a [f64]) -> [&'a [f64]; M] {
+    let mut r: [&[f64]; M] = [&[]; M];
+    for t in 0..M {
+        r[t] = f(t);
+    }
+    r
+}
+
 /// out[i] = (sum_t c[t] r[t][i]) * inv over the first M terms, accumulated
 /// from 0 in order (the same bits as adding the rows one by one into a
 /// zeroed row), in one pass over the row.
@@ -616,7 +631,7 @@ fn sum_rows<const M: usize, const SUB: bool, const FMA: bool>(
     out: &mut [f64],
 ) {
     let n = out.len();
-    let r: [&[f64]; M] = std::array::from_fn(|t| &r[t][..n]);
+    let r: [&[f64]; M] = slices(|t| &r[t][..n]);
     for i in 0..n {
         let mut s = 0.0;
         for t in 0..M {

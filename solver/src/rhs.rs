@@ -1,8 +1,9 @@
-//! The Navier-Stokes right-hand side on one block, in two passes with the
+//! The Navier-Stokes right-hand side of the blocks, in two passes with the
 //! exchange of the interfaces' y-fluxes in between:
 //!
 //! 1. `edge_fluxes`: the y-fluxes of the rows the exchange sends.
-//! 2. `fluxes_and_divergence`, in parallel: per row u, v, T, p, mu, the
+//! 2. `fluxes_and_divergence`, in parallel over the parts of `schedule`
+//!    (one bin of equal points per thread): per row u, v, T, p, mu, the
 //!    velocity and temperature gradients, the total fluxes F = F_inv -
 //!    F_visc and G = G_inv - G_visc and D_xi F, kept in per-thread rings of
 //!    rows (so the stage reads the state and writes the RK fields, and
@@ -48,11 +49,6 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
         }
         f(&mut s[..len])
     })
-}
-
-/// The owned rows of a field in tasks of `rows` rows.
-fn row_tasks(f: &mut Field, nx: usize, ny: usize, rows: usize) -> rayon::slice::ChunksMut<'_, f64> {
-    f[G * nx..(G + ny) * nx].par_chunks_mut(rows * nx)
 }
 
 simd_dispatch! {
@@ -371,34 +367,101 @@ pub struct RkStage {
     pub dt: f64,
 }
 
-/// The four components of a field in parallel tasks of `rows` owned rows.
-fn tasks4(
-    f: &mut [Field; 4],
-    nx: usize,
-    ny: usize,
-    rows: usize,
-) -> impl IndexedParallelIterator<Item = [&mut [f64]; 4]> {
-    let [a, b, c, d] = f;
-    row_tasks(a, nx, ny, rows)
-        .zip(row_tasks(b, nx, ny, rows))
-        .zip(row_tasks(c, nx, ny, rows))
-        .zip(row_tasks(d, nx, ny, rows))
-        .map(|(((a, b), c), d)| [a, b, c, d])
-}
-
 /// Slots of the per-thread rings of flux rows in `fluxes_and_divergence`:
 /// at most `y_rows`' span of computed rows is live at once (9 rows from
 /// ny = 12 on, ny below), and the x-flux derivatives of a row wait at most
 /// as long.
 const RING: usize = 12;
 
-/// Owned rows per parallel part of `fluxes_and_divergence`: one part per
-/// thread (at least 32 rows), as each part computes the fluxes of the 3
-/// rows beyond each of its ends again. Measured on the paper and medium
-/// grids (2 threads, 2026-12-24): parts of ny / 4 rows were no faster.
-pub fn part_rows(ny: usize) -> usize {
-    let threads = rayon::current_num_threads().max(1);
-    ny.div_ceil(threads).max(32).min(ny)
+/// Fewest owned rows in a part of `fluxes_and_divergence` cut from a block
+/// (a whole block may have fewer): each part computes the flux rows beyond
+/// its ends again, 3 at each cut end.
+pub const MIN_PART_ROWS: usize = 16;
+
+/// Owned rows `rows` of block `block`: one part of `fluxes_and_divergence`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Part {
+    pub block: usize,
+    pub rows: std::ops::Range<usize>,
+}
+
+/// The parts of `fluxes_and_divergence` in `threads` bins of about equal
+/// points, one bin per thread; `sizes` are the blocks' (nx, ny). The blocks,
+/// largest first, are laid end to end and cut where a bin's share ends, so a
+/// bin may end one block and begin the next. Parts of one block per thread
+/// left the thread that took the small cavity block with more than its
+/// share: 11% more on the paper grid, 17% on the default one.
+pub fn schedule(sizes: &[(usize, usize)], threads: usize) -> Vec<Vec<Part>> {
+    let t = threads.max(1);
+    let total: usize = sizes.iter().map(|&(nx, ny)| nx * ny).sum();
+    let mut order: Vec<usize> = (0..sizes.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(sizes[i].0 * sizes[i].1));
+    let mut bins = vec![Vec::new(); t];
+    let (mut bin, mut done) = (0, 0);
+    for block in order {
+        let (nx, ny) = sizes[block];
+        let mut j = 0;
+        while j < ny {
+            let last = bin + 1 == t;
+            let share = total * (bin + 1) / t;
+            let left = ny - j;
+            let want = if last {
+                left
+            } else {
+                (share.saturating_sub(done) + nx / 2) / nx
+            };
+            let mut rows = if last || want >= left {
+                left
+            } else if want >= MIN_PART_ROWS {
+                want
+            } else if bins[bin].is_empty() {
+                MIN_PART_ROWS.min(left)
+            } else {
+                // Too little of this bin's share left to cut a part.
+                bin += 1;
+                continue;
+            };
+            if left - rows < MIN_PART_ROWS {
+                // A remainder too small to be a part: this part takes it,
+                // or leaves the least part, whichever is nearer the share.
+                let short = left.saturating_sub(MIN_PART_ROWS);
+                rows = if short >= MIN_PART_ROWS && rows - short < left - rows {
+                    short
+                } else {
+                    left
+                };
+            }
+            bins[bin].push(Part {
+                block,
+                rows: j..j + rows,
+            });
+            j += rows;
+            done += rows * nx;
+            if !last && (j < ny || done >= share) {
+                bin += 1;
+            }
+        }
+    }
+    bins
+}
+
+/// Every block in parts of `rows` owned rows (the last part of a block
+/// fewer), each part a bin of its own: for tests, which compare the bits
+/// of different cuts.
+pub fn uniform_schedule(sizes: &[(usize, usize)], rows: usize) -> Vec<Vec<Part>> {
+    let rows = rows.max(1);
+    sizes
+        .iter()
+        .enumerate()
+        .flat_map(|(block, &(_, ny))| {
+            (0..ny).step_by(rows).map(move |j| {
+                vec![Part {
+                    block,
+                    rows: j..(j + rows).min(ny),
+                }]
+            })
+        })
+        .collect()
 }
 
 /// A per-thread ring of flux rows: per slot the y-fluxes G_1..3 and the
@@ -535,25 +598,121 @@ impl DivRows<'_> {
 }
 
 /// Phase 2, the rest of the stage in one parallel pass over parts of the
-/// owned rows, each swept upwards with what the y-stencils need in
-/// per-thread rings of rows (`PrimRing`, `FluxRing`), so that neither the
-/// primitives nor the fluxes go to memory: per row, once the stencils come
-/// to need it, u, v, T, p and the fluxes (`FluxRows::row`); then per row
-/// dq/dt (`DivRows::row`: the divergence, the actuator, the boundary
-/// conditions) and, with `rk`, that RK stage's update of the row into
-/// `b.qn` (from q at stage 0, from q0 after); without, dq/dt into `b.k`.
-/// q itself is only read. Parts are `part` rows (`part_rows`); each flux
-/// row is computed from the same values however the rows are split, so the
-/// result depends on neither the part size nor the thread count.
-pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStage>, part: usize) {
-    let nx = b.nx;
-    let ny = b.ny;
-    let part = part.clamp(1, ny);
-    let mut k = std::mem::take(&mut b.k);
-    let mut acc = std::mem::take(&mut b.acc);
-    let mut qn = std::mem::take(&mut b.qn);
+/// blocks' owned rows (`bins`, one per thread: `schedule`), each part swept
+/// upwards with what the y-stencils need in per-thread rings of rows
+/// (`PrimRing`, `FluxRing`), so that neither the primitives nor the fluxes
+/// go to memory: per row, once the stencils come to need it, u, v, T, p and
+/// the fluxes (`FluxRows::row`); then per row dq/dt (`DivRows::row`: the
+/// divergence, the actuator, the boundary conditions) and, with `rk`, that
+/// RK stage's update of the row into `b.qn` (from q at stage 0, from q0
+/// after); without, dq/dt into `b.k`. q itself is only read. Each flux row
+/// is computed from the same values however the rows are cut, so the
+/// result depends on neither the parts nor the thread count. The parts of
+/// each block must tile its owned rows.
+pub fn fluxes_and_divergence(
+    blocks: &mut [Block],
+    a: f64,
+    gas: &Gas,
+    rk: Option<RkStage>,
+    bins: &[Vec<Part>],
+) {
+    let mut outs: Vec<[[Field; 4]; 3]> = blocks
+        .iter_mut()
+        .map(|b| {
+            [
+                std::mem::take(&mut b.k),
+                std::mem::take(&mut b.acc),
+                std::mem::take(&mut b.qn),
+            ]
+        })
+        .collect();
     {
-        let b = &*b;
+        let passes: Vec<BlockPass> = blocks.iter().map(|b| BlockPass::of(b, gas, a)).collect();
+        let mut jobs: Vec<Vec<PartJob>> = bins.iter().map(|_| Vec::new()).collect();
+        for (block, out) in outs.iter_mut().enumerate() {
+            let (nx, ny) = (blocks[block].nx, blocks[block].ny);
+            let mut cuts: Vec<(usize, std::ops::Range<usize>)> = bins
+                .iter()
+                .enumerate()
+                .flat_map(|(n, bin)| {
+                    bin.iter()
+                        .filter(move |p| p.block == block)
+                        .map(move |p| (n, p.rows.clone()))
+                })
+                .collect();
+            cuts.sort_by_key(|(_, r)| r.start);
+            let mut end = 0;
+            for (_, r) in &cuts {
+                assert!(
+                    r.start == end && r.end > r.start,
+                    "the parts of block {block} do not tile its {ny} rows: {cuts:?}"
+                );
+                end = r.end;
+            }
+            assert!(
+                end == ny,
+                "the parts of block {block} end at row {end} of {ny}"
+            );
+            let mut rest = out
+                .each_mut()
+                .map(|f| f.each_mut().map(|c| &mut c[G * nx..(G + ny) * nx]));
+            for (n, rows) in cuts {
+                let len = rows.len() * nx;
+                let [rk_, racc, rqn] = rest;
+                let ((k, tk), (acc, tacc), (qn, tqn)) =
+                    (split4(rk_, len), split4(racc, len), split4(rqn, len));
+                rest = [tk, tacc, tqn];
+                jobs[n].push(PartJob {
+                    block,
+                    rows,
+                    k,
+                    acc,
+                    qn,
+                });
+            }
+        }
+        jobs.into_par_iter().with_max_len(1).for_each(|bin| {
+            for job in bin {
+                passes[job.block].part(job, rk);
+            }
+        });
+    }
+    for (b, [k, acc, qn]) in blocks.iter_mut().zip(outs) {
+        b.k = k;
+        b.acc = acc;
+        b.qn = qn;
+    }
+}
+
+/// The four components' first `len` values and the rest.
+#[allow(clippy::type_complexity)]
+fn split4(f: [&mut [f64]; 4], len: usize) -> ([&mut [f64]; 4], [&mut [f64]; 4]) {
+    let [a, b, c, d] = f.map(|x| x.split_at_mut(len));
+    ([a.0, b.0, c.0, d.0], [a.1, b.1, c.1, d.1])
+}
+
+/// One part's owned rows of the fields the pass writes.
+struct PartJob<'f> {
+    block: usize,
+    rows: std::ops::Range<usize>,
+    k: [&'f mut [f64]; 4],
+    acc: [&'f mut [f64]; 4],
+    qn: [&'f mut [f64]; 4],
+}
+
+/// What the pass reads of one block.
+struct BlockPass<'a> {
+    b: &'a Block,
+    gamma: f64,
+    fr: FluxRows<'a>,
+    div: DivRows<'a>,
+    /// The interface columns of the top row, when shared with a neighbour.
+    shared_top: Option<(usize, usize)>,
+}
+
+impl<'a> BlockPass<'a> {
+    fn of(b: &'a Block, gas: &'a Gas, a: f64) -> Self {
+        let (nx, ny) = (b.nx, b.ny);
         let fr = FluxRows::of(b, gas);
         let div = DivRows {
             b,
@@ -575,71 +734,80 @@ pub fn fluxes_and_divergence(b: &mut Block, a: f64, gas: &Gas, rk: Option<RkStag
             },
             a,
         };
-        let shared_top = if b.top_row_shared { b.top } else { None };
-        tasks4(&mut k, nx, ny, part)
-            .zip(tasks4(&mut acc, nx, ny, part))
-            .zip(tasks4(&mut qn, nx, ny, part))
-            .enumerate()
-            .for_each(|(task, ((ks, accs), qns))| {
-                let p0 = task * part;
-                let p1 = p0 + ks[0].len() / nx;
-                with_scratch(
-                    (FLUX_SCRATCH + FLUX_RING_SCRATCH + PRIM_SCRATCH) * nx,
-                    |buf| {
-                        let (fbuf, rest) = buf.split_at_mut(FLUX_SCRATCH * nx);
-                        let (rbuf, pbuf) = rest.split_at_mut(FLUX_RING_SCRATCH * nx);
-                        let mut ring = FluxRing::new(nx, rbuf);
-                        let mut pr = PrimRing::new(nx, pbuf);
-                        // The next flux row to compute.
-                        let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
-                        for j in p0..p1 {
-                            let hi = (ops::y_rows(j, ny).1 as usize).min(ny - 1);
-                            for r in next..=hi {
-                                pr.ensure_for(&b.q, gas.gamma, r, ny);
-                                // D_xi F only for the part's own rows.
-                                let (mut g, d) = ring.slots(r, (p0..p1).contains(&r));
-                                let [g1, g2, g3] = &mut g;
-                                fr.row(r, &pr, [g1, g2, g3], d, fbuf);
-                                if r == ny - 1
-                                    && let Some((c0, c1)) = shared_top
-                                {
-                                    // The neighbour's values in the interface
-                                    // columns, as the exchange left them in fy.
-                                    for (c, gc) in g.iter_mut().enumerate() {
-                                        let src = div.fy_row(c + 1, r as isize);
-                                        gc[c0..c1].copy_from_slice(&src[c0..c1]);
-                                    }
-                                }
-                            }
-                            next = next.max(hi + 1);
-                            let (kr, g) = ring.dxf_and_g(j);
-                            let [k0, k1, k2, k3] = kr;
-                            div.row(j, [&mut *k0, &mut *k1, &mut *k2, &mut *k3], &g, &pr);
-                            let o = (j + G) * nx;
-                            let r = (j - p0) * nx..(j - p0 + 1) * nx;
-                            for (c, kc) in [&*k0, &*k1, &*k2, &*k3].into_iter().enumerate() {
-                                match rk {
-                                    Some(rk) => rk_row(
-                                        rk,
-                                        RkRow {
-                                            q: &b.q[c][o..o + nx],
-                                            k: kc,
-                                            q0: &b.q0[c][o..o + nx],
-                                            acc: &mut accs[c][r.clone()],
-                                            qn: &mut qns[c][r.clone()],
-                                        },
-                                    ),
-                                    None => ks[c][r.clone()].copy_from_slice(kc),
-                                }
+        BlockPass {
+            b,
+            gamma: gas.gamma,
+            fr,
+            div,
+            shared_top: if b.top_row_shared { b.top } else { None },
+        }
+    }
+
+    /// The pass over one part's rows, in this thread's rings.
+    fn part(&self, job: PartJob<'_>, rk: Option<RkStage>) {
+        let (b, fr, div) = (self.b, &self.fr, &self.div);
+        let (nx, ny) = (b.nx, b.ny);
+        let PartJob {
+            rows,
+            mut k,
+            mut acc,
+            mut qn,
+            ..
+        } = job;
+        let (p0, p1) = (rows.start, rows.end);
+        with_scratch(
+            (FLUX_SCRATCH + FLUX_RING_SCRATCH + PRIM_SCRATCH) * nx,
+            |buf| {
+                let (fbuf, rest) = buf.split_at_mut(FLUX_SCRATCH * nx);
+                let (rbuf, pbuf) = rest.split_at_mut(FLUX_RING_SCRATCH * nx);
+                let mut ring = FluxRing::new(nx, rbuf);
+                let mut pr = PrimRing::new(nx, pbuf);
+                // The next flux row to compute.
+                let mut next = ops::y_rows(p0, ny).0.max(0) as usize;
+                for j in p0..p1 {
+                    let hi = (ops::y_rows(j, ny).1 as usize).min(ny - 1);
+                    for r in next..=hi {
+                        pr.ensure_for(&b.q, self.gamma, r, ny);
+                        // D_xi F only for the part's own rows.
+                        let (mut g, d) = ring.slots(r, (p0..p1).contains(&r));
+                        let [g1, g2, g3] = &mut g;
+                        fr.row(r, &pr, [g1, g2, g3], d, fbuf);
+                        if r == ny - 1
+                            && let Some((c0, c1)) = self.shared_top
+                        {
+                            // The neighbour's values in the interface
+                            // columns, as the exchange left them in fy.
+                            for (c, gc) in g.iter_mut().enumerate() {
+                                let src = div.fy_row(c + 1, r as isize);
+                                gc[c0..c1].copy_from_slice(&src[c0..c1]);
                             }
                         }
-                    },
-                )
-            });
+                    }
+                    next = next.max(hi + 1);
+                    let (kr, g) = ring.dxf_and_g(j);
+                    let [k0, k1, k2, k3] = kr;
+                    div.row(j, [&mut *k0, &mut *k1, &mut *k2, &mut *k3], &g, &pr);
+                    let o = (j + G) * nx;
+                    let r = (j - p0) * nx..(j - p0 + 1) * nx;
+                    for (c, kc) in [&*k0, &*k1, &*k2, &*k3].into_iter().enumerate() {
+                        match rk {
+                            Some(rk) => rk_row(
+                                rk,
+                                RkRow {
+                                    q: &b.q[c][o..o + nx],
+                                    k: kc,
+                                    q0: &b.q0[c][o..o + nx],
+                                    acc: &mut acc[c][r.clone()],
+                                    qn: &mut qn[c][r.clone()],
+                                },
+                            ),
+                            None => k[c][r.clone()].copy_from_slice(kc),
+                        }
+                    }
+                }
+            },
+        )
     }
-    b.k = k;
-    b.acc = acc;
-    b.qn = qn;
 }
 
 /// One row of one component for `rk_row`: the stage's state q, its
@@ -686,6 +854,117 @@ fn rk_row_imp<const FMA: bool>(rk: RkStage, row: RkRow<'_>) {
         _ => {
             for i in 0..m {
                 qn[i] = madd::<FMA>(dt, madd::<FMA>(w_acc, k[i], acc[i]), q0[i]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod schedule_tests {
+    use super::*;
+
+    /// Every block's rows tiled once, in parts of at least MIN_PART_ROWS
+    /// rows unless a part is its whole block; returns the bins' points.
+    fn check(sizes: &[(usize, usize)], bins: &[Vec<Part>], min_rows: usize) -> Vec<usize> {
+        for (block, &(_, ny)) in sizes.iter().enumerate() {
+            let mut rows: Vec<_> = bins
+                .iter()
+                .flatten()
+                .filter(|p| p.block == block)
+                .map(|p| p.rows.clone())
+                .collect();
+            rows.sort_by_key(|r| r.start);
+            let mut end = 0;
+            for r in &rows {
+                assert_eq!(r.start, end, "{sizes:?} {bins:?}");
+                assert!(r.len() >= min_rows.min(ny), "{sizes:?} {bins:?}");
+                end = r.end;
+            }
+            assert_eq!(end, ny, "{sizes:?} {bins:?}");
+        }
+        bins.iter()
+            .map(|bin| bin.iter().map(|p| p.rows.len() * sizes[p.block].0).sum())
+            .collect()
+    }
+
+    /// The cases' grids (upper block, cavity block: `cavity check`) and
+    /// their thread counts: the largest bin within a few rows of the mean.
+    #[test]
+    fn bins_hold_equal_shares_of_the_points() {
+        let grids = [
+            [(200, 96), (80, 48)],    // default
+            [(320, 144), (128, 64)],  // medium
+            [(1008, 384), (240, 96)], // paper
+        ];
+        for sizes in grids {
+            let total: usize = sizes.iter().map(|&(nx, ny)| nx * ny).sum();
+            for t in 1..=4 {
+                let bins = schedule(&sizes, t);
+                assert_eq!(bins.len(), t);
+                let points = check(&sizes, &bins, MIN_PART_ROWS);
+                let worst = *points.iter().max().unwrap() as f64;
+                let mean = total as f64 / t as f64;
+                // Cuts fall on whole rows of at least MIN_PART_ROWS: measured
+                // worst 1.6% over the mean (default grid, 3 threads), 0.7% on
+                // 2. The default grid on 4 threads is 22% over: its 96-row
+                // upper block cannot leave 10 rows to go with the cavity
+                // block, which is never cut. (One part per block and thread,
+                // as before, was 5.6% / 15% / 17% over on the paper / medium
+                // / default grids on 2 threads.)
+                let bound = if sizes[0].1 == 96 && t == 4 {
+                    1.23
+                } else {
+                    1.02
+                };
+                assert!(worst <= mean * bound, "{sizes:?}, {t} threads: {points:?}");
+            }
+        }
+        // The paper grid on 2 threads: the upper block cut at row 203, the
+        // cavity block whole with the shorter half.
+        let bins = schedule(&[(1008, 384), (240, 96)], 2);
+        assert_eq!(
+            bins,
+            vec![
+                vec![Part {
+                    block: 0,
+                    rows: 0..203
+                }],
+                vec![
+                    Part {
+                        block: 0,
+                        rows: 203..384
+                    },
+                    Part {
+                        block: 1,
+                        rows: 0..96
+                    }
+                ],
+            ]
+        );
+    }
+
+    /// Odd shapes: tiny blocks, more threads than rows, a small block
+    /// first, one block; one thread keeps every block whole.
+    #[test]
+    fn any_grid_is_tiled() {
+        let grids: [&[(usize, usize)]; 5] = [
+            &[(10, 3), (4, 2)],
+            &[(8, 40), (300, 200)],
+            &[(50, 1000)],
+            &[(7, 33), (7, 33), (7, 65)],
+            &[(1, 1)],
+        ];
+        for sizes in grids {
+            for t in [1, 2, 3, 5, 16, 64] {
+                check(sizes, &schedule(sizes, t), MIN_PART_ROWS);
+            }
+            let one = schedule(sizes, 1);
+            assert_eq!(one.len(), 1);
+            assert_eq!(one[0].len(), sizes.len());
+            for rows in [1, 5, 1000] {
+                check(sizes, &uniform_schedule(sizes, rows), 1)
+                    .iter()
+                    .for_each(|&p| assert!(p > 0));
             }
         }
     }

@@ -63,7 +63,7 @@ pub struct Solver {
     /// Where each probe is, (x, y) in units of D.
     coords: Vec<[f64; 2]>,
     /// For tests: the owned rows per part of `rhs::fluxes_and_divergence`
-    /// (else `rhs::part_rows`, from the thread count).
+    /// in uniform parts of this many rows (else `rhs::schedule`).
     pub(crate) part_rows: Option<usize>,
 }
 

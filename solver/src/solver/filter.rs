@@ -115,7 +115,7 @@ fn filter_task_imp<const FMA: bool>(
                     }
                     {
                         let m = nx - 12;
-                        let w: [&[f64]; 9] = std::array::from_fn(|t| &qr[2 + t..2 + t + m]);
+                        let w: [&[f64]; 9] = ops::slices(|t| &qr[2 + t..2 + t + m]);
                         let (oi, qi) = (&mut o[6..6 + m], &qr[6..6 + m]);
                         for i in 0..m {
                             let s = d8::<FMA>(|t| w[t][i]);
@@ -124,7 +124,7 @@ fn filter_task_imp<const FMA: bool>(
                     }
                     let j_i = j as isize;
                     if y_plain {
-                        let w: [&[f64]; 9] = std::array::from_fn(|t| {
+                        let w: [&[f64]; 9] = ops::slices(|t| {
                             let r = row(j_i + t as isize - 4);
                             &q[r..r + nx]
                         });

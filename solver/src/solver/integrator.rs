@@ -28,10 +28,8 @@ impl Solver {
             rhs::edge_fluxes(b, &gas, &halo::fy_source_rows(b));
         });
         self.exchange_fy();
-        let a = self.a;
-        let part = self.part_rows;
-        self.blocks.par_iter_mut().for_each(|b| {
-            if rk.is_some_and(|rk| rk.stage == 0) {
+        if rk.is_some_and(|rk| rk.stage == 0) {
+            for b in &mut self.blocks {
                 // q's ghost rows into the other two state buffers, which
                 // take turns as q (next stages, filter).
                 let own = G * b.nx..(G + b.ny) * b.nx;
@@ -43,9 +41,11 @@ impl Solver {
                     }
                 }
             }
-            let part = part.unwrap_or_else(|| rhs::part_rows(b.ny));
-            rhs::fluxes_and_divergence(b, a, &gas, rk, part);
-            if let Some(rk) = rk {
+        }
+        let bins = self.bins();
+        rhs::fluxes_and_divergence(&mut self.blocks, self.a, &gas, rk, &bins);
+        if let Some(rk) = rk {
+            for b in &mut self.blocks {
                 if rk.stage == 0 {
                     // The step's start state is q itself (stage 0 reads q
                     // where the others read q0): it becomes q0 without a
@@ -54,7 +54,17 @@ impl Solver {
                 }
                 std::mem::swap(&mut b.q, &mut b.qn);
             }
-        });
+        }
+    }
+
+    /// The fused pass's parts for the current thread pool (`rhs::schedule`),
+    /// or uniform ones with the tests' `part_rows`.
+    fn bins(&self) -> Vec<Vec<rhs::Part>> {
+        let sizes: Vec<(usize, usize)> = self.blocks.iter().map(|b| (b.nx, b.ny)).collect();
+        match self.part_rows {
+            Some(rows) => rhs::uniform_schedule(&sizes, rows),
+            None => rhs::schedule(&sizes, rayon::current_num_threads()),
+        }
     }
 
     /// One full RK4 step, then the filter; checks for blow-up every
