@@ -12,6 +12,9 @@
 //!    rho a g (y-momentum) and its work rho v a g, the boundary conditions
 //!    and (during a step) the RK update.
 //!
+//! `parts` cuts the blocks into the pass's parts (`schedule`); `rings` holds
+//! the per-thread rings of rows the pass sweeps with.
+//!
 //! The row kernels run as AVX-512 or AVX2 code where the CPU has it and as
 //! SSE2 code otherwise (`ops::simd_dispatch`), with the same bits every way.
 //!
@@ -28,6 +31,11 @@ use crate::case::Wall;
 use crate::gas::Gas;
 use crate::ops::{self, G, madd, simd_dispatch};
 use crate::viscosity::viscosity_row;
+
+mod parts;
+mod rings;
+pub use parts::{MIN_PART_ROWS, Part, schedule, uniform_schedule};
+use rings::{FLUX_RING_SCRATCH, FluxRing, FluxRingG, PRIM_SCRATCH, PrimRing};
 
 /// Rows per parallel task: enough work per task (4 rows of the paper's
 /// upper block are ~4000 points) and consecutive rows in one task, so the
@@ -148,67 +156,6 @@ fn primitives_rows_imp<const FMA: bool>(
         v[i] = vv;
         p[i] = pp;
         t[i] = gamma * pp * inv;
-    }
-}
-
-/// Slots of the per-thread ring of primitive rows: the rows live at once
-/// span at most 17 (j = 0 of a block with ny = 12..14 holds rows -3..13
-/// for its flux rows 0..8), so a row is computed once per pass.
-const PRIM_RING: usize = 18;
-
-/// Values per point of a `PrimRing`'s buffer.
-const PRIM_SCRATCH: usize = 4 * PRIM_RING;
-
-/// A ring of rows of the primitives u, v, T, p (rows -3..ny+2: the
-/// centred y-stencils at interfaces read 3 ghost rows), each computed from
-/// q when first asked for. They never go to memory as whole fields.
-struct PrimRing<'s> {
-    nx: usize,
-    buf: &'s mut [f64],
-    held: [isize; PRIM_RING],
-}
-
-impl<'s> PrimRing<'s> {
-    fn new(nx: usize, buf: &'s mut [f64]) -> Self {
-        PrimRing {
-            nx,
-            buf: &mut buf[..PRIM_SCRATCH * nx],
-            held: [isize::MIN; PRIM_RING],
-        }
-    }
-
-    fn slot(r: isize) -> usize {
-        (r + 3) as usize % PRIM_RING
-    }
-
-    /// Row r's primitives, computed unless held.
-    fn ensure(&mut self, q: &[Field; 4], gamma: f64, r: isize) {
-        let s = Self::slot(r);
-        if self.held[s] == r {
-            return;
-        }
-        let nx = self.nx;
-        let o = (r + G as isize) as usize * nx;
-        let mut rows = self.buf[4 * s * nx..4 * (s + 1) * nx].chunks_exact_mut(nx);
-        let [u, v, t, p] = std::array::from_fn(|_| rows.next().expect("4 rows"));
-        primitives_rows(gamma, q.each_ref().map(|f| &f[o..o + nx]), u, v, t, p);
-        self.held[s] = r;
-    }
-
-    /// The primitives that flux row j reads: rows `y_rows(j)`.
-    fn ensure_for(&mut self, q: &[Field; 4], gamma: f64, j: usize, ny: usize) {
-        let (lo, hi) = ops::y_rows(j, ny);
-        for r in lo..=hi {
-            self.ensure(q, gamma, r);
-        }
-    }
-
-    /// Component c (u, v, T, p) of row r, which must be held.
-    fn get(&self, c: usize, r: isize) -> &[f64] {
-        let s = Self::slot(r);
-        assert_eq!(self.held[s], r, "primitive ring: row {r} not held");
-        let o = (4 * s + c) * self.nx;
-        &self.buf[o..o + self.nx]
     }
 }
 
@@ -367,174 +314,6 @@ pub struct RkStage {
     pub dt: f64,
 }
 
-/// Slots of the per-thread rings of flux rows in `fluxes_and_divergence`:
-/// at most `y_rows`' span of computed rows is live at once (9 rows from
-/// ny = 12 on, ny below), and the x-flux derivatives of a row wait at most
-/// as long.
-const RING: usize = 12;
-
-/// Fewest owned rows in a part of `fluxes_and_divergence` cut from a block
-/// (a whole block may have fewer): each part computes the flux rows beyond
-/// its ends again, 3 at each cut end.
-pub const MIN_PART_ROWS: usize = 16;
-
-/// Owned rows `rows` of block `block`: one part of `fluxes_and_divergence`.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Part {
-    pub block: usize,
-    pub rows: std::ops::Range<usize>,
-}
-
-/// The parts of `fluxes_and_divergence` in `threads` bins of about equal
-/// points, one bin per thread; `sizes` are the blocks' (nx, ny). The blocks,
-/// largest first, are laid end to end and cut where a bin's share ends, so a
-/// bin may end one block and begin the next. Parts of one block per thread
-/// left the thread that took the small cavity block with more than its
-/// share: 11% more on the paper grid, 17% on the default one.
-pub fn schedule(sizes: &[(usize, usize)], threads: usize) -> Vec<Vec<Part>> {
-    let t = threads.max(1);
-    let total: usize = sizes.iter().map(|&(nx, ny)| nx * ny).sum();
-    let mut order: Vec<usize> = (0..sizes.len()).collect();
-    order.sort_by_key(|&i| std::cmp::Reverse(sizes[i].0 * sizes[i].1));
-    let mut bins = vec![Vec::new(); t];
-    let (mut bin, mut done) = (0, 0);
-    for block in order {
-        let (nx, ny) = sizes[block];
-        let mut j = 0;
-        while j < ny {
-            let last = bin + 1 == t;
-            let share = total * (bin + 1) / t;
-            let left = ny - j;
-            let want = if last {
-                left
-            } else {
-                (share.saturating_sub(done) + nx / 2) / nx
-            };
-            let mut rows = if last || want >= left {
-                left
-            } else if want >= MIN_PART_ROWS {
-                want
-            } else if bins[bin].is_empty() {
-                MIN_PART_ROWS.min(left)
-            } else {
-                // Too little of this bin's share left to cut a part.
-                bin += 1;
-                continue;
-            };
-            if left - rows < MIN_PART_ROWS {
-                // A remainder too small to be a part: this part takes it,
-                // or leaves the least part, whichever is nearer the share.
-                let short = left.saturating_sub(MIN_PART_ROWS);
-                rows = if short >= MIN_PART_ROWS && rows - short < left - rows {
-                    short
-                } else {
-                    left
-                };
-            }
-            bins[bin].push(Part {
-                block,
-                rows: j..j + rows,
-            });
-            j += rows;
-            done += rows * nx;
-            if !last && (j < ny || done >= share) {
-                bin += 1;
-            }
-        }
-    }
-    bins
-}
-
-/// Every block in parts of `rows` owned rows (the last part of a block
-/// fewer), each part a bin of its own: for tests, which compare the bits
-/// of different cuts.
-pub fn uniform_schedule(sizes: &[(usize, usize)], rows: usize) -> Vec<Vec<Part>> {
-    let rows = rows.max(1);
-    sizes
-        .iter()
-        .enumerate()
-        .flat_map(|(block, &(_, ny))| {
-            (0..ny).step_by(rows).map(move |j| {
-                vec![Part {
-                    block,
-                    rows: j..(j + rows).min(ny),
-                }]
-            })
-        })
-        .collect()
-}
-
-/// A per-thread ring of flux rows: per slot the y-fluxes G_1..3 and the
-/// x-flux derivatives D_xi F_0..3 of one owned row.
-struct FluxRing<'s> {
-    nx: usize,
-    g: &'s mut [f64],
-    d: &'s mut [f64],
-    held: [usize; RING],
-}
-
-/// Values per point of a `FluxRing`'s buffer.
-const FLUX_RING_SCRATCH: usize = 7 * RING;
-
-impl<'s> FluxRing<'s> {
-    fn new(nx: usize, buf: &'s mut [f64]) -> Self {
-        let (g, d) = buf[..FLUX_RING_SCRATCH * nx].split_at_mut(3 * RING * nx);
-        FluxRing {
-            nx,
-            g,
-            d,
-            held: [usize::MAX; RING],
-        }
-    }
-
-    /// `N` consecutive rows of `buf` from row `first`.
-    fn rows<const N: usize>(buf: &mut [f64], nx: usize, first: usize) -> [&mut [f64]; N] {
-        let mut it = buf[first * nx..(first + N) * nx].chunks_exact_mut(nx);
-        std::array::from_fn(|_| it.next().expect("ring slot"))
-    }
-
-    /// Row r's slots, to compute it into: G_1..3 and, with `dxf`, the
-    /// x-flux derivatives. Marks r held.
-    #[allow(clippy::type_complexity)]
-    fn slots(&mut self, r: usize, dxf: bool) -> ([&mut [f64]; 3], Option<[&mut [f64]; 4]>) {
-        let s = r % RING;
-        self.held[s] = r;
-        let g = Self::rows::<3>(self.g, self.nx, 3 * s);
-        let d = dxf.then(|| Self::rows::<4>(self.d, self.nx, 4 * s));
-        (g, d)
-    }
-
-    /// Row j's x-flux derivatives (to finish into dq/dt in place) and the
-    /// ring's y-fluxes to read.
-    fn dxf_and_g(&mut self, j: usize) -> ([&mut [f64]; 4], FluxRingG<'_>) {
-        assert_eq!(self.held[j % RING], j, "flux ring: row {j} not held");
-        let d = Self::rows::<4>(self.d, self.nx, 4 * (j % RING));
-        let g = FluxRingG {
-            nx: self.nx,
-            g: self.g,
-            held: &self.held,
-        };
-        (d, g)
-    }
-}
-
-/// The y-fluxes held in a `FluxRing`.
-struct FluxRingG<'a> {
-    nx: usize,
-    g: &'a [f64],
-    held: &'a [usize; RING],
-}
-
-impl<'a> FluxRingG<'a> {
-    /// G_c (c = 1..3) of owned row r, which must be held.
-    fn row(&self, c: usize, r: usize) -> &'a [f64] {
-        let s = r % RING;
-        assert_eq!(self.held[s], r, "flux ring: row {r} not held");
-        let o = (3 * s + c - 1) * self.nx;
-        &self.g[o..o + self.nx]
-    }
-}
-
 /// What the divergence rows read of a block besides the rings.
 struct DivRows<'a> {
     b: &'a Block,
@@ -631,28 +410,7 @@ pub fn fluxes_and_divergence(
         let mut jobs: Vec<Vec<PartJob>> = bins.iter().map(|_| Vec::new()).collect();
         for (block, out) in outs.iter_mut().enumerate() {
             let (nx, ny) = (blocks[block].nx, blocks[block].ny);
-            let mut cuts: Vec<(usize, std::ops::Range<usize>)> = bins
-                .iter()
-                .enumerate()
-                .flat_map(|(n, bin)| {
-                    bin.iter()
-                        .filter(move |p| p.block == block)
-                        .map(move |p| (n, p.rows.clone()))
-                })
-                .collect();
-            cuts.sort_by_key(|(_, r)| r.start);
-            let mut end = 0;
-            for (_, r) in &cuts {
-                assert!(
-                    r.start == end && r.end > r.start,
-                    "the parts of block {block} do not tile its {ny} rows: {cuts:?}"
-                );
-                end = r.end;
-            }
-            assert!(
-                end == ny,
-                "the parts of block {block} end at row {end} of {ny}"
-            );
+            let cuts = parts::block_cuts(bins, block, ny);
             let mut rest = out
                 .each_mut()
                 .map(|f| f.each_mut().map(|c| &mut c[G * nx..(G + ny) * nx]));
@@ -854,117 +612,6 @@ fn rk_row_imp<const FMA: bool>(rk: RkStage, row: RkRow<'_>) {
         _ => {
             for i in 0..m {
                 qn[i] = madd::<FMA>(dt, madd::<FMA>(w_acc, k[i], acc[i]), q0[i]);
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod schedule_tests {
-    use super::*;
-
-    /// Every block's rows tiled once, in parts of at least MIN_PART_ROWS
-    /// rows unless a part is its whole block; returns the bins' points.
-    fn check(sizes: &[(usize, usize)], bins: &[Vec<Part>], min_rows: usize) -> Vec<usize> {
-        for (block, &(_, ny)) in sizes.iter().enumerate() {
-            let mut rows: Vec<_> = bins
-                .iter()
-                .flatten()
-                .filter(|p| p.block == block)
-                .map(|p| p.rows.clone())
-                .collect();
-            rows.sort_by_key(|r| r.start);
-            let mut end = 0;
-            for r in &rows {
-                assert_eq!(r.start, end, "{sizes:?} {bins:?}");
-                assert!(r.len() >= min_rows.min(ny), "{sizes:?} {bins:?}");
-                end = r.end;
-            }
-            assert_eq!(end, ny, "{sizes:?} {bins:?}");
-        }
-        bins.iter()
-            .map(|bin| bin.iter().map(|p| p.rows.len() * sizes[p.block].0).sum())
-            .collect()
-    }
-
-    /// The cases' grids (upper block, cavity block: `cavity check`) and
-    /// their thread counts: the largest bin within a few rows of the mean.
-    #[test]
-    fn bins_hold_equal_shares_of_the_points() {
-        let grids = [
-            [(200, 96), (80, 48)],    // default
-            [(320, 144), (128, 64)],  // medium
-            [(1008, 384), (240, 96)], // paper
-        ];
-        for sizes in grids {
-            let total: usize = sizes.iter().map(|&(nx, ny)| nx * ny).sum();
-            for t in 1..=4 {
-                let bins = schedule(&sizes, t);
-                assert_eq!(bins.len(), t);
-                let points = check(&sizes, &bins, MIN_PART_ROWS);
-                let worst = *points.iter().max().unwrap() as f64;
-                let mean = total as f64 / t as f64;
-                // Cuts fall on whole rows of at least MIN_PART_ROWS: measured
-                // worst 1.6% over the mean (default grid, 3 threads), 0.7% on
-                // 2. The default grid on 4 threads is 22% over: its 96-row
-                // upper block cannot leave 10 rows to go with the cavity
-                // block, which is never cut. (One part per block and thread,
-                // as before, was 5.6% / 15% / 17% over on the paper / medium
-                // / default grids on 2 threads.)
-                let bound = if sizes[0].1 == 96 && t == 4 {
-                    1.23
-                } else {
-                    1.02
-                };
-                assert!(worst <= mean * bound, "{sizes:?}, {t} threads: {points:?}");
-            }
-        }
-        // The paper grid on 2 threads: the upper block cut at row 203, the
-        // cavity block whole with the shorter half.
-        let bins = schedule(&[(1008, 384), (240, 96)], 2);
-        assert_eq!(
-            bins,
-            vec![
-                vec![Part {
-                    block: 0,
-                    rows: 0..203
-                }],
-                vec![
-                    Part {
-                        block: 0,
-                        rows: 203..384
-                    },
-                    Part {
-                        block: 1,
-                        rows: 0..96
-                    }
-                ],
-            ]
-        );
-    }
-
-    /// Odd shapes: tiny blocks, more threads than rows, a small block
-    /// first, one block; one thread keeps every block whole.
-    #[test]
-    fn any_grid_is_tiled() {
-        let grids: [&[(usize, usize)]; 5] = [
-            &[(10, 3), (4, 2)],
-            &[(8, 40), (300, 200)],
-            &[(50, 1000)],
-            &[(7, 33), (7, 33), (7, 65)],
-            &[(1, 1)],
-        ];
-        for sizes in grids {
-            for t in [1, 2, 3, 5, 16, 64] {
-                check(sizes, &schedule(sizes, t), MIN_PART_ROWS);
-            }
-            let one = schedule(sizes, 1);
-            assert_eq!(one.len(), 1);
-            assert_eq!(one[0].len(), sizes.len());
-            for rows in [1, 5, 1000] {
-                check(sizes, &uniform_schedule(sizes, rows), 1)
-                    .iter()
-                    .for_each(|&p| assert!(p > 0));
             }
         }
     }
