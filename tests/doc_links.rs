@@ -518,3 +518,64 @@ fn figure_checks_can_fail() {
         assert!((g - w).abs() < 1e-12 * w.abs().max(1e-6) && (gu / wu - 1.0).abs() < 1e-9, "{got:?}");
     }
 }
+
+/// Dates (2026-12-24), 7-digit hex words (commit hashes) and "issue N" in a
+/// text, as `grep -oE '\b20[0-9]{2}-[01][0-9]-[0-3][0-9]\b|\b[0-9a-f]{7}\b|[Ii]ssue [0-9]+'`
+/// counts them.
+fn history_marks(text: &str) -> Vec<String> {
+    let c: Vec<char> = text.chars().collect();
+    let word = |k: usize| c.get(k).is_some_and(|ch| ch.is_alphanumeric() || *ch == '_');
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < c.len() {
+        let boundary = k == 0 || !word(k - 1);
+        let take = |n: usize| c.get(k..k + n).map(|s| s.iter().collect::<String>());
+        let date = take(10).filter(|s| {
+            let b = s.as_bytes();
+            s.starts_with("20")
+                && b[2..4].iter().all(u8::is_ascii_digit)
+                && b[4] == b'-'
+                && matches!(b[5], b'0' | b'1')
+                && b[6].is_ascii_digit()
+                && b[7] == b'-'
+                && (b'0'..=b'3').contains(&b[8])
+                && b[9].is_ascii_digit()
+        });
+        let hex = take(7).filter(|s| s.chars().all(|ch| ch.is_ascii_digit() || ('a'..='f').contains(&ch)));
+        if boundary && date.is_some() && !word(k + 10) {
+            out.push(date.unwrap());
+            k += 10;
+        } else if boundary && hex.is_some() && !word(k + 7) {
+            out.push(hex.unwrap());
+            k += 7;
+        } else if let Some(s) = take(6).filter(|s| s == "issue " || s == "Issue ") {
+            let digits = c[k + 6..].iter().take_while(|d| d.is_ascii_digit()).count();
+            if digits > 0 {
+                out.push(format!("{s}{}", c[k + 6..k + 6 + digits].iter().collect::<String>()));
+            }
+            k += 6 + digits;
+        } else {
+            k += 1;
+        }
+    }
+    out
+}
+
+#[test]
+fn the_pages_hold_little_history() {
+    // History (dates, commit hashes, issue numbers) belongs in CHANGELOG.md
+    // and git; the pages describe the software as it is. A handful is left
+    // for what a reader needs to find in git.
+    let root = common::root();
+    let mut marks = Vec::new();
+    for file in markdown_files(&root) {
+        let text = fs::read_to_string(&file).expect("readable markdown");
+        let name = file.strip_prefix(&root).unwrap_or(&file).display().to_string();
+        marks.extend(history_marks(&text).into_iter().map(|m| format!("{name}: {m}")));
+    }
+    assert!(marks.len() <= 10, "{} dates, hashes or issue numbers:\n{}", marks.len(), marks.join("\n"));
+    assert_eq!(
+        history_marks("on 2026-12-24 at 1c5304e (issue 16); not 12026-12-24x, 1c5304ef or 1,000,000"),
+        vec!["2026-12-24", "1c5304e", "issue 16"]
+    );
+}
