@@ -230,7 +230,9 @@ fn markers(text: &str) -> Result<Vec<(Marker, Vec<Vec<String>>)>, String> {
         };
         k += 1;
         while k < lines.len() && lines[k].trim() != "-->" {
-            marker.maps.push(mapping(lines[k].trim()).map_err(|e| format!("line {}: {e}", k + 1))?);
+            marker
+                .maps
+                .push(mapping(lines[k].trim()).map_err(|e| format!("line {}: {e}", k + 1))?);
             k += 1;
         }
         if k == lines.len() {
@@ -255,16 +257,22 @@ fn markers(text: &str) -> Result<Vec<(Marker, Vec<Vec<String>>)>, String> {
 
 /// `cN: [FILE.json: ]paths` or `rMcN: [FILE.json: ]paths`.
 fn mapping(line: &str) -> Result<Mapping, String> {
-    let (at, paths) = line
-        .split_once(": ")
-        .ok_or(format!("`{line}`: expected `cN: path, ...` or `rMcN: path, ...`"))?;
-    let num = |s: &str| s.parse::<usize>().map_err(|_| format!("`{at}` is not cN or rMcN"));
+    let (at, paths) = line.split_once(": ").ok_or(format!(
+        "`{line}`: expected `cN: path, ...` or `rMcN: path, ...`"
+    ))?;
+    let num = |s: &str| {
+        s.parse::<usize>()
+            .map_err(|_| format!("`{at}` is not cN or rMcN"))
+    };
     let (row, col) = match at.strip_prefix('r') {
         Some(rc) => {
             let (r, c) = rc.split_once('c').ok_or(format!("`{at}` is not rMcN"))?;
             (Some(num(r)?), num(c)?)
         }
-        None => (None, num(at.strip_prefix('c').ok_or(format!("`{at}` is not cN"))?)?),
+        None => (
+            None,
+            num(at.strip_prefix('c').ok_or(format!("`{at}` is not cN"))?)?,
+        ),
     };
     let (file, paths) = match paths.split_once(".json: ") {
         Some((f, p)) => (Some(format!("{}.json", f.trim())), p),
@@ -298,7 +306,9 @@ fn numbers(cell: &str) -> Vec<(f64, f64)> {
             && k + 1 < c.len()
             && c[k + 1].is_ascii_digit()
             && (k == 0 || !(c[k - 1].is_alphanumeric() || c[k - 1] == '.'));
-        let starts = c[k].is_ascii_digit() && (k == 0 || !(c[k - 1].is_alphabetic() || c[k - 1] == '_'));
+        // A digit right after a letter, a digit or `.` belongs to a name (M0.5).
+        let starts = c[k].is_ascii_digit()
+            && (k == 0 || !(c[k - 1].is_alphanumeric() || c[k - 1] == '.' || c[k - 1] == '_'));
         if !sign && !starts {
             k += 1;
             continue;
@@ -346,7 +356,10 @@ fn numbers(cell: &str) -> Vec<(f64, f64)> {
             }
         }
         let mantissa: f64 = s.parse().expect("a number");
-        out.push((mantissa * 10f64.powi(exponent), 10f64.powi(exponent - decimals)));
+        out.push((
+            mantissa * 10f64.powi(exponent),
+            10f64.powi(exponent - decimals),
+        ));
     }
     out
 }
@@ -365,17 +378,25 @@ fn resolve(root: &Value, path: &str, row: usize) -> Result<Vec<f64>, String> {
         };
         let mut next = Vec::new();
         for v in here {
-            let v = if key.is_empty() { v } else { v.get(key).ok_or(format!("no key `{key}` in {path}"))? };
+            let v = if key.is_empty() {
+                v
+            } else {
+                v.get(key).ok_or(format!("no key `{key}` in {path}"))?
+            };
             next.push(v);
         }
         for index in indices.split(']').filter(|s| !s.is_empty()) {
             let index = index.trim_start_matches('[');
             let mut expanded = Vec::new();
             for v in next {
-                let arr = v.as_array().ok_or(format!("`{part}` of {path} is not an array"))?;
+                let arr = v
+                    .as_array()
+                    .ok_or(format!("`{part}` of {path} is not an array"))?;
                 match index {
                     "*" => expanded.extend(arr.iter()),
-                    "row" => expanded.push(arr.get(row).ok_or(format!("{path}: no element {row}"))?),
+                    "row" => {
+                        expanded.push(arr.get(row).ok_or(format!("{path}: no element {row}"))?)
+                    }
                     i => {
                         let i: usize = i.parse().map_err(|_| format!("{path}: bad index `{i}`"))?;
                         expanded.push(arr.get(i).ok_or(format!("{path}: no element {i}"))?);
@@ -396,7 +417,11 @@ fn resolve(root: &Value, path: &str, row: usize) -> Result<Vec<f64>, String> {
             if leaf.is_null() {
                 continue;
             }
-            out.push(leaf.as_f64().ok_or(format!("{path} is not a number: {leaf}"))? * scale);
+            out.push(
+                leaf.as_f64()
+                    .ok_or(format!("{path} is not a number: {leaf}"))?
+                    * scale,
+            );
         }
     }
     Ok(out)
@@ -432,7 +457,12 @@ fn check_figures(root: &Path, name: &str, text: &str) -> (Vec<String>, usize) {
                     .maps
                     .iter()
                     .find(|m| m.row == Some(r + 1) && m.col == c + 1)
-                    .or_else(|| marker.maps.iter().find(|m| m.row.is_none() && m.col == c + 1));
+                    .or_else(|| {
+                        marker
+                            .maps
+                            .iter()
+                            .find(|m| m.row.is_none() && m.col == c + 1)
+                    });
                 let Some(spec) = spec else { continue };
                 let file = spec.file.as_ref().unwrap_or(&marker.file);
                 let mut want = Vec::new();
@@ -476,12 +506,20 @@ fn quoted_figures_match_their_summaries() {
     let mut checked = 0;
     for file in markdown_files(&root) {
         let text = fs::read_to_string(&file).expect("readable markdown");
-        let name = file.strip_prefix(&root).unwrap_or(&file).display().to_string();
+        let name = file
+            .strip_prefix(&root)
+            .unwrap_or(&file)
+            .display()
+            .to_string();
         let (b, n) = check_figures(&root, &name, &text);
         bad.extend(b);
         checked += n;
     }
-    assert!(bad.is_empty(), "figures that do not match their summary:\n{}", bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "figures that do not match their summary:\n{}",
+        bad.join("\n")
+    );
     // The results tables quote a few hundred figures; far fewer means the
     // markers stopped being found.
     assert!(checked > 100, "only {checked} figures checked");
@@ -498,7 +536,8 @@ fn figure_checks_can_fail() {
             "<!-- figures: s.json\nc2: rows[row].db, rows[row].ci\nc3: rows[row].t\nr1c4: t.json: f%\n-->\n\n| M | dB | t | f |\n|---|---|---|---|\n{cells}"
         )
     };
-    let good = page("| 0.4 | 38.1 (31.0-42.0) | - | 72.9% |\n| 0.5 | 55.9 (48.7 to 59.8) | 30.8 | |\n");
+    let good =
+        page("| 0.4 | 38.1 (31.0-42.0) | - | 72.9% |\n| 0.5 | 55.9 (48.7 to 59.8) | 30.8 | |\n");
     let (bad, n) = check_figures(dir.path(), "good", &good);
     assert!(bad.is_empty(), "{bad:?}");
     assert_eq!(n, 8);
@@ -512,10 +551,19 @@ fn figure_checks_can_fail() {
         assert_eq!(bad.len(), 1, "{wrong}: {bad:?}");
     }
     let got = numbers("1,024 and -9.5, 7.5e-7, St 0.38-0.44 (M0.5)");
-    let want = [(1024.0, 1.0), (-9.5, 0.1), (7.5e-7, 1e-8), (0.38, 0.01), (0.44, 0.01)];
+    let want = [
+        (1024.0, 1.0),
+        (-9.5, 0.1),
+        (7.5e-7, 1e-8),
+        (0.38, 0.01),
+        (0.44, 0.01),
+    ];
     assert_eq!(got.len(), want.len(), "{got:?}");
     for ((g, gu), (w, wu)) in got.iter().zip(want) {
-        assert!((g - w).abs() < 1e-12 * w.abs().max(1e-6) && (gu / wu - 1.0).abs() < 1e-9, "{got:?}");
+        assert!(
+            (g - w).abs() < 1e-12 * w.abs().max(1e-6) && (gu / wu - 1.0).abs() < 1e-9,
+            "{got:?}"
+        );
     }
 }
 
@@ -524,7 +572,10 @@ fn figure_checks_can_fail() {
 /// counts them.
 fn history_marks(text: &str) -> Vec<String> {
     let c: Vec<char> = text.chars().collect();
-    let word = |k: usize| c.get(k).is_some_and(|ch| ch.is_alphanumeric() || *ch == '_');
+    let word = |k: usize| {
+        c.get(k)
+            .is_some_and(|ch| ch.is_alphanumeric() || *ch == '_')
+    };
     let mut out = Vec::new();
     let mut k = 0;
     while k < c.len() {
@@ -541,7 +592,10 @@ fn history_marks(text: &str) -> Vec<String> {
                 && (b'0'..=b'3').contains(&b[8])
                 && b[9].is_ascii_digit()
         });
-        let hex = take(7).filter(|s| s.chars().all(|ch| ch.is_ascii_digit() || ('a'..='f').contains(&ch)));
+        let hex = take(7).filter(|s| {
+            s.chars()
+                .all(|ch| ch.is_ascii_digit() || ('a'..='f').contains(&ch))
+        });
         if boundary && date.is_some() && !word(k + 10) {
             out.push(date.unwrap());
             k += 10;
@@ -551,7 +605,10 @@ fn history_marks(text: &str) -> Vec<String> {
         } else if let Some(s) = take(6).filter(|s| s == "issue " || s == "Issue ") {
             let digits = c[k + 6..].iter().take_while(|d| d.is_ascii_digit()).count();
             if digits > 0 {
-                out.push(format!("{s}{}", c[k + 6..k + 6 + digits].iter().collect::<String>()));
+                out.push(format!(
+                    "{s}{}",
+                    c[k + 6..k + 6 + digits].iter().collect::<String>()
+                ));
             }
             k += 6 + digits;
         } else {
@@ -570,12 +627,27 @@ fn the_pages_hold_little_history() {
     let mut marks = Vec::new();
     for file in markdown_files(&root) {
         let text = fs::read_to_string(&file).expect("readable markdown");
-        let name = file.strip_prefix(&root).unwrap_or(&file).display().to_string();
-        marks.extend(history_marks(&text).into_iter().map(|m| format!("{name}: {m}")));
+        let name = file
+            .strip_prefix(&root)
+            .unwrap_or(&file)
+            .display()
+            .to_string();
+        marks.extend(
+            history_marks(&text)
+                .into_iter()
+                .map(|m| format!("{name}: {m}")),
+        );
     }
-    assert!(marks.len() <= 10, "{} dates, hashes or issue numbers:\n{}", marks.len(), marks.join("\n"));
+    assert!(
+        marks.len() <= 10,
+        "{} dates, hashes or issue numbers:\n{}",
+        marks.len(),
+        marks.join("\n")
+    );
     assert_eq!(
-        history_marks("on 2026-12-24 at 1c5304e (issue 16); not 12026-12-24x, 1c5304ef or 1,000,000"),
+        history_marks(
+            "on 2026-12-24 at 1c5304e (issue 16); not 12026-12-24x, 1c5304ef or 1,000,000"
+        ),
         vec!["2026-12-24", "1c5304e", "issue 16"]
     );
 }
