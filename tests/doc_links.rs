@@ -596,11 +596,11 @@ fn history_marks(text: &str) -> Vec<String> {
             s.chars()
                 .all(|ch| ch.is_ascii_digit() || ('a'..='f').contains(&ch))
         });
-        if boundary && date.is_some() && !word(k + 10) {
-            out.push(date.unwrap());
+        if let Some(d) = date.filter(|_| boundary && !word(k + 10)) {
+            out.push(d);
             k += 10;
-        } else if boundary && hex.is_some() && !word(k + 7) {
-            out.push(hex.unwrap());
+        } else if let Some(h) = hex.filter(|_| boundary && !word(k + 7)) {
+            out.push(h);
             k += 7;
         } else if let Some(s) = take(6).filter(|s| s == "issue " || s == "Issue ") {
             let digits = c[k + 6..].iter().take_while(|d| d.is_ascii_digit()).count();
