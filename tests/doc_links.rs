@@ -195,12 +195,13 @@ fn slugs_follow_github() {
     );
 }
 
-/// One `<!-- figures: ... -->` marker: where it is, its default file and
-/// its mappings, keyed by (row or None for every row, column).
+/// One `<!-- figures: ... -->` marker: where it is, its default file, its
+/// mappings and the body rows of the table under it.
 struct Marker {
     line: usize,
     file: String,
     maps: Vec<Mapping>,
+    rows: Vec<Vec<String>>,
 }
 
 /// One line of a marker: a cell (row from 1) or a column, an optional file
@@ -213,7 +214,7 @@ struct Mapping {
 }
 
 /// Parses the markers of a page; each is followed by the table it maps.
-fn markers(text: &str) -> Result<Vec<(Marker, Vec<Vec<String>>)>, String> {
+fn markers(text: &str) -> Result<Vec<Marker>, String> {
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::new();
     let mut k = 0;
@@ -227,6 +228,7 @@ fn markers(text: &str) -> Result<Vec<(Marker, Vec<Vec<String>>)>, String> {
             line: start,
             file: rest.trim().to_string(),
             maps: Vec::new(),
+            rows: Vec::new(),
         };
         k += 1;
         while k < lines.len() && lines[k].trim() != "-->" {
@@ -243,13 +245,13 @@ fn markers(text: &str) -> Result<Vec<(Marker, Vec<Vec<String>>)>, String> {
         let first = (k..lines.len())
             .find(|&j| lines[j].trim_start().starts_with('|'))
             .ok_or(format!("line {start}: no table after the marker"))?;
-        let rows: Vec<Vec<String>> = lines[first..]
+        marker.rows = lines[first..]
             .iter()
             .take_while(|l| l.trim_start().starts_with('|'))
             .skip(2)
             .map(|l| cells(l))
             .collect();
-        out.push((marker, rows));
+        out.push(marker);
         k = first;
     }
     Ok(out)
@@ -446,12 +448,12 @@ fn check_figures(root: &Path, name: &str, text: &str) -> (Vec<String>, usize) {
         files.insert(file.to_string(), v.clone());
         Ok(v)
     };
-    for (marker, rows) in tables {
+    for marker in tables {
         let at = format!("{name}: the table under line {}", marker.line);
-        if rows.is_empty() {
+        if marker.rows.is_empty() {
             bad.push(format!("{at}: no body rows"));
         }
-        for (r, row) in rows.iter().enumerate() {
+        for (r, row) in marker.rows.iter().enumerate() {
             for (c, cell) in row.iter().enumerate() {
                 let spec = marker
                     .maps
