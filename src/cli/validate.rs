@@ -102,7 +102,8 @@ pub fn run(args: Args) -> Result<()> {
                 scale: args.scale,
                 min_coherence: args.min_coherence,
             };
-            Some(figures(&estimate(&ts, &fit)?, &[("model".into(), &m.sys)])?)
+            let fig = figures(&estimate(&ts, &fit)?, &[("model".into(), &m.sys)])?;
+            Some(serde_json::to_value(fig)?)
         }
     };
     if let (Some(v), false) = (&fig, args.json) {

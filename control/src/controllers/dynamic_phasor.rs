@@ -68,11 +68,11 @@
 use super::{Controller, check_state_len};
 use crate::error::{ControlError, Result};
 use num_complex::Complex64;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
 
 /// Frequency tracking of one mode (case TOML table `tracking`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tracking {
     /// Fraction of the measured frequency error corrected per sample.
@@ -85,7 +85,7 @@ pub struct Tracking {
 }
 
 /// One mode of the dynamic phasor (case TOML `[[...modes]]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhasorMode {
     /// Oscillation frequency (cycles per time unit), the initial estimate
@@ -97,7 +97,7 @@ pub struct PhasorMode {
     /// Low-pass cut-off as a fraction of `freq` (default 0.2).
     #[serde(default = "default_cutoff_ratio")]
     pub cutoff_ratio: f64,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking: Option<Tracking>,
 }
 

@@ -12,7 +12,8 @@ use anyhow::{Result, bail};
 use cavity_control::spectral::{TfEstimate, WelchOptions, find_peaks, tf_closed_loop, tf_h1};
 use cavity_control::{StateSpace, TimeSeries};
 use num_complex::Complex64;
-use serde_json::{Value, json};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// Where and how finely models are compared with the estimate. Frequencies
 /// are in the record's units; `scale` turns them into the reported axis
@@ -118,11 +119,63 @@ fn errors(g: Complex64, h: Complex64) -> (f64, f64, f64) {
     )
 }
 
-/// The estimate's figures and each model's errors against it, as JSON:
-/// `estimate` (band, resolution, segments, coherence medians, the fraction
-/// of bins at `min_coherence` or more) and, per model label, the medians
-/// over every bin of the band and over the well-measured bins.
-pub fn figures(est: &Estimate, models: &[(String, &StateSpace)]) -> Result<Value> {
+/// The estimate's own figures: where it was taken and how well measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimateFigures {
+    pub band: [f64; 2],
+    pub resolution: f64,
+    pub segment_samples: usize,
+    pub segments: usize,
+    pub n_frequencies: usize,
+    pub median_coherence_y: f64,
+    /// uw-u's, for a closed-loop record.
+    pub median_coherence_u: Option<f64>,
+    pub min_coherence: f64,
+    /// The fraction of bins at `min_coherence` or more.
+    pub fraction_coherent: f64,
+}
+
+/// Medians of a model's errors against the estimate over a set of bins
+/// (none when the set is empty).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorMedians {
+    pub median_magnitude_error: Option<f64>,
+    pub median_phase_error_deg: Option<f64>,
+    pub median_relative_error: Option<f64>,
+    pub n_frequencies: usize,
+}
+
+/// One model's errors: over every bin of the band, and over the
+/// well-measured bins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelFigures {
+    #[serde(flatten)]
+    pub all: ErrorMedians,
+    pub coherent: ErrorMedians,
+}
+
+/// The Fig. 5 figures of an estimate and the models compared with it;
+/// in JSON, `estimate` and one object per model label.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Figures {
+    pub estimate: EstimateFigures,
+    #[serde(flatten)]
+    pub models: BTreeMap<String, ModelFigures>,
+}
+
+impl Figures {
+    /// The median magnitude error of the model `label` over the band
+    /// (infinite when it has none).
+    pub fn magnitude_error(&self, label: &str) -> f64 {
+        self.models
+            .get(label)
+            .and_then(|m| m.all.median_magnitude_error)
+            .unwrap_or(f64::INFINITY)
+    }
+}
+
+/// The estimate's figures and each model's errors against it.
+pub fn figures(est: &Estimate, models: &[(String, &StateSpace)]) -> Result<Figures> {
     let f = est.freq();
     let cy: Vec<f64> = est.band.iter().map(|&i| est.tf.coherence[i]).collect();
     let cu: Option<Vec<f64>> = est
@@ -133,52 +186,51 @@ pub fn figures(est: &Estimate, models: &[(String, &StateSpace)]) -> Result<Value
     let good: Vec<usize> = (0..f.len())
         .filter(|&j| est.coherence_at(est.band[j]) >= est.fit.min_coherence)
         .collect();
-    let mut out = serde_json::Map::new();
-    out.insert(
-        "estimate".into(),
-        json!({
-            "band": [est.fit.lo, est.fit.hi],
-            "resolution": est.fit.resolution,
-            "segment_samples": est.segment_len,
-            "segments": est.tf.segments,
-            "n_frequencies": f.len(),
-            "median_coherence_y": median(&cy),
-            "median_coherence_u": cu.as_deref().map(median),
-            "min_coherence": est.fit.min_coherence,
-            "fraction_coherent": good.len() as f64 / f.len() as f64,
-        }),
-    );
+    let estimate = EstimateFigures {
+        band: [est.fit.lo, est.fit.hi],
+        resolution: est.fit.resolution,
+        segment_samples: est.segment_len,
+        segments: est.tf.segments,
+        n_frequencies: f.len(),
+        median_coherence_y: median(&cy),
+        median_coherence_u: cu.as_deref().map(median),
+        min_coherence: est.fit.min_coherence,
+        fraction_coherent: good.len() as f64 / f.len() as f64,
+    };
+    let all: Vec<usize> = (0..f.len()).collect();
+    let mut out = BTreeMap::new();
     for (label, sys) in models {
         let g = siso(sys, &f)?;
-        let e: Vec<(f64, f64, f64)> = (0..f.len())
-            .map(|j| errors(g[j], est.tf.h[est.band[j]]))
+        let e: Vec<[f64; 3]> = (0..f.len())
+            .map(|j| {
+                let (m, p, r) = errors(g[j], est.tf.h[est.band[j]]);
+                [m, p, r]
+            })
             .collect();
-        let med = |idx: &[usize], k: usize| -> Value {
-            let v: Vec<f64> = idx.iter().map(|&j| [e[j].0, e[j].1, e[j].2][k]).collect();
-            if v.is_empty() {
-                Value::Null
-            } else {
-                json!(median(&v))
+        let medians = |idx: &[usize]| {
+            let med = |k: usize| {
+                let v: Vec<f64> = idx.iter().map(|&j| e[j][k]).collect();
+                (!v.is_empty()).then(|| median(&v))
+            };
+            ErrorMedians {
+                median_magnitude_error: med(0),
+                median_phase_error_deg: med(1),
+                median_relative_error: med(2),
+                n_frequencies: idx.len(),
             }
         };
-        let all: Vec<usize> = (0..f.len()).collect();
         out.insert(
             label.clone(),
-            json!({
-                "median_magnitude_error": med(&all, 0),
-                "median_phase_error_deg": med(&all, 1),
-                "median_relative_error": med(&all, 2),
-                "n_frequencies": f.len(),
-                "coherent": {
-                    "median_magnitude_error": med(&good, 0),
-                    "median_phase_error_deg": med(&good, 1),
-                    "median_relative_error": med(&good, 2),
-                    "n_frequencies": good.len(),
-                },
-            }),
+            ModelFigures {
+                all: medians(&all),
+                coherent: medians(&good),
+            },
         );
     }
-    Ok(Value::Object(out))
+    Ok(Figures {
+        estimate,
+        models: out,
+    })
 }
 
 /// The `n` strongest peaks of |G| in [lo, hi] (record units), on a fine
@@ -194,6 +246,26 @@ pub fn response_peaks(sys: &StateSpace, lo: f64, hi: f64, n: usize) -> Result<Ve
     Ok(peaks)
 }
 
+/// A response peak on the reported axis: where, and its level in dB.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Peak {
+    pub at: f64,
+    pub db: f64,
+}
+
+/// One of the large model's peaks and the small model's nearest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeakKept {
+    pub large: Peak,
+    /// None when the small model has no peak in the band.
+    pub small: Option<Peak>,
+    /// |f_small - f_large| / f_large.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relative_shift: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level_difference_db: Option<f64>,
+}
+
 /// How the small model keeps the large one's `n` strongest response peaks
 /// in the band: for each, the small model's nearest peak, the relative
 /// frequency difference and the level difference (dB). On the reported axis.
@@ -202,28 +274,30 @@ pub fn peaks_kept(
     small: &StateSpace,
     fit: &FitBand,
     n: usize,
-) -> Result<Value> {
+) -> Result<Vec<PeakKept>> {
     let (lo, hi) = (fit.lo / fit.scale, fit.hi / fit.scale);
     let big = response_peaks(large, lo, hi, n)?;
     let mine = response_peaks(small, lo, hi, 2 * n)?;
-    let rows: Vec<Value> = big
+    Ok(big
         .iter()
         .map(|&(f, db)| {
             let near = mine
                 .iter()
                 .min_by(|a, b| (a.0 - f).abs().total_cmp(&(b.0 - f).abs()));
-            match near {
-                Some(&(fs, dbs)) => json!({
-                    "large": {"at": f * fit.scale, "db": db},
-                    "small": {"at": fs * fit.scale, "db": dbs},
-                    "relative_shift": (fs - f).abs() / f,
-                    "level_difference_db": dbs - db,
+            PeakKept {
+                large: Peak {
+                    at: f * fit.scale,
+                    db,
+                },
+                small: near.map(|&(fs, dbs)| Peak {
+                    at: fs * fit.scale,
+                    db: dbs,
                 }),
-                None => json!({"large": {"at": f * fit.scale, "db": db}, "small": null}),
+                relative_shift: near.map(|&(fs, _)| (fs - f).abs() / f),
+                level_difference_db: near.map(|&(_, dbs)| dbs - db),
             }
         })
-        .collect();
-    Ok(Value::Array(rows))
+        .collect())
 }
 
 #[cfg(test)]
@@ -321,11 +395,11 @@ mod tests {
             min_coherence: 0.8,
         };
         let v = peaks_kept(&p, &p, &fit, 1).unwrap();
-        assert!(v[0]["relative_shift"].as_f64().unwrap() < 1e-9);
-        assert!((v[0]["large"]["at"].as_f64().unwrap() - 0.1).abs() < 2e-3);
+        assert!(v[0].relative_shift.unwrap() < 1e-9);
+        assert!((v[0].large.at - 0.1).abs() < 2e-3);
         let q = resonator(0.11, 0.98);
         let v = peaks_kept(&p, &q, &fit, 1).unwrap();
-        let s = v[0]["relative_shift"].as_f64().unwrap();
+        let s = v[0].relative_shift.unwrap();
         assert!((s - 0.1).abs() < 0.02, "{s}");
     }
 }

@@ -1,7 +1,7 @@
 //! The case texts of the chain's DNS runs: the base case at a Mach number
 //! and length, with the `[control]` table of each kind of run.
 
-use super::{Chain, num, set};
+use super::{Chain, Pass, Stabilizer, num, set};
 use anyhow::Result;
 use cavity_control::controllers::spec::file_checksum;
 use std::path::Path;
@@ -58,8 +58,7 @@ impl Chain {
                 self.s
                     .phasor_modes
                     .iter()
-                    .cloned()
-                    .map(toml::Value::Table)
+                    .map(|m| toml::Value::try_from(m).expect("a phasor mode serializes"))
                     .collect(),
             ),
         );
@@ -71,7 +70,7 @@ impl Chain {
     pub(super) fn stabilized_control(&self, t_on: f64) -> toml::Table {
         let mut c = toml::Table::new();
         c.insert("noise".into(), toml::Value::Table(self.noise_table()));
-        if self.s.stabilizer == "dynamic_phasor" {
+        if self.s.stabilizer == Stabilizer::DynamicPhasor {
             c.insert(
                 "feedback".into(),
                 toml::Value::Table(self.phasor_table(t_on)),
@@ -113,7 +112,7 @@ impl Chain {
 
     /// `[control]` of an LQG run: noise, the actuator, the regulator file.
     pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<toml::Table> {
-        self.actuated_control(dir, &self.lqg_file(), t_on)
+        self.actuated_control(dir, &self.files.lqg(Pass::Final), t_on)
     }
 
     /// `[control]` of a run with the actuator and the regulator `file` of DIR.

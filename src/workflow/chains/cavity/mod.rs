@@ -44,11 +44,13 @@
 //!   designed for.
 
 mod cases;
+mod files;
 mod runs;
 mod settings;
 mod stages;
 
-pub use settings::Settings;
+pub(super) use files::{ChainFiles, Pass, mach_label, run_names};
+pub use settings::{OcidRoute, RefineForcing, Settings, SmallModel, Stabilizer};
 
 use super::{Selection, Stage, in_process, read_json, run_stages};
 use anyhow::{Context, Result, anyhow, bail};
@@ -63,6 +65,8 @@ pub struct Chain {
     /// The effective case text (after --set), for input.json.
     pub case_text: String,
     pub s: Settings,
+    /// The names of the chain directory's files.
+    pub(super) files: ChainFiles,
     exe: PathBuf,
     design_mach: f64,
     l_over_d: f64,
@@ -80,148 +84,6 @@ pub(super) fn set(t: &mut toml::Table, table: &str, key: &str, v: toml::Value) {
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
     if let toml::Value::Table(tt) = e {
         tt.insert(key.to_string(), v);
-    }
-}
-
-/// A finite number above zero (NaN is not).
-pub(super) fn positive(x: f64) -> bool {
-    x.is_finite() && x > 0.0
-}
-
-pub(super) fn mach_label(m: f64) -> String {
-    format!("M{m}")
-}
-
-impl Settings {
-    /// The `[reproduce]` table (absent: the defaults), typed and checked;
-    /// errors name `origin` and the key. `cavity check` calls this too.
-    pub fn from_table(table: Option<toml::Value>, origin: &str) -> Result<Settings> {
-        let s: Settings = match table {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| anyhow!("{origin}: [reproduce]: {e}"))?,
-            None => Settings::default(),
-        };
-        let errs: Vec<String> = [
-            ("jobs", s.jobs == 0),
-            ("open_t", !positive(s.open_t)),
-            (
-                "open_record_t",
-                s.open_record_t
-                    .is_some_and(|t| !(t.is_finite() && t >= s.open_t)),
-            ),
-            ("noise_var", !positive(s.noise_var)),
-            ("forcing_std", !positive(s.forcing_std)),
-            ("lin_t", !positive(s.lin_t)),
-            ("id_t", !positive(s.id_t - s.lin_t)),
-            ("closed_t", !positive(s.closed_t - s.lqg_t_on - s.settle_t)),
-            ("orders", s.orders[1] == 0 || s.orders[0] < s.orders[1]),
-            ("segment", s.segment < 16),
-            (
-                "forcing_floor",
-                !(s.forcing_floor.is_finite() && s.forcing_floor >= 0.0),
-            ),
-            (
-                "fit_st_band",
-                !(positive(s.fit_st_band[0]) && s.fit_st_band[1] > s.fit_st_band[0]),
-            ),
-            ("fit_st_resolution", !positive(s.fit_st_resolution)),
-            (
-                "fit_min_coherence",
-                !(s.fit_min_coherence > 0.0 && s.fit_min_coherence <= 1.0),
-            ),
-            ("observer_orders", s.observer_orders.contains(&0)),
-            (
-                "forcing_extra",
-                s.forcing_extra
-                    .iter()
-                    .any(|&[lo, hi, r]| !(lo >= 0.0 && hi > lo && positive(r))),
-            ),
-            (
-                "refine_t",
-                s.refine && !(positive(s.refine_t - s.refine_skip) && s.refine_t > s.lin_t),
-            ),
-            (
-                "refine_forcing",
-                !(s.refine_forcing == "bands"
-                    || (s.refine_forcing == "snr" && s.forcing_band.is_some())),
-            ),
-            (
-                "refine_shape_range_db",
-                !(s.refine_shape_range_db.is_finite() && s.refine_shape_range_db >= 0.0),
-            ),
-            (
-                "refine_forcing_std",
-                s.refine_forcing_std.is_some_and(|v| !positive(v)),
-            ),
-            (
-                "robust_gains",
-                s.robust
-                    && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
-            ),
-            (
-                "robust_orders",
-                s.robust_orders.iter().any(|&o| o == 0 || o > s.orders[0]),
-            ),
-            (
-                "band_st",
-                !(positive(s.band_st[0]) && s.band_st[1] > s.band_st[0]),
-            ),
-            (
-                "robust_gamma_factor",
-                !(s.robust_gamma_factor.is_finite() && s.robust_gamma_factor > 1.0),
-            ),
-        ]
-        .iter()
-        .filter(|(_, bad)| *bad)
-        .map(|(k, _)| k.to_string())
-        .collect();
-        if !errs.is_empty() {
-            bail!(
-                "{origin}: [reproduce]: bad value of {} (jobs >= 1, positive times and std, open_record_t >= open_t, \
-                 id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
-                 large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
-                 0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
-                 observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
-                 ratio > 0, refine_t > refine_skip and refine_t > lin_t, refine_forcing \
-                 \"bands\" or \"snr\" (\"snr\" needs forcing_band), refine_shape_range_db >= 0, \
-                 refine_forcing_std > 0, robust_gains a \
-                 non-empty list of positive numbers, robust_orders from 1 to orders[0], \
-                 robust_gamma_factor > 1, band_st = [lo, hi] \
-                 with 0 < lo < hi)",
-                errs.join(", ")
-            );
-        }
-        if s.robust {
-            // The weight's text is checked here, before any run; its dt is the
-            // chain's, known later, and does not change what parses.
-            cavity_control::loop_shaping::parse_weight(&s.robust_weight, 1.0)
-                .map_err(|e| anyhow!("{origin}: [reproduce]: robust_weight: {e}"))?;
-        }
-        if !matches!(s.small_model.as_str(), "era" | "band") {
-            bail!(
-                "{origin}: [reproduce]: small_model = {:?}: expected \"era\" or \"band\"",
-                s.small_model
-            );
-        }
-        if !matches!(s.ocid.as_str(), "indirect" | "direct") {
-            bail!(
-                "{origin}: [reproduce]: ocid = {:?}: expected \"indirect\" or \"direct\"",
-                s.ocid
-            );
-        }
-        match s.stabilizer.as_str() {
-            "dynamic_phasor" if s.phasor_modes.is_empty() => bail!(
-                "{origin}: [reproduce]: phasor_modes is empty; give the dynamic phasor's modes \
-                 ([{{ freq, gain, phase_deg }}]) or stabilizer = \"none\""
-            ),
-            "dynamic_phasor" | "none" => {}
-            other => bail!(
-                "{origin}: [reproduce]: stabilizer = {other:?}: expected \"dynamic_phasor\" or \
-                 \"none\""
-            ),
-        }
-        Ok(s)
     }
 }
 
@@ -265,6 +127,7 @@ impl Chain {
             sample_dt: case.time.sample_dt,
             base: table,
             case_text,
+            files: ChainFiles::new(&s),
             s,
             exe: std::env::current_exe().context("cannot find the cavity executable")?,
             design_mach,
@@ -305,10 +168,6 @@ impl Chain {
             .chars()
             .take(60)
             .collect()
-    }
-
-    pub(super) fn lqg_file(&self) -> String {
-        format!("lqg-{}.h5", self.s.orders[1])
     }
 
     /// The actuator L(s) of `[reproduce] actuator` at the chain's sample
@@ -418,39 +277,17 @@ pub fn stages() -> Vec<Stage<Chain>> {
     ]
 }
 
-pub(super) fn open_name(m: f64) -> String {
-    format!("open-{}", mach_label(m))
-}
-
-pub(super) fn closed_name(m: f64) -> String {
-    format!("closed-{}", mach_label(m))
-}
-
 /// Where the stabilized loop's forcing runs start from.
 pub(super) fn stabilized_start(ch: &Chain, dir: &Path) -> Result<PathBuf> {
-    if ch.s.stabilizer == "none" {
-        ch.checkpoint(dir, &open_name(ch.design_mach))
+    if ch.s.stabilizer == Stabilizer::None {
+        ch.checkpoint(dir, &run_names::open(ch.design_mach))
     } else {
         ch.checkpoint(dir, "phasor")
     }
 }
 
-pub(super) fn lin_name(std: f64, what: &str) -> String {
-    lin_name_in("lin", std, what)
-}
-
-/// The run `what` of a linearity check at forcing std `std`. The unforced
-/// run is the same case at every std, so it has one name and runs once.
-pub(super) fn lin_name_in(prefix: &str, std: f64, what: &str) -> String {
-    if what == "zero" {
-        format!("{prefix}-zero")
-    } else {
-        format!("{prefix}-{std:e}-{what}")
-    }
-}
-
-pub(super) fn forcing_std(dir: &Path) -> Result<f64> {
-    read_json(&dir.join("linearity.json"))?["forcing_std"]
+pub(super) fn forcing_std(ch: &Chain, dir: &Path) -> Result<f64> {
+    read_json(&dir.join(ch.files.linearity()))?["forcing_std"]
         .as_f64()
         .context("linearity.json has no forcing_std")
 }

@@ -64,12 +64,12 @@ impl Chain {
 
     /// Whether run `r` finished before with the same case text.
     fn is_done(&self, dir: &Path, r: &Run) -> bool {
-        let rd = dir.join("runs").join(&r.name);
+        let rd = self.files.run_dir(dir, &r.name);
         same_case(&rd, r) && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s))
     }
 
     fn start(&self, dir: &Path, r: &Run, threads: &str) -> Result<Child> {
-        let rd = dir.join("runs").join(&r.name);
+        let rd = self.files.run_dir(dir, &r.name);
         std::fs::create_dir_all(&rd).with_context(|| format!("cannot create {}", rd.display()))?;
         let case_path = rd.join("case.toml");
         let same = same_case(&rd, r);
@@ -116,14 +116,12 @@ impl Chain {
     }
 
     pub(super) fn record(&self, dir: &Path, name: &str) -> Result<TimeSeries> {
-        let p = dir.join("runs").join(name).join("probes.h5");
+        let p = self.files.record(dir, name);
         TimeSeries::read(&p).with_context(|| format!("cannot read {}", p.display()))
     }
 
     pub(super) fn checkpoint(&self, dir: &Path, name: &str) -> Result<PathBuf> {
-        Ok(std::path::absolute(
-            dir.join("runs").join(name).join("checkpoint.h5"),
-        )?)
+        Ok(std::path::absolute(self.files.checkpoint(dir, name))?)
     }
 }
 

@@ -1,6 +1,98 @@
-//! The cavity chain's settings: the case's `[reproduce]` table.
+//! The cavity chain's settings: the case's `[reproduce]` table, typed, so
+//! that a bad value fails where the table is read, with its key named.
 
+use anyhow::{Result, anyhow, bail};
+use cavity_control::controllers::PhasorMode;
 use serde::{Deserialize, Serialize};
+
+/// What holds the loop while the flow is identified (stages 2-4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stabilizer {
+    /// The paper's dynamic phasor (`phasor_modes`).
+    DynamicPhasor,
+    /// None: an open-loop stable case, identified with OKID from open-loop
+    /// forcing.
+    None,
+}
+
+/// The forcing of the refined identification (stage `reidentification`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefineForcing {
+    /// The stage-4 forcing (band, floor and extra bands).
+    Bands,
+    /// Designed from the pilot model and regulator for the sensor noise.
+    Snr,
+}
+
+/// The closed-loop identification route.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OcidRoute {
+    /// Through the closed loop from uw (`okid::ocid_indirect`).
+    Indirect,
+    /// y regressed on the measured u.
+    Direct,
+}
+
+impl OcidRoute {
+    pub fn route(self) -> crate::workflow::pipelines::identify::Route {
+        use crate::workflow::pipelines::identify::Route;
+        match self {
+            OcidRoute::Indirect => Route::OcidIndirect,
+            OcidRoute::Direct => Route::OcidDirect,
+        }
+    }
+}
+
+/// Which small model the LQG design uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SmallModel {
+    /// ERA's at the small order (the paper's).
+    Era,
+    /// The band-limited balanced truncation of the large model.
+    Band,
+}
+
+/// A loop-shaping weight as `cavity design --weight` reads it (rad per
+/// D/a_inf), checked when the settings are read. Its dt is the chain's,
+/// known later; it does not change what parses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct WeightText(String);
+
+impl WeightText {
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The weight as a system sampled every `dt`.
+    pub fn system(&self, dt: f64) -> Result<cavity_control::StateSpace> {
+        Ok(cavity_control::loop_shaping::parse_weight(&self.0, dt)?)
+    }
+}
+
+impl TryFrom<String> for WeightText {
+    type Error = String;
+    fn try_from(text: String) -> std::result::Result<Self, String> {
+        cavity_control::loop_shaping::parse_weight(&text, 1.0).map_err(|e| e.to_string())?;
+        Ok(WeightText(text))
+    }
+}
+
+impl From<WeightText> for String {
+    fn from(w: WeightText) -> String {
+        w.0
+    }
+}
+
+impl std::fmt::Display for WeightText {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
 
 /// The chain's settings: the case's `[reproduce]` table. Times in D/a_inf.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -24,10 +116,10 @@ pub struct Settings {
     pub noise_seed: u64,
     /// "dynamic_phasor" (the paper's stabilizer) or "none" (an open-loop
     /// stable case: identify with OKID from open-loop forcing).
-    pub stabilizer: String,
+    pub stabilizer: Stabilizer,
     /// Dynamic-phasor modes, as in `[control.feedback]` (frequencies in
     /// cycles per D/a_inf).
-    pub phasor_modes: Vec<toml::Table>,
+    pub phasor_modes: Vec<PhasorMode>,
     /// Phasor switch-on time in its branch (warm start before it).
     pub phasor_t_on: f64,
     /// Phasor branch length.
@@ -61,7 +153,7 @@ pub struct Settings {
     /// max(1/|G|^2, |K|^2) over `forcing_band`, so that output and input
     /// clear the sensor noise alike, clipped `refine_shape_range_db` above
     /// its least value; plus the `forcing_floor` up to Nyquist.
-    pub refine_forcing: String,
+    pub refine_forcing: RefineForcing,
     pub refine_shape_range_db: f64,
     /// With "snr": outside `fit_st_band`, where no model is judged, the
     /// PSD at its least value (weaker, not absent) instead of the rule's.
@@ -85,7 +177,7 @@ pub struct Settings {
     pub fit_min_coherence: f64,
     /// OCID route: "indirect" (through the closed loop from uw,
     /// `okid::ocid_indirect`) or "direct" (y on the measured u).
-    pub ocid: String,
+    pub ocid: OcidRoute,
     /// Length of each linearity run, and the largest relative error accepted.
     pub lin_t: f64,
     pub lin_tol: f64,
@@ -135,12 +227,12 @@ pub struct Settings {
     /// ERA's small model (stage 4/4b), and which small model the design
     /// uses: "era" (the paper's) or "band".
     pub band_st: [f64; 2],
-    pub small_model: String,
+    pub small_model: SmallModel,
     /// Stage 10: the H-infinity loop-shaping regulator (issue 13) designed on
     /// the design model with the actuator, switched on at every Mach number.
     pub robust: bool,
     /// Its weight W1 (`cavity design --weight` text, rad per D/a_inf).
-    pub robust_weight: String,
+    pub robust_weight: WeightText,
     /// Scalar gains k of the weight k W1 tried; the design keeps the one
     /// with the largest achieved margin b.
     pub robust_gains: Vec<f64>,
@@ -160,7 +252,7 @@ impl Default for Settings {
             open_record_t: None,
             noise_var: 7.5e-7,
             noise_seed: 1,
-            stabilizer: "dynamic_phasor".into(),
+            stabilizer: Stabilizer::DynamicPhasor,
             phasor_modes: Vec::new(),
             phasor_t_on: 20.0,
             phasor_t: 100.0,
@@ -171,7 +263,7 @@ impl Default for Settings {
             refine: false,
             refine_t: 800.0,
             refine_skip: 50.0,
-            refine_forcing: "bands".into(),
+            refine_forcing: RefineForcing::Bands,
             refine_shape_range_db: 10.0,
             refine_shape_in_fit_band: false,
             refine_forcing_std: None,
@@ -183,7 +275,7 @@ impl Default for Settings {
             fit_st_band: [0.25, 1.2],
             fit_st_resolution: 0.02,
             fit_min_coherence: 0.8,
-            ocid: "indirect".into(),
+            ocid: OcidRoute::Indirect,
             lin_t: 40.0,
             lin_tol: 0.1,
             lin_tries: 3,
@@ -211,9 +303,9 @@ impl Default for Settings {
             // Measured on the fast chain's 140-state model: St 0.15-1.6 keeps
             // the three Rossiter peaks at 8 states (commit 74c18ac).
             band_st: [0.15, 1.6],
-            small_model: "era".into(),
+            small_model: SmallModel::Era,
             robust: true,
-            robust_weight: "1".into(),
+            robust_weight: WeightText("1".into()),
             // 10^-2 .. 10^2 in 41 steps (10 per decade).
             robust_gains: (0..=40)
                 .map(|i| 10f64.powf(-2.0 + 0.1 * i as f64))
@@ -221,5 +313,135 @@ impl Default for Settings {
             robust_orders: Vec::new(),
             robust_gamma_factor: 1.1,
         }
+    }
+}
+
+/// A finite number above zero (NaN is not).
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+/// What the range checks expect, for the message that names the bad keys.
+const EXPECTED: &str = "jobs >= 1, positive times and std, open_record_t >= open_t, \
+     id_t > lin_t, closed_t > lqg_t_on + settle_t, orders = [large, small] with \
+     large >= small >= 1, segment >= 16, forcing_floor >= 0, fit_st_band = [lo, hi] with \
+     0 < lo < hi, fit_st_resolution > 0, 0 < fit_min_coherence <= 1, \
+     observer_orders >= 1, forcing_extra = [[lo, hi, ratio], ...] with 0 <= lo < hi and \
+     ratio > 0, refine_t > refine_skip and refine_t > lin_t, refine_forcing \
+     \"bands\" or \"snr\" (\"snr\" needs forcing_band), refine_shape_range_db >= 0, \
+     refine_forcing_std > 0, robust_gains a non-empty list of positive numbers, \
+     robust_orders from 1 to orders[0], robust_gamma_factor > 1, band_st = [lo, hi] \
+     with 0 < lo < hi";
+
+impl Settings {
+    /// The `[reproduce]` table (absent: the defaults), typed and checked;
+    /// errors name `origin` and the key. `cavity check` calls this too.
+    pub fn from_table(table: Option<toml::Value>, origin: &str) -> Result<Settings> {
+        let s: Settings = match table {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| anyhow!("{origin}: [reproduce]: {e}"))?,
+            None => Settings::default(),
+        };
+        let bad: Vec<&str> = s
+            .bad_run_keys()
+            .into_iter()
+            .chain(s.bad_model_keys())
+            .collect();
+        if !bad.is_empty() {
+            bail!(
+                "{origin}: [reproduce]: bad value of {} ({EXPECTED})",
+                bad.join(", ")
+            );
+        }
+        if s.stabilizer == Stabilizer::DynamicPhasor && s.phasor_modes.is_empty() {
+            bail!(
+                "{origin}: [reproduce]: phasor_modes is empty; give the dynamic phasor's modes \
+                 ([{{ freq, gain, phase_deg }}]) or stabilizer = \"none\""
+            );
+        }
+        Ok(s)
+    }
+
+    /// The keys of the DNS runs (times, forcing, loop) out of range.
+    fn bad_run_keys(&self) -> Vec<&'static str> {
+        let s = self;
+        [
+            ("jobs", s.jobs == 0),
+            ("open_t", !positive(s.open_t)),
+            (
+                "open_record_t",
+                s.open_record_t
+                    .is_some_and(|t| !(t.is_finite() && t >= s.open_t)),
+            ),
+            ("noise_var", !positive(s.noise_var)),
+            ("forcing_std", !positive(s.forcing_std)),
+            ("lin_t", !positive(s.lin_t)),
+            ("id_t", !positive(s.id_t - s.lin_t)),
+            ("closed_t", !positive(s.closed_t - s.lqg_t_on - s.settle_t)),
+            (
+                "forcing_floor",
+                !(s.forcing_floor.is_finite() && s.forcing_floor >= 0.0),
+            ),
+            (
+                "forcing_extra",
+                s.forcing_extra
+                    .iter()
+                    .any(|&[lo, hi, r]| !(lo >= 0.0 && hi > lo && positive(r))),
+            ),
+            (
+                "refine_t",
+                s.refine && !(positive(s.refine_t - s.refine_skip) && s.refine_t > s.lin_t),
+            ),
+            (
+                "refine_forcing",
+                s.refine_forcing == RefineForcing::Snr && s.forcing_band.is_none(),
+            ),
+            (
+                "refine_shape_range_db",
+                !(s.refine_shape_range_db.is_finite() && s.refine_shape_range_db >= 0.0),
+            ),
+            (
+                "refine_forcing_std",
+                s.refine_forcing_std.is_some_and(|v| !positive(v)),
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(k, bad)| bad.then_some(k))
+        .collect()
+    }
+
+    /// The keys of the models, spectra and designs out of range.
+    fn bad_model_keys(&self) -> Vec<&'static str> {
+        let s = self;
+        let band = |b: [f64; 2]| !(positive(b[0]) && b[1] > b[0]);
+        [
+            ("orders", s.orders[1] == 0 || s.orders[0] < s.orders[1]),
+            ("segment", s.segment < 16),
+            ("fit_st_band", band(s.fit_st_band)),
+            ("fit_st_resolution", !positive(s.fit_st_resolution)),
+            (
+                "fit_min_coherence",
+                !(s.fit_min_coherence > 0.0 && s.fit_min_coherence <= 1.0),
+            ),
+            ("observer_orders", s.observer_orders.contains(&0)),
+            (
+                "robust_gains",
+                s.robust
+                    && (s.robust_gains.is_empty() || s.robust_gains.iter().any(|&g| !positive(g))),
+            ),
+            (
+                "robust_orders",
+                s.robust_orders.iter().any(|&o| o == 0 || o > s.orders[0]),
+            ),
+            ("band_st", band(s.band_st)),
+            (
+                "robust_gamma_factor",
+                !(s.robust_gamma_factor.is_finite() && s.robust_gamma_factor > 1.0),
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(k, bad)| bad.then_some(k))
+        .collect()
     }
 }

@@ -2,7 +2,7 @@
 //! other Mach numbers, and the open- against closed-loop spectra.
 
 use super::super::runs::{Run, Start};
-use super::super::{Chain, closed_name, mach_label, open_name};
+use super::super::{Chain, mach_label, run_names};
 use super::open::{open_loop_record, shifted_time};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
@@ -65,9 +65,9 @@ pub(crate) fn closed_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
         .iter()
         .map(|&m| -> Result<Run> {
             Ok(Run {
-                name: closed_name(m),
+                name: run_names::closed(m),
                 case: ch.case_for(m, ch.s.closed_t, Some(ch.lqg_control(dir, ch.s.lqg_t_on)?)),
-                start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+                start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -103,7 +103,7 @@ fn tone_spectra(
 }
 
 pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(String, Curve)>)> {
-    outcome_of(ch, dir, m, &closed_name(m))
+    outcome_of(ch, dir, m, &run_names::closed(m))
 }
 
 /// `outcome` of the closed-loop run `run` at Mach number m (switched on at
@@ -240,7 +240,7 @@ pub(crate) fn closed_design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ch.s.noise_window,
             1.5 * ch.noise_std(),
             o.max_abs_u,
-            closed_name(m)
+            run_names::closed(m)
         ),
         files: vec!["closed_loop_design.png".into()],
     })
@@ -263,7 +263,7 @@ pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
         let (o, c) = outcome(ch, dir, m)?;
         md.push_str(&fmt_outcome_row(&o));
         // One panel per Mach number too: the levels differ by 10x.
-        let name = format!("closed_loop-{}.png", mach_label(m));
+        let name = ch.files.mach_png("closed_loop", m);
         lines(
             &dir.join(&name),
             &format!(
@@ -335,7 +335,7 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
             put(&g, "psd_open_db", &c[1].1.y)?;
             put(&g, "st_closed", &c[2].1.x)?;
             put(&g, "psd_closed_db", &c[2].1.y)?;
-            let name = format!("spectra-{}.png", mach_label(m));
+            let name = ch.files.mach_png("spectra", m);
             let fl = c[1].1.x.clone();
             let n = fl.len();
             lines(

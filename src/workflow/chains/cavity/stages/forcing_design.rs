@@ -9,8 +9,7 @@
 //! the sensor noise, not the flow, set the coherence where the plant's gain
 //! is low (St 0.46-0.64, 1.08-1.2) and where the regulator's gain is high.
 
-use super::super::Chain;
-use super::model::pilot_model_file;
+use super::super::{Chain, Pass};
 use crate::workflow::pipelines::response::siso;
 use crate::workflow::pipelines::stats::median;
 use anyhow::{Context, Result};
@@ -21,7 +20,6 @@ use serde_json::{Value, json};
 use std::path::Path;
 
 /// Where the design is written (in DIR).
-pub(crate) const FORCING_DESIGN_FILE: &str = "refine_forcing.json";
 
 /// The designed forcing: its amplitude table and what it predicts.
 pub(crate) struct SnrDesign {
@@ -41,7 +39,7 @@ pub(crate) fn snr_shape(ch: &Chain, dir: &Path, regulator: &str) -> Result<SnrDe
     let [lo, hi] =
         ch.s.forcing_band
             .context("refine_forcing = \"snr\" needs forcing_band")?;
-    let model = pilot_model_file(ch);
+    let model = ch.files.large_model(Pass::Pilot);
     let g = ModelFile::read(dir.join(&model))
         .with_context(|| format!("the pilot model {model}"))?
         .sys;
@@ -176,12 +174,13 @@ impl SnrDesign {
         format!(
             "Forcing designed from {} and {} (refine_forcing = \"snr\"): PSD proportional to \
              max(1/|G|^2, |K|^2) over forcing_band, clipped {} dB above its least value, {} \
-             points ({FORCING_DESIGN_FILE}). Against the sensor noise alone it predicts {:.0}% \
+             points ({}). Against the sensor noise alone it predicts {:.0}% \
              of the Fig. 5 bins well measured (median coherence uw-y {:.2}, uw-u {:.2}).",
             self.model,
             self.regulator,
             ch.s.refine_shape_range_db,
             self.shape.len(),
+            ch.files.forcing_design(),
             100.0 * frac,
             cy,
             cu

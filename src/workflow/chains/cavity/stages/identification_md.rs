@@ -2,38 +2,58 @@
 //! record, OCID and ERA, the Fig. 5 figures of each model, the peaks the
 //! small models keep, and the design model's poles.
 
-use super::super::Chain;
+use super::super::{Chain, SmallModel};
 use super::model::Records;
+use super::results::Identification;
+use crate::workflow::pipelines::fit::{Figures, PeakKept};
 use cavity_control::era::EraResult;
-use serde_json::Value;
 use std::collections::BTreeMap;
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn identification_md(
-    ch: &Chain,
-    rec: &Records,
-    p: usize,
-    rel: f64,
-    method: &str,
-    models: &BTreeMap<usize, EraResult>,
-    fitq: &Value,
-    validation: &Value,
-    poles: &[Value],
-) -> String {
+/// A figure as the tables print it ("-" for none).
+fn f(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |x| format!("{x:.3}"))
+}
+
+/// "St a (x dB) -> b (y dB); ...": each large-model peak and the small
+/// model's nearest.
+fn peaks_text(peaks: &[PeakKept]) -> String {
+    peaks
+        .iter()
+        .map(|r| {
+            format!(
+                "St {} ({} dB) -> {} ({} dB)",
+                f(Some(r.large.at)),
+                f(Some(r.large.db)),
+                f(r.small.map(|p| p.at)),
+                f(r.small.map(|p| p.db))
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// The magnitude and phase errors of the model `label` ("-" for none).
+fn errors_of(q: &Figures, label: &str) -> [String; 2] {
+    let m = q.models.get(label);
+    [
+        f(m.and_then(|m| m.all.median_magnitude_error)),
+        f(m.and_then(|m| m.all.median_phase_error_deg)),
+    ]
+}
+
+/// The Fig. 5 table: a row per record.
+fn figures_table(ch: &Chain, id: &Identification) -> String {
     let [big, small] = ch.s.orders;
-    let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.3}"));
-    let row = |name: &str, q: &Value| -> String {
-        let e = &q["estimate"];
+    let row = |name: &str, q: &Figures| -> String {
+        let e = &q.estimate;
+        let [bm, bp] = errors_of(q, &format!("{big}"));
+        let [sm, sp] = errors_of(q, &format!("{small}"));
         format!(
-            "| {name} | {} | {} | {} | {} | {} / {} | {} / {} |\n",
-            e["segments"],
-            f(&e["median_coherence_y"]),
-            f(&e["median_coherence_u"]),
-            f(&e["fraction_coherent"]),
-            f(&q[format!("{big}")]["median_magnitude_error"]),
-            f(&q[format!("{big}")]["median_phase_error_deg"]),
-            f(&q[format!("{small}")]["median_magnitude_error"]),
-            f(&q[format!("{small}")]["median_phase_error_deg"]),
+            "| {name} | {} | {} | {} | {} | {bm} / {bp} | {sm} / {sp} |\n",
+            e.segments,
+            f(Some(e.median_coherence_y)),
+            f(e.median_coherence_u),
+            f(Some(e.fraction_coherent)),
         )
     };
     let mut table = format!(
@@ -41,63 +61,55 @@ pub(super) fn identification_md(
          magnitude / phase (deg) error | {small} states |\n|---|---|---|---|---|---|---|\n",
         ch.s.fit_min_coherence
     );
-    table.push_str(&row("identification", fitq));
-    if !validation.is_null() {
+    table.push_str(&row("identification", &id.fit_vs_spectral.figures));
+    if let Some(v) = &id.validation {
         table.push_str(&row(
             &format!("held-out (seed {})", ch.s.validation_seed),
-            validation,
+            v,
         ));
     }
-    // "St a (x dB) -> b (y dB); ...": each large-model peak and the small
-    // model's nearest.
-    let peaks_text = |p: &Value| -> String {
-        p.as_array()
-            .map(|v| {
-                v.iter()
-                    .map(|r| {
-                        format!(
-                            "St {} ({} dB) -> {} ({} dB)",
-                            f(&r["large"]["at"]),
-                            f(&r["large"]["db"]),
-                            f(&r["small"]["at"]),
-                            f(&r["small"]["db"])
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            })
-            .unwrap_or_default()
-    };
-    let peaks = peaks_text(&fitq["peaks"]);
-    let bl = &fitq["band_limited"];
-    let band_line = if bl.is_null() {
-        String::new()
-    } else {
-        let pk = peaks_text(&bl["peaks"]);
-        let q = &bl[format!("{small}-band")];
-        format!(
-            "Band-limited balanced truncation of the {big}-state model to {small} states (gramians \
-             over St {:?}; {}): magnitude / phase error {} / {} deg on the identification record; \
-             peaks {pk}{}.\n\n",
-            ch.s.band_st,
-            if ch.s.small_model == "band" {
-                "the design model"
-            } else {
-                "reported, not the design model"
-            },
-            f(&q["median_magnitude_error"]),
-            f(&q["median_phase_error_deg"]),
-            if bl["validation"].is_null() {
-                String::new()
-            } else {
-                format!(
-                    "; held-out {} / {} deg",
-                    f(&bl["validation"][format!("{small}-band")]["median_magnitude_error"]),
-                    f(&bl["validation"][format!("{small}-band")]["median_phase_error_deg"])
-                )
+    table
+}
+
+/// The band-limited truncation's line.
+fn band_line(ch: &Chain, id: &Identification) -> String {
+    let [big, small] = ch.s.orders;
+    let bl = &id.fit_vs_spectral.band_limited;
+    let label = format!("{small}-band");
+    let [m, p] = errors_of(&bl.figures, &label);
+    format!(
+        "Band-limited balanced truncation of the {big}-state model to {small} states (gramians \
+         over St {:?}; {}): magnitude / phase error {m} / {p} deg on the identification record; \
+         peaks {}{}.\n\n",
+        ch.s.band_st,
+        if ch.s.small_model == SmallModel::Band {
+            "the design model"
+        } else {
+            "reported, not the design model"
+        },
+        peaks_text(&bl.peaks),
+        match &bl.validation {
+            None => String::new(),
+            Some(v) => {
+                let [m, p] = errors_of(v, &label);
+                format!("; held-out {m} / {p} deg")
             }
-        )
-    };
+        }
+    )
+}
+
+/// The identification stages' text in summary.md.
+pub(super) fn identification_md(
+    ch: &Chain,
+    rec: &Records,
+    id: &Identification,
+    models: &BTreeMap<usize, EraResult>,
+) -> String {
+    let [big, small] = ch.s.orders;
+    let (p, rel, method) = (id.observer_order, id.relative_residual, &id.method);
+    let table = figures_table(ch, id);
+    let peaks = peaks_text(&id.fit_vs_spectral.peaks);
+    let band_line = band_line(ch, id);
     format!(
         "{} time units of forcing (std {:e}, band {}, floor {} of it) of {} loop \
          at M = {}, the first {} left out; {} (observer order {p}, {} Markov parameters, \
@@ -121,13 +133,9 @@ pub(super) fn identification_md(
         models[&small].hinf_bound,
         ch.s.fit_st_band,
         ch.s.fit_st_resolution,
-        poles
+        id.design_model_poles
             .iter()
-            .map(|p| format!(
-                "{:.3} ({:+.4})",
-                p["st"].as_f64().unwrap_or(0.0),
-                p["growth_rate"].as_f64().unwrap_or(0.0)
-            ))
+            .map(|p| format!("{:.3} ({:+.4})", p.st, p.growth_rate))
             .collect::<Vec<_>>()
             .join(", "),
     )

@@ -6,6 +6,7 @@ mod identification_md;
 mod model;
 mod nu_gap;
 mod open;
+mod results;
 mod robust;
 
 pub(super) use closed::{closed_design, closed_mach, spectra};

@@ -3,10 +3,13 @@
 
 use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
-use super::super::{Chain, forcing_std, lin_name, lin_name_in, lqg_options, stabilized_start};
-use super::forcing_design::{FORCING_DESIGN_FILE, snr_shape};
+use super::super::{
+    Chain, Pass, RefineForcing, SmallModel, forcing_std, lqg_options, run_names, stabilized_start,
+};
+use super::forcing_design::snr_shape;
 use super::identification_md::identification_md;
 use super::open::{LinForcing, linearity_runs};
+use super::results::{BandLimited, FitVsSpectral, Identification, Pole};
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
@@ -19,7 +22,7 @@ use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
 use cavity_control::reduce::band_limited_truncation;
 use cavity_control::{StateSpace, TimeSeries};
-use serde_json::{Value, json};
+use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -32,7 +35,7 @@ pub(crate) fn plant_markov(
     k: usize,
 ) -> Result<(ndarray::Array3<f64>, f64, &'static str)> {
     let route = if has_feedback(ts) {
-        Route::ocid(&ch.s.ocid)
+        ch.s.ocid.route()
     } else {
         Route::Okid
     };
@@ -194,24 +197,14 @@ fn design_file(
     Ok((file, designed))
 }
 
-/// The pilot's large model file (refine = true).
-pub(crate) fn pilot_model_file(ch: &Chain) -> String {
-    format!("pilot-model-{}.h5", ch.s.orders[0])
-}
-
-/// The pilot regulator's file (refine = true).
-pub(crate) fn pilot_lqg_file(ch: &Chain) -> String {
-    format!("pilot-{}", ch.lqg_file())
-}
-
 /// Stage 4: identification in the stabilizer's loop. With `refine` its
 /// models are the pilot's (`pilot-model-*.h5`, summary key
 /// `pilot_identification`), and the pilot regulator is designed on the
 /// small one for stage 5.
 pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    let std = forcing_std(dir)?;
+    let std = forcing_std(ch, dir)?;
     let control = ch.forcing_control(dir)?;
-    let first = lin_name(std, "u1");
+    let first = run_names::linearity("lin", std, "u1");
     let held_from = if ch.s.refine {
         None
     } else {
@@ -245,7 +238,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             dir,
             &records,
             &observer_orders(ch),
-            "",
+            Pass::Final,
             "identification",
         );
     }
@@ -254,23 +247,23 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         dir,
         &records,
         &[ch.s.observer_order],
-        "pilot-",
+        Pass::Pilot,
         "pilot_identification",
     )?;
     // The pilot regulator, designed as stage 5 designs the final one.
-    let n = ch.s.orders[1];
-    let (_, designed) = design_file(ch, dir, &format!("pilot-model-{n}.h5"), &pilot_lqg_file(ch))?;
+    let pilot_model = ch.files.design_model(Pass::Pilot);
+    let (_, designed) = design_file(ch, dir, &pilot_model, &ch.files.lqg(Pass::Pilot))?;
     r.summary["pilot_identification"]["pilot_regulator"] = json!({
-        "file": pilot_lqg_file(ch),
+        "file": ch.files.lqg(Pass::Pilot),
         "closed_loop_spectral_radius": designed.radius,
     });
     r.markdown.push_str(&format!(
-        "\n\nThe pilot regulator {} (LQG on pilot-model-{n}.h5, the stage-6 options; \
+        "\n\nThe pilot regulator {} (LQG on {pilot_model}, the stage-6 options; \
          closed-loop spectral radius {:.6}) holds the loop of stage 5.",
-        pilot_lqg_file(ch),
+        ch.files.lqg(Pass::Pilot),
         designed.radius
     ));
-    r.files.push(pilot_lqg_file(ch));
+    r.files.push(ch.files.lqg(Pass::Pilot));
     Ok(r)
 }
 
@@ -295,11 +288,11 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             files: Vec::new(),
         });
     }
-    let control = ch.regulator_control(dir, &pilot_lqg_file(ch))?;
+    let control = ch.regulator_control(dir, &ch.files.lqg(Pass::Pilot))?;
     let from = stabilized_start(ch, dir)?;
-    let design = match ch.s.refine_forcing.as_str() {
-        "snr" => Some(snr_shape(ch, dir, &pilot_lqg_file(ch))?),
-        _ => None,
+    let design = match ch.s.refine_forcing {
+        RefineForcing::Snr => Some(snr_shape(ch, dir, &ch.files.lqg(Pass::Pilot))?),
+        RefineForcing::Bands => None,
     };
     let shape = design
         .as_ref()
@@ -323,7 +316,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     // leaves its forcing's design to look at.
     if let Some(d) = &design {
         std::fs::write(
-            dir.join(FORCING_DESIGN_FILE),
+            dir.join(ch.files.forcing_design()),
             serde_json::to_string_pretty(&d.json(ch, std))?,
         )?;
     }
@@ -335,7 +328,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.refine_t,
         ch.s.refine_skip,
         ("reidentification", "revalidation"),
-        ch.checkpoint(dir, &lin_name_in("rlin", std, "u1"))?,
+        ch.checkpoint(dir, &run_names::linearity("rlin", std, "u1"))?,
         Some(from),
         shape,
     )?;
@@ -354,13 +347,13 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         dir,
         &records,
         &observer_orders(ch),
-        "",
+        Pass::Final,
         "identification",
     )?;
     r.summary["identification"]["loop"] = json!("pilot regulator");
     if let Some(d) = &design {
         r.summary["identification"]["forcing_design"] = d.summary(ch, std);
-        r.files.push(FORCING_DESIGN_FILE.to_string());
+        r.files.push(ch.files.forcing_design());
     }
     let mut lin = lc.summary(ch);
     lin["loop"] = json!("pilot regulator");
@@ -369,7 +362,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "In the loop of the pilot regulator {} (no actuator model, on from the stabilized \
          state): {}linearity over {} time units at forcing std {:e}, additivity error {:.2e}, \
          homogeneity error {:.2e} (tolerance {}).\n\n{}",
-        pilot_lqg_file(ch),
+        ch.files.lqg(Pass::Pilot),
         design
             .as_ref()
             .map_or(String::new(), |d| format!("{} ", d.markdown(ch, std))),
@@ -397,13 +390,13 @@ pub(super) struct Records<'a> {
 
 /// OCID/OKID + ERA on `rec.fit` at each observer order (the one whose
 /// large model best matches the held-out estimate kept), the model files
-/// `{prefix}model-{n}.h5`, Fig. 5 and the figures, under `key`.
+/// of the pass, Fig. 5 and the figures, under `key`.
 fn identify_records(
     ch: &Chain,
     dir: &Path,
     rec: &Records,
     candidates: &[usize],
-    prefix: &str,
+    pass: Pass,
     key: &str,
 ) -> Result<StageResult> {
     let m = ch.design_mach;
@@ -429,10 +422,7 @@ fn identify_records(
             Err(e) => return Err(e),
         };
         let judge = est_val.as_ref().unwrap_or(&est_id);
-        let fig = figures(judge, &labelled(&f))?;
-        let err = fig[format!("{big}")]["median_magnitude_error"]
-            .as_f64()
-            .unwrap_or(f64::INFINITY);
+        let err = figures(judge, &labelled(&f))?.magnitude_error(&format!("{big}"));
         tried.push(json!({"observer_order": p, "median_magnitude_error": err,
                           "relative_residual": f.rel}));
         if best.as_ref().is_none_or(|(e, _)| err < *e) {
@@ -467,84 +457,93 @@ fn identify_records(
     };
     // The design reads model-<small>.h5: ERA's, or with small_model = "band"
     // the band-limited one.
-    let design_small = if ch.s.small_model == "band" {
+    let design_small = if ch.s.small_model == SmallModel::Band {
         &band_r
     } else {
         &models[&small]
     };
     let mut files = Vec::new();
     for (n, r) in [(big, &models[&big]), (small, design_small)] {
-        let name = format!("{prefix}model-{n}.h5");
+        let name = ch.files.model(pass, n);
         write(&name, r)?;
         files.push(name);
     }
     // ERA's Hankel singular values: all of H(0)'s, the same at both orders.
     let hsv = models[&small].hankel_singular_values.to_vec();
     let shown = hsv.len().min(2 * big).min(300);
+    let hsv_png = ch.files.pass_png(pass, "hankel_singular_values");
     bars_log(
-        &dir.join(format!("{prefix}hankel_singular_values.png")),
+        &dir.join(&hsv_png),
         &format!(
             "Hankel singular values; H-inf bound {:.2e} at {big}, {:.2e} at {small} states",
             models[&big].hinf_bound, models[&small].hinf_bound
         ),
         &hsv[..shown],
     )?;
-    files.push(format!("{prefix}hankel_singular_values.png"));
-    let band_name = format!("{prefix}model-{small}-band.h5");
+    files.push(hsv_png);
+    let band_name = ch.files.band_model(pass);
     write(&band_name, &band_r)?;
     files.push(band_name.clone());
-    let mut fitq = figures(&est_id, &labelled(&chosen))?;
-    let peaks = peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?;
-    fitq["peaks"] = peaks.clone();
-    let mut band_fig = figures(&est_id, &[(format!("{small}-band"), &band_r.sys)])?;
-    band_fig["peaks"] = peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?;
-    band_fig["band_st"] = json!(ch.s.band_st);
-    band_fig["file"] = json!(band_name);
-    if let Some(e) = &est_val {
-        band_fig["validation"] = figures(e, &[(format!("{small}-band"), &band_r.sys)])?;
-    }
-    fitq["band_limited"] = band_fig;
-    let validation = match &est_val {
-        Some(e) => figures(e, &labelled(&chosen))?,
-        None => Value::Null,
+    let band_label = [(format!("{small}-band"), &band_r.sys)];
+    let fitq = FitVsSpectral {
+        figures: figures(&est_id, &labelled(&chosen))?,
+        peaks: peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?,
+        band_limited: BandLimited {
+            figures: figures(&est_id, &band_label)?,
+            peaks: peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?,
+            band_st: ch.s.band_st,
+            file: band_name,
+            validation: est_val
+                .as_ref()
+                .map(|e| figures(e, &band_label))
+                .transpose()?,
+        },
     };
-    files.push(fig5(ch, dir, prefix, &est_id, est_val.as_ref(), models)?);
-    let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
-        Ok(identify::continuous_poles(sys, ch.sample_dt)?
-            .into_iter()
-            .map(|(f, g)| json!({"st": f * ch.st(m), "growth_rate": g}))
-            .collect())
-    };
-    let poles = pole_list(&design_small.sys)?;
+    let validation = est_val
+        .as_ref()
+        .map(|e| figures(e, &labelled(&chosen)))
+        .transpose()?;
+    files.push(fig5(ch, dir, pass, &est_id, est_val.as_ref(), models)?);
+    let poles: Vec<Pole> = identify::continuous_poles(&design_small.sys, ch.sample_dt)?
+        .into_iter()
+        .map(|(f, g)| Pole {
+            st: f * ch.st(m),
+            growth_rate: g,
+        })
+        .collect();
     files.push(rec.source.into());
     if rec.held.is_some() {
         files.push(rec.held_source.into());
     }
+    let id = Identification {
+        orders: [big, small],
+        method: method.into(),
+        hankel_singular_values: hsv[..shown].to_vec(),
+        hinf_bound: [big, small]
+            .iter()
+            .map(|n| (format!("{n}"), models[n].hinf_bound))
+            .collect(),
+        record_t: rec.record_t,
+        skip_t: rec.skip_t,
+        forcing_std: std,
+        forcing_band: ch.s.forcing_band,
+        forcing_floor: ch.s.forcing_floor,
+        observer_order: p,
+        observer_orders_tried: tried,
+        n_markov: ch.s.n_markov,
+        relative_residual: rel,
+        fit_vs_spectral: fitq,
+        validation,
+        design_model_poles: poles,
+        y_mean,
+    };
     let md = format!(
         "{}\n\nFiles: {}",
-        identification_md(ch, rec, p, rel, method, models, &fitq, &validation, &poles),
+        identification_md(ch, rec, &id, models),
         files.join(", ")
     );
     Ok(StageResult {
-        summary: json!({key: {
-            "orders": [big, small],
-            "method": method,
-            "hankel_singular_values": &hsv[..shown],
-            "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound},
-            "record_t": rec.record_t,
-            "skip_t": rec.skip_t,
-            "forcing_std": std,
-            "forcing_band": ch.s.forcing_band,
-            "forcing_floor": ch.s.forcing_floor,
-            "observer_order": p,
-            "observer_orders_tried": tried,
-            "n_markov": ch.s.n_markov,
-            "relative_residual": rel,
-            "fit_vs_spectral": fitq,
-            "validation": validation,
-            "design_model_poles": poles,
-            "y_mean": y_mean,
-        }}),
+        summary: json!({ key: id }),
         markdown: md,
         files,
     })
@@ -556,7 +555,7 @@ fn identify_records(
 fn fig5(
     ch: &Chain,
     dir: &Path,
-    prefix: &str,
+    pass: Pass,
     est_id: &Estimate,
     est_val: Option<&Estimate>,
     models: &BTreeMap<usize, EraResult>,
@@ -605,7 +604,7 @@ fn fig5(
         mags.push(mc);
         phases.push(pc);
     }
-    let name = format!("{prefix}model_vs_spectral.png");
+    let name = ch.files.pass_png(pass, "model_vs_spectral");
     bode(
         &dir.join(&name),
         &format!(
@@ -622,7 +621,12 @@ fn fig5(
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
     let opt = lqg_options(ch);
-    let (model, designed) = design_file(ch, dir, &format!("model-{n}.h5"), &ch.lqg_file())?;
+    let (model, designed) = design_file(
+        ch,
+        dir,
+        &ch.files.design_model(Pass::Final),
+        &ch.files.lqg(Pass::Final),
+    )?;
     let radius = designed.radius;
     let mg = designed.siso_margins()?;
     let d = &designed.lqg;
@@ -667,7 +671,7 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "process_var": opt.process_var,
             "actuator": {"omega": wn, "zeta": zeta, "gain": k},
             "controller_states": d.controller.n_states(),
-            "controller_file": ch.lqg_file(),
+            "controller_file": ch.files.lqg(Pass::Final),
         }}),
         markdown: format!(
             "{n}-state model with the actuator L(s) (omega {wn}, zeta {zeta}, gain {k}): LQG \
@@ -687,8 +691,8 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             mg.phase_margin_hz
                 .map_or(String::new(), |f| format!(" at St {:.3}", f * st)),
             model.attrs.get("y_mean").map_or("0", |s| s.as_str()),
-            ch.lqg_file(),
+            ch.files.lqg(Pass::Final),
         ),
-        files: vec![ch.lqg_file(), "lqg_bode.png".into()],
+        files: vec![ch.files.lqg(Pass::Final), "lqg_bode.png".into()],
     })
 }

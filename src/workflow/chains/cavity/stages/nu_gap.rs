@@ -3,7 +3,7 @@
 
 use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
-use super::super::{Chain, closed_name, forcing_std, lqg_options, mach_label};
+use super::super::{Chain, Pass, forcing_std, lqg_options, mach_label, run_names};
 use super::closed::{TABLE_HEAD, fmt_outcome_row, outcome};
 use super::model::{plant_markov, write_model};
 use crate::plot::{Curve, lines};
@@ -39,8 +39,8 @@ fn unstable_st(sys: &StateSpace, st_per_freq: f64) -> Result<Vec<[f64; 2]>> {
 }
 
 pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    let std = forcing_std(dir)?;
-    let design = ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[1])))?;
+    let std = forcing_std(ch, dir)?;
+    let design = ModelFile::read(dir.join(ch.files.design_model(Pass::Final)))?;
     let design_la = ch.actuator()?.series(&design.sys)?;
     let d = lqg::design(&design.sys, &lqg_options(ch))?;
     let b = stability_margin(&d.plant, &d.controller)?;
@@ -66,7 +66,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             Ok(Run {
                 name: format!("nugap-{}", mach_label(m)),
                 case: ch.case_for(m, ch.s.nugap_t, Some(c)),
-                start: Start::Initial(ch.checkpoint(dir, &closed_name(m))?),
+                start: Start::Initial(ch.checkpoint(dir, &run_names::closed(m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -90,7 +90,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 Ok((markov, rel, method, r))
             },
         );
-        let file = format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order);
+        let file = ch.files.off_design_model(m);
         let (markov, rel, method, r) = match identified {
             Ok(v) => v,
             Err(e) => {
@@ -111,7 +111,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             &r,
             &markov,
             method,
-            &format!("runs/{name}/probes.h5"),
+            &ch.files.record_name(&name),
             y_mean,
             ch.s.observer_order,
         )?;

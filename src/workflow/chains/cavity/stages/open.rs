@@ -3,7 +3,7 @@
 
 use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
-use super::super::{Chain, lin_name_in, open_name, stabilized_start};
+use super::super::{Chain, Stabilizer, run_names, stabilized_start};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
@@ -52,9 +52,9 @@ fn record_end(ch: &Chain) -> f64 {
 /// `open_record_t` if there is one, else the run itself.
 fn record_name(ch: &Chain, m: f64) -> String {
     if record_end(ch) > ch.s.open_t {
-        format!("{}-record", open_name(m))
+        format!("{}-record", run_names::open(m))
     } else {
-        open_name(m)
+        run_names::open(m)
     }
 }
 
@@ -82,7 +82,7 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.machs
             .iter()
             .map(|&m| Run {
-                name: open_name(m),
+                name: run_names::open(m),
                 case: ch.case_for(m, ch.s.open_t, None),
                 start: Start::Fresh,
             })
@@ -93,12 +93,12 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let more =
         ch.s.machs
             .iter()
-            .filter(|&&m| record_name(ch, m) != open_name(m))
+            .filter(|&&m| record_name(ch, m) != run_names::open(m))
             .map(|&m| -> Result<Run> {
                 Ok(Run {
                     name: record_name(ch, m),
                     case: ch.case_for(m, record_end(ch), None),
-                    start: Start::Continue(ch.checkpoint(dir, &open_name(m))?),
+                    start: Start::Continue(ch.checkpoint(dir, &run_names::open(m))?),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -204,7 +204,7 @@ pub(crate) fn shifted_time(ts: &TimeSeries) -> Vec<f64> {
 }
 
 pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    if ch.s.stabilizer == "none" {
+    if ch.s.stabilizer == Stabilizer::None {
         return Ok(StageResult {
             summary: json!({"phasor": {"used": false}}),
             markdown: "No stabilizer: the case is open-loop stable (`stabilizer = \"none\"`)."
@@ -222,7 +222,7 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 ch.s.phasor_t,
                 Some(ch.stabilized_control(ch.s.phasor_t_on)),
             ),
-            start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+            start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
         }],
     )?;
     let ts = ch.record(dir, "phasor")?;
@@ -237,7 +237,7 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let ttn = (n_on..mr.len())
         .find(|&k| mr[k] <= 1.5 * sigma)
         .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.phasor_t_on);
-    let ol = ch.record(dir, &open_name(m))?;
+    let ol = ch.record(dir, &run_names::open(m))?;
     let mut t_all = ol.time.to_vec();
     let mut y_all = col(&ol, "y");
     t_all.extend(shifted_time(&ts));
@@ -377,11 +377,11 @@ pub(crate) fn linearity_runs(
             dir,
             specs
                 .iter()
-                .map(|(w, c)| run(lin_name_in(prefix, std, w), c, ch.s.lin_t))
+                .map(|(w, c)| run(run_names::linearity(prefix, std, w), c, ch.s.lin_t))
                 .collect(),
         )?;
         let y = |w: &str| -> Result<Vec<f64>> {
-            let name = lin_name_in(prefix, std, w);
+            let name = run_names::linearity(prefix, std, w);
             let v = col(&ch.record(dir, &name)?, "y");
             if v.len() < n {
                 bail!("{name}: {} samples, expected {n}", v.len());
@@ -437,7 +437,7 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
     )?;
     let LinearityCheck { lin, std, tried } = &check;
     std::fs::write(
-        dir.join("linearity.json"),
+        dir.join(ch.files.linearity()),
         serde_json::to_string_pretty(&json!({"forcing_std": std, "tried": tried}))?,
     )?;
     Ok(StageResult {
@@ -465,6 +465,6 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 .collect::<Vec<_>>()
                 .join("; ")
         ),
-        files: vec!["linearity.json".into()],
+        files: vec![ch.files.linearity()],
     })
 }

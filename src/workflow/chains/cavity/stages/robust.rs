@@ -4,7 +4,7 @@
 //! beside the LQG.
 
 use super::super::runs::{Run, Start};
-use super::super::{Chain, closed_name, mach_label, open_name};
+use super::super::{Chain, Pass, run_names};
 use super::closed::{Outcome, outcome_of};
 use crate::plot::grid;
 use crate::workflow::chains::StageResult;
@@ -13,19 +13,11 @@ use crate::workflow::pipelines::identify;
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;
 use cavity_control::era::Order;
-use cavity_control::loop_shaping::{LoopShapingOptions, parse_weight};
+use cavity_control::loop_shaping::LoopShapingOptions;
 use cavity_control::lqg::Actuator;
 use cavity_control::model_io::ModelFile;
 use serde_json::{Value, json};
 use std::path::Path;
-
-pub(crate) fn robust_file(ch: &Chain) -> String {
-    format!("robust-{}.h5", ch.s.orders[1])
-}
-
-fn robust_name(m: f64) -> String {
-    format!("robust-{}", mach_label(m))
-}
 
 /// The design models tried: the chain's design model (order `n`) and, for
 /// each other order of `robust_orders`, ERA on its Markov parameters at that
@@ -69,15 +61,17 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         });
     }
     let n = ch.s.orders[1];
-    let model_name = format!("model-{n}.h5");
+    let model_name = ch.files.design_model(Pass::Final);
     let model = ModelFile::read(dir.join(&model_name))?;
     let weight =
-        parse_weight(&ch.s.robust_weight, ch.sample_dt).context("[reproduce] robust_weight")?;
+        ch.s.robust_weight
+            .system(ch.sample_dt)
+            .context("[reproduce] robust_weight")?;
     // The stage-9 models are actuator + flow already (identified in the
     // actuated loop): as the design plant is.
     let (mut machs, mut others) = (Vec::new(), Vec::new());
     for &m in &ch.s.nugap_machs {
-        let f = dir.join(format!("model-{}-{}.h5", mach_label(m), ch.s.nugap_order));
+        let f = dir.join(ch.files.off_design_model(m));
         if f.is_file() {
             machs.push(m);
             others.push((format!("M = {m}"), ModelFile::read(&f)?.sys));
@@ -87,7 +81,7 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     // candidate's loop must hold before its b counts.
     let large = ch
         .actuator()?
-        .series(&ModelFile::read(dir.join(format!("model-{}.h5", ch.s.orders[0])))?.sys)?;
+        .series(&ModelFile::read(dir.join(ch.files.large_model(Pass::Final)))?.sys)?;
     let candidates = design_models(ch, &model, n)?;
     // The weight's gain and the design model's order: the largest achieved
     // margin b among the designs whose loop holds the large model. Not b
@@ -131,20 +125,20 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         design_name.clone(),
         &model,
     )
-    .write(dir.join(robust_file(ch)))?;
+    .write(dir.join(ch.files.robust()))?;
 
     let runs =
         ch.s.machs
             .iter()
             .map(|&m| -> Result<Run> {
                 Ok(Run {
-                    name: robust_name(m),
+                    name: run_names::robust(m),
                     case: ch.case_for(
                         m,
                         ch.s.closed_t,
-                        Some(ch.actuated_control(dir, &robust_file(ch), ch.s.lqg_t_on)?),
+                        Some(ch.actuated_control(dir, &ch.files.robust(), ch.s.lqg_t_on)?),
                     ),
-                    start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+                    start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -192,8 +186,8 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "\n| M | robust: stable | peak reduction (dB, 95% interval) | time to noise | final RMS | LQG: stable | peak reduction (dB, 95% interval) |\n|---|---|---|---|---|---|---|\n",
     );
     for &m in &ch.s.machs {
-        let (o, c) = outcome_of(ch, dir, m, &robust_name(m))?;
-        let (l, lc) = outcome_of(ch, dir, m, &closed_name(m))?;
+        let (o, c) = outcome_of(ch, dir, m, &run_names::robust(m))?;
+        let (l, lc) = outcome_of(ch, dir, m, &run_names::closed(m))?;
         md.push_str(&format!(
             "| {m} | {} | {} | {} | {:.3e} ({:.2} noise std) | {} | {} |\n",
             if o.stable { "yes" } else { "no" },
@@ -223,7 +217,7 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "\nBoth regulators switched on at t = {} on the limit cycle; the same measures as \
          stages 6-8.\n\nFiles: {}, robust_vs_lqg.png, runs/robust-M*/probes.h5",
         ch.s.open_t + ch.s.lqg_t_on,
-        robust_file(ch)
+        ch.files.robust()
     ));
     let gaps: Vec<Value> = machs
         .iter()
@@ -252,11 +246,11 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
                        "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": gain,
                        "design_order": order,
-                       "weight": ch.s.robust_weight, "nu_gaps": gaps, "gain_scan": scan,
+                       "weight": ch.s.robust_weight.as_str(), "nu_gaps": gaps, "gain_scan": scan,
                        "controller_states": ls.controller.n_states()},
             "closed_loop": closed,
         }}),
         markdown: md,
-        files: vec![robust_file(ch), "robust_vs_lqg.png".into()],
+        files: vec![ch.files.robust(), "robust_vs_lqg.png".into()],
     })
 }
