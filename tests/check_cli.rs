@@ -93,7 +93,7 @@ fn check_refuses_a_bad_reproduce_table() {
         ),
         (
             "ocid = \"both\"",
-            "[reproduce]: ocid = \"both\": expected \"indirect\" or \"direct\"",
+            "[reproduce]: unknown variant `both`, expected `indirect` or `direct` in `ocid`",
         ),
         ("jobs = 0", "[reproduce]: bad value of jobs"),
         ("zz_unknown = 1", "[reproduce]: unknown field `zz_unknown`"),
@@ -115,7 +115,19 @@ fn check_refuses_a_bad_reproduce_table() {
         ),
         (
             "refine_forcing = \"psd\"",
-            "[reproduce]: bad value of refine_forcing",
+            "[reproduce]: unknown variant `psd`, expected `bands` or `snr` in `refine_forcing`",
+        ),
+        (
+            "stabilizer = \"lqg\"",
+            "unknown variant `lqg`, expected `dynamic_phasor` or `none` in `stabilizer`",
+        ),
+        (
+            "small_model = \"pod\"",
+            "unknown variant `pod`, expected `era` or `band` in `small_model`",
+        ),
+        (
+            "phasor_modes = [{ freq = 0.2 }]",
+            "missing field `gain` in `phasor_modes`",
         ),
         // "snr" designs over forcing_band, which tiny.toml's chain has not.
         (

@@ -13,7 +13,7 @@ use cavity_control::h5io::float_text;
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug, clap::ValueEnum)]
 pub enum Method {
@@ -351,20 +351,10 @@ fn read_weight(text: &str, dt: f64) -> Result<StateSpace> {
     cavity_control::loop_shaping::parse_weight(text, dt).context("--weight")
 }
 
-fn run_loop_shaping(args: Args) -> Result<()> {
-    use cavity_control::loop_shaping::LoopShapingOptions;
-    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
-    let out = &out_path(&args)?;
-    let model = ModelFile::read(&args.model).context("cannot read the model")?;
-    let weight_text = args.weight.clone().unwrap_or_else(|| "1".into());
-    let gamma_factor = args.gamma_factor.unwrap_or(1.1);
-    let opt = LoopShapingOptions {
-        weight: Some(read_weight(&weight_text, model.sys.dt)?),
-        gamma_factor,
-        actuator,
-    };
+/// Each further model (`--models`) as the design plant is: the actuator
+/// in front.
+fn further_models(args: &Args, actuator: Option<Actuator>) -> Result<Vec<(String, StateSpace)>> {
     let mut others = Vec::new();
-    // Each further model as the design plant is: the actuator in front.
     for p in &args.models {
         let m =
             ModelFile::read(p).with_context(|| format!("--models: cannot read {}", p.display()))?;
@@ -374,20 +364,13 @@ fn run_loop_shaping(args: Args) -> Result<()> {
         };
         others.push((p.display().to_string(), plant));
     }
-    let r = pdesign::loop_shaping(&model.sys, &opt, &others).with_context(|| {
-        format!(
-            "cannot design a loop-shaping regulator for {}",
-            args.model.display()
-        )
-    })?;
+    Ok(others)
+}
+
+/// Refuses a design whose further models lie beyond its margin b, unless
+/// `--force`; gives the names of those beyond it.
+fn check_beyond<'a>(args: &Args, r: &'a pdesign::Robust) -> Result<Vec<&'a str>> {
     let ls = &r.ls;
-    if r.radius >= 1.0 {
-        bail!(
-            "the designed closed loop is unstable (spectral radius {})",
-            r.radius
-        );
-    }
-    let largest = r.largest_gap();
     let beyond: Vec<&str> = r
         .others
         .iter()
@@ -402,7 +385,7 @@ fn run_loop_shaping(args: Args) -> Result<()> {
             .collect::<Vec<_>>()
             .join(", ");
         bail!(
-            "the nu-gap from {} to the shaped design plant reaches {largest:.3}, not below the \
+            "the nu-gap from {} to the shaped design plant reaches {:.3}, not below the \
              achieved margin b = {:.3} (b_max = {:.3}); the regulator is not guaranteed to \
              stabilize {}. nu-gaps: {list}. Change the weight, or pass --force to write it anyway",
             if beyond.len() == 1 {
@@ -410,11 +393,170 @@ fn run_loop_shaping(args: Args) -> Result<()> {
             } else {
                 "further models"
             },
+            r.largest_gap(),
             ls.b,
             ls.b_max(),
             beyond.join(", ")
         );
     }
+    Ok(beyond)
+}
+
+/// What a loop-shaping design reports, in JSON and as text.
+struct LoopShapingReport<'a> {
+    args: &'a Args,
+    model: &'a ModelFile,
+    r: &'a pdesign::Robust,
+    weight_text: &'a str,
+    gamma_factor: f64,
+    actuator: Option<Actuator>,
+    forced: bool,
+    out: &'a Path,
+}
+
+impl LoopShapingReport<'_> {
+    fn json(&self) -> Result<serde_json::Value> {
+        let (r, ls) = (self.r, &self.r.ls);
+        let m = r.margins.as_ref();
+        let gaps: Vec<_> = r
+            .others
+            .iter()
+            .map(|o| {
+                let g = &o.gap;
+                json!({
+                    "closed_loop_spectral_radius": o.radius,
+                    "model": o.name,
+                    "nu_gap": g.value,
+                    "max_chordal": g.max_chordal,
+                    "at_freq": g.at_hz,
+                    "winding_condition": g.winding_condition,
+                    "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+                    "within_margin": g.value < ls.b,
+                })
+            })
+            .collect();
+        Ok(json!({
+            "model": self.args.model.display().to_string(),
+            "method": "loop_shaping",
+            "dt": ls.plant.dt,
+            "plant_states": ls.plant.n_states(),
+            "controller_states": ls.controller.n_states(),
+            "weight": self.weight_text,
+            "weight_states": ls.weight.n_states(),
+            "gamma_factor": self.gamma_factor,
+            "gamma_min": ls.gamma_min,
+            "gamma": ls.gamma,
+            "b_max": ls.b_max(),
+            "b": ls.b,
+            "b_unshaped": ls.b_unshaped,
+            "actuator": self.actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
+            "closed_loop_poles": r.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
+            "closed_loop_spectral_radius": r.radius,
+            "closed_loop_stable": r.radius < 1.0,
+            "open_loop_unstable_poles": ls.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
+            "gain_margin_db": m.map(|m| finite(m.gain_margin_db)),
+            "upper_gain_margin_db": m.map(|m| finite(m.upper_gain_margin_db)),
+            "lower_gain_margin_db": m.map(|m| finite(m.lower_gain_margin_db)),
+            "phase_margin_deg": m.map(|m| finite(m.phase_margin_deg)),
+            "phase_margin_freq": m.and_then(|m| m.phase_margin_hz),
+            "nu_gaps": gaps,
+            "largest_nu_gap": if r.others.is_empty() { serde_json::Value::Null } else { json!(r.largest_gap()) },
+            "forced": self.forced,
+            "riccati_residual": ls.riccati_residual,
+            "out": self.out.display().to_string(),
+            "wrote": crate::cli::written(self.out, self.args.png.as_ref()),
+        }))
+    }
+
+    fn print(&self) {
+        let (r, ls) = (self.r, &self.r.ls);
+        println!(
+            "loop-shaping regulator: {} states (plant {}{}, weight {}), dt = {}",
+            ls.controller.n_states(),
+            self.model.sys.n_states(),
+            if self.actuator.is_some() {
+                " + 2 actuator"
+            } else {
+                ""
+            },
+            ls.weight.n_states(),
+            ls.plant.dt
+        );
+        println!(
+            "gamma_min {:.4} (b_max {:.4}), gamma {:.4} = {} gamma_min; achieved b = {:.4} \
+             on the shaped plant, {:.4} on the plant itself",
+            ls.gamma_min,
+            ls.b_max(),
+            ls.gamma,
+            self.gamma_factor,
+            ls.b,
+            ls.b_unshaped
+        );
+        println!("closed-loop spectral radius {:.6} (stable)", r.radius);
+        if let Some(m) = r.margins.as_ref() {
+            println!(
+                "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB), phase margin {:.2} deg{}",
+                m.gain_margin_db,
+                m.lower_gain_margin_db,
+                m.upper_gain_margin_db,
+                m.phase_margin_deg,
+                m.phase_margin_hz
+                    .map(|f| format!(" at f = {f:.4e} (cycles per time unit of dt)"))
+                    .unwrap_or_default()
+            );
+        }
+        for o in &r.others {
+            let (n, g, rho) = (&o.name, &o.gap, o.radius);
+            println!(
+                "nu-gap to {n}: {:.4} (winding condition {}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}; \
+                 closed loop with it: spectral radius {rho:.6} ({})",
+                g.value,
+                g.winding(),
+                g.max_chordal,
+                g.at_hz,
+                g.unstable_poles_p1,
+                g.unstable_poles_p2,
+                if g.value < ls.b {
+                    ": stabilized for certain"
+                } else {
+                    ": beyond b, not guaranteed (--force)"
+                },
+                if rho < 1.0 { "stable" } else { "unstable" }
+            );
+        }
+        for p in crate::cli::written(self.out, self.args.png.as_ref()) {
+            println!("wrote {p}");
+        }
+    }
+}
+
+fn run_loop_shaping(args: Args) -> Result<()> {
+    use cavity_control::loop_shaping::LoopShapingOptions;
+    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
+    let out = &out_path(&args)?;
+    let model = ModelFile::read(&args.model).context("cannot read the model")?;
+    let weight_text = args.weight.clone().unwrap_or_else(|| "1".into());
+    let gamma_factor = args.gamma_factor.unwrap_or(1.1);
+    let opt = LoopShapingOptions {
+        weight: Some(read_weight(&weight_text, model.sys.dt)?),
+        gamma_factor,
+        actuator,
+    };
+    let others = further_models(&args, actuator)?;
+    let r = pdesign::loop_shaping(&model.sys, &opt, &others).with_context(|| {
+        format!(
+            "cannot design a loop-shaping regulator for {}",
+            args.model.display()
+        )
+    })?;
+    if r.radius >= 1.0 {
+        bail!(
+            "the designed closed loop is unstable (spectral radius {})",
+            r.radius
+        );
+    }
+    let beyond = check_beyond(&args, &r)?;
+    let ls = &r.ls;
     if let Some(png) = &args.png {
         write_png(
             png,
@@ -437,114 +579,20 @@ fn run_loop_shaping(args: Args) -> Result<()> {
         }
         return Err(e).context("cannot write the controller");
     }
-    let m = r.margins.as_ref();
-    let gaps: Vec<_> = r
-        .others
-        .iter()
-        .map(|o| {
-            let g = &o.gap;
-            json!({
-                "closed_loop_spectral_radius": o.radius,
-                "model": o.name,
-                "nu_gap": g.value,
-                "max_chordal": g.max_chordal,
-                "at_freq": g.at_hz,
-                "winding_condition": g.winding_condition,
-                "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-                "within_margin": g.value < ls.b,
-            })
-        })
-        .collect();
+    let report = LoopShapingReport {
+        args: &args,
+        model: &model,
+        r: &r,
+        weight_text: &weight_text,
+        gamma_factor,
+        actuator,
+        forced: args.force && !beyond.is_empty(),
+        out,
+    };
     if args.json {
-        let obj = json!({
-            "model": args.model.display().to_string(),
-            "method": "loop_shaping",
-            "dt": ls.plant.dt,
-            "plant_states": ls.plant.n_states(),
-            "controller_states": ls.controller.n_states(),
-            "weight": weight_text,
-            "weight_states": ls.weight.n_states(),
-            "gamma_factor": gamma_factor,
-            "gamma_min": ls.gamma_min,
-            "gamma": ls.gamma,
-            "b_max": ls.b_max(),
-            "b": ls.b,
-            "b_unshaped": ls.b_unshaped,
-            "actuator": actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
-            "closed_loop_poles": r.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
-            "closed_loop_spectral_radius": r.radius,
-            "closed_loop_stable": r.radius < 1.0,
-            "open_loop_unstable_poles": ls.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
-            "gain_margin_db": m.map(|m| finite(m.gain_margin_db)),
-            "upper_gain_margin_db": m.map(|m| finite(m.upper_gain_margin_db)),
-            "lower_gain_margin_db": m.map(|m| finite(m.lower_gain_margin_db)),
-            "phase_margin_deg": m.map(|m| finite(m.phase_margin_deg)),
-            "phase_margin_freq": m.and_then(|m| m.phase_margin_hz),
-            "nu_gaps": gaps,
-            "largest_nu_gap": if r.others.is_empty() { serde_json::Value::Null } else { json!(largest) },
-            "forced": args.force && !beyond.is_empty(),
-            "riccati_residual": ls.riccati_residual,
-            "out": out.display().to_string(),
-            "wrote": crate::cli::written(out, args.png.as_ref()),
-        });
-        println!("{}", serde_json::to_string_pretty(&obj)?);
-        return Ok(());
-    }
-    println!(
-        "loop-shaping regulator: {} states (plant {}{}, weight {}), dt = {}",
-        ls.controller.n_states(),
-        model.sys.n_states(),
-        if actuator.is_some() {
-            " + 2 actuator"
-        } else {
-            ""
-        },
-        ls.weight.n_states(),
-        ls.plant.dt
-    );
-    println!(
-        "gamma_min {:.4} (b_max {:.4}), gamma {:.4} = {gamma_factor} gamma_min; achieved b = {:.4} \
-         on the shaped plant, {:.4} on the plant itself",
-        ls.gamma_min,
-        ls.b_max(),
-        ls.gamma,
-        ls.b,
-        ls.b_unshaped
-    );
-    println!("closed-loop spectral radius {:.6} (stable)", r.radius);
-    if let Some(m) = m {
-        println!(
-            "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB), phase margin {:.2} deg{}",
-            m.gain_margin_db,
-            m.lower_gain_margin_db,
-            m.upper_gain_margin_db,
-            m.phase_margin_deg,
-            m.phase_margin_hz
-                .map(|f| format!(" at f = {f:.4e} (cycles per time unit of dt)"))
-                .unwrap_or_default()
-        );
-    }
-    for o in &r.others {
-        let (n, g, rho) = (&o.name, &o.gap, o.radius);
-        println!(
-            "nu-gap to {n}: {:.4} (winding condition {}; largest chordal distance {:.4} at f = {:.4e}; unstable poles {} and {}){}; \
-             closed loop with it: spectral radius {rho:.6} ({})",
-            g.value,
-            g.winding(),
-            g.max_chordal,
-            g.at_hz,
-            g.unstable_poles_p1,
-            g.unstable_poles_p2,
-            if g.value < ls.b {
-                ": stabilized for certain"
-            } else {
-                ": beyond b, not guaranteed (--force)"
-            },
-            if rho < 1.0 { "stable" } else { "unstable" }
-        );
-    }
-    for p in crate::cli::written(out, args.png.as_ref()) {
-        println!("wrote {p}");
+        println!("{}", serde_json::to_string_pretty(&report.json()?)?);
+    } else {
+        report.print();
     }
     Ok(())
 }

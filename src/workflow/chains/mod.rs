@@ -50,7 +50,8 @@ pub struct StageResult {
 pub struct Stage<C> {
     /// File-safe identifier (the done marker's name and `--redo` argument).
     pub name: &'static str,
-    /// One-line description (summary.md heading).
+    /// One-line description: summary.md's heading after the stage's number,
+    /// which is its place in the list (from 1), as in its marker's name.
     pub title: &'static str,
     pub run: fn(&C, &Path) -> Result<StageResult>,
     /// DNS runs the stage starts at once, at most (0: none, all its work is
@@ -165,7 +166,8 @@ pub fn run_stages<C>(
     let mut timings = Vec::new();
     for (i, st) in stages.iter().enumerate().take(last + 1) {
         let path = marker_path(dir, i, st.name);
-        bar.set_message(st.title);
+        let heading = format!("{}. {}", i + 1, st.title);
+        bar.set_message(heading.clone());
         if i < first_redo
             && let Some(m) = read_marker(&path, dir)
         {
@@ -181,7 +183,7 @@ pub fn run_stages<C>(
         let secs = t0.elapsed().as_secs_f64();
         let m = json!({
             "stage": st.name,
-            "title": st.title,
+            "title": heading,
             "seconds": secs,
             "files": res.files,
             "summary": res.summary,
@@ -339,7 +341,7 @@ mod tests {
         run_stages(&ctx, dir.path(), &input, &stages, &redo("one")).unwrap();
         assert_eq!(ctx.runs.get(), 23);
         let md = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
-        assert!(md.contains("## One\n\nfirst") && md.contains("## Two\n\nsecond"));
+        assert!(md.contains("## 1. One\n\nfirst") && md.contains("## 2. Two\n\nsecond"));
         let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &all).unwrap_err();
         assert!(e.to_string().contains("another case"), "{e}");
         let e = run_stages(&ctx, dir.path(), &input, &stages, &redo("three")).unwrap_err();

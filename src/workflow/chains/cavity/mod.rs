@@ -204,31 +204,31 @@ pub fn stages() -> Vec<Stage<Chain>> {
     vec![
         Stage {
             name: "open_loop",
-            title: "1. Uncontrolled runs to the limit cycle: spectra and Strouhal peaks",
+            title: "Uncontrolled runs to the limit cycle: spectra and Strouhal peaks",
             run: stages::open_loop,
             width: |c: &Chain| c.s.machs.len(),
         },
         Stage {
             name: "phasor",
-            title: "2. Dynamic phasor on: the oscillation dies (Fig. 4b)",
+            title: "Dynamic phasor on: the oscillation dies (Fig. 4b)",
             run: stages::phasor,
             width: |_: &Chain| 1,
         },
         Stage {
             name: "linearity",
-            title: "3. Closed-loop broadband forcing: linearity check",
+            title: "Closed-loop broadband forcing: linearity check",
             run: stages::linearity,
             width: |_: &Chain| stages::LINEARITY_RUNS,
         },
         Stage {
             name: "identification",
-            title: "4. Identification: OCID, ERA, Hankel singular values (Fig. 5)",
+            title: "Identification: OCID, ERA, Hankel singular values (Fig. 5)",
             run: stages::identification,
             width: |c: &Chain| 1 + usize::from(!c.s.refine && c.s.validation_seed != 0),
         },
         Stage {
             name: "reidentification",
-            title: "4b. Identification again, in the pilot regulator's loop (refine = true)",
+            title: "Identification again, in the pilot regulator's loop (refine = true)",
             run: stages::reidentification,
             width: |c: &Chain| {
                 if c.s.refine {
@@ -240,37 +240,37 @@ pub fn stages() -> Vec<Stage<Chain>> {
         },
         Stage {
             name: "design",
-            title: "5. LQG design on the small model with the actuator (Fig. 6)",
+            title: "LQG design on the small model with the actuator (Fig. 6)",
             run: stages::design,
             width: in_process,
         },
         Stage {
             name: "closed_loop_design",
-            title: "6. The regulator switched on at the design point (Fig. 7)",
+            title: "The regulator switched on at the design point (Fig. 7)",
             run: stages::closed_design,
             width: |_: &Chain| 1,
         },
         Stage {
             name: "closed_loop_mach",
-            title: "7. The same regulator at the other Mach numbers (Fig. 8)",
+            title: "The same regulator at the other Mach numbers (Fig. 8)",
             run: stages::closed_mach,
             width: |c: &Chain| c.s.machs.len().saturating_sub(1),
         },
         Stage {
             name: "spectra",
-            title: "8. Open- against closed-loop spectra, peak reduction (Fig. 9)",
+            title: "Open- against closed-loop spectra, peak reduction (Fig. 9)",
             run: stages::spectra,
             width: in_process,
         },
         Stage {
             name: "nu_gap",
-            title: "9. Off-design identification and the nu-gap to the design model",
+            title: "Off-design identification and the nu-gap to the design model",
             run: stages::nu_gap,
             width: |c: &Chain| c.s.nugap_machs.len(),
         },
         Stage {
             name: "robust",
-            title: "10. Beyond the paper: an H-infinity loop-shaping regulator at every Mach number",
+            title: "Beyond the paper: an H-infinity loop-shaping regulator at every Mach number",
             run: stages::robust,
             width: |c: &Chain| if c.s.robust { c.s.machs.len() } else { 0 },
         },

@@ -338,9 +338,10 @@ impl Settings {
     /// errors name `origin` and the key. `cavity check` calls this too.
     pub fn from_table(table: Option<toml::Value>, origin: &str) -> Result<Settings> {
         let s: Settings = match table {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| anyhow!("{origin}: [reproduce]: {e}"))?,
+            Some(v) => v.try_into().map_err(|e: toml::de::Error| {
+                let e = e.to_string().trim().replace('\n', " ");
+                anyhow!("{origin}: [reproduce]: {e}")
+            })?,
             None => Settings::default(),
         };
         let bad: Vec<&str> = s

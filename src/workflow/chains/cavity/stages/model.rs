@@ -134,52 +134,57 @@ fn labelled(f: &Fit) -> Vec<(String, &StateSpace)> {
         .collect()
 }
 
-/// Runs a forcing record `names.0` (continuing the linearity run `first`)
-/// and, with a `validation_seed` and `held`, a held-out one `names.1` from
-/// the stabilized state `held`, both `t` long in the loop `control`; then
-/// reads both from `skip_t` on.
-#[allow(clippy::too_many_arguments)]
-fn record_pair(
-    ch: &Chain,
-    dir: &Path,
-    control: &toml::Table,
+/// A forcing record and its held-out twin: both `t` long in the loop
+/// `control` at forcing std `std`, read from `skip_t` on.
+struct RecordPair<'a> {
+    control: &'a toml::Table,
     std: f64,
     t: f64,
     skip_t: f64,
-    names: (&str, &str),
+    /// The runs' names: (identification record, held-out record).
+    names: (&'a str, &'a str),
+    /// The linearity run the identification record continues.
     first: PathBuf,
+    /// The stabilized state the held-out record starts from (none: no
+    /// held-out record; nor without a `validation_seed`).
     held: Option<PathBuf>,
-    shape: Shape,
-) -> Result<(TimeSeries, Option<TimeSeries>)> {
-    let mut runs = vec![forcing_run(
-        ch,
-        names.0,
-        control,
-        (std, 21),
-        t,
-        Start::Continue(first),
-        shape,
-    )];
-    let held = held.filter(|_| ch.s.validation_seed != 0);
-    if let Some(from) = &held {
-        runs.push(forcing_run(
+    shape: Shape<'a>,
+}
+
+impl RecordPair<'_> {
+    /// Runs both records and reads them.
+    fn run(self, ch: &Chain, dir: &Path) -> Result<(TimeSeries, Option<TimeSeries>)> {
+        let (std, t, shape) = (self.std, self.t, self.shape);
+        let mut runs = vec![forcing_run(
             ch,
-            names.1,
-            control,
-            (std, ch.s.validation_seed),
+            self.names.0,
+            self.control,
+            (std, 21),
             t,
-            Start::Initial(from.clone()),
+            Start::Continue(self.first),
             shape,
-        ));
+        )];
+        let held = self.held.filter(|_| ch.s.validation_seed != 0);
+        if let Some(from) = &held {
+            runs.push(forcing_run(
+                ch,
+                self.names.1,
+                self.control,
+                (std, ch.s.validation_seed),
+                t,
+                Start::Initial(from.clone()),
+                shape,
+            ));
+        }
+        ch.run_all(dir, runs)?;
+        let skip = ch.samples(self.skip_t);
+        let fit = sensor_rows(&ch.record(dir, self.names.0)?, skip);
+        let held = match held {
+            Some(_) => Some(sensor_rows(&ch.record(dir, self.names.1)?, skip)),
+            None => None,
+        };
+        Ok((fit, held))
     }
-    ch.run_all(dir, runs)?;
-    let skip = ch.samples(skip_t);
-    let fit = sensor_rows(&ch.record(dir, names.0)?, skip);
-    let held = match held {
-        Some(_) => Some(sensor_rows(&ch.record(dir, names.1)?, skip)),
-        None => None,
-    };
-    Ok((fit, held))
 }
 
 /// Designs the LQG on `model` (in DIR) with the chain's options and writes
@@ -210,18 +215,17 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     } else {
         Some(stabilized_start(ch, dir)?)
     };
-    let (fit, held) = record_pair(
-        ch,
-        dir,
-        &control,
+    let (fit, held) = RecordPair {
+        control: &control,
         std,
-        ch.s.id_t,
-        ch.s.id_skip,
-        ("identification", "validation"),
-        ch.checkpoint(dir, &first)?,
-        held_from,
-        Shape::Bands,
-    )?;
+        t: ch.s.id_t,
+        skip_t: ch.s.id_skip,
+        names: ("identification", "validation"),
+        first: ch.checkpoint(dir, &first)?,
+        held: held_from,
+        shape: Shape::Bands,
+    }
+    .run(ch, dir)?;
     let records = Records {
         fit: &fit,
         held: held.as_ref(),
@@ -258,8 +262,8 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "closed_loop_spectral_radius": designed.radius,
     });
     r.markdown.push_str(&format!(
-        "\n\nThe pilot regulator {} (LQG on {pilot_model}, the stage-6 options; \
-         closed-loop spectral radius {:.6}) holds the loop of stage 5.",
+        "\n\nThe pilot regulator {} (LQG on {pilot_model}, the options of stage \
+         `design`; closed-loop spectral radius {:.6}) holds the loop of stage `reidentification`.",
         ch.files.lqg(Pass::Pilot),
         designed.radius
     ));
@@ -283,7 +287,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.refine {
         return Ok(StageResult {
             summary: json!({}),
-            markdown: "Not asked for (refine = false): the stage-4 models are the final ones."
+            markdown: "Not asked for (refine = false): the models of stage `identification` are the final ones."
                 .into(),
             files: Vec::new(),
         });
@@ -320,18 +324,17 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             serde_json::to_string_pretty(&d.json(ch, std))?,
         )?;
     }
-    let (fit, held) = record_pair(
-        ch,
-        dir,
-        &control,
+    let (fit, held) = RecordPair {
+        control: &control,
         std,
-        ch.s.refine_t,
-        ch.s.refine_skip,
-        ("reidentification", "revalidation"),
-        ch.checkpoint(dir, &run_names::linearity("rlin", std, "u1"))?,
-        Some(from),
+        t: ch.s.refine_t,
+        skip_t: ch.s.refine_skip,
+        names: ("reidentification", "revalidation"),
+        first: ch.checkpoint(dir, &run_names::linearity("rlin", std, "u1"))?,
+        held: Some(from),
         shape,
-    )?;
+    }
+    .run(ch, dir)?;
     let records = Records {
         fit: &fit,
         held: held.as_ref(),

@@ -18,7 +18,6 @@ use cavity_control::lqg;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
 use serde_json::{Value, json};
-use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The Strouhal numbers and growth rates (per D/a_inf) of a model's poles
@@ -38,13 +37,9 @@ fn unstable_st(sys: &StateSpace, st_per_freq: f64) -> Result<Vec<[f64; 2]>> {
         .collect())
 }
 
-pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    let std = forcing_std(ch, dir)?;
-    let design = ModelFile::read(dir.join(ch.files.design_model(Pass::Final)))?;
-    let design_la = ch.actuator()?.series(&design.sys)?;
-    let d = lqg::design(&design.sys, &lqg_options(ch))?;
-    let b = stability_margin(&d.plant, &d.controller)?;
-    // Identify where the regulator held the loop (OCID needs a stabilizer).
+/// The forcing runs in the LQG loop at the off-design Mach numbers where
+/// it held (OCID needs a stabilizer): (run, not held).
+fn forcing_runs(ch: &Chain, dir: &Path, std: f64) -> Result<(Vec<f64>, Vec<f64>)> {
     let mut ok = Vec::new();
     let mut skipped = Vec::new();
     for &m in ch.s.nugap_machs.iter().filter(|m| ch.s.machs.contains(m)) {
@@ -64,91 +59,112 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t, Shape::Bands)),
             );
             Ok(Run {
-                name: format!("nugap-{}", mach_label(m)),
+                name: run_name(m),
                 case: ch.case_for(m, ch.s.nugap_t, Some(c)),
                 start: Start::Initial(ch.checkpoint(dir, &run_names::closed(m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
     ch.run_all(dir, runs)?;
-    let mut gaps = BTreeMap::new();
-    let mut md = String::new();
-    let mut detail = Vec::new();
-    let mut models: Vec<(f64, StateSpace)> = Vec::new();
-    let mut failed: Vec<Value> = Vec::new();
-    for &m in &ok {
-        let name = format!("nugap-{}", mach_label(m));
-        let ts = ch.record(dir, &name)?;
-        let fit = sensor_rows(&ts, ch.samples(ch.s.id_skip));
-        let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
-        // A short off-design record may not identify (OCID's Markov recursion
-        // can diverge on it): that Mach number is reported without a model
-        // and the chain goes on, as for one the regulator does not hold.
-        let identified = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov).and_then(
-            |(markov, rel, method)| {
-                let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
-                Ok((markov, rel, method, r))
-            },
-        );
-        let file = ch.files.off_design_model(m);
-        let (markov, rel, method, r) = match identified {
-            Ok(v) => v,
-            Err(e) => {
-                // A model of an earlier pass must not stand in for this one:
-                // stage 11 takes every model file it finds.
-                let _ = std::fs::remove_file(dir.join(&file));
-                md.push_str(&format!(
-                    "M = {m}: not identified: OCID + ERA failed on its {} time units of record \
-                     ({e:#}).\n\n",
-                    ch.s.nugap_t
-                ));
-                failed.push(json!({"mach": m, "error": format!("{e:#}")}));
-                continue;
-            }
-        };
-        write_model(
-            &dir.join(&file),
-            &r,
-            &markov,
-            method,
-            &ch.files.record_name(&name),
-            y_mean,
-            ch.s.observer_order,
-        )?;
-        let g = nugap::nu_gap(&r.sys, &design_la)?;
-        gaps.insert(format!("{m}"), g.value);
-        // The regulator with the off-design model: the loop the DNS ran.
-        let rho = r.sys.feedback(&d.controller, -1.0)?.spectral_radius()?;
-        md.push_str(&format!(
-            "M = {m}: {method} in the LQG loop ({} time units, forcing std {std:e}, relative \
-             residual {rel:.3}), ERA at {} states (actuator and flow): nu-gap to the design \
-             model with the actuator {:.3} (largest chordal distance {:.3} at St {:.3}, winding \
-             condition {}; unstable poles {} at M = {m} and {} in the design model); the \
-             regulator's loop with this model has spectral radius {rho:.4}.\n\n",
-            ch.s.nugap_t,
-            ch.s.nugap_order,
-            g.value,
-            g.max_chordal,
-            g.at_hz * ch.st(m),
-            g.winding(),
-            g.unstable_poles_p1,
-            g.unstable_poles_p2,
-        ));
-        detail.push(
-            json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
-            "at_st": g.at_hz * ch.st(m), "winding_condition": g.winding_condition,
-            "winding_number": g.winding_number,
-            "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-            "lqg_closed_loop_spectral_radius": rho,
-            "unstable_pole_st": unstable_st(&r.sys, ch.st(m))?,
-            "model_file": file}),
-        );
-        models.push((m, r.sys.clone()));
-    }
-    // Every pair (design model with the actuator included), and the chordal
-    // distance of each model to the design model against frequency.
-    let mut all = vec![(ch.design_mach, design_la.clone())];
-    all.extend(models.iter().cloned());
+    Ok((ok, skipped))
+}
+
+fn run_name(m: f64) -> String {
+    format!("nugap-{}", mach_label(m))
+}
+
+/// The design loop: the design model with the actuator, and the LQG.
+struct DesignLoop {
+    plant: StateSpace,
+    controller: StateSpace,
+}
+
+/// An off-design model, identified and compared with the design model.
+struct OffDesign {
+    mach: f64,
+    sys: StateSpace,
+    file: String,
+    gap: Value,
+    md: String,
+}
+
+/// Identifies the off-design model at `m` from its forcing record and
+/// compares it with the design loop. A short off-design record may not
+/// identify (OCID's Markov recursion can diverge on it): then the error,
+/// and the chain goes on, as for a Mach number the regulator does not hold.
+fn off_design(
+    ch: &Chain,
+    dir: &Path,
+    m: f64,
+    std: f64,
+    dl: &DesignLoop,
+) -> Result<std::result::Result<OffDesign, String>> {
+    let name = run_name(m);
+    let ts = ch.record(dir, &name)?;
+    let fit = sensor_rows(&ts, ch.samples(ch.s.id_skip));
+    let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
+    let identified = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov).and_then(
+        |(markov, rel, method)| {
+            let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
+            Ok((markov, rel, method, r))
+        },
+    );
+    let file = ch.files.off_design_model(m);
+    let (markov, rel, method, r) = match identified {
+        Ok(v) => v,
+        Err(e) => {
+            // A model of an earlier pass must not stand in for this one:
+            // stage `robust` takes every model file it finds.
+            let _ = std::fs::remove_file(dir.join(&file));
+            return Ok(Err(format!("{e:#}")));
+        }
+    };
+    write_model(
+        &dir.join(&file),
+        &r,
+        &markov,
+        method,
+        &ch.files.record_name(&name),
+        y_mean,
+        ch.s.observer_order,
+    )?;
+    let g = nugap::nu_gap(&r.sys, &dl.plant)?;
+    // The regulator with the off-design model: the loop the DNS ran.
+    let rho = r.sys.feedback(&dl.controller, -1.0)?.spectral_radius()?;
+    let md = format!(
+        "M = {m}: {method} in the LQG loop ({} time units, forcing std {std:e}, relative \
+         residual {rel:.3}), ERA at {} states (actuator and flow): nu-gap to the design \
+         model with the actuator {:.3} (largest chordal distance {:.3} at St {:.3}, winding \
+         condition {}; unstable poles {} at M = {m} and {} in the design model); the \
+         regulator's loop with this model has spectral radius {rho:.4}.\n\n",
+        ch.s.nugap_t,
+        ch.s.nugap_order,
+        g.value,
+        g.max_chordal,
+        g.at_hz * ch.st(m),
+        g.winding(),
+        g.unstable_poles_p1,
+        g.unstable_poles_p2,
+    );
+    let gap = json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
+        "at_st": g.at_hz * ch.st(m), "winding_condition": g.winding_condition,
+        "winding_number": g.winding_number,
+        "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+        "lqg_closed_loop_spectral_radius": rho,
+        "unstable_pole_st": unstable_st(&r.sys, ch.st(m))?,
+        "model_file": file});
+    Ok(Ok(OffDesign {
+        mach: m,
+        sys: r.sys,
+        file,
+        gap,
+        md,
+    }))
+}
+
+/// The nu-gap of every pair of models (the design model with the actuator
+/// first), as JSON rows and markdown lines.
+fn pairs(all: &[(f64, StateSpace)], md: &mut String) -> Result<Vec<Value>> {
     let mut pairs = Vec::new();
     for i in 0..all.len() {
         for j in i + 1..all.len() {
@@ -169,60 +185,113 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !pairs.is_empty() {
         md.push('\n');
     }
-    let mut files = Vec::new();
-    if !models.is_empty() {
-        let nyq = 0.5 / ch.sample_dt;
-        let f: Vec<f64> = (1..=1500).map(|i| nyq * i as f64 / 1500.0).collect();
-        let mut curves = Vec::new();
-        for (m, sys) in &models {
-            let k = nugap::chordal_distance(sys, &design_la, &f)?;
-            let st = ch.st(*m);
-            curves.push(Curve::new(
-                format!("M = {m} against the design model"),
-                f.iter().map(|v| v * st).collect(),
-                k,
-            ));
+    Ok(pairs)
+}
+
+/// The chordal distance of each model to the design model against
+/// frequency (nu_gap_chordal.png).
+fn chordal_figure(
+    ch: &Chain,
+    dir: &Path,
+    models: &[OffDesign],
+    design_la: &StateSpace,
+) -> Result<String> {
+    let nyq = 0.5 / ch.sample_dt;
+    let f: Vec<f64> = (1..=1500).map(|i| nyq * i as f64 / 1500.0).collect();
+    let mut curves = Vec::new();
+    for o in models {
+        let k = nugap::chordal_distance(&o.sys, design_la, &f)?;
+        let st = ch.st(o.mach);
+        curves.push(Curve::new(
+            format!("M = {} against the design model", o.mach),
+            f.iter().map(|v| v * st).collect(),
+            k,
+        ));
+    }
+    let name = "nu_gap_chordal.png".to_string();
+    lines(
+        &dir.join(&name),
+        "chordal distance to the design model (actuator included)",
+        "St = f L / U (of each model's Mach number)",
+        "kappa",
+        true,
+        false,
+        &curves,
+    )?;
+    Ok(name)
+}
+
+/// Stage `nu_gap`: off-design identification in the LQG loop and the
+/// nu-gap of each model to the design model.
+pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let std = forcing_std(ch, dir)?;
+    let design = ModelFile::read(dir.join(ch.files.design_model(Pass::Final)))?;
+    let d = lqg::design(&design.sys, &lqg_options(ch))?;
+    let b = stability_margin(&d.plant, &d.controller)?;
+    let dl = DesignLoop {
+        plant: ch.actuator()?.series(&design.sys)?,
+        controller: d.controller,
+    };
+    let (ok, skipped) = forcing_runs(ch, dir, std)?;
+    let mut md = String::new();
+    let mut models: Vec<OffDesign> = Vec::new();
+    let mut failed: Vec<Value> = Vec::new();
+    for &m in &ok {
+        match off_design(ch, dir, m, std, &dl)? {
+            Ok(o) => {
+                md.push_str(&o.md);
+                models.push(o);
+            }
+            Err(e) => {
+                md.push_str(&format!(
+                    "M = {m}: not identified: OCID + ERA failed on its {} time units of record \
+                     ({e}).\n\n",
+                    ch.s.nugap_t
+                ));
+                failed.push(json!({"mach": m, "error": e}));
+            }
         }
-        lines(
-            &dir.join("nu_gap_chordal.png"),
-            "chordal distance to the design model (actuator included)",
-            "St = f L / U (of each model's Mach number)",
-            "kappa",
-            true,
-            false,
-            &curves,
-        )?;
-        files.push("nu_gap_chordal.png".to_string());
+    }
+    let mut all = vec![(ch.design_mach, dl.plant.clone())];
+    all.extend(models.iter().map(|o| (o.mach, o.sys.clone())));
+    let pairs = pairs(&all, &mut md)?;
+    let mut files: Vec<String> = models.iter().map(|o| o.file.clone()).collect();
+    if !models.is_empty() {
+        files.push(chordal_figure(ch, dir, &models, &dl.plant)?);
     }
     for m in &skipped {
         md.push_str(&format!(
             "M = {m}: not identified: the regulator does not stabilize this Mach number (stage \
-             7), and OCID needs a stabilized loop.\n\n"
+             `closed_loop_mach`), and OCID needs a stabilized loop.\n\n"
         ));
     }
     md.push_str(&format!(
         "Generalized stability margin of the design loop b = {b:.3}: a plant within nu-gap b of \
          the design model is stabilized by the regulator for certain.\n\n"
     ));
+    let gap_at = |m: f64| {
+        models
+            .iter()
+            .find(|o| o.mach == m)
+            .and_then(|o| o.gap["nu_gap"].as_f64())
+    };
     let rows: Vec<Value> =
         ch.s.machs
             .iter()
-            .map(|m| json!({"nu_gap": gaps.get(&format!("{m}"))}))
+            .map(|&m| json!({"nu_gap": gap_at(m)}))
             .collect();
     let mut table = String::from(TABLE_HEAD);
     for &m in &ch.s.machs {
         let (mut o, _) = outcome(ch, dir, m)?;
-        o.nu_gap = gaps.get(&format!("{m}")).copied();
+        o.nu_gap = gap_at(m);
         table.push_str(&fmt_outcome_row(&o));
     }
     md.push_str(&table);
+    let detail: Vec<&Value> = models.iter().map(|o| &o.gap).collect();
     Ok(StageResult {
-        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail, "pairs": pairs, "not_identified": skipped, "identification_failed": failed}}),
+        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail,
+            "pairs": pairs, "not_identified": skipped, "identification_failed": failed}}),
         markdown: md,
-        files: detail
-            .iter()
-            .filter_map(|d| d["model_file"].as_str().map(str::to_string))
-            .chain(files)
-            .collect(),
+        files,
     })
 }

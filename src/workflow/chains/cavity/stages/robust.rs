@@ -52,23 +52,27 @@ fn options(ch: &Chain, weight: &StateSpace, gain: f64) -> LoopShapingOptions {
     }
 }
 
-pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    if !ch.s.robust {
-        return Ok(StageResult {
-            summary: json!({}),
-            markdown: "Not run: `robust = false` in `[reproduce]`.".into(),
-            files: Vec::new(),
-        });
-    }
-    let n = ch.s.orders[1];
-    let model_name = ch.files.design_model(Pass::Final);
-    let model = ModelFile::read(dir.join(&model_name))?;
-    let weight =
-        ch.s.robust_weight
-            .system(ch.sample_dt)
-            .context("[reproduce] robust_weight")?;
-    // The stage-9 models are actuator + flow already (identified in the
-    // actuated loop): as the design plant is.
+/// The chosen loop-shaping design and what it was chosen from.
+struct Chosen {
+    /// Its design model's order, the weight's gain, the design.
+    order: usize,
+    gain: f64,
+    r: Robust,
+    /// "model-8.h5" or "model-8.h5 reduced by ERA to 4 states".
+    design_name: String,
+    /// "k x (W)".
+    weight_text: String,
+    /// Each (order, gain) tried, with its b or error.
+    scan: Vec<Value>,
+    /// The orders tried.
+    orders: Vec<usize>,
+    /// The Mach numbers of the off-design models compared (r.others' order).
+    machs: Vec<f64>,
+}
+
+/// The off-design models (stage `nu_gap`'s, actuator + flow already, as
+/// the design plant is) that exist in DIR, with their Mach numbers.
+fn off_design_models(ch: &Chain, dir: &Path) -> Result<(Vec<f64>, Vec<(String, StateSpace)>)> {
     let (mut machs, mut others) = (Vec::new(), Vec::new());
     for &m in &ch.s.nugap_machs {
         let f = dir.join(ch.files.off_design_model(m));
@@ -77,22 +81,28 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
             others.push((format!("M = {m}"), ModelFile::read(&f)?.sys));
         }
     }
+    Ok((machs, others))
+}
+
+/// Scans the weight's gain and the design model's order and keeps the
+/// largest achieved margin b among the designs whose loop holds the large
+/// model. Not b minus the largest gap: at a small weight gain both vanish
+/// (the plants all look like zero), so that score peaked at the smallest
+/// gain on the tiny chain, b = 0.001, a regulator that did not hold the DNS.
+fn choose(ch: &Chain, dir: &Path, model: &ModelFile, weight: &StateSpace) -> Result<Chosen> {
+    let n = ch.s.orders[1];
+    let (machs, others) = off_design_models(ch, dir)?;
     // The large model of the same record, with the actuator: what each
     // candidate's loop must hold before its b counts.
     let large = ch
         .actuator()?
         .series(&ModelFile::read(dir.join(ch.files.large_model(Pass::Final)))?.sys)?;
-    let candidates = design_models(ch, &model, n)?;
-    // The weight's gain and the design model's order: the largest achieved
-    // margin b among the designs whose loop holds the large model. Not b
-    // minus the largest gap: at a small weight gain both vanish (the plants
-    // all look like zero), so that score peaked at the smallest gain on the
-    // tiny chain, b = 0.001, a regulator that did not hold the DNS.
+    let candidates = design_models(ch, model, n)?;
     let mut best: Option<(usize, f64, Robust)> = None;
     let mut scan = Vec::new();
     for (order, sys) in &candidates {
         for &g in &ch.s.robust_gains {
-            match loop_shaping(sys, &options(ch, &weight, g), &others) {
+            match loop_shaping(sys, &options(ch, weight, g), &others) {
                 Ok(r) => {
                     let held = large.feedback(&r.ls.controller, -1.0)?.spectral_radius()?;
                     scan.push(
@@ -111,49 +121,37 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let (order, gain, r) = best.context(
         "[reproduce] robust_gains, robust_orders: no loop-shaping design held the large model",
     )?;
+    let model_name = ch.files.design_model(Pass::Final);
     let design_name = if order == n {
-        model_name.clone()
+        model_name
     } else {
         format!("{model_name} reduced by ERA to {order} states")
     };
-    let ls = &r.ls;
-    let weight_text = format!("{gain} x ({})", ch.s.robust_weight);
-    robust_controller_file(
-        ls,
-        &options(ch, &weight, gain),
-        &weight_text,
-        design_name.clone(),
-        &model,
-    )
-    .write(dir.join(ch.files.robust()))?;
+    Ok(Chosen {
+        order,
+        gain,
+        r,
+        design_name,
+        weight_text: format!("{gain} x ({})", ch.s.robust_weight),
+        scan,
+        orders: candidates.iter().map(|(o, _)| *o).collect(),
+        machs,
+    })
+}
 
-    let runs =
-        ch.s.machs
-            .iter()
-            .map(|&m| -> Result<Run> {
-                Ok(Run {
-                    name: run_names::robust(m),
-                    case: ch.case_for(
-                        m,
-                        ch.s.closed_t,
-                        Some(ch.actuated_control(dir, &ch.files.robust(), ch.s.lqg_t_on)?),
-                    ),
-                    start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-    ch.run_all(dir, runs)?;
-
-    let mut rows: Vec<Outcome> = Vec::new();
-    let mut panels = Vec::new();
+/// The design's paragraph: the design and its nu-gaps to the off-design models.
+fn design_md(ch: &Chain, c: &Chosen) -> String {
+    let ls = &c.r.ls;
     let mut md = format!(
-        "H-infinity loop shaping (normalized coprime factors, discrete time) on {design_name} with \
-         the actuator, weight {weight_text} (the gain k from {} values and the order from {:?}: the \
+        "H-infinity loop shaping (normalized coprime factors, discrete time) on {} with \
+         the actuator, weight {} (the gain k from {} values and the order from {:?}: the \
          largest achieved b whose loop holds model-{}.h5), gamma = {} gamma_min: gamma_min {:.3} \
          (b_max {:.3}), achieved b = {:.3} on the shaped plant ({:.3} unshaped); the \
          regulator has {} states.\n\n",
+        c.design_name,
+        c.weight_text,
         ch.s.robust_gains.len(),
-        candidates.iter().map(|(o, _)| *o).collect::<Vec<_>>(),
+        c.orders,
         ch.s.orders[0],
         ch.s.robust_gamma_factor,
         ls.gamma_min,
@@ -162,7 +160,7 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ls.b_unshaped,
         ls.controller.n_states()
     );
-    for (m, o) in machs.iter().zip(&r.others) {
+    for (m, o) in c.machs.iter().zip(&c.r.others) {
         let g = &o.gap;
         md.push_str(&format!(
             "- M = {m}: nu-gap {:.3} to the shaped design plant (largest chordal distance {:.3} \
@@ -182,6 +180,34 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
             o.radius
         ));
     }
+    md
+}
+
+/// The robust regulator's branch at every Mach number, from the limit cycle.
+fn run_branches(ch: &Chain, dir: &Path) -> Result<()> {
+    let runs =
+        ch.s.machs
+            .iter()
+            .map(|&m| -> Result<Run> {
+                Ok(Run {
+                    name: run_names::robust(m),
+                    case: ch.case_for(
+                        m,
+                        ch.s.closed_t,
+                        Some(ch.actuated_control(dir, &ch.files.robust(), ch.s.lqg_t_on)?),
+                    ),
+                    start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, runs)
+}
+
+/// The table of both regulators at every Mach number and the figure of
+/// their traces; the robust regulator's outcomes.
+fn compare_md(ch: &Chain, dir: &Path, md: &mut String) -> Result<Vec<Outcome>> {
+    let mut rows: Vec<Outcome> = Vec::new();
+    let mut panels = Vec::new();
     md.push_str(
         "\n| M | robust: stable | peak reduction (dB, 95% interval) | time to noise | final RMS | LQG: stable | peak reduction (dB, 95% interval) |\n|---|---|---|---|---|---|---|\n",
     );
@@ -213,15 +239,16 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "measured p - mean",
         &panels,
     )?;
-    md.push_str(&format!(
-        "\nBoth regulators switched on at t = {} on the limit cycle; the same measures as \
-         stages 6-8.\n\nFiles: {}, robust_vs_lqg.png, runs/robust-M*/probes.h5",
-        ch.s.open_t + ch.s.lqg_t_on,
-        ch.files.robust()
-    ));
-    let gaps: Vec<Value> = machs
+    Ok(rows)
+}
+
+/// summary.json's `robust` object.
+fn summary(ch: &Chain, c: &Chosen, rows: &[Outcome]) -> Value {
+    let ls = &c.r.ls;
+    let gaps: Vec<Value> = c
+        .machs
         .iter()
-        .zip(&r.others)
+        .zip(&c.r.others)
         .map(|(m, o)| {
             let g = &o.gap;
             json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
@@ -241,15 +268,52 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
                    "max_abs_u": o.max_abs_u})
         })
         .collect();
+    json!({"robust": {
+        "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
+                   "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": c.gain,
+                   "design_order": c.order,
+                   "weight": ch.s.robust_weight.as_str(), "nu_gaps": gaps, "gain_scan": c.scan,
+                   "controller_states": ls.controller.n_states()},
+        "closed_loop": closed,
+    }})
+}
+
+/// Stage `robust`: the loop-shaping regulator designed on the design model
+/// with the actuator, switched on at every Mach number beside the LQG.
+pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.robust {
+        return Ok(StageResult {
+            summary: json!({}),
+            markdown: "Not run: `robust = false` in `[reproduce]`.".into(),
+            files: Vec::new(),
+        });
+    }
+    let model = ModelFile::read(dir.join(ch.files.design_model(Pass::Final)))?;
+    let weight =
+        ch.s.robust_weight
+            .system(ch.sample_dt)
+            .context("[reproduce] robust_weight")?;
+    let c = choose(ch, dir, &model, &weight)?;
+    robust_controller_file(
+        &c.r.ls,
+        &options(ch, &weight, c.gain),
+        &c.weight_text,
+        c.design_name.clone(),
+        &model,
+    )
+    .write(dir.join(ch.files.robust()))?;
+    run_branches(ch, dir)?;
+    let mut md = design_md(ch, &c);
+    let rows = compare_md(ch, dir, &mut md)?;
+    md.push_str(&format!(
+        "\nBoth regulators switched on at t = {} on the limit cycle; the same measures as \
+         the stages `closed_loop_design`, `closed_loop_mach` and `spectra`.\n\nFiles: {}, \
+         robust_vs_lqg.png, runs/robust-M*/probes.h5",
+        ch.s.open_t + ch.s.lqg_t_on,
+        ch.files.robust()
+    ));
     Ok(StageResult {
-        summary: json!({"robust": {
-            "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
-                       "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": gain,
-                       "design_order": order,
-                       "weight": ch.s.robust_weight.as_str(), "nu_gaps": gaps, "gain_scan": scan,
-                       "controller_states": ls.controller.n_states()},
-            "closed_loop": closed,
-        }}),
+        summary: summary(ch, &c, &rows),
         markdown: md,
         files: vec![ch.files.robust(), "robust_vs_lqg.png".into()],
     })
