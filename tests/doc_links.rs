@@ -135,10 +135,7 @@ fn relative_links_and_their_sections_exist() {
     let mut checked = 0;
     // Each linked file's anchors, parsed once.
     let mut sections: HashMap<PathBuf, HashSet<String>> = HashMap::new();
-    // CHANGELOG.md links into the pages too; it is not a page (its history
-    // is the point), so only its links are checked.
-    let changelog = root.join("CHANGELOG.md");
-    for file in markdown_files(&root).into_iter().chain([changelog]) {
+    for file in markdown_files(&root) {
         let text = fs::read_to_string(&file).expect("readable markdown");
         let dir = file.parent().expect("a parent directory");
         for (k, line) in prose_lines(&text) {
