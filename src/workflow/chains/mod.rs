@@ -50,9 +50,12 @@ pub struct StageResult {
 pub struct Stage<C> {
     /// File-safe identifier (the done marker's name and `--redo` argument).
     pub name: &'static str,
-    /// One-line description: summary.md's heading after the stage's number,
-    /// which is its place in the list (from 1), as in its marker's name.
+    /// One-line description: summary.md's heading after the stage's
+    /// number (see [`labels`]).
     pub title: &'static str,
+    /// A second step of the stage before it: numbered after it with a
+    /// letter (4, 4b), so that adding one keeps the later numbers.
+    pub sub: bool,
     pub run: fn(&C, &Path) -> Result<StageResult>,
     /// DNS runs the stage starts at once, at most (0: none, all its work is
     /// in this process): the task count of its Slurm job.
@@ -93,8 +96,27 @@ impl Selection {
     }
 }
 
-fn marker_path(dir: &Path, i: usize, name: &str) -> PathBuf {
-    dir.join("stages").join(format!("{:02}-{name}.json", i + 1))
+/// Each stage's number, from its place in the list: 1, 2, ... and, for a
+/// sub-stage, the number of the stage before it with a letter (4b, 4c).
+pub fn labels<C>(stages: &[Stage<C>]) -> Vec<String> {
+    let (mut n, mut sub) = (0, 0u8);
+    stages
+        .iter()
+        .map(|st| {
+            if st.sub && n > 0 {
+                sub += 1;
+                format!("{n}{}", char::from(b'a' + sub))
+            } else {
+                (n, sub) = (n + 1, 0);
+                n.to_string()
+            }
+        })
+        .collect()
+}
+
+/// A stage's done marker, `stages/NN-name.json` (`04b-...` for a sub-stage).
+fn marker_path(dir: &Path, label: &str, name: &str) -> PathBuf {
+    dir.join("stages").join(format!("{label:0>2}-{name}.json"))
 }
 
 /// Reads a stage's done marker if it is complete (all its files present).
@@ -116,6 +138,48 @@ pub(crate) fn read_json(path: &Path) -> Result<Value> {
     .with_context(|| format!("{}: not valid JSON", path.display()))
 }
 
+/// Refuses a directory that holds a reproduction of another input; writes
+/// `input.json` into a new one.
+fn check_input(dir: &Path, input: &Value) -> Result<()> {
+    std::fs::create_dir_all(dir.join("stages"))
+        .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
+    let input_path = dir.join("input.json");
+    let Ok(old) = std::fs::read_to_string(&input_path) else {
+        h5io::write_text_atomic(&input_path, &serde_json::to_string_pretty(input)?)?;
+        return Ok(());
+    };
+    let old: Value = serde_json::from_str(&old)
+        .with_context(|| format!("{}: not valid JSON", input_path.display()))?;
+    if &old != input {
+        bail!(
+            "{} holds a reproduction of another case or with other settings ({}); \
+             give a new --out directory or remove this one",
+            dir.display(),
+            input_path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Runs one stage and writes its done marker at `path`.
+fn run_one<C>(ctx: &C, dir: &Path, st: &Stage<C>, label: &str, path: &Path) -> Result<Value> {
+    let _ = std::fs::remove_file(path);
+    let t0 = Instant::now();
+    let res = (st.run)(ctx, dir).with_context(|| format!("stage {label} ({})", st.name))?;
+    let secs = t0.elapsed().as_secs_f64();
+    let m = json!({
+        "stage": st.name,
+        "title": format!("{label}. {}", st.title),
+        "seconds": secs,
+        "files": res.files,
+        "summary": res.summary,
+        "markdown": res.markdown,
+        "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
+    });
+    h5io::write_text_atomic(path, &serde_json::to_string_pretty(&m)?)?;
+    Ok(m)
+}
+
 /// Runs the chain's stages into `dir`, skipping the finished ones (see the
 /// module docs). `input` identifies the reproduction (case and settings).
 /// Returns the merged summary.
@@ -127,35 +191,19 @@ pub fn run_stages<C>(
     sel: &Selection,
 ) -> Result<Value> {
     sel.check(stages)?;
-    let redo = &sel.redo;
+    let labels = labels(stages);
     let last = sel
         .until
         .as_ref()
         .and_then(|u| stages.iter().position(|s| s.name == u))
         .unwrap_or(stages.len() - 1);
-    std::fs::create_dir_all(dir.join("stages"))
-        .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
-    let input_path = dir.join("input.json");
-    if let Ok(old) = std::fs::read_to_string(&input_path) {
-        let old: Value = serde_json::from_str(&old)
-            .with_context(|| format!("{}: not valid JSON", input_path.display()))?;
-        if &old != input {
-            bail!(
-                "{} holds a reproduction of another case or with other settings ({}); \
-                 give a new --out directory or remove this one",
-                dir.display(),
-                input_path.display()
-            );
-        }
-    } else {
-        h5io::write_text_atomic(&input_path, &serde_json::to_string_pretty(input)?)?;
-    }
+    check_input(dir, input)?;
     let first_redo = stages
         .iter()
-        .position(|s| redo.iter().any(|r| r == s.name))
+        .position(|s| sel.redo.iter().any(|r| r == s.name))
         .unwrap_or(stages.len());
     for (i, st) in stages.iter().enumerate().skip(first_redo) {
-        let _ = std::fs::remove_file(marker_path(dir, i, st.name));
+        let _ = std::fs::remove_file(marker_path(dir, &labels[i], st.name));
     }
     let bar = indicatif::ProgressBar::new(last as u64 + 1);
     bar.set_style(
@@ -165,42 +213,33 @@ pub fn run_stages<C>(
     let mut markers = Vec::new();
     let mut timings = Vec::new();
     for (i, st) in stages.iter().enumerate().take(last + 1) {
-        let path = marker_path(dir, i, st.name);
-        let heading = format!("{}. {}", i + 1, st.title);
-        bar.set_message(heading.clone());
-        if i < first_redo
-            && let Some(m) = read_marker(&path, dir)
-        {
-            bar.suspend(|| eprintln!("stage {} {}: done before, skipped", i + 1, st.name));
-            timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": true}));
-            markers.push(m);
-            bar.inc(1);
-            continue;
-        }
-        let _ = std::fs::remove_file(&path);
-        let t0 = Instant::now();
-        let res = (st.run)(ctx, dir).with_context(|| format!("stage {} ({})", i + 1, st.name))?;
-        let secs = t0.elapsed().as_secs_f64();
-        let m = json!({
-            "stage": st.name,
-            "title": heading,
-            "seconds": secs,
-            "files": res.files,
-            "summary": res.summary,
-            "markdown": res.markdown,
-            "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
+        let (label, path) = (&labels[i], marker_path(dir, &labels[i], st.name));
+        bar.set_message(format!("{label}. {}", st.title));
+        let done = (i < first_redo).then(|| read_marker(&path, dir)).flatten();
+        let skipped = done.is_some();
+        let m = match done {
+            Some(m) => m,
+            None => run_one(ctx, dir, st, label, &path)?,
+        };
+        bar.suspend(|| match skipped {
+            true => eprintln!("stage {label} {}: done before, skipped", st.name),
+            false => eprintln!(
+                "stage {label} {}: {:.1} s",
+                st.name,
+                m["seconds"].as_f64().unwrap_or(0.0)
+            ),
         });
-        h5io::write_text_atomic(&path, &serde_json::to_string_pretty(&m)?)?;
-        bar.suspend(|| eprintln!("stage {} {}: {secs:.1} s", i + 1, st.name));
-        timings.push(json!({"name": st.name, "seconds": secs, "skipped": false}));
+        timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": skipped}));
         markers.push(m);
-        write_summary(dir, &markers, &timings)?;
+        if !skipped {
+            write_summary(dir, &markers, &timings)?;
+        }
         bar.inc(1);
     }
     bar.finish_and_clear();
     // After --until: the summary still holds the later stages done before.
     for (i, st) in stages.iter().enumerate().skip(last + 1) {
-        if let Some(m) = read_marker(&marker_path(dir, i, st.name), dir) {
+        if let Some(m) = read_marker(&marker_path(dir, &labels[i], st.name), dir) {
             timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": true}));
             markers.push(m);
         }
@@ -302,12 +341,14 @@ mod tests {
             Stage {
                 name: "one",
                 title: "One",
+                sub: false,
                 run: first,
                 width: in_process,
             },
             Stage {
                 name: "two",
                 title: "Two",
+                sub: true,
                 run: second,
                 width: in_process,
             },
@@ -341,7 +382,8 @@ mod tests {
         run_stages(&ctx, dir.path(), &input, &stages, &redo("one")).unwrap();
         assert_eq!(ctx.runs.get(), 23);
         let md = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
-        assert!(md.contains("## 1. One\n\nfirst") && md.contains("## 2. Two\n\nsecond"));
+        assert!(md.contains("## 1. One\n\nfirst") && md.contains("## 1b. Two\n\nsecond"));
+        assert!(dir.path().join("stages/01b-two.json").is_file());
         let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &all).unwrap_err();
         assert!(e.to_string().contains("another case"), "{e}");
         let e = run_stages(&ctx, dir.path(), &input, &stages, &redo("three")).unwrap_err();

@@ -9,7 +9,7 @@ use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::spectra::{self, limit_cycle_time};
 use crate::workflow::pipelines::stats::{moving_std, std_dev};
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use cavity_control::TimeSeries;
 use cavity_control::linearity;
 use cavity_control::spectral::{Spectrum, to_db};
@@ -77,7 +77,8 @@ pub(crate) fn open_loop_record(ch: &Chain, dir: &Path, m: f64) -> Result<OpenLoo
     })
 }
 
-pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
+/// The open-loop runs to `open_t` and their continuations for the spectra.
+fn open_runs(ch: &Chain, dir: &Path) -> Result<()> {
     let runs =
         ch.s.machs
             .iter()
@@ -102,63 +103,88 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-    ch.run_all(dir, more)?;
+    ch.run_all(dir, more)
+}
+
+/// One Mach number's open loop (summary.json's `open_loop.by_mach` rows).
+#[derive(Debug, Clone, serde::Serialize)]
+pub(crate) struct OpenRow {
+    pub(crate) mach: f64,
+    pub(crate) limit_cycle_time: Option<f64>,
+    pub(crate) analysed_from: f64,
+    pub(crate) rms: f64,
+    pub(crate) mean: f64,
+    pub(crate) st_peaks: Vec<f64>,
+    pub(crate) freq_peaks: Vec<f64>,
+    pub(crate) levels_db: Vec<f64>,
+}
+
+/// The open loop at Mach `m`: its row, its table line and its spectrum;
+/// at the design point also the trace figure.
+fn open_row(ch: &Chain, dir: &Path, m: f64) -> Result<(OpenRow, String, Curve)> {
+    let ol = open_loop_record(ch, dir, m)?;
+    let y = col(&ol.ts, "y");
+    let x = &y[ol.first..];
+    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let r = std_dev(x);
+    let p = peaks(ch, x, m)?;
+    let cell =
+        |v: &[f64], k: usize, prec: usize| v.get(k).map_or("-".into(), |x| format!("{x:.prec$}"));
+    let md = format!(
+        "| {m} | {} | {r:.3e} | {} | {} | {} | {} |\n",
+        ol.limit_cycle_t
+            .map_or("not saturated".into(), |t| format!("{t:.1}")),
+        cell(&p.st, 0, 3),
+        cell(&p.levels_db, 0, 1),
+        cell(&p.st, 1, 3),
+        cell(&p.levels_db, 1, 1),
+    );
+    let curve = Curve::new(
+        format!("M = {m}"),
+        p.spectrum.freq.iter().map(|f| f * ch.st(m)).collect(),
+        p.spectrum.value.iter().map(|v| to_db(*v)).collect(),
+    );
+    if m == ch.design_mach {
+        lines(
+            &dir.join("open_loop_trace.png"),
+            &format!("Uncontrolled sensor pressure, M = {m}"),
+            "t (D/a_inf)",
+            "p - mean at (L, -D/2) (rho_inf a_inf^2)",
+            false,
+            false,
+            &[Curve::new(
+                "p - mean",
+                ol.ts.time.to_vec(),
+                y.iter().map(|v| v - mean).collect(),
+            )],
+        )?;
+    }
+    let row = OpenRow {
+        mach: m,
+        limit_cycle_time: ol.limit_cycle_t,
+        analysed_from: ol.first as f64 * ch.sample_dt,
+        rms: r,
+        mean,
+        st_peaks: p.st,
+        freq_peaks: p.freq,
+        levels_db: p.levels_db,
+    };
+    Ok((row, md, curve))
+}
+
+/// Stage `open_loop`: the uncontrolled runs to the limit cycle at every
+/// Mach number, their spectra and Strouhal peaks.
+pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    open_runs(ch, dir)?;
     let mut rows = Vec::new();
     let mut curves = Vec::new();
     let mut md = String::from(
         "| M | limit cycle at t | RMS | St 1 | dB 1 | St 2 | dB 2 |\n|---|---|---|---|---|---|---|\n",
     );
-    let mut design = json!({});
     for &m in &ch.s.machs {
-        let ol = open_loop_record(ch, dir, m)?;
-        let y = col(&ol.ts, "y");
-        let x = &y[ol.first..];
-        let mean = x.iter().sum::<f64>() / x.len() as f64;
-        let r = std_dev(x);
-        let p = peaks(ch, x, m)?;
-        let row = json!({
-            "mach": m,
-            "limit_cycle_time": ol.limit_cycle_t,
-            "analysed_from": ol.first as f64 * ch.sample_dt,
-            "rms": r,
-            "mean": mean,
-            "st_peaks": p.st,
-            "freq_peaks": p.freq,
-            "levels_db": p.levels_db,
-        });
-        let cell = |v: &[f64], k: usize, prec: usize| {
-            v.get(k).map_or("-".into(), |x| format!("{x:.prec$}"))
-        };
-        md.push_str(&format!(
-            "| {m} | {} | {r:.3e} | {} | {} | {} | {} |\n",
-            ol.limit_cycle_t
-                .map_or("not saturated".into(), |t| format!("{t:.1}")),
-            cell(&p.st, 0, 3),
-            cell(&p.levels_db, 0, 1),
-            cell(&p.st, 1, 3),
-            cell(&p.levels_db, 1, 1),
-        ));
-        curves.push(Curve::new(
-            format!("M = {m}"),
-            p.spectrum.freq.iter().map(|f| f * ch.st(m)).collect(),
-            p.spectrum.value.iter().map(|v| to_db(*v)).collect(),
-        ));
-        if m == ch.design_mach {
-            design = row.clone();
-            lines(
-                &dir.join("open_loop_trace.png"),
-                &format!("Uncontrolled sensor pressure, M = {m}"),
-                "t (D/a_inf)",
-                "p - mean at (L, -D/2) (rho_inf a_inf^2)",
-                false,
-                false,
-                &[Curve::new(
-                    "p - mean",
-                    ol.ts.time.to_vec(),
-                    y.iter().map(|v| v - mean).collect(),
-                )],
-            )?;
-        }
+        let (row, line, curve) = open_row(ch, dir, m)?;
+        md.push_str(&line);
+        curves.push(curve);
         rows.push(row);
     }
     lines(
@@ -179,13 +205,17 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
         record_end(ch),
         ch.s.segment
     ));
+    let design = rows
+        .iter()
+        .find(|r| r.mach == ch.design_mach)
+        .context("the design Mach number is one of the open-loop runs")?;
     Ok(StageResult {
         summary: json!({"open_loop": {
             "mach": ch.design_mach,
-            "st_peaks": design["st_peaks"],
-            "levels_db": design["levels_db"],
-            "rms": design["rms"],
-            "limit_cycle_time": design["limit_cycle_time"],
+            "st_peaks": design.st_peaks,
+            "levels_db": design.levels_db,
+            "rms": design.rms,
+            "limit_cycle_time": design.limit_cycle_time,
             "by_mach": rows,
         }}),
         markdown: md,
