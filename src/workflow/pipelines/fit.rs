@@ -362,19 +362,25 @@ mod tests {
             &[("true".into(), &p), ("wrong".into(), &wrong)],
         )
         .unwrap();
-        let e = &clean["estimate"];
-        assert_eq!(e["segment_samples"], 256);
-        assert_eq!(e["segments"], (n - 256) / 128 + 1);
-        assert!(e["fraction_coherent"].as_f64().unwrap() > 0.9, "{e}");
-        let t = clean["true"]["median_magnitude_error"].as_f64().unwrap();
-        let w = clean["wrong"]["median_magnitude_error"].as_f64().unwrap();
+        let e = &clean.estimate;
+        assert_eq!(e.segment_samples, 256);
+        assert_eq!(e.segments, (n - 256) / 128 + 1);
+        assert!(e.fraction_coherent > 0.9, "{e:?}");
+        let t = clean.magnitude_error("true");
+        let w = clean.magnitude_error("wrong");
         assert!(t < 0.05 && w > 0.3, "true {t}, wrong {w}");
-        assert!(clean["true"]["median_phase_error_deg"].as_f64().unwrap() < 3.0);
-        let noisy = figures(&estimate(&run(3.0), &fit).unwrap(), &[]).unwrap();
-        let (c0, c1) = (
-            e["median_coherence_y"].as_f64().unwrap(),
-            noisy["estimate"]["median_coherence_y"].as_f64().unwrap(),
+        assert!(clean.models["true"].all.median_phase_error_deg.unwrap() < 3.0);
+        // In JSON: `estimate` and one object per model, as summary.json
+        // holds them, and back.
+        let v = serde_json::to_value(&clean).unwrap();
+        assert_eq!(v["estimate"]["segment_samples"], 256);
+        assert_eq!(
+            v["true"]["coherent"]["n_frequencies"],
+            clean.models["true"].coherent.n_frequencies
         );
+        assert_eq!(serde_json::from_value::<Figures>(v).unwrap(), clean);
+        let noisy = figures(&estimate(&run(3.0), &fit).unwrap(), &[]).unwrap();
+        let (c0, c1) = (e.median_coherence_y, noisy.estimate.median_coherence_y);
         assert!(c1 < c0 - 0.2, "coherence {c0} -> {c1}");
         // Too fine a resolution for the record is an error, not one segment.
         let fine = FitBand {
