@@ -51,11 +51,8 @@ pub struct Stage<C> {
     /// File-safe identifier (the done marker's name and `--redo` argument).
     pub name: &'static str,
     /// One-line description: summary.md's heading after the stage's
-    /// number (see [`labels`]).
+    /// number, its place in the list (from 1), as in its marker's name.
     pub title: &'static str,
-    /// A second step of the stage before it: numbered after it with a
-    /// letter (4, 4b), so that adding one keeps the later numbers.
-    pub sub: bool,
     pub run: fn(&C, &Path) -> Result<StageResult>,
     /// DNS runs the stage starts at once, at most (0: none, all its work is
     /// in this process): the task count of its Slurm job.
@@ -96,25 +93,12 @@ impl Selection {
     }
 }
 
-/// Each stage's number, from its place in the list: 1, 2, ... and, for a
-/// sub-stage, the number of the stage before it with a letter (4b, 4c).
+/// Each stage's number: its place in the list, from 1.
 pub fn labels<C>(stages: &[Stage<C>]) -> Vec<String> {
-    let (mut n, mut sub) = (0, 0u8);
-    stages
-        .iter()
-        .map(|st| {
-            if st.sub && n > 0 {
-                sub += 1;
-                format!("{n}{}", char::from(b'a' + sub))
-            } else {
-                (n, sub) = (n + 1, 0);
-                n.to_string()
-            }
-        })
-        .collect()
+    (1..=stages.len()).map(|i| i.to_string()).collect()
 }
 
-/// A stage's done marker, `stages/NN-name.json` (`04b-...` for a sub-stage).
+/// A stage's done marker, `stages/NN-name.json`.
 fn marker_path(dir: &Path, label: &str, name: &str) -> PathBuf {
     dir.join("stages").join(format!("{label:0>2}-{name}.json"))
 }
@@ -341,14 +325,12 @@ mod tests {
             Stage {
                 name: "one",
                 title: "One",
-                sub: false,
                 run: first,
                 width: in_process,
             },
             Stage {
                 name: "two",
                 title: "Two",
-                sub: true,
                 run: second,
                 width: in_process,
             },
@@ -382,8 +364,8 @@ mod tests {
         run_stages(&ctx, dir.path(), &input, &stages, &redo("one")).unwrap();
         assert_eq!(ctx.runs.get(), 23);
         let md = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
-        assert!(md.contains("## 1. One\n\nfirst") && md.contains("## 1b. Two\n\nsecond"));
-        assert!(dir.path().join("stages/01b-two.json").is_file());
+        assert!(md.contains("## 1. One\n\nfirst") && md.contains("## 2. Two\n\nsecond"));
+        assert!(dir.path().join("stages/02-two.json").is_file());
         let e = run_stages(&ctx, dir.path(), &json!({"case": "y"}), &stages, &all).unwrap_err();
         assert!(e.to_string().contains("another case"), "{e}");
         let e = run_stages(&ctx, dir.path(), &input, &stages, &redo("three")).unwrap_err();

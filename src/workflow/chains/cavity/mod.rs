@@ -205,35 +205,30 @@ pub fn stages() -> Vec<Stage<Chain>> {
         Stage {
             name: "open_loop",
             title: "Uncontrolled runs to the limit cycle: spectra and Strouhal peaks",
-            sub: false,
             run: stages::open_loop,
             width: |c: &Chain| c.s.machs.len(),
         },
         Stage {
             name: "phasor",
             title: "Dynamic phasor on: the oscillation dies (Fig. 4b)",
-            sub: false,
             run: stages::phasor,
             width: |_: &Chain| 1,
         },
         Stage {
             name: "linearity",
             title: "Closed-loop broadband forcing: linearity check",
-            sub: false,
             run: stages::linearity,
             width: |_: &Chain| stages::LINEARITY_RUNS,
         },
         Stage {
             name: "identification",
             title: "Identification: OCID, ERA, Hankel singular values (Fig. 5)",
-            sub: false,
             run: stages::identification,
             width: |c: &Chain| 1 + usize::from(!c.s.refine && c.s.validation_seed != 0),
         },
         Stage {
             name: "reidentification",
             title: "Identification again, in the pilot regulator's loop (refine = true)",
-            sub: true,
             run: stages::reidentification,
             width: |c: &Chain| {
                 if c.s.refine {
@@ -246,42 +241,36 @@ pub fn stages() -> Vec<Stage<Chain>> {
         Stage {
             name: "design",
             title: "LQG design on the small model with the actuator (Fig. 6)",
-            sub: false,
             run: stages::design,
             width: in_process,
         },
         Stage {
             name: "closed_loop_design",
             title: "The regulator switched on at the design point (Fig. 7)",
-            sub: false,
             run: stages::closed_design,
             width: |_: &Chain| 1,
         },
         Stage {
             name: "closed_loop_mach",
             title: "The same regulator at the other Mach numbers (Fig. 8)",
-            sub: false,
             run: stages::closed_mach,
             width: |c: &Chain| c.s.machs.len().saturating_sub(1),
         },
         Stage {
             name: "spectra",
             title: "Open- against closed-loop spectra, peak reduction (Fig. 9)",
-            sub: false,
             run: stages::spectra,
             width: in_process,
         },
         Stage {
             name: "nu_gap",
             title: "Off-design identification and the nu-gap to the design model",
-            sub: false,
             run: stages::nu_gap,
             width: |c: &Chain| c.s.nugap_machs.len(),
         },
         Stage {
             name: "robust",
             title: "Beyond the paper: an H-infinity loop-shaping regulator at every Mach number",
-            sub: false,
             run: stages::robust,
             width: |c: &Chain| if c.s.robust { c.s.machs.len() } else { 0 },
         },
