@@ -1,0 +1,281 @@
+//! Markov parameters (OKID, OCID), ERA, and `identify`: the route of
+//! `cavity identify` from a record to a balanced model and its file.
+
+use crate::convert::{app_err, complex_out, dict, err, ss_out};
+use crate::files::{RecordIn, record_in};
+use cavity::workflow::pipelines::identify::{self as pid, IdentifyOptions, Route, model_attrs};
+use cavity::workflow::pipelines::record;
+use cavity_control::era::{EraOptions, Order, era as era_fn};
+use cavity_control::okid::{self as okid_mod, OkidOptions};
+use numpy::{IntoPyArray, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+fn okid_options(n_markov: usize, observer_order: usize, remove_mean: bool) -> OkidOptions {
+    OkidOptions {
+        observer_order,
+        n_markov,
+        remove_mean,
+    }
+}
+
+/// OKID: (markov, observer_markov, relative_residual).
+#[pyfunction]
+#[pyo3(signature = (u, y, n_markov, observer_order, remove_mean))]
+pub fn okid<'py>(
+    py: Python<'py>,
+    u: PyReadonlyArray2<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    n_markov: usize,
+    observer_order: usize,
+    remove_mean: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (u, y) = (u.as_array().to_owned(), y.as_array().to_owned());
+    let o = okid_options(n_markov, observer_order, remove_mean);
+    let r = py.detach(|| okid_mod::okid(&u, &y, &o)).map_err(err)?;
+    let d = dict(py);
+    d.set_item("markov", r.markov.into_pyarray(py))?;
+    d.set_item("observer_markov", r.observer_markov.into_pyarray(py))?;
+    d.set_item("relative_residual", r.relative_residual)?;
+    Ok(d)
+}
+
+/// OCID, the direct or the indirect route.
+#[pyfunction]
+#[pyo3(signature = (y, uw, uf, n_markov, observer_order, remove_mean, route))]
+#[allow(clippy::too_many_arguments)] // the Python signature, one argument each
+pub fn ocid<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray2<'py, f64>,
+    uw: PyReadonlyArray2<'py, f64>,
+    uf: PyReadonlyArray2<'py, f64>,
+    n_markov: usize,
+    observer_order: usize,
+    remove_mean: bool,
+    route: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    let direct = match route {
+        "direct" => true,
+        "indirect" => false,
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "route = {route:?}: expected 'indirect' or 'direct'"
+            )));
+        }
+    };
+    let (y, uw, uf) = (
+        y.as_array().to_owned(),
+        uw.as_array().to_owned(),
+        uf.as_array().to_owned(),
+    );
+    let o = okid_options(n_markov, observer_order, remove_mean);
+    let r = py
+        .detach(|| {
+            if direct {
+                okid_mod::ocid(&y, &uw, &uf, &o)
+            } else {
+                okid_mod::ocid_indirect(&y, &uw, &uf, &o)
+            }
+        })
+        .map_err(err)?;
+    let d = dict(py);
+    d.set_item("markov", r.plant.markov.into_pyarray(py))?;
+    d.set_item("observer_markov", r.plant.observer_markov.into_pyarray(py))?;
+    d.set_item("relative_residual", r.plant.relative_residual)?;
+    d.set_item("controller_markov", r.controller_markov.into_pyarray(py))?;
+    Ok(d)
+}
+
+pub fn order_of(order: Option<usize>, energy: Option<f64>) -> PyResult<Order> {
+    match (order, energy) {
+        (Some(n), None) => Ok(Order::Fixed(n)),
+        (None, Some(f)) => Ok(Order::Energy(f)),
+        (Some(_), Some(_)) => Err(PyValueError::new_err(
+            "give either order or energy, not both",
+        )),
+        (None, None) => Err(PyValueError::new_err(
+            "the model order is missing: give order=N (or energy=FRACTION)",
+        )),
+    }
+}
+
+fn era_dict<'py>(
+    py: Python<'py>,
+    r: &cavity_control::era::EraResult,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = dict(py);
+    d.set_item("sys", ss_out(py, &r.sys)?)?;
+    d.set_item(
+        "hankel_singular_values",
+        r.hankel_singular_values.clone().into_pyarray(py),
+    )?;
+    d.set_item("hinf_bound", r.hinf_bound)?;
+    d.set_item("rank", r.rank)?;
+    Ok(d)
+}
+
+/// ERA on (K+1) x q x p Markov parameters.
+#[pyfunction]
+#[pyo3(signature = (markov, dt, order, energy, block_rows, block_cols))]
+pub fn era<'py>(
+    py: Python<'py>,
+    markov: PyReadonlyArray3<'py, f64>,
+    dt: f64,
+    order: Option<usize>,
+    energy: Option<f64>,
+    block_rows: Option<usize>,
+    block_cols: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let opt = EraOptions {
+        block_rows,
+        block_cols,
+        order: order_of(order, energy)?,
+    };
+    let m = markov.as_array().to_owned();
+    let r = py.detach(|| era_fn(&m, dt, &opt)).map_err(err)?;
+    era_dict(py, &r)
+}
+
+/// What `identify` is asked, as `cavity identify`'s options.
+#[derive(FromPyObject)]
+pub struct Spec {
+    order: Option<usize>,
+    energy: Option<f64>,
+    markov: Option<usize>,
+    observer_order: Option<usize>,
+    outputs: Vec<usize>,
+    ocid: String,
+    skip: Option<f64>,
+    out: Option<PathBuf>,
+}
+
+/// The part of the record to fit (`cavity identify`'s `select`).
+fn select(
+    ts: cavity_control::TimeSeries,
+    spec: &Spec,
+    source: &str,
+) -> anyhow::Result<cavity_control::TimeSeries> {
+    let first = record::first_row(spec.skip, ts.dt, ts.y.nrows())?;
+    let q = ts.y.ncols();
+    let cols: Vec<usize> = if spec.outputs.is_empty() {
+        (0..q).collect()
+    } else {
+        spec.outputs.clone()
+    };
+    if let Some(&c) = cols.iter().find(|&&c| c >= q) {
+        anyhow::bail!(
+            "outputs: column {c} does not exist: {source} has {q} output column(s) (0..{})",
+            q.saturating_sub(1)
+        );
+    }
+    let mut out = record::slice(&ts, first, &cols);
+    out.attrs.insert("outputs".into(), format!("{cols:?}"));
+    Ok(out)
+}
+
+/// `cavity identify` as a function: the record (a path, read as the CLI
+/// reads it, or arrays), the CLI's data-driven defaults, and the model
+/// file when `spec.out` is given, with the attributes the CLI writes.
+#[pyfunction]
+pub fn identify<'py>(
+    py: Python<'py>,
+    rec: RecordIn<'py>,
+    spec: Spec,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (ts, source) = record_in(rec)?;
+    let order = order_of(spec.order, spec.energy)?;
+    let ts = select(ts, &spec, &source).map_err(app_err)?;
+    let n_hint = match order {
+        Order::Fixed(n) => n,
+        Order::Energy(_) => 10,
+    };
+    // The CLI's defaults (src/cli/identify.rs): observer horizon a few
+    // times the order; K enough for a square Hankel matrix with room.
+    let big_p = spec.observer_order.unwrap_or((4 * n_hint).max(10));
+    let k = spec.markov.unwrap_or((4 * n_hint).max(2 * big_p).max(20));
+    let route = if ts.uw.is_some() && ts.uf.is_some() {
+        Route::ocid(&spec.ocid)
+    } else {
+        Route::Okid
+    };
+    let opt = IdentifyOptions {
+        observer_order: big_p,
+        n_markov: k,
+        route,
+    };
+    let run = || -> anyhow::Result<_> {
+        use anyhow::Context;
+        let m = pid::markov(&ts, &opt)
+            .with_context(|| format!("{} on {source}", route.method().to_uppercase()))?;
+        let res = pid::model(&m.markov, ts.dt, order).context("ERA")?;
+        if let Some(out) = &spec.out {
+            let mut attrs = model_attrs(m.method, &source, big_p, &res);
+            let mean = ts.y.mean_axis(ndarray::Axis(0)).context("empty record")?;
+            let mean: Vec<String> = mean.iter().map(|x| format!("{x:e}")).collect();
+            attrs.insert("y_mean".into(), mean.join(","));
+            attrs.insert("outputs".into(), ts.attrs["outputs"].clone());
+            attrs.insert(
+                "units".into(),
+                ts.attrs.get("units").cloned().unwrap_or_else(|| {
+                    "those of the record's y, u and time (the record states none)".into()
+                }),
+            );
+            attrs.insert("skip".into(), format!("{}", spec.skip.unwrap_or(0.0)));
+            attrs.insert(
+                "program".into(),
+                format!("cavity {}", env!("CARGO_PKG_VERSION")),
+            );
+            pid::write_model(out, &res, &m.markov, attrs)
+                .with_context(|| format!("cannot write the model {}", out.display()))?;
+        }
+        let poles = res.sys.poles().context("model poles")?;
+        Ok((m, res, poles))
+    };
+    let (m, res, poles) = py.detach(run).map_err(app_err)?;
+    let d = era_dict(py, &res)?;
+    d.set_item("markov", m.markov.into_pyarray(py))?;
+    d.set_item("relative_residual", m.relative_residual)?;
+    d.set_item("method", m.method)?;
+    d.set_item(
+        "controller_markov",
+        m.controller_markov.map(|c| c.into_pyarray(py)),
+    )?;
+    d.set_item("observer_order", big_p)?;
+    d.set_item("n_markov", k)?;
+    d.set_item("poles", complex_out(py, poles))?;
+    let mean =
+        ts.y.mean_axis(ndarray::Axis(0))
+            .expect("a non-empty record");
+    d.set_item("y_mean", mean.into_pyarray(py))?;
+    d.set_item("out", spec.out.map(|p| p.display().to_string()))?;
+    Ok(d)
+}
+
+/// The model's Kalman-predictor fit to a SISO record (`cavity validate`'s
+/// figures): NRMSE % one step and `horizon` steps ahead, and of the
+/// simulation from zero state.
+#[pyfunction]
+pub fn predictive_fit<'py>(
+    py: Python<'py>,
+    sys: crate::convert::SsIn<'py>,
+    u: numpy::PyReadonlyArray1<'py, f64>,
+    y: numpy::PyReadonlyArray1<'py, f64>,
+    horizon: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = crate::convert::ss_in(&sys)?;
+    let (u, y) = (u.as_array().to_vec(), y.as_array().to_vec());
+    let f = py
+        .detach(|| cavity_control::validation::predictive_fit(&s, &u, &y, horizon))
+        .map_err(err)?;
+    let d = dict(py);
+    d.set_item("ratio", f.ratio)?;
+    d.set_item("one_step_fit", f.one_step_fit)?;
+    d.set_item("horizon", f.horizon_fit.0)?;
+    d.set_item("horizon_fit", f.horizon_fit.1)?;
+    d.set_item("simulation_fit", f.simulation_fit)?;
+    d.set_item("residuals", f.residuals.into_pyarray(py))?;
+    d.set_item("predicted", f.predicted.into_pyarray(py))?;
+    Ok(d)
+}
