@@ -435,7 +435,11 @@ def loop_shaping(model, *, weight=None, gamma_factor=1.1, actuator=None, u_max=N
     """
     m = _model_in(model)
     if weight is None:
-        w, text = "1", "1"
+        # `cavity design`'s default, "1"; an identity for several inputs.
+        p = m["sys"][1].shape[1]
+        w = "1" if p == 1 else (np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)), np.eye(p),
+                                m["sys"][4])
+        text = "1"
     elif isinstance(weight, (str, os.PathLike)):
         text = os.fspath(weight)
         w = (as_ss(read_model(text).sys, "weight")

@@ -132,6 +132,7 @@ fn poles_radius<'py>(
 /// The LQG regulator on a model, as `cavity design --method lqg`.
 #[pyfunction]
 #[pyo3(signature = (model, qu, noise_var, process_var, qx_output, actuator, out))]
+#[allow(clippy::too_many_arguments)] // the Python signature, one argument each
 pub fn lqg<'py>(
     py: Python<'py>,
     model: ModelIn<'py>,

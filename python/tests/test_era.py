@@ -26,7 +26,8 @@ def test_era_matches_eigensys_realization(name, sys):
     Y = cavity.markov_of_system((A, B, C, D, 1.0), K)
     r = cavity.era(Y, order=n, dt=0.5, block_rows=40, block_cols=40)
     # python-control's layout is (outputs, inputs, time).
-    ref, S = ct.eigensys_realization(np.moveaxis(Y, 0, -1), n, m=40, n=40, dt=0.5)
+    # (Its dt= would rescale B by dt for a unit-area impulse: dt=True does not.)
+    ref, S = ct.eigensys_realization(np.moveaxis(Y, 0, -1), n, m=40, n=40, dt=True)
     assert r.sys.dt == 0.5
     # Same Hankel matrix, so the same singular values to round-off.
     assert np.allclose(r.hankel_singular_values[:n], S[:n], rtol=1e-10)

@@ -80,11 +80,23 @@ def test_margins_match_python_control(stable4):
     A, B, C, D = stable4
     plant = ct.ss(A, B, C, D, 1.0)
     d = cavity.lqg(plant, qu=1.0, noise_var=1.0)
-    gm, pm, _, _ = ct.stability_margins(plant * d.controller.to_control())[:4]
+    L = plant * d.controller.to_control()
     m = d.margins
-    # python-control interpolates its crossings on a grid-refined curve; the
-    # crate solves for them: 1e-6 is the agreement measured, 1e-4 allowed.
-    if np.isfinite(gm):
-        assert m["gain_margin_db"] == pytest.approx(20 * np.log10(gm), abs=1e-4)
-    assert m["phase_margin_deg"] == pytest.approx(pm, abs=1e-4)
+    gm, pm, sm, wpc, wgc, wms = ct.stability_margins(L, returnall=True)
+    # python-control solves for the crossings too: agreement to 1e-7 seen.
+    assert m["gain_margin_db"] == pytest.approx(20 * np.log10(min(gm)), abs=1e-6)
+    # Each gain crossover of the crate is one of python-control's, with the
+    # same phase margin there. (python-control also reports a spurious
+    # crossing at 1.097 rad/sample where |L| = 0.31, and takes the smallest
+    # margin over all, so its single answer is not a reference here.)
+    w = 2 * np.pi * np.array(m["gain_crossover_hz"])  # dt = 1
+    for wi in w:
+        assert np.min(abs(wgc - wi)) < 1e-6
+        assert abs(abs(L(np.exp(1j * wi))) - 1) < 1e-9
+    at = 2 * np.pi * m["phase_margin_hz"]
+    k = np.argmin(abs(wgc - at))
+    assert m["phase_margin_deg"] == pytest.approx(pm[k], abs=1e-6)
+    # And from the frequency response: the phase there is pm - 180 degrees.
+    assert np.angle(L(np.exp(1j * at)), deg=True) == pytest.approx(m["phase_margin_deg"] - 180,
+                                                                     abs=1e-6)
     assert m["closed_loop_stable"]
