@@ -34,7 +34,7 @@ use crate::viscosity::viscosity_row;
 
 mod parts;
 mod rings;
-pub use parts::{MIN_PART_ROWS, Part, schedule, uniform_schedule};
+pub use parts::{MIN_PART_ROWS, Part, balance, schedule, uniform_schedule};
 use rings::{FLUX_RING_SCRATCH, FluxRing, FluxRingG, PRIM_SCRATCH, PrimRing};
 
 /// Rows per parallel task: enough work per task (4 rows of the paper's

@@ -75,6 +75,23 @@ pub fn schedule(sizes: &[(usize, usize)], threads: usize) -> Vec<Vec<Part>> {
     bins
 }
 
+/// How far the fullest bin of `bins` is over an equal share of the points
+/// of blocks `sizes` (0.1: 10% over): the threads wait for that bin, so
+/// the pass takes (1 + balance) times its ideal time.
+pub fn balance(sizes: &[(usize, usize)], bins: &[Vec<Part>]) -> f64 {
+    let total: usize = sizes.iter().map(|&(nx, ny)| nx * ny).sum();
+    let worst = bins
+        .iter()
+        .map(|bin| {
+            bin.iter()
+                .map(|p| p.rows.len() * sizes[p.block].0)
+                .sum::<usize>()
+        })
+        .max()
+        .unwrap_or(0);
+    worst as f64 * bins.len().max(1) as f64 / total.max(1) as f64 - 1.0
+}
+
 /// Every block in parts of `rows` owned rows (the last part of a block
 /// fewer), each part a bin of its own: for tests, which compare the bits
 /// of different cuts.
@@ -199,6 +216,59 @@ mod tests {
                 ],
             ]
         );
+    }
+
+    /// The balance of the schedule on many-core nodes, from the schedule
+    /// alone (docs/performance.md's table): whole-row parts of at least
+    /// MIN_PART_ROWS rows keep every thread within 5% of its share up to 3
+    /// threads on the default grid, 4 on the medium and 10 on the paper
+    /// grid; beyond, the parts run out (the paper's 384-row upper block
+    /// makes at most 24 parts) and the fullest bin holds one part of 16
+    /// rows. The bounds are the measured balances (rounded up to 0.1%), so
+    /// the table cannot silently change.
+    #[test]
+    fn balance_on_many_threads() {
+        let grids: [(&str, [(usize, usize); 2], [f64; 6]); 3] = [
+            (
+                "default",
+                [(200, 96), (80, 48)],
+                [0.223, 0.112, 1.223, 3.445, 7.889, 16.778],
+            ),
+            (
+                "medium",
+                [(320, 144), (128, 64)],
+                [0.015, 0.209, 0.510, 2.020, 5.038, 11.076],
+            ),
+            (
+                "paper",
+                [(1008, 384), (240, 96)],
+                [0.004, 0.004, 0.102, 0.259, 1.518, 4.035],
+            ),
+        ];
+        for (name, sizes, bounds) in grids {
+            let mut row = Vec::new();
+            for (t, bound) in [4, 8, 16, 32, 64, 128].into_iter().zip(bounds) {
+                let bins = schedule(&sizes, t);
+                check(&sizes, &bins, MIN_PART_ROWS);
+                let b = balance(&sizes, &bins);
+                row.push(format!("{t}: {:+.1}%", 100.0 * b));
+                assert!(b <= bound, "{name} grid, {t} threads: {b:.4} over {bound}");
+                assert!(
+                    b >= bound - 0.002,
+                    "{name} grid, {t} threads: {b:.4}, better than {bound}: update the table"
+                );
+            }
+            eprintln!("{name}: {}", row.join(", "));
+        }
+        let most_within = |sizes: &[(usize, usize)]| {
+            (1..=128)
+                .take_while(|&t| balance(sizes, &schedule(sizes, t)) <= 0.05)
+                .last()
+                .unwrap()
+        };
+        assert_eq!(most_within(&[(200, 96), (80, 48)]), 3);
+        assert_eq!(most_within(&[(320, 144), (128, 64)]), 4);
+        assert_eq!(most_within(&[(1008, 384), (240, 96)]), 10);
     }
 
     /// Odd shapes: tiny blocks, more threads than rows, a small block

@@ -5,7 +5,7 @@
 
 use ::cavity::workflow::case::PlantKind;
 use ::cavity::workflow::chains::{Selection, Stage, cavity, rijke};
-use ::cavity::workflow::slurm::{ChainJob, emit_chain, quote};
+use ::cavity::workflow::slurm::{ChainJob, Cluster, emit_chain, quote, task_cap};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
@@ -31,7 +31,8 @@ pub struct Args {
     pub until: Option<String>,
     /// Cavity chain: DNS runs at a time, instead of `[reproduce] jobs`
     /// (results do not depend on it, and a DIR made with another count
-    /// resumes).
+    /// resumes). With --emit-slurm: the most tasks (DNS runs at once) a
+    /// stage's job asks for; the jobs also fit what `sinfo` reports.
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
     /// LQG control weight qu (J = sum y^2 + qu u^2); default: the chain's
@@ -41,7 +42,10 @@ pub struct Args {
     /// Write the chain as Slurm jobs into this directory instead of running
     /// it: one job per stage (its DNS runs in parallel, as job steps),
     /// chained with afterok, and a last one for the summary; submit with
-    /// `bash SDIR/submit.sh`.
+    /// `bash SDIR/submit.sh`, follow with `bash SDIR/status.sh`. A job asks
+    /// for the stage's runs as tasks, at most --jobs and what `sinfo`
+    /// says the partition runs at once; a --slurm-cpus larger than every
+    /// node is refused.
     #[arg(long, value_name = "SDIR")]
     pub emit_slurm: Option<PathBuf>,
     #[command(flatten)]
@@ -144,24 +148,32 @@ fn emit<C>(args: &Args, sdir: &Path, chain: &C, stages: &[Stage<C>]) -> Result<(
         command: base,
     });
     let opt = args.slurm.options(&args.case, "")?;
+    // Job sizes fit the cluster: a job of more tasks than it runs at once
+    // pends for ever (reason PartitionConfig).
+    let cap = task_cap(
+        opt.cpus,
+        args.jobs,
+        &Cluster::query(opt.partition.as_deref()),
+    )?;
     let what = format!(
         "cavity reproduce {} into {}",
         args.case.display(),
         args.out.display()
     );
-    let written = emit_chain(sdir, &what, &jobs, &opt)?;
+    let written = emit_chain(sdir, &what, &jobs, &opt, cap.cap)?;
     for p in &written {
         println!("wrote {}", p.display());
     }
     let tasks: Vec<String> = jobs
         .iter()
-        .map(|j| format!("{} {}", j.name, j.width.max(1)))
+        .map(|j| format!("{} {}", j.name, j.tasks(cap.cap)))
         .collect();
     println!(
-        "{} jobs (tasks of {} cores each: {}); submit with: bash {}",
+        "{} jobs (tasks of {} cores each: {}; {}); submit with: bash {}",
         jobs.len(),
         opt.cpus,
         tasks.join(", "),
+        cap.reason,
         written[0].display()
     );
     Ok(())

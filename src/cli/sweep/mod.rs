@@ -248,6 +248,7 @@ pub fn run(args: Args) -> Result<()> {
 
     if let Some(dir) = &args.emit_slurm {
         let opt = args.slurm.options(&args.case, &format!("-{key}"))?;
+        slurm::check_fits(&opt)?;
         for p in &plan.points {
             plan::prepare(p)?;
         }

@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use cavity_control::h5io;
 use std::path::Path;
 
+use cavity::workflow::slurm::{Cluster, task_cap};
 pub use cavity::workflow::slurm::{SlurmOptions, quote};
 
 /// The `cavity run` command line of each point (absolute paths).
@@ -26,6 +27,12 @@ pub fn run_commands(plan: &Plan, exe: &Path, steps: Option<u64>) -> Vec<String> 
             c
         })
         .collect()
+}
+
+/// Refuses tasks of more CPUs than any node of the cluster has (`sinfo`;
+/// such a task pends for ever); an unknown cluster passes.
+pub fn check_fits(opt: &SlurmOptions) -> Result<()> {
+    task_cap(opt.cpus, None, &Cluster::query(opt.partition.as_deref())).map(drop)
 }
 
 /// Writes DIR/commands.txt, DIR/sweep.sbatch and DIR/summarize.sh.
