@@ -60,7 +60,11 @@ impl Cluster {
         let text = String::from_utf8_lossy(&out.stdout);
         if !out.status.success() {
             let err = String::from_utf8_lossy(&out.stderr);
-            return Err(format!("sinfo failed: {}", err.trim()));
+            let last = err.lines().rev().find(|l| !l.trim().is_empty());
+            return Err(format!(
+                "sinfo failed: {}",
+                last.unwrap_or("no message").trim()
+            ));
         }
         Cluster::parse(&text)
     }
