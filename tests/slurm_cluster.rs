@@ -360,7 +360,7 @@ fn emitted_jobs_run_on_a_real_slurm_cluster_as_locally() {
         .iter()
         .position(|l| l.contains("-design: failed in job"))
         .unwrap_or_else(|| panic!("{st}"));
-    assert!(st.contains("Error: stage 5 (design)"), "{st}");
+    assert!(st.contains("error: stage 5 (design)"), "{st}");
     assert!(st.contains("model-"), "the error names the file: {st}");
     assert!(
         lines[..design].iter().all(|l| l.contains(": done in job")),

@@ -285,7 +285,7 @@ if [ "$rc" -eq 0 ]; then
   echo "done in job ${{SLURM_JOB_ID:-?}}" > "$status"
 else
   {{ echo "failed in job ${{SLURM_JOB_ID:-?}} (exit $rc):"
-    sed -n '/^Error: /,$p' {qout}/slurm-"${{SLURM_JOB_ID:-?}}"-{k:02}-{name}.out | head -n 20
+    grep -E '^(error|Error): ' {qout}/slurm-"${{SLURM_JOB_ID:-?}}"-{k:02}-{name}.out | tail -n 5
   }} > "$status"
 fi
 exit "$rc"
