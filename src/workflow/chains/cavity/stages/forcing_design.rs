@@ -19,8 +19,6 @@ use cavity_control::model_io::ModelFile;
 use serde_json::{Value, json};
 use std::path::Path;
 
-/// Where the design is written (in DIR).
-
 /// The designed forcing: its amplitude table and what it predicts.
 pub(crate) struct SnrDesign {
     /// (f in a_inf/D, relative amplitude): the `shaped_noise` table.

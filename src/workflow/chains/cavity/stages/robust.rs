@@ -70,9 +70,12 @@ struct Chosen {
     machs: Vec<f64>,
 }
 
+/// Labelled plants ("M = 0.5", its model).
+type Labelled = Vec<(String, StateSpace)>;
+
 /// The off-design models (stage `nu_gap`'s, actuator + flow already, as
 /// the design plant is) that exist in DIR, with their Mach numbers.
-fn off_design_models(ch: &Chain, dir: &Path) -> Result<(Vec<f64>, Vec<(String, StateSpace)>)> {
+fn off_design_models(ch: &Chain, dir: &Path) -> Result<(Vec<f64>, Labelled)> {
     let (mut machs, mut others) = (Vec::new(), Vec::new());
     for &m in &ch.s.nugap_machs {
         let f = dir.join(ch.files.off_design_model(m));
