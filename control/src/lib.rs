@@ -4,6 +4,7 @@
 //! spectra, forcing signals and the nu-gap, following Illingworth, Morgans
 //! & Rowley (J. Sound Vib. 2010), Sections 2-3 and Appendices A-B.
 
+pub mod certificate;
 pub mod closed_loop;
 pub mod columns;
 pub mod controller_io;
@@ -13,6 +14,7 @@ pub mod era;
 pub mod error;
 pub mod export;
 pub mod filters;
+pub mod growth;
 pub mod h5io;
 pub mod input_design;
 pub mod linalg;
