@@ -407,7 +407,7 @@ mod tests {
         // Greedy takes the 4-point set first and then needs two more; the
         // fewest is the two 3-point sets.
         let f = |v: &[usize]| (0..7).map(|p| v.contains(&p)).collect::<Vec<_>>();
-        let sets = vec![f(&[0, 1, 2]), f(&[3, 4, 5]), f(&[1, 2, 4, 5])];
+        let sets = [f(&[0, 1, 2]), f(&[3, 4, 5]), f(&[1, 2, 4, 5])];
         let c = cover(&sets, &[0.0; 3], 3).unwrap();
         assert_eq!(c.chosen, vec![0, 1]);
         assert_eq!(c.uncovered, vec![6]);
@@ -416,7 +416,7 @@ mod tests {
         assert_eq!(g.chosen, vec![0, 1, 2]);
         assert!(!g.exact);
         // Ties among the fewest go to the larger score.
-        let sets = vec![f(&[0, 1, 2, 3, 4, 5]), f(&[0, 1, 2, 3, 4, 5])];
+        let sets = [f(&[0, 1, 2, 3, 4, 5]), f(&[0, 1, 2, 3, 4, 5])];
         assert_eq!(cover(&sets, &[0.2, 0.3], 3).unwrap().chosen, vec![1]);
         // Nothing to cover.
         let none = cover(&[f(&[])], &[0.0], 3).unwrap();

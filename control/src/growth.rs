@@ -102,7 +102,7 @@ pub fn tone_growth(
     let mut sorted = sat_part.to_vec();
     sorted.sort_by(f64::total_cmp);
     let sat = sorted[sorted.len() / 2];
-    if !(sat > 0.0) {
+    if sat.is_nan() || sat <= 0.0 {
         return Ok(None);
     }
     let Some(end) = amp.iter().position(|&a| a > opt.hi * sat) else {
