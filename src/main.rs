@@ -44,7 +44,7 @@ enum Cmd {
 
 fn main() {
     let cli = Cli::parse();
-    if let Err(e) = cavity_solver::ops::check_isa_override() {
+    if let Err(e) = cavity_solver::simd::check_isa_override() {
         eprintln!("error: {e}");
         std::process::exit(1);
     }

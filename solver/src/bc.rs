@@ -172,7 +172,7 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4], uvp: 
     }
 }
 
-ops::simd_dispatch! {
+crate::simd::simd_dispatch! {
     /// k -= sigma (q - q_target) where sigma > 0.
     fn sponge_row = sponge_row_imp(s: &[f64], q: &[f64], t: &[f64], k: &mut [f64])
 }

@@ -14,7 +14,7 @@ pub mod grid;
 pub mod ops;
 pub mod rhs;
 pub mod rijke;
-mod simd;
+pub mod simd;
 pub mod snapshot;
 pub mod solver;
 pub mod validate;

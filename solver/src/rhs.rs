@@ -10,13 +10,16 @@
 //!    nothing else goes to memory); then dq/dt =
 //!    -(1/x_xi) D_xi F - (1/y_eta) D_eta G + the actuator body force
 //!    rho a g (y-momentum) and its work rho v a g, the boundary conditions
-//!    and (during a step) the RK update.
+//!    and, during a step, the stage's update that the integrator hands the
+//!    pass (`solver::RkStage`: the scheme, its coefficients and which state
+//!    each stage starts from live there), applied to each row as it is
+//!    finished.
 //!
 //! `parts` cuts the blocks into the pass's parts (`schedule`); `rings` holds
 //! the per-thread rings of rows the pass sweeps with.
 //!
 //! The row kernels run as AVX-512 or AVX2 code where the CPU has it and as
-//! SSE2 code otherwise (`ops::simd_dispatch`), with the same bits every way.
+//! SSE2 code otherwise (`simd::simd_dispatch`), with the same bits every way.
 //!
 //! Nondimensional (see `case`): p = rho T / gamma, e = T / (gamma (gamma-1)),
 //! mu = mu_inf T^n, heat conductivity mu / ((gamma - 1) Pr).
@@ -29,7 +32,9 @@ use crate::bc;
 use crate::block::{Block, Field};
 use crate::case::Wall;
 use crate::gas::Gas;
-use crate::ops::{self, G, madd, simd_dispatch};
+use crate::ops::{self, G};
+use crate::simd::{madd, simd_dispatch};
+use crate::solver::{RkStage, StageRow};
 use crate::viscosity::viscosity_row;
 
 mod parts;
@@ -78,6 +83,8 @@ simd_dispatch! {
     )
 }
 
+// long: a SIMD kernel's argument list: separate `&mut` outputs keep their
+// no-alias guarantee, so the loop vectorizes without overlap checks.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn flux_row_imp<const FMA: bool>(
@@ -303,17 +310,6 @@ pub fn edge_fluxes(b: &mut Block, gas: &Gas, rows: &[usize]) {
     b.fy = fy;
 }
 
-/// One RK4 stage's update, applied row by row by `divergence`.
-#[derive(Debug, Clone, Copy)]
-pub struct RkStage {
-    pub stage: usize,
-    /// Weight of this stage's k in the accumulated increment.
-    pub w_acc: f64,
-    /// Step from q0 to the next stage's state.
-    pub w_q: f64,
-    pub dt: f64,
-}
-
 /// What the divergence rows read of a block besides the rings.
 struct DivRows<'a> {
     b: &'a Block,
@@ -382,9 +378,10 @@ impl DivRows<'_> {
 /// (`PrimRing`, `FluxRing`), so that neither the primitives nor the fluxes
 /// go to memory: per row, once the stencils come to need it, u, v, T, p and
 /// the fluxes (`FluxRows::row`); then per row dq/dt (`DivRows::row`: the
-/// divergence, the actuator, the boundary conditions) and, with `rk`, that
-/// RK stage's update of the row into `b.qn` (from q at stage 0, from q0
-/// after); without, dq/dt into `b.k`. q itself is only read. Each flux row
+/// divergence, the actuator, the boundary conditions) and, with `rk`, the
+/// integrator's update of the row (`RkStage::update_row`, which reads q,
+/// dq/dt and q0 and writes `b.acc` and `b.qn`); without, dq/dt into `b.k`.
+/// q itself is only read. Each flux row
 /// is computed from the same values however the rows are cut, so the
 /// result depends on neither the parts nor the thread count. The parts of
 /// each block must tile its owned rows.
@@ -549,70 +546,18 @@ impl<'a> BlockPass<'a> {
                     let r = (j - p0) * nx..(j - p0 + 1) * nx;
                     for (c, kc) in [&*k0, &*k1, &*k2, &*k3].into_iter().enumerate() {
                         match rk {
-                            Some(rk) => rk_row(
-                                rk,
-                                RkRow {
-                                    q: &b.q[c][o..o + nx],
-                                    k: kc,
-                                    q0: &b.q0[c][o..o + nx],
-                                    acc: &mut acc[c][r.clone()],
-                                    qn: &mut qn[c][r.clone()],
-                                },
-                            ),
+                            Some(rk) => rk.update_row(StageRow {
+                                q: &b.q[c][o..o + nx],
+                                k: kc,
+                                q0: &b.q0[c][o..o + nx],
+                                acc: &mut acc[c][r.clone()],
+                                qn: &mut qn[c][r.clone()],
+                            }),
                             None => k[c][r.clone()].copy_from_slice(kc),
                         }
                     }
                 }
             },
         )
-    }
-}
-
-/// One row of one component for `rk_row`: the stage's state q, its
-/// dq/dt k, the step's start state q0; the accumulator and the next
-/// stage's state, written.
-struct RkRow<'a> {
-    q: &'a [f64],
-    k: &'a [f64],
-    q0: &'a [f64],
-    acc: &'a mut [f64],
-    qn: &'a mut [f64],
-}
-
-simd_dispatch! {
-    /// One RK4 stage on one row of one component (stage 0 starts from q,
-    /// the others from q0).
-    fn rk_row = rk_row_imp(rk: RkStage, row: RkRow<'_>)
-}
-
-#[inline(always)]
-fn rk_row_imp<const FMA: bool>(rk: RkStage, row: RkRow<'_>) {
-    let RkRow { q, k, q0, acc, qn } = row;
-    let m = q.len();
-    let (k, q0, acc, qn) = (&k[..m], &q0[..m], &mut acc[..m], &mut qn[..m]);
-    let RkStage {
-        stage,
-        w_acc,
-        w_q,
-        dt,
-    } = rk;
-    match stage {
-        0 => {
-            for i in 0..m {
-                acc[i] = w_acc * k[i];
-                qn[i] = madd::<FMA>(w_q, k[i], q[i]);
-            }
-        }
-        1 | 2 => {
-            for i in 0..m {
-                acc[i] = madd::<FMA>(w_acc, k[i], acc[i]);
-                qn[i] = madd::<FMA>(w_q, k[i], q0[i]);
-            }
-        }
-        _ => {
-            for i in 0..m {
-                qn[i] = madd::<FMA>(dt, madd::<FMA>(w_acc, k[i], acc[i]), q0[i]);
-            }
-        }
     }
 }

@@ -1,10 +1,190 @@
-//! One source for scalar, SSE2 and AVX2 code of the hand-vectorized
-//! kernels: `Lanes` is a register of f64 lanes with the few operations they
-//! need, for `f64` (one lane), `__m128d` (two, SSE2), `__m256d` (four,
-//! AVX2) and `__m512d` (eight, AVX-512). A kernel written once over `L: Lanes` and `#[inline(always)]`,
-//! called from thin wrappers compiled for each instruction set, gives the
-//! same bits at every width: each operation is the same IEEE operation (no
-//! FMA), in the same order.
+//! The kernels' instruction sets: which one runs (`isa`, from the CPU and
+//! the `CAVITY_ISA` override), the dispatch of a kernel to it
+//! (`simd_dispatch`), and one source for the scalar, SSE2, AVX2 and
+//! AVX-512 code of the hand-vectorized kernels (`Lanes`).
+//!
+//! `Lanes` is a register of f64 lanes with the few operations they need,
+//! for `f64` (one lane), `__m128d` (two, SSE2), `__m256d` (four, AVX2) and
+//! `__m512d` (eight, AVX-512). A kernel written once over `L: Lanes` and
+//! `#[inline(always)]`, called from thin wrappers compiled for each
+//! instruction set, gives the same bits at every width: each operation is
+//! the same IEEE operation (no FMA), in the same order.
+
+/// Defines `fn $name(args)` running `$imp::<FMA>(args)` compiled for the
+/// kernels' path (`isa`, checked at run time, so the binary still runs on
+/// any x86_64): AVX-512 with FMA (`FMA` = true, the only path where it
+/// is), AVX-512 or AVX2 without, or plain SSE2. Without FMA every path does
+/// the same IEEE operations in the same order, so they give the same bits;
+/// the wider sets only do 8 or 4 points per instruction instead of 2. With
+/// FMA a kernel may also regroup its sums (see `madd`), so that path
+/// differs in the last bits. `$imp` should be `#[inline(always)]`.
+macro_rules! simd_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident = $imp:ident ($($a:ident : $t:ty),* $(,)?)) => {
+        $(#[$m])*
+        $vis fn $name($($a: $t),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if crate::simd::use_fma() {
+                    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+                    fn avx512_fma($($a: $t),*) {
+                        $imp::<true>($($a),*)
+                    }
+                    // SAFETY: the CPU has these sets (`use_fma` checked).
+                    return unsafe { avx512_fma($($a),*) };
+                }
+                if crate::simd::use_avx512() {
+                    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+                    fn avx512($($a: $t),*) {
+                        $imp::<false>($($a),*)
+                    }
+                    // SAFETY: the CPU has these sets (`use_avx512` checked).
+                    return unsafe { avx512($($a),*) };
+                }
+                if crate::simd::use_avx2() {
+                    #[target_feature(enable = "avx2")]
+                    fn avx2($($a: $t),*) {
+                        $imp::<false>($($a),*)
+                    }
+                    // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $imp::<false>($($a),*)
+        }
+    };
+}
+pub(crate) use simd_dispatch;
+
+/// The environment variable that selects the kernels' path: `sse2` or
+/// `avx2` force that path on a CPU with a wider one, to check that every
+/// path gives the same bits (tests/bit_for_bit.rs) or to time them;
+/// `avx512`, or unset, takes the widest path without FMA the CPU has;
+/// `avx512-fma` the fastest, whose last bits differ. The binary refuses
+/// other values, and paths the CPU lacks (`check_isa_override`).
+pub const ISA_ENV: &str = "CAVITY_ISA";
+
+/// The kernels' paths, narrowest first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Isa {
+    #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+    Scalar,
+    Sse2,
+    Avx2,
+    Avx512,
+    /// AVX-512 with FMA and regrouped sums: last bits differ from the rest.
+    Avx512Fma,
+}
+
+/// The widest path this CPU has (AVX-512 means F, DQ and VL: DQ holds the
+/// packed logic and mask moves the kernels use).
+fn cpu_isa() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        let avx512 = has!("avx512f") && has!("avx512dq") && has!("avx512vl") && has!("avx2");
+        if avx512 && has!("fma") {
+            Isa::Avx512Fma
+        } else if avx512 {
+            Isa::Avx512
+        } else if has!("avx2") {
+            Isa::Avx2
+        } else {
+            Isa::Sse2
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    Isa::Scalar
+}
+
+/// The path taken: by default the CPU's widest without FMA, so that every
+/// machine gives the reference bits; the FMA path, or a narrower one, when
+/// `ISA_ENV` asks for it (read once per process; an unknown value is
+/// refused by the binary through `check_isa_override` and ignored here).
+/// FMA is not the default because round-off changes a run's realization of
+/// the flow, and the chain's statistics with it (docs/performance.md).
+fn isa() -> Isa {
+    static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| {
+        let cpu = cpu_isa();
+        let asked = match std::env::var(ISA_ENV).as_deref() {
+            Ok("sse2") => Isa::Sse2,
+            Ok("avx2") => Isa::Avx2,
+            Ok("avx512-fma") => Isa::Avx512Fma,
+            _ => Isa::Avx512,
+        };
+        cpu.min(asked)
+    })
+}
+
+/// Whether the dispatched kernels run their AVX-512 code with FMA.
+pub fn use_fma() -> bool {
+    isa() == Isa::Avx512Fma
+}
+
+/// Whether the dispatched kernels run their AVX-512 code without FMA.
+pub fn use_avx512() -> bool {
+    isa() == Isa::Avx512
+}
+
+/// Whether the dispatched kernels run their AVX2 code (not AVX-512).
+pub fn use_avx2() -> bool {
+    isa() == Isa::Avx2
+}
+
+/// The override in `ISA_ENV`, checked: `Err` names the variable, its value
+/// and what was expected (an unknown path, or one this CPU lacks).
+pub fn check_isa_override() -> Result<(), String> {
+    let Ok(v) = std::env::var(ISA_ENV) else {
+        return Ok(());
+    };
+    let cpu = cpu_isa();
+    let want = match v.as_str() {
+        "sse2" if cfg!(target_arch = "x86_64") => Isa::Sse2,
+        "avx2" if cfg!(target_arch = "x86_64") => Isa::Avx2,
+        "avx512" if cfg!(target_arch = "x86_64") => Isa::Avx512,
+        "avx512-fma" if cfg!(target_arch = "x86_64") => Isa::Avx512Fma,
+        _ => {
+            return Err(format!(
+                "{ISA_ENV}={v:?}: expected \"sse2\", \"avx2\", \"avx512\" or \"avx512-fma\" \
+                 (x86_64), or unset"
+            ));
+        }
+    };
+    if want > cpu {
+        return Err(format!(
+            "{ISA_ENV}={v}, but this CPU has no {}",
+            match want {
+                Isa::Avx512Fma => "AVX-512 (F, DQ and VL) with FMA",
+                Isa::Avx512 => "AVX-512 (F, DQ and VL)",
+                _ => "AVX2",
+            }
+        ));
+    }
+    Ok(())
+}
+
+/// The instruction set the dispatched kernels run on: "avx512", "avx2",
+/// "sse2" (x86-64 without AVX2, or forced by `ISA_ENV`) or "scalar"
+/// (other targets).
+pub fn kernel_isa() -> &'static str {
+    match isa() {
+        Isa::Avx512Fma => "avx512-fma",
+        Isa::Avx512 => "avx512",
+        Isa::Avx2 => "avx2",
+        Isa::Sse2 => "sse2",
+        Isa::Scalar => "scalar",
+    }
+}
+
+/// a * b + c: fused, with one rounding, on the FMA path (`FMA` = true,
+/// only instantiated inside an FMA `target_feature` function, where
+/// `mul_add` is one instruction), else a product and a sum. With `FMA` =
+/// false it gives exactly `a * b + c`, and as IEEE addition commutes, also
+/// `c + a * b`: kernels written with it keep their reference bits.
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
 
 /// A register of `N` f64 lanes. Masks are lanes of all-ones or all-zero
 /// bits. Integer operations act on each lane's 64 bits.

@@ -17,6 +17,7 @@ mod probes;
 mod setup;
 
 pub use bench::{BenchResult, DOUBLES_PER_POINT, STREAMED_PER_POINT_STAGE, bench, bench_rhs};
+pub use integrator::{RkStage, StageRow};
 
 use crate::block::Block;
 use crate::case::{Case, CaseError};

@@ -40,13 +40,13 @@ pub(crate) fn viscosity_row(t: &[f64], mu_inf: f64, n: f64, mu: &mut [f64]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if crate::ops::use_fma() {
+    if crate::simd::use_fma() {
         // SAFETY: the CPU has AVX-512 F and DQ and FMA (`use_fma` checked).
         unsafe { viscosity_row_avx512_fma(t, mu_inf, n, mu) }
-    } else if crate::ops::use_avx512() {
+    } else if crate::simd::use_avx512() {
         // SAFETY: the CPU has AVX-512 F and DQ (`use_avx512` checked it).
         unsafe { viscosity_row_avx512(t, mu_inf, n, mu) }
-    } else if crate::ops::use_avx2() {
+    } else if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
         unsafe { viscosity_row_avx2(t, mu_inf, n, mu) }
     } else {
@@ -275,7 +275,7 @@ mod tests {
         all.extend([1.0, 0.5, 2.0, f64::MIN_POSITIVE, 1e300, 0.0, -1.0]);
         type Row = fn(&[f64], f64, f64, &mut [f64]);
         let mut rows: Vec<Row> = Vec::new();
-        if !crate::ops::use_fma() {
+        if !crate::simd::use_fma() {
             rows.push(super::viscosity_row);
         }
         // SAFETY: SSE2 is part of the x86_64 baseline.

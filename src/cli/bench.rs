@@ -120,7 +120,7 @@ fn solver(args: &Args) -> Result<()> {
     }
     let exe = std::env::current_exe()?;
     let cpu = cpu_model();
-    let isa = cavity_solver::ops::kernel_isa();
+    let isa = cavity_solver::simd::kernel_isa();
     let load = std::fs::read_to_string("/proc/loadavg")
         .ok()
         .and_then(|l| l.split_whitespace().next().map(str::to_string))

@@ -3,8 +3,9 @@
 use rayon::prelude::*;
 
 use crate::block::{Block, Field};
-use crate::ops::{self, End, G, madd};
+use crate::ops::{self, End, G};
 use crate::rhs;
+use crate::simd::{self, madd};
 
 /// Rows `own` of a field in parallel tasks of `rhs::ROWS` rows.
 fn row_tasks(
@@ -60,7 +61,7 @@ fn d8<const FMA: bool>(w: impl Fn(usize) -> f64) -> f64 {
 
 const C8: [f64; 9] = [1.0, -8.0, 28.0, -56.0, 70.0, -56.0, 28.0, -8.0, 1.0];
 
-ops::simd_dispatch! {
+simd::simd_dispatch! {
     /// The filter of one task's rows (`rhs::ROWS` from row task * ROWS)
     /// of the four components of q into `outs`.
     #[allow(clippy::too_many_arguments)]

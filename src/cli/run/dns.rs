@@ -167,7 +167,7 @@ pub fn run(args: &Args, cf: &CaseFile, case: &Case, out: &Path) -> Result<()> {
             let mut attrs = meaning.attrs(layout, lp.noise());
             // The kernels' path: records of the FMA path differ from the
             // others' in the last bits (docs/performance.md).
-            attrs.push(("kernels", cavity_solver::ops::kernel_isa().to_string()));
+            attrs.push(("kernels", cavity_solver::simd::kernel_isa().to_string()));
             if let Some((p, t0)) = &initial {
                 attrs.push(("initial_state", p.display().to_string()));
                 attrs.push(("initial_time", format!("{t0:e}")));
