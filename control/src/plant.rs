@@ -29,12 +29,14 @@ pub trait Plant {
         1
     }
     /// Takes `u` as the input held from this sampling instant on, before any
-    /// `step`. A plant whose state includes its held input (the DNS keeps the
-    /// body-force amplitude, and checkpoints it) stores it here; the default
-    /// does nothing, since `step` receives the input anyway.
+    /// `step`; a driver calls it once per sample. A plant whose state
+    /// includes its held input (the DNS keeps the body-force amplitude, and
+    /// checkpoints it) stores it here; the default does nothing, since
+    /// `step` receives the input anyway.
     fn hold(&mut self, _u: &[f64]) {}
-    /// One solver step with `u` held. A plant with one step per sampling
-    /// interval advances the whole interval.
+    /// One solver step with `u`, the input of the last `hold` (a plant that
+    /// stores its held input steps with that). A plant with one step per
+    /// sampling interval advances the whole interval.
     fn step(&mut self, u: &[f64]) -> Result<()> {
         self.advance(u)
     }

@@ -6,10 +6,11 @@
 //! `rho`, `rho_u`, `rho_v`, `rho_E` as 1-D datasets of the block's whole
 //! storage (nx * (ny + 2G) values, ghost rows included: restoring them is
 //! what makes the next step identical) and attributes `nx`, `ny`; root
-//! attributes `step` (u64), `time`, `actuation` (f64: the held body-force
-//! amplitude), and the strings `case` (TOML text), `program`, `units`,
-//! `loop_state` (the control loop's state as JSON) and `record_len` (rows of
-//! the probe record that belong to this state). Everything else the solver
+//! attributes `step` and `record_len` (u64: rows of the probe record that
+//! belong to this state), `time`, `actuation` (f64: the held body-force
+//! amplitude), and the strings `kind`, `case` (TOML text), `program`,
+//! `units` and `loop_state` (the control loop's state as JSON); the reader
+//! also takes a `record_len` written as a string. Everything else the solver
 //! holds (metrics, sponge, target, actuator shape) follows from the case.
 
 use std::path::{Path, PathBuf};
@@ -159,7 +160,7 @@ impl Checkpoint {
         }
         let (step, time) = read_stamp(&f).map_err(err)?;
         let actuation = h5io::read_scalar_attr::<f64>(&f, "actuation").map_err(err)?;
-        // A number since 2026-12-21, a string before: both read.
+        // A number, or a string in older checkpoints: both read.
         let record_len = h5io::read_text_attr(&f, "record_len")
             .map_err(err)?
             .parse::<u64>()
@@ -277,7 +278,7 @@ mod tests {
         let mut a = Solver::new(&case).unwrap();
         a.set_actuation(0.3);
         for _ in 0..7 {
-            a.step().unwrap();
+            a.advance_step().unwrap();
         }
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("ck.h5");
@@ -294,8 +295,8 @@ mod tests {
         let mut b = Solver::new(&case).unwrap();
         b.restore(&ck).unwrap();
         for _ in 0..6 {
-            a.step().unwrap();
-            b.step().unwrap();
+            a.advance_step().unwrap();
+            b.advance_step().unwrap();
         }
         assert_eq!(a.step_index(), b.step_index());
         assert_eq!(a.time().to_bits(), b.time().to_bits());

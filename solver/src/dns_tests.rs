@@ -62,7 +62,7 @@ fn cavity_runs_and_probes() {
     let mut s = Solver::new(&case).unwrap();
     let p0 = s.probe_values();
     for _ in 0..50 {
-        s.step().unwrap();
+        s.advance_step().unwrap();
     }
     let p1 = s.probe_values();
     eprintln!(
@@ -87,7 +87,7 @@ fn free_stream_preservation_two_blocks() {
     s.set_state(|_, _| [1.0, m, 0.0, 1.0 / 1.4]);
     s.set_target_to_state();
     for _ in 0..20 {
-        s.step().unwrap();
+        s.advance_step().unwrap();
     }
     let mut worst: f64 = 0.0;
     for b in s.blocks() {
@@ -144,7 +144,7 @@ fn closed_adiabatic_box_conserves_mass_and_energy() {
     });
     let t0 = s.totals();
     for _ in 0..100 {
-        s.step().unwrap();
+        s.advance_step().unwrap();
     }
     let t1 = s.totals();
     let dm = ((t1[0] - t0[0]) / t0[0]).abs();
@@ -179,8 +179,8 @@ fn single_block_equals_split_blocks() {
     one.set_state(init);
     two.set_state(init);
     for _ in 0..30 {
-        one.step().unwrap();
-        two.step().unwrap();
+        one.advance_step().unwrap();
+        two.advance_step().unwrap();
     }
     let a = &one.blocks()[0];
     let (hi, lo) = (&two.blocks()[0], &two.blocks()[1]);
@@ -219,7 +219,7 @@ fn flux_parts_do_not_change_the_bits() {
         s.part_rows = part;
         s.set_actuation(0.05);
         for _ in 0..5 {
-            s.step().unwrap();
+            s.advance_step().unwrap();
         }
         s.blocks()
             .iter()
@@ -529,7 +529,7 @@ fn small_forcing_is_linear() {
         let mut y = Vec::with_capacity(n);
         for k in 0..n {
             s.set_actuation(u(k));
-            s.step().unwrap();
+            s.advance_step().unwrap();
             y.push(s.probe_values()[1]);
         }
         y
@@ -587,7 +587,7 @@ fn acoustic_pulse_leaves_the_open_box() {
     // Sound crosses the 6.5 x 3 box in about 6.5 D/a; run to t = 10.
     let steps = (10.0 / s.dt()).ceil() as usize;
     for _ in 0..steps {
-        s.step().unwrap();
+        s.advance_step().unwrap();
     }
     let left = max_pressure_dev(&s) / p0;
     eprintln!(

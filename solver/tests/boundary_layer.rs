@@ -97,7 +97,7 @@ fn momentum_thickness_grows_as_blasius() {
     let n = (t_run / s.dt()).round() as u64;
     let started = std::time::Instant::now();
     for k in 1..=n {
-        s.step().unwrap();
+        s.advance_step().unwrap();
         if k % (n / 10).max(1) == 0 || k == n {
             let errs: Vec<String> = stations
                 .iter()

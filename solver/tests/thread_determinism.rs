@@ -18,7 +18,7 @@ fn run(text: &str, threads: usize, steps: usize) -> (Vec<u64>, Vec<u64>) {
         let mut s = Solver::new(&case).unwrap();
         s.set_actuation(0.05);
         for _ in 0..steps {
-            s.step().unwrap();
+            s.advance_step().unwrap();
         }
         let mut bits = Vec::new();
         for b in s.blocks() {

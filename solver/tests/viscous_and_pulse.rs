@@ -84,7 +84,7 @@ fn stokes_error(ny: usize, dy_wall: f64, filt: f64) -> f64 {
     s.set_state(|_, _| [1.0, 0.0, 0.0, 1.0 / 1.4]);
     let steps = (1.0 / s.dt()).round() as usize;
     for _ in 0..steps {
-        s.step().unwrap();
+        s.advance_step().unwrap();
     }
     let t = s.time();
     let b = &s.blocks()[0];
@@ -258,8 +258,8 @@ fn acoustic_pulse_matches_larger_domain() {
     let steps = (5.0 / small.dt()).floor() as usize;
     let (mut worst, mut t_worst): (f64, f64) = (0.0, 0.0);
     for _ in 0..steps {
-        small.step().unwrap();
-        big.step().unwrap();
+        small.advance_step().unwrap();
+        big.advance_step().unwrap();
         let (bs, bb) = (&small.blocks()[0], &big.blocks()[0]);
         for &j in &rows {
             for &i in &cols {

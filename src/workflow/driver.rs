@@ -327,6 +327,8 @@ mod tests {
         x: f64,
         t: f64,
         inputs: Vec<f64>,
+        /// The inputs `hold` was given, one per sample.
+        holds: Vec<f64>,
     }
 
     impl Plant for Substepped {
@@ -353,6 +355,9 @@ mod tests {
         }
         fn steps_per_sample(&self) -> u64 {
             3
+        }
+        fn hold(&mut self, u: &[f64]) {
+            self.holds.push(u[0]);
         }
         fn step(&mut self, u: &[f64]) -> cavity_control::Result<()> {
             if self.x.is_nan() {
@@ -431,6 +436,7 @@ mod tests {
             x: 0.0,
             t: 0.0,
             inputs: Vec::new(),
+            holds: Vec::new(),
         };
         let mut lp = substepped_loop();
         let mut log = Log::default();
@@ -438,6 +444,8 @@ mod tests {
         assert_eq!(s.outcome, Outcome::Complete);
         // The impulse of sample 0 is held over steps 0-2, then zero.
         assert_eq!(p.inputs, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        // Held once per sample (boundaries 0, 3, 6, 9), not once per step.
+        assert_eq!(p.holds, [1.0, 0.0, 0.0, 0.0]);
         // Samples at boundaries 0, 3, 6, 9.
         assert_eq!(lp.record().len(), 4);
         let b: Vec<String> = (0..=9).map(|k| format!("b{k}")).collect();
@@ -455,6 +463,7 @@ mod tests {
             x: 0.0,
             t: 0.0,
             inputs: Vec::new(),
+            holds: Vec::new(),
         };
         let (mut p, mut lp) = (new(), substepped_loop());
         let mut log = Log {

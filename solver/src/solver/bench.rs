@@ -51,11 +51,11 @@ pub fn bench(
         .expect("thread pool");
     pool.install(|| {
         let mut s = Solver::new(case)?;
-        s.step()?;
+        s.advance_step()?;
         let t0 = std::time::Instant::now();
         let mut steps = 0;
         while steps < min_steps.max(1) || t0.elapsed().as_secs_f64() < min_seconds {
-            s.step()?;
+            s.advance_step()?;
             steps += 1;
         }
         let ns = t0.elapsed().as_nanos() as f64;
