@@ -1,7 +1,5 @@
 //! PNG plots shared by the subcommands (plotters, bitmap backend; fonts from
 //! fontconfig). Every function writes one file and returns an error naming it.
-// Shared helpers: not every subcommand uses every function.
-#![allow(dead_code)]
 
 use anyhow::{Context, Result, bail};
 use plotters::coord::Shift;

@@ -346,8 +346,8 @@ impl Loop {
 
     /// One sampling instant given the sensor reading at time t: returns the
     /// sample (with `plant_input`, to be held over the next interval) and
-    /// records it. For plants the caller advances itself (a DNS stepping a
-    /// fine-step actuator every solver step).
+    /// records it. For plants the caller advances itself (the driver, which
+    /// steps a DNS solver step by solver step between samples).
     pub fn compute(&mut self, t: f64, y: Vec<f64>) -> &Sample {
         let s = compute(
             self.k,

@@ -5,21 +5,18 @@
 //! State x = (a, da/dt) with a the actuator output:
 //!   da/dt = v,  dv/dt = -wL^2 a - 2 zL wL v + kL wL^2 u.
 //!
-//! Two forms of the same model:
-//! - [`Actuator`]: continuous, advanced by classical RK4 over any step h with
-//!   u held, so a DNS can call it every solver step (it is linear, so RK4's
-//!   error is O((wL h)^4) per unit time and tiny at solver steps).
-//! - [`DiscreteActuator`]: exact zero-order-hold discretization at the
-//!   control sampling interval, for loops that run at the sample rate. The
-//!   plant input over interval k is a[k] = C x[k] (the actuator output at the
-//!   sampling instant, held), so the loop sees exactly the series model
-//!   `DiscreteActuator::state_space()` then P(z), the model a design "with
-//!   the actuator" should use.
+//! [`DiscreteActuator`] is its exact zero-order-hold discretization at the
+//! control sampling interval, and the loop runs it at the sample rate: the
+//! plant input over interval k is a[k] = C x[k] (the actuator output at the
+//! sampling instant, held), so the loop sees exactly the series model
+//! `DiscreteActuator::state_space()` then P(z), the model a design "with the
+//! actuator" uses. (A form stepped every solver step would vary the force
+//! inside each interval, which the sampled-data models cannot see.)
 
 use super::check_state_len;
 use crate::error::{ControlError, Result};
 use crate::lti::StateSpace;
-use ndarray::{Array1, Array2, array};
+use ndarray::Array1;
 use serde::Deserialize;
 
 /// L(s) parameters (case TOML keys `gain`, `omega`, `zeta`). `omega` is in
@@ -63,74 +60,6 @@ impl ActuatorParams {
                 self.zeta
             )));
         }
-        Ok(())
-    }
-
-    /// Continuous (A, B, C).
-    pub fn continuous(&self) -> (Array2<f64>, Array2<f64>, Array2<f64>) {
-        let w = self.omega;
-        (
-            array![[0.0, 1.0], [-w * w, -2.0 * self.zeta * w]],
-            array![[0.0], [self.gain * w * w]],
-            array![[1.0, 0.0]],
-        )
-    }
-}
-
-/// Continuous actuator advanced with a fine step.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Actuator {
-    params: ActuatorParams,
-    x: [f64; 2],
-}
-
-impl Actuator {
-    pub fn new(params: ActuatorParams) -> Result<Self> {
-        params.validate()?;
-        Ok(Actuator {
-            params,
-            x: [0.0; 2],
-        })
-    }
-    pub fn params(&self) -> ActuatorParams {
-        self.params
-    }
-    /// The actuator output a (the force the plant gets).
-    pub fn output(&self) -> f64 {
-        self.x[0]
-    }
-    fn rhs(&self, x: [f64; 2], u: f64) -> [f64; 2] {
-        let (k, w, z) = (self.params.gain, self.params.omega, self.params.zeta);
-        [x[1], -w * w * x[0] - 2.0 * z * w * x[1] + k * w * w * u]
-    }
-    /// One RK4 step of length h with u held.
-    pub fn advance(&mut self, u: f64, h: f64) {
-        let x = self.x;
-        let add = |a: [f64; 2], b: [f64; 2], c: f64| [a[0] + c * b[0], a[1] + c * b[1]];
-        let k1 = self.rhs(x, u);
-        let k2 = self.rhs(add(x, k1, 0.5 * h), u);
-        let k3 = self.rhs(add(x, k2, 0.5 * h), u);
-        let k4 = self.rhs(add(x, k3, h), u);
-        for i in 0..2 {
-            self.x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
-    }
-    /// `n_sub` RK4 steps covering `dt`.
-    pub fn advance_for(&mut self, u: f64, dt: f64, n_sub: usize) {
-        let h = dt / n_sub.max(1) as f64;
-        for _ in 0..n_sub.max(1) {
-            self.advance(u, h);
-        }
-    }
-    pub fn reset(&mut self) {
-        self.x = [0.0; 2];
-    }
-    pub fn state(&self) -> Vec<f64> {
-        self.x.to_vec()
-    }
-    pub fn set_state(&mut self, s: &[f64]) -> Result<()> {
-        check_state_len("actuator", s, 2)?;
-        self.x = [s[0], s[1]];
         Ok(())
     }
 }
@@ -197,6 +126,24 @@ impl DiscreteActuator {
 mod tests {
     use super::*;
 
+    /// The continuous model advanced by `n_sub` classical RK4 steps over
+    /// `dt` with u held: an independent reference for the ZOH form.
+    fn rk4(p: ActuatorParams, x: &mut [f64; 2], u: f64, dt: f64, n_sub: usize) {
+        let (k, w, z) = (p.gain, p.omega, p.zeta);
+        let f = |x: [f64; 2]| [x[1], -w * w * x[0] - 2.0 * z * w * x[1] + k * w * w * u];
+        let add = |a: [f64; 2], b: [f64; 2], c: f64| [a[0] + c * b[0], a[1] + c * b[1]];
+        let h = dt / n_sub as f64;
+        for _ in 0..n_sub {
+            let k1 = f(*x);
+            let k2 = f(add(*x, k1, 0.5 * h));
+            let k3 = f(add(*x, k2, 0.5 * h));
+            let k4 = f(add(*x, k3, h));
+            for i in 0..2 {
+                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+        }
+    }
+
     #[test]
     fn step_response_matches_the_analytic_one() {
         // Unit step of an underdamped 2nd-order system:
@@ -209,44 +156,32 @@ mod tests {
         };
         let dt = 0.05;
         let mut d = DiscreteActuator::new(p, dt).unwrap();
-        let mut f10 = Actuator::new(p).unwrap();
-        let mut f20 = Actuator::new(p).unwrap();
-        let (mut err_d, mut err_10, mut err_20) = (0.0f64, 0.0f64, 0.0f64);
+        let mut err_d = 0.0f64;
         for k in 1..=100 {
             d.advance(1.0);
-            f10.advance_for(1.0, dt, 10);
-            f20.advance_for(1.0, dt, 20);
-            let t = k as f64 * dt;
-            err_d = err_d.max((d.output() - exact(t)).abs());
-            err_10 = err_10.max((f10.output() - exact(t)).abs());
-            err_20 = err_20.max((f20.output() - exact(t)).abs());
+            err_d = err_d.max((d.output() - exact(k as f64 * dt)).abs());
         }
-        eprintln!("ZOH {err_d:e}, RK4 h = dt/10 {err_10:e}, dt/20 {err_20:e}");
+        eprintln!("ZOH {err_d:e}");
         // ZOH is exact for a held input: only expm rounding remains
-        // (measured 2.4e-15). RK4 at w h = 0.031: measured 1.04e-8, and
-        // fourth order: halving h divides the error by ~16 (measured 16.1).
+        // (measured 2.4e-15).
         assert!(err_d < 1e-13, "discrete {err_d}");
-        assert!(err_10 < 2e-8, "fine RK4 {err_10}");
-        let ratio = err_10 / err_20;
-        assert!((12.0..20.0).contains(&ratio), "RK4 order: ratio {ratio}");
     }
 
     #[test]
-    fn fine_and_discrete_agree_for_piecewise_constant_input() {
+    fn zoh_matches_fine_rk4_for_piecewise_constant_input() {
         let p = ActuatorParams::paper();
         let dt = 0.1;
         let mut d = DiscreteActuator::new(p, dt).unwrap();
-        let mut f = Actuator::new(p).unwrap();
+        let mut x = [0.0; 2];
         let mut err = 0.0f64;
         for k in 0..300 {
             let u = ((k as f64) * 0.37).sin() + if k % 7 == 0 { 1.0 } else { 0.0 };
             d.advance(u);
-            // 25 solver steps per sample, as a DNS would call it.
-            f.advance_for(u, dt, 25);
-            err = err.max((d.output() - f.output()).abs());
+            rk4(p, &mut x, u, dt, 25);
+            err = err.max((d.output() - x[0]).abs());
         }
         // RK4 at w h = 0.025; measured 8.4e-9 on outputs of order 1.
-        eprintln!("fine vs ZOH at sampling instants: {err:e}");
+        eprintln!("fine RK4 vs ZOH at sampling instants: {err:e}");
         assert!(err < 1.5e-8, "{err}");
     }
 
@@ -262,7 +197,7 @@ mod tests {
         assert_eq!(a.output(), b.output());
         let bad = ActuatorParams { omega: -1.0, ..p };
         assert!(
-            Actuator::new(bad)
+            DiscreteActuator::new(bad, 0.1)
                 .unwrap_err()
                 .to_string()
                 .contains("omega")

@@ -18,7 +18,7 @@ pub mod lti_controller;
 pub mod phase_shift;
 pub mod spec;
 
-pub use actuator::{Actuator, ActuatorParams, DiscreteActuator};
+pub use actuator::{ActuatorParams, DiscreteActuator};
 pub use config::ControlConfig;
 pub use dynamic_phasor::{DynamicPhasor, PhasorMode, Tracking};
 pub use forcing::{Forcing, ForcingComponent, ForcingSpec};
