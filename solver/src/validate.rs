@@ -51,16 +51,33 @@ impl Case {
         Ok(case)
     }
 
-    /// Checks ranges and consistency; every error names the key.
+    /// Checks ranges and consistency; every error names the key. The
+    /// tables in order, the first error found returned; then the derived
+    /// flow scales and the time step, which need every key in range.
     pub fn validate(&self) -> Result<(), CaseError> {
+        self.check_flow()?;
+        self.check_geometry()?;
+        self.check_grid()?;
+        self.check_sponge()?;
+        self.check_numerics_time_output()?;
+        self.check_probes_and_control()?;
+        self.check_flow_scales()?;
+        self.check_time_step()
+    }
+
+    /// `Ok` if `v` is positive and finite, else the error naming `key`.
+    fn positive(&self, key: &str, v: f64) -> Result<(), CaseError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.invalid(key, v, "a positive finite number"))
+        }
+    }
+
+    /// `[flow]`: the ranges of its keys, and a moving wall only where the
+    /// geometry has one.
+    fn check_flow(&self) -> Result<(), CaseError> {
         let f = &self.flow;
-        let pos = |key: &str, v: f64| -> Result<(), CaseError> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(self.invalid(key, v, "a positive finite number"))
-            }
-        };
         if !(f.mach > 0.0 && f.mach < 1.0) {
             return Err(self.invalid(
                 "flow.mach",
@@ -68,9 +85,9 @@ impl Case {
                 "0 < M < 1 (subsonic: the inflow and outflow conditions assume it)",
             ));
         }
-        pos("flow.re_theta", f.re_theta)?;
-        pos("flow.l_over_theta", f.l_over_theta)?;
-        pos("flow.prandtl", f.prandtl)?;
+        self.positive("flow.re_theta", f.re_theta)?;
+        self.positive("flow.l_over_theta", f.l_over_theta)?;
+        self.positive("flow.prandtl", f.prandtl)?;
         if !(f.gamma > 1.0 && f.gamma.is_finite()) {
             return Err(self.invalid("flow.gamma", f.gamma, "gamma > 1"));
         }
@@ -81,7 +98,6 @@ impl Case {
                 "0 <= n <= 2",
             ));
         }
-        let g = &self.geometry;
         if !(f.wall_velocity.is_finite() && f.wall_velocity.abs() < 1.0) {
             return Err(self.invalid(
                 "flow.wall_velocity",
@@ -90,7 +106,7 @@ impl Case {
             ));
         }
         if f.wall_velocity != 0.0
-            && (!matches!(g.kind, Kind::Box | Kind::FlatPlate) || f.wall == Wall::Slip)
+            && (!matches!(self.geometry.kind, Kind::Box | Kind::FlatPlate) || f.wall == Wall::Slip)
         {
             return Err(self.invalid(
                 "flow.wall_velocity",
@@ -98,8 +114,15 @@ impl Case {
                 "0 unless geometry.kind is \"box\" or \"flat_plate\" with a no-slip wall",
             ));
         }
-        pos("geometry.l_over_d", g.l_over_d)?;
-        pos("geometry.y_top", g.y_top)?;
+        Ok(())
+    }
+
+    /// `[geometry]`: positive lengths, the inflow upstream of the cavity and
+    /// the outflow downstream of it.
+    fn check_geometry(&self) -> Result<(), CaseError> {
+        let g = &self.geometry;
+        self.positive("geometry.l_over_d", g.l_over_d)?;
+        self.positive("geometry.y_top", g.y_top)?;
         if !(g.x_in < 0.0 && g.x_in.is_finite()) {
             return Err(self.invalid(
                 "geometry.x_in",
@@ -114,6 +137,12 @@ impl Case {
                 format!("x_out > L = {} (downstream of the cavity)", g.l_over_d),
             ));
         }
+        Ok(())
+    }
+
+    /// `[grid]`: points per line enough for the stencils and few enough to
+    /// allocate, in all too; positive spacings.
+    fn check_grid(&self) -> Result<(), CaseError> {
         let gr = &self.grid;
         for (key, n) in [
             ("grid.nx_cavity", gr.nx_cavity),
@@ -157,9 +186,15 @@ impl Case {
                 format!("at most {MAX_POINTS} grid points in all (these counts give {points})"),
             ));
         }
-        pos("grid.dx_corner", gr.dx_corner)?;
-        pos("grid.dy_wall", gr.dy_wall)?;
-        let s = &self.sponge;
+        self.positive("grid.dx_corner", gr.dx_corner)?;
+        self.positive("grid.dy_wall", gr.dy_wall)?;
+        Ok(())
+    }
+
+    /// `[sponge]`: non-negative widths, each narrower than the domain it
+    /// lies in; a non-negative strength, a positive exponent.
+    fn check_sponge(&self) -> Result<(), CaseError> {
+        let (s, g) = (&self.sponge, &self.geometry);
         for (key, w) in [
             ("sponge.outflow_width", s.outflow_width),
             ("sponge.top_width", s.top_width),
@@ -203,7 +238,12 @@ impl Case {
         if !(s.strength >= 0.0 && s.strength.is_finite()) {
             return Err(self.invalid("sponge.strength", s.strength, "a non-negative rate"));
         }
-        pos("sponge.exponent", s.exponent)?;
+        self.positive("sponge.exponent", s.exponent)?;
+        Ok(())
+    }
+
+    /// `[numerics]`, `[time]`, `[actuator]` and `[output]`: their ranges.
+    fn check_numerics_time_output(&self) -> Result<(), CaseError> {
         let nm = &self.numerics;
         if !(nm.cfl > 0.0 && nm.cfl <= 2.0) {
             return Err(self.invalid("numerics.cfl", nm.cfl, "0 < cfl <= 2 (RK4 stability)"));
@@ -214,20 +254,25 @@ impl Case {
         if !(0.0..=1.0).contains(&nm.filter) {
             return Err(self.invalid("numerics.filter", nm.filter, "0 <= filter <= 1"));
         }
-        pos("time.t_end", self.time.t_end)?;
-        pos("time.sample_dt", self.time.sample_dt)?;
-        pos("actuator.width", self.actuator.width)?;
+        self.positive("time.t_end", self.time.t_end)?;
+        self.positive("time.sample_dt", self.time.sample_dt)?;
+        self.positive("actuator.width", self.actuator.width)?;
         for (key, v) in [
             ("output.snapshot_dt", self.output.snapshot_dt),
             ("output.checkpoint_dt", self.output.checkpoint_dt),
         ] {
             if let Some(v) = v {
-                pos(key, v)?;
+                self.positive(key, v)?;
             }
         }
         if self.output.check_every == 0 {
             return Err(self.invalid("output.check_every", 0, "at least 1 step"));
         }
+        Ok(())
+    }
+
+    /// `[[probes]]` inside the domain, and `[control]` for this plant.
+    fn check_probes_and_control(&self) -> Result<(), CaseError> {
         for (k, p) in self.probes.iter().enumerate() {
             if !self.contains_point(p.x, p.y) {
                 return Err(self.invalid(
@@ -245,7 +290,12 @@ impl Case {
                 origin: self.origin.clone(),
                 message: e.to_string(),
             })?;
-        self.check_flow_scales()?;
+        Ok(())
+    }
+
+    /// The grid builds, its stable time step is positive and finite, and
+    /// the sampling interval is no shorter than it.
+    fn check_time_step(&self) -> Result<(), CaseError> {
         // The grid must build (stretching solvable) before dt can be derived.
         let grids = grid::build(self).map_err(|e| self.grid_error(e))?;
         let (dt_stable, _) = grids.stable_dt(self);

@@ -149,55 +149,33 @@ impl RijkeCase {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// Checks every key; the error names `origin` (file), the key and what was expected.
+    /// Checks every key; the error names `origin` (file), the key and what
+    /// was expected. The groups in order, the first error found returned.
     pub fn validate(&self, origin: &str) -> Result<(), RijkeError> {
-        let bad = |key: &'static str, msg: String| RijkeError::Case {
-            origin: origin.to_string(),
-            key,
-            msg,
-        };
-        // Ranges a tube model can mean: past them (a sound speed of 1e-300
-        // m/s, a flame gain of 1e308) the linear modes' Newton iteration
-        // found no eigenvalue, and the message named no key.
-        let within = |key: &'static str, v: f64, lo: f64, hi: f64, unit: &str| {
-            if v.is_finite() && v >= lo && v <= hi && (lo > 0.0 || v >= 0.0) {
-                Ok(())
-            } else {
-                Err(bad(
-                    key,
-                    format!(
-                        "{}{unit}: expected {} to {}{unit}",
-                        num(v),
-                        num(lo),
-                        num(hi)
-                    ),
-                ))
-            }
-        };
-        let positive = |key: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(bad(
-                    key,
-                    format!("{}: expected a positive finite number", num(v)),
-                ))
-            }
-        };
+        let c = KeyCheck { origin };
+        self.check_tube(&c)?;
+        self.check_physics(&c)?;
+        let h = self.check_time_stepping(&c)?;
+        self.check_filter(&c, h)?;
+        self.check_run(&c)
+    }
+
+    /// `plant`, the tube's length, the positions along it and the modes.
+    fn check_tube(&self, c: &KeyCheck) -> Result<(), RijkeError> {
         if self.plant != "rijke" {
-            return Err(bad(
+            return Err(c.bad(
                 "plant",
                 format!("\"{}\": expected \"rijke\"", self.plant),
             ));
         }
-        positive("length_mm", self.length_mm)?;
+        c.positive("length_mm", self.length_mm)?;
         for (key, v) in [
             ("flame_mm", self.flame_mm),
             ("mic_mm", self.mic_mm),
             ("speaker_mm", self.speaker_mm),
         ] {
             if !(v.is_finite() && v > 0.0 && v < self.length_mm) {
-                return Err(bad(
+                return Err(c.bad(
                     key,
                     format!(
                         "{v} mm: expected a position strictly inside the tube (0, {} mm)",
@@ -207,62 +185,74 @@ impl RijkeCase {
             }
         }
         if !(1..=64).contains(&self.n_modes) {
-            return Err(bad(
+            return Err(c.bad(
                 "n_modes",
                 format!("{}: expected 1 to 64", self.n_modes),
             ));
         }
-        within(
+        Ok(())
+    }
+
+    /// The sound speeds, damping, mean flow, flame, noise and speaker.
+    fn check_physics(&self, c: &KeyCheck) -> Result<(), RijkeError> {
+        c.within(
             "cold_sound_speed_m_s",
             self.cold_sound_speed_m_s,
             10.0,
             1e4,
             " m/s",
         )?;
-        within(
+        c.within(
             "hot_sound_speed_m_s",
             self.hot_sound_speed_m_s,
             10.0,
             1e4,
             " m/s",
         )?;
-        within("damping_c1", self.damping_c1, 0.0, 1.0, "")?;
-        within("damping_c2", self.damping_c2, 0.0, 1.0, "")?;
+        c.within("damping_c1", self.damping_c1, 0.0, 1.0, "")?;
+        c.within("damping_c2", self.damping_c2, 0.0, 1.0, "")?;
         // A low-Mach model: the mean flow well below the sound speed.
-        within(
+        c.within(
             "mean_velocity_m_s",
             self.mean_velocity_m_s,
             1e-6,
             0.3 * self.cold_sound_speed_m_s,
             " m/s",
         )?;
-        within("flame_gain_w_m2", self.flame_gain_w_m2, 0.0, 1e9, " W/m^2")?;
-        within(
+        c.within("flame_gain_w_m2", self.flame_gain_w_m2, 0.0, 1e9, " W/m^2")?;
+        c.within(
             "combustion_noise_w_m2",
             self.combustion_noise_w_m2,
             0.0,
             1e9,
             " W/m^2",
         )?;
-        within("sensor_noise_pa", self.sensor_noise_pa, 0.0, 1e6, " Pa")?;
-        within(
+        c.within("sensor_noise_pa", self.sensor_noise_pa, 0.0, 1e6, " Pa")?;
+        c.within(
             "speaker_gain_pa_per_v",
             self.speaker_gain_pa_per_v,
             0.0,
             1e6,
             " Pa/V",
         )?;
-        within("saturation_v", self.saturation_v, 1e-9, 1e6, " V")?;
-        positive("time.sample_dt", self.time.sample_dt)?;
+        c.within("saturation_v", self.saturation_v, 1e-9, 1e6, " V")?;
+        Ok(())
+    }
+
+    /// The sampling interval and the RK4 substeps: a normal substep h, the
+    /// flame delay at least one substep and within the history buffer, the
+    /// highest mode resolved. Returns h (s).
+    fn check_time_stepping(&self, c: &KeyCheck) -> Result<f64, RijkeError> {
+        c.positive("time.sample_dt", self.time.sample_dt)?;
         if !(1..=1000).contains(&self.substeps) {
-            return Err(bad(
+            return Err(c.bad(
                 "substeps",
                 format!("{}: expected 1 to 1000", self.substeps),
             ));
         }
         let h = 1.0 / (self.sample_rate_hz() * self.substeps as f64);
         if !h.is_normal() {
-            return Err(bad(
+            return Err(c.bad(
                 "time.sample_dt",
                 format!(
                     "{} s: expected a substep sample_dt / substeps that is a positive normal number, not {h:e} s",
@@ -273,7 +263,7 @@ impl RijkeCase {
         // The delayed velocity must already be on the history buffer at every
         // RK4 stage, which reaches one substep ahead.
         if !(self.delay_s.is_finite() && self.delay_s >= h) {
-            return Err(bad(
+            return Err(c.bad(
                 "delay_s",
                 format!(
                     "{} s: expected at least one RK4 substep ({} s)",
@@ -284,7 +274,7 @@ impl RijkeCase {
         }
         // The delay's history buffer holds one value per substep.
         if !(self.delay_s / h).is_finite() || self.delay_s / h > MAX_DELAY_SUBSTEPS {
-            return Err(bad(
+            return Err(c.bad(
                 "delay_s",
                 format!(
                     "{} s: expected at most {MAX_DELAY_SUBSTEPS:e} RK4 substeps ({:e} s)",
@@ -298,7 +288,7 @@ impl RijkeCase {
         let c_max = self.cold_sound_speed_m_s.max(self.hot_sound_speed_m_s);
         let w_max = self.n_modes as f64 * std::f64::consts::PI * c_max / (self.length_mm * 1e-3);
         if w_max * h > 1.0 {
-            return Err(bad(
+            return Err(c.bad(
                 "substeps",
                 format!(
                     "{}: the highest mode has omega h = {:.2}; expected below 1, use at least {} substeps",
@@ -308,8 +298,14 @@ impl RijkeCase {
                 ),
             ));
         }
+        Ok(h)
+    }
+
+    /// The microphone filter: its order, and a band below the Nyquist
+    /// frequency of the substep `h`.
+    fn check_filter(&self, c: &KeyCheck, h: f64) -> Result<(), RijkeError> {
         if !(1..=16).contains(&self.filter_prototype_order) {
-            return Err(bad(
+            return Err(c.bad(
                 "filter_prototype_order",
                 format!("{}: expected 1 to 16", self.filter_prototype_order),
             ));
@@ -319,7 +315,7 @@ impl RijkeCase {
             && self.filter_low_hz > 0.0
             && self.filter_low_hz < self.filter_high_hz)
         {
-            return Err(bad(
+            return Err(c.bad(
                 "filter_low_hz",
                 format!(
                     "{} Hz: expected a positive frequency below filter_high_hz ({} Hz)",
@@ -328,7 +324,7 @@ impl RijkeCase {
             ));
         }
         if !(self.filter_high_hz.is_finite() && self.filter_high_hz < nyq) {
-            return Err(bad(
+            return Err(c.bad(
                 "filter_high_hz",
                 format!(
                     "{} Hz: expected below the filter's Nyquist frequency {nyq} Hz",
@@ -336,16 +332,21 @@ impl RijkeCase {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The initial pressure and the run's length.
+    fn check_run(&self, c: &KeyCheck) -> Result<(), RijkeError> {
         if !self.initial_pressure_pa.is_finite() {
-            return Err(bad(
+            return Err(c.bad(
                 "initial_pressure_pa",
                 "expected a finite number".into(),
             ));
         }
-        positive("time.t_end", self.time.t_end)?;
+        c.positive("time.t_end", self.time.t_end)?;
         let samples = (self.time.t_end * self.sample_rate_hz()).round();
         if !(1.0..=MAX_SAMPLES).contains(&samples) {
-            return Err(bad(
+            return Err(c.bad(
                 "time.t_end",
                 format!(
                     "{} s: expected 1 to {MAX_SAMPLES:e} samples (t_end / sample_dt = {:e})",
@@ -365,6 +366,60 @@ impl RijkeCase {
     /// The control sampling rate, Hz: 1 / `time.sample_dt`.
     pub fn sample_rate_hz(&self) -> f64 {
         1.0 / self.time.sample_dt
+    }
+}
+
+/// One case file's key checks: errors name the file, the key and what was
+/// expected.
+struct KeyCheck<'a> {
+    origin: &'a str,
+}
+
+impl KeyCheck<'_> {
+    fn bad(&self, key: &'static str, msg: String) -> RijkeError {
+        RijkeError::Case {
+            origin: self.origin.to_string(),
+            key,
+            msg,
+        }
+    }
+
+    /// `v` in lo..=hi (non-negative even where lo is 0). Ranges a tube model
+    /// can mean: past them (a sound speed of 1e-300 m/s, a flame gain of
+    /// 1e308) the linear modes' Newton iteration found no eigenvalue, and
+    /// the message named no key.
+    fn within(
+        &self,
+        key: &'static str,
+        v: f64,
+        lo: f64,
+        hi: f64,
+        unit: &str,
+    ) -> Result<(), RijkeError> {
+        if v.is_finite() && v >= lo && v <= hi && (lo > 0.0 || v >= 0.0) {
+            Ok(())
+        } else {
+            Err(self.bad(
+                key,
+                format!(
+                    "{}{unit}: expected {} to {}{unit}",
+                    num(v),
+                    num(lo),
+                    num(hi)
+                ),
+            ))
+        }
+    }
+
+    fn positive(&self, key: &'static str, v: f64) -> Result<(), RijkeError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.bad(
+                key,
+                format!("{}: expected a positive finite number", num(v)),
+            ))
+        }
     }
 }
 
