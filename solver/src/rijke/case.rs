@@ -163,10 +163,7 @@ impl RijkeCase {
     /// `plant`, the tube's length, the positions along it and the modes.
     fn check_tube(&self, c: &KeyCheck) -> Result<(), RijkeError> {
         if self.plant != "rijke" {
-            return Err(c.bad(
-                "plant",
-                format!("\"{}\": expected \"rijke\"", self.plant),
-            ));
+            return Err(c.bad("plant", format!("\"{}\": expected \"rijke\"", self.plant)));
         }
         c.positive("length_mm", self.length_mm)?;
         for (key, v) in [
@@ -185,10 +182,7 @@ impl RijkeCase {
             }
         }
         if !(1..=64).contains(&self.n_modes) {
-            return Err(c.bad(
-                "n_modes",
-                format!("{}: expected 1 to 64", self.n_modes),
-            ));
+            return Err(c.bad("n_modes", format!("{}: expected 1 to 64", self.n_modes)));
         }
         Ok(())
     }
@@ -245,10 +239,7 @@ impl RijkeCase {
     fn check_time_stepping(&self, c: &KeyCheck) -> Result<f64, RijkeError> {
         c.positive("time.sample_dt", self.time.sample_dt)?;
         if !(1..=1000).contains(&self.substeps) {
-            return Err(c.bad(
-                "substeps",
-                format!("{}: expected 1 to 1000", self.substeps),
-            ));
+            return Err(c.bad("substeps", format!("{}: expected 1 to 1000", self.substeps)));
         }
         let h = 1.0 / (self.sample_rate_hz() * self.substeps as f64);
         if !h.is_normal() {
@@ -338,10 +329,7 @@ impl RijkeCase {
     /// The initial pressure and the run's length.
     fn check_run(&self, c: &KeyCheck) -> Result<(), RijkeError> {
         if !self.initial_pressure_pa.is_finite() {
-            return Err(c.bad(
-                "initial_pressure_pa",
-                "expected a finite number".into(),
-            ));
+            return Err(c.bad("initial_pressure_pa", "expected a finite number".into()));
         }
         c.positive("time.t_end", self.time.t_end)?;
         let samples = (self.time.t_end * self.sample_rate_hz()).round();
