@@ -20,9 +20,13 @@
 //!   over the crossovers (+inf if |L| never crosses 1). This is the same in
 //!   either rotation direction and needs no open-loop stability.
 //!
+//! * **Disk margin** ([`crate::disk_margin`]): the balanced disk margin
+//!   and the gain and phase ranges it guarantees together.
+//!
 //! If the nominal loop is unstable, `closed_loop_stable` is false and the
 //! margins are reported as 0 dB / 0 degrees.
 
+use crate::disk_margin::{DiskMargin, disk_margin};
 use crate::error::{ControlError, Result};
 use crate::lti::StateSpace;
 use num_complex::Complex64;
@@ -41,6 +45,9 @@ pub struct Margins {
     pub gain_crossover_hz: Vec<f64>,
     /// The gain crossover that sets the phase margin.
     pub phase_margin_hz: Option<f64>,
+    /// The balanced disk margin: gain and phase changes at once (None when
+    /// the nominal loop is unstable).
+    pub disk: Option<DiskMargin>,
 }
 
 /// Margins of the loop C(z) P(z) (plant first, then controller).
@@ -160,6 +167,7 @@ pub fn loop_margins(l: &StateSpace) -> Result<Margins> {
             phase_margin_deg: 0.0,
             gain_crossover_hz,
             phase_margin_hz: None,
+            disk: None,
         });
     }
 
@@ -216,6 +224,7 @@ pub fn loop_margins(l: &StateSpace) -> Result<Margins> {
         phase_margin_deg: pm,
         gain_crossover_hz,
         phase_margin_hz: pm_w,
+        disk: Some(disk_margin(l)?),
     })
 }
 

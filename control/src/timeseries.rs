@@ -9,8 +9,10 @@
 //! several channels are `y0, y1, ...`, `u0, u1, ...`.
 
 use crate::columns::{Col, Columns};
+use crate::daq::{self, loop_input_error};
 use crate::error::{ControlError, Result};
 use crate::h5io::{self, H5Reader};
+use crate::sampling::{self, AxisCheck, Sampling};
 use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -88,6 +90,12 @@ impl TimeSeries {
 
     /// Checks shapes, finiteness and dt. Messages name the offending dataset.
     pub fn validate(&self) -> Result<()> {
+        self.validate_with(&AxisCheck::default())
+    }
+
+    /// [`TimeSeries::validate`] with the time axis checked as `axis` says
+    /// (a reader knows the rounding of its timestamps and where dt came from).
+    pub fn validate_with(&self, axis: &AxisCheck) -> Result<()> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(ControlError::invalid(format!(
                 "dt = {} but it must be a positive finite number",
@@ -141,51 +149,18 @@ impl TimeSeries {
                 self.time[k]
             )));
         }
-        self.check_time_axis()?;
+        sampling::check_time_axis(&self.time.to_vec(), self.dt, axis)
+            .map_err(ControlError::invalid)?;
         if let (Some(uw), Some(uf)) = (&self.uw, &self.uf) {
             // u = uw - uf as the loop applied it: stored in f64 it is exact,
-            // so anything past round-off is another signal.
-            for ((k, j), &u) in self.u.indexed_iter() {
-                let want = uw[[k, j]] - uf[[k, j]];
-                let scale = uw[[k, j]].abs().max(uf[[k, j]].abs());
-                if (u - want).abs() > 1e-12 * scale + f64::MIN_POSITIVE {
-                    return Err(ControlError::invalid(format!(
-                        "u[{k}, {j}] = {u:e} but uw - uf = {want:e}: a closed-loop record must \
-                         have u = uw - uf (the plant input), to round-off"
-                    )));
-                }
+            // so anything past round-off is another signal. (A reader of
+            // rounded data checks to its precision first, then forms u.)
+            let slack = |k: usize, j: usize| {
+                1e-12 * uw[[k, j]].abs().max(uf[[k, j]].abs()) + f64::MIN_POSITIVE
+            };
+            if let Some(msg) = loop_input_error(&self.u, uw, uf, &slack) {
+                return Err(ControlError::invalid(msg));
             }
-        }
-        Ok(())
-    }
-
-    /// The time column must be the uniform grid the `dt` says: every step
-    /// within 1e-3 of dt (the first row that is not names itself), and the
-    /// mean step within 1e-6 of dt (a dt 10 x off made every frequency
-    /// wrong in silence).
-    fn check_time_axis(&self) -> Result<()> {
-        let (t, dt) = (&self.time, self.dt);
-        let n = t.len();
-        if n < 2 {
-            return Ok(());
-        }
-        if let Some(k) = (1..n).find(|&k| ((t[k] - t[k - 1]) - dt).abs() > 1e-3 * dt) {
-            return Err(ControlError::invalid(format!(
-                "the time column is not uniformly sampled: row {k} (time {}) is {:e} after row {} \
-                 (time {}), but dt = {dt:e} (steps must agree to 1e-3 relative); resample the \
-                 record first",
-                t[k],
-                t[k] - t[k - 1],
-                k - 1,
-                t[k - 1]
-            )));
-        }
-        let mean = (t[n - 1] - t[0]) / (n - 1) as f64;
-        if (mean - dt).abs() > 1e-6 * dt {
-            return Err(ControlError::invalid(format!(
-                "dt = {dt:e} disagrees with the time column, whose mean step is {mean:e} \
-                 (they must agree to 1e-6 relative)"
-            )));
         }
         Ok(())
     }
@@ -201,6 +176,16 @@ impl TimeSeries {
     /// column-major) and `dt` taken from a 1 x 1 dataset if there is no
     /// attribute.
     pub fn read_with(path: impl AsRef<Path>, cols: Option<&Columns>) -> Result<Self> {
+        Self::read_opts(path, cols, &Sampling::default())
+    }
+
+    /// [`TimeSeries::read_with`] with the time axis taken as `sampling`
+    /// says (time unit, `--dt`, tolerance of the sampling check).
+    pub fn read_opts(
+        path: impl AsRef<Path>,
+        cols: Option<&Columns>,
+        sampling: &Sampling,
+    ) -> Result<Self> {
         let path = path.as_ref();
         let ext = path
             .extension()
@@ -209,9 +194,12 @@ impl TimeSeries {
             .to_ascii_lowercase();
         // Each reader validates what it read.
         match ext.as_str() {
-            "h5" | "hdf5" | "he5" => Self::read_h5_with(path, cols, false),
-            "mat" => Self::read_h5_with(path, cols, true),
-            "csv" => Self::read_csv_with(path, cols),
+            "h5" | "hdf5" | "he5" => Self::read_h5_with(path, cols, false, sampling),
+            "mat" => {
+                daq::refuse_old_mat(path).map_err(|e| ControlError::file(path, e))?;
+                Self::read_h5_with(path, cols, true, sampling)
+            }
+            "csv" => Self::read_csv_with(path, cols, sampling),
             _ => Err(ControlError::file(
                 path,
                 "unknown data format: expected a .h5, .mat (v7.3) or .csv file",
@@ -220,12 +208,30 @@ impl TimeSeries {
     }
 
     pub fn read_h5(path: impl AsRef<Path>) -> Result<Self> {
-        Self::read_h5_with(path.as_ref(), None, false)
+        Self::read_h5_with(path.as_ref(), None, false, &Sampling::default())
     }
 
-    fn read_h5_with(path: &Path, cols: Option<&Columns>, matlab: bool) -> Result<Self> {
+    fn read_h5_with(
+        path: &Path,
+        cols: Option<&Columns>,
+        matlab: bool,
+        smp: &Sampling,
+    ) -> Result<Self> {
         let r = H5Reader::open(path)?;
         r.expect_kind(h5io::kind::RECORD)?;
+        if let Some(c) = cols {
+            let used: Vec<(&str, &Col)> = c
+                .time
+                .iter()
+                .map(|t| ("time", t))
+                .chain(
+                    [("y", &c.y), ("u", &c.u), ("uw", &c.uw), ("uf", &c.uf)]
+                        .into_iter()
+                        .flat_map(|(s, l)| l.iter().map(move |c| (s, c))),
+                )
+                .collect();
+            daq::distinct_columns(&used).map_err(|e| r.error(e))?;
+        }
         // A signal: the named datasets side by side (--columns), or the
         // project's own dataset of that name.
         let signal = |own: &str, picked: Option<&[Col]>| -> Result<Option<Array2<f64>>> {
@@ -287,23 +293,40 @@ impl TimeSeries {
             ),
             None => None,
         };
-        // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; with
-        // --columns and a time column but no dt at all, its mean step.
-        let dt = match r.f64_attr("dt") {
-            Ok(dt) => dt,
-            Err(e) => match (matlab && r.has("dt"), &time) {
-                (true, _) => read_channels(&r, "dt", true)?
+        // dt: the attribute; in a MATLAB file, a 1 x 1 dataset; else the
+        // time dataset's mean step (or --dt).
+        let stored_dt = if r.file().attr("dt").is_ok() {
+            Some(r.f64_attr("dt")?)
+        } else if matlab && r.has("dt") {
+            Some(
+                read_channels(&r, "dt", true)?
                     .and_then(|a| a.iter().next().copied())
                     .ok_or_else(|| r.error("dataset 'dt' is empty"))?,
-                (false, Some(t))
-                    if cols.is_some() && t.len() >= 2 && r.file().attr("dt").is_err() =>
-                {
-                    (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64
-                }
-                _ => return Err(e.into()),
-            },
+            )
+        } else {
+            None
         };
-        let time = time.unwrap_or_else(|| Array1::from_shape_fn(n, |k| k as f64 * dt));
+        let time_f32 = time_name
+            .as_deref()
+            .is_some_and(|t| daq::is_float32(r.file(), t));
+        let resolution = match &time {
+            Some(t) if time_f32 => sampling::f32_resolution(t.iter().copied()),
+            _ => 0.0,
+        };
+        let time_units = time_name
+            .as_deref()
+            .and_then(|t| h5io::dataset_units(r.file(), t));
+        let axis = sampling::resolve_axis(
+            time.map(|t| t.to_vec()),
+            stored_dt,
+            n,
+            smp,
+            resolution,
+            time_units.as_deref(),
+        )
+        .map_err(|e| r.error(e))?;
+        let dt = axis.dt;
+        let time = Array1::from(axis.time.clone());
         let u = match (u, &uw, &uf) {
             (Some(u), _, _) => u,
             (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
@@ -320,6 +343,30 @@ impl TimeSeries {
                 "a closed-loop record needs both 'uw' and 'uf'",
             ));
         }
+        // float32 loop signals carry float32's rounding: u = uw - uf to it.
+        let stored_f32 = |own: &str, picked: Option<&[Col]>| match picked {
+            None => daq::is_float32(r.file(), own),
+            Some(c) => c
+                .iter()
+                .any(|c| matches!(c, Col::Name(n) if daq::is_float32(r.file(), n))),
+        };
+        let loop_f32 = [
+            ("u", cols.map(|c| c.u.as_slice())),
+            ("uw", cols.map(|c| c.uw.as_slice())),
+            ("uf", cols.map(|c| c.uf.as_slice())),
+        ]
+        .into_iter()
+        .any(|(own, picked)| stored_f32(own, picked));
+        let u = match (&uw, &uf) {
+            (Some(w), Some(f)) if loop_f32 => {
+                let eps = f32::EPSILON as f64;
+                daq::settle_loop_input(u, Some(w), Some(f), &|k, j| {
+                    eps * (w[[k, j]].abs() + f[[k, j]].abs()) + f64::MIN_POSITIVE
+                })
+                .map_err(|e| r.error(e))?
+            }
+            _ => u,
+        };
         let mut attrs = r.str_attrs();
         // Each signal's units, from the first dataset it was read from.
         let first = |own: &str, picked: Option<&[Col]>| match picked {
@@ -343,6 +390,9 @@ impl TimeSeries {
                 attrs.insert(format!("{signal}/units"), units);
             }
         }
+        if axis.unit.is_some() {
+            attrs.insert("time/units".into(), "s".into());
+        }
         let ts = TimeSeries {
             dt,
             time,
@@ -352,7 +402,7 @@ impl TimeSeries {
             uf,
             attrs,
         };
-        ts.validate()
+        ts.validate_with(&axis.check)
             .map_err(|e| ControlError::file(path, e.to_string()))?;
         Ok(ts)
     }
@@ -400,7 +450,7 @@ impl TimeSeries {
     }
 
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {
-        Self::read_csv_with(path.as_ref(), None)
+        Self::read_csv_with(path.as_ref(), None, &Sampling::default())
     }
 
     /// A CSV record: lines starting with `#` are comments; the first other
@@ -409,9 +459,11 @@ impl TimeSeries {
     /// `--columns` every column must be one of the project's (`time`, `y`,
     /// `u`, `uw`, `uf`, with channel numbers); with it, the other columns
     /// are left out.
-    fn read_csv_with(path: &Path, cols: Option<&Columns>) -> Result<Self> {
+    fn read_csv_with(path: &Path, cols: Option<&Columns>, smp: &Sampling) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).map_err(|e| ControlError::file(path, e.to_string()))?;
+        // Excel writes a byte-order mark before the header.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
         let mut lines = text
             .lines()
             .enumerate()
@@ -440,10 +492,12 @@ impl TimeSeries {
                 };
                 time_col = match &c.time {
                     Some(t) => Some(idx(t)?),
+                    None if smp.dt.is_some() => None,
                     None => {
                         return Err(ControlError::file(
                             path,
-                            "--columns: a CSV record needs time= (it has no dt attribute)",
+                            "--columns: a CSV record needs time= (it has no dt attribute), or \
+                             the sampling interval as --dt (or --fs)",
                         ));
                     }
                 };
@@ -452,6 +506,13 @@ impl TimeSeries {
                         picked.insert(sig, list.iter().map(&idx).collect::<Result<_>>()?);
                     }
                 }
+                let used: Vec<(&str, Col)> = time_col
+                    .map(|i| ("time", i))
+                    .into_iter()
+                    .chain(picked.iter().flat_map(|(s, l)| l.iter().map(|&i| (*s, i))))
+                    .map(|(s, i)| (s, Col::Name(names[i].clone())))
+                    .collect();
+                daq::distinct_columns(&used).map_err(|e| ControlError::file(path, e))?;
             }
             None => {
                 for (i, name) in names.iter().map(|n| n.to_ascii_lowercase()).enumerate() {
@@ -482,7 +543,10 @@ impl TimeSeries {
             }
         }
         let mut rows: Vec<Vec<f64>> = Vec::new();
+        // Each value's printed quantum: the rounding the checks allow for.
+        let mut quanta: Vec<Vec<f64>> = Vec::new();
         for (ln, line) in lines {
+            quanta.push(line.split(',').map(sampling::printed_quantum).collect());
             let vals: std::result::Result<Vec<f64>, _> =
                 line.split(',').map(|s| s.trim().parse::<f64>()).collect();
             let vals = vals.map_err(|e| {
@@ -517,7 +581,16 @@ impl TimeSeries {
         let uw = picked.get("uw").map(|c| gather(c));
         let uf = picked.get("uf").map(|c| gather(c));
         let u = match (picked.get("u"), &uw, &uf) {
-            (Some(c), _, _) => gather(c),
+            (Some(c), _, _) => {
+                // Each printed value is off by up to half its quantum.
+                let (iu, iw, jf) = (c, picked.get("uw"), picked.get("uf"));
+                let slack = |k: usize, j: usize| {
+                    let q = |cols: Option<&Vec<usize>>| cols.map_or(0.0, |c| quanta[k][c[j]]);
+                    0.5 * (q(Some(iu)) + q(iw) + q(jf)) * (1.0 + 1e-9) + f64::MIN_POSITIVE
+                };
+                daq::settle_loop_input(gather(c), uw.as_ref(), uf.as_ref(), &slack)
+                    .map_err(|e| ControlError::file(path, e))?
+            }
             (None, Some(uw), Some(uf)) if uw.dim() == uf.dim() => uw - uf,
             _ => {
                 return Err(ControlError::file(
@@ -527,22 +600,31 @@ impl TimeSeries {
             }
         };
         let time = match time_col {
-            Some(i) => Array1::from_shape_fn(n, |k| rows[k][i]),
+            Some(i) => Some((0..n).map(|k| rows[k][i]).collect::<Vec<f64>>()),
+            None if smp.dt.is_some() => None,
             None => {
                 return Err(ControlError::file(path, "bad CSV header: no 'time' column"));
             }
         };
-        let dt = (time[n - 1] - time[0]) / (n - 1) as f64;
+        let resolution = time_col.map_or(0.0, |i| {
+            (0..n).map(|k| 0.5 * quanta[k][i]).fold(0.0, f64::max)
+        });
+        let axis = sampling::resolve_axis(time, None, n, smp, resolution, None)
+            .map_err(|e| ControlError::file(path, e))?;
+        let mut attrs = BTreeMap::new();
+        if axis.unit.is_some() {
+            attrs.insert("time/units".to_string(), "s".to_string());
+        }
         let ts = TimeSeries {
-            dt,
-            time,
+            dt: axis.dt,
+            time: Array1::from(axis.time),
             y,
             u,
             uw,
             uf,
-            attrs: BTreeMap::new(),
+            attrs,
         };
-        ts.validate()
+        ts.validate_with(&axis.check)
             .map_err(|e| ControlError::file(path, e.to_string()))?;
         Ok(ts)
     }
@@ -647,21 +729,24 @@ mod tests {
         let good: Vec<f64> = (0..8).map(|k| k as f64 * 0.5).collect();
         assert!(lab(good.clone(), 0.5).validate().is_ok());
         let e = lab(good.clone(), 0.05).validate().unwrap_err().to_string();
-        assert!(e.contains("row 1 (time 0.5) is 5e-1 after row 0"), "{e}");
+        assert!(
+            e.contains(
+                "the dt attribute is wrong: dt = 0.05 but the time column is uniformly \
+                        sampled at a step of 0.5 (10 x dt)"
+            ),
+            "{e}"
+        );
         let mut skew = good.clone();
         skew[5] += 0.01;
         let e = lab(skew, 0.5).validate().unwrap_err().to_string();
         assert!(
-            e.contains("not uniformly sampled: row 5 (time 2.51)"),
+            e.contains("not uniformly sampled: row 5 (time 2.51) is 0.51 after row 4"),
             "{e}"
         );
-        // Every step within 1e-3 but the mean off by more than 1e-6.
+        // Uniform at another step than dt: dt is what is wrong.
         let drift: Vec<f64> = (0..8).map(|k| k as f64 * 0.5002).collect();
         let e = lab(drift, 0.5).validate().unwrap_err().to_string();
-        assert!(
-            e.contains("dt = 5e-1 disagrees with the time column"),
-            "{e}"
-        );
+        assert!(e.contains("step of 0.5002 (1.0004 x dt)"), "{e}");
         let mut cl = lab(good, 0.5);
         let n = cl.len();
         let uw = Array2::from_shape_fn((n, 1), |(k, _)| k as f64 * 0.1);
