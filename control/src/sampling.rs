@@ -124,7 +124,7 @@ pub fn check_time_axis(t: &[f64], dt: f64, check: &AxisCheck) -> Result<(), Stri
         return Ok(());
     }
     let (a, step) = fitted_grid(t);
-    if !(step > 0.0) {
+    if step.is_nan() || step <= 0.0 {
         return Err(format!(
             "the time column does not increase (from {} to {} over {n} rows)",
             round_sig(t[0], 6),
