@@ -50,6 +50,8 @@ pub struct Args {
     /// transient); T in the record's time unit.
     #[arg(long, value_name = "T")]
     pub skip: Option<f64>,
+    #[command(flatten)]
+    pub memory: crate::cli::MemoryArg,
 }
 
 /// The part of the record to fit: rows from `skip` on, the chosen columns.
@@ -94,6 +96,20 @@ pub fn run(args: Args) -> Result<()> {
     // square Hankel matrix with room for the requested order.
     let big_p = args.observer_order.unwrap_or((4 * n_hint).max(10));
     let k = args.markov.unwrap_or((4 * n_hint).max(2 * big_p).max(20));
+    cavity::workflow::budget::check_identify(
+        &cavity::workflow::budget::IdentifySizes {
+            samples: ts.y.nrows(),
+            inputs: ts.u.ncols(),
+            outputs: ts.y.ncols(),
+            observer_order: big_p,
+            markov: k,
+            order: match order {
+                Order::Fixed(n) => Some(n),
+                Order::Energy(_) => None,
+            },
+        },
+        &args.memory.budget(),
+    )?;
     let route = if ts.uw.is_some() && ts.uf.is_some() {
         Route::ocid(&args.ocid)
     } else {

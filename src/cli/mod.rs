@@ -60,6 +60,22 @@ impl ColumnsArg {
     }
 }
 
+/// `--max-memory` of the linear-systems commands.
+#[derive(clap::Args, Clone, Debug)]
+pub struct MemoryArg {
+    /// Memory budget of the command's linear algebra, e.g. 4G or 512MiB
+    /// (default: half of the machine's memory): above it the command is
+    /// refused before it allocates, with its estimate.
+    #[arg(long, value_name = "SIZE", value_parser = cavity::workflow::budget::parse_bytes)]
+    pub max_memory: Option<u64>,
+}
+
+impl MemoryArg {
+    pub fn budget(&self) -> cavity::workflow::budget::Budget {
+        cavity::workflow::budget::Budget::new(self.max_memory)
+    }
+}
+
 /// The Slurm options of `sweep` and `reproduce` with `--emit-slurm`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct SlurmArgs {

@@ -18,14 +18,15 @@
 //!
 //! A checkpoint is three passes over the observers: `verify` (the blow-up
 //! guard refuses an unsound state: the run then fails and the last good
-//! checkpoint stays), then `sync` with a status ("running", "complete",
-//! "interrupted at step s"): the record makes its rows durable and says how
+//! checkpoint stays), then `sync` with a [`RunStatus`] (running, complete,
+//! interrupted at step s): the record makes its rows durable and says how
 //! many; then `save`: the checkpointer writes the state with that count. A complete or interrupted run ends with a checkpoint; a failed run
 //! ends with `failed` (the record keeps the failure as its status).
 //!
 //! A checkpoint at s holds the loop state after the sample at s, so a run
 //! restarted from it does not sample s again and continues bit for bit.
 
+use crate::workflow::status::RunStatus;
 use anyhow::Result;
 use cavity_control::closed_loop::Loop;
 use cavity_control::plant::Plant;
@@ -90,20 +91,21 @@ pub trait Observer<P: ?Sized> {
         Ok(())
     }
     /// Make this observer's part of the run durable, with the run's status.
-    fn sync(&mut self, _cx: &mut Ctx<P>, _status: &str) -> Result<()> {
+    fn sync(&mut self, _cx: &mut Ctx<P>, _status: &RunStatus) -> Result<()> {
         Ok(())
     }
     /// After every observer's `sync`: write the run's state (the
     /// checkpointer, which stores `record_len` as the syncs left it).
-    fn save(&mut self, _cx: &mut Ctx<P>, _status: &str) -> Result<()> {
+    fn save(&mut self, _cx: &mut Ctx<P>, _status: &RunStatus) -> Result<()> {
         Ok(())
     }
     /// When stepping ends, before the final checkpoint or failure.
     fn end(&mut self, _cx: &mut Ctx<P>) -> Result<()> {
         Ok(())
     }
-    /// The run failed with `msg` (no checkpoint follows).
-    fn failed(&mut self, _cx: &mut Ctx<P>, _msg: &str) -> Result<()> {
+    /// The run failed with `status` (a [`RunStatus::Failed`]; no
+    /// checkpoint follows).
+    fn failed(&mut self, _cx: &mut Ctx<P>, _status: &RunStatus) -> Result<()> {
         Ok(())
     }
 }
@@ -168,7 +170,7 @@ pub fn drive<P: Plant>(
             if let Err(msg) = verify(observers, &mut cx!()) {
                 break Err(Outcome::Failed(msg));
             }
-            checkpoint_all(observers, &mut cx!(), "running")?;
+            checkpoint_all(observers, &mut cx!(), &RunStatus::Running)?;
         }
         if s == end {
             break Ok(());
@@ -191,8 +193,11 @@ pub fn drive<P: Plant>(
         o.end(&mut cx!())?;
     }
     let status = match &ended {
-        Ok(()) => Ok("complete".to_string()),
-        Err(Outcome::Interrupted(msg)) => Ok(msg.clone()),
+        Ok(()) => Ok(RunStatus::Complete),
+        Err(Outcome::Interrupted(_)) => Ok(RunStatus::Interrupted {
+            step: s,
+            checkpoint: true,
+        }),
         Err(Outcome::Failed(msg)) => Err(msg.clone()),
         Err(Outcome::Complete) => unreachable!("a run ends complete only through Ok"),
     };
@@ -203,8 +208,9 @@ pub fn drive<P: Plant>(
             ended.err().unwrap_or(Outcome::Complete)
         }
         Err(msg) => {
+            let st = RunStatus::failed(&msg);
             for o in observers.iter_mut() {
-                o.failed(&mut cx!(), &msg)?;
+                o.failed(&mut cx!(), &st)?;
             }
             Outcome::Failed(msg)
         }
@@ -220,7 +226,7 @@ pub fn drive<P: Plant>(
 fn checkpoint_all<P>(
     observers: &mut [&mut dyn Observer<P>],
     cx: &mut Ctx<P>,
-    status: &str,
+    status: &RunStatus,
 ) -> Result<()> {
     for o in observers.iter_mut() {
         o.sync(cx, status)?;
@@ -401,17 +407,17 @@ mod tests {
                 Ok(())
             }
         }
-        fn sync(&mut self, cx: &mut Ctx<P>, status: &str) -> Result<()> {
+        fn sync(&mut self, cx: &mut Ctx<P>, status: &RunStatus) -> Result<()> {
             *cx.record_len = cx.lp.record().len() as u64;
             self.events.push(format!("sync{}:{status}", cx.step));
             Ok(())
         }
-        fn save(&mut self, cx: &mut Ctx<P>, _status: &str) -> Result<()> {
+        fn save(&mut self, cx: &mut Ctx<P>, _status: &RunStatus) -> Result<()> {
             self.events
                 .push(format!("save{}:{}", cx.step, cx.record_len));
             Ok(())
         }
-        fn failed(&mut self, cx: &mut Ctx<P>, msg: &str) -> Result<()> {
+        fn failed(&mut self, cx: &mut Ctx<P>, msg: &RunStatus) -> Result<()> {
             self.events.push(format!("failed{}:{msg}", cx.step));
             Ok(())
         }

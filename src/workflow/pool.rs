@@ -2,7 +2,14 @@
 //! `cavity sweep` and the cavity chain's DNS runs: at most `jobs` children
 //! at a time, each logging to its own file, with the resume state of a run
 //! directory read from its record.
+//!
+//! A stop request ([`signals`]) is passed on to every running child (the
+//! same signal), no further child starts, and the pool waits for the
+//! running ones to checkpoint and exit, then returns [`Interrupted`]. Every
+//! child gets SIGTERM if this process dies ([`signals::die_with_parent`]).
 
+use crate::workflow::signals;
+use crate::workflow::status::RunStatus;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
@@ -10,10 +17,10 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// The `status` root attribute of DIR/probes.h5, or None if the file is
-/// missing; Some("") if it has no status: a Rijke record (written once, at
-/// the end of its run) or a DNS record from before the status attribute,
-/// both complete when present.
-pub fn record_status(dir: &Path) -> Option<String> {
+/// missing; [`RunStatus::Unstated`] if it has no status (a record from
+/// before the attribute: complete when present); a failure if the file
+/// does not pass its checks.
+pub fn record_status(dir: &Path) -> Option<RunStatus> {
     let path = dir.join("probes.h5");
     if !path.exists() {
         return None;
@@ -22,14 +29,14 @@ pub fn record_status(dir: &Path) -> Option<String> {
     // child inherits an open HDF5 file (and its lock).
     // Verified first (a damaged file must not crash libhdf5 here), and
     // without the lock, which a running child holds.
-    let f = cavity_control::h5io::open_verified(&path).ok()?;
+    let f = match cavity_control::h5io::open_verified(&path) {
+        Ok(f) => f,
+        Err(e) => return Some(RunStatus::failed(&format!("unreadable record: {e}"))),
+    };
     let attrs = cavity_control::h5io::read_str_attrs(&f);
-    Some(attrs.get("status").cloned().unwrap_or_default())
-}
-
-/// A record status that means the run finished.
-pub fn is_complete(status: &str) -> bool {
-    status == "complete" || status.is_empty()
+    Some(RunStatus::parse(
+        attrs.get("status").map_or("", String::as_str),
+    ))
 }
 
 /// Threads per DNS child: the cores shared by the `jobs` children, unless
@@ -97,6 +104,7 @@ pub fn spawn_logged(
         cmd.env("RAYON_NUM_THREADS", t);
     }
     let exe = cmd.get_program().to_owned();
+    signals::die_with_parent(&mut cmd);
     announce();
     cmd.stdin(Stdio::null())
         .stdout(log.try_clone()?)
@@ -115,36 +123,73 @@ pub trait Jobs {
     fn finished(&mut self, job: Self::Job, exit: ExitStatus, wall_s: f64) -> Result<()>;
 }
 
+/// The pool stopped on a stop request: the running children were passed
+/// the signal and have exited; the jobs not yet started were not.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted by SIG{}", signals::name(*.signal))]
+pub struct Interrupted {
+    pub signal: i32,
+}
+
 /// Runs the queue, `jobs` children at a time, polling every `poll`, in
-/// queue order; returns when every child has exited.
+/// queue order; returns when every child has exited, with [`Interrupted`]
+/// after a stop request (see the module's text).
 pub fn run<J: Jobs>(
     jobs: usize,
     poll: Duration,
     queue: impl IntoIterator<Item = J::Job>,
     handler: &mut J,
 ) -> Result<()> {
+    let _polling = signals::Polling::start()?;
     let mut queue = queue.into_iter();
     let mut active: Vec<(J::Job, Child, Instant)> = Vec::new();
-    loop {
-        while active.len() < jobs {
-            let Some(job) = queue.next() else { break };
-            if let Some(child) = handler.start(&job)? {
-                active.push((job, child, Instant::now()));
+    let mut forwarded = None;
+    let res = (|| -> Result<()> {
+        loop {
+            if forwarded.is_none()
+                && let Some(sig) = signals::requested()
+            {
+                for (_, c, _) in &active {
+                    signals::send(c.id(), sig);
+                }
+                forwarded = Some(sig);
+            }
+            while forwarded.is_none() && active.len() < jobs {
+                let Some(job) = queue.next() else { break };
+                if let Some(child) = handler.start(&job)? {
+                    signals::add_child(child.id());
+                    active.push((job, child, Instant::now()));
+                }
+            }
+            if active.is_empty() {
+                break;
+            }
+            std::thread::sleep(poll);
+            let mut i = 0;
+            while i < active.len() {
+                let Some(exit) = active[i].1.try_wait()? else {
+                    i += 1;
+                    continue;
+                };
+                let (job, c, t0) = active.swap_remove(i);
+                signals::remove_child(c.id());
+                handler.finished(job, exit, t0.elapsed().as_secs_f64())?;
             }
         }
-        if active.is_empty() {
-            break;
-        }
-        std::thread::sleep(poll);
-        let mut i = 0;
-        while i < active.len() {
-            let Some(exit) = active[i].1.try_wait()? else {
-                i += 1;
-                continue;
-            };
-            let (job, _, t0) = active.swap_remove(i);
-            handler.finished(job, exit, t0.elapsed().as_secs_f64())?;
+        Ok(())
+    })();
+    // On an error of the handler, the running children are stopped as on a
+    // request (they checkpoint) and waited for: none is left alone.
+    if res.is_err() {
+        for (_, c, _) in &mut active {
+            signals::send(c.id(), libc::SIGTERM);
+            let _ = c.wait();
+            signals::remove_child(c.id());
         }
     }
-    Ok(())
+    res?;
+    match forwarded {
+        Some(signal) => Err(Interrupted { signal }.into()),
+        None => Ok(()),
+    }
 }

@@ -14,15 +14,18 @@
 //! `probe_position` (q x d, the probes in `probe_names`' order) says where
 //! the probes are (its `axes` attribute names the coordinates).
 //!
-//! Rows are buffered in memory and written only at a flush (then the file
-//! is flushed), so between flushes the file is never touched.
+//! Rows are buffered in memory and written only at a flush, which replaces
+//! the whole file atomically (see [`ProbeFile`]): readers never see a
+//! partly written record.
 
+use crate::workflow::status::RunStatus;
 use anyhow::{Context, Result, bail};
 use cavity_control::closed_loop::{MeasurementNoise, Sample};
 use cavity_control::controllers::ControlConfig;
 use cavity_control::h5io;
 use ndarray::{Array1, Array2, s};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 /// Which optional datasets a record has.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,28 +151,42 @@ pub fn probe_position<const D: usize>(coords: &[[f64; D]]) -> Array2<f64> {
     Array2::from_shape_fn((coords.len(), D), |(i, j)| coords[i][j])
 }
 
-/// The record, written incrementally. Created with a userblock
-/// (`h5io::integrity::USERBLOCK` bytes);
-/// when the run lets go of it (any status: complete, interrupted, failed)
-/// the file is closed and sealed with its checksum
-/// (`cavity_control::h5io::integrity`), so readers refuse a damaged record
-/// instead of crashing in libhdf5. A record being written has no checksum
-/// (readers take it as it is); appending removes the seal first.
+/// The record, written incrementally and always whole: each flush copies
+/// the record so far to a temporary file beside it, appends the buffered
+/// rows there, sets `status`, seals it with its checksum
+/// (`cavity_control::h5io::integrity`) and renames it over `probes.h5`. So
+/// a reader at any moment (another process, h5py, a second `cavity
+/// spectrum`) opens either the previous flush's file or the new one, each
+/// complete and sealed, and a run killed at any moment (SIGKILL, a power
+/// cut) leaves the last flush's file intact. Between flushes the file is
+/// not open at all (no HDF5 lock is held).
 pub struct ProbeFile {
     path: PathBuf,
-    /// Open until drop (then closed and sealed).
-    file: Option<hdf5::File>,
+    /// The file the rows so far are in: `path` after the first flush; for
+    /// a restart into another directory, the record beside the checkpoint.
+    base: PathBuf,
     layout: Layout,
-    /// Rows in the file.
+    /// Rows of `base` that belong to this record (a restart keeps those of
+    /// its checkpoint, and drops later ones at its first flush).
     written: usize,
     pending: Vec<Sample>,
+    /// The status last written.
+    status: RunStatus,
+    /// This value has written `path` (a resumed record not yet flushed has
+    /// not: dropping it must not write one).
+    touched: bool,
 }
 
 const CHUNK_ROWS: usize = 512;
 
+/// Held while a record is rewritten, so that the last-signal path
+/// ([`mark_status`]) never races a flush of the main thread.
+static WRITING: Mutex<()> = Mutex::new(());
+
 impl ProbeFile {
-    /// Creates the file (replacing an old one) with its attributes (root
-    /// `attrs`, and the datasets' units and probe positions of `meaning`).
+    /// Creates the file (replacing an old one, atomically) with its
+    /// attributes (root `attrs`, and the datasets' units and probe positions
+    /// of `meaning`), no rows and status `running`.
     pub fn create(
         path: &Path,
         dt: f64,
@@ -177,13 +194,9 @@ impl ProbeFile {
         meaning: &Meaning,
         attrs: &[(&str, String)],
     ) -> Result<Self> {
-        let err = || format!("{}: cannot create the probe record", path.display());
-        let file = hdf5::File::with_options()
-            .with_fcpl(|p| p.userblock(h5io::integrity::USERBLOCK))
-            .create(path)
-            .with_context(err)?;
-        (|| -> hdf5::Result<()> {
-            h5io::write_scalar_attr(&file, "dt", dt)?;
+        let _w = WRITING.lock().unwrap_or_else(|e| e.into_inner());
+        h5io::write_h5_atomic(path, |file| {
+            h5io::write_scalar_attr(file, "dt", dt)?;
             let du = &meaning.dataset_units;
             for (name, cols, signal) in layout.datasets() {
                 let ds = match cols {
@@ -200,68 +213,70 @@ impl ProbeFile {
                 };
                 h5io::write_str_attr(&ds, "units", du.of(signal))?;
             }
-            h5io::write_matrix(&file, "probe_position", &meaning.probe_position)?;
+            h5io::write_matrix(file, "probe_position", &meaning.probe_position)?;
             let pos = file.dataset("probe_position")?;
             h5io::write_str_attr(&pos, "units", du.position)?;
             h5io::write_str_attr(&pos, "axes", du.position_axes)?;
             h5io::write_kind_and_str_attrs(
-                &file,
+                file,
                 h5io::kind::RECORD,
                 attrs.iter().map(|(k, v)| (k, v)),
             )?;
-            h5io::write_str_attr(&file, "status", "running")?;
-            file.flush()
-        })()
-        .with_context(err)?;
+            h5io::write_str_attr(file, "status", &RunStatus::Running.to_string())?;
+            Ok(())
+        })
+        .with_context(|| format!("{}: cannot create the probe record", path.display()))?;
         Ok(ProbeFile {
             path: path.to_path_buf(),
-            file: Some(file),
+            base: path.to_path_buf(),
             layout,
             written: 0,
             pending: Vec::new(),
+            status: RunStatus::Running,
+            touched: true,
         })
     }
 
-    /// Opens an existing record to append to, keeping its first `keep` rows
-    /// (those that belong to the checkpoint restarted from).
-    pub fn append(path: &Path, layout: Layout, keep: usize) -> Result<Self> {
-        h5io::integrity::unseal(path).with_context(|| {
-            format!("{}: cannot open the probe record to append", path.display())
-        })?;
-        let file = hdf5::File::open_rw(path).with_context(|| {
-            format!("{}: cannot open the probe record to append", path.display())
-        })?;
-        for (name, _, _) in layout.datasets() {
+    /// The record `from` (checked: its checksum, this layout's datasets, at
+    /// least `keep` rows), to be continued at `path` with its first `keep`
+    /// rows (those of the checkpoint restarted from). Nothing is written
+    /// until the first [`flush`](Self::flush), so a refused restart leaves
+    /// no file behind.
+    pub fn resume(from: &Path, path: &Path, layout: Layout, keep: usize) -> Result<Self> {
+        let err = || format!("{}: cannot open the probe record to append", from.display());
+        let file = h5io::open_verified(from).with_context(err)?;
+        for (name, cols, _) in layout.datasets() {
             let ds = file.dataset(name).with_context(|| {
                 format!(
                     "{}: no dataset '{name}': the record was not written by this case's run",
-                    path.display()
+                    from.display()
                 )
             })?;
             let shape = ds.shape();
             if shape[0] < keep {
                 bail!(
                     "{}: dataset '{name}' has {} rows but the checkpoint needs {keep}",
-                    path.display(),
+                    from.display(),
                     shape[0]
                 );
             }
-            let res = if shape.len() == 1 {
-                ds.resize(keep)
-            } else {
-                ds.resize((keep, shape[1]))
-            };
-            res.with_context(|| format!("{}: cannot truncate '{name}'", path.display()))?;
+            if cols.is_some_and(|c| shape.get(1) != Some(&c)) {
+                bail!(
+                    "{}: dataset '{name}' has shape {shape:?}: expected {} columns",
+                    from.display(),
+                    cols.unwrap_or(0)
+                );
+            }
         }
-        let mut pf = ProbeFile {
+        Ok(ProbeFile {
             path: path.to_path_buf(),
-            file: Some(file),
+            base: from.to_path_buf(),
             layout,
             written: keep,
             pending: Vec::new(),
-        };
-        pf.flush("running")?;
-        Ok(pf)
+            status: RunStatus::Running,
+            touched: false,
+        })
     }
 
     pub fn push(&mut self, samples: Vec<Sample>) {
@@ -281,59 +296,94 @@ impl ProbeFile {
         &self.path
     }
 
-    fn file(&self) -> &hdf5::File {
-        self.file.as_ref().expect("the record is open until drop")
+    /// Writes the buffered rows and `status`: a new sealed file renamed
+    /// over the record (see [`ProbeFile`]).
+    pub fn flush(&mut self, status: &RunStatus) -> Result<()> {
+        let _w = WRITING.lock().unwrap_or_else(|e| e.into_inner());
+        let n = self.written + self.pending.len();
+        let base = self.base.clone();
+        h5io::write_atomic(&self.path, |tmp| {
+            std::fs::copy(&base, tmp)?;
+            h5io::integrity::unseal(tmp)?;
+            let file = hdf5::File::open_rw(tmp)?;
+            self.append_rows(&file)?;
+            h5io::replace_str_attr(&file, "status", &status.to_string())?;
+            file.close()?;
+            h5io::integrity::seal(tmp)?;
+            Ok(())
+        })
+        .with_context(|| format!("{}: cannot write the probe record", self.path.display()))?;
+        self.base = self.path.clone();
+        self.written = n;
+        self.pending.clear();
+        self.status = status.clone();
+        self.touched = true;
+        Ok(())
     }
 
-    /// Writes the buffered rows, sets `status` and flushes the file.
-    pub fn flush(&mut self, status: &str) -> Result<()> {
+    /// Sets every dataset of `file` to `written` + pending rows, the
+    /// pending ones written after the first `written`.
+    fn append_rows(&self, file: &hdf5::File) -> hdf5::Result<()> {
         let (n0, m) = (self.written, self.pending.len());
         let n = n0 + m;
         let p = &self.pending;
         let q = self.layout.q;
-        let grow =
-            |name: &str, cols: usize, f: &dyn Fn(&Sample, usize) -> f64| -> hdf5::Result<()> {
-                let ds = self.file().dataset(name)?;
-                ds.resize((n, cols))?;
-                let a = Array2::from_shape_fn((m, cols), |(k, j)| f(&p[k], j));
-                ds.write_slice(&a, s![n0..n, ..])
-            };
-        (|| -> hdf5::Result<()> {
-            if m > 0 {
-                let ds = self.file().dataset("time")?;
-                ds.resize(n)?;
-                ds.write_slice(&Array1::from_iter(p.iter().map(|s| s.t)), s![n0..n])?;
-                grow("y", q, &|s, j| s.y_measured[j])?;
-                grow("u", 1, &|s, _| s.u[0])?;
-                if self.layout.closed_loop {
-                    grow("uw", 1, &|s, _| s.uw[0])?;
-                    grow("uf", 1, &|s, _| s.uf[0])?;
-                }
-                if self.layout.noisy {
-                    grow("y_clean", q, &|s, j| s.y[j])?;
-                }
-                if self.layout.actuator {
-                    grow("a", 1, &|s, _| s.plant_input[0])?;
-                }
-            }
-            h5io::replace_str_attr(self.file(), "status", status)?;
-            self.file().flush()
-        })()
-        .with_context(|| format!("{}: cannot write the probe record", self.path.display()))?;
-        self.written = n;
-        self.pending.clear();
+        let grow = |name: &str, cols: usize, f: &dyn Fn(&Sample, usize) -> f64| {
+            let ds = file.dataset(name)?;
+            ds.resize((n, cols))?;
+            let a = Array2::from_shape_fn((m, cols), |(k, j)| f(&p[k], j));
+            ds.write_slice(&a, s![n0..n, ..])
+        };
+        let ds = file.dataset("time")?;
+        ds.resize(n)?;
+        ds.write_slice(&Array1::from_iter(p.iter().map(|s| s.t)), s![n0..n])?;
+        grow("y", q, &|s, j| s.y_measured[j])?;
+        grow("u", 1, &|s, _| s.u[0])?;
+        if self.layout.closed_loop {
+            grow("uw", 1, &|s, _| s.uw[0])?;
+            grow("uf", 1, &|s, _| s.uf[0])?;
+        }
+        if self.layout.noisy {
+            grow("y_clean", q, &|s, j| s.y[j])?;
+        }
+        if self.layout.actuator {
+            grow("a", 1, &|s, _| s.plant_input[0])?;
+        }
         Ok(())
     }
 }
 
+/// Rewrites the status of the record at `path` (rows as they are), by the
+/// same whole-file replacement as a flush, and returns without releasing
+/// the write lock when `hold` (the last-signal path, which ends the
+/// process next: no flush may follow).
+pub fn mark_status(path: &Path, status: &RunStatus, hold: bool) -> Result<()> {
+    let w = WRITING.lock().unwrap_or_else(|e| e.into_inner());
+    let res = h5io::write_atomic(path, |tmp| {
+        std::fs::copy(path, tmp)?;
+        h5io::integrity::unseal(tmp)?;
+        let file = hdf5::File::open_rw(tmp)?;
+        h5io::replace_str_attr(&file, "status", &status.to_string())?;
+        file.close()?;
+        h5io::integrity::seal(tmp)?;
+        Ok(())
+    })
+    .with_context(|| format!("{}: cannot write the record's status", path.display()));
+    if hold {
+        std::mem::forget(w);
+    }
+    res
+}
+
 impl Drop for ProbeFile {
     fn drop(&mut self) {
-        // A record whose file cannot be closed or sealed stays readable
-        // without a checksum; nothing here may panic.
-        if let Some(f) = self.file.take()
-            && f.close().is_ok()
-        {
-            let _ = h5io::integrity::seal(&self.path);
+        // A run that lets go of its record still running ended on an error
+        // that returned early (an I/O error of another output, say): the
+        // record says it failed, not `running`. Nothing here may panic.
+        if self.touched && self.status == RunStatus::Running {
+            let _ = self.flush(&RunStatus::failed(
+                "the run stopped on an error before its end (its log or terminal says which)",
+            ));
         }
     }
 }

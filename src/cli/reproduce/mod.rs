@@ -5,6 +5,8 @@
 
 use ::cavity::workflow::case::PlantKind;
 use ::cavity::workflow::chains::{Selection, Stage, cavity, rijke};
+use ::cavity::workflow::out_lock::{OutLock, command_line};
+use ::cavity::workflow::signals;
 use ::cavity::workflow::slurm::{ChainJob, Cluster, emit_chain, quote, task_cap};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -53,6 +55,49 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if args.emit_slurm.is_some() {
+        return run_locked(args);
+    }
+    let out = args.out.clone();
+    let created = !out.exists();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let lock = OutLock::acquire(&args.out);
+    let Ok(lock) = lock else {
+        if created {
+            let _ = std::fs::remove_dir(&args.out);
+        }
+        return lock.map(drop);
+    };
+    // A last signal (or one during an in-process stage, which does not
+    // stop at a boundary) ends the chain at once: say how to resume.
+    let _last_words = signals::on_last_signal(|sig| {
+        eprintln!(
+            "reproduce: ended by SIG{}; every finished stage is kept: resume with the same \
+             command: {}",
+            signals::name(sig),
+            command_line()
+        )
+    });
+    let res = run_locked(args);
+    drop(lock);
+    if created && res.is_err() {
+        // A refused chain (a bad case, say) leaves no empty DIR behind
+        // (remove_dir removes only an empty one).
+        let _ = std::fs::remove_dir(&out);
+    }
+    match (&res, signals::requested()) {
+        (Err(e), Some(sig)) => bail!(
+            "reproduce interrupted by SIG{} ({e:#}): the DNS runs that were going stopped at \
+             their checkpoints; resume with the same command: {}",
+            signals::name(sig),
+            command_line()
+        ),
+        _ => res,
+    }
+}
+
+fn run_locked(args: Args) -> Result<()> {
     let origin = args.case.display().to_string();
     let text = std::fs::read_to_string(&args.case)
         .with_context(|| format!("{origin}: cannot read the case file"))?;

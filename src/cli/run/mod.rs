@@ -77,6 +77,7 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     let out = out_dir(args);
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
+    let _lock = cavity::workflow::out_lock::OutLock::acquire(&out)?;
     let layout = Layout::of(1, &case.control);
     let meaning = Meaning {
         units: "SI: time in s, y = band-passed microphone pressure in Pa, u = loudspeaker voltage in V",
@@ -101,7 +102,7 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     let path = out.join("probes.h5");
     let probes = ProbeFile::create(&path, dt, layout, &meaning, &attrs)?;
     let mut record = Record::new(probes, FLUSH_EVERY);
-    let mut stop = StopSignal::register()?;
+    let mut stop = StopSignal::register(Some(path.clone()))?;
     let mut progress = Progress::new(end);
     let summary = drive(
         &mut plant,

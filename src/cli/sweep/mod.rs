@@ -8,7 +8,10 @@ mod summary;
 
 use crate::cli::spectrum::{Skip, parse_skip};
 use anyhow::{Context, Result, bail};
-use cavity::workflow::pool::{self, Jobs, child_threads, is_complete, record_status};
+use cavity::workflow::out_lock::{OutLock, command_line};
+use cavity::workflow::pool::{self, Jobs, child_threads, record_status};
+use cavity::workflow::signals;
+use cavity::workflow::status::RunStatus;
 use indicatif::{ProgressBar, ProgressStyle};
 use plan::{Plan, Point};
 use std::io::IsTerminal;
@@ -69,12 +72,12 @@ enum State {
     /// A checkpoint to restart from.
     Restart(PathBuf),
     /// Nothing usable: run from the start (with the record's status, if any).
-    Fresh(Option<String>),
+    Fresh(Option<RunStatus>),
 }
 
 fn state(p: &Point) -> State {
     let st = record_status(&p.dir);
-    if st.as_deref().is_some_and(is_complete) {
+    if st.as_ref().is_some_and(RunStatus::is_complete) {
         return State::Complete;
     }
     let ckpt = p.dir.join("checkpoint.h5");
@@ -173,7 +176,7 @@ fn spawn(
 fn row(p: &Point, plan: &Plan, args: &Args, action: &str, wall: Option<f64>) -> Row {
     let st = record_status(&p.dir);
     let status = match &st {
-        Some(s) if is_complete(s) => "complete".to_string(),
+        Some(s) if s.is_complete() => "complete".to_string(),
         Some(s) => format!("incomplete: {s}"),
         None => "pending".to_string(),
     };
@@ -245,6 +248,9 @@ pub fn run(args: Args) -> Result<()> {
     // Everything is checked before anything is written.
     let plan = plan::build(&args.case, &key, &values, &args.set, args.steps, &out)?;
     let exe = std::env::current_exe().context("cannot find this executable")?;
+    std::fs::create_dir_all(&plan.out)
+        .with_context(|| format!("cannot create {}", plan.out.display()))?;
+    let _lock = OutLock::acquire(&plan.out)?;
 
     if let Some(dir) = &args.emit_slurm {
         let opt = args.slurm.options(&args.case, &format!("-{key}"))?;
@@ -338,12 +344,23 @@ pub fn run(args: Args) -> Result<()> {
         rows,
         progress,
         failed: Vec::new(),
+        interrupted: Vec::new(),
     };
-    pool::run(args.jobs, Duration::from_millis(50), todo, &mut runs)?;
+    // A last signal ends the sweep at once (its children get it too): the
+    // terminal still says how to resume.
+    let _last_words = signals::on_last_signal(|sig| {
+        eprintln!(
+            "sweep: ended by SIG{}; resume with the same command: {}",
+            signals::name(sig),
+            command_line()
+        )
+    });
+    let pooled = pool::run(args.jobs, Duration::from_millis(50), todo, &mut runs);
     let PointRuns {
         rows,
         progress,
         failed,
+        interrupted,
         ..
     } = runs;
     progress.finish();
@@ -353,6 +370,32 @@ pub fn run(args: Args) -> Result<()> {
         plan.out.join("summary.json").display(),
         plan.out.join("summary.md").display()
     );
+    if let Err(e) = pooled {
+        let Some(i) = e.downcast_ref::<pool::Interrupted>() else {
+            return Err(e);
+        };
+        let pending: Vec<&str> = rows
+            .iter()
+            .filter(|r| r.status == "pending")
+            .map(|r| r.label.as_str())
+            .collect();
+        bail!(
+            "sweep {} by SIG{}: {} stopped at a checkpoint{}; resume with: {}",
+            "interrupted",
+            signals::name(i.signal),
+            if interrupted.is_empty() {
+                "no point".to_string()
+            } else {
+                interrupted.join(", ")
+            },
+            if pending.is_empty() {
+                String::new()
+            } else {
+                format!(" ({} not started)", pending.join(", "))
+            },
+            command_line()
+        );
+    }
     if !failed.is_empty() {
         bail!(
             "{} of {} points failed:\n  {}",
@@ -375,6 +418,8 @@ struct PointRuns<'a> {
     rows: Vec<Row>,
     progress: Progress,
     failed: Vec<String>,
+    /// Points whose run stopped on a stop request.
+    interrupted: Vec<String>,
 }
 
 impl Jobs for PointRuns<'_> {
@@ -407,10 +452,17 @@ impl Jobs for PointRuns<'_> {
             State::Restart(_) => "restarted",
             _ => "ran",
         };
+        let stopped = match record_status(&p.dir) {
+            Some(st @ RunStatus::Interrupted { .. }) => Some(st),
+            _ => None,
+        };
         let mut r = row(p, plan, args, action, Some(wall));
         // A zero exit with a record that is not complete is a failure too.
         let ok = exit.success() && r.status == "complete";
-        if !ok {
+        if let (false, Some(st)) = (ok, &stopped) {
+            self.interrupted.push(p.label.clone());
+            r.status = format!("{st} (resumable)");
+        } else if !ok {
             r.status = format!(
                 "failed ({exit}): {}",
                 match r.status.strip_prefix("incomplete: ") {
@@ -424,7 +476,11 @@ impl Jobs for PointRuns<'_> {
         let msg = format!(
             "{} {} in {wall:.1} s{}",
             p.label,
-            if ok { "finished" } else { "FAILED" },
+            match (ok, &stopped) {
+                (true, _) => "finished",
+                (false, Some(_)) => "interrupted",
+                (false, None) => "FAILED",
+            },
             r.analysis.as_ref().map_or(String::new(), |a| {
                 let st: Vec<String> = a
                     .peaks
@@ -437,7 +493,7 @@ impl Jobs for PointRuns<'_> {
                 format!(" ({}; rms {:.3e})", st.join(", "), a.rms)
             })
         );
-        if !ok {
+        if !ok && stopped.is_none() {
             self.failed.push(format!(
                 "{}: {} (log: {})",
                 p.label,

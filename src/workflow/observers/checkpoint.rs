@@ -3,6 +3,7 @@
 //! the end of a complete or interrupted run, written atomically.
 
 use crate::workflow::driver::{Ctx, Flow, Observer};
+use crate::workflow::status::RunStatus;
 use anyhow::Result;
 use cavity_solver::checkpoint::CheckpointMeta;
 use cavity_solver::solver::Solver;
@@ -27,7 +28,7 @@ impl Observer<Solver> for Checkpointer {
         )
     }
 
-    fn save(&mut self, cx: &mut Ctx<Solver>, _status: &str) -> Result<()> {
+    fn save(&mut self, cx: &mut Ctx<Solver>, _status: &RunStatus) -> Result<()> {
         let meta = CheckpointMeta {
             case: self.case.clone(),
             program: super::program(),

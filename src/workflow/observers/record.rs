@@ -4,6 +4,7 @@
 
 use crate::workflow::driver::{Ctx, Observer};
 use crate::workflow::probe_file::ProbeFile;
+use crate::workflow::status::RunStatus;
 use anyhow::Result;
 use std::time::{Duration, Instant};
 
@@ -29,7 +30,11 @@ impl Record {
         &self.file
     }
 
-    fn write<P: ?Sized>(&mut self, cx: &mut Ctx<P>, status: &str) -> Result<()> {
+    pub fn file_mut(&mut self) -> &mut ProbeFile {
+        &mut self.file
+    }
+
+    fn write<P: ?Sized>(&mut self, cx: &mut Ctx<P>, status: &RunStatus) -> Result<()> {
         self.file.push(cx.lp.take_record().samples);
         self.file.flush(status)?;
         self.last_flush = Instant::now();
@@ -40,7 +45,7 @@ impl Record {
 impl<P: ?Sized> Observer<P> for Record {
     fn after_step(&mut self, cx: &mut Ctx<P>) -> Result<()> {
         if self.last_flush.elapsed() >= self.flush_every {
-            self.write(cx, "running")?;
+            self.write(cx, &RunStatus::Running)?;
         }
         Ok(())
     }
@@ -50,13 +55,13 @@ impl<P: ?Sized> Observer<P> for Record {
         Ok(())
     }
 
-    fn sync(&mut self, cx: &mut Ctx<P>, status: &str) -> Result<()> {
+    fn sync(&mut self, cx: &mut Ctx<P>, status: &RunStatus) -> Result<()> {
         self.write(cx, status)?;
         *cx.record_len = self.file.len() as u64;
         Ok(())
     }
 
-    fn failed(&mut self, cx: &mut Ctx<P>, msg: &str) -> Result<()> {
-        self.write(cx, msg)
+    fn failed(&mut self, cx: &mut Ctx<P>, status: &RunStatus) -> Result<()> {
+        self.write(cx, status)
     }
 }

@@ -2,7 +2,8 @@
 //! DIR/runs/<name>, through the pool that `cavity sweep` uses.
 
 use super::Chain;
-use crate::workflow::pool::{self, Jobs, is_complete, record_status};
+use crate::workflow::pool::{self, Jobs, record_status};
+use crate::workflow::status::RunStatus;
 use anyhow::{Context, Result, bail};
 use cavity_control::TimeSeries;
 use std::path::{Path, PathBuf};
@@ -65,7 +66,7 @@ impl Chain {
     /// Whether run `r` finished before with the same case text.
     fn is_done(&self, dir: &Path, r: &Run) -> bool {
         let rd = self.files.run_dir(dir, &r.name);
-        same_case(&rd, r) && record_status(&rd).is_some_and(|s| !s.is_empty() && is_complete(&s))
+        same_case(&rd, r) && record_status(&rd) == Some(RunStatus::Complete)
     }
 
     fn start(&self, dir: &Path, r: &Run, threads: &str) -> Result<Child> {
