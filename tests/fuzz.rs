@@ -363,3 +363,162 @@ fn mutated_lab_records_without_a_checksum_never_crash() {
     }
     eprintln!("lab records: {ok} identified, {refused} refused");
 }
+
+/// Runs `args` and returns its output, SIGKILLing it after `limit` (a
+/// command that takes longer is a failure of its bounds).
+fn bounded(args: &[&str], limit: std::time::Duration) -> (Output, std::time::Duration) {
+    use std::process::{Command, Stdio};
+    let t0 = std::time::Instant::now();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("{args:?}: still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    (child.wait_with_output().unwrap(), t0.elapsed())
+}
+
+/// The faults of a shared machine: huge sizes on the command line
+/// (refused within seconds, with no abort, no signal and no output file),
+/// signals at random steps (the run ends interrupted with its checkpoint),
+/// a second writer into a running run's directory (refused, naming the
+/// holder), and a reader of the running record (a whole file).
+#[test]
+fn huge_sizes_signals_second_writers_and_live_readers() {
+    use std::process::{Command, Stdio};
+    use std::time::Duration;
+    let mut rng = Rng::new(seed() ^ 3);
+    let dir = tempfile::tempdir().unwrap();
+    let f = written_files(dir.path());
+    let rec = f.record.to_str().unwrap().to_string();
+    let model = f.model.to_str().unwrap().to_string();
+    let out = dir.path().join("huge.h5");
+    let o_s = out.to_str().unwrap().to_string();
+    const HUGE: [&str; 8] = [
+        "100000",
+        "1000000000",
+        "18446744073709551615",
+        "5000",
+        "601",
+        "600",
+        "300",
+        "0",
+    ];
+    let mut refused = 0;
+    for _ in 0..count() / 4 {
+        let v = |rng: &mut Rng| HUGE[rng.below(HUGE.len())].to_string();
+        let args: Vec<String> = match rng.below(3) {
+            0 => {
+                let mut a = vec![
+                    "identify".into(),
+                    rec.clone(),
+                    "--outputs".into(),
+                    "0".into(),
+                ];
+                for flag in ["--order", "--markov", "--observer-order"] {
+                    if rng.below(3) > 0 {
+                        a.extend([flag.to_string(), v(&mut rng)]);
+                    }
+                }
+                if !a.iter().any(|x| x == "--order") {
+                    a.extend(["--order".into(), "4".into()]);
+                }
+                a.extend(["--out".into(), o_s.clone()]);
+                a
+            }
+            1 => vec![
+                "nugap".into(),
+                model.clone(),
+                model.clone(),
+                "--points".into(),
+                v(&mut rng),
+            ],
+            _ => vec![
+                "validate".into(),
+                model.clone(),
+                rec.clone(),
+                ["--horizon", "--lags", "--segment"][rng.below(3)].into(),
+                v(&mut rng),
+            ],
+        };
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (o, took) = bounded(&a, Duration::from_secs(60));
+        no_signal(&o, &format!("{a:?}"));
+        if !o.status.success() {
+            refused += 1;
+            assert!(!out.exists(), "{a:?}: left {}", out.display());
+            // Refused before the work: well under the time the work takes.
+            assert!(
+                took < Duration::from_secs(20),
+                "{a:?}: refused after {took:?}"
+            );
+        }
+        let _ = std::fs::remove_file(&out);
+    }
+    // Signals at random steps, a second writer, a live reader.
+    let case = f.case.to_str().unwrap().to_string();
+    for i in 0..(count() / 20).max(2) {
+        let d = dir.path().join(format!("sig{i}"));
+        let d_s = d.to_str().unwrap().to_string();
+        let child = Command::new(env!("CARGO_BIN_EXE_cavity"))
+            .args(["run", &case, "--out", &d_s, "--steps", "100000000"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        // Past the first checkpoint, with rows enough for a spectrum (32).
+        let rows = || cavity_control::TimeSeries::read(d.join("probes.h5")).map_or(0, |t| t.len());
+        while !(d.join("checkpoint.h5").exists() && rows() >= 40)
+            && t0.elapsed() < Duration::from_secs(60)
+        {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(rng.below(300) as u64));
+        let second = cavity(&["run", &case, "--out", &d_s, "--steps", "5"]);
+        assert!(!second.status.success(), "a second writer ran");
+        let e = text(&second.stderr);
+        assert!(
+            e.contains("in use") && e.contains(&format!("pid {}", child.id())),
+            "{e}"
+        );
+        let read = cavity(&[
+            "spectrum",
+            d.join("probes.h5").to_str().unwrap(),
+            "--skip",
+            "0",
+        ]);
+        no_signal(&read, "a live read");
+        assert!(read.status.success(), "a live read: {}", text(&read.stderr));
+        let sig = ["-INT", "-TERM"][rng.below(2)];
+        let pid = child.id().to_string();
+        for _ in 0..1 + rng.below(3) {
+            assert!(
+                Command::new("kill")
+                    .args([sig, &pid])
+                    .status()
+                    .unwrap()
+                    .success()
+            );
+        }
+        let o = child.wait_with_output().unwrap();
+        let e = text(&o.stderr);
+        assert!(e.contains("interrupted at step"), "{sig}: {e}");
+        let rf = cavity_control::h5io::open_verified(&d.join("probes.h5")).unwrap();
+        let st = cavity_control::h5io::read_str_attrs(&rf)["status"].clone();
+        assert!(
+            st.starts_with("interrupted at step") && !st.contains("without"),
+            "{st}"
+        );
+    }
+    eprintln!(
+        "faults: {refused} of {} huge-size commands refused",
+        count() / 4
+    );
+}

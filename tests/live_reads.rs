@@ -24,7 +24,7 @@ fn case(dir: &Path) -> std::path::PathBuf {
         format!(
             "{base}[time]\nt_end = 4.0\nsample_dt = 0.03\n\n[output]\ncheck_every = 10\n\
              checkpoint_dt = 0.03\n\n[control.forcing]\namplitude = 1.0\ncomponents = \
-             [{{ kind = \"white_noise\", std = 0.005, seed = 5, duration = 1e9 }}]\n"
+             [{{ kind = \"white_noise\", std = 0.005, seed = 5, duration = 100.0 }}]\n"
         ),
     )
     .unwrap();
@@ -87,7 +87,15 @@ fn reads_of_a_running_record_are_whole() {
     let out = cavity()
         .arg("identify")
         .arg(first.join("probes.h5"))
-        .args(["--order", "4", "--observer-order", "10", "--markov", "30", "--out"])
+        .args([
+            "--order",
+            "4",
+            "--observer-order",
+            "10",
+            "--markov",
+            "30",
+            "--out",
+        ])
         .arg(&model)
         .output()
         .unwrap();
@@ -117,7 +125,10 @@ fn reads_of_a_running_record_are_whole() {
             Ok(ts) => {
                 let n = ts.time.len();
                 let cols = [ts.y.nrows(), ts.u.nrows()];
-                let loops = [ts.uw.as_ref().map(|a| a.nrows()), ts.uf.as_ref().map(|a| a.nrows())];
+                let loops = [
+                    ts.uw.as_ref().map(|a| a.nrows()),
+                    ts.uf.as_ref().map(|a| a.nrows()),
+                ];
                 if cols.iter().any(|&c| c != n) || loops.iter().any(|c| *c != Some(n)) {
                     errors.push(format!("read {i}: lengths {n} {cols:?} {loops:?}"));
                 }
@@ -134,7 +145,10 @@ fn reads_of_a_running_record_are_whole() {
             c.arg("spectrum").arg(&rec).args(["--json", "--skip", "0"]);
             if i % 20 == 0 {
                 c = cavity();
-                c.arg("validate").arg(&model).arg(&rec).args(["--segment", "32"]);
+                c.arg("validate")
+                    .arg(&model)
+                    .arg(&rec)
+                    .args(["--segment", "32"]);
             }
             let out = c.output().unwrap();
             if !out.status.success() {
@@ -182,9 +196,14 @@ fn reads_of_a_running_record_are_whole() {
          50 validate runs: {} errors; h5py: {}",
         lengths.len(),
         errors.len(),
-        h5py_errors.map_or("skipped".into(), |n| format!("1000 reads, {n} torn or failed"))
+        h5py_errors.map_or("skipped".into(), |n| format!(
+            "1000 reads, {n} torn or failed"
+        ))
     );
     assert!(errors.is_empty(), "{errors:#?}");
     assert_eq!(h5py_errors.unwrap_or(0), 0);
-    assert!(lengths.len() > 3, "the record grew during the reads: {lengths:?}");
+    assert!(
+        lengths.len() > 3,
+        "the record grew during the reads: {lengths:?}"
+    );
 }

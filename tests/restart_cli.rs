@@ -834,3 +834,39 @@ fn restart_without_steps_continues_to_the_case_end() {
         .unwrap();
     assert_eq!(step, 200);
 }
+
+#[test]
+fn a_refused_restart_leaves_no_file_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = case_with(dir.path(), "");
+    let c = case.to_str().unwrap();
+    let a = dir.path().join("a");
+    run_ok(&["run", c, "--out", a.to_str().unwrap(), "--steps", "60"]);
+    // A checkpoint alone, no record beside it.
+    let lone = dir.path().join("lone");
+    std::fs::create_dir(&lone).unwrap();
+    std::fs::copy(a.join("checkpoint.h5"), lone.join("checkpoint.h5")).unwrap();
+    // The record beside the checkpoint cut short.
+    let cut = dir.path().join("cut");
+    std::fs::create_dir(&cut).unwrap();
+    std::fs::copy(a.join("checkpoint.h5"), cut.join("checkpoint.h5")).unwrap();
+    let bytes = std::fs::read(a.join("probes.h5")).unwrap();
+    std::fs::write(cut.join("probes.h5"), &bytes[..bytes.len() / 2]).unwrap();
+    for (src, needle) in [(&lone, "no probe record"), (&cut, "truncated")] {
+        let new = dir
+            .path()
+            .join(format!("new-{}", src.file_name().unwrap().display()));
+        let ck = src.join("checkpoint.h5");
+        let out = cavity(&[
+            "run",
+            c,
+            "--out",
+            new.to_str().unwrap(),
+            "--restart",
+            ck.to_str().unwrap(),
+        ]);
+        let err = text(&out.stderr);
+        assert!(!out.status.success() && err.contains(needle), "{err}");
+        assert!(!new.exists(), "{}: {err}", new.display());
+    }
+}

@@ -80,6 +80,8 @@ pub struct Args {
     /// Bode magnitudes of C, P (with actuator) and the loop gain CP (Fig. 6).
     #[arg(long)]
     pub png: Option<PathBuf>,
+    #[command(flatten)]
+    pub memory: crate::cli::MemoryArg,
 }
 
 /// Records the output limit `--u-max` (checked in `run`) in the file.
@@ -181,6 +183,12 @@ fn run_lqg(args: Args) -> Result<()> {
     };
     let out = &out_path(&args)?;
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
+    let (n, m, q) = (
+        model.sys.n_states(),
+        model.sys.n_inputs(),
+        model.sys.n_outputs(),
+    );
+    cavity::workflow::budget::check_design(n, m, q, &args.memory.budget())?;
     let designed = pdesign::design(&model.sys, &opt, || {
         format!(
             "cannot design an LQG regulator for {}",
@@ -535,6 +543,9 @@ fn run_loop_shaping(args: Args) -> Result<()> {
     let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
     let out = &out_path(&args)?;
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
+    let sys = &model.sys;
+    let (n, m, q) = (sys.n_states(), sys.n_inputs(), sys.n_outputs());
+    cavity::workflow::budget::check_design(n, m, q, &args.memory.budget())?;
     let weight_text = args.weight.clone().unwrap_or_else(|| "1".into());
     let gamma_factor = args.gamma_factor.unwrap_or(1.1);
     let opt = LoopShapingOptions {

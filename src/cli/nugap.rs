@@ -30,6 +30,8 @@ pub struct Args {
     /// Points of the curve, uniform from 0 to Nyquist.
     #[arg(long, default_value_t = 2000)]
     pub points: usize,
+    #[command(flatten)]
+    pub memory: crate::cli::MemoryArg,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -52,6 +54,9 @@ pub fn run(args: Args) -> Result<()> {
         })
     };
     let (p1, p2) = (read(&args.a)?, read(&args.b)?);
+    let io = (p1.n_outputs(), p1.n_inputs());
+    let n = p1.n_states() + p2.n_states();
+    cavity::workflow::budget::check_frequency("nu-gap", n, io, args.points, &args.memory.budget())?;
     let g = nugap::nu_gap(&p1, &p2)?;
     let nyq = 0.5 / p1.dt;
     let f: Vec<f64> = (0..args.points)

@@ -54,6 +54,8 @@ pub struct Args {
     /// Lags of the residual correlation test (as `resid`).
     #[arg(long, default_value_t = 25)]
     pub lags: usize,
+    #[command(flatten)]
+    pub memory: crate::cli::MemoryArg,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -73,6 +75,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     let first = record::first_row(args.skip, ts.dt, ts.y.nrows())?;
     let ts = record::slice(&ts, first, &[args.output]);
+    let (n, seg) = (m.sys.n_states(), args.segment);
+    let budget = args.memory.budget();
+    cavity::workflow::budget::check_validate(ts.len(), n, seg, args.horizon, args.lags, &budget)?;
     if ts.n_inputs() != 1 || m.sys.n_inputs() != 1 || m.sys.n_outputs() != 1 {
         bail!("validate handles single-input single-output models and records only");
     }

@@ -173,8 +173,8 @@ pub fn check_identify(s: &IdentifySizes, budget: &Budget) -> Result<()> {
     let p_max = n.saturating_sub(m) / (m + q + 1);
     if big_p == 0 || big_p > p_max {
         bail!(
-            "observer order {big_p}: the record's {n} samples with {m} input(s) and {q} output(s) \
-             allow at most {p_max} (N - P rows for m + P (m + q) unknowns; about a tenth of that \
+            "observer order {big_p}: the record is too short: its {n} samples with {m} input(s) \
+             and {q} output(s) allow at most {p_max} (N - P rows for m + P (m + q) unknowns; about a tenth of that \
              for a good fit); give --observer-order {}",
             (p_max / 10).max(1).min(p_max.max(1))
         );
@@ -238,6 +238,68 @@ pub fn check_identify(s: &IdentifySizes, budget: &Budget) -> Result<()> {
             }
             s.join("; ")
         },
+    )
+}
+
+/// Refuses a validation whose `--horizon` or `--lags` do not fit the
+/// record's `samples`, or whose frequency-domain work on an n-state model
+/// is above the budget (the Welch segment is clamped to the record).
+pub fn check_validate(
+    samples: usize,
+    n: usize,
+    segment: usize,
+    horizon: usize,
+    lags: usize,
+    budget: &Budget,
+) -> Result<()> {
+    let segment = segment.min(samples);
+    for (flag, v, most) in [
+        ("--horizon", horizon, samples.saturating_sub(1)),
+        ("--lags", lags, samples.saturating_sub(2)),
+    ] {
+        if v == 0 || v > most {
+            bail!(
+                "{flag} {v}: the record has {samples} samples, so {flag} must lie in 1..={most}; \
+                 give e.g. {flag} {}",
+                (most / 4).max(1).min(most.max(1))
+            );
+        }
+    }
+    budget.check(
+        &format!("validation ({n} states, {} frequencies)", segment / 2 + 1),
+        frequency_bytes(n, 1, 1, segment / 2 + 1) + 8.0 * 6.0 * samples as f64,
+        || "a smaller --segment fits (memory grows with it)".into(),
+    )
+}
+
+/// Refuses the frequency-domain work of `what` on models of `n` states in
+/// all at `points` frequencies above the budget.
+pub fn check_frequency(
+    what: &str,
+    n: usize,
+    (q, m): (usize, usize),
+    points: usize,
+    budget: &Budget,
+) -> Result<()> {
+    let bytes = frequency_bytes(n, q, m, points);
+    budget.check(
+        &format!("{what} ({n} states, {points} points)"),
+        bytes,
+        || {
+            let per = 16.0 * 2.0 * (q * m + 2) as f64;
+            let fit = (budget.bytes as f64 - 16.0 * 3.0 * (n * n) as f64) / per;
+            format!("--points {} fits", fit.max(2.0) as u64)
+        },
+    )
+}
+
+/// Refuses a regulator design on a model of `n` states (m inputs, q
+/// outputs) above the budget.
+pub fn check_design(n: usize, m: usize, q: usize, budget: &Budget) -> Result<()> {
+    budget.check(
+        &format!("a design on a {n}-state model"),
+        design_bytes(n, m, q),
+        || "reduce the model first (a lower --order at identify)".into(),
     )
 }
 
@@ -313,6 +375,24 @@ mod tests {
         // Order 1000 with the default horizons (P = 4000, K = 8000): 9.5 GB
         // measured.
         assert!(check_identify(&sizes(1000, 8000, 4000), &GB8).is_err());
+    }
+
+    #[test]
+    fn validation_and_frequency_grids_are_bounded() {
+        let e = check_validate(500, 4, 128, 600, 25, &GB8)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--horizon 600") && e.contains("1..=499"), "{e}");
+        assert!(check_validate(500, 4, 128, 10, 500, &GB8).is_err());
+        check_validate(500, 4, 1024, 10, 25, &GB8).unwrap();
+        check_validate(500, 4, 128, 10, 25, &GB8).unwrap();
+        let e = check_frequency("nu-gap", 20, (1, 1), 1_000_000_000_000, &GB8)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--points"), "{e}");
+        check_frequency("nu-gap", 20, (1, 1), 2000, &GB8).unwrap();
+        assert!(check_design(100_000, 1, 1, &GB8).is_err());
+        check_design(140, 1, 1, &GB8).unwrap();
     }
 
     #[test]

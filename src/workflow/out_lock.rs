@@ -94,6 +94,12 @@ impl OutLock {
     }
 }
 
+impl std::fmt::Debug for OutLock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "OutLock({})", self.path.display())
+    }
+}
+
 impl Drop for OutLock {
     fn drop(&mut self) {
         // Unlinked while still locked, then closed (which unlocks).

@@ -71,6 +71,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     // A last signal (or one during an in-process stage, which does not
     // stop at a boundary) ends the chain at once: say how to resume.
+    signals::install()?;
     let _last_words = signals::on_last_signal(|sig| {
         eprintln!(
             "reproduce: ended by SIG{}; every finished stage is kept: resume with the same \
