@@ -7,7 +7,9 @@
 //! SIGTERM from the kernel when it dies, and stop with a checkpoint).
 //!
 //! `CAVITY_KILL_TRIALS=run,sweep,chain` sets the trials of each (default
-//! 30,10,10: 50 in all); `CAVITY_KILL_SEED` the seed.
+//! 8,3,3 in the suite, to keep its cost to about a minute on a quiet
+//! machine; scripts/fuzz runs 30,10,10, the 50 trials, at a new seed per
+//! round); `CAVITY_KILL_SEED` the seed.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -30,7 +32,7 @@ impl Rng {
 
 fn trials() -> [usize; 3] {
     let v: Vec<usize> = std::env::var("CAVITY_KILL_TRIALS")
-        .unwrap_or_else(|_| "30,10,10".into())
+        .unwrap_or_else(|_| "8,3,3".into())
         .split(',')
         .map(|s| s.trim().parse().unwrap())
         .collect();

@@ -77,7 +77,7 @@ pub fn parse_bytes(s: &str) -> std::result::Result<u64, String> {
         }
     };
     let b = x * f;
-    if !(b.is_finite() && b >= 1.0 && b < 1.8e19) {
+    if !(b.is_finite() && (1.0..1.8e19).contains(&b)) {
         return Err(format!("'{s}': expected a size of at least 1 byte"));
     }
     Ok(b as u64)

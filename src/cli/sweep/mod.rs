@@ -460,7 +460,11 @@ impl Jobs for PointRuns<'_> {
         // A zero exit with a record that is not complete is a failure too.
         let ok = exit.success() && r.status == "complete";
         if let (false, Some(st)) = (ok, &stopped) {
-            self.interrupted.push(p.label.clone());
+            // Stopped by the sweep's own request, or by a signal of its own
+            // (then it is a point that did not finish, below).
+            if signals::requested().is_some() {
+                self.interrupted.push(p.label.clone());
+            }
             r.status = format!("{st} (resumable)");
         } else if !ok {
             r.status = format!(
@@ -493,7 +497,7 @@ impl Jobs for PointRuns<'_> {
                 format!(" ({}; rms {:.3e})", st.join(", "), a.rms)
             })
         );
-        if !ok && stopped.is_none() {
+        if !ok && !self.interrupted.contains(&p.label) {
             self.failed.push(format!(
                 "{}: {} (log: {})",
                 p.label,
