@@ -113,7 +113,11 @@ fn reads_of_a_running_record_are_whole() {
         .spawn()
         .unwrap();
     let t0 = Instant::now();
-    while TimeSeries::read(&rec).map_or(0, |t| t.len()) < 100 {
+    // 200 rows before the first read: `validate`'s whiteness test refuses a
+    // record of fewer residuals than 4 x its 25 lags (on a quiet machine the
+    // reads began at 100 rows and validate refused 91 and 98 residuals: a
+    // refusal of a short record, not a torn one).
+    while TimeSeries::read(&rec).map_or(0, |t| t.len()) < 200 {
         assert!(t0.elapsed() < Duration::from_secs(60), "no rows after 60 s");
         std::thread::sleep(Duration::from_millis(20));
     }
