@@ -464,8 +464,10 @@ impl Jobs for PointRuns<'_> {
             // (then it is a point that did not finish, below).
             if signals::requested().is_some() {
                 self.interrupted.push(p.label.clone());
+                r.status = format!("{st} (resumable)");
+            } else {
+                r.status = format!("failed ({exit}): {st}");
             }
-            r.status = format!("{st} (resumable)");
         } else if !ok {
             r.status = format!(
                 "failed ({exit}): {}",
