@@ -111,11 +111,19 @@ fn interrupted_run(case: &Path, dir: &Path, how: How, delay_ms: u64) -> (bool, S
         How::Timeout => {
             // timeout's clock starts now: the run's start-up (about 0.2 s
             // here) plus the delay.
+            // --preserve-status: a signal that lands after the run's last
+            // step would otherwise turn its success into timeout's 124.
             let secs = format!("{:.3}", 0.6 + delay_ms as f64 / 1000.0);
             let mut cmd = Command::new("timeout");
-            cmd.args(["-s", "INT", &secs, env!("CARGO_BIN_EXE_cavity")])
-                .args(["run", c, "--out", d])
-                .env("RAYON_NUM_THREADS", "1");
+            cmd.args([
+                "--preserve-status",
+                "-s",
+                "INT",
+                &secs,
+                env!("CARGO_BIN_EXE_cavity"),
+            ])
+            .args(["run", c, "--out", d])
+            .env("RAYON_NUM_THREADS", "1");
             spawn(&mut cmd)
         }
         How::Double => {
