@@ -27,7 +27,7 @@ fn unstable_plant() -> StateSpace {
 }
 
 fn write_model(path: &Path, sys: StateSpace) {
-    common::write_model(path, sys, &[]);
+    common::write_model(path, sys, Default::default());
 }
 
 fn files_in(dir: &Path) -> Vec<String> {

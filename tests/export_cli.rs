@@ -140,7 +140,7 @@ fn c_header_compiles_and_tracks_in_double_and_float() {
     let ctrl = odd.join("ctrl.h5");
     let mut cf = write_controller(&ctrl);
     const OFFSET: f64 = 0.714_286;
-    cf.attrs.insert("y_offset".into(), format!("{OFFSET:e}"));
+    cf.meta.y_offset = Some(vec![OFFSET]);
     cf.write(&ctrl).unwrap();
     let header = export_header(&ctrl, dir.path());
     let h = std::fs::read_to_string(&header).unwrap();
@@ -340,8 +340,8 @@ fn an_output_limit_is_exported_and_clipped_as_the_loop_clips_it() {
         .map(|&y| free.output(0.0, &[y])[0].abs())
         .fold(0.0, f64::max);
     let u_max: f64 = format!("{:.3e}", 0.4 * peak).parse().unwrap();
-    cf.attrs.insert("y_offset".into(), format!("{OFFSET:e}"));
-    cf.attrs.insert("u_max".into(), format!("{u_max:e}"));
+    cf.meta.y_offset = Some(vec![OFFSET]);
+    cf.meta.u_max = Some(u_max);
     cf.write(&ctrl).unwrap();
     assert_eq!(ControllerFile::read(&ctrl).unwrap().u_max(), Some(u_max));
     export_header(&ctrl, dir.path());

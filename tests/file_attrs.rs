@@ -143,11 +143,12 @@ fn models_and_controllers_store_their_numbers_as_numbers_with_units_on_every_dat
     common::write_model(
         &model,
         sys,
-        &[
-            ("y_mean", "0.7"),
-            ("observer_order", "40"),
-            ("outputs", "[0]"),
-        ],
+        cavity_control::model_io::ModelMeta {
+            y_mean: Some(vec![0.7]),
+            observer_order: Some(40),
+            outputs: Some(vec![0]),
+            ..Default::default()
+        },
     );
     no_dataset_without_units(&model);
     let r = cavity(&[

@@ -279,7 +279,7 @@ fn outputs_and_skip_select_the_fit_and_the_operating_point_reaches_the_controlle
     assert!(near_unstable, "{j}");
     let m = cavity_control::model_io::ModelFile::read(&model).unwrap();
     assert_eq!(m.sys.n_outputs(), 1);
-    let y_mean: f64 = m.attrs["y_mean"].parse().unwrap();
+    let y_mean: f64 = m.meta.y_mean.as_ref().unwrap()[0];
     let tail: Vec<f64> = (50..n).map(|k| base.y[[k, 0]] + 0.7).collect();
     let expect = tail.iter().sum::<f64>() / tail.len() as f64;
     assert!((y_mean - expect).abs() < 1e-12, "{y_mean} vs {expect}");
@@ -292,7 +292,7 @@ fn outputs_and_skip_select_the_fit_and_the_operating_point_reaches_the_controlle
     ]);
     assert!(ok, "{err}");
     let m2 = cavity_control::model_io::ModelFile::read(dir.path().join("m2.h5")).unwrap();
-    let y2: f64 = m2.attrs["y_mean"].parse().unwrap();
+    let y2: f64 = m2.meta.y_mean.as_ref().unwrap()[0];
     assert!((y2 - expect).abs() > 0.5, "{y2}");
 
     let ctrl = dir.path().join("c.h5");
@@ -315,7 +315,7 @@ fn outputs_and_skip_select_the_fit_and_the_operating_point_reaches_the_controlle
         String::from_utf8_lossy(&out.stderr)
     );
     let cf = cavity_control::controller_io::ControllerFile::read(&ctrl).unwrap();
-    let off: f64 = cf.attrs["y_offset"].parse().unwrap();
+    let off: f64 = cf.meta.y_offset.as_ref().unwrap()[0];
     assert_eq!(off.to_bits(), y_mean.to_bits());
 
     // A column that does not exist.

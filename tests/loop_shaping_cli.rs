@@ -29,7 +29,14 @@ fn plant(r: f64, w: f64, gain: f64) -> StateSpace {
 }
 
 fn write_model(path: &Path, sys: StateSpace) {
-    common::write_model(path, sys, &[("y_mean", "0.7")]);
+    common::write_model(
+        path,
+        sys,
+        cavity_control::model_io::ModelMeta {
+            y_mean: Some(vec![0.7]),
+            ..Default::default()
+        },
+    );
 }
 
 fn json(out: &std::process::Output) -> Value {
@@ -81,7 +88,7 @@ fn loop_shaping_design_writes_a_robust_regulator() {
     };
     assert_eq!(rec.b, b);
     assert_eq!(rec.weight, "gain=1; zeros=-0.5; poles=-0.05");
-    assert_eq!(cf.attrs.get("y_offset").map(String::as_str), Some("0.7"));
+    assert_eq!(cf.meta.y_offset, Some(vec![0.7]));
     let act = StateSpace::actuator(6.0, 0.3, 1.0, 0.1).unwrap();
     let p = act.series(&plant(1.02, 0.4, 1.0)).unwrap();
     assert!(

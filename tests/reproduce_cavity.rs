@@ -243,6 +243,30 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         assert!(out.join(f).exists(), "{f} missing");
     }
 
+    // `cavity identify` on the chain's record, with the chain's settings
+    // (cases/tiny-reproduce.toml: the sensor, ocid = "direct", K = 200, the
+    // observer order the stage chose), writes the chain's model file.
+    let p = s["identification"]["observer_order"].to_string();
+    common::assert_cli_gives_the_chain_model(
+        &out,
+        "runs/identification/probes.h5",
+        &[
+            "--order",
+            "20",
+            "--observer-order",
+            &p,
+            "--markov",
+            "200",
+            "--ocid",
+            "direct",
+            "--outputs",
+            "0",
+            "--skip",
+            "0",
+        ],
+        "model-20.h5",
+    );
+
     // A rerun skips every stage (no DNS run) and gives the same summary.
     let t1 = Instant::now();
     let o = cavity(&["reproduce", &tiny, "--out", &out_s]);

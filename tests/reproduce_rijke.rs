@@ -103,6 +103,25 @@ fn rijke_chain_stabilizes_all_three_lengths_and_resumes() {
         assert!(out.join(f).exists(), "{f} missing");
     }
 
+    // `cavity identify` on the chain's record, with the chain's settings
+    // (--quick: observer order 155, K = 400, OCID's direct route), writes
+    // the chain's model file.
+    common::assert_cli_gives_the_chain_model(
+        &out,
+        "identification.h5",
+        &[
+            "--order",
+            "150",
+            "--observer-order",
+            "155",
+            "--markov",
+            "400",
+            "--ocid",
+            "direct",
+        ],
+        "model-150.h5",
+    );
+
     // A rerun skips every finished stage and gives the same summary.
     let o = cavity(&["reproduce", &c890, "--out", &out_s, "--quick"]);
     let stderr = String::from_utf8_lossy(&o.stderr);

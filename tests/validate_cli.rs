@@ -44,7 +44,7 @@ fn write_model(sys: &StateSpace, path: &Path) {
         sys: sys.clone(),
         hankel_singular_values: Array1::zeros(sys.n_states()),
         markov: of_system(sys, 20),
-        attrs: BTreeMap::new(),
+        meta: Default::default(),
     }
     .write(path)
     .unwrap();

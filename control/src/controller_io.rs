@@ -12,15 +12,16 @@
 //!   (the margin b(Gs, Ks) of the shaped loop), b_unshaped (f64) and
 //!   weight (the shaping weight as given, text);
 //! * both: actuator_wn, actuator_zeta, actuator_k (f64, only with an
-//!   actuator), model_file and sign_convention (strings), plus any further
-//!   string attributes.
+//!   actuator), model_file and sign_convention (strings), the attributes
+//!   of [`ControllerMeta`] (`y_offset`, `u_max`, the Riccati residuals:
+//!   numbers), plus any further string attributes.
 
 use crate::error::Result;
 use crate::h5io::{self, H5Reader};
 use crate::loop_shaping::LoopShaping;
 use crate::lqg::{Actuator, Lqg, LqgOptions};
 use crate::lti::StateSpace;
-use crate::model_io::{parse_operating_point, read_state_space};
+use crate::model_io::{check_operating_point, read_state_space};
 use ndarray::Array2;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -97,8 +98,116 @@ pub struct ControllerFile {
     pub design: DesignRecord,
     /// The model file the design came from ("" if unknown).
     pub model_file: String,
-    /// Further string attributes (e.g. residuals, program version).
-    pub attrs: BTreeMap<String, String>,
+    pub meta: ControllerMeta,
+}
+
+/// The controller file's root attributes beside the design's: each under
+/// its own name with its own type, all optional.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ControllerMeta {
+    /// `y_offset` (f64, one per sensor): the operating point the loop
+    /// subtracts from the sensor before the regulator sees it (the model's
+    /// `y_mean`).
+    pub y_offset: Option<Vec<f64>>,
+    /// `u_max` (f64): the output limit |uf| <= u_max, in units of u.
+    pub u_max: Option<f64>,
+    /// `control_riccati_residual` (f64): an LQG's regulator Riccati residual.
+    pub control_riccati_residual: Option<f64>,
+    /// `filter_riccati_residual` (f64): an LQG's estimator Riccati residual.
+    pub filter_riccati_residual: Option<f64>,
+    /// `riccati_residual` (f64): a loop-shaping design's Riccati residual.
+    pub riccati_residual: Option<f64>,
+    /// Further string attributes, carried through as given.
+    pub extra: BTreeMap<String, String>,
+}
+
+/// The attributes of a controller file that are not extras: the design's
+/// and [`ControllerMeta`]'s.
+const KNOWN: [&str; 22] = [
+    "kind",
+    "dt",
+    "method",
+    "weight",
+    "model_file",
+    "sign_convention",
+    "qu",
+    "noise_var",
+    "process_var",
+    "gamma_factor",
+    "gamma_min",
+    "gamma",
+    "b",
+    "b_unshaped",
+    "actuator_wn",
+    "actuator_zeta",
+    "actuator_k",
+    "y_offset",
+    "u_max",
+    "control_riccati_residual",
+    "filter_riccati_residual",
+    "riccati_residual",
+];
+
+impl ControllerMeta {
+    /// The residual attributes that are set, by name.
+    pub fn residuals(&self) -> Vec<(&'static str, f64)> {
+        [
+            ("control_riccati_residual", self.control_riccati_residual),
+            ("filter_riccati_residual", self.filter_riccati_residual),
+            ("riccati_residual", self.riccati_residual),
+        ]
+        .into_iter()
+        .filter_map(|(n, v)| v.map(|v| (n, v)))
+        .collect()
+    }
+
+    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        if let Some(y) = &self.y_offset {
+            h5io::write_list_attr(f, "y_offset", y)?;
+        }
+        if let Some(u) = self.u_max {
+            h5io::write_scalar_attr(f, "u_max", u)?;
+        }
+        for (name, v) in self.residuals() {
+            h5io::write_scalar_attr(f, name, v)?;
+        }
+        for (k, v) in &self.extra {
+            if !KNOWN.contains(&k.as_str()) {
+                h5io::write_str_attr(f, k, v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads and checks the attributes for a regulator reading `n_sensors`.
+    fn read(r: &H5Reader, n_sensors: usize) -> Result<Self> {
+        let f = r.file();
+        let number =
+            |name: &str| h5io::read_number_attr::<f64>(f, name, "a number").map_err(|e| r.error(e));
+        let y_offset = h5io::read_list_attr::<f64>(f, "y_offset", "comma-separated numbers")
+            .map_err(|e| r.error(e))?;
+        if let Some(y) = &y_offset {
+            check_operating_point(y, n_sensors)
+                .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;
+        }
+        let u_max =
+            h5io::read_number_attr::<f64>(f, "u_max", U_MAX_EXPECTED).map_err(|e| r.error(e))?;
+        if let Some(u) = u_max.filter(|u| !valid_u_max(*u)) {
+            return Err(r
+                .error(format!("attribute u_max: {u}: {U_MAX_EXPECTED}"))
+                .into());
+        }
+        let mut extra = r.str_attrs();
+        extra.retain(|k, _| !KNOWN.contains(&k.as_str()));
+        Ok(ControllerMeta {
+            y_offset,
+            u_max,
+            control_riccati_residual: number("control_riccati_residual")?,
+            filter_riccati_residual: number("filter_riccati_residual")?,
+            riccati_residual: number("riccati_residual")?,
+            extra,
+        })
+    }
 }
 
 /// What an output limit must be, for every message that refuses one.
@@ -107,14 +216,6 @@ pub const U_MAX_EXPECTED: &str = "expected a positive finite limit on |uf|";
 /// Whether `u` can be an output limit: positive and finite.
 pub fn valid_u_max(u: f64) -> bool {
     u.is_finite() && u > 0.0
-}
-
-/// An output limit given as text.
-pub fn parse_u_max(text: &str) -> std::result::Result<f64, String> {
-    match text.trim().parse::<f64>() {
-        Ok(u) if valid_u_max(u) => Ok(u),
-        _ => Err(format!("{text:?}: {U_MAX_EXPECTED}")),
-    }
 }
 
 /// The `units` attribute of each dataset of a controller file: in the
@@ -137,15 +238,11 @@ fn dataset_units(name: &str) -> &'static str {
 
 impl ControllerFile {
     pub fn from_design(lqg: &Lqg, options: &LqgOptions, model_file: impl Into<String>) -> Self {
-        let mut attrs = BTreeMap::new();
-        attrs.insert(
-            "control_riccati_residual".into(),
-            format!("{:e}", lqg.control_residual),
-        );
-        attrs.insert(
-            "filter_riccati_residual".into(),
-            format!("{:e}", lqg.filter_residual),
-        );
+        let meta = ControllerMeta {
+            control_riccati_residual: Some(lqg.control_residual),
+            filter_riccati_residual: Some(lqg.filter_residual),
+            ..ControllerMeta::default()
+        };
         ControllerFile {
             controller: lqg.controller.clone(),
             design: DesignRecord::Lqg {
@@ -156,7 +253,7 @@ impl ControllerFile {
                 options: options.clone(),
             },
             model_file: model_file.into(),
-            attrs,
+            meta,
         }
     }
 
@@ -168,11 +265,10 @@ impl ControllerFile {
         weight: &str,
         model_file: impl Into<String>,
     ) -> Self {
-        let mut attrs = BTreeMap::new();
-        attrs.insert(
-            "riccati_residual".into(),
-            format!("{:e}", d.riccati_residual),
-        );
+        let meta = ControllerMeta {
+            riccati_residual: Some(d.riccati_residual),
+            ..ControllerMeta::default()
+        };
         ControllerFile {
             controller: d.controller.clone(),
             design: DesignRecord::LoopShaping(LoopShapingRecord {
@@ -185,14 +281,14 @@ impl ControllerFile {
                 b_unshaped: d.b_unshaped,
             }),
             model_file: model_file.into(),
-            attrs,
+            meta,
         }
     }
 
     /// The output limit |uf| <= u_max (units of u), if the file has one
     /// (checked by [`ControllerFile::read`]).
     pub fn u_max(&self) -> Option<f64> {
-        self.attrs.get("u_max").and_then(|t| parse_u_max(t).ok())
+        self.meta.u_max
     }
 
     /// The LQG options, if the regulator is an LQG.
@@ -221,7 +317,8 @@ impl ControllerFile {
             }
             h5io::write_str_attr(f, "model_file", &self.model_file)?;
             h5io::write_str_attr(f, "sign_convention", SIGN_CONVENTION)?;
-            h5io::write_kind_and_str_attrs(f, h5io::kind::CONTROLLER, &self.attrs)?;
+            h5io::write_str_attr(f, "kind", h5io::kind::CONTROLLER)?;
+            self.meta.write(f)?;
             let c = &self.controller;
             let mut mats = vec![("A", &c.a), ("B", &c.b), ("C", &c.c), ("D", &c.d)];
             let qx;
@@ -288,6 +385,7 @@ impl ControllerFile {
         }
         let mut attrs = r.str_attrs();
         let method = attrs.remove("method").unwrap_or_else(|| "lqg".into());
+        let meta = ControllerMeta::read(&r, controller.n_inputs())?;
         let nonneg = |name: &str| -> Result<f64> {
             let v = r.f64_attr(name)?;
             if !(v.is_finite() && v >= 0.0) {
@@ -347,20 +445,12 @@ impl ControllerFile {
                     .into());
             }
         };
-        if let Some(y) = attrs.get("y_offset") {
-            parse_operating_point(y, controller.n_inputs())
-                .map_err(|e| r.error(format!("attribute y_offset: {e}")))?;
-        }
-        if let Some(u) = attrs.get("u_max") {
-            parse_u_max(u).map_err(|e| r.error(format!("attribute u_max: {e}")))?;
-        }
         let model_file = attrs.remove("model_file").unwrap_or_default();
-        attrs.remove("sign_convention");
         Ok(ControllerFile {
             controller,
             design,
             model_file,
-            attrs,
+            meta,
         })
     }
 }
@@ -403,7 +493,8 @@ mod tests {
             assert_eq!(back.design, cf.design);
             assert_eq!(back.lqg_options(), Some(&opt));
             assert_eq!(back.model_file, "model.h5");
-            assert!(back.attrs.contains_key("control_riccati_residual"));
+            assert_eq!(back.meta, cf.meta);
+            assert!(back.meta.control_riccati_residual.is_some());
         }
         let e = ControllerFile::read(dir.path().join("missing.h5")).unwrap_err();
         assert!(e.to_string().contains("missing.h5"));
@@ -438,33 +529,57 @@ mod tests {
             cf.write(&p).unwrap();
             ControllerFile::read(&p).unwrap_err().to_string()
         };
+        // As another tool (or an older cavity) writes it: text.
+        let refused_text = |text: &str| -> String {
+            controller().write(&p).unwrap();
+            {
+                let f = hdf5::File::open_rw(&p).unwrap();
+                h5io::replace_str_attr(&f, "y_offset", text).unwrap();
+            }
+            ControllerFile::read(&p).unwrap_err().to_string()
+        };
         for (text, msg) in [
             (
                 "abc",
-                r#"attribute y_offset: "abc": expected comma-separated numbers"#,
+                r#"attribute y_offset = "abc": expected comma-separated numbers"#,
             ),
-            (
-                "nan",
-                r#"attribute y_offset: "nan": expected finite numbers"#,
-            ),
-            (
-                "inf",
-                r#"attribute y_offset: "inf": expected finite numbers"#,
-            ),
+            ("nan", "attribute y_offset: NaN: expected finite numbers"),
+            ("inf", "attribute y_offset: inf: expected finite numbers"),
             (
                 "1,2,3",
-                r#"attribute y_offset: "1,2,3": 3 value(s), expected 1 (one per sensor)"#,
+                "attribute y_offset: 1,2,3: 3 value(s), expected 1 (one per sensor)",
             ),
         ] {
-            let mut cf = controller();
-            cf.attrs.insert("y_offset".into(), text.into());
-            let e = refused(&cf);
+            let e = refused_text(text);
             assert!(e.contains("ctrl.h5") && e.contains(msg), "{text}: {e}");
         }
         let mut cf = controller();
-        cf.attrs.insert("y_offset".into(), "7.08e-1".into());
+        cf.meta.y_offset = Some(vec![f64::NAN]);
+        assert!(refused(&cf).contains("attribute y_offset: NaN: expected finite numbers"));
+        cf.meta.y_offset = Some(vec![7.08e-1]);
+        cf.meta.u_max = Some(-1.0);
+        assert!(refused(&cf).contains("attribute u_max: -1: expected a positive finite limit"));
+        cf.meta.u_max = Some(0.5);
         cf.write(&p).unwrap();
-        assert!(ControllerFile::read(&p).is_ok());
+        let back = ControllerFile::read(&p).unwrap();
+        assert_eq!(back.meta, cf.meta);
+        {
+            use hdf5::types::{FloatSize, TypeDescriptor as T};
+            let f = hdf5::File::open(&p).unwrap();
+            for n in ["y_offset", "u_max", "control_riccati_residual"] {
+                let d = f.attr(n).unwrap().dtype().unwrap().to_descriptor().unwrap();
+                assert_eq!(d, T::Float(FloatSize::U8), "{n}");
+            }
+        }
+        // A text y_offset from an older file reads as its numbers.
+        {
+            let f = hdf5::File::open_rw(&p).unwrap();
+            h5io::replace_str_attr(&f, "y_offset", "7.08e-1").unwrap();
+        }
+        assert_eq!(
+            ControllerFile::read(&p).unwrap().meta.y_offset,
+            Some(vec![0.708])
+        );
         for (wn, zeta, msg) in [
             (
                 f64::NAN,
@@ -525,13 +640,13 @@ mod tests {
         let e = write(z(1, 1), z(1, 1), z(1, 1), z(1, 1), 0.1);
         assert_eq!(e, "", "a sound 1-state model reads");
         let mut m = crate::model_io::ModelFile::read(&p).unwrap();
-        m.attrs.insert("y_mean".into(), "nan".into());
+        m.meta.y_mean = Some(vec![f64::NAN]);
         m.write(&p).unwrap();
         let e = crate::model_io::ModelFile::read(&p)
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains(r#"attribute y_mean: "nan": expected finite numbers"#),
+            e.contains("attribute y_mean: NaN: expected finite numbers"),
             "{e}"
         );
     }

@@ -56,24 +56,19 @@ impl ExportInfo {
             attrs.push(("actuator_k".into(), json!(a.k)));
         }
         attrs.push(("model_file".into(), json!(cf.model_file)));
-        for (k, v) in cf
-            .attrs
-            .iter()
-            .filter(|(k, _)| !matches!(k.as_str(), "y_offset" | "u_max"))
-        {
-            // The numbers as numbers (the file stores them so).
-            let value = match crate::h5io::numeric_key(k) {
-                Some(_) => v.parse::<f64>().map_or_else(|_| json!(v), |x| json!(x)),
-                None => json!(v),
-            };
-            attrs.push((k.clone(), value));
+        // The residuals (numbers) and the extras (text), by name.
+        let mut more: std::collections::BTreeMap<String, Value> = cf
+            .meta
+            .residuals()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), json!(v)))
+            .collect();
+        for (k, v) in &cf.meta.extra {
+            more.insert(k.clone(), json!(v));
         }
+        attrs.extend(more);
         // ControllerFile::read checked it: finite, one per sensor.
-        let y_offset = cf
-            .attrs
-            .get("y_offset")
-            .and_then(|t| crate::model_io::parse_operating_point(t, cf.controller.n_inputs()).ok())
-            .unwrap_or_default();
+        let y_offset = cf.meta.y_offset.clone().unwrap_or_default();
         ExportInfo {
             source: source.into(),
             attrs,

@@ -1,5 +1,6 @@
 //! Model HDF5 files: datasets A, B, C, D, `hankel_singular_values` and
-//! `markov` ((K+1) x q x p from Y_0); attribute `dt`; any string attributes.
+//! `markov` ((K+1) x q x p from Y_0); attribute `dt`; the provenance
+//! attributes of [`ModelMeta`] and any further string attributes.
 
 use crate::error::{ControlError, Result};
 use crate::h5io::{self, H5Reader};
@@ -32,8 +33,136 @@ pub struct ModelFile {
     pub hankel_singular_values: Array1<f64>,
     /// Markov parameters Y_0 .. Y_K, shaped (K+1) x q x p.
     pub markov: Array3<f64>,
-    pub attrs: BTreeMap<String, String>,
+    pub meta: ModelMeta,
 }
+
+/// How a model was identified and from what: the model file's root
+/// attributes, each under its own name with its own type. Every field is
+/// optional (a model from another tool may carry A..D only).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ModelMeta {
+    /// `method`: "okid" or "ocid".
+    pub method: Option<String>,
+    /// `route`: "okid", "ocid indirect" or "ocid direct".
+    pub route: Option<String>,
+    /// `source`: the record the model was identified from.
+    pub source: Option<String>,
+    /// `observer_order` (u64): the observer's horizon p.
+    pub observer_order: Option<usize>,
+    /// `n_markov` (u64): the number K of Markov parameters ERA saw.
+    pub n_markov: Option<usize>,
+    /// `hinf_bound` (f64): ERA's H-infinity error bound, 2 x the sum of the
+    /// discarded Hankel singular values (NaN for a model not cut by ERA).
+    pub hinf_bound: Option<f64>,
+    /// `y_mean` (f64, one per output): the operating point removed before
+    /// the fit; a controller designed on the model subtracts it.
+    pub y_mean: Option<Vec<f64>>,
+    /// `outputs` (u64 list): the record's output columns fitted.
+    pub outputs: Option<Vec<usize>>,
+    /// `skip` (f64): the record's first `skip` time units were left out.
+    pub skip: Option<f64>,
+    /// `units`: those of the model's y, u and dt (the record's).
+    pub units: Option<String>,
+    /// `program`: "cavity <version>".
+    pub program: Option<String>,
+    /// Further string attributes, carried through as given.
+    pub extra: BTreeMap<String, String>,
+}
+
+/// The string attributes [`ModelMeta`] has fields for.
+const META_STRINGS: [&str; 6] = ["method", "route", "source", "units", "program", "kind"];
+
+impl ModelMeta {
+    /// Writes the attributes that are set, and the extras.
+    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        let strings = [
+            ("method", &self.method),
+            ("route", &self.route),
+            ("source", &self.source),
+            ("units", &self.units),
+            ("program", &self.program),
+        ];
+        for (name, v) in strings {
+            if let Some(v) = v {
+                h5io::write_str_attr(f, name, v)?;
+            }
+        }
+        for (name, v) in [
+            ("observer_order", self.observer_order),
+            ("n_markov", self.n_markov),
+        ] {
+            if let Some(v) = v {
+                h5io::write_scalar_attr(f, name, v as u64)?;
+            }
+        }
+        for (name, v) in [("hinf_bound", self.hinf_bound), ("skip", self.skip)] {
+            if let Some(v) = v {
+                h5io::write_scalar_attr(f, name, v)?;
+            }
+        }
+        if let Some(y) = &self.y_mean {
+            h5io::write_list_attr(f, "y_mean", y)?;
+        }
+        if let Some(o) = &self.outputs {
+            let o: Vec<u64> = o.iter().map(|&c| c as u64).collect();
+            h5io::write_list_attr(f, "outputs", &o)?;
+        }
+        for (k, v) in &self.extra {
+            if !META_STRINGS.contains(&k.as_str()) && !META_NUMBERS.contains(&k.as_str()) {
+                h5io::write_str_attr(f, k, v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads the attributes; a number stored as text (an older file's, or
+    /// another tool's) is parsed, and one that is not a number is refused.
+    fn read(r: &H5Reader) -> Result<Self> {
+        let f = r.file();
+        let err = |e: String| ControlError::file(r.path(), e);
+        let count = |name: &str| -> Result<Option<usize>> {
+            Ok(
+                h5io::read_number_attr::<u64>(f, name, "a count (an integer >= 0)")
+                    .map_err(err)?
+                    .map(|v| v as usize),
+            )
+        };
+        let number = |name: &str| h5io::read_number_attr::<f64>(f, name, "a number").map_err(err);
+        let mut extra = r.str_attrs();
+        let mut take = |name: &str| extra.remove(name);
+        let meta = ModelMeta {
+            method: take("method"),
+            route: take("route"),
+            source: take("source"),
+            units: take("units"),
+            program: take("program"),
+            observer_order: count("observer_order")?,
+            n_markov: count("n_markov")?,
+            hinf_bound: number("hinf_bound")?,
+            skip: number("skip")?,
+            y_mean: h5io::read_list_attr::<f64>(f, "y_mean", "comma-separated numbers")
+                .map_err(err)?,
+            outputs: h5io::read_list_attr::<u64>(f, "outputs", "column numbers")
+                .map_err(err)?
+                .map(|v| v.into_iter().map(|c| c as usize).collect()),
+            extra: BTreeMap::new(),
+        };
+        for name in META_NUMBERS {
+            extra.remove(name);
+        }
+        Ok(ModelMeta { extra, ..meta })
+    }
+}
+
+/// The numeric attributes [`ModelMeta`] has fields for.
+const META_NUMBERS: [&str; 6] = [
+    "observer_order",
+    "n_markov",
+    "hinf_bound",
+    "skip",
+    "y_mean",
+    "outputs",
+];
 
 impl ModelFile {
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
@@ -50,7 +179,8 @@ impl ModelFile {
             h5io::write_vector(f, "hankel_singular_values", &self.hankel_singular_values)?;
             h5io::write_array(f, "markov", self.markov.view())?;
             h5io::write_dataset_units(f, &DATASET_UNITS)?;
-            h5io::write_kind_and_str_attrs(f, h5io::kind::MODEL, &self.attrs)?;
+            h5io::write_str_attr(f, "kind", h5io::kind::MODEL)?;
+            self.meta.write(f)?;
             Ok(())
         })?;
         Ok(())
@@ -66,16 +196,16 @@ impl ModelFile {
         let markov = h5io::bounded_dataset(r.file(), "markov")
             .and_then(|d| d.read::<f64, ndarray::Ix3>())
             .unwrap_or_else(|_| Array3::zeros((0, sys.n_outputs(), sys.n_inputs())));
-        let attrs = r.str_attrs();
-        if let Some(y) = attrs.get("y_mean") {
-            parse_operating_point(y, sys.n_outputs())
+        let meta = ModelMeta::read(&r)?;
+        if let Some(y) = &meta.y_mean {
+            check_operating_point(y, sys.n_outputs())
                 .map_err(|e| ControlError::file(r.path(), format!("attribute y_mean: {e}")))?;
         }
         Ok(ModelFile {
             sys,
             hankel_singular_values,
             markov,
-            attrs,
+            meta,
         })
     }
 }
@@ -105,24 +235,24 @@ pub(crate) fn read_state_space(r: &H5Reader) -> Result<StateSpace> {
     Ok(sys)
 }
 
-/// An operating point stored as text (`y_mean` of a model, `y_offset` of a
-/// controller): `n` comma-separated finite numbers.
-pub fn parse_operating_point(text: &str, n: usize) -> std::result::Result<Vec<f64>, String> {
-    let v: Vec<f64> = text
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|_| format!("{text:?}: expected comma-separated numbers"))?;
+/// An operating point (`y_mean` of a model, `y_offset` of a controller)
+/// must hold `n` finite numbers, one per sensor.
+pub fn check_operating_point(v: &[f64], n: usize) -> std::result::Result<(), String> {
+    let text = v
+        .iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
     if v.iter().any(|x| !x.is_finite()) {
-        return Err(format!("{text:?}: expected finite numbers"));
+        return Err(format!("{text}: expected finite numbers"));
     }
     if v.len() != n {
         return Err(format!(
-            "{text:?}: {} value(s), expected {n} (one per sensor)",
+            "{text}: {} value(s), expected {n} (one per sensor)",
             v.len()
         ));
     }
-    Ok(v)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -140,13 +270,27 @@ mod tests {
             0.01,
         )
         .unwrap();
-        let mut attrs = BTreeMap::new();
-        attrs.insert("program".to_string(), "cavity test".to_string());
+        let mut extra = BTreeMap::new();
+        extra.insert("lab".to_string(), "a wind tunnel".to_string());
+        let meta = ModelMeta {
+            method: Some("ocid".into()),
+            route: Some("ocid indirect".into()),
+            source: Some("runs/a/probes.h5".into()),
+            observer_order: Some(100),
+            n_markov: Some(400),
+            hinf_bound: Some(4.986342751628213e-1),
+            y_mean: Some(vec![7.02629661002014e-1]),
+            outputs: Some(vec![0]),
+            skip: Some(20.0),
+            units: Some("lengths by D".into()),
+            program: Some("cavity test".into()),
+            extra,
+        };
         let m = ModelFile {
             sys,
             hankel_singular_values: array![2.0, 1.0],
             markov: Array3::from_shape_fn((3, 1, 1), |(k, _, _)| k as f64),
-            attrs,
+            meta,
         };
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("model.h5");
@@ -155,7 +299,25 @@ mod tests {
         assert_eq!(back.sys, m.sys);
         assert_eq!(back.hankel_singular_values, m.hankel_singular_values);
         assert_eq!(back.markov, m.markov);
-        assert_eq!(back.attrs, m.attrs);
+        assert_eq!(back.meta, m.meta);
+        // Numbers are stored as numbers, with the types of the contract.
+        {
+            use hdf5::types::{FloatSize, IntSize, TypeDescriptor as T};
+            let f = hdf5::File::open(&p).unwrap();
+            let dtype = |n: &str| f.attr(n).unwrap().dtype().unwrap().to_descriptor().unwrap();
+            for n in ["observer_order", "n_markov", "outputs"] {
+                assert_eq!(dtype(n), T::Unsigned(IntSize::U8), "{n}");
+            }
+            for n in ["hinf_bound", "skip", "y_mean"] {
+                assert_eq!(dtype(n), T::Float(FloatSize::U8), "{n}");
+            }
+            assert_eq!(f.attr("y_mean").unwrap().shape(), vec![1]);
+            for n in [
+                "method", "route", "source", "units", "program", "lab", "kind",
+            ] {
+                assert_eq!(dtype(n), T::VarLenUnicode, "{n}");
+            }
+        }
         // A file with the system only reads, with empty extras.
         let q = dir.path().join("bare.h5");
         h5io::write_h5_atomic(&q, |f| {
@@ -173,6 +335,7 @@ mod tests {
         .unwrap();
         let bare = ModelFile::read(&q).unwrap();
         assert_eq!(bare.sys, m.sys);
+        assert_eq!(bare.meta, ModelMeta::default());
         assert_eq!(bare.markov.dim(), (0, 1, 1));
         let e = ModelFile::read(dir.path().join("none.h5"))
             .unwrap_err()

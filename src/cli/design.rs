@@ -9,7 +9,6 @@ use anyhow::{Context, Result, bail};
 use cavity::workflow::pipelines::design::{self as pdesign, finite};
 use cavity_control::StateSpace;
 use cavity_control::controller_io::{self, ControllerFile};
-use cavity_control::h5io::float_text;
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
 use serde_json::json;
@@ -87,7 +86,7 @@ pub struct Args {
 /// Records the output limit `--u-max` (checked in `run`) in the file.
 fn limit(cf: &mut ControllerFile, u_max: Option<f64>) {
     if let Some(u) = u_max {
-        cf.attrs.insert("u_max".into(), float_text(u));
+        cf.meta.u_max = Some(u);
     }
 }
 

@@ -41,21 +41,80 @@ pub fn second_order(n: usize) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Writes `sys` as a model file (placeholder Hankel singular values and
-/// Markov parameters) with the string attributes `attrs`.
+/// Markov parameters) with the attributes `meta`.
 pub fn write_model(
     path: &std::path::Path,
     sys: cavity_control::StateSpace,
-    attrs: &[(&str, &str)],
+    meta: cavity_control::model_io::ModelMeta,
 ) {
     cavity_control::model_io::ModelFile {
         sys,
         hankel_singular_values: ndarray::Array1::from(vec![1.0, 0.5, 0.2, 0.1]),
         markov: ndarray::Array3::zeros((3, 1, 1)),
-        attrs: attrs
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect(),
+        meta,
     }
     .write(path)
     .unwrap();
+}
+
+/// Every root attribute of an HDF5 file: its name, its type and its value
+/// (Debug text of the numbers' bits or the string), to compare two files.
+pub fn root_attrs(path: &std::path::Path) -> std::collections::BTreeMap<String, String> {
+    use hdf5::types::{TypeDescriptor as T, VarLenUnicode};
+    let f = hdf5::File::open(path).unwrap();
+    let mut out = std::collections::BTreeMap::new();
+    for name in f.attr_names().unwrap() {
+        let a = f.attr(&name).unwrap();
+        let d = a.dtype().unwrap().to_descriptor().unwrap();
+        let v = match d {
+            T::VarLenUnicode => a.read_scalar::<VarLenUnicode>().unwrap().to_string(),
+            T::Float(_) => format!("{:x?}", {
+                let v: Vec<f64> = a.read_raw().unwrap();
+                v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            }),
+            T::Unsigned(_) => format!("{:?}", a.read_raw::<u64>().unwrap()),
+            other => format!("{other:?}"),
+        };
+        out.insert(name, format!("{d:?} {:?} {v}", a.shape()));
+    }
+    out
+}
+
+/// `cavity identify` run in `dir` on `record` (relative to it) with `args`
+/// gives the model file `model` bit for bit: its system, Hankel singular
+/// values, Markov parameters and every root attribute (names, types,
+/// values).
+pub fn assert_cli_gives_the_chain_model(
+    dir: &std::path::Path,
+    record: &str,
+    args: &[&str],
+    model: &str,
+) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cavity"))
+        .current_dir(dir)
+        .args(["identify", record, "--out", "cli-model.h5"])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (cli, chain) = (dir.join("cli-model.h5"), dir.join(model));
+    let a = cavity_control::model_io::ModelFile::read(&cli).unwrap();
+    let b = cavity_control::model_io::ModelFile::read(&chain).unwrap();
+    let bits = |v: &mut dyn Iterator<Item = &f64>| v.map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (name, x, y) in [
+        ("A", &a.sys.a, &b.sys.a),
+        ("B", &a.sys.b, &b.sys.b),
+        ("C", &a.sys.c, &b.sys.c),
+        ("D", &a.sys.d, &b.sys.d),
+    ] {
+        assert_eq!(bits(&mut x.iter()), bits(&mut y.iter()), "{name}");
+    }
+    assert_eq!(a.sys.dt.to_bits(), b.sys.dt.to_bits(), "dt");
+    assert_eq!(
+        bits(&mut a.hankel_singular_values.iter()),
+        bits(&mut b.hankel_singular_values.iter())
+    );
+    assert_eq!(bits(&mut a.markov.iter()), bits(&mut b.markov.iter()));
+    assert_eq!(root_attrs(&cli), root_attrs(&chain));
+    std::fs::remove_file(cli).unwrap();
 }

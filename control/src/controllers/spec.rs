@@ -18,7 +18,6 @@ use super::{
 };
 use crate::controller_io::ControllerFile;
 use crate::error::{ControlError, Result};
-use crate::model_io::parse_operating_point;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -193,12 +192,12 @@ impl FeedbackSpec {
                 }
                 let offset = match y_offset {
                     Some(v) => v.clone(),
-                    None => match cf.attrs.get("y_offset") {
-                        Some(text) => parse_operating_point(text, sys.n_inputs()).map_err(|e| {
-                            ControlError::file(&path, format!("attribute y_offset: {e}"))
-                        })?,
-                        None => vec![0.0; sys.n_inputs()],
-                    },
+                    // ControllerFile::read checked it: finite, one per sensor.
+                    None => cf
+                        .meta
+                        .y_offset
+                        .clone()
+                        .unwrap_or_else(|| vec![0.0; sys.n_inputs()]),
                 };
                 let ctrl = LtiController::new(sys)
                     .with_offset(&offset)
@@ -318,7 +317,7 @@ mod tests {
 
         // The operating point: the file's y_offset, unless the case gives one.
         let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
-        cf.attrs.insert("y_offset".into(), "7.0e-1".into());
+        cf.meta.y_offset = Some(vec![0.7]);
         cf.write(dir.path().join("off.h5")).unwrap();
         let first = |json: &str, y: f64| {
             let spec: FeedbackSpec = serde_json::from_str(json).unwrap();
@@ -343,9 +342,13 @@ mod tests {
             (over - plain).abs() < 1e-12 * plain.abs(),
             "{over} vs {plain}"
         );
-        let mut cf = ControllerFile::from_design(&design, &opt, "model.h5");
-        cf.attrs.insert("y_offset".into(), "0.7, x".into());
+        let cf = ControllerFile::from_design(&design, &opt, "model.h5");
         cf.write(dir.path().join("bad.h5")).unwrap();
+        {
+            // As another tool might write it: text that is not numbers.
+            let f = hdf5::File::open_rw(dir.path().join("bad.h5")).unwrap();
+            crate::h5io::write_str_attr(&f, "y_offset", "0.7, x").unwrap();
+        }
         let spec: FeedbackSpec =
             serde_json::from_str(r#"{"kind": "lti", "file": "bad.h5"}"#).unwrap();
         let e = err(spec.build(0.1, 1, 1, dir.path()));

@@ -124,12 +124,12 @@ pub fn write_text_attr(loc: &hdf5::Location, name: &str, text: &str) -> hdf5::Re
             }
         }
         Some(Numeric::UInts) => {
-            if let Some(r) = write_list_attr::<u64>(loc, name, text) {
+            if let Some(r) = write_text_list_attr::<u64>(loc, name, text) {
                 return r;
             }
         }
         Some(Numeric::Floats) => {
-            if let Some(r) = write_list_attr::<f64>(loc, name, text) {
+            if let Some(r) = write_text_list_attr::<f64>(loc, name, text) {
                 return r;
             }
         }
@@ -140,7 +140,7 @@ pub fn write_text_attr(loc: &hdf5::Location, name: &str, text: &str) -> hdf5::Re
 
 /// Writes `text` as a 1-D numeric attribute if every item parses as `T`
 /// (None: it does not, and nothing is written).
-fn write_list_attr<T: hdf5::H5Type + std::str::FromStr>(
+fn write_text_list_attr<T: hdf5::H5Type + std::str::FromStr>(
     loc: &hdf5::Location,
     name: &str,
     text: &str,

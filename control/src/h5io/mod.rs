@@ -23,6 +23,7 @@ pub mod attrs;
 pub mod error;
 pub mod integrity;
 pub mod reader;
+pub mod typed;
 
 pub use arrays::{
     bounded_dataset, read_matrix, read_vector, write_array, write_matrix, write_vector,
@@ -36,3 +37,4 @@ pub use attrs::{
 pub use error::FileError;
 pub use integrity::{Integrity, open_unlocked, open_verified, verify};
 pub use reader::{H5Reader, kind};
+pub use typed::{read_list_attr, read_number_attr, write_list_attr};

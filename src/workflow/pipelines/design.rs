@@ -70,9 +70,7 @@ pub fn controller_file(
     model: &ModelFile,
 ) -> ControllerFile {
     let mut cf = ControllerFile::from_design(d, opt, source);
-    if let Some(y) = model.attrs.get("y_mean") {
-        cf.attrs.insert("y_offset".into(), y.clone());
-    }
+    cf.meta.y_offset = model.meta.y_mean.clone();
     cf
 }
 
@@ -87,9 +85,7 @@ pub fn robust_controller_file(
 ) -> ControllerFile {
     let mut cf =
         ControllerFile::from_loop_shaping(d, opt.actuator, opt.gamma_factor, weight, source);
-    if let Some(y) = model.attrs.get("y_mean") {
-        cf.attrs.insert("y_offset".into(), y.clone());
-    }
+    cf.meta.y_offset = model.meta.y_mean.clone();
     cf
 }
 

@@ -1,30 +1,81 @@
-//! Record -> model: OKID (open loop) or OCID (closed loop, the indirect or
-//! the direct route) for the plant's Markov parameters, ERA for a balanced
-//! model with its Hankel singular values and H-infinity error bound, and
-//! the model file. `cavity identify` and both chains call these.
+//! Record -> model: [`identify`] is the one identification of the project
+//! (`cavity identify` and both chains call it). It holds the route rule
+//! (OKID or OCID, [`Route::for_record`]), the defaults ([`IdentifySpec`])
+//! and the provenance written into the model file ([`ModelMeta`]): OKID
+//! (open loop) or OCID (closed loop, the indirect or the direct route) for
+//! the plant's Markov parameters, then ERA for a balanced model with its
+//! Hankel singular values and H-infinity error bound.
 
-use anyhow::{Context, Result};
+use super::record::{first_row, has_feedback};
+use crate::workflow::budget::{self, Budget, IdentifySizes};
+use anyhow::{Context, Result, bail};
 use cavity_control::era::{EraOptions, EraResult, Order, era};
-use cavity_control::model_io::ModelFile;
+use cavity_control::model_io::{ModelFile, ModelMeta};
 use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
 use cavity_control::{StateSpace, TimeSeries};
 use ndarray::Array3;
-use std::collections::BTreeMap;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::path::Path;
 
+/// How OCID treats a closed-loop record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClosedLoop {
+    /// The closed loop identified from the forcing uw, the plant
+    /// deconvolved from it (robust with a high-gain stabilizer).
+    #[default]
+    Indirect,
+    /// y regressed on the measured u.
+    Direct,
+}
+
+impl ClosedLoop {
+    /// "indirect" or "direct", as `--ocid` and the case files spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ClosedLoop::Indirect => "indirect",
+            ClosedLoop::Direct => "direct",
+        }
+    }
+
+    /// The route by its name; None for another name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "indirect" => Some(ClosedLoop::Indirect),
+            "direct" => Some(ClosedLoop::Direct),
+            _ => None,
+        }
+    }
+}
+
 /// How the plant's Markov parameters come out of a record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Route {
     /// Open loop: y on u.
     Okid,
-    /// Closed loop, identified from the forcing uw and deconvolved
-    /// (robust with a high-gain stabilizer).
+    /// Closed loop, identified from the forcing uw and deconvolved.
     OcidIndirect,
     /// Closed loop, y regressed on the measured u.
     OcidDirect,
 }
 
 impl Route {
+    /// The route rule. OCID when a feedback acted on the record: `uf`
+    /// present and not identically zero. A record whose `uf` is all zero
+    /// (a closed-loop layout with the controller off) carries no feedback:
+    /// u = uw, the input is uncorrelated with the noise, and OKID of y on u
+    /// is the right fit; OCID would regress on a controller that did
+    /// nothing (the indirect route divides by a loop that is the identity).
+    pub fn for_record(ts: &TimeSeries, closed_loop: ClosedLoop) -> Route {
+        match (has_feedback(ts), closed_loop) {
+            (false, _) => Route::Okid,
+            (true, ClosedLoop::Indirect) => Route::OcidIndirect,
+            (true, ClosedLoop::Direct) => Route::OcidDirect,
+        }
+    }
+
     /// "okid" or "ocid" (the model file's `method`).
     pub fn method(self) -> &'static str {
         match self {
@@ -33,24 +84,256 @@ impl Route {
         }
     }
 
-    /// The closed-loop route by its name ("direct"; anything else: indirect).
-    pub fn ocid(name: &str) -> Route {
-        if name == "direct" {
-            Route::OcidDirect
-        } else {
-            Route::OcidIndirect
+    /// "okid", "ocid indirect" or "ocid direct" (the model file's `route`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Route::Okid => "okid",
+            Route::OcidIndirect => "ocid indirect",
+            Route::OcidDirect => "ocid direct",
         }
     }
 }
 
-/// The options of the Markov-parameter step (the mean is always removed).
-#[derive(Debug, Clone, Copy)]
-pub struct IdentifyOptions {
-    /// Observer order p (horizon of the observer Markov parameters).
-    pub observer_order: usize,
-    /// Number of Markov parameters K.
-    pub n_markov: usize,
+/// What [`identify`] fits and how. [`IdentifySpec::new`] gives the
+/// defaults, each documented at its field; the defaults live here only.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IdentifySpec {
+    /// The model order: a fixed n, or the smallest n holding a fraction of
+    /// the sum of the Hankel singular values.
+    pub order: Order,
+    /// Observer order p (the horizon of the observer Markov parameters).
+    /// None: [`IdentifySpec::observer_order`]'s default, max(4 n, 10).
+    pub observer_order: Option<usize>,
+    /// Number K of Markov parameters. None: max(4 n, 2 p, 20), room for a
+    /// square Hankel matrix holding the order.
+    pub n_markov: Option<usize>,
+    /// The OCID route for a record with feedback (default: indirect).
+    pub closed_loop: ClosedLoop,
+    /// Time left out at the start of the record (a switch-on transient), in
+    /// the record's time unit (default 0).
+    pub skip: f64,
+    /// The output columns of `y` to fit, 0-based (None, the default: all).
+    pub outputs: Option<Vec<usize>>,
+    /// The record's name, stored as the model's `source`.
+    pub source: String,
+    /// The memory budget the fit's sizes are checked against before
+    /// anything is allocated ([`budget::check_identify`]); None (the
+    /// default) checks nothing.
+    pub budget: Option<Budget>,
+}
+
+/// The order assumed for the defaults when ERA picks it by energy.
+const ENERGY_ORDER_HINT: usize = 10;
+
+impl IdentifySpec {
+    /// The defaults for a model of `order` from the record named `source`.
+    pub fn new(order: Order, source: impl Into<String>) -> Self {
+        IdentifySpec {
+            order,
+            observer_order: None,
+            n_markov: None,
+            closed_loop: ClosedLoop::default(),
+            skip: 0.0,
+            outputs: None,
+            source: source.into(),
+            budget: None,
+        }
+    }
+
+    /// The order the defaults scale with (10 with an energy fraction).
+    fn order_hint(&self) -> usize {
+        match self.order {
+            Order::Fixed(n) => n,
+            Order::Energy(_) => ENERGY_ORDER_HINT,
+        }
+    }
+
+    /// The observer order used: as given, or a few times the order.
+    pub fn observer_order(&self) -> usize {
+        self.observer_order
+            .unwrap_or((4 * self.order_hint()).max(10))
+    }
+
+    /// The sizes of the fit of `part` (the record's part [`fit_part`]
+    /// gives), as the memory budget checks them.
+    pub fn sizes(&self, part: &TimeSeries) -> IdentifySizes {
+        IdentifySizes {
+            samples: part.len(),
+            inputs: part.u.ncols(),
+            outputs: part.n_outputs(),
+            observer_order: self.observer_order(),
+            markov: self.n_markov(),
+            order: match self.order {
+                Order::Fixed(n) => Some(n),
+                Order::Energy(_) => None,
+            },
+        }
+    }
+
+    /// The number of Markov parameters used: as given, or enough for a
+    /// square Hankel matrix with room for the order.
+    pub fn n_markov(&self) -> usize {
+        self.n_markov.unwrap_or(
+            (4 * self.order_hint())
+                .max(2 * self.observer_order())
+                .max(20),
+        )
+    }
+}
+
+/// What [`identify`] gives: the model, how it was found, its quality
+/// figures and the provenance its file carries.
+#[derive(Debug, Clone)]
+pub struct Identified {
+    /// ERA's balanced model at the spec's order, with its Hankel singular
+    /// values and H-infinity error bound.
+    pub model: EraResult,
+    /// The plant's Markov parameters Y_0 .. Y_K the model came from.
+    pub markov: Array3<f64>,
+    /// The route taken (the rule of [`Route::for_record`]).
     pub route: Route,
+    /// The observer order used.
+    pub observer_order: usize,
+    /// The number of Markov parameters used.
+    pub n_markov: usize,
+    /// The regression's relative residual.
+    pub relative_residual: f64,
+    /// The controller's Markov parameters (OCID only).
+    pub controller_markov: Option<Array3<f64>>,
+    /// The sampling interval of the record.
+    pub dt: f64,
+    /// The samples fitted (after `skip`).
+    pub n_samples: usize,
+    /// The model file's attributes (`hinf_bound` that of `model`).
+    pub meta: ModelMeta,
+}
+
+/// Identifies the plant in `record` as `spec` says: the rows from
+/// `spec.skip` on and the columns `spec.outputs` ([`fit_part`]), the mean
+/// removed, the Markov parameters by the route of [`Route::for_record`],
+/// and ERA at `spec.order`.
+pub fn identify(record: &TimeSeries, spec: &IdentifySpec) -> Result<Identified> {
+    let ts = fit_part(record, spec)?;
+    let route = Route::for_record(&ts, spec.closed_loop);
+    let (p, k) = (spec.observer_order(), spec.n_markov());
+    if let Some(budget) = &spec.budget {
+        budget::check_identify(&spec.sizes(&ts), budget)?;
+    }
+    let m = markov(&ts, p, k, route)
+        .with_context(|| format!("{} on {}", route.method().to_uppercase(), spec.source))?;
+    let model = self::model(&m.markov, ts.dt, spec.order).context("ERA")?;
+    let meta = provenance(record, &ts, spec, route, (p, k), &model);
+    Ok(Identified {
+        model,
+        markov: m.markov,
+        route,
+        observer_order: p,
+        n_markov: k,
+        relative_residual: m.relative_residual,
+        controller_markov: m.controller_markov,
+        dt: ts.dt,
+        n_samples: ts.len(),
+        meta,
+    })
+}
+
+/// The model file's attributes of a fit.
+fn provenance(
+    record: &TimeSeries,
+    fit: &TimeSeries,
+    spec: &IdentifySpec,
+    route: Route,
+    (p, k): (usize, usize),
+    model: &EraResult,
+) -> ModelMeta {
+    ModelMeta {
+        method: Some(route.method().into()),
+        route: Some(route.name().into()),
+        source: Some(spec.source.clone()),
+        observer_order: Some(p),
+        n_markov: Some(k),
+        hinf_bound: Some(model.hinf_bound),
+        y_mean: Some(output_means(fit)),
+        outputs: Some(output_columns(record, spec)),
+        skip: Some(spec.skip),
+        // The model's y, u and dt are the record's.
+        units: Some(record.attrs.get("units").cloned().unwrap_or_else(|| {
+            "those of the record's y, u and time (the record states none)".to_string()
+        })),
+        program: Some(format!("cavity {}", env!("CARGO_PKG_VERSION"))),
+        extra: Default::default(),
+    }
+}
+
+/// The operating point the regressions removed, one per output: each
+/// column's samples summed in order, over their number. A controller
+/// designed on the model sees the sensor minus this (`y_offset`).
+fn output_means(ts: &TimeSeries) -> Vec<f64> {
+    let n = ts.len() as f64;
+    ts.y.columns()
+        .into_iter()
+        .map(|c| c.iter().sum::<f64>() / n)
+        .collect()
+}
+
+/// The output columns `spec` fits: as given, or all of the record's.
+fn output_columns(record: &TimeSeries, spec: &IdentifySpec) -> Vec<usize> {
+    spec.outputs
+        .clone()
+        .unwrap_or_else(|| (0..record.n_outputs()).collect())
+}
+
+/// The part of `record` that `spec` fits: the rows from `spec.skip` on
+/// ([`first_row`]), the output columns `spec.outputs`; the record itself
+/// when that is all of it.
+pub fn fit_part<'a>(record: &'a TimeSeries, spec: &IdentifySpec) -> Result<Cow<'a, TimeSeries>> {
+    let first = first_row(Some(spec.skip), record.dt, record.len())?;
+    let q = record.n_outputs();
+    let cols = output_columns(record, spec);
+    if cols.is_empty() {
+        bail!("--outputs: no output column chosen");
+    }
+    if let Some(&c) = cols.iter().find(|&&c| c >= q) {
+        bail!(
+            "--outputs: column {c} does not exist: {} has {q} output column(s) (0..{})",
+            spec.source,
+            q.saturating_sub(1)
+        );
+    }
+    let all: Vec<usize> = (0..q).collect();
+    if first == 0 && cols == all {
+        return Ok(Cow::Borrowed(record));
+    }
+    Ok(Cow::Owned(super::record::slice(record, first, &cols)))
+}
+
+impl Identified {
+    /// ERA again on the same Markov parameters, at another order.
+    pub fn at_order(&self, order: Order) -> Result<EraResult> {
+        model(&self.markov, self.dt, order).context("ERA")
+    }
+
+    /// The model file of `r` (this fit's model, or another cut of the same
+    /// Markov parameters: [`Identified::at_order`], a band-limited
+    /// truncation), with this fit's provenance and `r`'s `hinf_bound`.
+    pub fn file_of(&self, r: &EraResult) -> ModelFile {
+        ModelFile {
+            sys: r.sys.clone(),
+            hankel_singular_values: r.hankel_singular_values.clone(),
+            markov: self.markov.clone(),
+            meta: ModelMeta {
+                hinf_bound: Some(r.hinf_bound),
+                ..self.meta.clone()
+            },
+        }
+    }
+
+    /// Writes the model file of this fit's model.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        self.file_of(&self.model)
+            .write(path)
+            .with_context(|| format!("cannot write the model {}", path.display()))
+    }
 }
 
 /// The plant's Markov parameters from a record.
@@ -58,8 +341,6 @@ pub struct IdentifyOptions {
 pub struct Markov {
     pub markov: Array3<f64>,
     pub relative_residual: f64,
-    /// "okid" or "ocid".
-    pub method: &'static str,
     /// The controller's Markov parameters (OCID only).
     pub controller_markov: Option<Array3<f64>>,
 }
@@ -69,8 +350,9 @@ pub struct Markov {
 /// OCID failed with "SVD did not converge").
 const LARGEST_SAMPLE: f64 = 1e150;
 
-/// OKID or OCID on the record, as `opt.route` says.
-pub fn markov(ts: &TimeSeries, opt: &IdentifyOptions) -> Result<Markov> {
+/// OKID or OCID on the record (the mean removed), by `route`, with
+/// observer order `p` and `k` Markov parameters.
+fn markov(ts: &TimeSeries, p: usize, k: usize, route: Route) -> Result<Markov> {
     let mut chans = vec![("y", &ts.y), ("u", &ts.u)];
     chans.extend(ts.uw.as_ref().map(|a| ("uw", a)));
     chans.extend(ts.uf.as_ref().map(|a| ("uf", a)));
@@ -88,22 +370,21 @@ pub fn markov(ts: &TimeSeries, opt: &IdentifyOptions) -> Result<Markov> {
         }
     }
     let o = OkidOptions {
-        observer_order: opt.observer_order,
-        n_markov: opt.n_markov,
+        observer_order: p,
+        n_markov: k,
         remove_mean: true,
     };
-    if opt.route == Route::Okid {
+    if route == Route::Okid {
         let r = okid(&ts.u, &ts.y, &o)?;
         return Ok(Markov {
             markov: r.markov,
             relative_residual: r.relative_residual,
-            method: "okid",
             controller_markov: None,
         });
     }
     let uw = ts.uw.as_ref().context("closed-loop record without uw")?;
     let uf = ts.uf.as_ref().context("closed-loop record without uf")?;
-    let r = if opt.route == Route::OcidDirect {
+    let r = if route == Route::OcidDirect {
         ocid(&ts.y, uw, uf, &o)?
     } else {
         ocid_indirect(&ts.y, uw, uf, &o)?
@@ -111,7 +392,6 @@ pub fn markov(ts: &TimeSeries, opt: &IdentifyOptions) -> Result<Markov> {
     Ok(Markov {
         markov: r.plant.markov,
         relative_residual: r.plant.relative_residual,
-        method: "ocid",
         controller_markov: Some(r.controller_markov),
     })
 }
@@ -143,37 +423,4 @@ pub fn model(markov: &Array3<f64>, dt: f64, order: Order) -> Result<EraResult> {
             order,
         },
     )?)
-}
-
-/// The attributes every model file has: how it was identified and from what.
-pub fn model_attrs(
-    method: &str,
-    source: &str,
-    observer_order: usize,
-    r: &EraResult,
-) -> BTreeMap<String, String> {
-    let mut attrs = BTreeMap::new();
-    attrs.insert("method".to_string(), method.to_string());
-    attrs.insert("source".to_string(), source.to_string());
-    attrs.insert("observer_order".to_string(), observer_order.to_string());
-    attrs.insert("hinf_bound".to_string(), format!("{:e}", r.hinf_bound));
-    attrs
-}
-
-/// Writes the model file: the ERA model, its Hankel singular values, the
-/// Markov parameters it came from and `attrs`.
-pub fn write_model(
-    path: &Path,
-    r: &EraResult,
-    markov: &Array3<f64>,
-    attrs: BTreeMap<String, String>,
-) -> Result<()> {
-    ModelFile {
-        sys: r.sys.clone(),
-        hankel_singular_values: r.hankel_singular_values.clone(),
-        markov: markov.clone(),
-        attrs,
-    }
-    .write(path)?;
-    Ok(())
 }

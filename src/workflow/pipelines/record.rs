@@ -12,14 +12,16 @@ pub fn has_feedback(ts: &TimeSeries) -> bool {
         .is_some_and(|uf| uf.iter().any(|v| *v != 0.0))
 }
 
-/// The first row after `--skip T` (None: 0) of a record of `n` rows at
-/// `dt`; T must be a finite time >= 0.
+/// The first row at or after time T of `--skip T` (None: 0) of a record
+/// of `n` rows at `dt`; T must be a finite time >= 0. "At" to round-off: a
+/// T that is a whole number of samples (20 at dt = 0.1, where 20 / dt
+/// may come out a hair above 200) skips that many.
 pub fn first_row(skip: Option<f64>, dt: f64, n: usize) -> Result<usize> {
     Ok(match skip {
         None => 0,
         Some(t) if !(t >= 0.0 && t.is_finite()) => bail!("--skip {t}: expected a time >= 0"),
         Some(t) => {
-            let k = (t / dt).ceil();
+            let k = (t / dt - 1e-6).ceil().max(0.0);
             if k >= n as f64 {
                 bail!(
                     "--skip {t}: the record is {} long ({n} samples at dt = {dt:e}); nothing \
@@ -56,10 +58,16 @@ pub fn col(ts: &TimeSeries, name: &str) -> Vec<f64> {
 pub fn slice(ts: &TimeSeries, first: usize, cols: &[usize]) -> TimeSeries {
     use ndarray::{Axis, s};
     let rows = |a: &ndarray::Array2<f64>| a.slice(s![first.., ..]).to_owned();
+    // Contiguous columns as a range: the copy [`sensor_rows`] makes.
+    let contiguous = cols.windows(2).all(|w| w[1] == w[0] + 1);
+    let y = match (contiguous, cols.first()) {
+        (true, Some(&c0)) => ts.y.slice(s![first.., c0..c0 + cols.len()]).to_owned(),
+        _ => rows(&ts.y).select(Axis(1), cols),
+    };
     TimeSeries {
         dt: ts.dt,
         time: ts.time.slice(s![first..]).to_owned(),
-        y: rows(&ts.y).select(Axis(1), cols),
+        y,
         u: rows(&ts.u),
         uw: ts.uw.as_ref().map(rows),
         uf: ts.uf.as_ref().map(rows),
@@ -102,6 +110,11 @@ mod tests {
     fn skip_past_the_end_is_its_own_error() {
         assert_eq!(first_row(None, 0.1, 10).unwrap(), 0);
         assert_eq!(first_row(Some(0.35), 0.1, 10).unwrap(), 4);
+        assert_eq!(first_row(Some(0.0), 0.1, 10).unwrap(), 0);
+        // A whole number of samples skips that many, to round-off.
+        assert_eq!(first_row(Some(0.3), 0.1, 10).unwrap(), 3);
+        assert_eq!(first_row(Some(20.0), 0.1, 300).unwrap(), 200);
+        assert_eq!(first_row(Some(0.3), 0.1 - 1e-15, 10).unwrap(), 3);
         // Issue 14: this gave "input channel u0 is zero".
         let e = first_row(Some(5.0), 0.1, 10).unwrap_err().to_string();
         assert_eq!(

@@ -37,11 +37,12 @@ pub enum OcidRoute {
 }
 
 impl OcidRoute {
-    pub fn route(self) -> crate::workflow::pipelines::identify::Route {
-        use crate::workflow::pipelines::identify::Route;
+    /// The closed-loop route of `identify` (used when a feedback acted).
+    pub fn closed_loop(self) -> crate::workflow::pipelines::identify::ClosedLoop {
+        use crate::workflow::pipelines::identify::ClosedLoop;
         match self {
-            OcidRoute::Indirect => Route::OcidIndirect,
-            OcidRoute::Direct => Route::OcidDirect,
+            OcidRoute::Indirect => ClosedLoop::Indirect,
+            OcidRoute::Direct => ClosedLoop::Direct,
         }
     }
 }

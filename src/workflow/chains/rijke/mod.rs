@@ -24,13 +24,14 @@ mod stages;
 pub use settings::Settings;
 
 use super::{Selection, Stage, in_process, read_json, run_stages};
-use crate::workflow::pipelines::identify::{self, IdentifyOptions, Route};
+use crate::workflow::pipelines::identify::{ClosedLoop, IdentifySpec};
 use anyhow::{Context, Result};
 use cavity_control::closed_loop::{MeasurementNoise, run_loop};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::controllers::{
     Controller, Forcing, ForcingComponent, ForcingSpec, PhaseShift, SwitchOn,
 };
+use cavity_control::era::Order;
 use cavity_control::lqg::LqgOptions;
 use cavity_control::spectral::WelchOptions;
 use cavity_control::{StateSpace, TimeSeries};
@@ -268,20 +269,16 @@ pub(super) fn white_component(std: f64, seed: u64, secs: f64) -> ForcingComponen
 
 /// Markov parameters of the plant from a closed-loop record (OCID, the
 /// direct route) and their relative residual.
-pub(super) fn ocid_markov(
-    ts: &TimeSeries,
-    observer_order: usize,
-    n_markov: usize,
-) -> Result<(ndarray::Array3<f64>, f64)> {
-    let r = identify::markov(
-        ts,
-        &IdentifyOptions {
-            observer_order,
-            n_markov,
-            route: Route::OcidDirect,
-        },
-    )?;
-    Ok((r.markov, r.relative_residual))
+/// The chain's identification of a record: the whole record, OCID's direct
+/// route (the tube's records carry the stabilizer's feedback), observer
+/// order `p`, ERA at `order` states.
+pub(super) fn id_spec(ch: &Chain, source: &str, p: usize, order: usize) -> IdentifySpec {
+    IdentifySpec {
+        observer_order: Some(p),
+        n_markov: Some(ch.s.n_markov),
+        closed_loop: ClosedLoop::Direct,
+        ..IdentifySpec::new(Order::Fixed(order), source)
+    }
 }
 
 pub(super) fn forcing_std(dir: &Path) -> Result<f64> {

@@ -14,11 +14,12 @@ use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
 use crate::workflow::pipelines::fit::{Estimate, FitBand, estimate, figures, peaks_kept};
-use crate::workflow::pipelines::identify::{self, IdentifyOptions, Route, model_attrs};
-use crate::workflow::pipelines::record::{col, has_feedback, sensor_rows};
+use crate::workflow::pipelines::identify::{self, IdentifySpec, Identified, identify};
+use crate::workflow::pipelines::record::sensor_rows;
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use anyhow::Result;
 use cavity_control::era::{EraResult, Order};
+use cavity_control::h5io::float_text;
 use cavity_control::model_io::ModelFile;
 use cavity_control::reduce::band_limited_truncation;
 use cavity_control::{StateSpace, TimeSeries};
@@ -26,46 +27,26 @@ use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Plant Markov parameters of a record: OCID with a feedback in the loop,
-/// OKID from u without one.
-pub(crate) fn plant_markov(
+/// The identification of one of the chain's records: the sensor (output
+/// column 0) from `skip_t` on, observer order `p`, the chain's number of
+/// Markov parameters and OCID route, ERA at `order` states with the case's
+/// sample_dt.
+pub(crate) fn id_spec(
     ch: &Chain,
-    ts: &TimeSeries,
-    p: usize,
-    k: usize,
-) -> Result<(ndarray::Array3<f64>, f64, &'static str)> {
-    let route = if has_feedback(ts) {
-        ch.s.ocid.route()
-    } else {
-        Route::Okid
-    };
-    let m = identify::markov(
-        ts,
-        &IdentifyOptions {
-            observer_order: p,
-            n_markov: k,
-            route,
-        },
-    )?;
-    Ok((m.markov, m.relative_residual, m.method))
-}
-
-pub(crate) fn write_model(
-    path: &Path,
-    r: &EraResult,
-    markov: &ndarray::Array3<f64>,
-    method: &str,
     source: &str,
-    y_mean: f64,
+    skip_t: f64,
     p: usize,
-) -> Result<()> {
-    let mut attrs = model_attrs(method, source, p, r);
-    attrs.insert("y_mean".into(), format!("{y_mean:e}"));
-    attrs.insert(
-        "units".into(),
-        "u: body-force amplitude, y: sensor pressure in rho_inf a_inf^2, dt in D/a_inf".into(),
-    );
-    identify::write_model(path, r, markov, attrs)
+    order: usize,
+) -> IdentifySpec {
+    IdentifySpec {
+        observer_order: Some(p),
+        n_markov: Some(ch.s.n_markov),
+        closed_loop: ch.s.ocid.closed_loop(),
+        skip: skip_t,
+        outputs: Some(vec![0]),
+        dt: Some(ch.sample_dt),
+        ..IdentifySpec::new(Order::Fixed(order), source)
+    }
 }
 
 /// The band, resolution and coherence threshold of the Fig. 5 figures.
@@ -102,28 +83,19 @@ fn forcing_run(
     }
 }
 
-/// Markov parameters and both ERA models for one observer order.
+/// The fit at one observer order and both its ERA models.
 struct Fit {
-    p: usize,
-    markov: ndarray::Array3<f64>,
-    rel: f64,
-    method: &'static str,
+    id: Identified,
     models: BTreeMap<usize, EraResult>,
 }
 
-fn fit_order(ch: &Chain, ts: &TimeSeries, p: usize) -> Result<Fit> {
-    let (markov, rel, method) = plant_markov(ch, ts, p, ch.s.n_markov)?;
+fn fit_order(ch: &Chain, rec: &Records, p: usize) -> Result<Fit> {
+    let [big, small] = ch.s.orders;
+    let id = identify(rec.record, &id_spec(ch, rec.source, rec.skip_t, p, big))?;
     let mut models = BTreeMap::new();
-    for n in ch.s.orders {
-        models.insert(n, identify::model(&markov, ch.sample_dt, Order::Fixed(n))?);
-    }
-    Ok(Fit {
-        p,
-        markov,
-        rel,
-        method,
-        models,
-    })
+    models.insert(small, id.at_order(Order::Fixed(small))?);
+    models.insert(big, id.model.clone());
+    Ok(Fit { id, models })
 }
 
 fn labelled(f: &Fit) -> Vec<(String, &StateSpace)> {
@@ -152,8 +124,13 @@ struct RecordPair<'a> {
 }
 
 impl RecordPair<'_> {
-    /// Runs both records and reads them.
-    fn run(self, ch: &Chain, dir: &Path) -> Result<(TimeSeries, Option<TimeSeries>)> {
+    /// Runs both records and reads them: the first whole, and the sensor
+    /// of each from `skip_t` on.
+    fn run(
+        self,
+        ch: &Chain,
+        dir: &Path,
+    ) -> Result<(TimeSeries, TimeSeries, Option<TimeSeries>)> {
         let (std, t, shape) = (self.std, self.t, self.shape);
         let mut runs = vec![forcing_run(
             ch,
@@ -178,12 +155,13 @@ impl RecordPair<'_> {
         }
         ch.run_all(dir, runs)?;
         let skip = ch.samples(self.skip_t);
-        let fit = sensor_rows(&ch.record(dir, self.names.0)?, skip);
+        let record = ch.record(dir, self.names.0)?;
+        let fit = sensor_rows(&record, skip);
         let held = match held {
             Some(_) => Some(sensor_rows(&ch.record(dir, self.names.1)?, skip)),
             None => None,
         };
-        Ok((fit, held))
+        Ok((record, fit, held))
     }
 }
 
@@ -215,7 +193,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     } else {
         Some(stabilized_start(ch, dir)?)
     };
-    let (fit, held) = RecordPair {
+    let (record, fit, held) = RecordPair {
         control: &control,
         std,
         t: ch.s.id_t,
@@ -227,6 +205,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     .run(ch, dir)?;
     let records = Records {
+        record: &record,
         fit: &fit,
         held: held.as_ref(),
         source: "runs/identification/probes.h5",
@@ -324,7 +303,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             serde_json::to_string_pretty(&d.json(ch, std))?,
         )?;
     }
-    let (fit, held) = RecordPair {
+    let (record, fit, held) = RecordPair {
         control: &control,
         std,
         t: ch.s.refine_t,
@@ -336,6 +315,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     .run(ch, dir)?;
     let records = Records {
+        record: &record,
         fit: &fit,
         held: held.as_ref(),
         source: "runs/reidentification/probes.h5",
@@ -381,6 +361,9 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
 
 /// The records a model is identified from and judged on.
 pub(super) struct Records<'a> {
+    /// The identification record whole (identify selects its part).
+    pub(super) record: &'a TimeSeries,
+    /// Its sensor from `skip_t` on: the part identified, for the estimates.
     pub(super) fit: &'a TimeSeries,
     pub(super) held: Option<&'a TimeSeries>,
     pub(super) source: &'a str,
@@ -404,7 +387,6 @@ fn identify_records(
 ) -> Result<StageResult> {
     let m = ch.design_mach;
     let (fit, std) = (rec.fit, rec.std);
-    let y_mean = col(fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
     let band = fit_band(ch);
     let est_id = estimate(fit, &band)?;
     let est_val = rec.held.map(|h| estimate(h, &band)).transpose()?;
@@ -416,7 +398,7 @@ fn identify_records(
     for &p in candidates {
         // A candidate whose Markov recursion or ERA fails is passed over
         // (with more than one to try) and reported.
-        let f = match fit_order(ch, fit, p) {
+        let f = match fit_order(ch, rec, p) {
             Ok(f) => f,
             Err(e) if candidates.len() > 1 => {
                 tried.push(json!({"observer_order": p, "error": format!("{e:#}")}));
@@ -427,7 +409,7 @@ fn identify_records(
         let judge = est_val.as_ref().unwrap_or(&est_id);
         let err = figures(judge, &labelled(&f))?.magnitude_error(&format!("{big}"));
         tried.push(json!({"observer_order": p, "median_magnitude_error": err,
-                          "relative_residual": f.rel}));
+                          "relative_residual": f.id.relative_residual}));
         if best.as_ref().is_none_or(|(e, _)| err < *e) {
             best = Some((err, f));
         }
@@ -435,7 +417,10 @@ fn identify_records(
     let Some((_, chosen)) = best else {
         anyhow::bail!("no observer order gave a model: {tried:?}");
     };
-    let (p, rel, method, markov) = (chosen.p, chosen.rel, chosen.method, &chosen.markov);
+    let id = &chosen.id;
+    let (p, rel, method) = (id.observer_order, id.relative_residual, id.route.method());
+    // The operating point the fit removed (the sensor's mean).
+    let y_mean = id.meta.y_mean.as_ref().map_or(f64::NAN, |y| y[0]);
     let models = &chosen.models;
     // Beside ERA's small model: the large one reduced to as many states by
     // balancing on the gramians of the band `band_st` only
@@ -455,8 +440,9 @@ fn identify_records(
         rank: band_sv.iter().filter(|&&v| v > 1e-14 * band_sv[0]).count(),
         hankel_singular_values: band_sv,
     };
-    let write = |name: &str, r: &EraResult| {
-        write_model(&dir.join(name), r, markov, method, rec.source, y_mean, p)
+    let write = |name: &str, r: &EraResult| -> Result<()> {
+        id.file_of(r).write(dir.join(name))?;
+        Ok(())
     };
     // The design reads model-<small>.h5: ERA's, or with small_model = "band"
     // the band-limited one.
@@ -693,7 +679,11 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             mg.phase_margin_deg,
             mg.phase_margin_hz
                 .map_or(String::new(), |f| format!(" at St {:.3}", f * st)),
-            model.attrs.get("y_mean").map_or("0", |s| s.as_str()),
+            model.meta.y_mean.as_ref().map_or("0".into(), |y| y
+                .iter()
+                .map(|v| float_text(*v))
+                .collect::<Vec<_>>()
+                .join(",")),
             ch.files.lqg(Pass::Final),
         ),
         files: vec![ch.files.lqg(Pass::Final), "lqg_bode.png".into()],

@@ -5,15 +5,13 @@ use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
 use super::super::{Chain, Pass, forcing_std, lqg_options, mach_label, run_names};
 use super::closed::{TABLE_HEAD, fmt_outcome_row, outcome};
-use super::model::{plant_markov, write_model};
+use super::model::id_spec;
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::stability_margin;
-use crate::workflow::pipelines::identify;
-use crate::workflow::pipelines::record::{col, sensor_rows};
+use crate::workflow::pipelines::identify::identify;
 use anyhow::Result;
 use cavity_control::StateSpace;
-use cavity_control::era::Order;
 use cavity_control::lqg;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
@@ -101,16 +99,16 @@ fn off_design(
 ) -> Result<std::result::Result<OffDesign, String>> {
     let name = run_name(m);
     let ts = ch.record(dir, &name)?;
-    let fit = sensor_rows(&ts, ch.samples(ch.s.id_skip));
-    let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
-    let identified = plant_markov(ch, &fit, ch.s.observer_order, ch.s.n_markov).and_then(
-        |(markov, rel, method)| {
-            let r = identify::model(&markov, ch.sample_dt, Order::Fixed(ch.s.nugap_order))?;
-            Ok((markov, rel, method, r))
-        },
+    let source = ch.files.record_name(&name);
+    let spec = id_spec(
+        ch,
+        &source,
+        ch.s.id_skip,
+        ch.s.observer_order,
+        ch.s.nugap_order,
     );
     let file = ch.files.off_design_model(m);
-    let (markov, rel, method, r) = match identified {
+    let id = match identify(&ts, &spec) {
         Ok(v) => v,
         Err(e) => {
             // A model of an earlier pass must not stand in for this one:
@@ -119,15 +117,8 @@ fn off_design(
             return Ok(Err(format!("{e:#}")));
         }
     };
-    write_model(
-        &dir.join(&file),
-        &r,
-        &markov,
-        method,
-        &ch.files.record_name(&name),
-        y_mean,
-        ch.s.observer_order,
-    )?;
+    id.write(&dir.join(&file))?;
+    let (r, rel, method) = (id.model, id.relative_residual, id.route.method());
     let g = nugap::nu_gap(&r.sys, &dl.plant)?;
     // The regulator with the off-design model: the loop the DNS ran.
     let rho = r.sys.feedback(&dl.controller, -1.0)?.spectral_radius()?;

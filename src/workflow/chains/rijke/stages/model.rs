@@ -1,12 +1,11 @@
 //! Stages 4-5: identification (OCID + ERA, Fig. 11) and the LQG designs
 //! (Fig. 12).
 
-use super::super::{Chain, forcing_std, lqg_options, ocid_markov, stabilized};
+use super::super::{Chain, forcing_std, id_spec, lqg_options, stabilized};
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
-use crate::workflow::pipelines::identify;
-use crate::workflow::pipelines::identify::{model_attrs, write_model};
+use crate::workflow::pipelines::identify::{self, identify};
 use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use crate::workflow::pipelines::spectra::tf_estimate;
@@ -30,20 +29,17 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &dir.join("identification.h5"),
         "closed-loop forcing for identification",
     )?;
-    let (markov, rel) = ocid_markov(&ts, ch.s.observer_order, ch.s.n_markov)?;
+    let spec = id_spec(ch, "identification.h5", ch.s.observer_order, ch.s.orders[0]);
+    let id = identify(&ts, &spec)?;
+    let rel = id.relative_residual;
     let mut files = vec!["identification.h5".to_string()];
     let mut models = BTreeMap::new();
     let mut hsv = Vec::new();
     for n in [ch.s.orders[0], ch.s.orders[1], ch.s.small_order] {
-        let r = identify::model(&markov, ch.dt(), Order::Fixed(n))?;
+        let r = id.at_order(Order::Fixed(n))?;
         hsv = r.hankel_singular_values.to_vec();
         let name = format!("model-{n}.h5");
-        let mut attrs = model_attrs("ocid", "identification.h5", ch.s.observer_order, &r);
-        attrs.insert(
-            "units".into(),
-            "u: loudspeaker V, y: microphone Pa, dt in s".into(),
-        );
-        write_model(&dir.join(&name), &r, &markov, attrs)?;
+        id.file_of(&r).write(dir.join(&name))?;
         files.push(name);
         models.insert(n, r);
     }

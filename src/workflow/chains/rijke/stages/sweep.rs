@@ -2,16 +2,15 @@
 //! from each length's identified model to the design model.
 
 use super::super::outcome::{Outcome, outcome};
-use super::super::{Chain, controller_of, forcing_std, ocid_markov, three_lengths};
+use super::super::{Chain, controller_of, forcing_std, id_spec, three_lengths};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::stability_margin;
-use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::identify::{IdentifySpec, identify};
 use crate::workflow::pipelines::response::max_chordal_in_band;
 use anyhow::Result;
 use cavity_control::StateSpace;
 use cavity_control::controllers::{Forcing, LtiController, PhaseShift};
-use cavity_control::era::Order;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
 use rayon::prelude::*;
@@ -172,12 +171,11 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 ch.record(&mut p, Some(&mut c), &Forcing::none(1), ch.samples(0.5))?;
                 let f = ch.white(std, 31, ch.s.nugap_id_s)?;
                 let ts = ch.record(&mut p, Some(&mut c), &f, ch.samples(ch.s.nugap_id_s))?;
-                let (markov, _) = ocid_markov(
-                    &ts,
-                    ch.s.nugap_observer_order,
-                    4 * ch.s.nugap_observer_order,
-                )?;
-                let mut model = identify::model(&markov, ch.dt(), Order::Fixed(n))?.sys;
+                let spec = IdentifySpec {
+                    n_markov: Some(4 * ch.s.nugap_observer_order),
+                    ..id_spec(ch, &format!("{l} mm"), ch.s.nugap_observer_order, n)
+                };
+                let mut model = identify(&ts, &spec)?.model.sys;
                 // The tube has no feedthrough (the voltage held from t_k first
                 // shows at t_k+1); OCID's D is noise, and out of band, where
                 // both models are small, it alone would set the chordal distance.
