@@ -338,7 +338,7 @@ fn without_out_identify_and_design_write_beside_the_cwd_and_say_so() {
         u: Array2::from_shape_vec((n, 1), u).unwrap(),
         uw: None,
         uf: None,
-        attrs: Default::default(),
+        meta: Default::default(),
     };
     ts.write_h5(dir.path().join("lab.h5")).unwrap();
     let run = |args: &[&str]| {

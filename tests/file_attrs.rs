@@ -98,7 +98,7 @@ fn records_checkpoints_and_snapshots_carry_units_numbers_and_probe_positions() {
         "not given",
         "not one of the signals read"
     );
-    assert_eq!(ts.attrs["measurement_noise_seed"], "7");
+    assert_eq!(ts.meta.measurement_noise_seed, Some(7));
 
     let ck = out.join("checkpoint.h5");
     no_dataset_without_units(&ck);

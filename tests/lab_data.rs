@@ -28,7 +28,7 @@ fn lab(n: usize, path: &std::path::Path) {
         u: Array2::zeros((n, 1)),
         uw: None,
         uf: None,
-        attrs: Default::default(),
+        meta: Default::default(),
     }
     .write_h5(path)
     .unwrap();

@@ -149,7 +149,7 @@ fn restart_continues_bit_for_bit_with_the_loop_running() {
         let ts = TimeSeries::read(one.join("probes.h5")).unwrap();
         assert!(ts.is_closed_loop());
         assert_eq!(ts.len() as u64, (2 * n) / spp + 1);
-        assert_eq!(ts.attrs["status"], "complete");
+        assert_eq!(ts.meta.status.as_deref(), Some("complete"));
         let uf = ts.uf.as_ref().unwrap();
         let uw = ts.uw.as_ref().unwrap();
         for (k, t) in ts.time.iter().enumerate() {
@@ -579,9 +579,9 @@ fn initial_starts_a_new_run_from_another_runs_flow() {
         );
         assert!((tb.time[k] + t0 - ta.time[first + k]).abs() < 1e-9);
     }
-    let t0_attr: f64 = tb.attrs["initial_time"].parse().unwrap();
+    let t0_attr: f64 = tb.meta.initial_time.unwrap();
     assert!((t0_attr - t0).abs() < 1e-12, "{t0_attr} vs {t0}");
-    assert!(tb.attrs["initial_state"].ends_with("checkpoint.h5"));
+    assert!(tb.meta.extra["initial_state"].ends_with("checkpoint.h5"));
 
     // Another [control] is a new run from the same flow: accepted.
     std::fs::create_dir_all(dir.path().join("c")).unwrap();

@@ -40,10 +40,10 @@ fn tiny_run_writes_the_probe_record() {
     for &p in ts.y.column(0) {
         assert!((p - 1.0 / 1.4).abs() < 0.05, "sensor pressure {p}");
     }
-    assert!(ts.attrs["units"].contains("lengths by D"));
-    assert!(ts.attrs["case"].contains("re_theta = 56.8"));
-    assert!(ts.attrs["program"].starts_with("cavity "));
-    assert_eq!(ts.attrs["status"], "complete");
+    assert!(ts.meta.units.as_deref().unwrap().contains("lengths by D"));
+    assert!(ts.meta.case.as_deref().unwrap().contains("re_theta = 56.8"));
+    assert!(ts.meta.program.as_deref().unwrap().starts_with("cavity "));
+    assert_eq!(ts.meta.status.as_deref().unwrap(), "complete");
     // No [control] table: the open-loop layout, no uw / uf.
     assert!(!ts.is_closed_loop());
     // The effective case is written beside the record, and a checkpoint of
@@ -70,7 +70,7 @@ fn set_is_applied_and_recorded() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let ts = TimeSeries::read(dir.path().join("probes.h5")).unwrap();
     assert!((ts.dt - 0.02).abs() < 1e-15, "dt = {}", ts.dt);
-    let c = &ts.attrs["case"];
+    let c = &ts.meta.case.as_deref().unwrap();
     assert!(
         c.contains("--set time.sample_dt=0.02") && c.contains("sample_dt = 0.02"),
         "{c}"
@@ -126,10 +126,7 @@ fn synthetic(path: &std::path::Path, with_case: bool) -> (f64, f64) {
     });
     let mut ts = TimeSeries::new(dt, y, Array2::zeros((n, 1))).unwrap();
     if with_case {
-        ts.attrs.insert(
-            "case".into(),
-            "[flow]\nmach = 0.6\n[geometry]\nl_over_d = 2.0\n".into(),
-        );
+        ts.meta.case = Some("[flow]\nmach = 0.6\n[geometry]\nl_over_d = 2.0\n".into());
     }
     ts.write_h5(path).unwrap();
     (0.40, 0.70)
@@ -240,10 +237,7 @@ fn spectrum_dates_the_limit_cycle() {
         (t / 300.0).min(1.0) * (2.0 * std::f64::consts::PI * 0.12 * t).sin()
     });
     let mut ts = TimeSeries::new(dt, y, Array2::zeros((n, 1))).unwrap();
-    ts.attrs.insert(
-        "case".into(),
-        "[flow]\nmach = 0.6\n[geometry]\nl_over_d = 2.0\n".into(),
-    );
+    ts.meta.case = Some("[flow]\nmach = 0.6\n[geometry]\nl_over_d = 2.0\n".into());
     ts.write_h5(&p).unwrap();
     let out = cavity(&["spectrum", p.to_str().unwrap(), "--json", "--skip", "auto"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -278,8 +272,14 @@ fn rijke_case_runs_the_tube_and_reports_hz() {
     // One sample per step, at every step boundary 0..=4000 (the DNS's
     // convention: a sample at the start and at the end).
     assert_eq!(ts.len(), 4001);
-    assert!(ts.attrs["units"].starts_with("SI"));
-    assert!(ts.attrs["case"].contains("plant = \"rijke\""));
+    assert!(ts.meta.units.as_deref().unwrap().starts_with("SI"));
+    assert!(
+        ts.meta
+            .case
+            .as_deref()
+            .unwrap()
+            .contains("plant = \"rijke\"")
+    );
     let out = cavity(&["spectrum", p.to_str().unwrap(), "--json", "--skip", "0.3"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -395,9 +395,13 @@ fn spectrum_reads_the_record_of_a_running_case() {
     // The run, read under it, stopped cleanly and its record is whole.
     let ts = TimeSeries::read(&rec).unwrap();
     assert!(
-        ts.attrs["status"].starts_with("interrupted at step"),
+        ts.meta
+            .status
+            .as_deref()
+            .unwrap()
+            .starts_with("interrupted at step"),
         "{:?}",
-        ts.attrs["status"]
+        ts.meta.status.as_deref().unwrap()
     );
     assert!(ts.len() >= rows);
 }

@@ -177,8 +177,7 @@ fn unfinished_point_runs_again_and_failed_point_is_reported() {
     let p = out.join("geometry.l_over_d=2/probes.h5");
     let mut ts = TimeSeries::read(&p).unwrap();
     let full = ts.y.clone();
-    ts.attrs
-        .insert("status".into(), "interrupted at step 100".into());
+    ts.meta.status = Some("interrupted at step 100".into());
     ts.write_h5(&p).unwrap();
     let _ = std::fs::remove_file(out.join("geometry.l_over_d=2/checkpoint.h5"));
     // Point 3 fails: its record path is taken by a directory.

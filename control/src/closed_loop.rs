@@ -122,16 +122,12 @@ impl Record {
         for (k, s) in self.samples.iter().enumerate() {
             ts.time[k] = s.t;
         }
-        ts.attrs.insert(
+        ts.meta.extra.insert(
             "y".into(),
             "measured sensor output: the plant output plus the measurement noise, as the controller saw it".into(),
         );
-        ts.attrs.insert(
-            "measurement_noise_variance".into(),
-            format!("{:e}", noise.variance),
-        );
-        ts.attrs
-            .insert("measurement_noise_seed".into(), noise.seed.to_string());
+        ts.meta.measurement_noise_variance = Some(noise.variance);
+        ts.meta.measurement_noise_seed = Some(noise.seed);
         ts.validate()?;
         Ok(ts)
     }
@@ -634,8 +630,12 @@ mod tests {
         assert!(a.y != b.y && a.uw == b.uw, "measurement noise seed");
         assert!(a.uw != c.uw, "forcing seed");
         assert!(a.y.iter().all(|v| v.is_finite()));
-        assert_eq!(a.attrs["measurement_noise_variance"], "1e-4");
-        assert!(a.attrs["y"].starts_with("measured"), "{}", a.attrs["y"]);
+        assert_eq!(a.meta.measurement_noise_variance, Some(1e-4));
+        assert!(
+            a.meta.extra["y"].starts_with("measured"),
+            "{}",
+            a.meta.extra["y"]
+        );
     }
 
     #[test]

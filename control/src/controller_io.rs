@@ -161,22 +161,25 @@ impl ControllerMeta {
         .collect()
     }
 
+    /// Writes the attributes that are set and the extras, by name.
     fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        use h5io::AttrValue as V;
+        let mut attrs: BTreeMap<String, V> = self
+            .extra
+            .iter()
+            .filter(|(k, _)| !KNOWN.contains(&k.as_str()))
+            .map(|(k, v)| (k.clone(), V::Str(v.clone())))
+            .collect();
         if let Some(y) = &self.y_offset {
-            h5io::write_list_attr(f, "y_offset", y)?;
+            attrs.insert("y_offset".into(), V::F64s(y.clone()));
         }
         if let Some(u) = self.u_max {
-            h5io::write_scalar_attr(f, "u_max", u)?;
+            attrs.insert("u_max".into(), V::F64(u));
         }
         for (name, v) in self.residuals() {
-            h5io::write_scalar_attr(f, name, v)?;
+            attrs.insert(name.into(), V::F64(v));
         }
-        for (k, v) in &self.extra {
-            if !KNOWN.contains(&k.as_str()) {
-                h5io::write_str_attr(f, k, v)?;
-            }
-        }
-        Ok(())
+        h5io::write_sorted_attrs(f, attrs)
     }
 
     /// Reads and checks the attributes for a regulator reading `n_sensors`.

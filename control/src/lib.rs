@@ -31,6 +31,7 @@ pub mod model_io;
 pub mod nugap;
 pub mod okid;
 pub mod plant;
+pub mod record_meta;
 pub mod reduce;
 pub mod riccati;
 pub mod sampling;

@@ -73,8 +73,16 @@ pub struct ModelMeta {
 const META_STRINGS: [&str; 6] = ["method", "route", "source", "units", "program", "kind"];
 
 impl ModelMeta {
-    /// Writes the attributes that are set, and the extras.
+    /// Writes the attributes that are set and the extras, by name.
     fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        use h5io::AttrValue as V;
+        let mut attrs: BTreeMap<String, V> = self
+            .extra
+            .iter()
+            .filter(|(k, _)| !META_STRINGS.contains(&k.as_str()))
+            .filter(|(k, _)| !META_NUMBERS.contains(&k.as_str()))
+            .map(|(k, v)| (k.clone(), V::Str(v.clone())))
+            .collect();
         let strings = [
             ("method", &self.method),
             ("route", &self.route),
@@ -84,7 +92,7 @@ impl ModelMeta {
         ];
         for (name, v) in strings {
             if let Some(v) = v {
-                h5io::write_str_attr(f, name, v)?;
+                attrs.insert(name.into(), V::Str(v.clone()));
             }
         }
         for (name, v) in [
@@ -92,27 +100,22 @@ impl ModelMeta {
             ("n_markov", self.n_markov),
         ] {
             if let Some(v) = v {
-                h5io::write_scalar_attr(f, name, v as u64)?;
+                attrs.insert(name.into(), V::U64(v as u64));
             }
         }
         for (name, v) in [("hinf_bound", self.hinf_bound), ("skip", self.skip)] {
             if let Some(v) = v {
-                h5io::write_scalar_attr(f, name, v)?;
+                attrs.insert(name.into(), V::F64(v));
             }
         }
         if let Some(y) = &self.y_mean {
-            h5io::write_list_attr(f, "y_mean", y)?;
+            attrs.insert("y_mean".into(), V::F64s(y.clone()));
         }
         if let Some(o) = &self.outputs {
-            let o: Vec<u64> = o.iter().map(|&c| c as u64).collect();
-            h5io::write_list_attr(f, "outputs", &o)?;
+            let o = o.iter().map(|&c| c as u64).collect();
+            attrs.insert("outputs".into(), V::U64s(o));
         }
-        for (k, v) in &self.extra {
-            if !META_STRINGS.contains(&k.as_str()) && !META_NUMBERS.contains(&k.as_str()) {
-                h5io::write_str_attr(f, k, v)?;
-            }
-        }
-        Ok(())
+        h5io::write_sorted_attrs(f, attrs)
     }
 
     /// Reads the attributes; a number stored as text (an older file's, or

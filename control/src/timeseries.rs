@@ -2,8 +2,9 @@
 //!
 //! HDF5: root attribute `dt` (f64); root datasets `time` (N), `y` (N x q),
 //! `u` (N x p); closed-loop records also carry `uw` and `uf` (N x p) with
-//! u = uw - uf. A 1-D dataset is one channel. Any other root attributes that
-//! are strings (units, case TOML, program version) are kept in `attrs`.
+//! u = uw - uf. A 1-D dataset is one channel. The other root attributes
+//! (units, case TOML, program version, noise, ...) are kept in `meta`
+//! ([`RecordMeta`]).
 //!
 //! CSV: a header row naming the columns `time`, `u` (or `uw`, `uf`), `y`;
 //! several channels are `y0, y1, ...`, `u0, u1, ...`.
@@ -13,6 +14,7 @@ use crate::daq::{self, loop_input_error};
 use crate::error::{ControlError, Result};
 use crate::h5io::{self, H5Reader};
 use crate::sampling::{self, AxisCheck, Sampling};
+pub use crate::record_meta::RecordMeta;
 use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -33,9 +35,9 @@ pub struct TimeSeries {
     pub uw: Option<Array2<f64>>,
     /// Feedback controller output, N x p (closed-loop records only).
     pub uf: Option<Array2<f64>>,
-    /// Text attributes carried with the record (units, case, version,
-    /// ...); `<dataset>/units` holds a dataset's own `units` attribute.
-    pub attrs: BTreeMap<String, String>,
+    /// The record's attributes (units, case, version, noise, ...) and its
+    /// datasets' units.
+    pub meta: RecordMeta,
 }
 
 impl TimeSeries {
@@ -49,7 +51,7 @@ impl TimeSeries {
             u,
             uw: None,
             uf: None,
-            attrs: BTreeMap::new(),
+            meta: RecordMeta::default(),
         };
         ts.validate()?;
         Ok(ts)
@@ -367,7 +369,7 @@ impl TimeSeries {
             }
             _ => u,
         };
-        let mut attrs = r.str_attrs();
+        let mut meta = RecordMeta::read(&r)?;
         // Each signal's units, from the first dataset it was read from.
         let first = |own: &str, picked: Option<&[Col]>| match picked {
             None => Some(own.to_string()),
@@ -387,11 +389,11 @@ impl TimeSeries {
                 .and_then(|n| h5io::dataset_units(r.file(), &n))
                 .filter(|u| u != NO_UNITS)
             {
-                attrs.insert(format!("{signal}/units"), units);
+                meta.dataset_units.insert(signal.to_string(), units);
             }
         }
         if axis.unit.is_some() {
-            attrs.insert("time/units".into(), "s".into());
+            meta.dataset_units.insert("time".into(), "s".into());
         }
         let ts = TimeSeries {
             dt,
@@ -400,7 +402,7 @@ impl TimeSeries {
             u,
             uw,
             uf,
-            attrs,
+            meta,
         };
         ts.validate_with(&axis.check)
             .map_err(|e| ControlError::file(path, e.to_string()))?;
@@ -428,22 +430,19 @@ impl TimeSeries {
                 let ds = f.dataset(name)?;
                 h5io::write_str_attr(&ds, "units", &self.units_of(name))?;
             }
-            h5io::write_kind_and_str_attrs(
-                f,
-                h5io::kind::RECORD,
-                self.attrs.iter().filter(|(k, _)| !k.contains('/')),
-            )?;
+            h5io::write_str_attr(f, "kind", h5io::kind::RECORD)?;
+            self.meta.write(f)?;
             Ok(())
         })?;
         Ok(())
     }
 
-    /// The units of dataset `name` (`time`, `y`, `u`, `uw`, `uf`): the
-    /// attribute `<name>/units` of `attrs` (what the record's dataset said,
-    /// or what its writer set), `uw` and `uf` those of `u` when they have
-    /// none, else "not given".
+    /// The units of dataset `name` (`time`, `y`, `u`, `uw`, `uf`): those of
+    /// `meta.dataset_units` (what the record's dataset said, or what its
+    /// writer set), `uw` and `uf` those of `u` when they have none, else
+    /// "not given".
     pub fn units_of(&self, name: &str) -> String {
-        let get = |n: &str| self.attrs.get(&format!("{n}/units")).cloned();
+        let get = |n: &str| self.meta.dataset_units.get(n).cloned();
         get(name)
             .or_else(|| matches!(name, "uw" | "uf").then(|| get("u")).flatten())
             .unwrap_or_else(|| NO_UNITS.to_string())
@@ -611,9 +610,9 @@ impl TimeSeries {
         });
         let axis = sampling::resolve_axis(time, None, n, smp, resolution, None)
             .map_err(|e| ControlError::file(path, e))?;
-        let mut attrs = BTreeMap::new();
+        let mut meta = RecordMeta::default();
         if axis.unit.is_some() {
-            attrs.insert("time/units".to_string(), "s".to_string());
+            meta.dataset_units.insert("time".into(), "s".into());
         }
         let ts = TimeSeries {
             dt: axis.dt,
@@ -622,7 +621,7 @@ impl TimeSeries {
             u,
             uw,
             uf,
-            attrs,
+            meta,
         };
         ts.validate_with(&axis.check)
             .map_err(|e| ControlError::file(path, e.to_string()))?;
@@ -719,7 +718,7 @@ mod tests {
             u: Array2::from_shape_fn((n, 1), |(k, _)| (k % 3) as f64),
             uw: None,
             uf: None,
-            attrs: BTreeMap::new(),
+            meta: RecordMeta::default(),
         }
     }
 
@@ -782,7 +781,10 @@ mod tests {
         let uw = array![[1.0], [0.0], [0.0]];
         let uf = array![[0.1], [0.2], [0.3]];
         let mut ts = TimeSeries::closed_loop(0.01, y, uw, uf).unwrap();
-        ts.attrs.insert("units".into(), "test".into());
+        ts.meta.units = Some("test".into());
+        ts.meta.measurement_noise_variance = Some(7.5e-9);
+        ts.meta.measurement_noise_seed = Some(7);
+        ts.meta.extra.insert("y".into(), "measured".into());
         ts
     }
 
@@ -825,7 +827,7 @@ mod tests {
         );
         let ts = TimeSeries::read(p).unwrap();
         assert!(ts.is_closed_loop() && ts.len() > 1);
-        assert_eq!(ts.attrs["status"], "complete");
+        assert_eq!(ts.meta.status.as_deref(), Some("complete"));
         let dir = tempfile::tempdir().unwrap();
         let q = dir.path().join("again.h5");
         ts.write_h5(&q).unwrap();
@@ -837,7 +839,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("r.csv");
         let mut ts = sample();
-        ts.attrs.clear();
+        ts.meta = RecordMeta::default();
         ts.write_csv(&p).unwrap();
         let back = TimeSeries::read(&p).unwrap();
         assert_eq!(back.y, ts.y);

@@ -160,11 +160,10 @@ impl Checkpoint {
         }
         let (step, time) = read_stamp(&f).map_err(err)?;
         let actuation = h5io::read_scalar_attr::<f64>(&f, "actuation").map_err(err)?;
-        // A number, or a string in older checkpoints: both read.
-        let record_len = h5io::read_text_attr(&f, "record_len")
-            .map_err(err)?
-            .parse::<u64>()
-            .map_err(|e| OutputError::new(path, format!("attribute record_len: {e}")))?;
+        // A number, or (in older checkpoints) its text: both read.
+        let record_len = h5io::read_number_attr::<u64>(&f, "record_len", "a sample count")
+            .map_err(|e| OutputError::new(path, e))?
+            .ok_or_else(|| OutputError::new(path, "missing attribute record_len"))?;
         let meta = CheckpointMeta {
             case: read_str(&f, "case").map_err(err)?,
             program: read_str(&f, "program").map_err(err)?,

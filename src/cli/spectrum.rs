@@ -75,8 +75,9 @@ pub fn run(args: Args) -> Result<()> {
     // and a lab record without a case keep their frequencies in Hz (the
     // record's time taken in seconds).
     let cavity_case = ts
-        .attrs
-        .get("case")
+        .meta
+        .case
+        .as_ref()
         .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Cavity);
     let lab = args.mach.is_none() && args.l_over_d.is_none() && !cavity_case;
     let scale = if lab {
@@ -179,7 +180,7 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         let flow = match scale {
             Some((m, l)) => format!("M = {m}, L/D = {l}"),
-            None if ts.attrs.contains_key("case") => "Rijke tube (SI: f in Hz)".into(),
+            None if ts.meta.case.is_some() => "Rijke tube (SI: f in Hz)".into(),
             None => "no case: f in Hz, the record's time taken in seconds".into(),
         };
         println!(

@@ -23,7 +23,9 @@ use anyhow::{Context, Result, bail};
 use cavity_control::closed_loop::{MeasurementNoise, Sample};
 use cavity_control::controllers::ControlConfig;
 use cavity_control::h5io;
+use cavity_control::timeseries::RecordMeta;
 use ndarray::{Array1, Array2, s};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -120,29 +122,29 @@ impl DatasetUnits<'_> {
 }
 
 impl Meaning<'_> {
-    /// The string attributes of a new record: units, case, program, probe
-    /// names, the meaning of each dataset and the loop's measurement noise.
-    pub fn attrs(&self, layout: Layout, noise: &MeasurementNoise) -> Vec<(&'static str, String)> {
-        let mut attrs = vec![
-            ("units", self.units.to_string()),
-            ("case", self.case.to_string()),
-            ("program", crate::workflow::observers::program()),
-            ("probe_names", self.probe_names.clone()),
-            ("y", self.y.to_string()),
-            ("u_meaning", self.u.to_string()),
-            (
-                "measurement_noise_variance",
-                format!("{:e}", noise.variance),
-            ),
-            ("measurement_noise_seed", noise.seed.to_string()),
-        ];
+    /// The attributes of a new record: units, case, program, probe names,
+    /// the meaning of each dataset and the loop's measurement noise.
+    pub fn meta(&self, layout: Layout, noise: &MeasurementNoise) -> RecordMeta {
+        let mut extra = BTreeMap::new();
+        let mut put = |k: &str, v: &str| extra.insert(k.to_string(), v.to_string());
+        put("probe_names", &self.probe_names);
+        put("y", self.y);
+        put("u_meaning", self.u);
         if layout.noisy {
-            attrs.push(("y_clean", self.y_clean.to_string()));
+            put("y_clean", self.y_clean);
         }
         if layout.actuator {
-            attrs.push(("a", self.a.to_string()));
+            put("a", self.a);
         }
-        attrs
+        RecordMeta {
+            units: Some(self.units.to_string()),
+            case: Some(self.case.to_string()),
+            program: Some(crate::workflow::observers::program()),
+            measurement_noise_variance: Some(noise.variance),
+            measurement_noise_seed: Some(noise.seed),
+            extra,
+            ..RecordMeta::default()
+        }
     }
 }
 
@@ -185,14 +187,14 @@ static WRITING: Mutex<()> = Mutex::new(());
 
 impl ProbeFile {
     /// Creates the file (replacing an old one, atomically) with its
-    /// attributes (root `attrs`, and the datasets' units and probe positions
+    /// attributes (root `meta`, and the datasets' units and probe positions
     /// of `meaning`), no rows and status `running`.
     pub fn create(
         path: &Path,
         dt: f64,
         layout: Layout,
         meaning: &Meaning,
-        attrs: &[(&str, String)],
+        meta: &RecordMeta,
     ) -> Result<Self> {
         let _w = WRITING.lock().unwrap_or_else(|e| e.into_inner());
         h5io::write_h5_atomic(path, |file| {
@@ -217,11 +219,12 @@ impl ProbeFile {
             let pos = file.dataset("probe_position")?;
             h5io::write_str_attr(&pos, "units", du.position)?;
             h5io::write_str_attr(&pos, "axes", du.position_axes)?;
-            h5io::write_kind_and_str_attrs(
-                file,
-                h5io::kind::RECORD,
-                attrs.iter().map(|(k, v)| (k, v)),
-            )?;
+            h5io::write_str_attr(file, "kind", h5io::kind::RECORD)?;
+            RecordMeta {
+                status: None,
+                ..meta.clone()
+            }
+            .write(file)?;
             h5io::write_str_attr(file, "status", &RunStatus::Running.to_string())?;
             Ok(())
         })

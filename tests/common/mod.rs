@@ -83,7 +83,7 @@ pub fn root_attrs(path: &std::path::Path) -> std::collections::BTreeMap<String, 
 /// `cavity identify` run in `dir` on `record` (relative to it) with `args`
 /// gives the model file `model` bit for bit: its system, Hankel singular
 /// values, Markov parameters and every root attribute (names, types,
-/// values).
+/// values), `dt` to round-off.
 pub fn assert_cli_gives_the_chain_model(
     dir: &std::path::Path,
     record: &str,
@@ -109,12 +109,25 @@ pub fn assert_cli_gives_the_chain_model(
     ] {
         assert_eq!(bits(&mut x.iter()), bits(&mut y.iter()), "{name}");
     }
-    assert_eq!(a.sys.dt.to_bits(), b.sys.dt.to_bits(), "dt");
+    // The chain's dt is its case's sample_dt; the CLI's is the record's,
+    // the solver's step times the steps per sample (0.19999999999999998
+    // for 0.2 in the tiny case): within round-off of each other.
+    assert!(
+        (a.sys.dt - b.sys.dt).abs() <= 4.0 * f64::EPSILON * b.sys.dt,
+        "dt {} vs {}",
+        a.sys.dt,
+        b.sys.dt
+    );
     assert_eq!(
         bits(&mut a.hankel_singular_values.iter()),
         bits(&mut b.hankel_singular_values.iter())
     );
     assert_eq!(bits(&mut a.markov.iter()), bits(&mut b.markov.iter()));
-    assert_eq!(root_attrs(&cli), root_attrs(&chain));
+    let without_dt = |p: &std::path::Path| {
+        let mut m = root_attrs(p);
+        m.remove("dt");
+        m
+    };
+    assert_eq!(without_dt(&cli), without_dt(&chain));
     std::fs::remove_file(cli).unwrap();
 }

@@ -1,7 +1,8 @@
 //! The one place the project's HDF5 and file-writing conventions live.
 //!
-//! * [`attrs`]: string attributes (variable-length UTF-8 scalars), numeric
-//!   scalar attributes, and text attributes stored as numbers;
+//! * [`attrs`]: string attributes (variable-length UTF-8 scalars) and
+//!   numeric scalar attributes;
+//! * [`typed`]: lists of numbers, and numbers older files hold as text;
 //! * [`arrays`]: matrices, vectors and other f64 arrays as datasets;
 //! * [`atomic`]: whole-file writes that never leave a half-written target;
 //! * [`integrity`]: the CRC-32 in the userblock of every file written whole,
@@ -13,9 +14,10 @@
 //! `Array2` of r rows and c columns is the dataset of shape (r, c), stored
 //! row-major (C order), whatever the array's memory order: a transposed
 //! view is written as the matrix it shows, never as its memory. A vector is
-//! a 1-D dataset. Strings are scalar `VarLenUnicode` attributes; the text
-//! attributes that are numbers (`attrs::numeric_key`) are numeric ones, and
-//! every dataset has a `units` string attribute.
+//! a 1-D dataset. Strings are scalar `VarLenUnicode` attributes, numbers numeric
+//! ones (a scalar, or a 1-D array for a list: the typed metadata of
+//! `model_io`, `controller_io` and `timeseries` say which), and every
+//! dataset has a `units` string attribute.
 
 pub mod arrays;
 pub mod atomic;
@@ -30,11 +32,10 @@ pub use arrays::{
 };
 pub use atomic::{tmp_path, write_atomic, write_bytes_atomic, write_h5_atomic, write_text_atomic};
 pub use attrs::{
-    Numeric, dataset_units, datasets_without_units, float_text, numeric_key, read_scalar_attr,
-    read_str_attr, read_str_attrs, read_text_attr, replace_str_attr, write_dataset_units,
-    write_kind_and_str_attrs, write_scalar_attr, write_str_attr, write_text_attr,
+    dataset_units, datasets_without_units, float_text, read_scalar_attr, read_str_attr,
+    read_str_attrs, replace_str_attr, write_dataset_units, write_scalar_attr, write_str_attr,
 };
 pub use error::FileError;
 pub use integrity::{Integrity, open_unlocked, open_verified, verify};
 pub use reader::{H5Reader, kind};
-pub use typed::{read_list_attr, read_number_attr, write_list_attr};
+pub use typed::{AttrValue, read_list_attr, read_number_attr, write_list_attr, write_sorted_attrs};

@@ -74,6 +74,34 @@ where
     }
 }
 
+/// A typed attribute's value, for writers that gather theirs first.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AttrValue {
+    Str(String),
+    F64(f64),
+    U64(u64),
+    F64s(Vec<f64>),
+    U64s(Vec<u64>),
+}
+
+/// Writes `attrs` in the order of their names (as the project's files
+/// have had them, so a file written again has the same bytes).
+pub fn write_sorted_attrs(
+    loc: &hdf5::Location,
+    attrs: std::collections::BTreeMap<String, AttrValue>,
+) -> hdf5::Result<()> {
+    for (name, v) in attrs {
+        match v {
+            AttrValue::Str(s) => super::write_str_attr(loc, &name, &s)?,
+            AttrValue::F64(x) => super::write_scalar_attr(loc, &name, x)?,
+            AttrValue::U64(x) => super::write_scalar_attr(loc, &name, x)?,
+            AttrValue::F64s(v) => write_list_attr(loc, &name, &v)?,
+            AttrValue::U64s(v) => write_list_attr(loc, &name, &v)?,
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

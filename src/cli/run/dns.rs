@@ -196,20 +196,24 @@ fn fresh_record(setup: &Setup, case_text: &str, out: &Path) -> Result<ProbeFile>
     snapshots::existing(&out.join("snapshots"), None)?;
     let solver = &setup.solver;
     let meaning = meaning(solver, case_text);
-    let mut attrs = meaning.attrs(setup.layout, setup.lp.noise());
+    let mut meta = meaning.meta(setup.layout, setup.lp.noise());
     // The kernels' path: records of the FMA path differ from the
     // others' in the last bits (docs/performance.md).
-    attrs.push(("kernels", cavity_solver::simd::kernel_isa().to_string()));
+    meta.extra.insert(
+        "kernels".into(),
+        cavity_solver::simd::kernel_isa().to_string(),
+    );
     if let Some((p, t0)) = &setup.initial {
-        attrs.push(("initial_state", p.display().to_string()));
-        attrs.push(("initial_time", format!("{t0:e}")));
+        meta.extra
+            .insert("initial_state".into(), p.display().to_string());
+        meta.initial_time = Some(*t0);
     }
     ProbeFile::create(
         &out.join("probes.h5"),
         Plant::sample_dt(solver),
         setup.layout,
         &meaning,
-        &attrs,
+        &meta,
     )
 }
 

@@ -98,9 +98,9 @@ fn run_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
         y_clean: "microphone pressure without the loop's measurement noise",
         a: "actuator output: the voltage held over each sampling interval",
     };
-    let attrs = meaning.attrs(layout, lp.noise());
+    let meta = meaning.meta(layout, lp.noise());
     let path = out.join("probes.h5");
-    let probes = ProbeFile::create(&path, dt, layout, &meaning, &attrs)?;
+    let probes = ProbeFile::create(&path, dt, layout, &meaning, &meta)?;
     let mut record = Record::new(probes, FLUSH_EVERY);
     let mut stop = StopSignal::register(Some(path.clone()))?;
     let mut progress = Progress::new(end);

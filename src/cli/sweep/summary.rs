@@ -71,8 +71,9 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
         bail!("{name}: an empty record");
     }
     let rijke = ts
-        .attrs
-        .get("case")
+        .meta
+        .case
+        .as_ref()
         .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
     let st_per_f = if rijke {
         None

@@ -15,7 +15,6 @@ use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
 use cavity_control::{StateSpace, TimeSeries};
 use ndarray::Array3;
 use serde::{Deserialize, Serialize};
-use std::borrow::Cow;
 use std::path::Path;
 
 /// How OCID treats a closed-loop record.
@@ -114,6 +113,11 @@ pub struct IdentifySpec {
     pub skip: f64,
     /// The output columns of `y` to fit, 0-based (None, the default: all).
     pub outputs: Option<Vec<usize>>,
+    /// The model's sampling interval (None, the default: the record's
+    /// `dt`). A chain gives its case's `sample_dt`: a DNS record's `dt` is
+    /// the solver's step times the steps per sample, which can differ from
+    /// it in the last bit (0.19999999999999998 for 0.2).
+    pub dt: Option<f64>,
     /// The record's name, stored as the model's `source`.
     pub source: String,
     /// The memory budget the fit's sizes are checked against before
@@ -135,6 +139,7 @@ impl IdentifySpec {
             closed_loop: ClosedLoop::default(),
             skip: 0.0,
             outputs: None,
+            dt: None,
             source: source.into(),
             budget: None,
         }
@@ -200,7 +205,7 @@ pub struct Identified {
     pub relative_residual: f64,
     /// The controller's Markov parameters (OCID only).
     pub controller_markov: Option<Array3<f64>>,
-    /// The sampling interval of the record.
+    /// The model's sampling interval.
     pub dt: f64,
     /// The samples fitted (after `skip`).
     pub n_samples: usize,
@@ -221,7 +226,8 @@ pub fn identify(record: &TimeSeries, spec: &IdentifySpec) -> Result<Identified> 
     }
     let m = markov(&ts, p, k, route)
         .with_context(|| format!("{} on {}", route.method().to_uppercase(), spec.source))?;
-    let model = self::model(&m.markov, ts.dt, spec.order).context("ERA")?;
+    let dt = spec.dt.unwrap_or(ts.dt);
+    let model = self::model(&m.markov, dt, spec.order).context("ERA")?;
     let meta = provenance(record, &ts, spec, route, (p, k), &model);
     Ok(Identified {
         model,
@@ -231,7 +237,7 @@ pub fn identify(record: &TimeSeries, spec: &IdentifySpec) -> Result<Identified> 
         n_markov: k,
         relative_residual: m.relative_residual,
         controller_markov: m.controller_markov,
-        dt: ts.dt,
+        dt,
         n_samples: ts.len(),
         meta,
     })
@@ -257,7 +263,7 @@ fn provenance(
         outputs: Some(output_columns(record, spec)),
         skip: Some(spec.skip),
         // The model's y, u and dt are the record's.
-        units: Some(record.attrs.get("units").cloned().unwrap_or_else(|| {
+        units: Some(record.meta.units.clone().unwrap_or_else(|| {
             "those of the record's y, u and time (the record states none)".to_string()
         })),
         program: Some(format!("cavity {}", env!("CARGO_PKG_VERSION"))),
@@ -284,9 +290,11 @@ fn output_columns(record: &TimeSeries, spec: &IdentifySpec) -> Vec<usize> {
 }
 
 /// The part of `record` that `spec` fits: the rows from `spec.skip` on
-/// ([`first_row`]), the output columns `spec.outputs`; the record itself
-/// when that is all of it.
-pub fn fit_part<'a>(record: &'a TimeSeries, spec: &IdentifySpec) -> Result<Cow<'a, TimeSeries>> {
+/// ([`first_row`]), the output columns `spec.outputs`. Always a copy in
+/// standard layout, as the chains' fits have been: the regressions' last
+/// bits depend on the arrays' layout (a record as read, borrowed, gave
+/// another relative residual in the 14th digit than its copy).
+pub fn fit_part(record: &TimeSeries, spec: &IdentifySpec) -> Result<TimeSeries> {
     let first = first_row(Some(spec.skip), record.dt, record.len())?;
     let q = record.n_outputs();
     let cols = output_columns(record, spec);
@@ -300,11 +308,7 @@ pub fn fit_part<'a>(record: &'a TimeSeries, spec: &IdentifySpec) -> Result<Cow<'
             q.saturating_sub(1)
         );
     }
-    let all: Vec<usize> = (0..q).collect();
-    if first == 0 && cols == all {
-        return Ok(Cow::Borrowed(record));
-    }
-    Ok(Cow::Owned(super::record::slice(record, first, &cols)))
+    Ok(super::record::slice(record, first, &cols))
 }
 
 impl Identified {
@@ -423,4 +427,106 @@ pub fn model(markov: &Array3<f64>, dt: f64, order: Order) -> Result<EraResult> {
             order,
         },
     )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cavity_control::signals::white_noise;
+    use ndarray::{Array2, array};
+
+    /// A lightly damped second-order plant driven by seeded white noise.
+    fn record(n: usize) -> (Array2<f64>, Array2<f64>) {
+        let sys = StateSpace::new(
+            array![[1.5, -0.7], [1.0, 0.0]],
+            array![[1.0], [0.0]],
+            array![[0.5, 0.25]],
+            array![[0.0]],
+            0.1,
+        )
+        .unwrap();
+        let u = Array2::from_shape_vec((n, 1), white_noise(n, 1.0, None, 0.1, 7)).unwrap();
+        let y = sys.simulate(&u, None).unwrap() + 0.7;
+        (u, y)
+    }
+
+    #[test]
+    fn the_defaults_scale_with_the_order() {
+        let s = IdentifySpec::new(Order::Fixed(8), "r.h5");
+        assert_eq!((s.observer_order(), s.n_markov()), (32, 64));
+        let s = IdentifySpec::new(Order::Fixed(2), "r.h5");
+        assert_eq!((s.observer_order(), s.n_markov()), (10, 20));
+        let s = IdentifySpec::new(Order::Energy(0.99), "r.h5");
+        assert_eq!((s.observer_order(), s.n_markov()), (40, 80));
+        let s = IdentifySpec {
+            observer_order: Some(5),
+            ..IdentifySpec::new(Order::Fixed(8), "r.h5")
+        };
+        assert_eq!(s.n_markov(), 32);
+        assert_eq!(s.closed_loop, ClosedLoop::Indirect);
+        assert_eq!(
+            ClosedLoop::from_name(ClosedLoop::Direct.name()),
+            Some(ClosedLoop::Direct)
+        );
+    }
+
+    #[test]
+    fn a_closed_loop_record_with_the_controller_off_is_fitted_by_okid() {
+        let (u, y) = record(2000);
+        let open = TimeSeries::new(0.1, y.clone(), u.clone()).unwrap();
+        let off = TimeSeries::closed_loop(0.1, y.clone(), u.clone(), u.mapv(|_| 0.0)).unwrap();
+        let spec = IdentifySpec::new(Order::Fixed(2), "r.h5");
+        let a = identify(&open, &spec).unwrap();
+        let b = identify(&off, &spec).unwrap();
+        assert_eq!((a.route, b.route), (Route::Okid, Route::Okid));
+        assert_eq!(a.model.sys, b.model.sys);
+        assert_eq!(b.meta.method.as_deref(), Some("okid"));
+        assert_eq!(b.meta.route.as_deref(), Some("okid"));
+        // The operating point removed, and the defaults used, are recorded.
+        let mean = y.column(0).iter().sum::<f64>() / y.nrows() as f64;
+        assert_eq!(b.meta.y_mean, Some(vec![mean]));
+        assert_eq!(
+            (b.meta.observer_order, b.meta.n_markov),
+            (Some(10), Some(20))
+        );
+        assert_eq!(b.meta.outputs, Some(vec![0]));
+        // A feedback that acted: OCID, by the route asked for.
+        let uf = u.mapv(|v| 0.1 * v);
+        let on = TimeSeries::closed_loop(0.1, y, &u + &uf, uf).unwrap();
+        let c = identify(&on, &spec).unwrap();
+        assert_eq!(c.route, Route::OcidIndirect);
+        assert_eq!(c.meta.route.as_deref(), Some("ocid indirect"));
+        let direct = IdentifySpec {
+            closed_loop: ClosedLoop::Direct,
+            ..spec
+        };
+        assert_eq!(identify(&on, &direct).unwrap().route, Route::OcidDirect);
+    }
+
+    #[test]
+    fn skip_and_outputs_select_the_part_fitted() {
+        let (u, y) = record(400);
+        let y2 = ndarray::concatenate![ndarray::Axis(1), y, y.mapv(|v| 2.0 * v)];
+        let ts = TimeSeries::new(0.1, y2, u).unwrap();
+        let spec = IdentifySpec {
+            skip: 1.0,
+            outputs: Some(vec![1]),
+            ..IdentifySpec::new(Order::Fixed(2), "r.h5")
+        };
+        let part = fit_part(&ts, &spec).unwrap();
+        assert_eq!((part.len(), part.n_outputs()), (390, 1));
+        assert_eq!(part.y[[0, 0]], ts.y[[10, 1]]);
+        let id = identify(&ts, &spec).unwrap();
+        assert_eq!((id.n_samples, id.meta.skip), (390, Some(1.0)));
+        let e = fit_part(
+            &ts,
+            &IdentifySpec {
+                outputs: Some(vec![2]),
+                ..spec
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("column 2 does not exist"), "{e}");
+    }
 }

@@ -2,7 +2,6 @@
 
 use anyhow::{Result, bail};
 use cavity_control::TimeSeries;
-use std::collections::BTreeMap;
 
 /// Whether a feedback acted on the record: `uf` present and not all zero
 /// (a closed-loop layout with the controller off is open loop).
@@ -71,7 +70,7 @@ pub fn slice(ts: &TimeSeries, first: usize, cols: &[usize]) -> TimeSeries {
         u: rows(&ts.u),
         uw: ts.uw.as_ref().map(rows),
         uf: ts.uf.as_ref().map(rows),
-        attrs: ts.attrs.clone(),
+        meta: ts.meta.clone(),
     }
 }
 
@@ -89,13 +88,13 @@ pub fn sensor_rows(ts: &TimeSeries, first: usize) -> TimeSeries {
         u: rows(&ts.u),
         uw: ts.uw.as_ref().map(rows),
         uf: ts.uf.as_ref().map(rows),
-        attrs: BTreeMap::new(),
+        meta: Default::default(),
     }
 }
 
 /// A number from the record's embedded case TOML, e.g. ("flow", "mach").
 pub fn case_number(ts: &TimeSeries, table: &str, key: &str) -> Option<f64> {
-    let text = ts.attrs.get("case")?;
+    let text = ts.meta.case.as_ref()?;
     // The text may start with an override comment; TOML ignores it.
     let t: toml::Table = text.parse().ok()?;
     let v = t.get(table)?.get(key)?;

@@ -156,21 +156,17 @@ impl Chain {
     }
 
     pub(super) fn write_ts(&self, ts: &mut TimeSeries, path: &Path, what: &str) -> Result<()> {
-        ts.attrs.insert(
-            "units".into(),
+        ts.meta.units = Some(
             "SI: time in s (0 = start of the record), y = measured band-passed microphone \
              pressure in Pa, u = uw - uf = loudspeaker voltage in V"
                 .into(),
         );
-        for (k, v) in [("time/units", "s"), ("y/units", "Pa"), ("u/units", "V")] {
-            ts.attrs.insert(k.into(), v.into());
+        for (k, v) in [("time", "s"), ("y", "Pa"), ("u", "V")] {
+            ts.meta.dataset_units.insert(k.into(), v.into());
         }
-        ts.attrs.insert("record".into(), what.into());
-        ts.attrs.insert("case".into(), self.case_text.clone());
-        ts.attrs.insert(
-            "program".into(),
-            format!("cavity {}", env!("CARGO_PKG_VERSION")),
-        );
+        ts.meta.extra.insert("record".into(), what.into());
+        ts.meta.case = Some(self.case_text.clone());
+        ts.meta.program = Some(format!("cavity {}", env!("CARGO_PKG_VERSION")));
         ts.write_h5(path)
             .with_context(|| format!("cannot write {}", path.display()))
     }

@@ -225,11 +225,7 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
 
 /// Time series of a branch shifted to the open-loop run's time axis.
 pub(crate) fn shifted_time(ts: &TimeSeries) -> Vec<f64> {
-    let t0 = ts
-        .attrs
-        .get("initial_time")
-        .and_then(|s| s.parse::<f64>().ok())
-        .unwrap_or(0.0);
+    let t0 = ts.meta.initial_time.unwrap_or(0.0);
     ts.time.iter().map(|t| t + t0).collect()
 }
 
