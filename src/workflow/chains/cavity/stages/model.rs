@@ -14,7 +14,7 @@ use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
 use crate::workflow::pipelines::fit::{Estimate, FitBand, estimate, figures, peaks_kept};
-use crate::workflow::pipelines::identify::{self, IdentifySpec, Identified, identify};
+use crate::workflow::pipelines::identify::{self, Identified, IdentifySpec, identify};
 use crate::workflow::pipelines::record::sensor_rows;
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use anyhow::Result;
@@ -126,11 +126,7 @@ struct RecordPair<'a> {
 impl RecordPair<'_> {
     /// Runs both records and reads them: the first whole, and the sensor
     /// of each from `skip_t` on.
-    fn run(
-        self,
-        ch: &Chain,
-        dir: &Path,
-    ) -> Result<(TimeSeries, TimeSeries, Option<TimeSeries>)> {
+    fn run(self, ch: &Chain, dir: &Path) -> Result<(TimeSeries, TimeSeries, Option<TimeSeries>)> {
         let (std, t, shape) = (self.std, self.t, self.shape);
         let mut runs = vec![forcing_run(
             ch,
