@@ -535,6 +535,8 @@ mod tests {
         // As another tool (or an older cavity) writes it: text.
         let refused_text = |text: &str| -> String {
             controller().write(&p).unwrap();
+            // Another tool's file carries no seal.
+            h5io::integrity::unseal(&p).unwrap();
             {
                 let f = hdf5::File::open_rw(&p).unwrap();
                 h5io::replace_str_attr(&f, "y_offset", text).unwrap();
@@ -574,7 +576,8 @@ mod tests {
                 assert_eq!(d, T::Float(FloatSize::U8), "{n}");
             }
         }
-        // A text y_offset from an older file reads as its numbers.
+        // A text y_offset from an older file (unsealed) reads as its numbers.
+        h5io::integrity::unseal(&p).unwrap();
         {
             let f = hdf5::File::open_rw(&p).unwrap();
             h5io::replace_str_attr(&f, "y_offset", "7.08e-1").unwrap();

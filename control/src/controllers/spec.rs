@@ -344,8 +344,9 @@ mod tests {
         );
         let cf = ControllerFile::from_design(&design, &opt, "model.h5");
         cf.write(dir.path().join("bad.h5")).unwrap();
+        // As another tool might write it (no seal): text that is not numbers.
+        crate::h5io::integrity::unseal(&dir.path().join("bad.h5")).unwrap();
         {
-            // As another tool might write it: text that is not numbers.
             let f = hdf5::File::open_rw(dir.path().join("bad.h5")).unwrap();
             crate::h5io::write_str_attr(&f, "y_offset", "0.7, x").unwrap();
         }
