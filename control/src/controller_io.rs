@@ -161,8 +161,9 @@ impl ControllerMeta {
         .collect()
     }
 
-    /// Writes the attributes that are set and the extras, by name.
-    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+    /// The attributes that are set and the extras, by name, each with
+    /// the type the file stores it with.
+    pub fn to_attrs(&self) -> BTreeMap<String, h5io::AttrValue> {
         use h5io::AttrValue as V;
         let mut attrs: BTreeMap<String, V> = self
             .extra
@@ -179,7 +180,12 @@ impl ControllerMeta {
         for (name, v) in self.residuals() {
             attrs.insert(name.into(), V::F64(v));
         }
-        h5io::write_sorted_attrs(f, attrs)
+        attrs
+    }
+
+    /// Writes the attributes that are set and the extras, by name.
+    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        h5io::write_sorted_attrs(f, self.to_attrs())
     }
 
     /// Reads and checks the attributes for a regulator reading `n_sensors`.

@@ -73,8 +73,9 @@ pub struct ModelMeta {
 const META_STRINGS: [&str; 6] = ["method", "route", "source", "units", "program", "kind"];
 
 impl ModelMeta {
-    /// Writes the attributes that are set and the extras, by name.
-    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+    /// The attributes that are set and the extras, by name, each with
+    /// the type the file stores it with.
+    pub fn to_attrs(&self) -> BTreeMap<String, h5io::AttrValue> {
         use h5io::AttrValue as V;
         let mut attrs: BTreeMap<String, V> = self
             .extra
@@ -115,7 +116,65 @@ impl ModelMeta {
             let o = o.iter().map(|&c| c as u64).collect();
             attrs.insert("outputs".into(), V::U64s(o));
         }
-        h5io::write_sorted_attrs(f, attrs)
+        attrs
+    }
+
+    /// The metadata of `attrs` (as [`ModelMeta::to_attrs`] gives them, or
+    /// as a caller builds them): each named attribute with its type, a
+    /// number given as text parsed as a file's is; any other attribute
+    /// must be text and is kept as an extra (`kind` is the writer's).
+    pub fn from_attrs(
+        attrs: &BTreeMap<String, h5io::AttrValue>,
+    ) -> std::result::Result<Self, String> {
+        let text = |name: &str| {
+            attrs
+                .get(name)
+                .map(|v| v.text(name).map(str::to_string))
+                .transpose()
+        };
+        let count = |name: &str| {
+            attrs
+                .get(name)
+                .map(|v| v.number::<usize>(name, "a count (an integer >= 0)"))
+                .transpose()
+        };
+        let number = |name: &str| {
+            attrs
+                .get(name)
+                .map(|v| v.number::<f64>(name, "a number"))
+                .transpose()
+        };
+        let mut extra = BTreeMap::new();
+        for (k, v) in attrs {
+            if !META_STRINGS.contains(&k.as_str()) && !META_NUMBERS.contains(&k.as_str()) {
+                extra.insert(k.clone(), v.text(k)?.to_string());
+            }
+        }
+        Ok(ModelMeta {
+            method: text("method")?,
+            route: text("route")?,
+            source: text("source")?,
+            units: text("units")?,
+            program: text("program")?,
+            observer_order: count("observer_order")?,
+            n_markov: count("n_markov")?,
+            hinf_bound: number("hinf_bound")?,
+            skip: number("skip")?,
+            y_mean: attrs
+                .get("y_mean")
+                .map(|v| v.list::<f64>("y_mean", "comma-separated numbers"))
+                .transpose()?,
+            outputs: attrs
+                .get("outputs")
+                .map(|v| v.list::<usize>("outputs", "column numbers"))
+                .transpose()?,
+            extra,
+        })
+    }
+
+    /// Writes the attributes that are set and the extras, by name.
+    fn write(&self, f: &hdf5::File) -> hdf5::Result<()> {
+        h5io::write_sorted_attrs(f, self.to_attrs())
     }
 
     /// Reads the attributes; a number stored as text (an older file's, or
@@ -344,5 +403,45 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("none.h5"), "{e}");
+        // The attributes as a map give the same metadata back.
+        assert_eq!(ModelMeta::from_attrs(&m.meta.to_attrs()).unwrap(), m.meta);
+    }
+
+    #[test]
+    fn attrs_map_types_text_numbers_and_refusals() {
+        use h5io::AttrValue as V;
+        let attrs = |kv: &[(&str, V)]| -> BTreeMap<String, V> {
+            kv.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+        };
+        let m = ModelMeta::from_attrs(&attrs(&[
+            ("observer_order", V::U64(12)),
+            ("y_mean", V::F64s(vec![0.25, -1.5])),
+            ("outputs", V::U64s(vec![0, 2])),
+            ("hinf_bound", V::F64(f64::NAN)),
+            // As an older file holds them.
+            ("skip", V::Str("0.5".into())),
+            ("n_markov", V::Str("40".into())),
+            ("kind", V::Str("model".into())),
+            ("lab", V::Str("rig 2".into())),
+        ]))
+        .unwrap();
+        assert_eq!(m.observer_order, Some(12));
+        assert_eq!(m.n_markov, Some(40));
+        assert_eq!(m.y_mean, Some(vec![0.25, -1.5]));
+        assert_eq!(m.outputs, Some(vec![0, 2]));
+        assert_eq!(m.skip, Some(0.5));
+        assert!(m.hinf_bound.is_some_and(f64::is_nan));
+        assert_eq!(m.extra.keys().collect::<Vec<_>>(), ["lab"]);
+        let refused = |kv: &[(&str, V)]| ModelMeta::from_attrs(&attrs(kv)).unwrap_err();
+        let e = refused(&[("observer_order", V::F64(2.5))]);
+        assert!(e.contains("observer_order") && e.contains("a count"), "{e}");
+        let e = refused(&[("y_mean", V::Str("soon".into()))]);
+        assert!(e.contains("y_mean") && e.contains("numbers"), "{e}");
+        let e = refused(&[("hinf_bound", V::F64s(vec![1.0, 2.0]))]);
+        assert!(e.contains("2 values, expected one"), "{e}");
+        let e = refused(&[("method", V::F64(1.0))]);
+        assert!(e.contains("method: expected text"), "{e}");
+        let e = refused(&[("lab", V::U64(3))]);
+        assert!(e.contains("lab: expected text"), "{e}");
     }
 }

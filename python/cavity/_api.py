@@ -9,7 +9,7 @@ from . import _cavity
 from ._arrays import as_array, as_signal, as_ss
 from ._types import (
     Controller, EraResult, Identified, LoopShapingDesign, LqgDesign, MarkovResult, Model,
-    NuGap, Record, StateSpace, TfEstimate, parse_attrs,
+    NuGap, Record, StateSpace, TfEstimate,
 )
 
 
@@ -180,7 +180,8 @@ def markov_of_system(sys, k_max, dt=None):
 
 
 def _record_arrays(rec, source="<python record>"):
-    """A Record as the compiled module takes it (its attributes as text)."""
+    """A Record as the compiled module takes it (its attributes typed, as
+    the record file holds them)."""
     y = as_signal(rec.y, "record.y")
     uw = None if rec.uw is None else as_signal(rec.uw, "record.uw")
     uf = None if rec.uf is None else as_signal(rec.uf, "record.uf")
@@ -188,11 +189,7 @@ def _record_arrays(rec, source="<python record>"):
     dt = _real(rec.dt, "record.dt")
     time = (np.arange(y.shape[0]) * dt if rec.time is None
             else as_array(rec.time, "record.time", 1))
-    if rec.raw_attrs and parse_attrs(rec.raw_attrs) == rec.attrs:
-        attrs = dict(rec.raw_attrs)  # as read: the exact text
-    else:
-        attrs = {k: _attr_text(v) for k, v in rec.attrs.items()}
-    return (dt, time, y, u, uw, uf, attrs, source)
+    return (dt, time, y, u, uw, uf, dict(rec.attrs), source)
 
 
 def _path(p, name):
@@ -205,8 +202,9 @@ def identify(record, order=None, *, energy=None, markov=None, observer_order=Non
              outputs=None, ocid="indirect", skip=None, out=None):
     """A balanced model from a record: ``cavity identify`` as a function.
 
-    OKID on an open-loop record, OCID on a closed-loop one (uw and uf
-    present), then ERA, with the command's data-driven defaults.
+    The command's own identification, route rule and defaults: OCID on a
+    record whose uf is present and not all zero (a feedback acted), OKID
+    of y on u otherwise, then ERA.
 
     Parameters
     ----------
@@ -257,15 +255,14 @@ def identify(record, order=None, *, energy=None, markov=None, observer_order=Non
         "skip": None if skip is None else _real(skip, "skip"),
         "out": None if out is None else _path(out, "out"),
     }
-    if ocid not in ("indirect", "direct"):
-        raise ValueError(f"ocid = {ocid!r}: expected 'indirect' or 'direct'")
     d = _cavity.identify(rec, _Spec(spec))
     return Identified(
         sys=_ss(d["sys"]), hankel_singular_values=d["hankel_singular_values"],
         hinf_bound=d["hinf_bound"], rank=d["rank"], markov=d["markov"],
-        relative_residual=d["relative_residual"], method=d["method"],
+        relative_residual=d["relative_residual"], method=d["method"], route=d["route"],
         controller_markov=d["controller_markov"], observer_order=d["observer_order"],
-        n_markov=d["n_markov"], poles=d["poles"], y_mean=d["y_mean"], out=d["out"],
+        n_markov=d["n_markov"], poles=d["poles"], y_mean=d["y_mean"], attrs=d["attrs"],
+        out=d["out"],
     )
 
 
@@ -322,19 +319,18 @@ def dlqr(A, B, Q, R):
 
 
 def _model_in(model):
-    """A design's model: (system, its y_mean text, its name), from a path,
-    a Model, an Identified, or any system."""
+    """A design's model: (system, its y_mean, its name), from a path, a
+    Model, an Identified, or any system."""
     if isinstance(model, (str, os.PathLike)):
         m = read_model(model)
-        return {"sys": as_ss(m.sys, "model"), "y_mean": m.raw_attrs.get("y_mean"),
+        return {"sys": as_ss(m.sys, "model"), "y_mean": m.attrs.get("y_mean"),
                 "source": os.fspath(model)}
-    if isinstance(model, Model):
+    if isinstance(model, (Model, Identified)):
         y = model.attrs.get("y_mean")
-        return {"sys": as_ss(model.sys, "model"), "y_mean": None if y is None else _attr_text(y),
-                "source": model.path or ""}
-    if isinstance(model, Identified):
-        y = ",".join(repr(float(v)) for v in model.y_mean)
-        return {"sys": as_ss(model.sys, "model"), "y_mean": y, "source": model.out or ""}
+        source = model.path if isinstance(model, Model) else model.out
+        return {"sys": as_ss(model.sys, "model"),
+                "y_mean": None if y is None else [float(v) for v in np.ravel(y)],
+                "source": source or ""}
     return {"sys": as_ss(model, "model"), "y_mean": None, "source": ""}
 
 
@@ -357,7 +353,7 @@ def _controller(d):
     design = {k: d[k] for k in design_keys if k in d}
     return Controller(sys=_ss(d["sys"]), method=d["method"], model_file=d["model_file"],
                       u_max=d["u_max"], actuator=d["actuator"], design=design,
-                      attrs=parse_attrs(d["attrs"]), _handle=d["handle"])
+                      attrs=d["attrs"], _handle=d["handle"])
 
 
 def _out(out, u_max):
@@ -556,7 +552,7 @@ def read_record(path):
     with the reader's message (the file, the key, what was expected)."""
     d = _cavity.read_record(_path(path, "path"))
     return Record(dt=d["dt"], y=d["y"], u=d["u"], uw=d["uw"], uf=d["uf"], time=d["time"],
-                  attrs=parse_attrs(d["attrs"]), raw_attrs=d["attrs"])
+                  attrs=d["attrs"])
 
 
 def write_record(record, path):
@@ -570,40 +566,19 @@ def read_model(path):
     """A model file (from ``cavity identify``) as a Model."""
     p = _path(path, "path")
     d = _cavity.read_model(p)
-    raw = dict(d["attrs"])
     return Model(sys=_ss(d["sys"]), hankel_singular_values=d["hankel_singular_values"],
-                 markov=d["markov"], attrs=parse_attrs(raw), raw_attrs=raw, path=p)
-
-
-def _attr_text(v):
-    """An attribute as the files store it: numbers in round-trip decimals,
-    a list of floats comma-separated (an operating point), a list of
-    integers in brackets (output columns)."""
-    if isinstance(v, str):
-        return v
-    if isinstance(v, (list, tuple, np.ndarray)):
-        v = list(v)
-        if all(isinstance(x, (int, np.integer)) for x in v):
-            return "[" + ", ".join(str(int(x)) for x in v) + "]"
-        return ",".join(repr(float(x)) for x in v)
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    return repr(float(v))
+                 markov=d["markov"], attrs=d["attrs"], path=p)
 
 
 def write_model(model, path):
-    """Writes a Model or an Identified result as a model file."""
-    if isinstance(model, Identified):
-        attrs = {"method": model.method, "observer_order": str(model.observer_order),
-                 "hinf_bound": repr(float(model.hinf_bound)),
-                 "y_mean": ",".join(repr(float(v)) for v in model.y_mean)}
-    elif isinstance(model, Model):
-        attrs = {k: _attr_text(v) for k, v in model.attrs.items()}
-    else:
+    """Writes a Model or an Identified result as a model file (an
+    Identified's is the file ``identify(..., out=path)`` writes). The
+    attributes are typed as the file holds them: text, numbers, lists."""
+    if not isinstance(model, (Model, Identified)):
         raise TypeError(f"model: expected a cavity.Model or Identified, got {type(model).__name__}")
     _cavity.write_model(as_ss(model.sys, "model.sys"),
                         as_array(model.hankel_singular_values, "hankel_singular_values", 1),
-                        _markov_array(model.markov), attrs, _path(path, "path"))
+                        _markov_array(model.markov), dict(model.attrs), _path(path, "path"))
 
 
 def read_controller(path):

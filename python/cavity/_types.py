@@ -1,7 +1,6 @@
 """The result and file types: plain dataclasses holding numpy arrays and
 numbers, each convertible to python-control where that applies."""
 
-import json
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional
 
@@ -11,40 +10,6 @@ __all__ = [
     "StateSpace", "Record", "Model", "Controller", "MarkovResult", "EraResult",
     "Identified", "LqgDesign", "LoopShapingDesign", "NuGap", "TfEstimate",
 ]
-
-
-def _number(text):
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return None
-
-
-def parse_attrs(attrs):
-    """Text attributes as numbers where they are numbers: "0.1" -> 0.1,
-    "1e-3,2e-3" -> [0.001, 0.002], "[0, 1]" -> [0, 1]; other text stays."""
-    out = {}
-    for k, v in attrs.items():
-        if not isinstance(v, str):
-            out[k] = v
-            continue
-        n = _number(v)
-        if n is not None:
-            out[k] = n
-            continue
-        if v.startswith("[") and v.endswith("]"):
-            try:
-                out[k] = json.loads(v)
-                continue
-            except ValueError:
-                pass
-        parts = [_number(p) for p in v.split(",")] if "," in v else [None]
-        out[k] = [float(p) for p in parts] if all(p is not None for p in parts) else v
-    return out
 
 
 def _control():
@@ -103,7 +68,9 @@ class StateSpace:
 class Record:
     """An input-output record: y (N x q), u (N x p) and, closed loop, the
     forcing uw and the controller output uf (u = uw - uf); time in the
-    record's unit, dt its step; attrs its attributes (numbers as numbers)."""
+    record's unit, dt its step; attrs its attributes as the file holds
+    them (numbers as numbers, lists as lists; a dataset's units as
+    ``"y/units"``)."""
 
     dt: float
     y: np.ndarray
@@ -112,7 +79,6 @@ class Record:
     uf: Optional[np.ndarray] = None
     time: Optional[np.ndarray] = None
     attrs: Dict[str, Any] = field(default_factory=dict)
-    raw_attrs: Dict[str, str] = field(default_factory=dict, repr=False)
 
     @property
     def closed_loop(self):
@@ -125,13 +91,16 @@ class Record:
 @dataclass
 class Model:
     """A model file: the balanced model, its Hankel singular values, the
-    Markov parameters it came from ((K+1) x q x p) and its attributes."""
+    Markov parameters it came from ((K+1) x q x p) and its attributes as
+    the file holds them (``method``, ``route``, ``source``,
+    ``observer_order``, ``n_markov``, ``hinf_bound``, ``y_mean`` (a list,
+    one per output), ``outputs``, ``skip``, ``units``, ``program``, and
+    any other text)."""
 
     sys: StateSpace
     hankel_singular_values: np.ndarray
     markov: np.ndarray
     attrs: Dict[str, Any] = field(default_factory=dict)
-    raw_attrs: Dict[str, str] = field(default_factory=dict, repr=False)
     path: Optional[str] = None
 
     def to_control(self):
@@ -199,7 +168,9 @@ class EraResult:
 class Identified:
     """What `identify` found: the model, its Hankel singular values and
     error bound, the Markov parameters, the poles, the record's mean y
-    (the operating point removed), the horizons chosen and the method."""
+    (the operating point removed), the horizons chosen, the method
+    ("okid" or "ocid"), the route ("okid", "ocid indirect", "ocid direct")
+    and the model file's attributes (`Model.attrs`)."""
 
     sys: StateSpace
     hankel_singular_values: np.ndarray
@@ -208,11 +179,13 @@ class Identified:
     markov: np.ndarray
     relative_residual: float
     method: str
+    route: str
     controller_markov: Optional[np.ndarray]
     observer_order: int
     n_markov: int
     poles: np.ndarray
     y_mean: np.ndarray
+    attrs: Dict[str, Any]
     out: Optional[str]
 
     def to_control(self):

@@ -6,17 +6,15 @@ use crate::files::controller_dict;
 use cavity::workflow::pipelines::design as pdesign;
 use cavity_control::StateSpace;
 use cavity_control::controller_io::ControllerFile;
-use cavity_control::h5io::float_text;
 use cavity_control::loop_shaping::{LoopShapingOptions, parse_weight};
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::margins::Margins;
-use cavity_control::model_io::ModelFile;
+use cavity_control::model_io::{ModelFile, ModelMeta};
 use cavity_control::{nugap as nugap_mod, riccati};
 use ndarray::{Array1, Array3};
 use numpy::{IntoPyArray, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 /// The stabilizing solution of the DARE.
@@ -70,28 +68,33 @@ pub fn margins<'py>(
     margins_dict(py, Some(&m))
 }
 
-/// The model a design starts from: its system, operating point and name.
+/// The model a design starts from: its system, operating point (one
+/// number per output) and name.
 #[derive(FromPyObject)]
 pub struct ModelIn<'py> {
     sys: SsIn<'py>,
-    y_mean: Option<String>,
+    y_mean: Option<Vec<f64>>,
     source: String,
 }
 
 /// The model as `pdesign::controller_file` wants it: only the
-/// attributes the controller file takes over (`y_mean`).
+/// metadata the controller file takes over (`y_mean`), checked as a
+/// model file's is.
 fn model_file(m: &ModelIn<'_>) -> PyResult<ModelFile> {
     let sys = ss_in(&m.sys)?;
     let (q, p) = (sys.n_outputs(), sys.n_inputs());
-    let mut attrs = BTreeMap::new();
     if let Some(y) = &m.y_mean {
-        attrs.insert("y_mean".to_string(), y.clone());
+        cavity_control::model_io::check_operating_point(y, q)
+            .map_err(|e| pyo3::exceptions::PyValueError::new_err(format!("model y_mean: {e}")))?;
     }
     Ok(ModelFile {
         sys,
         hankel_singular_values: Array1::zeros(0),
         markov: Array3::zeros((0, q, p)),
-        attrs,
+        meta: ModelMeta {
+            y_mean: m.y_mean.clone(),
+            ..ModelMeta::default()
+        },
     })
 }
 
@@ -110,7 +113,7 @@ fn write(mut cf: ControllerFile, out: &Out) -> PyResult<ControllerFile> {
                 cavity_control::controller_io::U_MAX_EXPECTED
             )));
         }
-        cf.attrs.insert("u_max".into(), float_text(u));
+        cf.meta.u_max = Some(u);
     }
     if let Some(p) = &out.path {
         cf.write(p).map_err(err)?;

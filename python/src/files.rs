@@ -1,19 +1,21 @@
 //! The project's files: records (.h5, .mat, .csv), models and controllers,
 //! read and written by the crate's own readers and writers.
 
-use crate::convert::{SsIn, dict, err, ss_in, ss_out};
+use crate::convert::{SsIn, attrs_in, attrs_out, dict, err, ss_in, ss_out};
 use cavity_control::TimeSeries;
 use cavity_control::controller_io::{ControllerFile, DesignRecord};
 use cavity_control::lqg::Actuator;
-use cavity_control::model_io::ModelFile;
+use cavity_control::model_io::{ModelFile, ModelMeta};
+use cavity_control::timeseries::RecordMeta;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 /// A record's arrays as Python passes them: dt, time, y, u, uw, uf, the
-/// text attributes and the name the record goes by in messages.
+/// attributes (typed, as `RecordMeta::to_attrs` names them) and the name
+/// the record goes by in messages.
 pub type RecordArrays<'py> = (
     f64,
     PyReadonlyArray1<'py, f64>,
@@ -21,7 +23,7 @@ pub type RecordArrays<'py> = (
     PyReadonlyArray2<'py, f64>,
     Option<PyReadonlyArray2<'py, f64>>,
     Option<PyReadonlyArray2<'py, f64>>,
-    BTreeMap<String, String>,
+    Bound<'py, PyDict>,
     String,
 );
 
@@ -41,6 +43,8 @@ pub fn record_in(r: RecordIn<'_>) -> PyResult<(TimeSeries, String)> {
             Ok((ts, p.display().to_string()))
         }
         RecordIn::Arrays((dt, time, y, u, uw, uf, attrs, source)) => {
+            let meta = RecordMeta::from_attrs(&attrs_in(&attrs)?)
+                .map_err(|e| PyValueError::new_err(format!("record.attrs: {e}")))?;
             let ts = TimeSeries {
                 dt,
                 time: time.as_array().to_owned(),
@@ -48,7 +52,7 @@ pub fn record_in(r: RecordIn<'_>) -> PyResult<(TimeSeries, String)> {
                 u: u.as_array().to_owned(),
                 uw: uw.map(|a| a.as_array().to_owned()),
                 uf: uf.map(|a| a.as_array().to_owned()),
-                attrs,
+                meta,
             };
             ts.validate().map_err(err)?;
             Ok((ts, source))
@@ -66,7 +70,7 @@ pub fn read_record<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, P
     d.set_item("u", ts.u.into_pyarray(py))?;
     d.set_item("uw", ts.uw.map(|a| a.into_pyarray(py)))?;
     d.set_item("uf", ts.uf.map(|a| a.into_pyarray(py)))?;
-    d.set_item("attrs", ts.attrs)?;
+    d.set_item("attrs", attrs_out(py, ts.meta.to_attrs())?)?;
     Ok(d)
 }
 
@@ -97,7 +101,7 @@ pub fn read_model<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
         m.hankel_singular_values.into_pyarray(py),
     )?;
     d.set_item("markov", m.markov.into_pyarray(py))?;
-    d.set_item("attrs", m.attrs)?;
+    d.set_item("attrs", attrs_out(py, m.meta.to_attrs())?)?;
     Ok(d)
 }
 
@@ -107,14 +111,16 @@ pub fn write_model(
     sys: SsIn<'_>,
     hankel_singular_values: PyReadonlyArray1<'_, f64>,
     markov: PyReadonlyArray3<'_, f64>,
-    attrs: BTreeMap<String, String>,
+    attrs: Bound<'_, PyDict>,
     path: PathBuf,
 ) -> PyResult<()> {
+    let meta = ModelMeta::from_attrs(&attrs_in(&attrs)?)
+        .map_err(|e| PyValueError::new_err(format!("model.attrs: {e}")))?;
     let m = ModelFile {
         sys: ss_in(&sys)?,
         hankel_singular_values: hankel_singular_values.as_array().to_owned(),
         markov: markov.as_array().to_owned(),
-        attrs,
+        meta,
     };
     py.detach(|| m.write(&path)).map_err(err)
 }
@@ -165,7 +171,7 @@ pub fn controller_dict<'py>(py: Python<'py>, cf: ControllerFile) -> PyResult<Bou
         }
         DesignRecord::LoopShaping(r) => d.set_item("weight", &r.weight)?,
     }
-    d.set_item("attrs", cf.attrs.clone())?;
+    d.set_item("attrs", attrs_out(py, cf.meta.to_attrs())?)?;
     d.set_item("handle", PyControllerFile(cf))?;
     Ok(d)
 }

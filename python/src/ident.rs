@@ -1,10 +1,10 @@
-//! Markov parameters (OKID, OCID), ERA, and `identify`: the route of
-//! `cavity identify` from a record to a balanced model and its file.
+//! Markov parameters (OKID, OCID), ERA, and `identify`: the project's one
+//! identification (`cavity::workflow::pipelines::identify::identify`, which
+//! `cavity identify` calls) from a record to a balanced model and its file.
 
-use crate::convert::{app_err, complex_out, dict, err, ss_out};
+use crate::convert::{app_err, attrs_out, complex_out, dict, err, ss_out};
 use crate::files::{RecordIn, record_in};
-use cavity::workflow::pipelines::identify::{self as pid, IdentifyOptions, Route, model_attrs};
-use cavity::workflow::pipelines::record;
+use cavity::workflow::pipelines::identify::{self as pid, ClosedLoop, IdentifySpec};
 use cavity_control::era::{EraOptions, Order, era as era_fn};
 use cavity_control::okid::{self as okid_mod, OkidOptions};
 use numpy::{IntoPyArray, PyReadonlyArray2, PyReadonlyArray3};
@@ -138,7 +138,8 @@ pub fn era<'py>(
     era_dict(py, &r)
 }
 
-/// What `identify` is asked, as `cavity identify`'s options.
+/// What `identify` is asked, as `cavity identify`'s options (None: the
+/// default of `IdentifySpec`).
 #[derive(FromPyObject)]
 pub struct Spec {
     order: Option<usize>,
@@ -151,33 +152,33 @@ pub struct Spec {
     out: Option<PathBuf>,
 }
 
-/// The part of the record to fit (`cavity identify`'s `select`).
-fn select(
-    ts: cavity_control::TimeSeries,
-    spec: &Spec,
-    source: &str,
-) -> anyhow::Result<cavity_control::TimeSeries> {
-    let first = record::first_row(spec.skip, ts.dt, ts.y.nrows())?;
-    let q = ts.y.ncols();
-    let cols: Vec<usize> = if spec.outputs.is_empty() {
-        (0..q).collect()
-    } else {
-        spec.outputs.clone()
-    };
-    if let Some(&c) = cols.iter().find(|&&c| c >= q) {
-        anyhow::bail!(
-            "outputs: column {c} does not exist: {source} has {q} output column(s) (0..{})",
-            q.saturating_sub(1)
-        );
+impl Spec {
+    /// The `IdentifySpec` of these options for the record named `source`,
+    /// as `cavity identify` builds it from its arguments (no memory
+    /// budget: the caller's process is not the CLI's).
+    fn identify_spec(&self, source: String) -> PyResult<IdentifySpec> {
+        let closed_loop = ClosedLoop::from_name(&self.ocid).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "ocid = {:?}: expected 'indirect' or 'direct'",
+                self.ocid
+            ))
+        })?;
+        let defaults = IdentifySpec::new(order_of(self.order, self.energy)?, source);
+        Ok(IdentifySpec {
+            observer_order: self.observer_order,
+            n_markov: self.markov,
+            closed_loop,
+            skip: self.skip.unwrap_or(defaults.skip),
+            outputs: (!self.outputs.is_empty()).then(|| self.outputs.clone()),
+            ..defaults
+        })
     }
-    let mut out = record::slice(&ts, first, &cols);
-    out.attrs.insert("outputs".into(), format!("{cols:?}"));
-    Ok(out)
 }
 
 /// `cavity identify` as a function: the record (a path, read as the CLI
-/// reads it, or arrays), the CLI's data-driven defaults, and the model
-/// file when `spec.out` is given, with the attributes the CLI writes.
+/// reads it, or arrays) through the same `identify` (route rule, defaults,
+/// provenance), and the model file when `spec.out` is given, the one the
+/// CLI writes.
 #[pyfunction]
 pub fn identify<'py>(
     py: Python<'py>,
@@ -185,70 +186,31 @@ pub fn identify<'py>(
     spec: Spec,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (ts, source) = record_in(rec)?;
-    let order = order_of(spec.order, spec.energy)?;
-    let ts = select(ts, &spec, &source).map_err(app_err)?;
-    let n_hint = match order {
-        Order::Fixed(n) => n,
-        Order::Energy(_) => 10,
-    };
-    // The CLI's defaults (src/cli/identify.rs): observer horizon a few
-    // times the order; K enough for a square Hankel matrix with room.
-    let big_p = spec.observer_order.unwrap_or((4 * n_hint).max(10));
-    let k = spec.markov.unwrap_or((4 * n_hint).max(2 * big_p).max(20));
-    let route = if ts.uw.is_some() && ts.uf.is_some() {
-        Route::ocid(&spec.ocid)
-    } else {
-        Route::Okid
-    };
-    let opt = IdentifyOptions {
-        observer_order: big_p,
-        n_markov: k,
-        route,
-    };
+    let id_spec = spec.identify_spec(source)?;
     let run = || -> anyhow::Result<_> {
         use anyhow::Context;
-        let m = pid::markov(&ts, &opt)
-            .with_context(|| format!("{} on {source}", route.method().to_uppercase()))?;
-        let res = pid::model(&m.markov, ts.dt, order).context("ERA")?;
+        let id = pid::identify(&ts, &id_spec)?;
         if let Some(out) = &spec.out {
-            let mut attrs = model_attrs(m.method, &source, big_p, &res);
-            let mean = ts.y.mean_axis(ndarray::Axis(0)).context("empty record")?;
-            let mean: Vec<String> = mean.iter().map(|x| format!("{x:e}")).collect();
-            attrs.insert("y_mean".into(), mean.join(","));
-            attrs.insert("outputs".into(), ts.attrs["outputs"].clone());
-            attrs.insert(
-                "units".into(),
-                ts.attrs.get("units").cloned().unwrap_or_else(|| {
-                    "those of the record's y, u and time (the record states none)".into()
-                }),
-            );
-            attrs.insert("skip".into(), format!("{}", spec.skip.unwrap_or(0.0)));
-            attrs.insert(
-                "program".into(),
-                format!("cavity {}", env!("CARGO_PKG_VERSION")),
-            );
-            pid::write_model(out, &res, &m.markov, attrs)
-                .with_context(|| format!("cannot write the model {}", out.display()))?;
+            id.write(out)?;
         }
-        let poles = res.sys.poles().context("model poles")?;
-        Ok((m, res, poles))
+        let poles = id.model.sys.poles().context("model poles")?;
+        Ok((id, poles))
     };
-    let (m, res, poles) = py.detach(run).map_err(app_err)?;
-    let d = era_dict(py, &res)?;
-    d.set_item("markov", m.markov.into_pyarray(py))?;
-    d.set_item("relative_residual", m.relative_residual)?;
-    d.set_item("method", m.method)?;
+    let (id, poles) = py.detach(run).map_err(app_err)?;
+    let d = era_dict(py, &id.model)?;
+    d.set_item("markov", id.markov.into_pyarray(py))?;
+    d.set_item("relative_residual", id.relative_residual)?;
+    d.set_item("method", id.route.method())?;
+    d.set_item("route", id.route.name())?;
     d.set_item(
         "controller_markov",
-        m.controller_markov.map(|c| c.into_pyarray(py)),
+        id.controller_markov.map(|c| c.into_pyarray(py)),
     )?;
-    d.set_item("observer_order", big_p)?;
-    d.set_item("n_markov", k)?;
+    d.set_item("observer_order", id.observer_order)?;
+    d.set_item("n_markov", id.n_markov)?;
     d.set_item("poles", complex_out(py, poles))?;
-    let mean =
-        ts.y.mean_axis(ndarray::Axis(0))
-            .expect("a non-empty record");
-    d.set_item("y_mean", mean.into_pyarray(py))?;
+    d.set_item("y_mean", id.meta.y_mean.clone().map(|y| y.into_pyarray(py)))?;
+    d.set_item("attrs", attrs_out(py, id.meta.to_attrs())?)?;
     d.set_item("out", spec.out.map(|p| p.display().to_string()))?;
     Ok(d)
 }

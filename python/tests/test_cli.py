@@ -74,6 +74,22 @@ def test_identify_defaults_are_the_cli_defaults(lab_csv, cavity_bin, tmp_path):
     assert_same_file(tmp_path / "c.h5", tmp_path / "p.h5")
 
 
+def test_the_route_rule_is_the_cli_rule(lab_csv, cavity_bin, tmp_path):
+    # uw and uf present but uf all zero (the controller off): no feedback
+    # acted, so OKID, in the CLI and here alike.
+    path, _ = lab_csv
+    rec = cavity.read_record(path)
+    rec.uf = np.zeros_like(rec.uf)
+    rec.u = rec.uw.copy()
+    cavity.write_record(rec, tmp_path / "off.h5")
+    out = json.loads(cli(cavity_bin, "identify", tmp_path / "off.h5", "--order", 4,
+                         "--out", tmp_path / "c.h5", "--json"))
+    m = cavity.identify(tmp_path / "off.h5", order=4, out=tmp_path / "p.h5")
+    assert m.method == out["method"] == "okid" and m.route == "okid"
+    assert_same_file(tmp_path / "c.h5", tmp_path / "p.h5")
+    assert cavity.identify(path, order=4).route == "ocid indirect"
+
+
 def test_identify_from_a_record_object(lab_csv):
     path, _ = lab_csv
     a = cavity.identify(path, order=4, markov=200, observer_order=40)
@@ -90,7 +106,7 @@ def test_lqg_writes_the_cli_controller_file(models, cavity_bin):
     c = cavity.read_controller(d / "py-lqg.h5")
     assert c.method == "lqg" and c.qu == 0.1 and c.u_max == 2.5
     assert np.array_equal(c.sys.A, r.controller.sys.A)
-    assert isinstance(c.attrs["y_offset"], float)
+    assert [type(v) for v in c.attrs["y_offset"]] == [float]
 
 
 def test_loop_shaping_writes_the_cli_controller_file(models, cavity_bin):

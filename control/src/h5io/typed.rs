@@ -84,6 +84,57 @@ pub enum AttrValue {
     U64s(Vec<u64>),
 }
 
+impl AttrValue {
+    /// The value as text; a number is refused with the attribute named.
+    pub fn text(&self, name: &str) -> Result<&str, String> {
+        match self {
+            AttrValue::Str(s) => Ok(s),
+            _ => Err(format!("attribute {name}: expected text, got a number")),
+        }
+    }
+
+    /// The value as a list of numbers of type `T`: a list, one number (a
+    /// list of one), or text holding them (as in an older file). `what`
+    /// names the expected kind in the error, as [`read_list_attr`]'s.
+    pub fn list<T: std::str::FromStr>(&self, name: &str, what: &str) -> Result<Vec<T>, String> {
+        let refuse = || format!("attribute {name} = {self}: expected {what}");
+        let items: Vec<String> = match self {
+            AttrValue::Str(s) => list_items(s).iter().map(|s| s.to_string()).collect(),
+            AttrValue::F64(x) => vec![x.to_string()],
+            AttrValue::U64(x) => vec![x.to_string()],
+            AttrValue::F64s(v) => v.iter().map(f64::to_string).collect(),
+            AttrValue::U64s(v) => v.iter().map(u64::to_string).collect(),
+        };
+        items
+            .iter()
+            .map(|s| s.parse::<T>().map_err(|_| refuse()))
+            .collect()
+    }
+
+    /// The value as one number of type `T` (a list of one counts).
+    pub fn number<T: std::str::FromStr>(&self, name: &str, what: &str) -> Result<T, String> {
+        let mut v = self.list::<T>(name, what)?;
+        match v.len() {
+            1 => Ok(v.remove(0)),
+            n => Err(format!(
+                "attribute {name}: {n} values, expected one ({what})"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for AttrValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            AttrValue::Str(s) => write!(f, "{s:?}"),
+            AttrValue::F64(x) => write!(f, "{x}"),
+            AttrValue::U64(x) => write!(f, "{x}"),
+            AttrValue::F64s(v) => write!(f, "{v:?}"),
+            AttrValue::U64s(v) => write!(f, "{v:?}"),
+        }
+    }
+}
+
 /// Writes `attrs` in the order of their names (as the project's files
 /// have had them, so a file written again has the same bytes).
 pub fn write_sorted_attrs(
