@@ -66,7 +66,7 @@ pub fn root_attrs(path: &std::path::Path) -> std::collections::BTreeMap<String, 
     for name in f.attr_names().unwrap() {
         let a = f.attr(&name).unwrap();
         let d = a.dtype().unwrap().to_descriptor().unwrap();
-        let v = match d {
+        let v = match &d {
             T::VarLenUnicode => a.read_scalar::<VarLenUnicode>().unwrap().to_string(),
             T::Float(_) => format!("{:x?}", {
                 let v: Vec<f64> = a.read_raw().unwrap();

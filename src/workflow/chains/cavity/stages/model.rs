@@ -603,6 +603,16 @@ fn fig5(
     Ok(name)
 }
 
+/// A model's operating point as the summary prints it ("0" for none).
+fn operating_point_text(y_mean: Option<&[f64]>) -> String {
+    y_mean.map_or("0".into(), |y| {
+        y.iter()
+            .map(|v| float_text(*v))
+            .collect::<Vec<_>>()
+            .join(",")
+    })
+}
+
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
     let opt = lqg_options(ch);
@@ -675,11 +685,7 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             mg.phase_margin_deg,
             mg.phase_margin_hz
                 .map_or(String::new(), |f| format!(" at St {:.3}", f * st)),
-            model.meta.y_mean.as_ref().map_or("0".into(), |y| y
-                .iter()
-                .map(|v| float_text(*v))
-                .collect::<Vec<_>>()
-                .join(",")),
+            operating_point_text(model.meta.y_mean.as_deref()),
             ch.files.lqg(Pass::Final),
         ),
         files: vec![ch.files.lqg(Pass::Final), "lqg_bode.png".into()],
