@@ -214,6 +214,13 @@ fn bad_input_gets_a_clear_error_and_no_file() {
     let p = d.join("ok.h5");
     good.write_h5(&p).unwrap();
     expect_error(d, &p, &[], "--order");
+    // The memory budget is checked on the part fitted, before the fit.
+    expect_error(
+        d,
+        &p,
+        &["--order", "2", "--max-memory", "1k"],
+        "refused before allocating",
+    );
 }
 
 /// `--outputs` picks the sensor column of a many-probe record and `--skip`
