@@ -37,6 +37,8 @@
 //!     --trials /tmp/trials.toml --out /tmp/ph
 //! ```
 
+// The binary's plots; this example draws only some of them.
+#[allow(dead_code)]
 #[path = "../src/plot.rs"]
 mod plot;
 

@@ -90,9 +90,12 @@ fn case(dir: &Path, steps: u64) -> PathBuf {
     p
 }
 
+/// A file's datasets as (name, the bits of its values).
+type DatasetBits = Vec<(String, Vec<u64>)>;
+
 /// Every HDF5 file under `dir` as (relative path, dataset bits), each
 /// checked against its checksum first; and no temporary file or lock.
-fn tree(dir: &Path) -> Vec<(String, Vec<(String, Vec<u64>)>)> {
+fn tree(dir: &Path) -> Vec<(String, DatasetBits)> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {

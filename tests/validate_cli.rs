@@ -7,7 +7,6 @@ use cavity_control::markov::of_system;
 use cavity_control::model_io::ModelFile;
 use cavity_control::signals::white_noise;
 use ndarray::{Array1, Array2, array};
-use std::collections::BTreeMap;
 use std::path::Path;
 mod common;
 

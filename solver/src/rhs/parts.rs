@@ -228,7 +228,9 @@ mod tests {
     /// the table cannot silently change.
     #[test]
     fn balance_on_many_threads() {
-        let grids: [(&str, [(usize, usize); 2], [f64; 6]); 3] = [
+        // (grid, its two blocks' (rows, columns), the bound at each count).
+        type Grid<'a> = (&'a str, [(usize, usize); 2], [f64; 6]);
+        let grids: [Grid; 3] = [
             (
                 "default",
                 [(200, 96), (80, 48)],
