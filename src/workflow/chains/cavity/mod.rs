@@ -116,6 +116,8 @@ impl Chain {
             let off = s.nugap_machs.first().copied();
             s.machs = off.into_iter().collect();
             s.nugap_machs.truncate(1);
+            // The envelope on the same two Mach numbers.
+            s.envelope_machs = off.into_iter().chain([design_mach]).collect();
         }
         if !s.machs.contains(&design_mach) {
             s.machs.push(design_mach);
@@ -273,6 +275,42 @@ pub fn stages() -> Vec<Stage<Chain>> {
             title: "Beyond the paper: an H-infinity loop-shaping regulator at every Mach number",
             run: stages::robust,
             width: |c: &Chain| if c.s.robust { c.s.machs.len() } else { 0 },
+        },
+        Stage {
+            name: "envelope_models",
+            title: "11. The envelope: a model at every grid Mach number, in the loop of a regulator that holds it",
+            run: stages::envelope_models,
+            width: |c: &Chain| {
+                if c.s.envelope {
+                    2 * c.s.envelope_machs.len()
+                } else {
+                    0
+                }
+            },
+        },
+        Stage {
+            name: "envelope_map",
+            title: "12. The envelope's nu-gap map, margins and measured uncertainty",
+            run: stages::envelope_map,
+            width: in_process,
+        },
+        Stage {
+            name: "envelope_family",
+            title: "13. A certified family of loop-shaping regulators, designed from the models",
+            run: stages::envelope_family,
+            width: in_process,
+        },
+        Stage {
+            name: "envelope_dns",
+            title: "14. Each family regulator in the DNS at every grid Mach number it claims",
+            run: stages::envelope_dns,
+            width: |c: &Chain| {
+                if c.s.envelope {
+                    c.s.envelope_machs.len()
+                } else {
+                    0
+                }
+            },
         },
     ]
 }

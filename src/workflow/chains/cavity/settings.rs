@@ -242,6 +242,21 @@ pub struct Settings {
     /// gains, the largest achieved b whose loop holds the large model wins.
     pub robust_orders: Vec<usize>,
     pub robust_gamma_factor: f64,
+    /// Stages 11-14 (the envelope): models at every Mach number of
+    /// `envelope_machs` in the loop of a regulator that holds it, the nu-gap
+    /// map, a certified family of at most `envelope_max_regulators`
+    /// loop-shaping regulators (stage-10 weight at each gain of
+    /// `envelope_gains`) and its DNS check. Records `envelope_t` long, the
+    /// first `envelope_skip` left out (default: the final identification's,
+    /// `refine_t`/`refine_skip` with refine, else `id_t`/`id_skip`); models
+    /// of `envelope_order` states (default `nugap_order`). Needs `robust`.
+    pub envelope: bool,
+    pub envelope_machs: Vec<f64>,
+    pub envelope_t: Option<f64>,
+    pub envelope_skip: Option<f64>,
+    pub envelope_order: Option<usize>,
+    pub envelope_gains: Vec<f64>,
+    pub envelope_max_regulators: usize,
 }
 
 impl Default for Settings {
@@ -313,6 +328,16 @@ impl Default for Settings {
                 .collect(),
             robust_orders: Vec::new(),
             robust_gamma_factor: 1.1,
+            envelope: true,
+            envelope_machs: super::stages::envelope_default_grid(),
+            envelope_t: None,
+            envelope_skip: None,
+            envelope_order: None,
+            // 10^-1 .. 10^2 in 13 steps (4 per decade).
+            envelope_gains: (0..=12)
+                .map(|i| 10f64.powf(-1.0 + 0.25 * i as f64))
+                .collect(),
+            envelope_max_regulators: 3,
         }
     }
 }
@@ -362,6 +387,7 @@ impl Settings {
                  ([{{ freq, gain, phase_deg }}]) or stabilizer = \"none\""
             );
         }
+        super::stages::envelope_check(&s, origin)?;
         Ok(s)
     }
 

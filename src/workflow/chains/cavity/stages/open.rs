@@ -44,13 +44,13 @@ pub(crate) struct OpenLoop {
 }
 
 /// Where the open-loop records end: `open_record_t`, or `open_t` without one.
-fn record_end(ch: &Chain) -> f64 {
+pub(crate) fn record_end(ch: &Chain) -> f64 {
     ch.s.open_record_t.unwrap_or(ch.s.open_t)
 }
 
 /// The open-loop run whose record the spectra read: the continuation to
 /// `open_record_t` if there is one, else the run itself.
-fn record_name(ch: &Chain, m: f64) -> String {
+pub(crate) fn record_name(ch: &Chain, m: f64) -> String {
     if record_end(ch) > ch.s.open_t {
         format!("{}-record", run_names::open(m))
     } else {

@@ -1,0 +1,196 @@
+//! Stage 12: the nu-gap map of the envelope's models (plain and weighted
+//! with the stage-10 weight), the margin b(P_i, K) of the chain's
+//! regulators with every model, and the measured uncertainty per point.
+
+use super::super::super::Chain;
+use super::super::robust::robust_file;
+use super::heat::heat_map;
+use super::{MODELS_JSON, not_run, read_json_file, stage10_weight};
+use crate::workflow::chains::StageResult;
+use anyhow::{Context, Result};
+use cavity_control::StateSpace;
+use cavity_control::certificate::{margin, weighted_nu_gap};
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::loop_shaping::parse_weight;
+use cavity_control::model_io::ModelFile;
+use cavity_control::nugap::nu_gap;
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// One identified point of the grid.
+pub(crate) struct Point {
+    pub(crate) mach: f64,
+    pub(crate) model: StateSpace,
+    pub(crate) held_out: StateSpace,
+    pub(crate) large: StateSpace,
+    pub(crate) model_file: String,
+    pub(crate) unstable: usize,
+}
+
+/// The identified points of stage 11 (those with a model).
+pub(crate) fn points(dir: &Path) -> Result<Vec<Point>> {
+    let j = read_json_file(dir, MODELS_JSON)?;
+    let mut out = Vec::new();
+    for r in j["models"]
+        .as_array()
+        .context("envelope_models.json: models")?
+    {
+        let (Some(m), Some(f), Some(h), Some(l)) = (
+            r["mach"].as_f64(),
+            r["model_file"].as_str(),
+            r["held_out_model_file"].as_str(),
+            r["large_model_file"].as_str(),
+        ) else {
+            continue;
+        };
+        let model = ModelFile::read(dir.join(f))?.sys;
+        out.push(Point {
+            mach: m,
+            unstable: model.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
+            held_out: ModelFile::read(dir.join(h))?.sys,
+            large: ModelFile::read(dir.join(l))?.sys,
+            model,
+            model_file: f.to_string(),
+        });
+    }
+    Ok(out)
+}
+
+/// The stage-10 weight at its chosen gain, at the chain's dt.
+pub(crate) fn weight(ch: &Chain, dir: &Path) -> Result<(StateSpace, String)> {
+    let (gain, text) = stage10_weight(ch, dir)?;
+    let w = parse_weight(&text, ch.sample_dt).context("[reproduce] robust_weight")?;
+    Ok((w.scaled(gain), format!("{gain} x ({text})")))
+}
+
+/// The symmetric matrix of `gap` over every pair (0 on the diagonal).
+fn matrix(pts: &[Point], gap: impl Fn(&Point, &Point) -> Result<f64>) -> Result<Vec<Vec<f64>>> {
+    let n = pts.len();
+    let mut m = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let g = gap(&pts[i], &pts[j])?;
+            m[i][j] = g;
+            m[j][i] = g;
+        }
+    }
+    Ok(m)
+}
+
+fn md_matrix(labels: &[String], m: &[Vec<f64>]) -> String {
+    let mut s = format!(
+        "| | {} |\n|---|{}\n",
+        labels.join(" | "),
+        "---|".repeat(labels.len())
+    );
+    for (l, row) in labels.iter().zip(m) {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:.3}")).collect();
+        s.push_str(&format!("| {l} | {} |\n", cells.join(" | ")));
+    }
+    s
+}
+
+pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.envelope || !ch.s.robust {
+        return Ok(not_run());
+    }
+    let pts = points(dir)?;
+    let (w, wtext) = weight(ch, dir)?;
+    let labels: Vec<String> = pts.iter().map(|p| format!("M {}", p.mach)).collect();
+    let plain = matrix(&pts, |a, b| Ok(nu_gap(&a.model, &b.model)?.value))?;
+    let weighted = matrix(&pts, |a, b| {
+        Ok(weighted_nu_gap(&a.model, &b.model, &w)?.value)
+    })?;
+    let mut files = Vec::new();
+    if !pts.is_empty() {
+        heat_map(
+            &dir.join("envelope_nu_gap.png"),
+            "nu-gap between the envelope's models",
+            &labels,
+            &plain,
+        )?;
+        heat_map(
+            &dir.join("envelope_nu_gap_weighted.png"),
+            &format!("nu-gap of the shaped models P W, W = {wtext}"),
+            &labels,
+            &weighted,
+        )?;
+        files.extend([
+            "envelope_nu_gap.png".to_string(),
+            "envelope_nu_gap_weighted.png".to_string(),
+        ]);
+    }
+    // The measured uncertainty at each point.
+    let mut unc = Vec::new();
+    for p in &pts {
+        let g = nu_gap(&p.model, &p.held_out)?;
+        let gw = weighted_nu_gap(&p.model, &p.held_out, &w)?;
+        unc.push(
+            json!({"mach": p.mach, "nu_gap": g.value, "weighted_nu_gap": gw.value,
+                        "winding_condition": g.winding_condition,
+                        "weighted_winding_condition": gw.winding_condition,
+                        "unstable_poles": p.unstable}),
+        );
+    }
+    // b(P_i, K) of the chain's regulators with every model.
+    let mut margins = Vec::new();
+    for file in [robust_file(ch), ch.lqg_file()] {
+        let k = ControllerFile::read(dir.join(&file))?.controller;
+        let rows: Vec<Value> = pts
+            .iter()
+            .map(|p| -> Result<Value> {
+                let rho = p.model.feedback(&k, -1.0)?.spectral_radius()?;
+                Ok(json!({"mach": p.mach, "b": margin(&p.model, &k)?,
+                          "closed_loop_spectral_radius": rho}))
+            })
+            .collect::<Result<_>>()?;
+        margins.push(json!({"regulator": file, "by_mach": rows}));
+    }
+    let mut md = format!(
+        "nu-gap of every pair of the envelope's models (`envelope_nu_gap.png`), and of the \
+         shaped models P W with the stage-10 weight W = {wtext} (`envelope_nu_gap_weighted.png`): \
+         the loop sees the plant only through P W Ks, so that is the distance the margin b(P W, \
+         Ks) is compared with.\n\nPlain:\n\n{}\nWeighted:\n\n{}\n",
+        md_matrix(&labels, &plain),
+        md_matrix(&labels, &weighted)
+    );
+    md.push_str("| M | unstable poles | uncertainty nu-gap (plain / weighted) |");
+    for m in &margins {
+        md.push_str(&format!(
+            " b with {} |",
+            m["regulator"].as_str().unwrap_or("")
+        ));
+    }
+    md.push_str(&format!(
+        "\n|---|---|---|{}\n",
+        "---|".repeat(margins.len())
+    ));
+    for (i, p) in pts.iter().enumerate() {
+        md.push_str(&format!(
+            "| {} | {} | {:.3} / {:.3} |",
+            p.mach,
+            p.unstable,
+            unc[i]["nu_gap"].as_f64().unwrap_or(f64::NAN),
+            unc[i]["weighted_nu_gap"].as_f64().unwrap_or(f64::NAN)
+        ));
+        for m in &margins {
+            md.push_str(&format!(
+                " {:.3} |",
+                m["by_mach"][i]["b"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        md.push('\n');
+    }
+    md.push_str(&format!("\nFiles: {}", files.join(", ")));
+    Ok(StageResult {
+        summary: json!({"envelope": {
+            "nu_gap": {"machs": pts.iter().map(|p| p.mach).collect::<Vec<_>>(),
+                       "plain": plain, "weighted": weighted, "weight": wtext,
+                       "unstable_poles": pts.iter().map(|p| p.unstable).collect::<Vec<_>>()},
+            "uncertainty": unc,
+            "chain_regulators": margins,
+        }}),
+        markdown: md,
+        files,
+    })
+}

@@ -1,0 +1,423 @@
+//! Stage 11: a model at every grid Mach number, identified in the loop of a
+//! regulator that holds it, with a held-out record; the unstable modes of
+//! each model against the growth of the same tones from rest in the DNS.
+//!
+//! Per Mach number (resumable: every run is a chain run):
+//! 1. the open-loop run to the limit cycle (stage 1's where it is the same);
+//! 2. the stage-10 loop-shaping regulator switched on there (stage 10's run
+//!    at the design points); where it does not reach the noise level, the
+//!    stage-5 LQG (stage 7's run);
+//! 3. from the end of the holding run, the identification record (seed 21)
+//!    and a held-out one (`validation_seed`, else 41), the holder on, with
+//!    the final identification's forcing (stage 4b's designed table with
+//!    `refine_forcing = "snr"`, else the bands), `envelope_t` long;
+//! 4. OCID + ERA at `orders[0]` and `envelope_order` states on the first,
+//!    ERA at `envelope_order` on the held-out one: the Fig. 5 figures of
+//!    both models against both records' spectral estimates.
+
+use super::super::super::cases::Shape;
+use super::super::super::runs::{Run, Start};
+use super::super::super::{Chain, closed_name, forcing_std, mach_label, open_name};
+use super::super::closed::{closed_runs, outcome_of};
+use super::super::forcing_design::FORCING_DESIGN_FILE;
+use super::super::model::{plant_markov, write_model};
+use super::super::open::{record_end, record_name};
+use super::super::robust::robust_file;
+use super::{MODELS_JSON, grid, model_file, not_run, order, record_t, robust_run, write_json_file};
+use crate::plot::{Curve, lines};
+use crate::workflow::chains::StageResult;
+use crate::workflow::pipelines::fit::{FitBand, estimate, figures};
+use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::record::{col, sensor_rows};
+use anyhow::{Context, Result};
+use cavity_control::era::Order;
+use cavity_control::growth::{GrowthOptions, tone_growth};
+use cavity_control::nugap::nu_gap;
+use cavity_control::{StateSpace, TimeSeries};
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// The open-loop runs of the grid, and their continuations for the spectra
+/// (named as stage 1's, so its runs are reused).
+fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
+    let runs = machs
+        .iter()
+        .map(|&m| Run {
+            name: open_name(m),
+            case: ch.case_for(m, ch.s.open_t, None),
+            start: Start::Fresh,
+        })
+        .collect();
+    ch.run_all(dir, runs)?;
+    let more = machs
+        .iter()
+        .filter(|&&m| record_name(ch, m) != open_name(m))
+        .map(|&m| -> Result<Run> {
+            Ok(Run {
+                name: record_name(ch, m),
+                case: ch.case_for(m, record_end(ch), None),
+                start: Start::Continue(ch.checkpoint(dir, &open_name(m))?),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, more)
+}
+
+/// Which regulator holds each Mach number: (regulator file, holding run)
+/// or None, with the evidence (final RMS over the noise std of each tried).
+fn holders(
+    ch: &Chain,
+    dir: &Path,
+    machs: &[f64],
+) -> Result<Vec<(Option<(String, String)>, Value)>> {
+    let runs = machs
+        .iter()
+        .map(|&m| -> Result<Run> {
+            Ok(Run {
+                name: robust_run(m),
+                case: ch.case_for(
+                    m,
+                    ch.s.closed_t,
+                    Some(ch.actuated_control(dir, &robust_file(ch), ch.s.lqg_t_on)?),
+                ),
+                start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    ch.run_all(dir, runs)?;
+    let mut robust = Vec::new();
+    for &m in machs {
+        robust.push(outcome_of(ch, dir, m, &robust_run(m))?.0);
+    }
+    let lost: Vec<f64> = machs
+        .iter()
+        .zip(&robust)
+        .filter(|(_, o)| !o.stable)
+        .map(|(m, _)| *m)
+        .collect();
+    closed_runs(ch, dir, &lost)?;
+    let mut out = Vec::new();
+    for (&m, o) in machs.iter().zip(&robust) {
+        let mut ev = json!({"loop_shaping": {"stable": o.stable,
+            "final_rms_over_noise_std": o.final_rms_over_noise_std}});
+        if o.stable {
+            out.push((Some((robust_file(ch), robust_run(m))), ev));
+            continue;
+        }
+        let l = outcome_of(ch, dir, m, &closed_name(m))?.0;
+        ev["lqg"] =
+            json!({"stable": l.stable, "final_rms_over_noise_std": l.final_rms_over_noise_std});
+        let h = l.stable.then(|| (ch.lqg_file(), closed_name(m)));
+        out.push((h, ev));
+    }
+    Ok(out)
+}
+
+/// The final identification's forcing: stage 4b's designed table and std
+/// (refine_forcing = "snr"), else the bands at stage 3's std.
+fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
+    let p = dir.join(FORCING_DESIGN_FILE);
+    if ch.s.refine && ch.s.refine_forcing == "snr" && p.is_file() {
+        let d = super::read_json_file(dir, FORCING_DESIGN_FILE)?;
+        let f = d["f"].as_array().context("refine_forcing.json: f")?;
+        let a = d["amplitude"]
+            .as_array()
+            .context("refine_forcing.json: amplitude")?;
+        let table = f
+            .iter()
+            .zip(a)
+            .map(|(f, a)| (f.as_f64().unwrap_or(0.0), a.as_f64().unwrap_or(0.0)))
+            .collect();
+        let s = super::read_json_file(dir, "summary.json")?;
+        let std = s["identification"]["forcing_design"]["std"]
+            .as_f64()
+            .context("summary.json: identification.forcing_design.std")?;
+        return Ok((table, std));
+    }
+    Ok((Vec::new(), forcing_std(dir)?))
+}
+
+fn id_run(m: f64, held: bool) -> String {
+    format!(
+        "envelope-{}-{}",
+        if held { "held" } else { "id" },
+        mach_label(m)
+    )
+}
+
+/// The Fig. 5 band at Mach m, at the chain's resolution or the finest the
+/// record allows (a segment at most half the record).
+fn band_at(ch: &Chain, m: f64, record: f64) -> FitBand {
+    let scale = ch.st(m);
+    let finest = 2.0 * scale / record;
+    FitBand {
+        lo: ch.s.fit_st_band[0],
+        hi: ch.s.fit_st_band[1],
+        resolution: ch.s.fit_st_resolution.max(finest),
+        scale,
+        min_coherence: ch.s.fit_min_coherence,
+    }
+}
+
+/// The unstable poles of a model as (frequency a_inf/D, St, growth rate).
+fn unstable_modes(sys: &StateSpace, ch: &Chain, m: f64) -> Result<Vec<[f64; 3]>> {
+    Ok(identify::continuous_poles(sys, ch.sample_dt)?
+        .into_iter()
+        .filter(|&(_, g)| g > 0.0)
+        .map(|(f, g)| [f, f * ch.st(m), g])
+        .collect())
+}
+
+/// Identifies one Mach number from its two records; the JSON row.
+fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
+    let (t, skip) = record_t(ch);
+    let [big, _] = ch.s.orders;
+    let small = order(ch);
+    let read = |held: bool| -> Result<TimeSeries> {
+        Ok(sensor_rows(
+            &ch.record(dir, &id_run(m, held))?,
+            ch.samples(skip),
+        ))
+    };
+    let (fit, held) = (read(false)?, read(true)?);
+    let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
+    let p = ch.s.observer_order;
+    let (markov, rel, method) = plant_markov(ch, &fit, p, ch.s.n_markov)?;
+    let large = identify::model(&markov, ch.sample_dt, Order::Fixed(big))?;
+    let model = identify::model(&markov, ch.sample_dt, Order::Fixed(small))?;
+    let (hm, hrel, _) = plant_markov(ch, &held, p, ch.s.n_markov)?;
+    let held_model = identify::model(&hm, ch.sample_dt, Order::Fixed(small))?;
+    let src = |h| format!("runs/{}/probes.h5", id_run(m, h));
+    write_model(
+        &dir.join(model_file(m, big, "model")),
+        &large,
+        &markov,
+        method,
+        &src(false),
+        y_mean,
+        p,
+    )?;
+    write_model(
+        &dir.join(model_file(m, small, "model")),
+        &model,
+        &markov,
+        method,
+        &src(false),
+        y_mean,
+        p,
+    )?;
+    write_model(
+        &dir.join(model_file(m, small, "heldout")),
+        &held_model,
+        &hm,
+        method,
+        &src(true),
+        y_mean,
+        p,
+    )?;
+    let band = band_at(ch, m, t - skip);
+    let labelled = [
+        (format!("{big}"), &large.sys),
+        (format!("{small}"), &model.sys),
+    ];
+    let fig = |ts: &TimeSeries| -> Value {
+        estimate(ts, &band)
+            .and_then(|e| figures(&e, &labelled))
+            .unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
+    };
+    let modes = unstable_modes(&model.sys, ch, m)?;
+    // The same tones from rest in the open-loop run.
+    let open = col(&ch.record(dir, &open_name(m))?, "y");
+    let dns: Vec<Value> = modes
+        .iter()
+        .map(|&[f, st, g]| -> Result<Value> {
+            // A window that keeps the other unstable tones out (3 / spacing).
+            let spacing = modes
+                .iter()
+                .map(|o| (o[0] - f).abs())
+                .filter(|d| *d > 1e-12)
+                .fold(f64::INFINITY, f64::min);
+            let opt = GrowthOptions {
+                window: Some(
+                    (4.0 / f)
+                        .max(3.0 / spacing)
+                        .min(open.len() as f64 * ch.sample_dt / 4.0),
+                ),
+                ..GrowthOptions::default()
+            };
+            let r = tone_growth(&open, ch.sample_dt, f, &opt)?;
+            Ok(match r {
+                Some(r) => json!({"st": st, "model_growth_rate": g, "dns_growth_rate": r.rate,
+                                  "r2": r.r2, "span": r.span,
+                                  "saturated_amplitude": r.saturated_amplitude}),
+                None => json!({"st": st, "model_growth_rate": g, "dns_growth_rate": null}),
+            })
+        })
+        .collect::<Result<_>>()?;
+    let gap = nu_gap(&model.sys, &held_model.sys)?;
+    Ok(json!({
+        "mach": m,
+        "method": method,
+        "relative_residual": rel,
+        "held_out_relative_residual": hrel,
+        "record_t": t,
+        "skip_t": skip,
+        "forcing_std": std,
+        "model_file": model_file(m, small, "model"),
+        "large_model_file": model_file(m, big, "model"),
+        "held_out_model_file": model_file(m, small, "heldout"),
+        "fig5": {"identification": fig(&fit), "held_out": fig(&held)},
+        "unstable_modes": modes.iter().map(|&[f, st, g]| json!({"freq": f, "st": st, "growth_rate": g})).collect::<Vec<_>>(),
+        "dns_growth": dns,
+        "uncertainty_nu_gap": gap.value,
+        "uncertainty_winding_condition": gap.winding_condition,
+    }))
+}
+
+pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.envelope || !ch.s.robust {
+        return Ok(not_run());
+    }
+    let machs = grid(ch);
+    open_runs(ch, dir, &machs)?;
+    let held = holders(ch, dir, &machs)?;
+    let (table, std) = forcing_shape(ch, dir)?;
+    let shape = if table.is_empty() {
+        Shape::Bands
+    } else {
+        Shape::Table(&table)
+    };
+    let (t, _) = record_t(ch);
+    let seed = if ch.s.validation_seed != 0 {
+        ch.s.validation_seed
+    } else {
+        41
+    };
+    let mut runs = Vec::new();
+    for (&m, (h, _)) in machs.iter().zip(&held) {
+        let Some((file, from)) = h else { continue };
+        for (held_out, s) in [(false, 21), (true, seed)] {
+            let mut c = ch.actuated_control(dir, file, 0.0)?;
+            c.insert(
+                "forcing".into(),
+                toml::Value::Table(ch.forcing(&[(std, s)], t, shape)),
+            );
+            runs.push(Run {
+                name: id_run(m, held_out),
+                case: ch.case_for(m, t, Some(c)),
+                start: Start::Initial(ch.checkpoint(dir, from)?),
+            });
+        }
+    }
+    ch.run_all(dir, runs)?;
+    let mut rows = Vec::new();
+    let mut md = format!(
+        "Models at every grid Mach number, identified in the loop of a regulator that holds it \
+         (the loop-shaping regulator {}, else the LQG {}), records of {t} time units (seed 21 \
+         and {seed}), forcing std {std:e} ({}); OCID + ERA at {} and {} states (actuator and \
+         flow).\n\n| M | held by | OCID residual | Fig. 5 coherent (id / held-out) | {}-state error (held-out) | unstable modes: St (model growth / DNS growth from rest) | uncertainty nu-gap |\n|---|---|---|---|---|---|---|\n",
+        robust_file(ch),
+        ch.lqg_file(),
+        if table.is_empty() {
+            "the bands"
+        } else {
+            "stage 4b's designed table"
+        },
+        ch.s.orders[0],
+        order(ch),
+        order(ch),
+    );
+    let mut files = vec![MODELS_JSON.to_string()];
+    let (mut mx, mut model_g, mut dns_g) = (Vec::new(), Vec::new(), Vec::new());
+    for (&m, (h, ev)) in machs.iter().zip(&held) {
+        let mut row = match h {
+            None => json!({"mach": m, "held_by": null,
+                           "error": "no regulator of the chain holds this Mach number; OCID needs a stabilized loop"}),
+            Some(_) => identify_mach(ch, dir, m, std)
+                .unwrap_or_else(|e| json!({"mach": m, "error": format!("{e:#}")})),
+        };
+        row["held_by"] = json!(h.as_ref().map(|(f, _)| f.clone()));
+        row["hold_evidence"] = ev.clone();
+        let cell = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+        let fig = &row["fig5"];
+        let modes = row["dns_growth"].as_array().cloned().unwrap_or_default();
+        let modes_text: Vec<String> = modes
+            .iter()
+            .map(|d| {
+                mx.push(m);
+                model_g.push(d["model_growth_rate"].as_f64().unwrap_or(f64::NAN));
+                dns_g.push(d["dns_growth_rate"].as_f64().unwrap_or(f64::NAN));
+                format!(
+                    "{} ({} / {})",
+                    cell(&d["st"]),
+                    d["model_growth_rate"]
+                        .as_f64()
+                        .map_or("-".into(), |x| format!("{x:.4}")),
+                    d["dns_growth_rate"]
+                        .as_f64()
+                        .map_or("-".into(), |x| format!("{x:.4}"))
+                )
+            })
+            .collect();
+        md.push_str(&format!(
+            "| {m} | {} | {} | {} / {} | {} | {} | {} |\n",
+            h.as_ref().map_or("none".into(), |(f, _)| f.clone()),
+            row["relative_residual"]
+                .as_f64()
+                .map_or("-".into(), |x| format!("{x:.3}")),
+            cell(&fig["identification"]["estimate"]["fraction_coherent"]),
+            cell(&fig["held_out"]["estimate"]["fraction_coherent"]),
+            cell(&fig["held_out"][format!("{}", order(ch))]["median_magnitude_error"]),
+            if modes_text.is_empty() {
+                "none".into()
+            } else {
+                modes_text.join("; ")
+            },
+            cell(&row["uncertainty_nu_gap"]),
+        ));
+        for k in ["model_file", "large_model_file", "held_out_model_file"] {
+            if let Some(f) = row[k].as_str() {
+                files.push(f.to_string());
+            }
+        }
+        rows.push(row);
+    }
+    if !mx.is_empty() {
+        let pts = |y: &[f64]| -> (Vec<f64>, Vec<f64>) {
+            mx.iter()
+                .zip(y)
+                .filter(|(_, v)| v.is_finite())
+                .map(|(a, b)| (*a, *b))
+                .unzip()
+        };
+        let (a, b) = pts(&model_g);
+        let (c, d) = pts(&dns_g);
+        lines(
+            &dir.join("envelope_growth.png"),
+            "Unstable modes: growth rate of the models' poles and of the tones from rest (DNS)",
+            "M",
+            "growth rate (per D/a_inf)",
+            false,
+            false,
+            &[
+                Curve::new("model poles", a, b),
+                Curve::new("DNS, tone from rest", c, d),
+            ],
+        )?;
+        files.push("envelope_growth.png".into());
+    }
+    md.push_str(&format!(
+        "\nThe uncertainty is the nu-gap between the model and the one identified from the \
+         held-out record at the same Mach number. DNS growth: the tone's Hann-weighted complex envelope (4 \
+         periods, or 3 over the spacing to the next unstable tone) in the open-loop run from rest, ln|envelope| fitted from 0.3% to 10% of its \
+         saturated level.\n\nFiles: {}",
+        files.join(", ")
+    ));
+    let out = json!({"machs": machs, "models": rows});
+    write_json_file(dir, MODELS_JSON, &out)?;
+    Ok(StageResult {
+        summary: json!({"envelope": out}),
+        markdown: md,
+        files,
+    })
+}
