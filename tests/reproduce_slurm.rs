@@ -119,7 +119,7 @@ fn emitted_slurm_chain_runs_one_job_per_stage_with_runs_as_job_steps() {
     let o = emit(&[]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let stdout = text(&o.stdout);
-    assert!(stdout.contains("12 jobs"), "{stdout}");
+    assert!(stdout.contains("16 jobs"), "{stdout}");
     // Written, not run.
     assert!(!out.exists(), "emitting ran something");
     let lin = read(&sl.join("03-linearity.sbatch"));
@@ -135,13 +135,13 @@ fn emitted_slurm_chain_runs_one_job_per_stage_with_runs_as_job_steps() {
     }
     let design = read(&sl.join("06-design.sbatch"));
     assert!(design.contains("#SBATCH --ntasks=1") && !design.contains("CAVITY_LAUNCHER"));
-    let last = read(&sl.join("12-summary.sbatch"));
+    let last = read(&sl.join("16-summary.sbatch"));
     assert!(!last.contains("--until"), "{last}");
 
     let state = tmp.path().join("state");
     let r = submit(&sl, &bin, &state);
     assert!(r.status.success(), "{}{}", text(&r.stdout), text(&r.stderr));
-    assert_eq!(job_states(&state), vec!["0"; 12], "{}", text(&r.stdout));
+    assert_eq!(job_states(&state), vec!["0"; 16], "{}", text(&r.stdout));
     let sb = read(&state.join("sbatch.log"));
     assert!(
         sb.lines()
@@ -185,7 +185,7 @@ fn emitted_slurm_chain_runs_one_job_per_stage_with_runs_as_job_steps() {
     let rows = s["closed_loop"].as_array().expect("closed_loop rows");
     assert_eq!(rows.len(), 2);
     assert!(rows.iter().all(|r| r["stable"] == true), "{s}");
-    assert_eq!(s["stages"].as_array().unwrap().len(), 11);
+    assert_eq!(s["stages"].as_array().unwrap().len(), 15);
 
     // --redo design in the first job: design and the stages after it run
     // again in their jobs; the DNS runs before are skipped.

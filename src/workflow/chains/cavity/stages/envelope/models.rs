@@ -8,7 +8,8 @@
 //!    at the design points); where it does not reach the noise level, the
 //!    stage-5 LQG (stage 7's run);
 //! 3. from the end of the holding run, the identification record (seed 21)
-//!    and a held-out one (`validation_seed`, else 41), the holder on, with
+//!    and a held-out one (`validation_seed`, else 41), the holder on (from
+//!    `nugap_lqg_t_on`, as stage 9's), with
 //!    the final identification's forcing (stage 4b's designed table with
 //!    `refine_forcing = "snr"`, else the bands), `envelope_t` long;
 //! 4. OCID + ERA at `orders[0]` and `envelope_order` states on the first,
@@ -297,7 +298,10 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
     for (&m, (h, _)) in machs.iter().zip(&held) {
         let Some((file, from)) = h else { continue };
         for (held_out, s) in [(false, 21), (true, seed)] {
-            let mut c = ch.actuated_control(dir, file, 0.0)?;
+            // On at `nugap_lqg_t_on`, as stage 9's forcing runs (an open
+            // stretch first: on the tiny case OCID on a regulator-held loop
+            // alone overflowed).
+            let mut c = ch.actuated_control(dir, file, ch.s.nugap_lqg_t_on)?;
             c.insert(
                 "forcing".into(),
                 toml::Value::Table(ch.forcing(&[(std, s)], t, shape)),
