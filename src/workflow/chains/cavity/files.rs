@@ -71,6 +71,17 @@ impl ChainFiles {
         format!("model-{}-{}.h5", mach_label(m), self.nugap_order)
     }
 
+    /// An envelope model of `n` states at grid Mach `m`: `model` from the
+    /// identification record, `heldout` from the held-out one.
+    pub(crate) fn envelope_model(&self, m: f64, n: usize, what: &str) -> String {
+        format!("envelope-{what}-{}-{n}.h5", mach_label(m))
+    }
+
+    /// The envelope family's candidate regulator designed at Mach `m`.
+    pub(crate) fn envelope_regulator(&self, m: f64) -> String {
+        format!("envelope-regulator-{}.h5", mach_label(m))
+    }
+
     /// The LQG regulator of a pass.
     pub(crate) fn lqg(&self, pass: Pass) -> String {
         format!("{}lqg-{}.h5", pass.prefix(), self.orders[1])
@@ -141,6 +152,19 @@ pub(crate) mod run_names {
         format!("robust-{}", mach_label(m))
     }
 
+    /// An envelope record at Mach `m`: the identification one, or the
+    /// held-out one.
+    pub(crate) fn envelope_record(m: f64, held_out: bool) -> String {
+        let what = if held_out { "held" } else { "id" };
+        format!("envelope-{what}-{}", mach_label(m))
+    }
+
+    /// The envelope's DNS check of the family regulator designed at
+    /// `design` (Mach), switched on at Mach `m`.
+    pub(crate) fn envelope_check(design: f64, m: f64) -> String {
+        format!("envelope-check-{}-{}", mach_label(design), mach_label(m))
+    }
+
     /// The run `what` of a linearity check at forcing std `std`. The
     /// unforced run is the same case at every std, so it has one name and
     /// runs once.
@@ -181,6 +205,10 @@ mod tests {
             Path::new("D/runs/open-M0.6/probes.h5")
         );
         assert_eq!(run_names::linearity("lin", 0.02, "u1"), "lin-2e-2-u1");
+        assert_eq!(f.envelope_model(0.45, 10, "heldout"), "envelope-heldout-M0.45-10.h5");
+        assert_eq!(f.envelope_regulator(0.5), "envelope-regulator-M0.5.h5");
+        assert_eq!(run_names::envelope_record(0.45, true), "envelope-held-M0.45");
+        assert_eq!(run_names::envelope_check(0.5, 0.45), "envelope-check-M0.5-M0.45");
         assert_eq!(run_names::linearity("rlin", 0.02, "zero"), "rlin-zero");
     }
 }

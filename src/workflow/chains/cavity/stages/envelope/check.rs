@@ -5,18 +5,14 @@
 //! interval).
 
 use super::super::super::runs::{Run, Start};
-use super::super::super::{Chain, mach_label, open_name};
+use super::super::super::Chain;
+use super::super::super::files::run_names;
 use super::super::closed::outcome_of;
 use super::{FAMILY_JSON, not_run, read_json_file};
 use crate::workflow::chains::StageResult;
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::path::Path;
-
-fn run_name(file: &str, m: f64) -> String {
-    format!("{}-{}", file.trim_end_matches(".h5"), mach_label(m))
-        .replace("envelope-regulator-", "envelope-check-")
-}
 
 pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.envelope || !ch.s.robust {
@@ -26,9 +22,12 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let regs = fam["regulators"]
         .as_array()
         .context("envelope_family.json: regulators")?;
-    let mut todo: Vec<(String, f64, bool)> = Vec::new();
+    let mut todo: Vec<(String, f64, f64, bool)> = Vec::new();
     for r in regs {
         let file = r["file"].as_str().context("a regulator without a file")?;
+        let design = r["design_mach"]
+            .as_f64()
+            .context("a regulator without a design_mach")?;
         let certified: Vec<f64> = r["certified_machs"]
             .as_array()
             .map(|v| v.iter().filter_map(Value::as_f64).collect())
@@ -41,6 +40,7 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
         {
             todo.push((
                 file.to_string(),
+                design,
                 m,
                 certified.iter().any(|c| (c - m).abs() < 1e-9),
             ));
@@ -48,15 +48,15 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     let runs = todo
         .iter()
-        .map(|(file, m, _)| -> Result<Run> {
+        .map(|(file, design, m, _)| -> Result<Run> {
             Ok(Run {
-                name: run_name(file, *m),
+                name: run_names::envelope_check(*design, *m),
                 case: ch.case_for(
                     *m,
                     ch.s.closed_t,
                     Some(ch.actuated_control(dir, file, ch.s.lqg_t_on)?),
                 ),
-                start: Start::Initial(ch.checkpoint(dir, &open_name(*m))?),
+                start: Start::Initial(ch.checkpoint(dir, &run_names::open(*m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -66,9 +66,10 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "| M | regulator | certified | stable | peak reduction (dB, 95% interval) | time to noise | final RMS / noise std |\n|---|---|---|---|---|---|---|\n",
     );
     let mut sorted = todo.clone();
-    sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
-    for (file, m, cert) in &sorted {
-        let (o, _) = outcome_of(ch, dir, *m, &run_name(file, *m))?;
+    sorted.sort_by(|a, b| a.2.total_cmp(&b.2));
+    for (file, design, m, cert) in &sorted {
+        let run = run_names::envelope_check(*design, *m);
+        let (o, _) = outcome_of(ch, dir, *m, &run)?;
         md.push_str(&format!(
             "| {m} | {file} | {} | {} | {} | {} | {:.2} |\n",
             if *cert { "yes" } else { "no" },
@@ -83,7 +84,7 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
             "time_to_noise": o.time_to_noise,
             "final_rms_over_noise_std": o.final_rms_over_noise_std,
-            "run": format!("runs/{}/probes.h5", run_name(file, *m))}),
+            "run": ch.files.record_name(&run)}),
         );
     }
     md.push_str(&format!(

@@ -16,7 +16,7 @@
 //!   certifies, the one with the largest margin on that model, or (no
 //!   model) the one designed nearest.
 
-use super::super::super::{Chain, mach_label};
+use super::super::super::Chain;
 use super::map::{Point, points};
 use super::{FAMILY_JSON, grid, not_run, stage10_weight, write_json_file};
 use crate::workflow::chains::StageResult;
@@ -201,10 +201,6 @@ fn assign(
     (family, claims, uncertifiable)
 }
 
-pub(crate) fn regulator_file(m: f64) -> String {
-    format!("envelope-regulator-{}.h5", mach_label(m))
-}
-
 fn cert_json(p: &Point, c: &Certificate) -> Value {
     json!({"mach": p.mach, "stable": c.stable, "closed_loop_spectral_radius": c.spectral_radius,
            "b": c.margin, "b_unshaped": c.margin_unshaped, "uncertainty": c.uncertainty,
@@ -257,7 +253,7 @@ pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
     );
     for (c, cl) in family.iter().zip(&claims) {
         let p = &pts[c.at];
-        let file = regulator_file(p.mach);
+        let file = ch.files.envelope_regulator(p.mach);
         let model = ModelFile::read(dir.join(&p.model_file))?;
         let w = base.scaled(c.gain);
         robust_controller_file(

@@ -3,7 +3,7 @@
 //! regulators with every model, and the measured uncertainty per point.
 
 use super::super::super::Chain;
-use super::super::robust::robust_file;
+use super::super::super::files::Pass;
 use super::heat::heat_map;
 use super::{MODELS_JSON, not_run, read_json_file, stage10_weight};
 use crate::workflow::chains::StageResult;
@@ -134,7 +134,7 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     // b(P_i, K) of the chain's regulators with every model.
     let mut margins = Vec::new();
-    for file in [robust_file(ch), ch.lqg_file()] {
+    for file in [ch.files.robust(), ch.files.lqg(Pass::Final)] {
         let k = ControllerFile::read(dir.join(&file))?.controller;
         let rows: Vec<Value> = pts
             .iter()

@@ -20,7 +20,7 @@ pub(crate) use family::envelope_family;
 pub(crate) use map::envelope_map;
 pub(crate) use models::envelope_models;
 
-use super::super::{Chain, mach_label};
+use super::super::Chain;
 use anyhow::{Context, Result, bail};
 use serde_json::Value;
 use std::path::Path;
@@ -110,16 +110,6 @@ pub(crate) fn order(ch: &Chain) -> usize {
     ch.s.envelope_order.unwrap_or(ch.s.nugap_order)
 }
 
-/// Stage 10's run at Mach m (the same name, so the design points' runs are
-/// reused): the loop-shaping regulator from the limit cycle.
-pub(crate) fn robust_run(m: f64) -> String {
-    format!("robust-{}", mach_label(m))
-}
-
-pub(crate) fn model_file(m: f64, n: usize, what: &str) -> String {
-    format!("envelope-{what}-{}-{n}.h5", mach_label(m))
-}
-
 pub(crate) fn read_json_file(dir: &Path, name: &str) -> Result<Value> {
     let p = dir.join(name);
     let text = std::fs::read_to_string(&p)
@@ -139,7 +129,7 @@ pub(crate) fn stage10_weight(ch: &Chain, dir: &Path) -> Result<(f64, String)> {
     let gain = s["robust"]["design"]["weight_gain"]
         .as_f64()
         .context("summary.json has no robust.design.weight_gain (stage 10 with robust = true)")?;
-    Ok((gain, ch.s.robust_weight.clone()))
+    Ok((gain, ch.s.robust_weight.as_str().to_string()))
 }
 
 /// A short "not run" result when `envelope = false`.

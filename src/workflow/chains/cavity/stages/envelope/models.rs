@@ -18,13 +18,13 @@
 
 use super::super::super::cases::Shape;
 use super::super::super::runs::{Run, Start};
-use super::super::super::{Chain, closed_name, forcing_std, mach_label, open_name};
+use super::super::super::files::{Pass, run_names};
+use super::super::super::settings::RefineForcing;
+use super::super::super::{Chain, forcing_std};
 use super::super::closed::{closed_runs, outcome_of};
-use super::super::forcing_design::FORCING_DESIGN_FILE;
 use super::super::model::{plant_markov, write_model};
 use super::super::open::{record_end, record_name};
-use super::super::robust::robust_file;
-use super::{MODELS_JSON, grid, model_file, not_run, order, record_t, robust_run, write_json_file};
+use super::{MODELS_JSON, grid, not_run, order, record_t, write_json_file};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::fit::{FitBand, estimate, figures};
@@ -44,7 +44,7 @@ fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     let runs = machs
         .iter()
         .map(|&m| Run {
-            name: open_name(m),
+            name: run_names::open(m),
             case: ch.case_for(m, ch.s.open_t, None),
             start: Start::Fresh,
         })
@@ -52,12 +52,12 @@ fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     ch.run_all(dir, runs)?;
     let more = machs
         .iter()
-        .filter(|&&m| record_name(ch, m) != open_name(m))
+        .filter(|&&m| record_name(ch, m) != run_names::open(m))
         .map(|&m| -> Result<Run> {
             Ok(Run {
                 name: record_name(ch, m),
                 case: ch.case_for(m, record_end(ch), None),
-                start: Start::Continue(ch.checkpoint(dir, &open_name(m))?),
+                start: Start::Continue(ch.checkpoint(dir, &run_names::open(m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -75,20 +75,20 @@ fn holders(
         .iter()
         .map(|&m| -> Result<Run> {
             Ok(Run {
-                name: robust_run(m),
+                name: run_names::robust(m),
                 case: ch.case_for(
                     m,
                     ch.s.closed_t,
-                    Some(ch.actuated_control(dir, &robust_file(ch), ch.s.lqg_t_on)?),
+                    Some(ch.actuated_control(dir, &ch.files.robust(), ch.s.lqg_t_on)?),
                 ),
-                start: Start::Initial(ch.checkpoint(dir, &open_name(m))?),
+                start: Start::Initial(ch.checkpoint(dir, &run_names::open(m))?),
             })
         })
         .collect::<Result<Vec<_>>>()?;
     ch.run_all(dir, runs)?;
     let mut robust = Vec::new();
     for &m in machs {
-        robust.push(outcome_of(ch, dir, m, &robust_run(m))?.0);
+        robust.push(outcome_of(ch, dir, m, &run_names::robust(m))?.0);
     }
     let lost: Vec<f64> = machs
         .iter()
@@ -102,13 +102,13 @@ fn holders(
         let mut ev = json!({"loop_shaping": {"stable": o.stable,
             "final_rms_over_noise_std": o.final_rms_over_noise_std}});
         if o.stable {
-            out.push((Some((robust_file(ch), robust_run(m))), ev));
+            out.push((Some((ch.files.robust(), run_names::robust(m))), ev));
             continue;
         }
-        let l = outcome_of(ch, dir, m, &closed_name(m))?.0;
+        let l = outcome_of(ch, dir, m, &run_names::closed(m))?.0;
         ev["lqg"] =
             json!({"stable": l.stable, "final_rms_over_noise_std": l.final_rms_over_noise_std});
-        let h = l.stable.then(|| (ch.lqg_file(), closed_name(m)));
+        let h = l.stable.then(|| (ch.files.lqg(Pass::Final), run_names::closed(m)));
         out.push((h, ev));
     }
     Ok(out)
@@ -117,9 +117,10 @@ fn holders(
 /// The final identification's forcing: stage 4b's designed table and std
 /// (refine_forcing = "snr"), else the bands at stage 3's std.
 fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
-    let p = dir.join(FORCING_DESIGN_FILE);
-    if ch.s.refine && ch.s.refine_forcing == "snr" && p.is_file() {
-        let d = super::read_json_file(dir, FORCING_DESIGN_FILE)?;
+    let name = ch.files.forcing_design();
+    let p = dir.join(&name);
+    if ch.s.refine && ch.s.refine_forcing == RefineForcing::Snr && p.is_file() {
+        let d = super::read_json_file(dir, &name)?;
         let f = d["f"].as_array().context("refine_forcing.json: f")?;
         let a = d["amplitude"]
             .as_array()
@@ -135,15 +136,7 @@ fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
             .context("summary.json: identification.forcing_design.std")?;
         return Ok((table, std));
     }
-    Ok((Vec::new(), forcing_std(dir)?))
-}
-
-fn id_run(m: f64, held: bool) -> String {
-    format!(
-        "envelope-{}-{}",
-        if held { "held" } else { "id" },
-        mach_label(m)
-    )
+    Ok((Vec::new(), forcing_std(ch, dir)?))
 }
 
 /// The Fig. 5 band at Mach m, at the chain's resolution or the finest the
@@ -176,7 +169,7 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let small = order(ch);
     let read = |held: bool| -> Result<TimeSeries> {
         Ok(sensor_rows(
-            &ch.record(dir, &id_run(m, held))?,
+            &ch.record(dir, &run_names::envelope_record(m, held))?,
             ch.samples(skip),
         ))
     };
@@ -188,9 +181,9 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let model = identify::model(&markov, ch.sample_dt, Order::Fixed(small))?;
     let (hm, hrel, _) = plant_markov(ch, &held, p, ch.s.n_markov)?;
     let held_model = identify::model(&hm, ch.sample_dt, Order::Fixed(small))?;
-    let src = |h| format!("runs/{}/probes.h5", id_run(m, h));
+    let src = |h| ch.files.record_name(&run_names::envelope_record(m, h));
     write_model(
-        &dir.join(model_file(m, big, "model")),
+        &dir.join(ch.files.envelope_model(m, big, "model")),
         &large,
         &markov,
         method,
@@ -199,7 +192,7 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
         p,
     )?;
     write_model(
-        &dir.join(model_file(m, small, "model")),
+        &dir.join(ch.files.envelope_model(m, small, "model")),
         &model,
         &markov,
         method,
@@ -208,7 +201,7 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
         p,
     )?;
     write_model(
-        &dir.join(model_file(m, small, "heldout")),
+        &dir.join(ch.files.envelope_model(m, small, "heldout")),
         &held_model,
         &hm,
         method,
@@ -224,11 +217,12 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let fig = |ts: &TimeSeries| -> Value {
         estimate(ts, &band)
             .and_then(|e| figures(&e, &labelled))
+            .and_then(|f| Ok(serde_json::to_value(f)?))
             .unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
     };
     let modes = unstable_modes(&model.sys, ch, m)?;
     // The same tones from rest in the open-loop run.
-    let open = col(&ch.record(dir, &open_name(m))?, "y");
+    let open = col(&ch.record(dir, &run_names::open(m))?, "y");
     let dns: Vec<Value> = modes
         .iter()
         .map(|&[f, st, g]| -> Result<Value> {
@@ -264,9 +258,9 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
         "record_t": t,
         "skip_t": skip,
         "forcing_std": std,
-        "model_file": model_file(m, small, "model"),
-        "large_model_file": model_file(m, big, "model"),
-        "held_out_model_file": model_file(m, small, "heldout"),
+        "model_file": ch.files.envelope_model(m, small, "model"),
+        "large_model_file": ch.files.envelope_model(m, big, "model"),
+        "held_out_model_file": ch.files.envelope_model(m, small, "heldout"),
         "fig5": {"identification": fig(&fit), "held_out": fig(&held)},
         "unstable_modes": modes.iter().map(|&[f, st, g]| json!({"freq": f, "st": st, "growth_rate": g})).collect::<Vec<_>>(),
         "dns_growth": dns,
@@ -307,7 +301,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 toml::Value::Table(ch.forcing(&[(std, s)], t, shape)),
             );
             runs.push(Run {
-                name: id_run(m, held_out),
+                name: run_names::envelope_record(m, held_out),
                 case: ch.case_for(m, t, Some(c)),
                 start: Start::Initial(ch.checkpoint(dir, from)?),
             });
@@ -320,8 +314,8 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
          (the loop-shaping regulator {}, else the LQG {}), records of {t} time units (seed 21 \
          and {seed}), forcing std {std:e} ({}); OCID + ERA at {} and {} states (actuator and \
          flow).\n\n| M | held by | OCID residual | Fig. 5 coherent (id / held-out) | {}-state error (held-out) | unstable modes: St (model growth / DNS growth from rest) | uncertainty nu-gap |\n|---|---|---|---|---|---|---|\n",
-        robust_file(ch),
-        ch.lqg_file(),
+        ch.files.robust(),
+        ch.files.lqg(Pass::Final),
         if table.is_empty() {
             "the bands"
         } else {
