@@ -84,7 +84,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         }
     }
 
-    // Stage 1's records go on past the branch point (open_record_t = 115)
+    // Stage `open_loop`'s records go on past the branch point (open_record_t = 115)
     // in runs of their own, from the start: the branches start at 100.
     for m in ["M0.5", "M0.6"] {
         let rec = TimeSeries::read(out.join(format!("runs/open-{m}-record/probes.h5"))).unwrap();
@@ -96,7 +96,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         assert!(seg > 16 && seg <= 128, "segment {seg} in {r}");
     }
 
-    // Stage 1: the tiny limit cycle's two peaks (St 0.40 and 0.72 measured).
+    // Stage `open_loop`: the tiny limit cycle's two peaks (St 0.40 and 0.72 measured).
     let st = s["open_loop"]["st_peaks"].as_array().expect("st_peaks");
     assert_eq!(st.len(), 2, "{st:?}");
     let ol_rms = num(&s["open_loop"]["rms"], "open_loop.rms");
@@ -132,7 +132,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert!(num(&lin["additivity_err"], "additivity_err") < tol);
     assert!(num(&lin["homogeneity_err"], "homogeneity_err") < tol);
 
-    // Stage 5: the LQG design on the 12-state model is stable with margins
+    // Stage `design`: the LQG design on the 12-state model is stable with margins
     // (measured: radius 0.975, 5.2 dB, 39 deg).
     let d = &s["design"];
     let radius = num(
@@ -172,7 +172,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     let tail = std_dev(&y[y.len() - w..]);
     assert!(tail < 1.5 * NOISE_STD, "closed-loop sensor std {tail}");
 
-    // Stage 9: the M = 0.5 model identified in the LQG loop against the
+    // Stage `nu_gap`: the M = 0.5 model identified in the LQG loop against the
     // design model (measured nu-gap 0.713, winding condition holding); the
     // design point has no nu-gap of its own.
     let g = num(&rows[0]["nu_gap"], "M = 0.5 nu_gap");
@@ -189,7 +189,7 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         "{m5}"
     );
 
-    // Stage 10: the loop-shaping regulator, its gain scan and its runs at
+    // Stage `robust`: the loop-shaping regulator, its gain scan and its runs at
     // both Mach numbers. Measured: b = 0.417 of b_max 0.452 at weight gain
     // 7.9; the design point is held (1.27 noise std), M = 0.5 is not
     // (20 noise std), and the nu-gap 0.928 to the M = 0.5 model is beyond b.
@@ -225,8 +225,6 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     assert_eq!(rc[1]["mach"], 0.6);
     assert_eq!(rc[1]["stable"], Value::Bool(true), "{}", rc[1]);
     assert!(out.join("robust-12.h5").exists() && out.join("robust_vs_lqg.png").exists());
-    // Stages 11-14 are off on this case (envelope = false): they say so.
-    assert!(s["envelope"].is_null(), "{}", s["envelope"]);
     for f in [
         "open_loop_spectra.png",
         "phasor_trace.png",
@@ -268,6 +266,8 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         ],
         "model-20.h5",
     );
+
+    check_envelope(&s, &out);
 
     // A rerun skips every stage (no DNS run) and gives the same summary.
     let t1 = Instant::now();
@@ -314,6 +314,148 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s3["design"]["controller_states"], 22, "{}", s3["design"]);
     assert_ne!(s3["closed_loop"], s["closed_loop"]);
+}
+
+/// The envelope stages on the envelope grid [0.5, 0.6]: a model at each Mach
+/// number in the loop of a regulator that held it, the nu-gap map, the
+/// certified family and its DNS check. The physics of the tiny case is not
+/// asserted (its loop-shaping regulator does not hold M = 0.5); the
+/// structure is, and the certificates are recomputed from the files.
+fn check_envelope(s: &Value, out: &Path) {
+    use cavity_control::certificate::margin;
+    use cavity_control::controller_io::ControllerFile;
+    use cavity_control::model_io::ModelFile;
+    let e = &s["envelope"];
+    assert_eq!(e["machs"], serde_json::json!([0.5, 0.6]), "{e}");
+    let models = e["models"].as_array().expect("envelope.models");
+    assert_eq!(models.len(), 2);
+    for r in models {
+        let held = r["held_by"]
+            .as_str()
+            .unwrap_or_else(|| panic!("not held: {r}"));
+        // The loop-shaping regulator holds it, or it did not and the LQG does.
+        let ls = &r["hold_evidence"]["loop_shaping"];
+        assert_eq!(ls["stable"].as_bool(), Some(held == "robust-12.h5"), "{r}");
+        if held != "robust-12.h5" {
+            assert_eq!(held, "lqg-12.h5", "{r}");
+            assert_eq!(
+                r["hold_evidence"]["lqg"]["stable"],
+                Value::Bool(true),
+                "{r}"
+            );
+        }
+        let fig = &r["fig5"]["held_out"];
+        let frac = num(&fig["estimate"]["fraction_coherent"], "fraction_coherent");
+        assert!((0.0..=1.0).contains(&frac), "{r}");
+        assert!(fig["10"]["median_magnitude_error"].is_number(), "{r}");
+        let modes = r["unstable_modes"].as_array().unwrap();
+        assert_eq!(
+            r["dns_growth"].as_array().unwrap().len(),
+            modes.len(),
+            "{r}"
+        );
+        for m in modes {
+            assert!(num(&m["growth_rate"], "growth_rate") > 0.0, "{r}");
+        }
+        let u = num(&r["uncertainty_nu_gap"], "uncertainty");
+        assert!((0.0..=1.0).contains(&u), "{r}");
+        for k in ["model_file", "large_model_file", "held_out_model_file"] {
+            assert!(out.join(r[k].as_str().unwrap()).exists(), "{k}: {r}");
+        }
+    }
+    // The map: symmetric, zero on the diagonal, nu-gaps in [0, 1].
+    for key in ["plain", "weighted"] {
+        let m = &e["nu_gap"][key];
+        for i in 0..2 {
+            assert_eq!(num(&m[i][i], "diagonal"), 0.0);
+            for j in 0..2 {
+                let v = num(&m[i][j], "nu-gap");
+                assert!(
+                    (0.0..=1.0).contains(&v) && v == num(&m[j][i], "nu-gap"),
+                    "{m}"
+                );
+            }
+        }
+    }
+    assert_eq!(e["uncertainty"].as_array().map(Vec::len), Some(2));
+    assert_eq!(e["chain_regulators"].as_array().map(Vec::len), Some(2));
+    // The family: one to three regulators; each certificate implies a stable
+    // loop with that model, recomputed here from the files.
+    let regs = e["regulators"].as_array().expect("envelope.regulators");
+    assert!(!regs.is_empty() && regs.len() <= 3, "{e}");
+    let mut claimed = Vec::new();
+    for r in regs {
+        let k = ControllerFile::read(out.join(r["file"].as_str().unwrap()))
+            .unwrap()
+            .controller;
+        for row in r["by_mach"].as_array().unwrap() {
+            let m = num(&row["mach"], "mach");
+            let file = models.iter().find(|x| x["mach"] == row["mach"]).unwrap()["model_file"]
+                .as_str()
+                .unwrap();
+            let p = ModelFile::read(out.join(file)).unwrap().sys;
+            let rho = p.feedback(&k, -1.0).unwrap().spectral_radius().unwrap();
+            let b = margin(&p, &k).unwrap();
+            assert!(
+                (b - num(&row["b_unshaped"], "b_unshaped")).abs() < 1e-9,
+                "M = {m}: {row}"
+            );
+            if row["certified"] == Value::Bool(true) {
+                assert!(
+                    rho < 1.0 && b > 0.0,
+                    "certified at M = {m} but rho {rho}: {row}"
+                );
+                assert!(
+                    num(&row["b"], "b") > num(&row["uncertainty"], "uncertainty"),
+                    "{row}"
+                );
+            }
+        }
+        claimed.extend(
+            r["claims"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| num(v, "claim")),
+        );
+    }
+    claimed.sort_by(f64::total_cmp);
+    assert_eq!(
+        claimed,
+        vec![0.5, 0.6],
+        "every grid Mach number is claimed once"
+    );
+    // The DNS check: one row per claim, with the stage-8 measures.
+    let dns = e["dns"].as_array().expect("envelope.dns");
+    assert_eq!(dns.len(), 2, "{dns:?}");
+    for r in dns {
+        assert!(
+            r["stable"].is_boolean() && r["peak_reduction_db"].is_number(),
+            "{r}"
+        );
+        assert_eq!(
+            r["peak_reduction_ci95_db"].as_array().map(Vec::len),
+            Some(2),
+            "{r}"
+        );
+    }
+    let uncert = e["uncertifiable_machs"].as_array().unwrap();
+    let certified: usize = regs
+        .iter()
+        .map(|r| r["certified_machs"].as_array().unwrap().len())
+        .sum();
+    assert!(
+        certified + uncert.len() >= 2,
+        "each Mach number certified or explained"
+    );
+    for f in [
+        "envelope_nu_gap.png",
+        "envelope_nu_gap_weighted.png",
+        "envelope_models.json",
+        "envelope_family.json",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
 }
 
 /// Writes `text` as a case file in `dir`.

@@ -20,7 +20,7 @@ pub enum Stabilizer {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RefineForcing {
-    /// The stage-4 forcing (band, floor and extra bands).
+    /// The stage `identification` forcing (band, floor and extra bands).
     Bands,
     /// Designed from the pilot model and regulator for the sensor noise.
     Snr,
@@ -141,14 +141,14 @@ pub struct Settings {
     /// Rossiter modes there.
     pub forcing_extra: Vec<[f64; 3]>,
     /// Identify again in the loop of a pilot regulator (designed on the
-    /// stage-4 model, which is then the pilot): from `refine_t` time units
+    /// stage `identification` model, which is then the pilot): from `refine_t` time units
     /// of the same forcing, the first `refine_skip` left out. Measured on
     /// the fast default: the regulator from a phasor-loop model took M = 0.7
     /// down 11 dB, the one from a regulator-loop model 37 dB.
     pub refine: bool,
     pub refine_t: f64,
     pub refine_skip: f64,
-    /// The refined identification's forcing: "bands" (stage 4's) or "snr",
+    /// The refined identification's forcing: "bands" (stage `identification`'s) or "snr",
     /// designed from the pilot model G and the pilot regulator K
     /// (`cavity_control::input_design`): PSD proportional to
     /// max(1/|G|^2, |K|^2) over `forcing_band`, so that output and input
@@ -198,7 +198,7 @@ pub struct Settings {
     /// `Chain::forcing_control`). Off: the chain of before, which the tiny
     /// case was tuned on.
     pub phasor_offset: bool,
-    /// Switch-on time of the regulator in the stage-9 forcing runs (an
+    /// Switch-on time of the regulator in the stage `nu_gap` forcing runs (an
     /// open-loop stretch first; on the tiny case, OCID on the LQG-held
     /// loop alone blew up).
     pub nugap_lqg_t_on: f64,
@@ -220,16 +220,16 @@ pub struct Settings {
     pub noise_window: f64,
     /// Welch segment length (samples) of every spectrum of the chain.
     pub segment: usize,
-    /// Off-design Mach numbers identified in stage 9, record length, order.
+    /// Off-design Mach numbers identified in stage `nu_gap`, record length, order.
     pub nugap_machs: Vec<f64>,
     pub nugap_t: f64,
     pub nugap_order: usize,
     /// St band of the band-limited balanced truncation reported beside
-    /// ERA's small model (stage 4/4b), and which small model the design
+    /// ERA's small model (stages `identification` and `reidentification`), and which small model the design
     /// uses: "era" (the paper's) or "band".
     pub band_st: [f64; 2],
     pub small_model: SmallModel,
-    /// Stage 10: the H-infinity loop-shaping regulator (issue 13) designed on
+    /// Stage `robust`: the H-infinity loop-shaping regulator (issue 13) designed on
     /// the design model with the actuator, switched on at every Mach number.
     pub robust: bool,
     /// Its weight W1 (`cavity design --weight` text, rad per D/a_inf).
@@ -242,10 +242,10 @@ pub struct Settings {
     /// gains, the largest achieved b whose loop holds the large model wins.
     pub robust_orders: Vec<usize>,
     pub robust_gamma_factor: f64,
-    /// Stages 11-14 (the envelope): models at every Mach number of
+    /// The envelope stages: models at every Mach number of
     /// `envelope_machs` in the loop of a regulator that holds it, the nu-gap
     /// map, a certified family of at most `envelope_max_regulators`
-    /// loop-shaping regulators (stage-10 weight at each gain of
+    /// loop-shaping regulators (stage `robust` weight at each gain of
     /// `envelope_gains`) and its DNS check. Records `envelope_t` long, the
     /// first `envelope_skip` left out (default: the final identification's,
     /// `refine_t`/`refine_skip` with refine, else `id_t`/`id_skip`); models

@@ -1,5 +1,5 @@
-//! Stage 14: each family regulator switched on in the DNS at every grid
-//! Mach number it claims, from the open-loop limit cycle as stages 6-10
+//! Stage `envelope_dns`: each family regulator switched on in the DNS at every grid
+//! Mach number it claims, from the open-loop limit cycle as the closed-loop stages
 //! (on at `lqg_t_on`, `closed_t` long, the actuator in the loop), judged
 //! as they are (stable at the noise level, peak reduction and its 95%
 //! interval).
@@ -89,7 +89,7 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     md.push_str(&format!(
         "\nEach on at t = {} of a branch from the open-loop limit cycle, {} long; the measures \
-         of stages 6-8.",
+         of the closed-loop stages.",
         ch.s.lqg_t_on, ch.s.closed_t
     ));
     Ok(StageResult {

@@ -1,9 +1,9 @@
-//! Stage 13: the certified family, from the models alone (no DNS result at
+//! Stage `envelope_family`: the certified family, from the models alone (no DNS result at
 //! a test point enters the design).
 //!
 //! - Candidates: one loop-shaping regulator per point's model, with the
-//!   stage-10 weight at each gain of `envelope_gains`; a candidate counts
-//!   only if its loop holds the point's large model too (as stage 10's).
+//!   stage `robust` weight at each gain of `envelope_gains`; a candidate counts
+//!   only if its loop holds the point's large model too (as stage `robust`'s).
 //! - Certificate (`cavity_control::certificate::certify`): at point i, the
 //!   loop with the point's model is stable and b(P_i W, Ks) exceeds the
 //!   measured uncertainty delta_nu(P_i W, P'_i W), P'_i the held-out model.
@@ -129,7 +129,7 @@ fn assign(
     for &m in &grid(ch) {
         let Some(i) = pts.iter().position(|p| (p.mach - m).abs() < 1e-9) else {
             uncertifiable.push(
-                json!({"mach": m, "evidence": {"why": "no model at this Mach number (stage 11)"}}),
+                json!({"mach": m, "evidence": {"why": "no model at this Mach number (stage `envelope_models`)"}}),
             );
             pick_of.push((m, None));
             continue;

@@ -1,5 +1,5 @@
-//! Stage 12: the nu-gap map of the envelope's models (plain and weighted
-//! with the stage-10 weight), the margin b(P_i, K) of the chain's
+//! Stage `envelope_map`: the nu-gap map of the envelope's models (plain and weighted
+//! with the stage `robust` weight), the margin b(P_i, K) of the chain's
 //! regulators with every model, and the measured uncertainty per point.
 
 use super::super::super::Chain;
@@ -27,7 +27,7 @@ pub(crate) struct Point {
     pub(crate) unstable: usize,
 }
 
-/// The identified points of stage 11 (those with a model).
+/// The identified points of stage `envelope_models` (those with a model).
 pub(crate) fn points(dir: &Path) -> Result<Vec<Point>> {
     let j = read_json_file(dir, MODELS_JSON)?;
     let mut out = Vec::new();
@@ -56,7 +56,7 @@ pub(crate) fn points(dir: &Path) -> Result<Vec<Point>> {
     Ok(out)
 }
 
-/// The stage-10 weight at its chosen gain, at the chain's dt.
+/// The stage `robust` weight at its chosen gain, at the chain's dt.
 pub(crate) fn weight(ch: &Chain, dir: &Path) -> Result<(StateSpace, String)> {
     let (gain, text) = stage10_weight(ch, dir)?;
     let w = parse_weight(&text, ch.sample_dt).context("[reproduce] robust_weight")?;
@@ -148,7 +148,7 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     let mut md = format!(
         "nu-gap of every pair of the envelope's models (`envelope_nu_gap.png`), and of the \
-         shaped models P W with the stage-10 weight W = {wtext} (`envelope_nu_gap_weighted.png`): \
+         shaped models P W with the stage `robust` weight W = {wtext} (`envelope_nu_gap_weighted.png`): \
          the loop sees the plant only through P W Ks, so that is the distance the margin b(P W, \
          Ks) is compared with.\n\nPlain:\n\n{}\nWeighted:\n\n{}\n",
         md_matrix(&labels, &plain),

@@ -1,4 +1,4 @@
-//! Stages 11-14: where the regulators hold across the Mach range. Models
+//! The envelope stages: where the regulators hold across the Mach range. Models
 //! identified at every Mach number of a grid in the loop of a regulator that
 //! holds it (`models`), the nu-gap map and the margins of every regulator
 //! with every model (`map`), a certified family of loop-shaping regulators
@@ -6,7 +6,7 @@
 //! in the DNS at every grid Mach number it claims (`check`).
 //!
 //! The models are actuator + flow (identified in the actuated loop, as
-//! stage 9's): the plant every regulator of the chain was designed for, so
+//! stage `nu_gap`'s): the plant every regulator of the chain was designed for, so
 //! the family's designs take no actuator of their own.
 
 mod check;
@@ -92,7 +92,7 @@ pub(crate) fn check_settings(s: &super::super::Settings, origin: &str) -> Result
 }
 
 /// The record length and the part left out of the fit: the final
-/// identification's (stage 4b with refine, else stage 4) unless set.
+/// identification's (stage `reidentification` with refine, else stage `identification`) unless set.
 pub(crate) fn record_t(ch: &Chain) -> (f64, f64) {
     let (t, skip) = if ch.s.refine {
         (ch.s.refine_t, ch.s.refine_skip)
@@ -105,7 +105,7 @@ pub(crate) fn record_t(ch: &Chain) -> (f64, f64) {
     )
 }
 
-/// The small model's order: `envelope_order`, else stage 9's.
+/// The small model's order: `envelope_order`, else stage `nu_gap`'s.
 pub(crate) fn order(ch: &Chain) -> usize {
     ch.s.envelope_order.unwrap_or(ch.s.nugap_order)
 }
@@ -122,13 +122,13 @@ pub(crate) fn write_json_file(dir: &Path, name: &str, v: &Value) -> Result<()> {
     Ok(())
 }
 
-/// The stage-10 weight at its chosen gain (summary.json's robust.design),
+/// The stage `robust` weight at its chosen gain (summary.json's robust.design),
 /// as text and as a system at the chain's dt.
 pub(crate) fn stage10_weight(ch: &Chain, dir: &Path) -> Result<(f64, String)> {
     let s = read_json_file(dir, "summary.json")?;
     let gain = s["robust"]["design"]["weight_gain"]
         .as_f64()
-        .context("summary.json has no robust.design.weight_gain (stage 10 with robust = true)")?;
+        .context("summary.json has no robust.design.weight_gain (stage `robust` with robust = true)")?;
     Ok((gain, ch.s.robust_weight.as_str().to_string()))
 }
 

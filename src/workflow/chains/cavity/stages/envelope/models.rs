@@ -1,16 +1,16 @@
-//! Stage 11: a model at every grid Mach number, identified in the loop of a
+//! Stage `envelope_models`: a model at every grid Mach number, identified in the loop of a
 //! regulator that holds it, with a held-out record; the unstable modes of
 //! each model against the growth of the same tones from rest in the DNS.
 //!
 //! Per Mach number (resumable: every run is a chain run):
-//! 1. the open-loop run to the limit cycle (stage 1's where it is the same);
-//! 2. the stage-10 loop-shaping regulator switched on there (stage 10's run
+//! 1. the open-loop run to the limit cycle (stage `open_loop`'s where it is the same);
+//! 2. the stage `robust` loop-shaping regulator switched on there (stage `robust`'s run
 //!    at the design points); where it does not reach the noise level, the
-//!    stage-5 LQG (stage 7's run);
+//!    stage `design` LQG (stage `closed_loop_mach`'s run);
 //! 3. from the end of the holding run, the identification record (seed 21)
 //!    and a held-out one (`validation_seed`, else 41), the holder on (from
-//!    `nugap_lqg_t_on`, as stage 9's), with
-//!    the final identification's forcing (stage 4b's designed table with
+//!    `nugap_lqg_t_on`, as stage `nu_gap`'s), with
+//!    the final identification's forcing (stage `reidentification`'s designed table with
 //!    `refine_forcing = "snr"`, else the bands), `envelope_t` long;
 //! 4. OCID + ERA at `orders[0]` and `envelope_order` states on the first,
 //!    ERA at `envelope_order` on the held-out one: the Fig. 5 figures of
@@ -39,7 +39,7 @@ use serde_json::{Value, json};
 use std::path::Path;
 
 /// The open-loop runs of the grid, and their continuations for the spectra
-/// (named as stage 1's, so its runs are reused).
+/// (named as stage `open_loop`'s, so its runs are reused).
 fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     let runs = machs
         .iter()
@@ -114,8 +114,8 @@ fn holders(
     Ok(out)
 }
 
-/// The final identification's forcing: stage 4b's designed table and std
-/// (refine_forcing = "snr"), else the bands at stage 3's std.
+/// The final identification's forcing: stage `reidentification`'s designed table and std
+/// (refine_forcing = "snr"), else the bands at stage `linearity`'s std.
 fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
     let name = ch.files.forcing_design();
     let p = dir.join(&name);
@@ -292,7 +292,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
     for (&m, (h, _)) in machs.iter().zip(&held) {
         let Some((file, from)) = h else { continue };
         for (held_out, s) in [(false, 21), (true, seed)] {
-            // On at `nugap_lqg_t_on`, as stage 9's forcing runs (an open
+            // On at `nugap_lqg_t_on`, as stage `nu_gap`'s forcing runs (an open
             // stretch first: on the tiny case OCID on a regulator-held loop
             // alone overflowed).
             let mut c = ch.actuated_control(dir, file, ch.s.nugap_lqg_t_on)?;
@@ -319,7 +319,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         if table.is_empty() {
             "the bands"
         } else {
-            "stage 4b's designed table"
+            "stage `reidentification`'s designed table"
         },
         ch.s.orders[0],
         order(ch),
