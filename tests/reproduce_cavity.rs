@@ -362,6 +362,18 @@ fn check_envelope(s: &Value, out: &Path) {
         for k in ["model_file", "large_model_file", "held_out_model_file"] {
             assert!(out.join(r[k].as_str().unwrap()).exists(), "{k}: {r}");
         }
+        // Every held point's flow was released from its regulator.
+        let m = num(&r["mach"], "mach");
+        assert!(
+            out.join(format!("runs/envelope-release-M{m}/probes.h5")).exists(),
+            "{r}"
+        );
+        for d in r["dns_growth"].as_array().unwrap() {
+            for k in ["after_release", "from_rest"] {
+                let g = &d[k];
+                assert!(g.is_null() || num(&g["rate"], "rate").is_finite(), "{k}: {d}");
+            }
+        }
     }
     // The map: symmetric, zero on the diagonal, nu-gaps in [0, 1].
     for key in ["plain", "weighted"] {

@@ -4,7 +4,10 @@
 //! envelope), and ln|envelope| is fitted by a straight line over the
 //! exponential stretch: from where the envelope last leaves the start's
 //! level (`lo` of the saturated amplitude) to where it first passes `hi` of
-//! it, before the nonlinearity saturates it.
+//! it, before the nonlinearity saturates it. A record that ends before the
+//! tone saturates (a flow released from a regulator, run for a while) is
+//! fitted whole when its ln|envelope| is a straight line that at least
+//! doubles.
 
 use crate::error::{ControlError, Result};
 use std::f64::consts::PI;
@@ -18,8 +21,9 @@ pub struct ToneGrowth {
     pub r2: f64,
     /// The fitted stretch [t0, t1] (time from the record's start).
     pub span: [f64; 2],
-    /// Amplitude of the tone on the saturated part (last third).
-    pub saturated_amplitude: f64,
+    /// Amplitude of the tone on the saturated part (median of the last
+    /// third); None when the record ends before the tone saturates.
+    pub saturated_amplitude: Option<f64>,
 }
 
 /// Options of [`tone_growth`].
@@ -32,6 +36,8 @@ pub struct GrowthOptions {
     /// The fitted stretch: envelope between lo and hi of the saturated one.
     pub lo: f64,
     pub hi: f64,
+    /// The least r^2 of the line through a record that never saturates.
+    pub min_r2: f64,
 }
 
 impl Default for GrowthOptions {
@@ -41,6 +47,7 @@ impl Default for GrowthOptions {
             window: None,
             lo: 0.003,
             hi: 0.1,
+            min_r2: 0.95,
         }
     }
 }
@@ -61,9 +68,14 @@ pub fn tone_growth(
             0.5 / dt
         )));
     }
-    if !(opt.periods > 0.0 && 0.0 < opt.lo && opt.lo < opt.hi && opt.hi < 1.0) {
+    if !(opt.periods > 0.0
+        && 0.0 < opt.lo
+        && opt.lo < opt.hi
+        && opt.hi < 1.0
+        && (0.0..=1.0).contains(&opt.min_r2))
+    {
         return Err(ControlError::invalid(format!(
-            "tone growth: need periods > 0 and 0 < lo < hi < 1, got {opt:?}"
+            "tone growth: need periods > 0, 0 < lo < hi < 1 and 0 <= min_r2 <= 1, got {opt:?}"
         )));
     }
     let window = opt.window.unwrap_or(opt.periods / freq);
@@ -105,20 +117,42 @@ pub fn tone_growth(
     if sat.is_nan() || sat <= 0.0 {
         return Ok(None);
     }
-    let Some(end) = amp.iter().position(|&a| a > opt.hi * sat) else {
-        return Ok(None);
+    let fitted = |range: std::ops::Range<usize>| -> (f64, f64, [f64; 2]) {
+        let pts: Vec<(f64, f64)> = range
+            .map(|k| ((k as f64 + 0.5 * w as f64) * dt, amp[k].ln()))
+            .collect();
+        let (rate, r2) = line_fit(&pts);
+        (rate, r2, [pts[0].0, pts[pts.len() - 1].0])
     };
-    let start = amp[..end]
-        .iter()
-        .rposition(|&a| a < opt.lo * sat)
-        .map_or(0, |k| k + 1);
-    if end < start + w {
-        return Ok(None);
+    if let Some(end) = amp.iter().position(|&a| a > opt.hi * sat) {
+        let start = amp[..end]
+            .iter()
+            .rposition(|&a| a < opt.lo * sat)
+            .map_or(0, |k| k + 1);
+        if end >= start + w {
+            let (rate, r2, span) = fitted(start..end);
+            return Ok(Some(ToneGrowth {
+                rate,
+                r2,
+                span,
+                saturated_amplitude: Some(sat),
+            }));
+        }
     }
-    // Least squares of ln a against t (window centres).
-    let pts: Vec<(f64, f64)> = (start..end)
-        .map(|k| ((k as f64 + 0.5 * w as f64) * dt, amp[k].ln()))
-        .collect();
+    // No stretch below saturation: a record that ends while the tone still
+    // grows exponentially is fitted whole.
+    let (rate, r2, span) = fitted(0..amp.len());
+    let grew = amp[amp.len() - 1] / amp[0];
+    Ok((rate > 0.0 && r2 >= opt.min_r2 && grew >= 2.0).then_some(ToneGrowth {
+        rate,
+        r2,
+        span,
+        saturated_amplitude: None,
+    }))
+}
+
+/// Least-squares slope of (t, v) and its coefficient of determination.
+fn line_fit(pts: &[(f64, f64)]) -> (f64, f64) {
     let n = pts.len() as f64;
     let (mt, ml) = (
         pts.iter().map(|p| p.0).sum::<f64>() / n,
@@ -127,18 +161,12 @@ pub fn tone_growth(
     let stt: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
     let stl: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - ml)).sum();
     let sll: f64 = pts.iter().map(|p| (p.1 - ml).powi(2)).sum();
-    let rate = stl / stt;
     let r2 = if sll > 0.0 {
         stl * stl / (stt * sll)
     } else {
         1.0
     };
-    Ok(Some(ToneGrowth {
-        rate,
-        r2,
-        span: [pts[0].0, pts[pts.len() - 1].0],
-        saturated_amplitude: sat,
-    }))
+    (stl / stt, r2)
 }
 
 #[cfg(test)]
@@ -187,8 +215,46 @@ mod tests {
         assert!((a.rate - 0.08).abs() < 0.08 * 0.05, "{a:?}");
         assert!((b.rate - 0.05).abs() < 0.05 * 0.05, "{b:?}");
         assert!(a.r2 > 0.99 && b.r2 > 0.99);
-        assert!((a.saturated_amplitude - 1e-2).abs() < 1e-3, "{a:?}");
+        assert!(
+            (a.saturated_amplitude.unwrap() - 1e-2).abs() < 1e-3,
+            "{a:?}"
+        );
         assert!(a.span[1] > a.span[0]);
+    }
+
+    /// A flow released from a regulator: two tones growing from near the
+    /// noise level for 100 time units, neither saturating.
+    #[test]
+    fn a_record_that_ends_before_saturation_is_fitted_whole() {
+        let dt = 0.2;
+        let mut state = 99u64;
+        let mut noise = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2e-5
+        };
+        let y: Vec<f64> = (0..500)
+            .map(|k| {
+                let t = k as f64 * dt;
+                0.7 + 3e-4 * (0.037 * t).exp() * (2.0 * PI * 0.215 * t).sin()
+                    + 6e-4 * (0.02 * t).exp() * (2.0 * PI * 0.124 * t).cos()
+                    + noise()
+            })
+            .collect();
+        let opt = GrowthOptions {
+            window: Some(3.0 / 0.091),
+            ..GrowthOptions::default()
+        };
+        let a = tone_growth(&y, dt, 0.215, &opt).unwrap().unwrap();
+        let b = tone_growth(&y, dt, 0.124, &opt).unwrap().unwrap();
+        println!("{a:?}\n{b:?}");
+        // Within 3% (measured: 0.05% and 0.2% off; the margin is for the
+        // weaker tone's envelope, which carries the stronger one's Hann
+        // sidelobe, and for the noise, 1/30 of the start).
+        assert!((a.rate - 0.037).abs() < 0.037 * 0.03, "{a:?}");
+        assert!((b.rate - 0.02).abs() < 0.02 * 0.03, "{b:?}");
+        assert!(a.saturated_amplitude.is_none() && a.r2 > 0.99);
     }
 
     #[test]

@@ -159,6 +159,12 @@ pub(crate) mod run_names {
         format!("envelope-{what}-{}", mach_label(m))
     }
 
+    /// The flow at Mach `m` released from its holding regulator (open loop
+    /// from the held state).
+    pub(crate) fn envelope_release(m: f64) -> String {
+        format!("envelope-release-{}", mach_label(m))
+    }
+
     /// The envelope's DNS check of the family regulator designed at
     /// `design` (Mach), switched on at Mach `m`.
     pub(crate) fn envelope_check(design: f64, m: f64) -> String {
@@ -209,6 +215,7 @@ mod tests {
         assert_eq!(f.envelope_regulator(0.5), "envelope-regulator-M0.5.h5");
         assert_eq!(run_names::envelope_record(0.45, true), "envelope-held-M0.45");
         assert_eq!(run_names::envelope_check(0.5, 0.45), "envelope-check-M0.5-M0.45");
+        assert_eq!(run_names::envelope_release(0.45), "envelope-release-M0.45");
         assert_eq!(run_names::linearity("rlin", 0.02, "zero"), "rlin-zero");
     }
 }

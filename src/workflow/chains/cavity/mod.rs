@@ -278,7 +278,7 @@ pub fn stages() -> Vec<Stage<Chain>> {
         },
         Stage {
             name: "envelope_models",
-            title: "11. The envelope: a model at every grid Mach number, in the loop of a regulator that holds it",
+            title: "The envelope: a model at every grid Mach number, in the loop of a regulator that holds it",
             run: stages::envelope_models,
             width: |c: &Chain| {
                 if c.s.envelope {
@@ -290,19 +290,19 @@ pub fn stages() -> Vec<Stage<Chain>> {
         },
         Stage {
             name: "envelope_map",
-            title: "12. The envelope's nu-gap map, margins and measured uncertainty",
+            title: "The envelope's nu-gap map, margins and measured uncertainty",
             run: stages::envelope_map,
             width: in_process,
         },
         Stage {
             name: "envelope_family",
-            title: "13. A certified family of loop-shaping regulators, designed from the models",
+            title: "A certified family of loop-shaping regulators, designed from the models",
             run: stages::envelope_family,
             width: in_process,
         },
         Stage {
             name: "envelope_dns",
-            title: "14. Each family regulator in the DNS at every grid Mach number it claims",
+            title: "Each family regulator in the DNS at every grid Mach number it claims",
             run: stages::envelope_dns,
             width: |c: &Chain| {
                 if c.s.envelope {

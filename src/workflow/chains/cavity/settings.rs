@@ -250,6 +250,8 @@ pub struct Settings {
     /// first `envelope_skip` left out (default: the final identification's,
     /// `refine_t`/`refine_skip` with refine, else `id_t`/`id_skip`); models
     /// of `envelope_order` states (default `nugap_order`). Needs `robust`.
+    /// The flow released from its holding regulator runs
+    /// `envelope_release_t` (default `open_t`) for the tones' growth.
     pub envelope: bool,
     pub envelope_machs: Vec<f64>,
     pub envelope_t: Option<f64>,
@@ -257,6 +259,7 @@ pub struct Settings {
     pub envelope_order: Option<usize>,
     pub envelope_gains: Vec<f64>,
     pub envelope_max_regulators: usize,
+    pub envelope_release_t: Option<f64>,
 }
 
 impl Default for Settings {
@@ -338,6 +341,7 @@ impl Default for Settings {
                 .map(|i| 10f64.powf(-1.0 + 0.25 * i as f64))
                 .collect(),
             envelope_max_regulators: 3,
+            envelope_release_t: None,
         }
     }
 }

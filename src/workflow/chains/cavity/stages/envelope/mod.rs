@@ -75,6 +75,11 @@ pub(crate) fn check_settings(s: &super::super::Settings, origin: &str) -> Result
                         .any(|g| !(g.is_finite() && *g > 0.0))),
         ),
         ("envelope_max_regulators", s.envelope_max_regulators == 0),
+        (
+            "envelope_release_t",
+            s.envelope_release_t
+                .is_some_and(|t| !(t.is_finite() && t > 0.0)),
+        ),
     ]
     .iter()
     .filter(|(_, b)| *b)
@@ -84,7 +89,8 @@ pub(crate) fn check_settings(s: &super::super::Settings, origin: &str) -> Result
         bail!(
             "{origin}: [reproduce]: bad value of {} (envelope_machs a non-empty list of Mach \
              numbers in (0, 1), envelope_t > envelope_skip >= 0, envelope_order >= 1, \
-             envelope_gains a non-empty list of positive numbers, envelope_max_regulators >= 1)",
+             envelope_gains a non-empty list of positive numbers, envelope_max_regulators >= 1, \
+             envelope_release_t > 0)",
             bad.join(", ")
         );
     }
@@ -103,6 +109,11 @@ pub(crate) fn record_t(ch: &Chain) -> (f64, f64) {
         ch.s.envelope_t.unwrap_or(t),
         ch.s.envelope_skip.unwrap_or(skip),
     )
+}
+
+/// How long the flow released from its holding regulator runs.
+pub(crate) fn release_t(ch: &Chain) -> f64 {
+    ch.s.envelope_release_t.unwrap_or(ch.s.open_t)
 }
 
 /// The small model's order: `envelope_order`, else stage `nu_gap`'s.

@@ -24,7 +24,7 @@ use super::super::super::{Chain, forcing_std};
 use super::super::closed::{closed_runs, outcome_of};
 use super::super::model::{plant_markov, write_model};
 use super::super::open::{record_end, record_name};
-use super::{MODELS_JSON, grid, not_run, order, record_t, write_json_file};
+use super::{MODELS_JSON, grid, not_run, order, record_t, release_t, write_json_file};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::fit::{FitBand, estimate, figures};
@@ -114,6 +114,26 @@ fn holders(
     Ok(out)
 }
 
+/// Each held Mach number's flow released from its regulator: open loop
+/// from the holding run's end, `envelope_release_t` long.
+fn release_runs(
+    ch: &Chain,
+    dir: &Path,
+    machs: &[f64],
+    held: &[(Option<(String, String)>, Value)],
+) -> Result<()> {
+    let mut runs = Vec::new();
+    for (&m, (h, _)) in machs.iter().zip(held) {
+        let Some((_, from)) = h else { continue };
+        runs.push(Run {
+            name: run_names::envelope_release(m),
+            case: ch.case_for(m, release_t(ch), None),
+            start: Start::Initial(ch.checkpoint(dir, from)?),
+        });
+    }
+    ch.run_all(dir, runs)
+}
+
 /// The final identification's forcing: stage `reidentification`'s designed table and std
 /// (refine_forcing = "snr"), else the bands at stage `linearity`'s std.
 fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
@@ -160,6 +180,37 @@ fn unstable_modes(sys: &StateSpace, ch: &Chain, m: f64) -> Result<Vec<[f64; 3]>>
         .filter(|&(_, g)| g > 0.0)
         .map(|(f, g)| [f, f * ch.st(m), g])
         .collect())
+}
+
+/// The growth of the tone at `f` in `y` (JSON null when the record has no
+/// exponential stretch), averaged over a window that keeps the other
+/// unstable tones out (3 / spacing) and over 4 periods at least. After a
+/// release (`skip_window`), the first window is left out: there the held
+/// state's stable parts still decay.
+fn tone_rate(y: &[f64], dt: f64, f: f64, modes: &[[f64; 3]], skip_window: bool) -> Result<Value> {
+    let spacing = modes
+        .iter()
+        .map(|o| (o[0] - f).abs())
+        .filter(|d| *d > 1e-12)
+        .fold(f64::INFINITY, f64::min);
+    let window = (4.0 / f)
+        .max(3.0 / spacing)
+        .min(y.len() as f64 * dt / 4.0);
+    let skip = if skip_window {
+        ((window / dt).round() as usize).min(y.len())
+    } else {
+        0
+    };
+    let opt = GrowthOptions {
+        window: Some(window),
+        ..GrowthOptions::default()
+    };
+    Ok(match tone_growth(&y[skip..], dt, f, &opt)? {
+        Some(r) => json!({"rate": r.rate, "r2": r.r2,
+                          "span": [r.span[0] + skip as f64 * dt, r.span[1] + skip as f64 * dt],
+                          "saturated_amplitude": r.saturated_amplitude}),
+        None => Value::Null,
+    })
 }
 
 /// Identifies one Mach number from its two records; the JSON row.
@@ -221,32 +272,22 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
             .unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
     };
     let modes = unstable_modes(&model.sys, ch, m)?;
-    // The same tones from rest in the open-loop run.
+    // The same tones in the DNS: from rest in the open-loop run, and after
+    // the holding regulator is switched off (from the held state).
     let open = col(&ch.record(dir, &run_names::open(m))?, "y");
+    let released = col(&ch.record(dir, &run_names::envelope_release(m))?, "y");
     let dns: Vec<Value> = modes
         .iter()
         .map(|&[f, st, g]| -> Result<Value> {
-            // A window that keeps the other unstable tones out (3 / spacing).
-            let spacing = modes
-                .iter()
-                .map(|o| (o[0] - f).abs())
-                .filter(|d| *d > 1e-12)
-                .fold(f64::INFINITY, f64::min);
-            let opt = GrowthOptions {
-                window: Some(
-                    (4.0 / f)
-                        .max(3.0 / spacing)
-                        .min(open.len() as f64 * ch.sample_dt / 4.0),
-                ),
-                ..GrowthOptions::default()
-            };
-            let r = tone_growth(&open, ch.sample_dt, f, &opt)?;
-            Ok(match r {
-                Some(r) => json!({"st": st, "model_growth_rate": g, "dns_growth_rate": r.rate,
-                                  "r2": r.r2, "span": r.span,
-                                  "saturated_amplitude": r.saturated_amplitude}),
-                None => json!({"st": st, "model_growth_rate": g, "dns_growth_rate": null}),
-            })
+            let rest = tone_rate(&open, ch.sample_dt, f, &modes, false)?;
+            let release = tone_rate(&released, ch.sample_dt, f, &modes, true)?;
+            // The release starts near the noise level, far below saturation:
+            // its exponential stretch is the longer and cleaner one.
+            let best = [&release, &rest]
+                .into_iter()
+                .find_map(|r| r["rate"].as_f64());
+            Ok(json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
+                      "after_release": release, "from_rest": rest}))
         })
         .collect::<Result<_>>()?;
     let gap = nu_gap(&model.sys, &held_model.sys)?;
@@ -276,6 +317,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let machs = grid(ch);
     open_runs(ch, dir, &machs)?;
     let held = holders(ch, dir, &machs)?;
+    release_runs(ch, dir, &machs, &held)?;
     let (table, std) = forcing_shape(ch, dir)?;
     let shape = if table.is_empty() {
         Shape::Bands
@@ -313,7 +355,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "Models at every grid Mach number, identified in the loop of a regulator that holds it \
          (the loop-shaping regulator {}, else the LQG {}), records of {t} time units (seed 21 \
          and {seed}), forcing std {std:e} ({}); OCID + ERA at {} and {} states (actuator and \
-         flow).\n\n| M | held by | OCID residual | Fig. 5 coherent (id / held-out) | {}-state error (held-out) | unstable modes: St (model growth / DNS growth from rest) | uncertainty nu-gap |\n|---|---|---|---|---|---|---|\n",
+         flow).\n\n| M | held by | OCID residual | Fig. 5 coherent (id / held-out) | {}-state error (held-out) | unstable modes: St (model growth / DNS growth after release, from rest) | uncertainty nu-gap |\n|---|---|---|---|---|---|---|\n",
         ch.files.robust(),
         ch.files.lqg(Pass::Final),
         if table.is_empty() {
@@ -326,7 +368,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         order(ch),
     );
     let mut files = vec![MODELS_JSON.to_string()];
-    let (mut mx, mut model_g, mut dns_g) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut mx, mut model_g, mut rel_g, mut rest_g) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (&m, (h, ev)) in machs.iter().zip(&held) {
         let mut row = match h {
             None => json!({"mach": m, "held_by": null,
@@ -344,16 +386,15 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .map(|d| {
                 mx.push(m);
                 model_g.push(d["model_growth_rate"].as_f64().unwrap_or(f64::NAN));
-                dns_g.push(d["dns_growth_rate"].as_f64().unwrap_or(f64::NAN));
+                let rate = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
+                rel_g.push(d["after_release"]["rate"].as_f64().unwrap_or(f64::NAN));
+                rest_g.push(d["from_rest"]["rate"].as_f64().unwrap_or(f64::NAN));
                 format!(
-                    "{} ({} / {})",
+                    "{} ({} / {}, {})",
                     cell(&d["st"]),
-                    d["model_growth_rate"]
-                        .as_f64()
-                        .map_or("-".into(), |x| format!("{x:.4}")),
-                    d["dns_growth_rate"]
-                        .as_f64()
-                        .map_or("-".into(), |x| format!("{x:.4}"))
+                    rate(&d["model_growth_rate"]),
+                    rate(&d["after_release"]["rate"]),
+                    rate(&d["from_rest"]["rate"])
                 )
             })
             .collect();
@@ -389,26 +430,30 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 .unzip()
         };
         let (a, b) = pts(&model_g);
-        let (c, d) = pts(&dns_g);
+        let (c, d) = pts(&rel_g);
+        let (e, f) = pts(&rest_g);
         lines(
             &dir.join("envelope_growth.png"),
-            "Unstable modes: growth rate of the models' poles and of the tones from rest (DNS)",
+            "Unstable modes: growth rate of the models' poles and of the tones in the DNS",
             "M",
             "growth rate (per D/a_inf)",
             false,
             false,
             &[
                 Curve::new("model poles", a, b),
-                Curve::new("DNS, tone from rest", c, d),
+                Curve::new("DNS, after release", c, d),
+                Curve::new("DNS, from rest", e, f),
             ],
         )?;
         files.push("envelope_growth.png".into());
     }
+    let release = release_t(ch);
     md.push_str(&format!(
         "\nThe uncertainty is the nu-gap between the model and the one identified from the \
          held-out record at the same Mach number. DNS growth: the tone's Hann-weighted complex envelope (4 \
-         periods, or 3 over the spacing to the next unstable tone) in the open-loop run from rest, ln|envelope| fitted from 0.3% to 10% of its \
-         saturated level.\n\nFiles: {}",
+         periods, or 3 over the spacing to the next unstable tone), ln|envelope| fitted from 0.3% to 10% of its \
+         saturated level, after the release (the flow held by its regulator, then {release} time units open loop, the first window left out) \
+         and from rest (the open-loop run from the initial flow).\n\nFiles: {}",
         files.join(", ")
     ));
     let out = json!({"machs": machs, "models": rows});
