@@ -365,13 +365,17 @@ fn check_envelope(s: &Value, out: &Path) {
         // Every held point's flow was released from its regulator.
         let m = num(&r["mach"], "mach");
         assert!(
-            out.join(format!("runs/envelope-release-M{m}/probes.h5")).exists(),
+            out.join(format!("runs/envelope-release-M{m}/probes.h5"))
+                .exists(),
             "{r}"
         );
         for d in r["dns_growth"].as_array().unwrap() {
             for k in ["after_release", "from_rest"] {
                 let g = &d[k];
-                assert!(g.is_null() || num(&g["rate"], "rate").is_finite(), "{k}: {d}");
+                assert!(
+                    g.is_null() || num(&g["rate"], "rate").is_finite(),
+                    "{k}: {d}"
+                );
             }
         }
     }

@@ -238,7 +238,7 @@ fn emitted_jobs_run_on_a_real_slurm_cluster_as_locally() {
 
     // The first job cancelled once its runs have written a checkpoint.
     let ids = submit(&p("sl-tiny"));
-    assert_eq!(ids.len(), 12);
+    assert_eq!(ids.len(), 16);
     let ckpt = p("tiny-slurm").join("runs/open-M0.6/checkpoint.h5");
     let t_wait = Instant::now();
     while !ckpt.exists() {

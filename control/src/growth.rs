@@ -143,12 +143,14 @@ pub fn tone_growth(
     // grows exponentially is fitted whole.
     let (rate, r2, span) = fitted(0..amp.len());
     let grew = amp[amp.len() - 1] / amp[0];
-    Ok((rate > 0.0 && r2 >= opt.min_r2 && grew >= 2.0).then_some(ToneGrowth {
-        rate,
-        r2,
-        span,
-        saturated_amplitude: None,
-    }))
+    Ok(
+        (rate > 0.0 && r2 >= opt.min_r2 && grew >= 2.0).then_some(ToneGrowth {
+            rate,
+            r2,
+            span,
+            saturated_amplitude: None,
+        }),
+    )
 }
 
 /// Least-squares slope of (t, v) and its coefficient of determination.

@@ -211,10 +211,19 @@ mod tests {
             Path::new("D/runs/open-M0.6/probes.h5")
         );
         assert_eq!(run_names::linearity("lin", 0.02, "u1"), "lin-2e-2-u1");
-        assert_eq!(f.envelope_model(0.45, 10, "heldout"), "envelope-heldout-M0.45-10.h5");
+        assert_eq!(
+            f.envelope_model(0.45, 10, "heldout"),
+            "envelope-heldout-M0.45-10.h5"
+        );
         assert_eq!(f.envelope_regulator(0.5), "envelope-regulator-M0.5.h5");
-        assert_eq!(run_names::envelope_record(0.45, true), "envelope-held-M0.45");
-        assert_eq!(run_names::envelope_check(0.5, 0.45), "envelope-check-M0.5-M0.45");
+        assert_eq!(
+            run_names::envelope_record(0.45, true),
+            "envelope-held-M0.45"
+        );
+        assert_eq!(
+            run_names::envelope_check(0.5, 0.45),
+            "envelope-check-M0.5-M0.45"
+        );
         assert_eq!(run_names::envelope_release(0.45), "envelope-release-M0.45");
         assert_eq!(run_names::linearity("rlin", 0.02, "zero"), "rlin-zero");
     }

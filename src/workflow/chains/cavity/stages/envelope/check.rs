@@ -4,9 +4,9 @@
 //! as they are (stable at the noise level, peak reduction and its 95%
 //! interval).
 
-use super::super::super::runs::{Run, Start};
 use super::super::super::Chain;
 use super::super::super::files::run_names;
+use super::super::super::runs::{Run, Start};
 use super::super::closed::outcome_of;
 use super::{FAMILY_JSON, not_run, read_json_file};
 use crate::workflow::chains::StageResult;

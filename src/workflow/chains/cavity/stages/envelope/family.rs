@@ -51,8 +51,7 @@ impl Candidate {
             .filter(|c| c.certified)
             .map(|c| c.margin - c.uncertainty)
             .fold(f64::INFINITY, f64::min)
-            .min(1.0)
-            .max(0.0)
+            .clamp(0.0, 1.0)
     }
 }
 
@@ -163,10 +162,10 @@ fn assign(
                 .filter(|&c| cands[c].certs[i].stable)
                 .max_by(|&a, &c| b(a).total_cmp(&b(c)))
         });
-        if let Some(c) = c {
-            if !family.contains(&c) {
-                family.push(c);
-            }
+        if let Some(c) = c
+            && !family.contains(&c)
+        {
+            family.push(c);
         }
         pick_of.push((m, c));
     }
@@ -181,10 +180,10 @@ fn assign(
             };
             let d = |c: usize| (pts[cands[c].at].mach - *m).abs();
             *pick = pool.into_iter().min_by(|&a, &c| d(a).total_cmp(&d(c)));
-            if let Some(c) = *pick {
-                if !family.contains(&c) {
-                    family.push(c);
-                }
+            if let Some(c) = *pick
+                && !family.contains(&c)
+            {
+                family.push(c);
             }
         }
     }

@@ -137,9 +137,9 @@ pub(crate) fn write_json_file(dir: &Path, name: &str, v: &Value) -> Result<()> {
 /// as text and as a system at the chain's dt.
 pub(crate) fn stage10_weight(ch: &Chain, dir: &Path) -> Result<(f64, String)> {
     let s = read_json_file(dir, "summary.json")?;
-    let gain = s["robust"]["design"]["weight_gain"]
-        .as_f64()
-        .context("summary.json has no robust.design.weight_gain (stage `robust` with robust = true)")?;
+    let gain = s["robust"]["design"]["weight_gain"].as_f64().context(
+        "summary.json has no robust.design.weight_gain (stage `robust` with robust = true)",
+    )?;
     Ok((gain, ch.s.robust_weight.as_str().to_string()))
 }
 

@@ -17,8 +17,8 @@
 //!    both models against both records' spectral estimates.
 
 use super::super::super::cases::Shape;
-use super::super::super::runs::{Run, Start};
 use super::super::super::files::{Pass, run_names};
+use super::super::super::runs::{Run, Start};
 use super::super::super::settings::RefineForcing;
 use super::super::super::{Chain, forcing_std};
 use super::super::closed::{closed_runs, outcome_of};
@@ -64,13 +64,12 @@ fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     ch.run_all(dir, more)
 }
 
-/// Which regulator holds each Mach number: (regulator file, holding run)
-/// or None, with the evidence (final RMS over the noise std of each tried).
-fn holders(
-    ch: &Chain,
-    dir: &Path,
-    machs: &[f64],
-) -> Result<Vec<(Option<(String, String)>, Value)>> {
+/// The regulator that holds a Mach number (file, holding run) or None,
+/// with the evidence (final RMS over the noise std of each tried).
+type Holder = (Option<(String, String)>, Value);
+
+/// Which regulator holds each Mach number.
+fn holders(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<Vec<Holder>> {
     let runs = machs
         .iter()
         .map(|&m| -> Result<Run> {
@@ -108,7 +107,9 @@ fn holders(
         let l = outcome_of(ch, dir, m, &run_names::closed(m))?.0;
         ev["lqg"] =
             json!({"stable": l.stable, "final_rms_over_noise_std": l.final_rms_over_noise_std});
-        let h = l.stable.then(|| (ch.files.lqg(Pass::Final), run_names::closed(m)));
+        let h = l
+            .stable
+            .then(|| (ch.files.lqg(Pass::Final), run_names::closed(m)));
         out.push((h, ev));
     }
     Ok(out)
@@ -116,12 +117,7 @@ fn holders(
 
 /// Each held Mach number's flow released from its regulator: open loop
 /// from the holding run's end, `envelope_release_t` long.
-fn release_runs(
-    ch: &Chain,
-    dir: &Path,
-    machs: &[f64],
-    held: &[(Option<(String, String)>, Value)],
-) -> Result<()> {
+fn release_runs(ch: &Chain, dir: &Path, machs: &[f64], held: &[Holder]) -> Result<()> {
     let mut runs = Vec::new();
     for (&m, (h, _)) in machs.iter().zip(held) {
         let Some((_, from)) = h else { continue };
@@ -193,9 +189,7 @@ fn tone_rate(y: &[f64], dt: f64, f: f64, modes: &[[f64; 3]], skip_window: bool) 
         .map(|o| (o[0] - f).abs())
         .filter(|d| *d > 1e-12)
         .fold(f64::INFINITY, f64::min);
-    let window = (4.0 / f)
-        .max(3.0 / spacing)
-        .min(y.len() as f64 * dt / 4.0);
+    let window = (4.0 / f).max(3.0 / spacing).min(y.len() as f64 * dt / 4.0);
     let skip = if skip_window {
         ((window / dt).round() as usize).min(y.len())
     } else {
@@ -286,8 +280,10 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
             let best = [&release, &rest]
                 .into_iter()
                 .find_map(|r| r["rate"].as_f64());
-            Ok(json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
-                      "after_release": release, "from_rest": rest}))
+            Ok(
+                json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
+                      "after_release": release, "from_rest": rest}),
+            )
         })
         .collect::<Result<_>>()?;
     let gap = nu_gap(&model.sys, &held_model.sys)?;
@@ -368,7 +364,8 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         order(ch),
     );
     let mut files = vec![MODELS_JSON.to_string()];
-    let (mut mx, mut model_g, mut rel_g, mut rest_g) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut mx, mut model_g, mut rel_g, mut rest_g) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (&m, (h, ev)) in machs.iter().zip(&held) {
         let mut row = match h {
             None => json!({"mach": m, "held_by": null,
