@@ -202,6 +202,7 @@ impl Chain {
     }
 }
 
+// long: the stage list, one entry per stage in run order; a table reads best whole.
 pub fn stages() -> Vec<Stage<Chain>> {
     vec![
         Stage {

@@ -263,6 +263,7 @@ pub struct Settings {
 }
 
 impl Default for Settings {
+    // long: one default per key, in the struct's order.
     fn default() -> Self {
         Settings {
             machs: vec![0.4, 0.5, 0.6, 0.7, 0.8],

@@ -14,15 +14,14 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::path::Path;
 
-pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    if !ch.s.envelope || !ch.s.robust {
-        return Ok(not_run());
-    }
+/// Every claim of the family: (regulator file, its design Mach, the
+/// claimed Mach, whether it is certified there).
+fn claims(dir: &Path) -> Result<Vec<Claim>> {
     let fam = read_json_file(dir, FAMILY_JSON)?;
     let regs = fam["regulators"]
         .as_array()
         .context("envelope_family.json: regulators")?;
-    let mut todo: Vec<(String, f64, f64, bool)> = Vec::new();
+    let mut todo: Vec<Claim> = Vec::new();
     for r in regs {
         let file = r["file"].as_str().context("a regulator without a file")?;
         let design = r["design_mach"]
@@ -46,6 +45,16 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ));
         }
     }
+    Ok(todo)
+}
+
+type Claim = (String, f64, f64, bool);
+
+pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.envelope || !ch.s.robust {
+        return Ok(not_run());
+    }
+    let todo = claims(dir)?;
     let runs = todo
         .iter()
         .map(|(file, design, m, _)| -> Result<Run> {

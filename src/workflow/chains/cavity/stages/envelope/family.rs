@@ -144,14 +144,7 @@ fn assign(
             pick_of.push((m, Some(c)));
             continue;
         }
-        let best_b = (0..cands.len()).map(b).fold(0.0, f64::max);
-        uncertifiable.push(json!({"mach": m, "evidence": {
-            "unstable_poles": pts[i].unstable,
-            "least_uncertainty_over_gains": gains.iter().map(|g| g.2[i]).fold(1.0, f64::min),
-            "largest_margin_of_any_candidate": best_b,
-            "why": if best_b <= 0.0 { "no candidate's loop with this model is stable" }
-                   else { "the margin b(P W, Ks) of every candidate is at most the measured uncertainty" },
-        }}));
+        uncertifiable.push(json!({"mach": m, "evidence": evidence(pts, i, cands, gains)}));
         let stable_member = family
             .iter()
             .copied()
@@ -169,8 +162,47 @@ fn assign(
         }
         pick_of.push((m, c));
     }
-    // No model, or no stable loop anywhere: the member designed nearest (a
-    // candidate designed nearest if the family is still empty).
+    fill_nearest(pts, cands, &mut family, &mut pick_of);
+    let claims = family
+        .iter()
+        .map(|&c| {
+            pick_of
+                .iter()
+                .filter(|(_, p)| *p == Some(c))
+                .map(|(m, _)| *m)
+                .collect()
+        })
+        .collect();
+    (family, claims, uncertifiable)
+}
+
+/// Why no candidate certifies point `i`: its unstable poles, the least
+/// uncertainty any gain measures, the largest margin of any candidate.
+fn evidence(
+    pts: &[Point],
+    i: usize,
+    cands: &[Candidate],
+    gains: &[(f64, StateSpace, Vec<f64>)],
+) -> Value {
+    let best_b = cands.iter().map(|c| c.certs[i].margin).fold(0.0, f64::max);
+    json!({
+        "unstable_poles": pts[i].unstable,
+        "least_uncertainty_over_gains": gains.iter().map(|g| g.2[i]).fold(1.0, f64::min),
+        "largest_margin_of_any_candidate": best_b,
+        "why": if best_b <= 0.0 { "no candidate's loop with this model is stable" }
+               else { "the margin b(P W, Ks) of every candidate is at most the measured uncertainty" },
+    })
+}
+
+/// Points with no model, or no stable loop anywhere, get the member
+/// designed nearest (a candidate designed nearest if the family is still
+/// empty), which joins the family.
+fn fill_nearest(
+    pts: &[Point],
+    cands: &[Candidate],
+    family: &mut Vec<usize>,
+    pick_of: &mut [(f64, Option<usize>)],
+) {
     for (m, pick) in pick_of.iter_mut() {
         if pick.is_none() {
             let pool: Vec<usize> = if family.is_empty() {
@@ -187,17 +219,64 @@ fn assign(
             }
         }
     }
-    let claims = family
+}
+
+/// Each gain's weight and the uncertainty it measures at every point.
+fn gain_weights(
+    ch: &Chain,
+    pts: &[Point],
+    base: &StateSpace,
+) -> Result<Vec<(f64, StateSpace, Vec<f64>)>> {
+    ch.s.envelope_gains
         .iter()
-        .map(|&c| {
-            pick_of
+        .map(|&g| -> Result<(f64, StateSpace, Vec<f64>)> {
+            let w = base.scaled(g);
+            let unc = pts
                 .iter()
-                .filter(|(_, p)| *p == Some(c))
-                .map(|(m, _)| *m)
-                .collect()
+                .map(|p| Ok(weighted_nu_gap(&p.model, &p.held_out, &w)?.value))
+                .collect::<Result<Vec<f64>>>()?;
+            Ok((g, w, unc))
         })
+        .collect()
+}
+
+/// Writes a family member's regulator file; its summary row and table row.
+fn write_member(
+    ch: &Chain,
+    dir: &Path,
+    pts: &[Point],
+    c: &Candidate,
+    claims: &[f64],
+    (base, wtext): (&StateSpace, &str),
+) -> Result<(Value, String, String)> {
+    let p = &pts[c.at];
+    let file = ch.files.envelope_regulator(p.mach);
+    let model = ModelFile::read(dir.join(&p.model_file))?;
+    let w = base.scaled(c.gain);
+    robust_controller_file(
+        &c.ls,
+        &options(&w, ch.s.robust_gamma_factor),
+        &format!("{} x ({wtext})", c.gain),
+        p.model_file.clone(),
+        &model,
+    )
+    .write(dir.join(&file))?;
+    let certified: Vec<f64> = pts
+        .iter()
+        .zip(&c.certs)
+        .filter(|(_, x)| x.certified)
+        .map(|(p, _)| p.mach)
         .collect();
-    (family, claims, uncertifiable)
+    let md = format!(
+        "| {} | {:.3} | {:.3} | {:?} | {:?} |\n",
+        p.mach, c.gain, c.ls.b, certified, claims
+    );
+    let row = json!({"file": file, "design_mach": p.mach, "weight_gain": c.gain,
+        "b": c.ls.b, "b_max": c.ls.b_max(), "gamma_min": c.ls.gamma_min,
+        "controller_states": c.ls.controller.n_states(),
+        "certified_machs": certified, "claims": claims,
+        "by_mach": pts.iter().zip(&c.certs).map(|(p, x)| cert_json(p, x)).collect::<Vec<_>>()});
+    Ok((row, md, file))
 }
 
 fn cert_json(p: &Point, c: &Certificate) -> Value {
@@ -213,19 +292,7 @@ pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let pts = points(dir)?;
     let (_, wtext) = stage10_weight(ch, dir)?;
     let base = parse_weight(&wtext, ch.sample_dt).context("[reproduce] robust_weight")?;
-    // Each gain's weight and the uncertainty it measures at every point.
-    let gains =
-        ch.s.envelope_gains
-            .iter()
-            .map(|&g| -> Result<(f64, StateSpace, Vec<f64>)> {
-                let w = base.scaled(g);
-                let unc = pts
-                    .iter()
-                    .map(|p| Ok(weighted_nu_gap(&p.model, &p.held_out, &w)?.value))
-                    .collect::<Result<Vec<f64>>>()?;
-                Ok((g, w, unc))
-            })
-            .collect::<Result<Vec<_>>>()?;
+    let gains = gain_weights(ch, &pts, &base)?;
     let cands: Vec<Candidate> = (0..pts.len())
         .map(|i| candidate(ch, &pts, i, &gains))
         .collect::<Result<Vec<_>>>()?
@@ -251,35 +318,9 @@ pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
         if fam.exact { "exhaustive" } else { "greedy" }
     );
     for (c, cl) in family.iter().zip(&claims) {
-        let p = &pts[c.at];
-        let file = ch.files.envelope_regulator(p.mach);
-        let model = ModelFile::read(dir.join(&p.model_file))?;
-        let w = base.scaled(c.gain);
-        robust_controller_file(
-            &c.ls,
-            &options(&w, ch.s.robust_gamma_factor),
-            &format!("{} x ({wtext})", c.gain),
-            p.model_file.clone(),
-            &model,
-        )
-        .write(dir.join(&file))?;
-        let certified: Vec<f64> = pts
-            .iter()
-            .zip(&c.certs)
-            .filter(|(_, x)| x.certified)
-            .map(|(p, _)| p.mach)
-            .collect();
-        md.push_str(&format!(
-            "| {} | {:.3} | {:.3} | {:?} | {:?} |\n",
-            p.mach, c.gain, c.ls.b, certified, cl
-        ));
-        regs.push(
-            json!({"file": file, "design_mach": p.mach, "weight_gain": c.gain,
-            "b": c.ls.b, "b_max": c.ls.b_max(), "gamma_min": c.ls.gamma_min,
-            "controller_states": c.ls.controller.n_states(),
-            "certified_machs": certified, "claims": cl,
-            "by_mach": pts.iter().zip(&c.certs).map(|(p, x)| cert_json(p, x)).collect::<Vec<_>>()}),
-        );
+        let (row, line, file) = write_member(ch, dir, &pts, c, cl, (&base, &wtext))?;
+        md.push_str(&line);
+        regs.push(row);
         files.push(file);
     }
     if !uncertifiable.is_empty() {

@@ -120,19 +120,50 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "envelope_nu_gap_weighted.png".to_string(),
         ]);
     }
-    // The measured uncertainty at each point.
-    let mut unc = Vec::new();
-    for p in &pts {
-        let g = nu_gap(&p.model, &p.held_out)?;
-        let gw = weighted_nu_gap(&p.model, &p.held_out, &w)?;
-        unc.push(
-            json!({"mach": p.mach, "nu_gap": g.value, "weighted_nu_gap": gw.value,
+    let unc = uncertainty(&pts, &w)?;
+    let margins = chain_margins(ch, dir, &pts)?;
+    let mut md = format!(
+        "nu-gap of every pair of the envelope's models (`envelope_nu_gap.png`), and of the \
+         shaped models P W with the stage `robust` weight W = {wtext} (`envelope_nu_gap_weighted.png`): \
+         the loop sees the plant only through P W Ks, so that is the distance the margin b(P W, \
+         Ks) is compared with.\n\nPlain:\n\n{}\nWeighted:\n\n{}\n",
+        md_matrix(&labels, &plain),
+        md_matrix(&labels, &weighted)
+    );
+    md.push_str(&margins_md(&pts, &unc, &margins));
+    md.push_str(&format!("\nFiles: {}", files.join(", ")));
+    Ok(StageResult {
+        summary: json!({"envelope": {
+            "nu_gap": {"machs": pts.iter().map(|p| p.mach).collect::<Vec<_>>(),
+                       "plain": plain, "weighted": weighted, "weight": wtext,
+                       "unstable_poles": pts.iter().map(|p| p.unstable).collect::<Vec<_>>()},
+            "uncertainty": unc,
+            "chain_regulators": margins,
+        }}),
+        markdown: md,
+        files,
+    })
+}
+
+/// The measured uncertainty at each point: the nu-gap, plain and weighted,
+/// between its model and its held-out record's.
+fn uncertainty(pts: &[Point], w: &StateSpace) -> Result<Vec<Value>> {
+    pts.iter()
+        .map(|p| -> Result<Value> {
+            let g = nu_gap(&p.model, &p.held_out)?;
+            let gw = weighted_nu_gap(&p.model, &p.held_out, w)?;
+            Ok(
+                json!({"mach": p.mach, "nu_gap": g.value, "weighted_nu_gap": gw.value,
                         "winding_condition": g.winding_condition,
                         "weighted_winding_condition": gw.winding_condition,
                         "unstable_poles": p.unstable}),
-        );
-    }
-    // b(P_i, K) of the chain's regulators with every model.
+            )
+        })
+        .collect()
+}
+
+/// b(P_i, K) of the chain's regulators (loop shaping, LQG) with every model.
+fn chain_margins(ch: &Chain, dir: &Path, pts: &[Point]) -> Result<Vec<Value>> {
     let mut margins = Vec::new();
     for file in [ch.files.robust(), ch.files.lqg(Pass::Final)] {
         let k = ControllerFile::read(dir.join(&file))?.controller;
@@ -146,16 +177,13 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .collect::<Result<_>>()?;
         margins.push(json!({"regulator": file, "by_mach": rows}));
     }
-    let mut md = format!(
-        "nu-gap of every pair of the envelope's models (`envelope_nu_gap.png`), and of the \
-         shaped models P W with the stage `robust` weight W = {wtext} (`envelope_nu_gap_weighted.png`): \
-         the loop sees the plant only through P W Ks, so that is the distance the margin b(P W, \
-         Ks) is compared with.\n\nPlain:\n\n{}\nWeighted:\n\n{}\n",
-        md_matrix(&labels, &plain),
-        md_matrix(&labels, &weighted)
-    );
-    md.push_str("| M | unstable poles | uncertainty nu-gap (plain / weighted) |");
-    for m in &margins {
+    Ok(margins)
+}
+
+/// The table of unstable poles, uncertainty and margins per point.
+fn margins_md(pts: &[Point], unc: &[Value], margins: &[Value]) -> String {
+    let mut md = String::from("| M | unstable poles | uncertainty nu-gap (plain / weighted) |");
+    for m in margins {
         md.push_str(&format!(
             " b with {} |",
             m["regulator"].as_str().unwrap_or("")
@@ -173,7 +201,7 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
             unc[i]["nu_gap"].as_f64().unwrap_or(f64::NAN),
             unc[i]["weighted_nu_gap"].as_f64().unwrap_or(f64::NAN)
         ));
-        for m in &margins {
+        for m in margins {
             md.push_str(&format!(
                 " {:.3} |",
                 m["by_mach"][i]["b"].as_f64().unwrap_or(f64::NAN)
@@ -181,16 +209,5 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
         }
         md.push('\n');
     }
-    md.push_str(&format!("\nFiles: {}", files.join(", ")));
-    Ok(StageResult {
-        summary: json!({"envelope": {
-            "nu_gap": {"machs": pts.iter().map(|p| p.mach).collect::<Vec<_>>(),
-                       "plain": plain, "weighted": weighted, "weight": wtext,
-                       "unstable_poles": pts.iter().map(|p| p.unstable).collect::<Vec<_>>()},
-            "uncertainty": unc,
-            "chain_regulators": margins,
-        }}),
-        markdown: md,
-        files,
-    })
+    md
 }

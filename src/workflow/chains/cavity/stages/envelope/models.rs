@@ -207,6 +207,29 @@ fn tone_rate(y: &[f64], dt: f64, f: f64, modes: &[[f64; 3]], skip_window: bool) 
     })
 }
 
+/// The unstable modes' tones in the DNS at Mach `m`: from rest in the
+/// open-loop run, and after the holding regulator is switched off.
+fn dns_growth(ch: &Chain, dir: &Path, m: f64, modes: &[[f64; 3]]) -> Result<Vec<Value>> {
+    let open = col(&ch.record(dir, &run_names::open(m))?, "y");
+    let released = col(&ch.record(dir, &run_names::envelope_release(m))?, "y");
+    modes
+        .iter()
+        .map(|&[f, st, g]| -> Result<Value> {
+            let rest = tone_rate(&open, ch.sample_dt, f, modes, false)?;
+            let release = tone_rate(&released, ch.sample_dt, f, modes, true)?;
+            // The release starts near the noise level, far below saturation:
+            // its exponential stretch is the longer and cleaner one.
+            let best = [&release, &rest]
+                .into_iter()
+                .find_map(|r| r["rate"].as_f64());
+            Ok(
+                json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
+                      "after_release": release, "from_rest": rest}),
+            )
+        })
+        .collect()
+}
+
 /// Identifies one Mach number from its two records; the JSON row.
 fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let (t, skip) = record_t(ch);
@@ -227,33 +250,14 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let (hm, hrel, _) = plant_markov(ch, &held, p, ch.s.n_markov)?;
     let held_model = identify::model(&hm, ch.sample_dt, Order::Fixed(small))?;
     let src = |h| ch.files.record_name(&run_names::envelope_record(m, h));
-    write_model(
-        &dir.join(ch.files.envelope_model(m, big, "model")),
-        &large,
-        &markov,
-        method,
-        &src(false),
-        y_mean,
-        p,
-    )?;
-    write_model(
-        &dir.join(ch.files.envelope_model(m, small, "model")),
-        &model,
-        &markov,
-        method,
-        &src(false),
-        y_mean,
-        p,
-    )?;
-    write_model(
-        &dir.join(ch.files.envelope_model(m, small, "heldout")),
-        &held_model,
-        &hm,
-        method,
-        &src(true),
-        y_mean,
-        p,
-    )?;
+    for (n, what, id, mk, h) in [
+        (big, "model", &large, &markov, false),
+        (small, "model", &model, &markov, false),
+        (small, "heldout", &held_model, &hm, true),
+    ] {
+        let file = dir.join(ch.files.envelope_model(m, n, what));
+        write_model(&file, id, mk, method, &src(h), y_mean, p)?;
+    }
     let band = band_at(ch, m, t - skip);
     let labelled = [
         (format!("{big}"), &large.sys),
@@ -266,26 +270,7 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
             .unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
     };
     let modes = unstable_modes(&model.sys, ch, m)?;
-    // The same tones in the DNS: from rest in the open-loop run, and after
-    // the holding regulator is switched off (from the held state).
-    let open = col(&ch.record(dir, &run_names::open(m))?, "y");
-    let released = col(&ch.record(dir, &run_names::envelope_release(m))?, "y");
-    let dns: Vec<Value> = modes
-        .iter()
-        .map(|&[f, st, g]| -> Result<Value> {
-            let rest = tone_rate(&open, ch.sample_dt, f, &modes, false)?;
-            let release = tone_rate(&released, ch.sample_dt, f, &modes, true)?;
-            // The release starts near the noise level, far below saturation:
-            // its exponential stretch is the longer and cleaner one.
-            let best = [&release, &rest]
-                .into_iter()
-                .find_map(|r| r["rate"].as_f64());
-            Ok(
-                json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
-                      "after_release": release, "from_rest": rest}),
-            )
-        })
-        .collect::<Result<_>>()?;
+    let dns = dns_growth(ch, dir, m, &modes)?;
     let gap = nu_gap(&model.sys, &held_model.sys)?;
     Ok(json!({
         "mach": m,
@@ -306,33 +291,29 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     }))
 }
 
-pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    if !ch.s.envelope || !ch.s.robust {
-        return Ok(not_run());
-    }
-    let machs = grid(ch);
-    open_runs(ch, dir, &machs)?;
-    let held = holders(ch, dir, &machs)?;
-    release_runs(ch, dir, &machs, &held)?;
-    let (table, std) = forcing_shape(ch, dir)?;
+/// The identification and held-out records of every held Mach number, in
+/// its holder's loop, with the final identification's forcing.
+fn forcing_runs(
+    ch: &Chain,
+    dir: &Path,
+    machs: &[f64],
+    held: &[Holder],
+    forcing: (&[(f64, f64)], f64),
+) -> Result<()> {
+    let (table, std) = forcing;
     let shape = if table.is_empty() {
         Shape::Bands
     } else {
-        Shape::Table(&table)
+        Shape::Table(table)
     };
     let (t, _) = record_t(ch);
-    let seed = if ch.s.validation_seed != 0 {
-        ch.s.validation_seed
-    } else {
-        41
-    };
     let mut runs = Vec::new();
-    for (&m, (h, _)) in machs.iter().zip(&held) {
+    for (&m, (h, _)) in machs.iter().zip(held) {
         let Some((file, from)) = h else { continue };
-        for (held_out, s) in [(false, 21), (true, seed)] {
-            // On at `nugap_lqg_t_on`, as stage `nu_gap`'s forcing runs (an open
-            // stretch first: on the tiny case OCID on a regulator-held loop
-            // alone overflowed).
+        for (held_out, s) in [(false, 21), (true, held_out_seed(ch))] {
+            // On at `nugap_lqg_t_on`, as stage `nu_gap`'s forcing runs (an
+            // open stretch first: on the tiny case OCID on a regulator-held
+            // loop alone overflowed).
             let mut c = ch.actuated_control(dir, file, ch.s.nugap_lqg_t_on)?;
             c.insert(
                 "forcing".into(),
@@ -345,15 +326,122 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
             });
         }
     }
-    ch.run_all(dir, runs)?;
-    let mut rows = Vec::new();
+    ch.run_all(dir, runs)
+}
+
+/// The held-out record's forcing seed: `validation_seed`, else 41.
+fn held_out_seed(ch: &Chain) -> u64 {
+    if ch.s.validation_seed != 0 {
+        ch.s.validation_seed
+    } else {
+        41
+    }
+}
+
+/// The growth rates of every unstable mode of the rows, by Mach number:
+/// (Mach, model, after release, from rest); NaN where the DNS gave none.
+fn growth_points(rows: &[Value]) -> Vec<[f64; 4]> {
+    let rate = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    rows.iter()
+        .flat_map(|r| {
+            let m = rate(&r["mach"]);
+            r["dns_growth"]
+                .as_array()
+                .cloned()
+                .unwrap_or_default()
+                .into_iter()
+                .map(move |d| {
+                    [
+                        m,
+                        rate(&d["model_growth_rate"]),
+                        rate(&d["after_release"]["rate"]),
+                        rate(&d["from_rest"]["rate"]),
+                    ]
+                })
+        })
+        .collect()
+}
+
+/// `envelope_growth.png`: the models' unstable poles against the DNS.
+fn growth_figure(dir: &Path, rows: &[Value]) -> Result<bool> {
+    let g = growth_points(rows);
+    if g.is_empty() {
+        return Ok(false);
+    }
+    let curve = |label: &str, k: usize| {
+        let (x, y): (Vec<f64>, Vec<f64>) = g
+            .iter()
+            .filter(|p| p[k].is_finite())
+            .map(|p| (p[0], p[k]))
+            .unzip();
+        Curve::new(label, x, y)
+    };
+    lines(
+        &dir.join("envelope_growth.png"),
+        "Unstable modes: growth rate of the models' poles and of the tones in the DNS",
+        "M",
+        "growth rate (per D/a_inf)",
+        false,
+        false,
+        &[
+            curve("model poles", 1),
+            curve("DNS, after release", 2),
+            curve("DNS, from rest", 3),
+        ],
+    )?;
+    Ok(true)
+}
+
+/// One Mach number's row of the stage's table.
+fn md_row(ch: &Chain, row: &Value) -> String {
+    let cell = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    let rate = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
+    let fig = &row["fig5"];
+    let modes: Vec<String> = row["dns_growth"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|d| {
+            format!(
+                "{} ({} / {}, {})",
+                cell(&d["st"]),
+                rate(&d["model_growth_rate"]),
+                rate(&d["after_release"]["rate"]),
+                rate(&d["from_rest"]["rate"])
+            )
+        })
+        .collect();
+    format!(
+        "| {} | {} | {} | {} / {} | {} | {} | {} |\n",
+        row["mach"],
+        row["held_by"].as_str().unwrap_or("none"),
+        row["relative_residual"]
+            .as_f64()
+            .map_or("-".into(), |x| format!("{x:.3}")),
+        cell(&fig["identification"]["estimate"]["fraction_coherent"]),
+        cell(&fig["held_out"]["estimate"]["fraction_coherent"]),
+        cell(&fig["held_out"][format!("{}", order(ch))]["median_magnitude_error"]),
+        if modes.is_empty() {
+            "none".into()
+        } else {
+            modes.join("; ")
+        },
+        cell(&row["uncertainty_nu_gap"]),
+    )
+}
+
+/// The stage's text: what was done, the table, how the figures are made.
+fn markdown(ch: &Chain, rows: &[Value], forcing: (&[(f64, f64)], f64), files: &[String]) -> String {
+    let (table, std) = forcing;
+    let (t, _) = record_t(ch);
     let mut md = format!(
         "Models at every grid Mach number, identified in the loop of a regulator that holds it \
          (the loop-shaping regulator {}, else the LQG {}), records of {t} time units (seed 21 \
-         and {seed}), forcing std {std:e} ({}); OCID + ERA at {} and {} states (actuator and \
+         and {}), forcing std {std:e} ({}); OCID + ERA at {} and {} states (actuator and \
          flow).\n\n| M | held by | OCID residual | Fig. 5 coherent (id / held-out) | {}-state error (held-out) | unstable modes: St (model growth / DNS growth after release, from rest) | uncertainty nu-gap |\n|---|---|---|---|---|---|---|\n",
         ch.files.robust(),
         ch.files.lqg(Pass::Final),
+        held_out_seed(ch),
         if table.is_empty() {
             "the bands"
         } else {
@@ -363,9 +451,35 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         order(ch),
         order(ch),
     );
+    for row in rows {
+        md.push_str(&md_row(ch, row));
+    }
+    md.push_str(&format!(
+        "\nThe uncertainty is the nu-gap between the model and the one identified from the \
+         held-out record at the same Mach number. DNS growth: the tone's Hann-weighted complex \
+         envelope (4 periods, or 3 over the spacing to the next unstable tone), ln|envelope| \
+         fitted from 0.3% to 10% of its saturated level (the whole record when it ends before \
+         saturation), after the release (the flow held by its regulator, then {} time units \
+         open loop, the first window left out) and from rest (the open-loop run from the \
+         initial flow).\n\nFiles: {}",
+        release_t(ch),
+        files.join(", ")
+    ));
+    md
+}
+
+pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    if !ch.s.envelope || !ch.s.robust {
+        return Ok(not_run());
+    }
+    let machs = grid(ch);
+    open_runs(ch, dir, &machs)?;
+    let held = holders(ch, dir, &machs)?;
+    release_runs(ch, dir, &machs, &held)?;
+    let (table, std) = forcing_shape(ch, dir)?;
+    forcing_runs(ch, dir, &machs, &held, (&table, std))?;
+    let mut rows = Vec::new();
     let mut files = vec![MODELS_JSON.to_string()];
-    let (mut mx, mut model_g, mut rel_g, mut rest_g) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (&m, (h, ev)) in machs.iter().zip(&held) {
         let mut row = match h {
             None => json!({"mach": m, "held_by": null,
@@ -375,42 +489,6 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         };
         row["held_by"] = json!(h.as_ref().map(|(f, _)| f.clone()));
         row["hold_evidence"] = ev.clone();
-        let cell = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
-        let fig = &row["fig5"];
-        let modes = row["dns_growth"].as_array().cloned().unwrap_or_default();
-        let modes_text: Vec<String> = modes
-            .iter()
-            .map(|d| {
-                mx.push(m);
-                model_g.push(d["model_growth_rate"].as_f64().unwrap_or(f64::NAN));
-                let rate = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
-                rel_g.push(d["after_release"]["rate"].as_f64().unwrap_or(f64::NAN));
-                rest_g.push(d["from_rest"]["rate"].as_f64().unwrap_or(f64::NAN));
-                format!(
-                    "{} ({} / {}, {})",
-                    cell(&d["st"]),
-                    rate(&d["model_growth_rate"]),
-                    rate(&d["after_release"]["rate"]),
-                    rate(&d["from_rest"]["rate"])
-                )
-            })
-            .collect();
-        md.push_str(&format!(
-            "| {m} | {} | {} | {} / {} | {} | {} | {} |\n",
-            h.as_ref().map_or("none".into(), |(f, _)| f.clone()),
-            row["relative_residual"]
-                .as_f64()
-                .map_or("-".into(), |x| format!("{x:.3}")),
-            cell(&fig["identification"]["estimate"]["fraction_coherent"]),
-            cell(&fig["held_out"]["estimate"]["fraction_coherent"]),
-            cell(&fig["held_out"][format!("{}", order(ch))]["median_magnitude_error"]),
-            if modes_text.is_empty() {
-                "none".into()
-            } else {
-                modes_text.join("; ")
-            },
-            cell(&row["uncertainty_nu_gap"]),
-        ));
         for k in ["model_file", "large_model_file", "held_out_model_file"] {
             if let Some(f) = row[k].as_str() {
                 files.push(f.to_string());
@@ -418,41 +496,10 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
         }
         rows.push(row);
     }
-    if !mx.is_empty() {
-        let pts = |y: &[f64]| -> (Vec<f64>, Vec<f64>) {
-            mx.iter()
-                .zip(y)
-                .filter(|(_, v)| v.is_finite())
-                .map(|(a, b)| (*a, *b))
-                .unzip()
-        };
-        let (a, b) = pts(&model_g);
-        let (c, d) = pts(&rel_g);
-        let (e, f) = pts(&rest_g);
-        lines(
-            &dir.join("envelope_growth.png"),
-            "Unstable modes: growth rate of the models' poles and of the tones in the DNS",
-            "M",
-            "growth rate (per D/a_inf)",
-            false,
-            false,
-            &[
-                Curve::new("model poles", a, b),
-                Curve::new("DNS, after release", c, d),
-                Curve::new("DNS, from rest", e, f),
-            ],
-        )?;
+    if growth_figure(dir, &rows)? {
         files.push("envelope_growth.png".into());
     }
-    let release = release_t(ch);
-    md.push_str(&format!(
-        "\nThe uncertainty is the nu-gap between the model and the one identified from the \
-         held-out record at the same Mach number. DNS growth: the tone's Hann-weighted complex envelope (4 \
-         periods, or 3 over the spacing to the next unstable tone), ln|envelope| fitted from 0.3% to 10% of its \
-         saturated level, after the release (the flow held by its regulator, then {release} time units open loop, the first window left out) \
-         and from rest (the open-loop run from the initial flow).\n\nFiles: {}",
-        files.join(", ")
-    ));
+    let md = markdown(ch, &rows, (&table, std), &files);
     let out = json!({"machs": machs, "models": rows});
     write_json_file(dir, MODELS_JSON, &out)?;
     Ok(StageResult {
