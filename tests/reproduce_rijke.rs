@@ -85,6 +85,7 @@ fn rijke_chain_stabilizes_all_three_lengths_and_resumes() {
         assert_eq!(r["lqg_stable"], Value::Bool(true), "{r}");
         assert!(r["phase_shift_stable"].is_boolean(), "{r}");
     }
+    check_envelope(&s, &out);
     for f in [
         "limit_cycle.png",
         "hankel_singular_values.png",
@@ -126,7 +127,7 @@ fn rijke_chain_stabilizes_all_three_lengths_and_resumes() {
     let o = cavity(&["reproduce", &c890, "--out", &out_s, "--quick"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
-    assert_eq!(stderr.matches("skipped").count(), 9, "{stderr}");
+    assert_eq!(stderr.matches("skipped").count(), 10, "{stderr}");
     let s2: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s2["closed_loop"], s["closed_loop"]);
@@ -134,6 +135,70 @@ fn rijke_chain_stabilizes_all_three_lengths_and_resumes() {
     let o = cavity(&["reproduce", &c890, "--out", &out_s]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("another case or with other settings"));
+}
+
+/// The envelope stage on the three quick lengths: two models per length,
+/// certificates, a family of one to three loop-shaping regulators and the
+/// simulated check of each length's member. The certificate rule is
+/// checked on every row; the physics is the full run's (docs/rijke).
+fn check_envelope(s: &Value, out: &std::path::Path) {
+    use cavity_control::controller_io::ControllerFile;
+    let e = &s["envelope"];
+    assert_eq!(
+        e["lengths_mm"],
+        serde_json::json!([750.0, 890.0, 1030.0]),
+        "{e}"
+    );
+    for u in e["uncertainty"].as_array().expect("envelope.uncertainty") {
+        let g = num(&u["nu_gap"], "nu_gap");
+        assert!((0.0..=1.0).contains(&g), "{u}");
+    }
+    let regs = e["regulators"].as_array().expect("envelope.regulators");
+    assert!(!regs.is_empty() && regs.len() <= 3, "{e}");
+    let mut claimed = Vec::new();
+    for r in regs {
+        let f = ControllerFile::read(out.join(r["file"].as_str().unwrap())).unwrap();
+        assert!(f.controller.n_states() > 0);
+        for row in r["by_length"].as_array().unwrap() {
+            if row["certified"] == Value::Bool(true) {
+                assert_eq!(row["stable"], Value::Bool(true), "{row}");
+                assert!(
+                    num(&row["b"], "b") > num(&row["uncertainty"], "uncertainty"),
+                    "{row}"
+                );
+            }
+        }
+        claimed.extend(
+            r["claims_mm"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| num(v, "claim")),
+        );
+    }
+    claimed.sort_by(f64::total_cmp);
+    assert_eq!(
+        claimed,
+        vec![750.0, 890.0, 1030.0],
+        "every length claimed once: {e}"
+    );
+    let sim = e["simulation"].as_array().expect("envelope.simulation");
+    assert_eq!(sim.len(), 3);
+    for r in sim {
+        assert!(
+            r["stable"].is_boolean() && r["rms_reduction_db"].is_number(),
+            "{r}"
+        );
+    }
+    let certified: usize = regs
+        .iter()
+        .map(|r| r["certified_mm"].as_array().unwrap().len())
+        .sum();
+    let uncert = e["uncertifiable_mm"].as_array().unwrap().len();
+    assert!(
+        certified + uncert >= 3,
+        "each length certified or explained: {e}"
+    );
 }
 
 #[test]

@@ -180,7 +180,7 @@ impl Chain {
     }
 }
 
-/// The nine stages of issue 6.
+/// The stages, in run order.
 pub fn stages() -> Vec<Stage<Chain>> {
     vec![
         Stage {
@@ -235,6 +235,12 @@ pub fn stages() -> Vec<Stage<Chain>> {
             name: "nu_gap",
             title: "nu-gap from each length's identified model to the design model",
             run: stages::nu_gap,
+            width: in_process,
+        },
+        Stage {
+            name: "envelope",
+            title: "Where a loop-shaping regulator holds: certificates along the sweep and a covering family",
+            run: stages::envelope,
             width: in_process,
         },
     ]

@@ -153,6 +153,38 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })
 }
 
+/// The model of the tube at `l` mm identified in the loop of the regulator
+/// `k`: on for 0.5 s from the limit cycle, then white forcing of `std` V
+/// (seed `seed`) for `nugap_id_s`; OCID + ERA at the design order.
+pub(crate) fn identify_at(
+    ch: &Chain,
+    k: &StateSpace,
+    std: f64,
+    l: f64,
+    seed: u64,
+) -> Result<StateSpace> {
+    let mut p = ch.settled(l)?;
+    let mut c = LtiController::new(k.clone());
+    ch.record(&mut p, Some(&mut c), &Forcing::none(1), ch.samples(0.5))?;
+    let f = ch.white(std, seed, ch.s.nugap_id_s)?;
+    let ts = ch.record(&mut p, Some(&mut c), &f, ch.samples(ch.s.nugap_id_s))?;
+    let spec = IdentifySpec {
+        n_markov: Some(4 * ch.s.nugap_observer_order),
+        ..id_spec(
+            ch,
+            &format!("{l} mm"),
+            ch.s.nugap_observer_order,
+            ch.s.orders[1],
+        )
+    };
+    let mut model = identify(&ts, &spec)?.model.sys;
+    // The tube has no feedthrough (the voltage held from t_k first shows at
+    // t_k+1); OCID's D is noise, and out of band, where both models are
+    // small, it alone would set the chordal distance.
+    model.d.fill(0.0);
+    Ok(model)
+}
+
 /// Stage 9.
 pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
@@ -164,24 +196,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let results: Vec<Result<(f64, StateSpace)>> =
         ch.s.nugap_mm
             .par_iter()
-            .map(|&l| {
-                let mut p = ch.settled(l)?;
-                let mut c = LtiController::new(k.clone());
-                // Control on for 0.5 s from the limit cycle, then forcing.
-                ch.record(&mut p, Some(&mut c), &Forcing::none(1), ch.samples(0.5))?;
-                let f = ch.white(std, 31, ch.s.nugap_id_s)?;
-                let ts = ch.record(&mut p, Some(&mut c), &f, ch.samples(ch.s.nugap_id_s))?;
-                let spec = IdentifySpec {
-                    n_markov: Some(4 * ch.s.nugap_observer_order),
-                    ..id_spec(ch, &format!("{l} mm"), ch.s.nugap_observer_order, n)
-                };
-                let mut model = identify(&ts, &spec)?.model.sys;
-                // The tube has no feedthrough (the voltage held from t_k first
-                // shows at t_k+1); OCID's D is noise, and out of band, where
-                // both models are small, it alone would set the chordal distance.
-                model.d.fill(0.0);
-                Ok((l, model))
-            })
+            .map(|&l| Ok((l, identify_at(ch, &k, std, l, 31)?)))
             .collect();
     let mut models = Vec::new();
     for r in results {

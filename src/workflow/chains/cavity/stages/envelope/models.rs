@@ -22,13 +22,13 @@ use super::super::super::runs::{Run, Start};
 use super::super::super::settings::RefineForcing;
 use super::super::super::{Chain, forcing_std};
 use super::super::closed::{closed_runs, outcome_of};
-use super::super::model::{plant_markov, write_model};
+use super::super::model::id_spec;
 use super::super::open::{record_end, record_name};
 use super::{MODELS_JSON, grid, not_run, order, record_t, release_t, write_json_file};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::fit::{FitBand, estimate, figures};
-use crate::workflow::pipelines::identify;
+use crate::workflow::pipelines::identify::{self, identify};
 use crate::workflow::pipelines::record::{col, sensor_rows};
 use anyhow::{Context, Result};
 use cavity_control::era::Order;
@@ -235,29 +235,29 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
     let (t, skip) = record_t(ch);
     let [big, _] = ch.s.orders;
     let small = order(ch);
-    let read = |held: bool| -> Result<TimeSeries> {
-        Ok(sensor_rows(
-            &ch.record(dir, &run_names::envelope_record(m, held))?,
-            ch.samples(skip),
-        ))
-    };
-    let (fit, held) = (read(false)?, read(true)?);
-    let y_mean = col(&fit, "y").iter().sum::<f64>() / fit.y.nrows() as f64;
     let p = ch.s.observer_order;
-    let (markov, rel, method) = plant_markov(ch, &fit, p, ch.s.n_markov)?;
-    let large = identify::model(&markov, ch.sample_dt, Order::Fixed(big))?;
-    let model = identify::model(&markov, ch.sample_dt, Order::Fixed(small))?;
-    let (hm, hrel, _) = plant_markov(ch, &held, p, ch.s.n_markov)?;
-    let held_model = identify::model(&hm, ch.sample_dt, Order::Fixed(small))?;
+    let record = |held: bool| ch.record(dir, &run_names::envelope_record(m, held));
     let src = |h| ch.files.record_name(&run_names::envelope_record(m, h));
-    for (n, what, id, mk, h) in [
-        (big, "model", &large, &markov, false),
-        (small, "model", &model, &markov, false),
-        (small, "heldout", &held_model, &hm, true),
-    ] {
-        let file = dir.join(ch.files.envelope_model(m, n, what));
-        write_model(&file, id, mk, method, &src(h), y_mean, p)?;
-    }
+    let (fit_rec, held_rec) = (record(false)?, record(true)?);
+    let id = identify(&fit_rec, &id_spec(ch, &src(false), skip, p, big))?;
+    let hid = identify(&held_rec, &id_spec(ch, &src(true), skip, p, small))?;
+    let (large, model, held_model) = (
+        id.model.clone(),
+        id.at_order(Order::Fixed(small))?,
+        hid.model.clone(),
+    );
+    id.write(&dir.join(ch.files.envelope_model(m, big, "model")))?;
+    id.file_of(&model)
+        .write(dir.join(ch.files.envelope_model(m, small, "model")))?;
+    hid.write(&dir.join(ch.files.envelope_model(m, small, "heldout")))?;
+    let (rel, hrel, method) = (
+        id.relative_residual,
+        hid.relative_residual,
+        id.route.method(),
+    );
+    // The Fig. 5 estimates on the fitted part of each record.
+    let fit = sensor_rows(&fit_rec, ch.samples(skip));
+    let held = sensor_rows(&held_rec, ch.samples(skip));
     let band = band_at(ch, m, t - skip);
     let labelled = [
         (format!("{big}"), &large.sys),

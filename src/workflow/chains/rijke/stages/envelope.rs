@@ -1,0 +1,394 @@
+//! Stage `envelope`: where a loop-shaping regulator holds along the length
+//! sweep. At every length of `nugap_mm`, two models are identified in the
+//! design LQG's loop, from independent forcing records (seeds 31 and 32);
+//! their nu-gap, plain and weighted with the loop-shaping weight, is the
+//! measured uncertainty there. A loop-shaping regulator designed on each
+//! length's model (weight k, every k of `envelope_gains`) is certified at
+//! a length when its loop with that model is stable and b(P W, Ks) exceeds
+//! the uncertainty. The family is the fewest regulators whose certified
+//! sets cover every certifiable length; each member is then switched on
+//! from the limit cycle in the simulated tube at every length it claims.
+
+use super::super::outcome::outcome;
+use super::super::{Chain, controller_of, forcing_std};
+use super::sweep::identify_at;
+use crate::workflow::chains::StageResult;
+use anyhow::Result;
+use cavity_control::StateSpace;
+use cavity_control::certificate::{Certificate, Shaped, certify, cover, weighted_nu_gap};
+use cavity_control::controller_io::ControllerFile;
+use cavity_control::controllers::LtiController;
+use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, parse_weight};
+use cavity_control::nugap::nu_gap;
+use rayon::prelude::*;
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// The held-out record's forcing seed (the identification's is 31).
+const HELD_OUT_SEED: u64 = 32;
+
+/// A length's two models.
+struct Point {
+    length_mm: f64,
+    model: StateSpace,
+    held_out: StateSpace,
+}
+
+/// A loop-shaping regulator designed at one length, and its certificate at
+/// every length.
+struct Candidate {
+    at: usize,
+    gain: f64,
+    ls: LoopShaping,
+    certs: Vec<Certificate>,
+}
+
+impl Candidate {
+    fn certified(&self) -> Vec<bool> {
+        self.certs.iter().map(|c| c.certified).collect()
+    }
+    fn count(&self) -> usize {
+        self.certs.iter().filter(|c| c.certified).count()
+    }
+    /// The least margin over uncertainty where it certifies (0 if nowhere).
+    fn spare(&self) -> f64 {
+        self.certs
+            .iter()
+            .filter(|c| c.certified)
+            .map(|c| c.margin - c.uncertainty)
+            .fold(f64::INFINITY, f64::min)
+            .clamp(0.0, 1.0)
+    }
+}
+
+fn options(w: &StateSpace) -> LoopShapingOptions {
+    LoopShapingOptions {
+        weight: Some(w.clone()),
+        gamma_factor: GAMMA_FACTOR,
+        actuator: None,
+    }
+}
+
+/// gamma = 1.1 gamma_min, the cavity chain's default.
+const GAMMA_FACTOR: f64 = 1.1;
+
+/// The gains k of the weight tried: 10^-3 to 10^2, 4 per decade.
+fn gains() -> Vec<f64> {
+    (0..=20)
+        .map(|i| 10f64.powf(-3.0 + 0.25 * i as f64))
+        .collect()
+}
+
+/// Both models at every length, identified in the design LQG's loop.
+fn points(ch: &Chain, dir: &Path) -> Result<Vec<Point>> {
+    let k = controller_of(dir, ch.s.orders[1])?;
+    let std = forcing_std(dir)?;
+    ch.s.nugap_mm
+        .par_iter()
+        .map(|&l| {
+            Ok(Point {
+                length_mm: l,
+                model: identify_at(ch, &k, std, l, 31)?,
+                held_out: identify_at(ch, &k, std, l, HELD_OUT_SEED)?,
+            })
+        })
+        .collect()
+}
+
+/// The best gain's design at length `at`: most lengths certified, then the
+/// most margin to spare (None: no gain gave a loop that holds its model).
+fn candidate(
+    pts: &[Point],
+    at: usize,
+    weights: &[(f64, StateSpace, Vec<f64>)],
+) -> Result<Option<Candidate>> {
+    let mut best: Option<Candidate> = None;
+    for (g, w, unc) in weights {
+        let Ok(ls) = design(&pts[at].model, &options(w)) else {
+            continue;
+        };
+        let k = Shaped {
+            regulator: ls.controller.clone(),
+            weight: ls.weight.clone(),
+            shaped_controller: ls.shaped_controller.clone(),
+        };
+        let certs = pts
+            .iter()
+            .zip(unc)
+            .map(|(p, &u)| certify(&p.model, &k, u))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        if !certs[at].stable {
+            continue;
+        }
+        let c = Candidate {
+            at,
+            gain: *g,
+            ls,
+            certs,
+        };
+        if best
+            .as_ref()
+            .is_none_or(|b| (c.count(), c.spare()) > (b.count(), b.spare()))
+        {
+            best = Some(c);
+        }
+    }
+    Ok(best)
+}
+
+/// Each gain's weight and the uncertainty it measures at every length.
+fn weights(ch: &Chain, pts: &[Point]) -> Result<Vec<(f64, StateSpace, Vec<f64>)>> {
+    let base = parse_weight("1", ch.dt())?;
+    gains()
+        .into_iter()
+        .map(|g| -> Result<(f64, StateSpace, Vec<f64>)> {
+            let w = base.scaled(g);
+            let unc = pts
+                .iter()
+                .map(|p| Ok(weighted_nu_gap(&p.model, &p.held_out, &w)?.value))
+                .collect::<Result<Vec<f64>>>()?;
+            Ok((g, w, unc))
+        })
+        .collect()
+}
+
+/// Every length's member for the simulated check: the certifying member
+/// with the most margin to spare, else the member designed nearest.
+fn claims(pts: &[Point], cands: &[Candidate], family: &[usize]) -> Vec<Option<usize>> {
+    (0..pts.len())
+        .map(|i| {
+            let spare = |c: usize| cands[c].certs[i].margin - cands[c].certs[i].uncertainty;
+            let near = |c: usize| (pts[cands[c].at].length_mm - pts[i].length_mm).abs();
+            family
+                .iter()
+                .copied()
+                .filter(|&c| cands[c].certs[i].certified)
+                .max_by(|&a, &b| spare(a).total_cmp(&spare(b)))
+                .or_else(|| {
+                    family
+                        .iter()
+                        .copied()
+                        .min_by(|&a, &b| near(a).total_cmp(&near(b)))
+                })
+        })
+        .collect()
+}
+
+/// The family member `c` switched on from the limit cycle at length `l`.
+fn check(ch: &Chain, c: &Candidate, l: f64) -> Result<Value> {
+    let mut p = ch.settled(l)?;
+    let o = outcome(
+        ch,
+        &ch.switch_on(&mut p, LtiController::new(c.ls.controller.clone()))?,
+    );
+    Ok(
+        json!({"stable": o.stable, "rms_reduction_db": o.rms_reduction_db,
+              "time_to_noise": o.time_to_noise, "max_voltage": o.max_voltage}),
+    )
+}
+
+fn regulator_file(l: f64) -> String {
+    format!("envelope-regulator-{l:.0}mm.h5")
+}
+
+pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
+    let pts = points(ch, dir)?;
+    let ws = weights(ch, &pts)?;
+    let cands: Vec<Candidate> = (0..pts.len())
+        .map(|i| candidate(&pts, i, &ws))
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    let sets: Vec<Vec<bool>> = cands.iter().map(Candidate::certified).collect();
+    let score: Vec<f64> = cands.iter().map(Candidate::spare).collect();
+    let fam = cover(&sets, &score, MAX_REGULATORS)?;
+    let mut family = fam.chosen.clone();
+    if family.is_empty() && !cands.is_empty() {
+        // Nothing certifiable: the candidate certified most widely, so the
+        // simulated check still runs a loop-shaping regulator everywhere.
+        let rank = |c: usize| (cands[c].count(), score[c]);
+        let best = (0..cands.len())
+            .max_by(|&a, &b| {
+                let ((na, sa), (nb, sb)) = (rank(a), rank(b));
+                na.cmp(&nb).then(sa.total_cmp(&sb))
+            })
+            .unwrap_or(0);
+        family.push(best);
+    }
+    let pick = claims(&pts, &cands, &family);
+    let sim: Vec<Value> = (0..pts.len())
+        .into_par_iter()
+        .map(|i| -> Result<Value> {
+            let l = pts[i].length_mm;
+            let Some(c) = pick[i] else {
+                return Ok(json!({"length_mm": l, "regulator": null}));
+            };
+            let mut row = check(ch, &cands[c], l)?;
+            row["length_mm"] = json!(l);
+            row["regulator"] = json!(regulator_file(pts[cands[c].at].length_mm));
+            row["certified"] = json!(cands[c].certs[i].certified);
+            Ok(row)
+        })
+        .collect::<Result<_>>()?;
+    let regs = write_family(dir, &pts, &cands, &family, &pick)?;
+    let unc = uncertainty(&pts, &ws, &cands, &family)?;
+    let uncertifiable: Vec<Value> = (0..pts.len())
+        .filter(|&i| !family.iter().any(|&c| cands[c].certs[i].certified))
+        .map(|i| evidence(&pts, i, &cands, &ws))
+        .collect();
+    let md = markdown(&pts, &regs, &unc, &uncertifiable, &sim, fam.exact);
+    let files = regs
+        .iter()
+        .filter_map(|r| r["file"].as_str().map(String::from))
+        .collect();
+    Ok(StageResult {
+        summary: json!({"envelope": {
+            "lengths_mm": pts.iter().map(|p| p.length_mm).collect::<Vec<_>>(),
+            "uncertainty": unc,
+            "regulators": regs,
+            "uncertifiable_mm": uncertifiable,
+            "candidates": cands.len(),
+            "cover_exact": fam.exact,
+            "simulation": sim,
+        }}),
+        markdown: md,
+        files,
+    })
+}
+
+/// The most regulators the cover searches exhaustively (greedy beyond).
+const MAX_REGULATORS: usize = 3;
+
+/// Writes the family's regulator files; their summary rows.
+fn write_family(
+    dir: &Path,
+    pts: &[Point],
+    cands: &[Candidate],
+    family: &[usize],
+    pick: &[Option<usize>],
+) -> Result<Vec<Value>> {
+    let mut regs = Vec::new();
+    for &c in family {
+        let cand = &cands[c];
+        let l = pts[cand.at].length_mm;
+        let file = regulator_file(l);
+        let text = format!("{} x (1)", cand.gain);
+        ControllerFile::from_loop_shaping(
+            &cand.ls,
+            None,
+            GAMMA_FACTOR,
+            &text,
+            format!("the envelope's model at {l:.0} mm"),
+        )
+        .write(dir.join(&file))?;
+        let at = |f: &dyn Fn(usize) -> bool| -> Vec<f64> {
+            (0..pts.len())
+                .filter(|&i| f(i))
+                .map(|i| pts[i].length_mm)
+                .collect()
+        };
+        regs.push(
+            json!({"file": file, "design_mm": l, "weight_gain": cand.gain,
+            "b": cand.ls.b, "gamma_min": cand.ls.gamma_min,
+            "certified_mm": at(&|i| cand.certs[i].certified),
+            "claims_mm": at(&|i| pick[i] == Some(c)),
+            "by_length": pts.iter().zip(&cand.certs).map(|(p, x)| json!({
+                "length_mm": p.length_mm, "stable": x.stable, "b": x.margin,
+                "b_unshaped": x.margin_unshaped, "uncertainty": x.uncertainty,
+                "certified": x.certified})).collect::<Vec<_>>()}),
+        );
+    }
+    Ok(regs)
+}
+
+/// The measured uncertainty at each length: plain, and weighted with the
+/// first family member's weight.
+fn uncertainty(
+    pts: &[Point],
+    ws: &[(f64, StateSpace, Vec<f64>)],
+    cands: &[Candidate],
+    family: &[usize],
+) -> Result<Vec<Value>> {
+    let g = family.first().map(|&c| cands[c].gain);
+    let w = g.and_then(|g| ws.iter().find(|x| x.0 == g));
+    pts.iter()
+        .enumerate()
+        .map(|(i, p)| -> Result<Value> {
+            let plain = nu_gap(&p.model, &p.held_out)?;
+            Ok(json!({"length_mm": p.length_mm, "nu_gap": plain.value,
+                      "weighted_nu_gap": w.map(|w| w.2[i]), "weight_gain": g}))
+        })
+        .collect()
+}
+
+/// Why no candidate certifies length `i`.
+fn evidence(
+    pts: &[Point],
+    i: usize,
+    cands: &[Candidate],
+    ws: &[(f64, StateSpace, Vec<f64>)],
+) -> Value {
+    let best_b = cands.iter().map(|c| c.certs[i].margin).fold(0.0, f64::max);
+    json!({"length_mm": pts[i].length_mm, "evidence": {
+        "least_uncertainty_over_gains": ws.iter().map(|g| g.2[i]).fold(1.0, f64::min),
+        "largest_margin_of_any_candidate": best_b,
+        "why": if best_b <= 0.0 { "no candidate's loop with this model is stable" }
+               else { "the margin b(P W, Ks) of every candidate is at most the measured uncertainty" },
+    }})
+}
+
+fn markdown(
+    pts: &[Point],
+    regs: &[Value],
+    unc: &[Value],
+    uncertifiable: &[Value],
+    sim: &[Value],
+    exact: bool,
+) -> String {
+    let cell = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.3}"));
+    let mut md = format!(
+        "Two models at each length, identified in the design LQG's loop from independent \
+         forcing records (seeds 31 and {HELD_OUT_SEED}); a loop-shaping regulator on each \
+         length's model (weight k, k from 10^-3 to 10^2), certified at a length when its loop \
+         with that model is stable and b(P W, Ks) exceeds the weighted nu-gap between the two \
+         models there. Family: the fewest regulators covering every certifiable length ({}).\
+         \n\n| regulator | design (mm) | k | b | certified at (mm) | claims (mm) |\n|---|---|---|---|---|---|\n",
+        if exact { "exhaustive" } else { "greedy" }
+    );
+    for r in regs {
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r["file"].as_str().unwrap_or(""),
+            r["design_mm"],
+            cell(&r["weight_gain"]),
+            cell(&r["b"]),
+            r["certified_mm"],
+            r["claims_mm"]
+        ));
+    }
+    md.push_str(
+        "\n| length (mm) | uncertainty nu-gap (plain / weighted) | regulator | certified | stable in the simulation | rms reduction (dB) |\n|---|---|---|---|---|---|\n",
+    );
+    for ((p, u), s) in pts.iter().zip(unc).zip(sim) {
+        md.push_str(&format!(
+            "| {:.0} | {} / {} | {} | {} | {} | {} |\n",
+            p.length_mm,
+            cell(&u["nu_gap"]),
+            cell(&u["weighted_nu_gap"]),
+            s["regulator"].as_str().unwrap_or("none"),
+            s["certified"],
+            s["stable"],
+            s["rms_reduction_db"]
+                .as_f64()
+                .map_or("-".into(), |x| format!("{x:.1}"))
+        ));
+    }
+    if !uncertifiable.is_empty() {
+        md.push_str("\nUncertifiable:\n\n");
+        for u in uncertifiable {
+            md.push_str(&format!("- {} mm: {}\n", u["length_mm"], u["evidence"]));
+        }
+    }
+    md
+}
