@@ -441,9 +441,18 @@ fn check_envelope(s: &Value, out: &Path) {
         vec![0.5, 0.6],
         "every grid Mach number is claimed once"
     );
-    // The DNS check: one row per claim, with the stage-8 measures.
+    // The DNS check: one row per claim and one halfway between the two,
+    // with the closed-loop stages' measures.
     let dns = e["dns"].as_array().expect("envelope.dns");
-    assert_eq!(dns.len(), 2, "{dns:?}");
+    assert_eq!(dns.len(), 3, "{dns:?}");
+    let mid: Vec<&Value> = dns
+        .iter()
+        .filter(|r| r["between_grid_points"] == Value::Bool(true))
+        .collect();
+    assert_eq!(mid.len(), 1, "{dns:?}");
+    assert_eq!(num(&mid[0]["mach"], "mach"), 0.55);
+    assert_eq!(mid[0]["certified"], Value::Bool(false));
+    assert!(out.join("runs/open-M0.55/probes.h5").exists());
     for r in dns {
         assert!(
             r["stable"].is_boolean() && r["peak_reduction_db"].is_number(),

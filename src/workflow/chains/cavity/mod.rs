@@ -307,7 +307,7 @@ pub fn stages() -> Vec<Stage<Chain>> {
             run: stages::envelope_dns,
             width: |c: &Chain| {
                 if c.s.envelope {
-                    c.s.envelope_machs.len()
+                    2 * c.s.envelope_machs.len()
                 } else {
                     0
                 }

@@ -260,6 +260,8 @@ pub struct Settings {
     pub envelope_gains: Vec<f64>,
     pub envelope_max_regulators: usize,
     pub envelope_release_t: Option<f64>,
+    /// The DNS check also halfway between neighbouring grid points.
+    pub envelope_between: bool,
 }
 
 impl Default for Settings {
@@ -343,6 +345,7 @@ impl Default for Settings {
                 .collect(),
             envelope_max_regulators: 3,
             envelope_release_t: None,
+            envelope_between: true,
         }
     }
 }

@@ -2,7 +2,10 @@
 //! Mach number it claims, from the open-loop limit cycle as the closed-loop stages
 //! (on at `lqg_t_on`, `closed_t` long, the actuator in the loop), judged
 //! as they are (stable at the noise level, peak reduction and its 95%
-//! interval).
+//! interval). With `envelope_between` (the default), also at the Mach number
+//! halfway between each two neighbouring grid points, with the regulator
+//! that claims the lower one: no model there, so no certificate, only the
+//! DNS.
 
 use super::super::super::Chain;
 use super::super::super::files::run_names;
@@ -50,11 +53,42 @@ fn claims(dir: &Path) -> Result<Vec<Claim>> {
 
 type Claim = (String, f64, f64, bool);
 
+/// The Mach number halfway between each two neighbouring claims, with the
+/// lower one's regulator (not certified: there is no model there).
+fn between(todo: &[Claim]) -> Vec<Claim> {
+    let mut sorted = todo.to_vec();
+    sorted.sort_by(|a, b| a.2.total_cmp(&b.2));
+    sorted
+        .windows(2)
+        .map(|w| {
+            // Rounded to 1e-6 so that 0.425 is named M0.425.
+            let mid = ((w[0].2 + w[1].2) * 0.5 * 1e6).round() / 1e6;
+            (w[0].0.clone(), w[0].1, mid, false)
+        })
+        .collect()
+}
+
 pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.envelope || !ch.s.robust {
         return Ok(not_run());
     }
-    let todo = claims(dir)?;
+    let mut todo = claims(dir)?;
+    let mids = if ch.s.envelope_between {
+        between(&todo)
+    } else {
+        Vec::new()
+    };
+    // The limit cycle at each halfway Mach number.
+    let opens = mids
+        .iter()
+        .map(|c| Run {
+            name: run_names::open(c.2),
+            case: ch.case_for(c.2, ch.s.open_t, None),
+            start: Start::Fresh,
+        })
+        .collect();
+    ch.run_all(dir, opens)?;
+    todo.extend(mids.iter().cloned());
     let runs = todo
         .iter()
         .map(|(file, design, m, _)| -> Result<Run> {
@@ -79,9 +113,14 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     for (file, design, m, cert) in &sorted {
         let run = run_names::envelope_check(*design, *m);
         let (o, _) = outcome_of(ch, dir, *m, &run)?;
+        let mid = mids.iter().any(|c| c.2 == *m);
         md.push_str(&format!(
             "| {m} | {file} | {} | {} | {} | {} | {:.2} |\n",
-            if *cert { "yes" } else { "no" },
+            match (mid, *cert) {
+                (true, _) => "between (no model)",
+                (false, true) => "yes",
+                (false, false) => "no",
+            },
             if o.stable { "yes" } else { "no" },
             o.reduction_text(),
             o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
@@ -93,12 +132,14 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
             "time_to_noise": o.time_to_noise,
             "final_rms_over_noise_std": o.final_rms_over_noise_std,
+            "between_grid_points": mid,
             "run": ch.files.record_name(&run)}),
         );
     }
     md.push_str(&format!(
         "\nEach on at t = {} of a branch from the open-loop limit cycle, {} long; the measures \
-         of the closed-loop stages.",
+         of the closed-loop stages. The Mach numbers between grid points have their own \
+         open-loop run and no model: the lower neighbour's regulator, checked in the DNS only.",
         ch.s.lqg_t_on, ch.s.closed_t
     ));
     Ok(StageResult {
