@@ -78,16 +78,10 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
     } else {
         Vec::new()
     };
-    // The limit cycle at each halfway Mach number.
-    let opens = mids
-        .iter()
-        .map(|c| Run {
-            name: run_names::open(c.2),
-            case: ch.case_for(c.2, ch.s.open_t, None),
-            start: Start::Fresh,
-        })
-        .collect();
-    ch.run_all(dir, opens)?;
+    // The limit cycle at each halfway Mach number, and its record for the
+    // peak reduction (as at the grid points).
+    let machs: Vec<f64> = mids.iter().map(|c| c.2).collect();
+    super::models::open_runs(ch, dir, &machs)?;
     todo.extend(mids.iter().cloned());
     let runs = todo
         .iter()

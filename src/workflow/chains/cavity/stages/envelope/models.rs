@@ -40,7 +40,7 @@ use std::path::Path;
 
 /// The open-loop runs of the grid, and their continuations for the spectra
 /// (named as stage `open_loop`'s, so its runs are reused).
-fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
+pub(super) fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
     let runs = machs
         .iter()
         .map(|&m| Run {
