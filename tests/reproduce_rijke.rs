@@ -190,6 +190,23 @@ fn check_envelope(s: &Value, out: &std::path::Path) {
             "{r}"
         );
     }
+    // The map: symmetric, zero on the diagonal, nu-gaps in [0, 1].
+    for key in ["plain", "weighted"] {
+        let m = &e["nu_gap"][key];
+        for i in 0..3 {
+            assert_eq!(num(&m[i][i], "diagonal"), 0.0, "{m}");
+            for j in 0..3 {
+                let v = num(&m[i][j], "nu-gap");
+                assert!(
+                    (0.0..=1.0).contains(&v) && v == num(&m[j][i], "nu-gap"),
+                    "{m}"
+                );
+            }
+        }
+    }
+    for f in ["envelope_nu_gap.png", "envelope_nu_gap_weighted.png"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
     let certified: usize = regs
         .iter()
         .map(|r| r["certified_mm"].as_array().unwrap().len())

@@ -12,6 +12,7 @@
 use super::super::outcome::outcome;
 use super::super::{Chain, controller_of, forcing_std};
 use super::sweep::identify_at;
+use crate::plot::heat_map;
 use crate::workflow::chains::StageResult;
 use anyhow::Result;
 use cavity_control::StateSpace;
@@ -237,11 +238,23 @@ pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .filter(|&i| !family.iter().any(|&c| cands[c].certs[i].certified))
         .map(|i| evidence(&pts, i, &cands, &ws))
         .collect();
-    let md = markdown(&pts, &regs, &unc, &uncertifiable, &sim, fam.exact);
-    let files = regs
+    let mut md = markdown(&pts, &regs, &unc, &uncertifiable, &sim, fam.exact);
+    let mut files: Vec<String> = regs
         .iter()
         .filter_map(|r| r["file"].as_str().map(String::from))
         .collect();
+    let gain = family.first().map_or(1.0, |&c| cands[c].gain);
+    let map = nu_gap_map(dir, &pts, &ws, gain)?;
+    files.extend([
+        "envelope_nu_gap.png".into(),
+        "envelope_nu_gap_weighted.png".into(),
+    ]);
+    md.push_str(&format!(
+        "\nThe nu-gap between the lengths' models, plain (`envelope_nu_gap.png`) and of the \
+         shaped models P W with the family's weight k = {gain:.3} \
+         (`envelope_nu_gap_weighted.png`).\n\nFiles: {}",
+        files.join(", ")
+    ));
     Ok(StageResult {
         summary: json!({"envelope": {
             "lengths_mm": pts.iter().map(|p| p.length_mm).collect::<Vec<_>>(),
@@ -251,10 +264,58 @@ pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "candidates": cands.len(),
             "cover_exact": fam.exact,
             "simulation": sim,
+            "nu_gap": map,
         }}),
         markdown: md,
         files,
     })
+}
+
+/// The nu-gap of every pair of lengths' models, plain and weighted with
+/// the gain `gain`, as JSON and as heat maps.
+fn nu_gap_map(
+    dir: &Path,
+    pts: &[Point],
+    ws: &[(f64, StateSpace, Vec<f64>)],
+    gain: f64,
+) -> Result<Value> {
+    let w = &ws
+        .iter()
+        .find(|x| x.0 == gain)
+        .map_or_else(|| ws[0].1.clone(), |x| x.1.clone());
+    let n = pts.len();
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .collect();
+    let gaps: Vec<(f64, f64)> = pairs
+        .par_iter()
+        .map(|&(i, j)| -> Result<(f64, f64)> {
+            let (a, b) = (&pts[i].model, &pts[j].model);
+            Ok((nu_gap(a, b)?.value, weighted_nu_gap(a, b, w)?.value))
+        })
+        .collect::<Result<_>>()?;
+    let (mut plain, mut weighted) = (vec![vec![0.0; n]; n], vec![vec![0.0; n]; n]);
+    for (&(i, j), &(g, gw)) in pairs.iter().zip(&gaps) {
+        (plain[i][j], plain[j][i]) = (g, g);
+        (weighted[i][j], weighted[j][i]) = (gw, gw);
+    }
+    let labels: Vec<String> = pts.iter().map(|p| format!("{:.0}", p.length_mm)).collect();
+    heat_map(
+        &dir.join("envelope_nu_gap.png"),
+        "nu-gap between the lengths' models (mm)",
+        &labels,
+        &plain,
+    )?;
+    heat_map(
+        &dir.join("envelope_nu_gap_weighted.png"),
+        &format!("nu-gap of the shaped models P W, W = {gain:.3} (mm)"),
+        &labels,
+        &weighted,
+    )?;
+    Ok(
+        json!({"lengths_mm": pts.iter().map(|p| p.length_mm).collect::<Vec<_>>(),
+              "plain": plain, "weighted": weighted, "weight_gain": gain}),
+    )
 }
 
 /// The most regulators the cover searches exhaustively (greedy beyond).

@@ -4,8 +4,8 @@
 
 use super::super::super::Chain;
 use super::super::super::files::Pass;
-use super::heat::heat_map;
 use super::{MODELS_JSON, not_run, read_json_file, stage10_weight};
+use crate::plot::heat_map;
 use crate::workflow::chains::StageResult;
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;

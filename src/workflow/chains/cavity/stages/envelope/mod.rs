@@ -11,7 +11,6 @@
 
 mod check;
 mod family;
-mod heat;
 mod map;
 mod models;
 
