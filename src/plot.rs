@@ -288,51 +288,6 @@ fn fmt_tick(v: f64) -> String {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn writes_all_three_kinds() {
-        let dir = tempfile::tempdir().unwrap();
-        let f: Vec<f64> = (1..200).map(|k| k as f64 * 0.05).collect();
-        let m: Vec<f64> = f.iter().map(|x| -20.0 * (1.0 + x * x).log10()).collect();
-        let ph: Vec<f64> = f.iter().map(|x| -x.atan().to_degrees()).collect();
-        let p = dir.path().join("l.png");
-        lines(
-            &p,
-            "t",
-            "x",
-            "y",
-            true,
-            false,
-            &[Curve::new("a", f.clone(), m.clone())],
-        )
-        .unwrap();
-        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
-        let p = dir.path().join("b.png");
-        bode(
-            &p,
-            "b",
-            "f",
-            &[Curve::new("m", f.clone(), m)],
-            &[Curve::new("m", f, ph)],
-        )
-        .unwrap();
-        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
-        let p = dir.path().join("h.png");
-        bars_log(&p, "hsv", &[10.0, 3.0, 1.0, 1e-3, 1e-8]).unwrap();
-        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
-        if let Ok(d) = std::env::var("CAVITY_PLOT_KEEP") {
-            for n in ["l.png", "b.png", "h.png"] {
-                std::fs::copy(dir.path().join(n), Path::new(&d).join(n)).unwrap();
-            }
-        }
-        let e = lines(&dir.path().join("e.png"), "e", "x", "y", true, true, &[]);
-        assert!(e.is_err());
-    }
-}
-
 /// A matrix as a heat map: one cell per entry, its value printed in it,
 /// rows and columns labelled (the envelope's nu-gap maps).
 /// White (0) to dark blue (1): values outside [0, 1] are clipped.
@@ -398,4 +353,49 @@ pub fn heat_map(path: &Path, title: &str, labels: &[String], values: &[Vec<f64>]
     root.present()
         .with_context(|| format!("cannot write the plot {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_all_three_kinds() {
+        let dir = tempfile::tempdir().unwrap();
+        let f: Vec<f64> = (1..200).map(|k| k as f64 * 0.05).collect();
+        let m: Vec<f64> = f.iter().map(|x| -20.0 * (1.0 + x * x).log10()).collect();
+        let ph: Vec<f64> = f.iter().map(|x| -x.atan().to_degrees()).collect();
+        let p = dir.path().join("l.png");
+        lines(
+            &p,
+            "t",
+            "x",
+            "y",
+            true,
+            false,
+            &[Curve::new("a", f.clone(), m.clone())],
+        )
+        .unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
+        let p = dir.path().join("b.png");
+        bode(
+            &p,
+            "b",
+            "f",
+            &[Curve::new("m", f.clone(), m)],
+            &[Curve::new("m", f, ph)],
+        )
+        .unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
+        let p = dir.path().join("h.png");
+        bars_log(&p, "hsv", &[10.0, 3.0, 1.0, 1e-3, 1e-8]).unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
+        if let Ok(d) = std::env::var("CAVITY_PLOT_KEEP") {
+            for n in ["l.png", "b.png", "h.png"] {
+                std::fs::copy(dir.path().join(n), Path::new(&d).join(n)).unwrap();
+            }
+        }
+        let e = lines(&dir.path().join("e.png"), "e", "x", "y", true, true, &[]);
+        assert!(e.is_err());
+    }
 }
