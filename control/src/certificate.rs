@@ -72,6 +72,22 @@ pub struct Certificate {
     pub certified: bool,
 }
 
+/// Which points a regulator's certificates certify.
+pub fn certified_set(certs: &[Certificate]) -> Vec<bool> {
+    certs.iter().map(|c| c.certified).collect()
+}
+
+/// The least margin over uncertainty where the certificates certify,
+/// within [0, 1] (0 if nowhere): how much a regulator has to spare.
+pub fn least_spare(certs: &[Certificate]) -> f64 {
+    certs
+        .iter()
+        .filter(|c| c.certified)
+        .map(|c| c.margin - c.uncertainty)
+        .fold(f64::INFINITY, f64::min)
+        .clamp(0.0, 1.0)
+}
+
 /// The certificate rule: the loop with the point's model is stable and the
 /// margin b(P W1, Ks) exceeds the measured uncertainty there (the weighted
 /// nu-gap between the model and one identified from an independent record
@@ -202,24 +218,9 @@ mod tests {
     use num_complex::Complex64;
     use std::f64::consts::PI;
 
-    /// b(z) / a(z), a monic, deg b < deg a (observable canonical form).
+    /// b(z) / a(z) sampled at 1.
     fn tf(num: &[f64], den: &[f64]) -> StateSpace {
-        let n = den.len() - 1;
-        let mut a = Array2::zeros((n, n));
-        for i in 0..n {
-            a[[i, 0]] = -den[i + 1];
-            if i + 1 < n {
-                a[[i, i + 1]] = 1.0;
-            }
-        }
-        let mut b = Array2::zeros((n, 1));
-        let off = n - num.len();
-        for (i, v) in num.iter().enumerate() {
-            b[[off + i, 0]] = *v;
-        }
-        let mut c = Array2::zeros((1, n));
-        c[[0, 0]] = 1.0;
-        StateSpace::new(a, b, c, Array2::zeros((1, 1)), 1.0).unwrap()
+        crate::test_systems::tf(num, den, 1.0)
     }
 
     fn gain(k: f64) -> StateSpace {

@@ -43,3 +43,6 @@ pub mod validation;
 pub use error::{ControlError, Result};
 pub use lti::StateSpace;
 pub use timeseries::TimeSeries;
+
+#[cfg(test)]
+mod test_systems;

@@ -16,7 +16,9 @@ use crate::plot::heat_map;
 use crate::workflow::chains::StageResult;
 use anyhow::Result;
 use cavity_control::StateSpace;
-use cavity_control::certificate::{Certificate, Shaped, certify, cover, weighted_nu_gap};
+use cavity_control::certificate::{
+    Certificate, Shaped, certified_set, certify, cover, least_spare, weighted_nu_gap,
+};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::controllers::LtiController;
 use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, parse_weight};
@@ -46,19 +48,13 @@ struct Candidate {
 
 impl Candidate {
     fn certified(&self) -> Vec<bool> {
-        self.certs.iter().map(|c| c.certified).collect()
+        certified_set(&self.certs)
     }
     fn count(&self) -> usize {
         self.certs.iter().filter(|c| c.certified).count()
     }
-    /// The least margin over uncertainty where it certifies (0 if nowhere).
     fn spare(&self) -> f64 {
-        self.certs
-            .iter()
-            .filter(|c| c.certified)
-            .map(|c| c.margin - c.uncertainty)
-            .fold(f64::INFINITY, f64::min)
-            .clamp(0.0, 1.0)
+        least_spare(&self.certs)
     }
 }
 

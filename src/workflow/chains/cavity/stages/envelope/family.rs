@@ -23,7 +23,9 @@ use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::robust_controller_file;
 use anyhow::{Context, Result};
 use cavity_control::StateSpace;
-use cavity_control::certificate::{Certificate, Shaped, certify, cover, weighted_nu_gap};
+use cavity_control::certificate::{
+    Certificate, Shaped, certified_set, certify, cover, least_spare, weighted_nu_gap,
+};
 use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, parse_weight};
 use cavity_control::model_io::ModelFile;
 use serde_json::{Value, json};
@@ -39,19 +41,13 @@ struct Candidate {
 
 impl Candidate {
     fn certified(&self) -> Vec<bool> {
-        self.certs.iter().map(|c| c.certified).collect()
+        certified_set(&self.certs)
     }
     fn count(&self) -> usize {
         self.certs.iter().filter(|c| c.certified).count()
     }
-    /// The least margin over uncertainty where it certifies (0 if nowhere).
     fn spare(&self) -> f64 {
-        self.certs
-            .iter()
-            .filter(|c| c.certified)
-            .map(|c| c.margin - c.uncertainty)
-            .fold(f64::INFINITY, f64::min)
-            .clamp(0.0, 1.0)
+        least_spare(&self.certs)
     }
 }
 
