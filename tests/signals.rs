@@ -44,6 +44,11 @@ fn bin() -> Command {
     c
 }
 
+/// The pause before every step of an interrupted run (ms): it sets a
+/// floor on the run's length whatever the machine's speed. The pause
+/// changes no result, so the straight run goes without it.
+const PACE_MS: &str = "4";
+
 fn status_of(dir: &Path) -> String {
     let f = cavity_control::h5io::open_verified(&dir.join("probes.h5")).unwrap();
     cavity_control::h5io::read_str_attrs(&f)
@@ -123,11 +128,16 @@ fn interrupted_run(case: &Path, dir: &Path, how: How, delay_ms: u64) -> (bool, S
                 env!("CARGO_BIN_EXE_cavity"),
             ])
             .args(["run", c, "--out", d])
-            .env("RAYON_NUM_THREADS", "1");
+            .env("RAYON_NUM_THREADS", "1")
+            .env("CAVITY_STEP_DELAY_MS", PACE_MS);
             spawn(&mut cmd)
         }
         How::Double => {
-            let child = spawn(bin().args(["run", c, "--out", d]));
+            let child = spawn(
+                bin()
+                    .args(["run", c, "--out", d])
+                    .env("CAVITY_STEP_DELAY_MS", PACE_MS),
+            );
             wait_started(dir, Duration::from_secs(30));
             std::thread::sleep(Duration::from_millis(delay_ms));
             let pid = child.id().to_string();
@@ -144,6 +154,7 @@ fn interrupted_run(case: &Path, dir: &Path, how: How, delay_ms: u64) -> (bool, S
                     env!("CARGO_BIN_EXE_cavity")
                 ))
                 .env("RAYON_NUM_THREADS", "1")
+                .env("CAVITY_STEP_DELAY_MS", PACE_MS)
                 .process_group(0);
             let child = spawn(&mut cmd);
             wait_started(dir, Duration::from_secs(30));
@@ -173,9 +184,10 @@ fn straight(case: &Path, dir: &Path) {
 #[test]
 fn signals_arriving_together_are_one_request_and_the_run_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
-    // 300 steps: 0.6 s at 1 thread on a quiet core (500 steps/s), 3.3 s
-    // under a load of 18 (90 steps/s); the signals come 0-0.4 s after the
-    // first checkpoint (step 5), so most land in the run.
+    // 300 steps of at least PACE_MS each: at least 1.2 s on any machine
+    // (a fast CI core ran the unpaced 300 steps in under 0.4 s, and a
+    // third of its signals came after the end); the signals come 0-0.4 s
+    // after the first checkpoint (step 5), so all should land in the run.
     let case = case(dir.path(), 300);
     let one = dir.path().join("straight");
     straight(&case, &one);
@@ -263,7 +275,9 @@ fn signals_arriving_together_are_one_request_and_the_run_resumes_exactly() {
          {late} ended before the signal",
         jobs.len()
     );
-    // Late signals are a slow machine's, not a lost interrupt; most must land.
+    // Every run lasts at least 1.2 s and every signal comes within about
+    // 1 s of the start, so a late signal means a stalled machine, not a
+    // lost interrupt; a lost interrupt would fail the status checks above.
     assert!(
         interrupted >= jobs.len() * 3 / 4,
         "{interrupted} of {}",
