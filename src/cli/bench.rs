@@ -98,22 +98,7 @@ fn solver(args: &Args) -> Result<()> {
         grid_case(g)?;
     }
     if args.child {
-        let [grid] = grids.as_slice() else {
-            bail!("--child takes one grid");
-        };
-        let [t] = threads.as_slice() else {
-            bail!("--child takes one thread count");
-        };
-        let r = cavity_solver::solver::bench(&grid_case(grid)?, *t, 2, args.seconds)?;
-        let v = serde_json::json!({
-            "grid": grid,
-            "points": r.points,
-            "threads": t,
-            "ns_per_point_stage": r.ns_per_point_stage,
-            "peak_rss_mib": peak_rss_mib()?,
-        });
-        println!("{v}");
-        return Ok(());
+        return solver_child(args, &grids, &threads);
     }
     if args.repeats == 0 {
         bail!("--repeats 0: expected at least one measurement per configuration");
@@ -146,64 +131,8 @@ fn solver(args: &Args) -> Result<()> {
     let mut runs = Vec::new();
     for g in &grids {
         for t in &threads {
-            let mut ns = Vec::new();
-            let mut rss: f64 = 0.0;
-            let mut points = serde_json::Value::Null;
-            for _ in 0..args.repeats {
-                let out = std::process::Command::new(&exe)
-                    .args(["bench", "solver", "--child", "--json", "--grid", g])
-                    .args([
-                        "--threads",
-                        &t.to_string(),
-                        "--seconds",
-                        &args.seconds.to_string(),
-                    ])
-                    .output()?;
-                if !out.status.success() {
-                    bail!(
-                        "benchmark of grid {g} on {t} threads failed: {}",
-                        String::from_utf8_lossy(&out.stderr).trim()
-                    );
-                }
-                let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
-                ns.push(v["ns_per_point_stage"].as_f64().unwrap_or(f64::NAN));
-                rss = rss.max(v["peak_rss_mib"].as_f64().unwrap_or(0.0));
-                points = v["points"].clone();
-            }
-            let mut sorted = ns.clone();
-            sorted.sort_by(f64::total_cmp);
-            let (min, median) = (sorted[0], sorted[sorted.len() / 2]);
             let triad = triads[&t.to_string()].as_f64().unwrap_or(f64::NAN);
-            // Traffic model: what each RK stage must stream at the least
-            // (STREAMED_PER_POINT_STAGE doubles per point); the true
-            // traffic is at least this, so the fraction is a lower bound.
-            let streamed = (cavity_solver::solver::STREAMED_PER_POINT_STAGE * 8) as f64 / min;
-            let v = serde_json::json!({
-                "grid": g,
-                "points": points,
-                "threads": t,
-                "ns_per_point_stage": min,
-                "ns_per_point_stage_median": median,
-                "ns_per_point_stage_all": ns,
-                "streamed_gb_s": streamed,
-                "triad_gb_s": triad,
-                "fraction_of_triad": streamed / triad,
-                "peak_rss_mib": rss,
-            });
-            if !args.json {
-                println!(
-                    "{:<8} {:>9} {:>7} {:>13.1} {:>13.1} {:>10.1} {:>9.2} {:>13.0}",
-                    g,
-                    points,
-                    t,
-                    min,
-                    median,
-                    triad,
-                    streamed / triad,
-                    rss
-                );
-            }
-            runs.push(v);
+            runs.push(solver_configuration(args, &exe, g, *t, triad)?);
         }
     }
     if args.json {
@@ -231,6 +160,93 @@ fn solver(args: &Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--child`: one configuration measured in this process, its JSON printed.
+fn solver_child(args: &Args, grids: &[String], threads: &[usize]) -> Result<()> {
+    let [grid] = grids else {
+        bail!("--child takes one grid");
+    };
+    let [t] = threads else {
+        bail!("--child takes one thread count");
+    };
+    let r = cavity_solver::solver::bench(&grid_case(grid)?, *t, 2, args.seconds)?;
+    let v = serde_json::json!({
+        "grid": grid,
+        "points": r.points,
+        "threads": t,
+        "ns_per_point_stage": r.ns_per_point_stage,
+        "peak_rss_mib": peak_rss_mib()?,
+    });
+    println!("{v}");
+    Ok(())
+}
+
+/// Grid `g` on `t` threads, `--repeats` times in a child process each: its
+/// JSON, and its table row unless `--json`.
+fn solver_configuration(
+    args: &Args,
+    exe: &std::path::Path,
+    g: &str,
+    t: usize,
+    triad: f64,
+) -> Result<serde_json::Value> {
+    let mut ns = Vec::new();
+    let mut rss: f64 = 0.0;
+    let mut points = serde_json::Value::Null;
+    for _ in 0..args.repeats {
+        let out = std::process::Command::new(exe)
+            .args(["bench", "solver", "--child", "--json", "--grid", g])
+            .args([
+                "--threads",
+                &t.to_string(),
+                "--seconds",
+                &args.seconds.to_string(),
+            ])
+            .output()?;
+        if !out.status.success() {
+            bail!(
+                "benchmark of grid {g} on {t} threads failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+        ns.push(v["ns_per_point_stage"].as_f64().unwrap_or(f64::NAN));
+        rss = rss.max(v["peak_rss_mib"].as_f64().unwrap_or(0.0));
+        points = v["points"].clone();
+    }
+    let mut sorted = ns.clone();
+    sorted.sort_by(f64::total_cmp);
+    let (min, median) = (sorted[0], sorted[sorted.len() / 2]);
+    // Traffic model: what each RK stage must stream at the least
+    // (STREAMED_PER_POINT_STAGE doubles per point); the true
+    // traffic is at least this, so the fraction is a lower bound.
+    let streamed = (cavity_solver::solver::STREAMED_PER_POINT_STAGE * 8) as f64 / min;
+    if !args.json {
+        println!(
+            "{:<8} {:>9} {:>7} {:>13.1} {:>13.1} {:>10.1} {:>9.2} {:>13.0}",
+            g,
+            points,
+            t,
+            min,
+            median,
+            triad,
+            streamed / triad,
+            rss
+        );
+    }
+    Ok(serde_json::json!({
+        "grid": g,
+        "points": points,
+        "threads": t,
+        "ns_per_point_stage": min,
+        "ns_per_point_stage_median": median,
+        "ns_per_point_stage_all": ns,
+        "streamed_gb_s": streamed,
+        "triad_gb_s": triad,
+        "fraction_of_triad": streamed / triad,
+        "peak_rss_mib": rss,
+    }))
 }
 
 /// The CPU's model name (/proc/cpuinfo), or "unknown".
@@ -356,9 +372,30 @@ fn closed_loop(n: usize) -> Result<(Array2<f64>, Array2<f64>, Array2<f64>)> {
 }
 
 fn control(json: bool) -> Result<()> {
-    let mut runs: Vec<(String, f64, String)> = Vec::new();
+    let mut runs = era_runs()?;
+    runs.push(ocid_run()?);
+    runs.push(dare_run()?);
+    if json {
+        let v: Vec<_> = runs
+            .iter()
+            .map(|(n, s, _)| serde_json::json!({"name": n, "seconds": s}))
+            .collect();
+        println!("{}", serde_json::json!({ "runs": v }));
+    } else {
+        for (n, s, note) in &runs {
+            println!("{n:<28} {s:>9.4} s   ({note})");
+        }
+    }
+    Ok(())
+}
 
-    // (a) ERA: 1000 x 1000 Hankel of a SISO record needs Y_0..Y_2000.
+/// One control benchmark: its name, best time (s) and a note on the result.
+type ControlRun = (String, f64, String);
+
+/// (a) ERA: 1000 x 1000 Hankel of a SISO record needs Y_0..Y_2000; exact
+/// Markov parameters, then noisy ones.
+fn era_runs() -> Result<Vec<ControlRun>> {
+    let mut runs = Vec::new();
     let sys = modal_system(140, 0.996, 1.0)?;
     let markov = of_system(&sys, 2000);
     let opt = EraOptions {
@@ -395,8 +432,11 @@ fn control(json: bool) -> Result<()> {
             r.hankel_singular_values[140] / r.hankel_singular_values[139]
         ),
     ));
+    Ok(runs)
+}
 
-    // (b) OCID on 100,000 closed-loop samples.
+/// (b) OCID on 100,000 closed-loop samples.
+fn ocid_run() -> Result<ControlRun> {
     let (y, uw, uf) = closed_loop(100_000)?;
     let oopt = OkidOptions {
         observer_order: 40,
@@ -404,37 +444,26 @@ fn control(json: bool) -> Result<()> {
         remove_mean: true,
     };
     let (t, r) = best_of(2, || Ok(ocid(&y, &uw, &uf, &oopt)?))?;
-    runs.push((
+    Ok((
         "ocid_100000_samples_p40".into(),
         t,
         format!("relative residual {:.2e}", r.plant.relative_residual),
-    ));
+    ))
+}
 
-    // (c) DARE with 150 states: the modal system (stable, lightly damped),
-    // Qx = C^T C + 1e-3 I, R = 1.
+/// (c) DARE with 150 states: the modal system (stable, lightly damped),
+/// Qx = C^T C + 1e-3 I, R = 1.
+fn dare_run() -> Result<ControlRun> {
     let s150 = modal_system(150, 0.996, 1.0)?;
     let q = s150.c.t().dot(&s150.c) + &(Array2::<f64>::eye(150) * 1e-3);
     let r1 = Array2::<f64>::eye(1);
     let (t, d) = best_of(3, || Ok(dare(&s150.a, &s150.b, &q, &r1)?))?;
-    runs.push((
+    Ok((
         "dare_150_states".into(),
         t,
         format!(
             "relative residual {:.2e}, {} doubling steps",
             d.residual, d.iterations
         ),
-    ));
-
-    if json {
-        let v: Vec<_> = runs
-            .iter()
-            .map(|(n, s, _)| serde_json::json!({"name": n, "seconds": s}))
-            .collect();
-        println!("{}", serde_json::json!({ "runs": v }));
-    } else {
-        for (n, s, note) in &runs {
-            println!("{n:<28} {s:>9.4} s   ({note})");
-        }
-    }
-    Ok(())
+    ))
 }

@@ -3,7 +3,7 @@
 use anyhow::{Result, anyhow};
 use cavity::workflow::case::{CaseFile, CaseKind, load};
 use cavity_solver::blasius::{WallThermal, compressible_blasius};
-use cavity_solver::case::{Kind, Wall};
+use cavity_solver::case::{Case, Kind, Wall};
 use cavity_solver::rijke::RijkeCase;
 use std::path::PathBuf;
 
@@ -29,6 +29,41 @@ pub fn run(args: Args) -> Result<()> {
         CaseKind::Rijke(case) => return check_rijke(&args, &cf, case),
         CaseKind::Cavity(case) => case,
     };
+    let facts = cavity_facts(&args, &cf, case)?;
+    if args.json {
+        print_cavity_json(&args, case, &facts)?;
+    } else {
+        print_cavity_table(&args, case, &facts);
+    }
+    if facts.plate_at_inflow <= 0.0 {
+        anyhow::bail!(
+            "{}: geometry.x_in = {}: expected an inflow plane downstream of the Blasius virtual \
+             leading edge at x = {:.4} (theta grows from zero there)",
+            args.case.display(),
+            case.geometry.x_in,
+            -facts.x_le
+        );
+    }
+    Ok(())
+}
+
+/// What `check` reports of a cavity case beyond its derived quantities.
+struct CavityFacts {
+    d: cavity_solver::derived::Derived,
+    /// Points of the upper block along x.
+    nx: usize,
+    /// The cavity block (nx, ny), if the geometry has one.
+    cavity_block: Option<(usize, usize)>,
+    /// Distance of the Blasius virtual leading edge upstream of x = 0.
+    x_le: f64,
+    plate_at_inflow: f64,
+    samples: u64,
+    memory_mib: f64,
+}
+
+/// The cavity case checked as `cavity run` and `cavity reproduce` would
+/// check it, and what follows from it.
+fn cavity_facts(args: &Args, cf: &CaseFile, case: &Case) -> Result<CavityFacts> {
     let d = case.derived()?;
     // `[reproduce]` as `cavity reproduce` types and checks it.
     if let Some(t) = &case.reproduce {
@@ -69,93 +104,98 @@ pub fn run(args: Args) -> Result<()> {
         nx * (gr.ny_upper + 2 * GHOST) + cavity_block.map_or(0, |(cx, cy)| cx * (cy + 2 * GHOST));
     let memory_mib = (stored * DOUBLES_PER_POINT * 8) as f64 / (1024.0 * 1024.0);
     let samples = (case.time.t_end / case.time.sample_dt).round() as u64 + 1;
-    if args.json {
-        let v = serde_json::json!({
-            "case": args.case.display().to_string(),
-            "derived": d,
-            "grid": {"upper": [nx, gr.ny_upper], "cavity": cavity_block},
-            "leading_edge_distance": x_le,
-            "plate_length_at_inflow": plate_at_inflow,
-            "samples": samples,
-            "memory_estimate_mib": memory_mib,
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        let line = |k: &str, v: String| println!("  {k:<34} {v}");
-        println!("{}: valid case", args.case.display());
-        line("kind", format!("{:?}", case.geometry.kind));
-        line(
-            "M, L/D, Re_theta, L/theta",
-            format!(
-                "{}, {}, {}, {}",
-                case.flow.mach, g.l_over_d, case.flow.re_theta, case.flow.l_over_theta
-            ),
-        );
-        line("Re_D = U D / nu", format!("{:.2}", d.re_d));
-        line("a D / nu", format!("{:.2}", d.re_a));
-        line("theta at the leading edge (D)", format!("{:.6}", d.theta));
-        line("x of the inflow plane (D)", format!("{}", d.x_in));
-        line(
-            "Blasius origin upstream of x=0 (D)",
-            format!("{x_le:.4} (plate length at the inflow plane {plate_at_inflow:.4})"),
-        );
-        line(
-            "upper block (nx x ny)",
-            format!(
-                "{nx} x {} over x in [{}, {}], y in [0, {}]",
-                gr.ny_upper, g.x_in, g.x_out, g.y_top
-            ),
-        );
-        if let Some((cx, cy)) = cavity_block {
-            line(
-                "cavity block (nx x ny)",
-                format!("{cx} x {cy} over x in [0, {}], y in [-1, 0]", g.l_over_d),
-            );
-        }
-        line("grid points", format!("{}", d.points));
-        line(
-            "smallest dx, dy (D)",
-            format!("{:.3e}, {:.3e}", d.dx_min, d.dy_min),
-        );
-        line(
-            "points per theta (wall-normal)",
-            format!("{:.2}", d.points_per_theta),
-        );
-        line(
-            "dt (D/a), stable limit",
-            format!("{:.4e}, {:.4e}", d.dt, d.dt_stable),
-        );
-        line(
-            "control sample interval (D/a)",
-            format!("{}", case.time.sample_dt),
-        );
-        line(
-            "steps per control sample",
-            format!("{}", d.steps_per_sample),
-        );
-        line(
-            "t_end (D/a), steps, samples",
-            format!("{}, {}, {samples}", case.time.t_end, d.steps_total),
-        );
-        line("memory estimate (MiB)", format!("{memory_mib:.1}"));
-        if plate_at_inflow <= 0.0 {
-            println!(
-                "  warning: the inflow plane x_in = {} lies upstream of the Blasius virtual leading \
-                 edge (x = {:.4}); move it downstream or the inflow profile is undefined",
-                g.x_in, -x_le
-            );
-        }
-    }
-    if plate_at_inflow <= 0.0 {
-        anyhow::bail!(
-            "{}: geometry.x_in = {}: expected an inflow plane downstream of the Blasius virtual \
-             leading edge at x = {:.4} (theta grows from zero there)",
-            args.case.display(),
-            g.x_in,
-            -x_le
-        );
-    }
+    Ok(CavityFacts {
+        d,
+        nx,
+        cavity_block,
+        x_le,
+        plate_at_inflow,
+        samples,
+        memory_mib,
+    })
+}
+
+fn print_cavity_json(args: &Args, case: &Case, f: &CavityFacts) -> Result<()> {
+    let v = serde_json::json!({
+        "case": args.case.display().to_string(),
+        "derived": f.d,
+        "grid": {"upper": [f.nx, case.grid.ny_upper], "cavity": f.cavity_block},
+        "leading_edge_distance": f.x_le,
+        "plate_length_at_inflow": f.plate_at_inflow,
+        "samples": f.samples,
+        "memory_estimate_mib": f.memory_mib,
+    });
+    println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(())
+}
+
+fn print_cavity_table(args: &Args, case: &Case, f: &CavityFacts) {
+    let (g, gr, d) = (&case.geometry, &case.grid, &f.d);
+    let (nx, x_le, plate_at_inflow, samples) = (f.nx, f.x_le, f.plate_at_inflow, f.samples);
+    let line = |k: &str, v: String| println!("  {k:<34} {v}");
+    println!("{}: valid case", args.case.display());
+    line("kind", format!("{:?}", case.geometry.kind));
+    line(
+        "M, L/D, Re_theta, L/theta",
+        format!(
+            "{}, {}, {}, {}",
+            case.flow.mach, g.l_over_d, case.flow.re_theta, case.flow.l_over_theta
+        ),
+    );
+    line("Re_D = U D / nu", format!("{:.2}", d.re_d));
+    line("a D / nu", format!("{:.2}", d.re_a));
+    line("theta at the leading edge (D)", format!("{:.6}", d.theta));
+    line("x of the inflow plane (D)", format!("{}", d.x_in));
+    line(
+        "Blasius origin upstream of x=0 (D)",
+        format!("{x_le:.4} (plate length at the inflow plane {plate_at_inflow:.4})"),
+    );
+    line(
+        "upper block (nx x ny)",
+        format!(
+            "{nx} x {} over x in [{}, {}], y in [0, {}]",
+            gr.ny_upper, g.x_in, g.x_out, g.y_top
+        ),
+    );
+    if let Some((cx, cy)) = f.cavity_block {
+        line(
+            "cavity block (nx x ny)",
+            format!("{cx} x {cy} over x in [0, {}], y in [-1, 0]", g.l_over_d),
+        );
+    }
+    line("grid points", format!("{}", d.points));
+    line(
+        "smallest dx, dy (D)",
+        format!("{:.3e}, {:.3e}", d.dx_min, d.dy_min),
+    );
+    line(
+        "points per theta (wall-normal)",
+        format!("{:.2}", d.points_per_theta),
+    );
+    line(
+        "dt (D/a), stable limit",
+        format!("{:.4e}, {:.4e}", d.dt, d.dt_stable),
+    );
+    line(
+        "control sample interval (D/a)",
+        format!("{}", case.time.sample_dt),
+    );
+    line(
+        "steps per control sample",
+        format!("{}", d.steps_per_sample),
+    );
+    line(
+        "t_end (D/a), steps, samples",
+        format!("{}, {}, {samples}", case.time.t_end, d.steps_total),
+    );
+    line("memory estimate (MiB)", format!("{:.1}", f.memory_mib));
+    if plate_at_inflow <= 0.0 {
+        println!(
+            "  warning: the inflow plane x_in = {} lies upstream of the Blasius virtual leading \
+             edge (x = {:.4}); move it downstream or the inflow profile is undefined",
+            g.x_in, -x_le
+        );
+    }
 }
 
 /// A Rijke-tube case: the case and its `[control]` loop as `cavity run`

@@ -169,17 +169,7 @@ fn out_path(args: &Args) -> Result<PathBuf> {
 }
 
 fn run_lqg(args: Args) -> Result<()> {
-    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
-    let need = |v: Option<f64>, flag: &str| {
-        v.with_context(|| format!("{flag} is required with --method lqg (the default)"))
-    };
-    let opt = LqgOptions {
-        qx_output: (!args.qx_output.is_empty()).then(|| args.qx_output.clone()),
-        qu: need(args.qu, "--qu")?,
-        noise_var: need(args.noise_var, "--noise-var")?,
-        process_var: args.process_var.unwrap_or(1.0),
-        actuator,
-    };
+    let opt = lqg_options(&args)?;
     let out = &out_path(&args)?;
     let model = ModelFile::read(&args.model).context("cannot read the model")?;
     let (n, m, q) = (
@@ -194,18 +184,14 @@ fn run_lqg(args: Args) -> Result<()> {
             args.model.display()
         )
     })?;
-    let (lqg, poles, radius, m) = (
-        &designed.lqg,
-        &designed.closed_loop_poles,
-        designed.radius,
-        designed.margins.as_ref(),
-    );
-    if radius >= 1.0 {
+    if designed.radius >= 1.0 {
         // Cannot happen for an exact LQG design; guard against round-off.
-        bail!("the designed closed loop is unstable (spectral radius {radius})");
+        bail!(
+            "the designed closed loop is unstable (spectral radius {})",
+            designed.radius
+        );
     }
-    let residual = lqg.control_residual.max(lqg.filter_residual);
-
+    let lqg = &designed.lqg;
     if let Some(png) = &args.png {
         write_png(
             png,
@@ -214,98 +200,131 @@ fn run_lqg(args: Args) -> Result<()> {
             "LQG regulator C, plant P and loop gain CP",
         )?;
     }
-    {
-        let mut cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
-        limit(&mut cf, args.u_max);
-        if let Err(e) = cf.write(out) {
-            if let Some(png) = &args.png {
-                let _ = std::fs::remove_file(png);
-            }
-            return Err(e).context("cannot write the controller");
+    let mut cf = pdesign::controller_file(lqg, &opt, args.model.display().to_string(), &model);
+    limit(&mut cf, args.u_max);
+    if let Err(e) = cf.write(out) {
+        if let Some(png) = &args.png {
+            let _ = std::fs::remove_file(png);
         }
+        return Err(e).context("cannot write the controller");
     }
-
     if args.json {
-        let pm = m;
-        let obj = json!({
-            "model": args.model.display().to_string(),
-            "dt": lqg.plant.dt,
-            "plant_states": lqg.plant.n_states(),
-            "controller_states": lqg.controller.n_states(),
-            "qu": opt.qu,
-            "noise_var": opt.noise_var,
-            "process_var": opt.process_var,
-            "qx_output": opt.qx_output,
-            "actuator": actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
-            "closed_loop_poles": poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
-            "closed_loop_spectral_radius": radius,
-            "closed_loop_stable": radius < 1.0,
-            "open_loop_unstable_poles": lqg.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
-            "gain_margin_db": pm.map(|m| finite(m.gain_margin_db)),
-            "upper_gain_margin_db": pm.map(|m| finite(m.upper_gain_margin_db)),
-            "lower_gain_margin_db": pm.map(|m| finite(m.lower_gain_margin_db)),
-            "phase_margin_deg": pm.map(|m| finite(m.phase_margin_deg)),
-            "phase_margin_freq": pm.and_then(|m| m.phase_margin_hz),
-            "gain_crossover_freqs": pm.map(|m| m.gain_crossover_hz.clone()),
-            "phase_crossover_freqs": pm.map(|m| m.phase_crossover_hz.clone()),
-            "riccati_residual": residual,
-            "control_riccati_residual": lqg.control_residual,
-            "filter_riccati_residual": lqg.filter_residual,
-            "out": out.display().to_string(),
-            "wrote": crate::cli::written(out, args.png.as_ref()),
-        });
-        println!("{}", serde_json::to_string_pretty(&obj)?);
+        print_lqg_json(&args, &opt, &designed, out)
     } else {
-        println!(
-            "LQG regulator: {} states (plant {}{}), dt = {}",
-            lqg.controller.n_states(),
-            model.sys.n_states(),
-            if actuator.is_some() {
-                " + 2 actuator"
-            } else {
-                ""
-            },
-            lqg.plant.dt
-        );
-        println!("closed-loop spectral radius {radius:.6} (stable)");
-        println!(
-            "Riccati relative residuals: control {:.2e}, filter {:.2e}",
-            lqg.control_residual, lqg.filter_residual
-        );
-        match m {
-            Some(m) => {
-                println!(
-                    "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB)",
-                    m.gain_margin_db, m.lower_gain_margin_db, m.upper_gain_margin_db
-                );
-                let freqs = |v: &[f64]| {
-                    v.iter()
-                        .map(|f| format!("{f:.4e}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                };
-                // Frequencies in cycles per time unit of the model's dt (Hz
-                // for a lab model in s; a_inf/D for the cavity).
-                match m.phase_margin_hz {
-                    Some(f) => println!(
-                        "phase margin {:.2} deg at f = {f:.4e} (cycles per time unit of dt)",
-                        m.phase_margin_deg
-                    ),
-                    None => println!("phase margin {:.2} deg", m.phase_margin_deg),
-                }
-                println!(
-                    "gain crossovers (|L| = 1) at f = [{}]; phase crossovers (L real < 0) at f = [{}]",
-                    freqs(&m.gain_crossover_hz),
-                    freqs(&m.phase_crossover_hz)
-                );
-            }
-            None => println!("margins: only computed for single-input single-output loops"),
-        }
-        for p in crate::cli::written(out, args.png.as_ref()) {
-            println!("wrote {p}");
-        }
+        print_lqg_table(&args, &opt, &designed, model.sys.n_states(), out);
+        Ok(())
     }
+}
+
+/// The LQG weights of the options given (--qu and --noise-var required).
+fn lqg_options(args: &Args) -> Result<LqgOptions> {
+    let actuator = args.actuator.as_deref().map(parse_actuator).transpose()?;
+    let need = |v: Option<f64>, flag: &str| {
+        v.with_context(|| format!("{flag} is required with --method lqg (the default)"))
+    };
+    Ok(LqgOptions {
+        qx_output: (!args.qx_output.is_empty()).then(|| args.qx_output.clone()),
+        qu: need(args.qu, "--qu")?,
+        noise_var: need(args.noise_var, "--noise-var")?,
+        process_var: args.process_var.unwrap_or(1.0),
+        actuator,
+    })
+}
+
+fn print_lqg_json(args: &Args, opt: &LqgOptions, d: &pdesign::Designed, out: &Path) -> Result<()> {
+    let (lqg, pm, radius) = (&d.lqg, d.margins.as_ref(), d.radius);
+    let residual = lqg.control_residual.max(lqg.filter_residual);
+    let obj = json!({
+        "model": args.model.display().to_string(),
+        "dt": lqg.plant.dt,
+        "plant_states": lqg.plant.n_states(),
+        "controller_states": lqg.controller.n_states(),
+        "qu": opt.qu,
+        "noise_var": opt.noise_var,
+        "process_var": opt.process_var,
+        "qx_output": opt.qx_output,
+        "actuator": opt.actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
+        "closed_loop_poles": d.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
+        "closed_loop_spectral_radius": radius,
+        "closed_loop_stable": radius < 1.0,
+        "open_loop_unstable_poles": lqg.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
+        "gain_margin_db": pm.map(|m| finite(m.gain_margin_db)),
+        "upper_gain_margin_db": pm.map(|m| finite(m.upper_gain_margin_db)),
+        "lower_gain_margin_db": pm.map(|m| finite(m.lower_gain_margin_db)),
+        "phase_margin_deg": pm.map(|m| finite(m.phase_margin_deg)),
+        "phase_margin_freq": pm.and_then(|m| m.phase_margin_hz),
+        "gain_crossover_freqs": pm.map(|m| m.gain_crossover_hz.clone()),
+        "phase_crossover_freqs": pm.map(|m| m.phase_crossover_hz.clone()),
+        "riccati_residual": residual,
+        "control_riccati_residual": lqg.control_residual,
+        "filter_riccati_residual": lqg.filter_residual,
+        "out": out.display().to_string(),
+        "wrote": crate::cli::written(out, args.png.as_ref()),
+    });
+    println!("{}", serde_json::to_string_pretty(&obj)?);
     Ok(())
+}
+
+/// The design as text; `model_states` are the identified model's (without
+/// the actuator).
+fn print_lqg_table(
+    args: &Args,
+    opt: &LqgOptions,
+    d: &pdesign::Designed,
+    model_states: usize,
+    out: &Path,
+) {
+    let lqg = &d.lqg;
+    println!(
+        "LQG regulator: {} states (plant {}{}), dt = {}",
+        lqg.controller.n_states(),
+        model_states,
+        if opt.actuator.is_some() {
+            " + 2 actuator"
+        } else {
+            ""
+        },
+        lqg.plant.dt
+    );
+    println!("closed-loop spectral radius {:.6} (stable)", d.radius);
+    println!(
+        "Riccati relative residuals: control {:.2e}, filter {:.2e}",
+        lqg.control_residual, lqg.filter_residual
+    );
+    match &d.margins {
+        Some(m) => print_lqg_margins(m),
+        None => println!("margins: only computed for single-input single-output loops"),
+    }
+    for p in crate::cli::written(out, args.png.as_ref()) {
+        println!("wrote {p}");
+    }
+}
+
+fn print_lqg_margins(m: &cavity_control::margins::Margins) {
+    println!(
+        "gain margin {:.2} dB (gain may drop {:.2} dB and rise {:.2} dB)",
+        m.gain_margin_db, m.lower_gain_margin_db, m.upper_gain_margin_db
+    );
+    let freqs = |v: &[f64]| {
+        v.iter()
+            .map(|f| format!("{f:.4e}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    // Frequencies in cycles per time unit of the model's dt (Hz
+    // for a lab model in s; a_inf/D for the cavity).
+    match m.phase_margin_hz {
+        Some(f) => println!(
+            "phase margin {:.2} deg at f = {f:.4e} (cycles per time unit of dt)",
+            m.phase_margin_deg
+        ),
+        None => println!("phase margin {:.2} deg", m.phase_margin_deg),
+    }
+    println!(
+        "gain crossovers (|L| = 1) at f = [{}]; phase crossovers (L real < 0) at f = [{}]",
+        freqs(&m.gain_crossover_hz),
+        freqs(&m.phase_crossover_hz)
+    );
 }
 
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid

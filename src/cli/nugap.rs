@@ -38,6 +38,25 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let (p1, p2) = read_models(&args)?;
+    let g = nugap::nu_gap(&p1, &p2)?;
+    let nyq = 0.5 / p1.dt;
+    let f: Vec<f64> = (0..args.points)
+        .map(|i| nyq * i as f64 / (args.points - 1) as f64)
+        .collect();
+    let k = nugap::chordal_distance(&p1, &p2, &f)?;
+    let wrote = write_curve(&args, &g, p1.dt, &f, &k)?;
+    if args.json {
+        print_json(&args, &g, &wrote)?;
+    } else {
+        print_table(&args, &g, &wrote);
+    }
+    Ok(())
+}
+
+/// The two models, behind the actuator if one is given, once the options
+/// and the memory budget are checked.
+fn read_models(args: &Args) -> Result<(StateSpace, StateSpace)> {
     let actuator = args
         .actuator
         .as_deref()
@@ -57,21 +76,27 @@ pub fn run(args: Args) -> Result<()> {
     let io = (p1.n_outputs(), p1.n_inputs());
     let n = p1.n_states() + p2.n_states();
     cavity::workflow::budget::check_frequency("nu-gap", n, io, args.points, &args.memory.budget())?;
-    let g = nugap::nu_gap(&p1, &p2)?;
-    let nyq = 0.5 / p1.dt;
-    let f: Vec<f64> = (0..args.points)
-        .map(|i| nyq * i as f64 / (args.points - 1) as f64)
-        .collect();
-    let k = nugap::chordal_distance(&p1, &p2, &f)?;
+    Ok((p1, p2))
+}
+
+/// The chordal distance `k` at frequencies `f` as CSV and PNG where asked;
+/// returns the paths written.
+fn write_curve(
+    args: &Args,
+    g: &nugap::NuGap,
+    dt: f64,
+    f: &[f64],
+    k: &[f64],
+) -> Result<Vec<String>> {
     let mut wrote = Vec::new();
     if let Some(path) = &args.csv {
         let mut s = format!(
             "# chordal distance kappa between {} and {}; freq in cycles per time unit of dt = {}\nfreq,kappa\n",
             args.a.display(),
             args.b.display(),
-            p1.dt
+            dt
         );
-        for (f, k) in f.iter().zip(&k) {
+        for (f, k) in f.iter().zip(k) {
             s.push_str(&format!("{f:.9e},{k:.9e}\n"));
         }
         cavity_control::h5io::write_text_atomic(path, &s)?;
@@ -89,46 +114,50 @@ pub fn run(args: Args) -> Result<()> {
             "kappa",
             false,
             false,
-            &[cavity::plot::Curve::new("kappa", f.clone(), k.clone())],
+            &[cavity::plot::Curve::new("kappa", f.to_vec(), k.to_vec())],
         )?;
         wrote.push(path.display().to_string());
     }
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json!({
-                "a": args.a.display().to_string(),
-                "b": args.b.display().to_string(),
-                "nu_gap": g.value,
-                "max_chordal": g.max_chordal,
-                "at_freq": g.at_hz,
-                "winding_condition": g.winding_condition,
-                "winding_number": g.winding_number,
-                "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-                "poles_on_circle": [g.circle_poles_p1, g.circle_poles_p2],
-                "wrote": wrote,
-            }))?
-        );
-    } else {
-        println!(
-            "nu-gap {:.6}: winding condition {} (winding number {}); largest chordal distance \
-             {:.6} at f = {:.4e} (cycles per time unit of dt)",
-            g.value,
-            g.winding(),
-            g.winding_number,
-            g.max_chordal,
-            g.at_hz
-        );
-        println!(
-            "unstable poles: {} in {}, {} in {}",
-            g.unstable_poles_p1,
-            args.a.display(),
-            g.unstable_poles_p2,
-            args.b.display()
-        );
-        for w in wrote {
-            println!("wrote {w}");
-        }
-    }
+    Ok(wrote)
+}
+
+fn print_json(args: &Args, g: &nugap::NuGap, wrote: &[String]) -> Result<()> {
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json!({
+            "a": args.a.display().to_string(),
+            "b": args.b.display().to_string(),
+            "nu_gap": g.value,
+            "max_chordal": g.max_chordal,
+            "at_freq": g.at_hz,
+            "winding_condition": g.winding_condition,
+            "winding_number": g.winding_number,
+            "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
+            "poles_on_circle": [g.circle_poles_p1, g.circle_poles_p2],
+            "wrote": wrote,
+        }))?
+    );
     Ok(())
+}
+
+fn print_table(args: &Args, g: &nugap::NuGap, wrote: &[String]) {
+    println!(
+        "nu-gap {:.6}: winding condition {} (winding number {}); largest chordal distance \
+         {:.6} at f = {:.4e} (cycles per time unit of dt)",
+        g.value,
+        g.winding(),
+        g.winding_number,
+        g.max_chordal,
+        g.at_hz
+    );
+    println!(
+        "unstable poles: {} in {}, {} in {}",
+        g.unstable_poles_p1,
+        args.a.display(),
+        g.unstable_poles_p2,
+        args.b.display()
+    );
+    for w in wrote {
+        println!("wrote {w}");
+    }
 }

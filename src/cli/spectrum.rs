@@ -10,6 +10,7 @@ use cavity::workflow::pipelines::spectra::{
     self, default_segment, from_time, limit_cycle_time, welch,
 };
 use cavity::workflow::pipelines::stats::mean_rms;
+use cavity_control::TimeSeries;
 use cavity_control::spectral::to_db;
 use std::path::PathBuf;
 
@@ -63,7 +64,7 @@ pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
 
 pub fn run(args: Args) -> Result<()> {
     let ts = args.columns.read(&args.data)?;
-    let name = args.data.display();
+    let name = args.data.display().to_string();
     if args.channel >= ts.n_outputs() {
         bail!(
             "{name}: --channel {}: the record has {} output channels",
@@ -71,152 +72,19 @@ pub fn run(args: Args) -> Result<()> {
             ts.n_outputs()
         );
     }
-    // Only a cavity record (or --mach) has a Strouhal number: a Rijke record
-    // and a lab record without a case keep their frequencies in Hz (the
-    // record's time taken in seconds).
-    let cavity_case = ts
-        .meta
-        .case
-        .as_ref()
-        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Cavity);
-    let lab = args.mach.is_none() && args.l_over_d.is_none() && !cavity_case;
-    let scale = if lab {
-        None
-    } else {
-        let mach = args
-            .mach
-            .or_else(|| case_number(&ts, "flow", "mach"))
-            .with_context(|| format!("{name}: no case attribute with flow.mach; pass --mach"))?;
-        let l_over_d = args
-            .l_over_d
-            .or_else(|| case_number(&ts, "geometry", "l_over_d"))
-            .with_context(|| {
-                format!("{name}: no case attribute with geometry.l_over_d; pass --l-over-d")
-            })?;
-        if !(mach > 0.0 && l_over_d > 0.0) {
-            bail!("M = {mach} and L/D = {l_over_d}: expected positive numbers");
-        }
-        Some((mach, l_over_d))
-    };
-    let all: Vec<f64> = ts.y.column(args.channel).to_vec();
-    let window = (args.window / ts.dt).round() as usize;
-    let t_lc = limit_cycle_time(ts.time.as_slice().expect("contiguous"), &all, window);
-    let skip = match args.skip {
-        Skip::Time(t) => t,
-        Skip::Auto => t_lc.map(|t| t - ts.time[0]).with_context(|| {
-            format!(
-                "{name}: --skip auto: the record ({} samples) is shorter than two --window {} windows",
-                all.len(),
-                args.window
-            )
-        })?,
-    };
-    let t0 = ts.time[0] + skip;
-    let x = from_time(ts.time.as_slice().expect("contiguous"), &all, t0, ts.dt);
-    if x.len() < 32 {
-        bail!(
-            "{name}: {} samples after --skip {skip}: expected at least 32 (the record ends at t = {})",
-            x.len(),
-            ts.time[ts.len() - 1]
-        );
-    }
-    let (mean, rms) = mean_rms(&x);
-    if let Some(seg) = args.segment
-        && seg > x.len()
-    {
-        bail!(
-            "{name}: --segment {seg}: only {} samples after --skip {skip}; expected a segment \
-             no longer than the record",
-            x.len()
-        );
-    }
-    let opt = welch(args.segment.unwrap_or_else(|| default_segment(x.len())));
-    let found = spectra::peaks(&x, ts.dt, &opt, args.peaks.saturating_mul(4))?;
-    let (peaks, fpk) = merged_peaks(&found, args.peaks);
-    let (spec, peaks, fpk) = (&found.spectrum, &peaks, &fpk);
-    let segments = welch_segments(x.len(), opt.segment_len);
-    // Fewer than 3 segments is a noisy estimate; under 64 samples a segment
-    // resolves so few bins that neighbouring modes merge.
-    if segments < 3 || opt.segment_len < 64 {
-        eprintln!(
-            "warning: {name}: {} samples make {segments} Welch segment(s) of {} (resolution {:.4e}): \
-             too short to resolve and average, so the peaks are uncertain; give a longer record \
-             (or another --segment)",
-            x.len(),
-            opt.segment_len,
-            spec.freq.get(1).copied().unwrap_or(0.0)
-        );
-    }
+    let scale = strouhal_scale(&args, &ts, &name)?;
+    let sig = analysed_part(&args, &ts, &name)?;
+    let a = analyse(&args, &sig, ts.dt, &name)?;
     // St = f L / U with f in a_inf/D, L in D and U = M a_inf.
     let st_per_f = scale.map(|(m, l)| l / m);
     let st = |f: f64| st_per_f.map(|k| f * k);
-    let df = spec.freq.get(1).copied().unwrap_or(0.0);
     if args.json {
-        let v = serde_json::json!({
-            "file": name.to_string(),
-            "mach": scale.map(|s| s.0),
-            "l_over_d": scale.map(|s| s.1),
-            "dt": ts.dt,
-            "skip": skip,
-            "t_limit_cycle": t_lc,
-            "record_end": ts.time[ts.len() - 1],
-            "samples": x.len(),
-            "segment_len": opt.segment_len,
-            "segments": segments,
-            "freq_unit": if scale.is_some() { "a_inf/D" } else { "Hz" },
-            "freq_resolution": df,
-            "strouhal_resolution": st(df),
-            "mean": mean,
-            "rms": rms,
-            "peaks": peaks.iter().zip(fpk).map(|(p, f)| serde_json::json!({
-                "freq": f,
-                "freq_bin": p.freq,
-                "strouhal": st(*f),
-                "psd": p.value,
-                "level_db": to_db(p.value),
-            })).collect::<Vec<_>>(),
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        print_json(&ts, &name, scale, &sig, &a, &st)?;
     } else {
-        let flow = match scale {
-            Some((m, l)) => format!("M = {m}, L/D = {l}"),
-            None if ts.meta.case.is_some() => "Rijke tube (SI: f in Hz)".into(),
-            None => "no case: f in Hz, the record's time taken in seconds".into(),
-        };
-        println!(
-            "{name}: channel {}, {} samples after t = {t0}, dt = {}, {flow}",
-            args.channel,
-            x.len(),
-            ts.dt
-        );
-        match t_lc {
-            Some(t) => {
-                println!("  limit cycle (moving RMS at 90% of the last window's) from t = {t:.2}")
-            }
-            None => println!("  limit cycle: record shorter than two --window windows"),
-        }
-        println!(
-            "  mean {mean:.6e}, rms {rms:.6e}; Welch segments of {} samples (resolution {df:.4e}{})",
-            opt.segment_len,
-            st(df).map_or(String::new(), |r| format!(", St {r:.4}"))
-        );
-        let funit = if scale.is_some() { "f (a/D)" } else { "f (Hz)" };
-        println!(
-            "  {:>4} {:>10} {:>10} {:>14}",
-            "peak", funit, "St = fL/U", "PSD (dB re 1)"
-        );
-        for (k, (p, f)) in peaks.iter().zip(fpk).enumerate() {
-            let stv = st(*f).map_or("-".to_string(), |v| format!("{v:.4}"));
-            println!(
-                "  {:>4} {:>10.5} {:>10} {:>14.2}",
-                k + 1,
-                f,
-                stv,
-                to_db(p.value)
-            );
-        }
+        print_table(&args, &ts, &name, scale, &sig, &a, &st);
     }
     if let Some(png) = &args.png {
+        let spec = &a.found.spectrum;
         let xs: Vec<f64> = spec.freq.iter().map(|&f| st(f).unwrap_or(f)).collect();
         let db: Vec<f64> = spec.value.iter().map(|&v| to_db(v.max(1e-300))).collect();
         plot::lines(
@@ -234,6 +102,224 @@ pub fn run(args: Args) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// (M, L/D) of a cavity record or of --mach and --l-over-d; `None` for a
+/// record whose frequencies stay in Hz.
+fn strouhal_scale(args: &Args, ts: &TimeSeries, name: &str) -> Result<Option<(f64, f64)>> {
+    // Only a cavity record (or --mach) has a Strouhal number: a Rijke record
+    // and a lab record without a case keep their frequencies in Hz (the
+    // record's time taken in seconds).
+    let cavity_case = ts
+        .meta
+        .case
+        .as_ref()
+        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Cavity);
+    let lab = args.mach.is_none() && args.l_over_d.is_none() && !cavity_case;
+    if lab {
+        return Ok(None);
+    }
+    let mach = args
+        .mach
+        .or_else(|| case_number(ts, "flow", "mach"))
+        .with_context(|| format!("{name}: no case attribute with flow.mach; pass --mach"))?;
+    let l_over_d = args
+        .l_over_d
+        .or_else(|| case_number(ts, "geometry", "l_over_d"))
+        .with_context(|| {
+            format!("{name}: no case attribute with geometry.l_over_d; pass --l-over-d")
+        })?;
+    if !(mach > 0.0 && l_over_d > 0.0) {
+        bail!("M = {mach} and L/D = {l_over_d}: expected positive numbers");
+    }
+    Ok(Some((mach, l_over_d)))
+}
+
+/// The part of the channel that is analysed: from `t0` = start + `skip`.
+struct Analysed {
+    skip: f64,
+    /// When the limit cycle starts, if the record is long enough to say.
+    t_lc: Option<f64>,
+    t0: f64,
+    x: Vec<f64>,
+    /// The record's last time.
+    end: f64,
+}
+
+fn analysed_part(args: &Args, ts: &TimeSeries, name: &str) -> Result<Analysed> {
+    let all: Vec<f64> = ts.y.column(args.channel).to_vec();
+    let window = (args.window / ts.dt).round() as usize;
+    let t_lc = limit_cycle_time(ts.time.as_slice().expect("contiguous"), &all, window);
+    let skip = match args.skip {
+        Skip::Time(t) => t,
+        Skip::Auto => t_lc.map(|t| t - ts.time[0]).with_context(|| {
+            format!(
+                "{name}: --skip auto: the record ({} samples) is shorter than two --window {} windows",
+                all.len(),
+                args.window
+            )
+        })?,
+    };
+    let t0 = ts.time[0] + skip;
+    let x = from_time(ts.time.as_slice().expect("contiguous"), &all, t0, ts.dt);
+    let end = ts.time[ts.len() - 1];
+    if x.len() < 32 {
+        bail!(
+            "{name}: {} samples after --skip {skip}: expected at least 32 (the record ends at t = {end})",
+            x.len(),
+        );
+    }
+    Ok(Analysed {
+        skip,
+        t_lc,
+        t0,
+        x,
+        end,
+    })
+}
+
+/// What the spectrum of the analysed part shows.
+struct Analysis {
+    mean: f64,
+    rms: f64,
+    segment_len: usize,
+    segments: usize,
+    found: spectra::Peaks,
+    peaks: Vec<cavity_control::spectral::Peak>,
+    /// The peaks' interpolated frequencies.
+    fpk: Vec<f64>,
+    /// The frequency resolution.
+    df: f64,
+}
+
+fn analyse(args: &Args, sig: &Analysed, dt: f64, name: &str) -> Result<Analysis> {
+    let (x, skip) = (&sig.x, sig.skip);
+    let (mean, rms) = mean_rms(x);
+    if let Some(seg) = args.segment
+        && seg > x.len()
+    {
+        bail!(
+            "{name}: --segment {seg}: only {} samples after --skip {skip}; expected a segment \
+             no longer than the record",
+            x.len()
+        );
+    }
+    let opt = welch(args.segment.unwrap_or_else(|| default_segment(x.len())));
+    let found = spectra::peaks(x, dt, &opt, args.peaks.saturating_mul(4))?;
+    let (peaks, fpk) = merged_peaks(&found, args.peaks);
+    let spec = &found.spectrum;
+    let segments = welch_segments(x.len(), opt.segment_len);
+    // Fewer than 3 segments is a noisy estimate; under 64 samples a segment
+    // resolves so few bins that neighbouring modes merge.
+    if segments < 3 || opt.segment_len < 64 {
+        eprintln!(
+            "warning: {name}: {} samples make {segments} Welch segment(s) of {} (resolution {:.4e}): \
+             too short to resolve and average, so the peaks are uncertain; give a longer record \
+             (or another --segment)",
+            x.len(),
+            opt.segment_len,
+            spec.freq.get(1).copied().unwrap_or(0.0)
+        );
+    }
+    let df = spec.freq.get(1).copied().unwrap_or(0.0);
+    Ok(Analysis {
+        mean,
+        rms,
+        segment_len: opt.segment_len,
+        segments,
+        found,
+        peaks,
+        fpk,
+        df,
+    })
+}
+
+fn print_json(
+    ts: &TimeSeries,
+    name: &str,
+    scale: Option<(f64, f64)>,
+    sig: &Analysed,
+    a: &Analysis,
+    st: &dyn Fn(f64) -> Option<f64>,
+) -> Result<()> {
+    let v = serde_json::json!({
+        "file": name,
+        "mach": scale.map(|s| s.0),
+        "l_over_d": scale.map(|s| s.1),
+        "dt": ts.dt,
+        "skip": sig.skip,
+        "t_limit_cycle": sig.t_lc,
+        "record_end": sig.end,
+        "samples": sig.x.len(),
+        "segment_len": a.segment_len,
+        "segments": a.segments,
+        "freq_unit": if scale.is_some() { "a_inf/D" } else { "Hz" },
+        "freq_resolution": a.df,
+        "strouhal_resolution": st(a.df),
+        "mean": a.mean,
+        "rms": a.rms,
+        "peaks": a.peaks.iter().zip(&a.fpk).map(|(p, f)| serde_json::json!({
+            "freq": f,
+            "freq_bin": p.freq,
+            "strouhal": st(*f),
+            "psd": p.value,
+            "level_db": to_db(p.value),
+        })).collect::<Vec<_>>(),
+    });
+    println!("{}", serde_json::to_string_pretty(&v)?);
+    Ok(())
+}
+
+fn print_table(
+    args: &Args,
+    ts: &TimeSeries,
+    name: &str,
+    scale: Option<(f64, f64)>,
+    sig: &Analysed,
+    a: &Analysis,
+    st: &dyn Fn(f64) -> Option<f64>,
+) {
+    let flow = match scale {
+        Some((m, l)) => format!("M = {m}, L/D = {l}"),
+        None if ts.meta.case.is_some() => "Rijke tube (SI: f in Hz)".into(),
+        None => "no case: f in Hz, the record's time taken in seconds".into(),
+    };
+    println!(
+        "{name}: channel {}, {} samples after t = {}, dt = {}, {flow}",
+        args.channel,
+        sig.x.len(),
+        sig.t0,
+        ts.dt
+    );
+    match sig.t_lc {
+        Some(t) => {
+            println!("  limit cycle (moving RMS at 90% of the last window's) from t = {t:.2}")
+        }
+        None => println!("  limit cycle: record shorter than two --window windows"),
+    }
+    let df = a.df;
+    println!(
+        "  mean {:.6e}, rms {:.6e}; Welch segments of {} samples (resolution {df:.4e}{})",
+        a.mean,
+        a.rms,
+        a.segment_len,
+        st(df).map_or(String::new(), |r| format!(", St {r:.4}"))
+    );
+    let funit = if scale.is_some() { "f (a/D)" } else { "f (Hz)" };
+    println!(
+        "  {:>4} {:>10} {:>10} {:>14}",
+        "peak", funit, "St = fL/U", "PSD (dB re 1)"
+    );
+    for (k, (p, f)) in a.peaks.iter().zip(&a.fpk).enumerate() {
+        let stv = st(*f).map_or("-".to_string(), |v| format!("{v:.4}"));
+        println!(
+            "  {:>4} {:>10.5} {:>10} {:>14.2}",
+            k + 1,
+            f,
+            stv,
+            to_db(p.value)
+        );
+    }
 }
 
 /// Half-overlapping Welch segments of `seg` samples in `n`.

@@ -59,6 +59,47 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let (m, ts) = read_inputs(&args)?;
+    let fig = band_figures(&args, &ts, &m.sys)?;
+    if let (Some(v), false) = (&fig, args.json) {
+        print_figures(v, args.min_coherence);
+    }
+    let td = time_domain(&m.sys, &ts, &args)?;
+    let r = Response::of(&m.sys, &ts, args.segment)?;
+    if let Some(p) = &args.png {
+        r.bode(p)?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "estimator": r.kind, "frequencies": r.f, "model_mag_db": r.mm,
+                "model_phase_deg": r.mp, "estimate_mag_db": r.em, "estimate_phase_deg": r.ep,
+                "coherence": r.coh, "figures": fig, "time_domain": td,
+            })
+        );
+    } else {
+        let good: Vec<usize> = (0..r.f.len()).filter(|&i| r.coh[i] > 0.5).collect();
+        let rms = (good
+            .iter()
+            .map(|&i| (r.mm[i] - r.em[i]).powi(2))
+            .sum::<f64>()
+            / good.len().max(1) as f64)
+            .sqrt();
+        println!(
+            "{}: {} frequencies, {} with coherence > 0.5; RMS magnitude difference there {rms:.2} dB",
+            r.kind,
+            r.f.len(),
+            good.len()
+        );
+        print_time_domain(&td, args.scale);
+    }
+    Ok(())
+}
+
+/// The model and the record's chosen output column, once they are known to
+/// fit each other and the memory budget.
+fn read_inputs(args: &Args) -> Result<(ModelFile, cavity_control::TimeSeries)> {
     let m = ModelFile::read(&args.model)
         .with_context(|| format!("cannot read the model {}", args.model.display()))?;
     let ts = args
@@ -88,99 +129,112 @@ pub fn run(args: Args) -> Result<()> {
             ts.dt
         );
     }
-    let fig = match args.resolution {
-        None => None,
-        Some(r) => {
-            let [lo, hi] = args.band[..] else {
-                bail!("--resolution needs --band LO,HI");
-            };
-            if !(r > 0.0 && lo < hi && args.scale > 0.0) {
-                bail!(
-                    "--resolution {r} --band {lo},{hi} --scale {}: expected positive numbers and LO < HI",
-                    args.scale
-                );
-            }
-            let fit = FitBand {
-                lo,
-                hi,
-                resolution: r,
-                scale: args.scale,
-                min_coherence: args.min_coherence,
-            };
-            let fig = figures(&estimate(&ts, &fit)?, &[("model".into(), &m.sys)])?;
-            Some(serde_json::to_value(fig)?)
-        }
+    Ok((m, ts))
+}
+
+/// The Fig. 5 figures in `--band` at `--resolution`, when asked.
+fn band_figures(
+    args: &Args,
+    ts: &cavity_control::TimeSeries,
+    sys: &cavity_control::StateSpace,
+) -> Result<Option<serde_json::Value>> {
+    let Some(r) = args.resolution else {
+        return Ok(None);
     };
-    if let (Some(v), false) = (&fig, args.json) {
-        let e = &v["estimate"];
-        println!(
-            "{} segments of {} samples, {} frequencies in {}: median coherence uw-y {}, uw-u {}, \
-             {:.0}% at {} or more; model: median magnitude error {}, phase error {} deg",
-            e["segments"],
-            e["segment_samples"],
-            e["n_frequencies"],
-            e["band"],
-            e["median_coherence_y"],
-            e["median_coherence_u"],
-            100.0 * e["fraction_coherent"].as_f64().unwrap_or(0.0),
-            args.min_coherence,
-            v["model"]["median_magnitude_error"],
-            v["model"]["median_phase_error_deg"],
+    let [lo, hi] = args.band[..] else {
+        bail!("--resolution needs --band LO,HI");
+    };
+    if !(r > 0.0 && lo < hi && args.scale > 0.0) {
+        bail!(
+            "--resolution {r} --band {lo},{hi} --scale {}: expected positive numbers and LO < HI",
+            args.scale
         );
     }
-    let td = time_domain(&m.sys, &ts, &args)?;
-    let opt = welch(args.segment);
-    let y = ts.y.column(0).to_vec();
-    let u = ts.u.column(0).to_vec();
-    let uw = ts.uw.as_ref().map(|uw| uw.column(0).to_vec());
-    let (est, kind) = tf_estimate(&u, &y, uw.as_deref(), ts.dt, &opt)?;
-    let f: Vec<f64> = est.freq[1..].to_vec();
-    let g = m.sys.freqresp(&f)?;
-    let db = |c: num_complex::Complex64| 20.0 * c.norm().log10();
-    let deg = |c: num_complex::Complex64| c.arg().to_degrees();
-    let mm: Vec<f64> = g.iter().map(|x| db(x[[0, 0]])).collect();
-    let mp: Vec<f64> = g.iter().map(|x| deg(x[[0, 0]])).collect();
-    let em: Vec<f64> = est.h[1..].iter().map(|&c| db(c)).collect();
-    let ep: Vec<f64> = est.h[1..].iter().map(|&c| deg(c)).collect();
-    let coh = est.coherence[1..].to_vec();
-    if let Some(p) = &args.png {
+    let fit = FitBand {
+        lo,
+        hi,
+        resolution: r,
+        scale: args.scale,
+        min_coherence: args.min_coherence,
+    };
+    let fig = figures(&estimate(ts, &fit)?, &[("model".into(), sys)])?;
+    Ok(Some(serde_json::to_value(fig)?))
+}
+
+fn print_figures(v: &serde_json::Value, min_coherence: f64) {
+    let e = &v["estimate"];
+    println!(
+        "{} segments of {} samples, {} frequencies in {}: median coherence uw-y {}, uw-u {}, \
+         {:.0}% at {} or more; model: median magnitude error {}, phase error {} deg",
+        e["segments"],
+        e["segment_samples"],
+        e["n_frequencies"],
+        e["band"],
+        e["median_coherence_y"],
+        e["median_coherence_u"],
+        100.0 * e["fraction_coherent"].as_f64().unwrap_or(0.0),
+        min_coherence,
+        v["model"]["median_magnitude_error"],
+        v["model"]["median_phase_error_deg"],
+    );
+}
+
+/// The model's frequency response beside the record's spectral estimate
+/// (magnitudes in dB, phases in degrees), zero frequency left out.
+struct Response {
+    kind: &'static str,
+    f: Vec<f64>,
+    mm: Vec<f64>,
+    mp: Vec<f64>,
+    em: Vec<f64>,
+    ep: Vec<f64>,
+    coh: Vec<f64>,
+}
+
+impl Response {
+    fn of(
+        sys: &cavity_control::StateSpace,
+        ts: &cavity_control::TimeSeries,
+        segment: usize,
+    ) -> Result<Self> {
+        let opt = welch(segment);
+        let y = ts.y.column(0).to_vec();
+        let u = ts.u.column(0).to_vec();
+        let uw = ts.uw.as_ref().map(|uw| uw.column(0).to_vec());
+        let (est, kind) = tf_estimate(&u, &y, uw.as_deref(), ts.dt, &opt)?;
+        let f: Vec<f64> = est.freq[1..].to_vec();
+        let g = sys.freqresp(&f)?;
+        let db = |c: num_complex::Complex64| 20.0 * c.norm().log10();
+        let deg = |c: num_complex::Complex64| c.arg().to_degrees();
+        Ok(Self {
+            kind,
+            mm: g.iter().map(|x| db(x[[0, 0]])).collect(),
+            mp: g.iter().map(|x| deg(x[[0, 0]])).collect(),
+            em: est.h[1..].iter().map(|&c| db(c)).collect(),
+            ep: est.h[1..].iter().map(|&c| deg(c)).collect(),
+            coh: est.coherence[1..].to_vec(),
+            f,
+        })
+    }
+
+    fn bode(&self, p: &std::path::Path) -> Result<()> {
         use cavity::plot::{Curve, bode};
+        let f = &self.f;
         bode(
             p,
-            &format!("model vs {kind}"),
+            &format!("model vs {}", self.kind),
             "frequency",
             &[
-                Curve::new("model", f.clone(), mm.clone()),
-                Curve::new("estimate", f.clone(), em.clone()),
+                Curve::new("model", f.clone(), self.mm.clone()),
+                Curve::new("estimate", f.clone(), self.em.clone()),
             ],
             &[
-                Curve::new("model", f.clone(), mp.clone()),
-                Curve::new("estimate", f.clone(), ep.clone()),
+                Curve::new("model", f.clone(), self.mp.clone()),
+                Curve::new("estimate", f.clone(), self.ep.clone()),
             ],
         )?;
+        Ok(())
     }
-    if args.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "estimator": kind, "frequencies": f, "model_mag_db": mm, "model_phase_deg": mp,
-                "estimate_mag_db": em, "estimate_phase_deg": ep, "coherence": coh,
-                "figures": fig, "time_domain": td,
-            })
-        );
-    } else {
-        let good: Vec<usize> = (0..f.len()).filter(|&i| coh[i] > 0.5).collect();
-        let rms = (good.iter().map(|&i| (mm[i] - em[i]).powi(2)).sum::<f64>()
-            / good.len().max(1) as f64)
-            .sqrt();
-        println!(
-            "{kind}: {} frequencies, {} with coherence > 0.5; RMS magnitude difference there {rms:.2} dB",
-            f.len(),
-            good.len()
-        );
-        print_time_domain(&td, args.scale);
-    }
-    Ok(())
 }
 
 /// The time-domain figures of `validation`: NRMSE fits of the model's
