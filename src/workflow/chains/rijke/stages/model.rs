@@ -12,7 +12,7 @@ use crate::workflow::pipelines::spectra::tf_estimate;
 use crate::workflow::pipelines::stats::median;
 use anyhow::Result;
 use cavity_control::StateSpace;
-use cavity_control::era::Order;
+use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -31,8 +31,44 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     )?;
     let spec = id_spec(ch, "identification.h5", ch.s.observer_order, ch.s.orders[0]);
     let id = identify(&ts, &spec)?;
-    let rel = id.relative_residual;
     let mut files = vec!["identification.h5".to_string()];
+    let (models, hsv) = write_models(ch, dir, &id, &mut files)?;
+    let fit = spectral_fit(ch, dir, &ts, &models)?;
+    files.push("model_vs_spectral.png".into());
+    let poles_small = pole_list(ch, &models[&ch.s.orders[1]].sys)?;
+    let [big, small] = ch.s.orders;
+    let rel = id.relative_residual;
+    let summary = json!({"identification": {
+        "orders": [big, small],
+        "small_order": ch.s.small_order,
+        "hankel_singular_values": &hsv[..hsv.len().min(200)],
+        "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound,
+                        format!("{}", ch.s.small_order): models[&ch.s.small_order].hinf_bound},
+        "record_s": ch.s.id_s,
+        "forcing_std_v": std,
+        "observer_order": ch.s.observer_order,
+        "n_markov": ch.s.n_markov,
+        "relative_residual": rel,
+        "fit_vs_spectral": fit.errors,
+        "poles_8": poles_small,
+    }});
+    let md = identification_markdown(ch, std, rel, &models, &fit, &poles_small);
+    Ok(StageResult {
+        summary,
+        markdown: md,
+        files,
+    })
+}
+
+/// ERA's models at the chain's two orders and the small one, each written
+/// as `model-N.h5` (names pushed on `files`), and the Hankel singular
+/// values plotted; returns the models by order and the singular values.
+fn write_models(
+    ch: &Chain,
+    dir: &Path,
+    id: &identify::Identified,
+    files: &mut Vec<String>,
+) -> Result<(BTreeMap<usize, EraResult>, Vec<f64>)> {
     let mut models = BTreeMap::new();
     let mut hsv = Vec::new();
     for n in [ch.s.orders[0], ch.s.orders[1], ch.s.small_order] {
@@ -53,11 +89,29 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &hsv[..hsv.len().min(200)],
     )?;
     files.push("hankel_singular_values.png".into());
-    // Fig. 11: model against the closed-loop spectral estimate S(y,uw)/S(u,uw).
+    Ok((models, hsv))
+}
+
+/// How the two models agree with the closed-loop spectral estimate.
+struct SpectralFit {
+    /// Per order: the median relative error and the frequencies it is over.
+    errors: serde_json::Map<String, Value>,
+    /// Frequencies in the band where the estimate is trusted.
+    trusted: usize,
+}
+
+/// Fig. 11: the models of the chain's two orders against the closed-loop
+/// spectral estimate S(y,uw)/S(u,uw), plotted to `model_vs_spectral.png`.
+fn spectral_fit(
+    ch: &Chain,
+    dir: &Path,
+    ts: &cavity_control::TimeSeries,
+    models: &BTreeMap<usize, EraResult>,
+) -> Result<SpectralFit> {
     let (est, _) = tf_estimate(
-        &col(&ts, "u"),
-        &col(&ts, "y"),
-        Some(&col(&ts, "uw")),
+        &col(ts, "u"),
+        &col(ts, "y"),
+        Some(&col(ts, "uw")),
         ch.dt(),
         &ch.welch(),
     )?;
@@ -80,7 +134,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .filter(|(_, i)| est.coherence[**i] > 0.9)
         .map(|(j, _)| j)
         .collect();
-    for n in [big, small] {
+    for n in ch.s.orders {
         let g = siso(&models[&n].sys, &fb)?;
         let err: Vec<f64> = trusted
             .iter()
@@ -102,28 +156,35 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &mags,
         &phases,
     )?;
-    files.push("model_vs_spectral.png".into());
-    let pole_list = |sys: &StateSpace| -> Result<Vec<Value>> {
-        Ok(identify::continuous_poles(sys, ch.dt())?
-            .into_iter()
-            .map(|(f, g)| json!({"frequency_hz": f, "growth_rate_per_s": g}))
-            .collect())
+    Ok(SpectralFit {
+        errors: fit,
+        trusted: trusted.len(),
+    })
+}
+
+/// The continuous-time poles of `sys` (frequency in Hz, growth rate in 1/s).
+fn pole_list(ch: &Chain, sys: &StateSpace) -> Result<Vec<Value>> {
+    Ok(identify::continuous_poles(sys, ch.dt())?
+        .into_iter()
+        .map(|(f, g)| json!({"frequency_hz": f, "growth_rate_per_s": g}))
+        .collect())
+}
+
+fn identification_markdown(
+    ch: &Chain,
+    std: f64,
+    rel: f64,
+    models: &BTreeMap<usize, EraResult>,
+    fit: &SpectralFit,
+    poles_small: &[Value],
+) -> String {
+    let [big, small] = ch.s.orders;
+    let median_error = |n: usize| {
+        fit.errors[&format!("{n}")]["median_relative_error"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
     };
-    let summary = json!({"identification": {
-        "orders": [big, small],
-        "small_order": ch.s.small_order,
-        "hankel_singular_values": &hsv[..hsv.len().min(200)],
-        "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound,
-                        format!("{}", ch.s.small_order): models[&ch.s.small_order].hinf_bound},
-        "record_s": ch.s.id_s,
-        "forcing_std_v": std,
-        "observer_order": ch.s.observer_order,
-        "n_markov": ch.s.n_markov,
-        "relative_residual": rel,
-        "fit_vs_spectral": fit,
-        "poles_8": pole_list(&models[&small].sys)?,
-    }});
-    let md = format!(
+    format!(
         "{} s of white-noise forcing (std {std} V) with the phase-shift controller on; OCID \
          (observer order {}, {} Markov parameters, relative residual {rel:.3}), ERA at {big}, \
          {small} and {} states. H-infinity bounds (2 x discarded HSV): {:.3e} ({big}), {:.3e} \
@@ -137,14 +198,10 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.small_order,
         models[&big].hinf_bound,
         models[&small].hinf_bound,
-        trusted.len(),
-        fit[&format!("{big}")]["median_relative_error"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        fit[&format!("{small}")]["median_relative_error"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        pole_list(&models[&small].sys)?
+        fit.trusted,
+        median_error(big),
+        median_error(small),
+        poles_small
             .iter()
             .map(|p| format!(
                 "{:.1} Hz ({:+.1} /s)",
@@ -154,12 +211,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .collect::<Vec<_>>()
             .join(", "),
         ch.s.small_order,
-    );
-    Ok(StageResult {
-        summary,
-        markdown: md,
-        files,
-    })
+    )
 }
 
 /// Stage 5.

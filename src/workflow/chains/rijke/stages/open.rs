@@ -32,38 +32,8 @@ pub(crate) fn limit_cycle(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let peaks = spectral::find_peaks(&sp.freq, &sp.value, 3);
     let modes = linear_modes(p.modal())?;
     let m1 = modes.first().context("no linear modes")?;
-    trace_png(
-        ch,
-        &whole,
-        &dir.join("limit_cycle.png"),
-        &format!(
-            "Rijke tube at {} mm: growth to the limit cycle",
-            ch.design_mm()
-        ),
-    )?;
-    lines(
-        &dir.join("limit_cycle_spectrum.png"),
-        &format!("Limit-cycle spectrum at {} mm", ch.design_mm()),
-        "f (Hz)",
-        "PSD (dB re 1 Pa^2/Hz)",
-        false,
-        false,
-        &[Curve::new(
-            "open loop",
-            sp.freq.clone(),
-            sp.value.iter().map(|v| spectral::to_db(*v)).collect(),
-        )],
-    )?;
-    // The zero-crossing frequency over the record (finer than the Welch bins).
-    let crossings: Vec<usize> = (1..lc.len())
-        .filter(|&k| lc[k - 1] < 0.0 && lc[k] >= 0.0)
-        .collect();
-    let f_zc = if crossings.len() > 2 {
-        (crossings.len() - 1) as f64
-            / ((crossings[crossings.len() - 1] - crossings[0]) as f64 * ch.dt())
-    } else {
-        f64::NAN
-    };
+    limit_cycle_plots(ch, dir, &whole, &sp)?;
+    let f_zc = zero_crossing_hz(lc, ch.dt());
     let rms_lc = rms(lc);
     let summary = json!({"open_loop": {
         "length_mm": ch.design_mm(),
@@ -100,6 +70,52 @@ pub(crate) fn limit_cycle(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "limit_cycle_spectrum.png".into(),
         ],
     })
+}
+
+/// The growth to the limit cycle (pressure and voltage) and the limit
+/// cycle's spectrum `sp`, as PNGs in `dir`.
+fn limit_cycle_plots(
+    ch: &Chain,
+    dir: &Path,
+    whole: &cavity_control::TimeSeries,
+    sp: &spectral::Spectrum,
+) -> Result<()> {
+    trace_png(
+        ch,
+        whole,
+        &dir.join("limit_cycle.png"),
+        &format!(
+            "Rijke tube at {} mm: growth to the limit cycle",
+            ch.design_mm()
+        ),
+    )?;
+    lines(
+        &dir.join("limit_cycle_spectrum.png"),
+        &format!("Limit-cycle spectrum at {} mm", ch.design_mm()),
+        "f (Hz)",
+        "PSD (dB re 1 Pa^2/Hz)",
+        false,
+        false,
+        &[Curve::new(
+            "open loop",
+            sp.freq.clone(),
+            sp.value.iter().map(|v| spectral::to_db(*v)).collect(),
+        )],
+    )?;
+    Ok(())
+}
+
+/// The zero-crossing frequency of `lc` over the record (finer than the
+/// Welch bins); NaN with fewer than three upward crossings.
+fn zero_crossing_hz(lc: &[f64], dt: f64) -> f64 {
+    let crossings: Vec<usize> = (1..lc.len())
+        .filter(|&k| lc[k - 1] < 0.0 && lc[k] >= 0.0)
+        .collect();
+    if crossings.len() > 2 {
+        (crossings.len() - 1) as f64 / ((crossings[crossings.len() - 1] - crossings[0]) as f64 * dt)
+    } else {
+        f64::NAN
+    }
 }
 
 /// Stage 2.

@@ -25,34 +25,62 @@ type SweepPoint = (f64, Outcome, Outcome, Outcome, Outcome);
 pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let k8 = controller_of(dir, ch.s.orders[1])?;
     let k2 = controller_of(dir, ch.s.small_order)?;
-    let results: Vec<Result<SweepPoint>> =
+    let points: Vec<SweepPoint> =
         ch.s.sweep_mm
             .par_iter()
-            .map(|&l| {
-                let p0 = ch.settled(l)?;
-                let o8 = outcome(
-                    ch,
-                    &ch.switch_on(&mut p0.clone(), LtiController::new(k8.clone()))?,
-                );
-                let o2 = outcome(
-                    ch,
-                    &ch.switch_on(&mut p0.clone(), LtiController::new(k2.clone()))?,
-                );
-                let ops = outcome(ch, &ch.switch_on(&mut p0.clone(), ch.phase_shift()?)?);
-                let long = PhaseShift::new(ch.s.ps_gain_v_per_pa, ch.s.ps_long_delay_samples)?;
-                let olong = outcome(ch, &ch.switch_on(&mut p0.clone(), long)?);
-                Ok((l, o8, o2, ops, olong))
-            })
-            .collect();
-    let mut rows = Vec::new();
+            .map(|&l| sweep_point(ch, &k8, &k2, l))
+            .collect::<Vec<Result<SweepPoint>>>()
+            .into_iter()
+            .collect::<Result<_>>()?;
+    let rows: Vec<Value> = points.iter().map(sweep_row).collect();
+    let md = sweep_markdown(ch, &points);
+    sweep_plot(ch, dir, &points)?;
+    Ok(StageResult {
+        summary: json!({"length_sweep": rows}),
+        markdown: md,
+        files: vec!["length_sweep.png".into()],
+    })
+}
+
+/// The four regulators switched on at the limit cycle of the tube at `l` mm.
+fn sweep_point(ch: &Chain, k8: &StateSpace, k2: &StateSpace, l: f64) -> Result<SweepPoint> {
+    let p0 = ch.settled(l)?;
+    let o8 = outcome(
+        ch,
+        &ch.switch_on(&mut p0.clone(), LtiController::new(k8.clone()))?,
+    );
+    let o2 = outcome(
+        ch,
+        &ch.switch_on(&mut p0.clone(), LtiController::new(k2.clone()))?,
+    );
+    let ops = outcome(ch, &ch.switch_on(&mut p0.clone(), ch.phase_shift()?)?);
+    let long = PhaseShift::new(ch.s.ps_gain_v_per_pa, ch.s.ps_long_delay_samples)?;
+    let olong = outcome(ch, &ch.switch_on(&mut p0.clone(), long)?);
+    Ok((l, o8, o2, ops, olong))
+}
+
+fn sweep_row((l, o8, o2, ops, olong): &SweepPoint) -> Value {
+    json!({
+        "length_mm": l,
+        "lqg_stable": o8.stable,
+        "phase_shift_stable": ops.stable,
+        "lqg_small_order_stable": o2.stable,
+        "lqg_rms_reduction_db": o8.rms_reduction_db,
+        "lqg_small_order_rms_reduction_db": o2.rms_reduction_db,
+        "phase_shift_rms_reduction_db": ops.rms_reduction_db,
+        "phase_shift_long_delay_stable": olong.stable,
+        "phase_shift_long_delay_rms_reduction_db": olong.rms_reduction_db,
+        "lqg_time_to_noise": o8.time_to_noise,
+    })
+}
+
+/// The sweep's table and, per regulator, the lengths it stabilizes.
+fn sweep_markdown(ch: &Chain, points: &[SweepPoint]) -> String {
     let mut md = format!(
         "| length (mm) | LQG ({}) stable | reduction (dB) | LQG ({}) stable | reduction (dB) | phase shift ({} samples) stable | reduction (dB) | phase shift ({} samples) stable | reduction (dB) |\n|---|---|---|---|---|---|---|---|---|\n",
         ch.s.orders[1], ch.s.small_order, ch.s.ps_delay_samples, ch.s.ps_long_delay_samples
     );
-    let (mut c8, mut c2, mut cps, mut clong) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let ls: Vec<f64> = ch.s.sweep_mm.clone();
-    for r in results {
-        let (l, o8, o2, ops, olong) = r?;
+    for (l, o8, o2, ops, olong) in points {
         md.push_str(&format!(
             "| {l:.0} | {} | {:.1} | {} | {:.1} | {} | {:.1} | {} | {:.1} |\n",
             o8.stable,
@@ -64,29 +92,13 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
             olong.stable,
             olong.rms_reduction_db
         ));
-        clong.push(olong.rms_reduction_db);
-        c8.push(o8.rms_reduction_db);
-        c2.push(o2.rms_reduction_db);
-        cps.push(ops.rms_reduction_db);
-        rows.push(json!({
-            "length_mm": l,
-            "lqg_stable": o8.stable,
-            "phase_shift_stable": ops.stable,
-            "lqg_small_order_stable": o2.stable,
-            "lqg_rms_reduction_db": o8.rms_reduction_db,
-            "lqg_small_order_rms_reduction_db": o2.rms_reduction_db,
-            "phase_shift_rms_reduction_db": ops.rms_reduction_db,
-            "phase_shift_long_delay_stable": olong.stable,
-            "phase_shift_long_delay_rms_reduction_db": olong.rms_reduction_db,
-            "lqg_time_to_noise": o8.time_to_noise,
-        }));
     }
-    let range = |flags: &[bool]| -> String {
-        let st: Vec<String> = ls
+    // The lengths at which the regulator `of` a point is stable.
+    let range = |of: fn(&SweepPoint) -> &Outcome| -> String {
+        let st: Vec<String> = points
             .iter()
-            .zip(flags)
-            .filter(|(_, s)| **s)
-            .map(|(l, _)| format!("{l:.0}"))
+            .filter(|p| of(p).stable)
+            .map(|p| format!("{:.0}", p.0))
             .collect();
         if st.is_empty() {
             "none".into()
@@ -94,28 +106,20 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
             st.join(", ")
         }
     };
-    let f8: Vec<bool> = rows
-        .iter()
-        .map(|r| r["lqg_stable"] == json!(true))
-        .collect();
-    let f2: Vec<bool> = rows
-        .iter()
-        .map(|r| r["lqg_small_order_stable"] == json!(true))
-        .collect();
-    let fps: Vec<bool> = rows
-        .iter()
-        .map(|r| r["phase_shift_stable"] == json!(true))
-        .collect();
-    let flong: Vec<bool> = rows
-        .iter()
-        .map(|r| r["phase_shift_long_delay_stable"] == json!(true))
-        .collect();
     md.push_str(&format!(
         "\nStable (rms at least 20 dB below the limit cycle and the last 0.1 s at most 2x the 0.1 s before): LQG {} states at {} mm; \
          LQG {} states at {} mm; phase shift ({} samples) at {} mm; phase shift ({} samples) at {} mm.\n\nFiles: length_sweep.png",
-        ch.s.orders[1], range(&f8), ch.s.small_order, range(&f2), ch.s.ps_delay_samples, range(&fps),
-        ch.s.ps_long_delay_samples, range(&flong)
+        ch.s.orders[1], range(|p| &p.1), ch.s.small_order, range(|p| &p.2), ch.s.ps_delay_samples, range(|p| &p.3),
+        ch.s.ps_long_delay_samples, range(|p| &p.4)
     ));
+    md
+}
+
+fn sweep_plot(ch: &Chain, dir: &Path, points: &[SweepPoint]) -> Result<()> {
+    let ls: Vec<f64> = ch.s.sweep_mm.clone();
+    let reduction = |of: fn(&SweepPoint) -> &Outcome| -> Vec<f64> {
+        points.iter().map(|p| of(p).rms_reduction_db).collect()
+    };
     lines(
         &dir.join("length_sweep.png"),
         &format!(
@@ -127,17 +131,25 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
         false,
         false,
         &[
-            Curve::new(format!("LQG {} states", ch.s.orders[1]), ls.clone(), c8),
-            Curve::new(format!("LQG {} states", ch.s.small_order), ls.clone(), c2),
+            Curve::new(
+                format!("LQG {} states", ch.s.orders[1]),
+                ls.clone(),
+                reduction(|p| &p.1),
+            ),
+            Curve::new(
+                format!("LQG {} states", ch.s.small_order),
+                ls.clone(),
+                reduction(|p| &p.2),
+            ),
             Curve::new(
                 format!("phase shift, delay {} samples", ch.s.ps_delay_samples),
                 ls.clone(),
-                cps,
+                reduction(|p| &p.3),
             ),
             Curve::new(
                 format!("phase shift, delay {} samples", ch.s.ps_long_delay_samples),
                 ls.clone(),
-                clong,
+                reduction(|p| &p.4),
             ),
             Curve::new(
                 "20 dB (stable threshold)",
@@ -146,11 +158,7 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ),
         ],
     )?;
-    Ok(StageResult {
-        summary: json!({"length_sweep": rows}),
-        markdown: md,
-        files: vec!["length_sweep.png".into()],
-    })
+    Ok(())
 }
 
 /// The model of the tube at `l` mm identified in the loop of the regulator
@@ -210,24 +218,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .find(|(l, _)| *l == ch.design_mm())
         .map(|(_, m)| m.clone());
     let reference = same_way.clone().unwrap_or_else(|| design_model.clone());
-    let mut gaps = BTreeMap::new();
-    let mut detail = BTreeMap::new();
-    for (l, m) in &models {
-        let g = nugap::nu_gap(m, &reference)?;
-        let gd = nugap::nu_gap(m, &design_model)?;
-        let inband =
-            max_chordal_in_band(m, &reference, ch.case.filter_low_hz, ch.case.filter_high_hz)?;
-        gaps.insert(format!("{l:.0}"), g.value);
-        detail.insert(
-            format!("{l:.0}"),
-            json!({"nu_gap": g.value, "max_chordal": g.max_chordal, "at_hz": g.at_hz,
-                   "winding_condition": g.winding_condition,
-                   "unstable_poles": g.unstable_poles_p1,
-                   "nu_gap_to_design_model": gd.value,
-                   "max_chordal_in_band": inband,
-                   "max_chordal_to_design_model": gd.max_chordal}),
-        );
-    }
+    let (gaps, detail) = gap_detail(ch, &models, &reference, &design_model)?;
     let gap_at = |l: f64| gaps.get(&format!("{l:.0}")).copied();
     let closed: Vec<Value> = three_lengths(ch)
         .iter()
@@ -238,39 +229,9 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .iter()
             .map(|&l| json!({"length_mm": l, "nu_gap": gap_at(l)}))
             .collect();
-    let mut md = format!(
-        "Each length identified in closed loop with the {}-mm LQG regulator as the stabilizer \
-         ({} s of forcing, std {std} V, observer order {}), ERA at {n} states; nu-gap to the \
-         {} mm model identified the same way{}; also to the design model (identified with the \
-         phase-shift loop). The design's generalized stability margin b = {}: a plant within \
-         nu-gap b of the model is guaranteed stabilized.\n\n| length (mm) | nu-gap | max chordal distance (at Hz) | winding condition | unstable poles | nu-gap to the design model | max chordal distance in the pass band |\n|---|---|---|---|---|---|---|\n",
-        ch.design_mm(),
-        ch.s.nugap_id_s,
-        ch.s.nugap_observer_order,
-        ch.design_mm(),
-        if same_way.is_some() {
-            ""
-        } else {
-            " (not in the list: the design model is used)"
-        },
-        b.map_or("-".into(), |b| format!("{b:.3}"))
-    );
-    let (mut xs, mut ys) = (Vec::new(), Vec::new());
-    for l in &ch.s.nugap_mm {
-        let g = gap_at(*l).unwrap_or(f64::NAN);
-        let d = &detail[&format!("{l:.0}")];
-        md.push_str(&format!(
-            "| {l:.0} | {g:.3} | {:.3} ({:.0}) | {} | {} | {:.3} | {:.3} |\n",
-            d["max_chordal"].as_f64().unwrap_or(f64::NAN),
-            d["at_hz"].as_f64().unwrap_or(f64::NAN),
-            d["winding_condition"],
-            d["unstable_poles"],
-            d["nu_gap_to_design_model"].as_f64().unwrap_or(f64::NAN),
-            d["max_chordal_in_band"].as_f64().unwrap_or(f64::NAN)
-        ));
-        xs.push(*l);
-        ys.push(g);
-    }
+    let md = nugap_markdown(ch, std, same_way.is_some(), b, &gaps, &detail);
+    let xs: Vec<f64> = ch.s.nugap_mm.clone();
+    let ys: Vec<f64> = xs.iter().map(|&l| gap_at(l).unwrap_or(f64::NAN)).collect();
     let mut curves = vec![Curve::new("nu-gap to the design model", xs.clone(), ys)];
     if let Some(b) = b {
         curves.push(Curve::new(
@@ -288,10 +249,86 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         false,
         &curves,
     )?;
-    md.push_str("\nFiles: nu_gap.png");
     Ok(StageResult {
         summary: json!({"closed_loop": closed, "length_sweep": sweep, "nu_gap": {"stability_margin_b": b, "by_length_mm": detail}}),
         markdown: md,
         files: vec!["nu_gap.png".into()],
     })
+}
+
+/// Per length (key `{l:.0}`): the nu-gap of its model to `reference`, and
+/// its detail: also the nu-gap to the design model, and where the chordal
+/// distance peaks.
+type GapDetail = (BTreeMap<String, f64>, BTreeMap<String, Value>);
+
+fn gap_detail(
+    ch: &Chain,
+    models: &[(f64, StateSpace)],
+    reference: &StateSpace,
+    design_model: &StateSpace,
+) -> Result<GapDetail> {
+    let mut gaps = BTreeMap::new();
+    let mut detail = BTreeMap::new();
+    for (l, m) in models {
+        let g = nugap::nu_gap(m, reference)?;
+        let gd = nugap::nu_gap(m, design_model)?;
+        let inband =
+            max_chordal_in_band(m, reference, ch.case.filter_low_hz, ch.case.filter_high_hz)?;
+        gaps.insert(format!("{l:.0}"), g.value);
+        detail.insert(
+            format!("{l:.0}"),
+            json!({"nu_gap": g.value, "max_chordal": g.max_chordal, "at_hz": g.at_hz,
+                   "winding_condition": g.winding_condition,
+                   "unstable_poles": g.unstable_poles_p1,
+                   "nu_gap_to_design_model": gd.value,
+                   "max_chordal_in_band": inband,
+                   "max_chordal_to_design_model": gd.max_chordal}),
+        );
+    }
+    Ok((gaps, detail))
+}
+
+/// How the models were identified, and the table of `detail` in the order
+/// of the chain's nu-gap lengths.
+fn nugap_markdown(
+    ch: &Chain,
+    std: f64,
+    same_way: bool,
+    b: Option<f64>,
+    gaps: &BTreeMap<String, f64>,
+    detail: &BTreeMap<String, Value>,
+) -> String {
+    let n = ch.s.orders[1];
+    let mut md = format!(
+        "Each length identified in closed loop with the {}-mm LQG regulator as the stabilizer \
+         ({} s of forcing, std {std} V, observer order {}), ERA at {n} states; nu-gap to the \
+         {} mm model identified the same way{}; also to the design model (identified with the \
+         phase-shift loop). The design's generalized stability margin b = {}: a plant within \
+         nu-gap b of the model is guaranteed stabilized.\n\n| length (mm) | nu-gap | max chordal distance (at Hz) | winding condition | unstable poles | nu-gap to the design model | max chordal distance in the pass band |\n|---|---|---|---|---|---|---|\n",
+        ch.design_mm(),
+        ch.s.nugap_id_s,
+        ch.s.nugap_observer_order,
+        ch.design_mm(),
+        if same_way {
+            ""
+        } else {
+            " (not in the list: the design model is used)"
+        },
+        b.map_or("-".into(), |b| format!("{b:.3}"))
+    );
+    for l in &ch.s.nugap_mm {
+        let g = gaps.get(&format!("{l:.0}")).copied().unwrap_or(f64::NAN);
+        let d = &detail[&format!("{l:.0}")];
+        md.push_str(&format!(
+            "| {l:.0} | {g:.3} | {:.3} ({:.0}) | {} | {} | {:.3} | {:.3} |\n",
+            d["max_chordal"].as_f64().unwrap_or(f64::NAN),
+            d["at_hz"].as_f64().unwrap_or(f64::NAN),
+            d["winding_condition"],
+            d["unstable_poles"],
+            d["nu_gap_to_design_model"].as_f64().unwrap_or(f64::NAN),
+            d["max_chordal_in_band"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    md.push_str("\nFiles: nu_gap.png");
+    md
 }
