@@ -232,6 +232,23 @@ fn summarize_command(args: &Args, plan: &Plan, exe: &Path) -> String {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let (key, plan) = checked_plan(&args)?;
+    let exe = std::env::current_exe().context("cannot find this executable")?;
+    std::fs::create_dir_all(&plan.out)
+        .with_context(|| format!("cannot create {}", plan.out.display()))?;
+    let _lock = OutLock::acquire(&plan.out)?;
+    if let Some(dir) = &args.emit_slurm {
+        return emit_slurm(&args, dir, &plan, &exe, &key);
+    }
+    if args.summarize_only {
+        return summarize_only(&args, &plan);
+    }
+    run_points(&args, &plan, &exe)
+}
+
+/// The swept key and the plan of its points, once the options and every
+/// point's case are checked (before anything is written).
+fn checked_plan(args: &Args) -> Result<(String, Plan)> {
     let (key, list, flag) = match (&args.mach, &args.key, &args.values) {
         (Some(m), None, None) => ("flow.mach".to_string(), m.clone(), "--mach"),
         (None, Some(k), Some(v)) => (k.clone(), v.clone(), "--values"),
@@ -244,64 +261,68 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--window {}: expected a positive time", args.window);
     }
     let values = plan::parse_values(flag, &list)?;
-    let out = absolute(&args.out.clone().unwrap_or_else(|| default_out(&args, &key)))?;
+    let out = absolute(&args.out.clone().unwrap_or_else(|| default_out(args, &key)))?;
     // Everything is checked before anything is written.
     let plan = plan::build(&args.case, &key, &values, &args.set, args.steps, &out)?;
-    let exe = std::env::current_exe().context("cannot find this executable")?;
+    Ok((key, plan))
+}
+
+/// `--emit-slurm DIR`: the points' cases and the job-array scripts, nothing run.
+fn emit_slurm(args: &Args, dir: &Path, plan: &Plan, exe: &Path, key: &str) -> Result<()> {
+    let opt = args.slurm.options(&args.case, &format!("-{key}"))?;
+    slurm::check_fits(&opt)?;
+    for p in &plan.points {
+        plan::prepare(p)?;
+    }
+    let commands = slurm::run_commands(plan, exe, args.steps);
+    let summarize = summarize_command(args, plan, exe);
+    slurm::emit(dir, plan, &commands, &summarize, &opt)?;
+    let dir = std::fs::canonicalize(dir)?;
+    println!(
+        "{} points of {key} prepared in {}\nsubmit:     sbatch {}\nafterwards: bash {}",
+        plan.points.len(),
+        plan.out.display(),
+        dir.join("sweep.sbatch").display(),
+        dir.join("summarize.sh").display()
+    );
+    Ok(())
+}
+
+/// `--summarize-only`: the summary from the records there are; an error
+/// naming the array indices of the points not complete.
+fn summarize_only(args: &Args, plan: &Plan) -> Result<()> {
+    let rows: Vec<Row> = plan
+        .points
+        .iter()
+        .map(|p| row(p, plan, args, "not run", None))
+        .collect();
     std::fs::create_dir_all(&plan.out)
         .with_context(|| format!("cannot create {}", plan.out.display()))?;
-    let _lock = OutLock::acquire(&plan.out)?;
-
-    if let Some(dir) = &args.emit_slurm {
-        let opt = args.slurm.options(&args.case, &format!("-{key}"))?;
-        slurm::check_fits(&opt)?;
-        for p in &plan.points {
-            plan::prepare(p)?;
-        }
-        let commands = slurm::run_commands(&plan, &exe, args.steps);
-        let summarize = summarize_command(&args, &plan, &exe);
-        slurm::emit(dir, &plan, &commands, &summarize, &opt)?;
-        let dir = std::fs::canonicalize(dir)?;
-        println!(
-            "{} points of {key} prepared in {}\nsubmit:     sbatch {}\nafterwards: bash {}",
-            plan.points.len(),
-            plan.out.display(),
-            dir.join("sweep.sbatch").display(),
-            dir.join("summarize.sh").display()
+    summary::write(plan, &rows, args.steps)?;
+    print!("{}", summary::markdown(plan, &rows));
+    let missing: Vec<String> = plan
+        .points
+        .iter()
+        .zip(&rows)
+        .enumerate()
+        .filter(|(_, (_, r))| r.status != "complete")
+        .map(|(i, _)| i.to_string())
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "{} of {} points are not complete (array indices {}; rerun them with sbatch --array={} ...)",
+            missing.len(),
+            rows.len(),
+            missing.join(","),
+            missing.join(",")
         );
-        return Ok(());
     }
+    Ok(())
+}
 
-    if args.summarize_only {
-        let rows: Vec<Row> = plan
-            .points
-            .iter()
-            .map(|p| row(p, &plan, &args, "not run", None))
-            .collect();
-        std::fs::create_dir_all(&plan.out)
-            .with_context(|| format!("cannot create {}", plan.out.display()))?;
-        summary::write(&plan, &rows, args.steps)?;
-        print!("{}", summary::markdown(&plan, &rows));
-        let missing: Vec<String> = plan
-            .points
-            .iter()
-            .zip(&rows)
-            .enumerate()
-            .filter(|(_, (_, r))| r.status != "complete")
-            .map(|(i, _)| i.to_string())
-            .collect();
-        if !missing.is_empty() {
-            bail!(
-                "{} of {} points are not complete (array indices {}; rerun them with sbatch --array={} ...)",
-                missing.len(),
-                rows.len(),
-                missing.join(","),
-                missing.join(",")
-            );
-        }
-        return Ok(());
-    }
-
+/// Runs the points that are not complete, `--jobs` at a time, the summary
+/// rewritten as each ends.
+fn run_points(args: &Args, plan: &Plan, exe: &Path) -> Result<()> {
     for p in &plan.points {
         plan::prepare(p)?;
     }
@@ -312,15 +333,15 @@ pub fn run(args: Args) -> Result<()> {
         .zip(&states)
         .map(|(p, s)| {
             if *s == State::Complete {
-                row(p, &plan, &args, "skipped (complete)", None)
+                row(p, plan, args, "skipped (complete)", None)
             } else {
-                let mut r = row(p, &plan, &args, "not run", None);
+                let mut r = row(p, plan, args, "not run", None);
                 r.status = "pending".into();
                 r
             }
         })
         .collect();
-    summary::write(&plan, &rows, args.steps)?;
+    summary::write(plan, &rows, args.steps)?;
     let todo: Vec<usize> = (0..plan.points.len())
         .filter(|&i| states[i] != State::Complete)
         .collect();
@@ -336,9 +357,9 @@ pub fn run(args: Args) -> Result<()> {
         child_threads(args.jobs)
     };
     let mut runs = PointRuns {
-        exe: &exe,
-        plan: &plan,
-        args: &args,
+        exe,
+        plan,
+        args,
         states: &states,
         threads,
         rows,
@@ -356,15 +377,8 @@ pub fn run(args: Args) -> Result<()> {
         )
     });
     let pooled = pool::run(args.jobs, Duration::from_millis(50), todo, &mut runs);
-    let PointRuns {
-        rows,
-        progress,
-        failed,
-        interrupted,
-        ..
-    } = runs;
-    progress.finish();
-    print!("{}", summary::markdown(&plan, &rows));
+    runs.progress.finish();
+    print!("{}", summary::markdown(plan, &runs.rows));
     eprintln!(
         "sweep: summary in {} and {}",
         plan.out.join("summary.json").display(),
@@ -374,37 +388,43 @@ pub fn run(args: Args) -> Result<()> {
         let Some(i) = e.downcast_ref::<pool::Interrupted>() else {
             return Err(e);
         };
-        let pending: Vec<&str> = rows
-            .iter()
-            .filter(|r| r.status == "pending")
-            .map(|r| r.label.as_str())
-            .collect();
-        bail!(
-            "sweep {} by SIG{}: {} stopped at a checkpoint{}; resume with: {}",
-            "interrupted",
-            signals::name(i.signal),
-            if interrupted.is_empty() {
-                "no point".to_string()
-            } else {
-                interrupted.join(", ")
-            },
-            if pending.is_empty() {
-                String::new()
-            } else {
-                format!(" ({} not started)", pending.join(", "))
-            },
-            command_line()
-        );
+        return Err(interrupted_error(i.signal, &runs.rows, &runs.interrupted));
     }
-    if !failed.is_empty() {
+    if !runs.failed.is_empty() {
         bail!(
             "{} of {} points failed:\n  {}",
-            failed.len(),
+            runs.failed.len(),
             plan.points.len(),
-            failed.join("\n  ")
+            runs.failed.join("\n  ")
         );
     }
     Ok(())
+}
+
+/// The error of a sweep stopped by `signal`: which points stopped at a
+/// checkpoint, which had not started, and how to resume.
+fn interrupted_error(signal: i32, rows: &[Row], interrupted: &[String]) -> anyhow::Error {
+    let pending: Vec<&str> = rows
+        .iter()
+        .filter(|r| r.status == "pending")
+        .map(|r| r.label.as_str())
+        .collect();
+    anyhow::anyhow!(
+        "sweep {} by SIG{}: {} stopped at a checkpoint{}; resume with: {}",
+        "interrupted",
+        signals::name(signal),
+        if interrupted.is_empty() {
+            "no point".to_string()
+        } else {
+            interrupted.join(", ")
+        },
+        if pending.is_empty() {
+            String::new()
+        } else {
+            format!(" ({} not started)", pending.join(", "))
+        },
+        command_line()
+    )
 }
 
 /// The pool's view of the sweep: starts each point's run and, when it

@@ -130,90 +130,129 @@ pub fn build(
     if steps == Some(0) {
         bail!("--steps 0: expected at least one step");
     }
-    let origin = case.display().to_string();
-    let text = std::fs::read_to_string(case)
-        .with_context(|| format!("{origin}: cannot read the case file"))?;
-    let base = std::fs::canonicalize(case)
-        .with_context(|| format!("{origin}: cannot resolve the case path"))?;
-    let base_dir = base.parent().unwrap_or(Path::new("/")).to_path_buf();
-    let mut table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
-    let rijke = PlantKind::of_text(&text) == PlantKind::Rijke;
-    absolutize_files(&mut table, &base_dir);
-    for s in sets {
-        apply_set(&mut table, s)?;
+    let b = Base::read(case, sets)?;
+    check_swept_key(&b, &parts, key)?;
+    let points = values
+        .iter()
+        .map(|v| point(&b, key, v, sets, steps, out))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Plan {
+        key: key.to_string(),
+        base: b.path,
+        rijke: b.rijke,
+        out: out.to_path_buf(),
+        points,
+    })
+}
+
+/// The base case with the `--set`s applied, the points' common start.
+struct Base {
+    /// The case path as given, for messages.
+    origin: String,
+    /// The case path, absolute.
+    path: PathBuf,
+    table: toml::Table,
+    rijke: bool,
+}
+
+impl Base {
+    fn read(case: &Path, sets: &[String]) -> Result<Base> {
+        let origin = case.display().to_string();
+        let text = std::fs::read_to_string(case)
+            .with_context(|| format!("{origin}: cannot read the case file"))?;
+        let path = std::fs::canonicalize(case)
+            .with_context(|| format!("{origin}: cannot resolve the case path"))?;
+        let base_dir = path.parent().unwrap_or(Path::new("/")).to_path_buf();
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin}: {e}"))?;
+        let rijke = PlantKind::of_text(&text) == PlantKind::Rijke;
+        absolutize_files(&mut table, &base_dir);
+        for s in sets {
+            apply_set(&mut table, s)?;
+        }
+        Ok(Base {
+            origin,
+            path,
+            table,
+            rijke,
+        })
     }
-    // The swept key must name a number that the case has (or may have): a
-    // key the schema does not know fails the case validation below, but a
-    // key holding a table or a string would be silently replaced.
-    let mut cur = &table;
+}
+
+/// The swept key must name a number that the case has (or may have): a
+/// key the schema does not know fails the case validation of each point,
+/// but a key holding a table or a string would be silently replaced.
+fn check_swept_key(b: &Base, parts: &[&str], key: &str) -> Result<()> {
+    let mut cur = &b.table;
     for (i, p) in parts.iter().enumerate() {
         match cur.get(*p) {
             Some(toml::Value::Table(t)) if i + 1 < parts.len() => cur = t,
             Some(toml::Value::Integer(_) | toml::Value::Float(_)) if i + 1 == parts.len() => {}
             None => break,
             Some(v) => bail!(
-                "--key {key}: '{}' in {origin} is a {}, expected a number to sweep",
+                "--key {key}: '{}' in {} is a {}, expected a number to sweep",
                 parts[..=i].join("."),
+                b.origin,
                 v.type_str()
             ),
         }
     }
-    let mut points = Vec::with_capacity(values.len());
-    for (raw, value) in values {
-        let label = format!("{key}={raw}");
-        let mut t = table.clone();
-        apply_set(&mut t, &label)?;
-        let porigin = format!("{origin} with {label}");
-        let mut note = String::new();
-        if rijke {
-            cavity_solver::rijke::RijkeCase::from_toml_str(&toml::to_string(&t)?, &porigin)?;
-        } else {
-            let derived =
+    Ok(())
+}
+
+/// The point `key = raw`: its case validated, and its case file's text.
+fn point(
+    b: &Base,
+    key: &str,
+    (raw, value): &(String, f64),
+    sets: &[String],
+    steps: Option<u64>,
+    out: &Path,
+) -> Result<Point> {
+    let label = format!("{key}={raw}");
+    let mut t = b.table.clone();
+    apply_set(&mut t, &label)?;
+    let porigin = format!("{} with {label}", b.origin);
+    let mut note = String::new();
+    if b.rijke {
+        cavity_solver::rijke::RijkeCase::from_toml_str(&toml::to_string(&t)?, &porigin)?;
+    } else {
+        let derived = Case::from_toml_value(toml::Value::Table(t.clone()), &porigin)?.derived()?;
+        if let Some(n) = steps {
+            // --steps N becomes the point's end time N dt (dt depends on
+            // the point, e.g. on Mach), so the case says what was run
+            // and a restart from a checkpoint runs to the same end.
+            let t_end = n as f64 * derived.dt;
+            apply_set(&mut t, &format!("time.t_end={t_end:?}"))?;
+            let check =
                 Case::from_toml_value(toml::Value::Table(t.clone()), &porigin)?.derived()?;
-            if let Some(n) = steps {
-                // --steps N becomes the point's end time N dt (dt depends on
-                // the point, e.g. on Mach), so the case says what was run
-                // and a restart from a checkpoint runs to the same end.
-                let t_end = n as f64 * derived.dt;
-                apply_set(&mut t, &format!("time.t_end={t_end:?}"))?;
-                let check =
-                    Case::from_toml_value(toml::Value::Table(t.clone()), &porigin)?.derived()?;
-                if check.steps_total != n {
-                    bail!(
-                        "{porigin}: --steps {n} as t_end = {t_end} gives {} steps (internal error)",
-                        check.steps_total
-                    );
-                }
-                note = format!("; --steps {n} as time.t_end = {n} dt");
+            if check.steps_total != n {
+                bail!(
+                    "{porigin}: --steps {n} as t_end = {t_end} gives {} steps (internal error)",
+                    check.steps_total
+                );
             }
+            note = format!("; --steps {n} as time.t_end = {n} dt");
         }
-        let sets_note = if sets.is_empty() {
-            String::new()
-        } else {
-            format!(" --set {}", sets.join(" --set "))
-        };
-        let text = format!(
-            "# cavity sweep point {label} of {}{sets_note}{note}\n{}",
-            base.display(),
-            toml::to_string(&t)?
-        );
-        points.push(Point {
-            dir: out.join(&label),
-            label,
-            raw: raw.clone(),
-            value: *value,
-            table: t,
-            text,
-        });
     }
-    Ok(Plan {
-        key: key.to_string(),
-        base,
-        rijke,
-        out: out.to_path_buf(),
-        points,
+    let sets_note = if sets.is_empty() {
+        String::new()
+    } else {
+        format!(" --set {}", sets.join(" --set "))
+    };
+    let text = format!(
+        "# cavity sweep point {label} of {}{sets_note}{note}\n{}",
+        b.path.display(),
+        toml::to_string(&t)?
+    );
+    Ok(Point {
+        dir: out.join(&label),
+        label,
+        raw: raw.clone(),
+        value: *value,
+        table: t,
+        text,
     })
 }
 

@@ -70,57 +70,11 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
     if ts.is_empty() || ts.n_outputs() == 0 {
         bail!("{name}: an empty record");
     }
-    let rijke = ts
-        .meta
-        .case
-        .as_ref()
-        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
-    let st_per_f = if rijke {
-        None
-    } else {
-        match (
-            case_number(&ts, "flow", "mach"),
-            case_number(&ts, "geometry", "l_over_d"),
-        ) {
-            (Some(m), Some(l)) if m > 0.0 && l > 0.0 => Some(l / m),
-            _ => {
-                bail!("{name}: the case attribute has no positive flow.mach and geometry.l_over_d")
-            }
-        }
-    };
+    let st_per_f = strouhal_per_freq(&ts, path)?;
     let time = ts.time.as_slice().expect("contiguous");
     let all: Vec<f64> = ts.y.column(0).to_vec();
     let t_end = time[time.len() - 1];
-    let (skip, rule) = match skip {
-        Skip::Time(t) => (t, format!("--skip {t}")),
-        Skip::Auto => {
-            let w = (window / ts.dt).round() as usize;
-            let half = 0.5 * (t_end - time[0]);
-            match limit_cycle_time(time, &all, w) {
-                Some(t) if t - time[0] <= half => (
-                    t - time[0],
-                    format!(
-                        "auto: from the limit cycle (moving RMS over {window} at 90% of the last)"
-                    ),
-                ),
-                // A record still growing after half its length has no limit
-                // cycle yet; its second half is the closest thing to one.
-                Some(t) => (
-                    half,
-                    format!(
-                        "auto: first half discarded (the moving RMS reaches 90% of the last only at \
-                         t = {t:.2}: not saturated)"
-                    ),
-                ),
-                None => (
-                    0.5 * (t_end - time[0]),
-                    format!(
-                        "auto: first half discarded (record shorter than two {window} windows)"
-                    ),
-                ),
-            }
-        }
-    };
+    let (skip, rule) = skip_of(skip, window, time, &all, ts.dt);
     let t0 = time[0] + skip;
     let x = from_time(time, &all, t0, ts.dt);
     if x.len() < 32 {
@@ -152,6 +106,65 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
         freq_resolution: spec.freq.get(1).copied().unwrap_or(0.0),
         peaks,
     })
+}
+
+/// L / (D M): St per unit frequency of a cavity record; `None` for a Rijke
+/// record (its frequencies stay in Hz).
+fn strouhal_per_freq(ts: &TimeSeries, path: &Path) -> Result<Option<f64>> {
+    let rijke = ts
+        .meta
+        .case
+        .as_ref()
+        .is_some_and(|c| PlantKind::of_text(c) == PlantKind::Rijke);
+    if rijke {
+        return Ok(None);
+    }
+    match (
+        case_number(ts, "flow", "mach"),
+        case_number(ts, "geometry", "l_over_d"),
+    ) {
+        (Some(m), Some(l)) if m > 0.0 && l > 0.0 => Ok(Some(l / m)),
+        _ => bail!(
+            "{}: the case attribute has no positive flow.mach and geometry.l_over_d",
+            path.display()
+        ),
+    }
+}
+
+/// The time discarded from the start of the record `all` (at `time`), and
+/// the rule that chose it.
+fn skip_of(skip: Skip, window: f64, time: &[f64], all: &[f64], dt: f64) -> (f64, String) {
+    let t_end = time[time.len() - 1];
+    match skip {
+        Skip::Time(t) => (t, format!("--skip {t}")),
+        Skip::Auto => {
+            let w = (window / dt).round() as usize;
+            let half = 0.5 * (t_end - time[0]);
+            match limit_cycle_time(time, all, w) {
+                Some(t) if t - time[0] <= half => (
+                    t - time[0],
+                    format!(
+                        "auto: from the limit cycle (moving RMS over {window} at 90% of the last)"
+                    ),
+                ),
+                // A record still growing after half its length has no limit
+                // cycle yet; its second half is the closest thing to one.
+                Some(t) => (
+                    half,
+                    format!(
+                        "auto: first half discarded (the moving RMS reaches 90% of the last only at \
+                         t = {t:.2}: not saturated)"
+                    ),
+                ),
+                None => (
+                    0.5 * (t_end - time[0]),
+                    format!(
+                        "auto: first half discarded (record shorter than two {window} windows)"
+                    ),
+                ),
+            }
+        }
+    }
 }
 
 fn fmt_peak(a: Option<&Analysis>, k: usize) -> (String, String) {
