@@ -387,40 +387,11 @@ fn run_trial(
     lc_rms: f64,
 ) -> Result<()> {
     let t0 = std::time::Instant::now();
-    let fb = match &tr.feedback {
-        Some(spec) => Some(spec.build(dt, 1, solver0.n_outputs(), Path::new("."))?),
-        None => None,
-    };
-    let act = if tr.actuator {
-        Some(DiscreteActuator::new(ActuatorParams::paper(), dt)?)
-    } else {
-        None
-    };
-    let mut lp = Loop::new(Forcing::none(1), fb, a.noise, act)?;
+    let mut lp = trial_loop(a, tr, solver0, dt)?;
     let mut solver = solver0.clone();
     lp.check(&solver)?;
-    // Replay the baseline: the controller sees what it would have seen.
-    for (t, y) in base.t.iter().zip(&base.y) {
-        let s = lp.compute(*t, vec![*y]);
-        if s.plant_input[0] != 0.0 {
-            bail!(
-                "the controller acts before t = {} (t_on too early)",
-                a.t_switch
-            );
-        }
-    }
-    let mut r = Rec::new();
-    let t_end = solver.time() + tr.duration;
-    while solver.time() < t_end - 1e-9 {
-        let s = lp.step(&mut solver)?;
-        r.t.push(s.t);
-        r.y.push(s.y[0]);
-        r.ym.push(s.y_measured[0]);
-        r.u.push(s.plant_input[0]);
-        if !s.y[0].is_finite() {
-            bail!("sensor not finite at t = {}", s.t);
-        }
-    }
+    replay_baseline(&mut lp, base, a.t_switch)?;
+    let r = record_trial(&mut lp, &mut solver, tr.duration)?;
     r.write(&a.out.join(format!("trial_{}.csv", tr.name)))?;
     let n = r.t.len();
     let (ts, te) = (r.t[0], r.t[n - 1]);
@@ -441,17 +412,7 @@ fn run_trial(
     // units (the mean pressure over the trial's last window).
     let sd = a.noise.variance.sqrt();
     let p_mean = r.y[wl.clone()].iter().sum::<f64>() / wl.len() as f64;
-    let mut t_noise = None;
-    for i in 0..n {
-        let w = window(&r.t, r.t[i], r.t[i] + 10.0);
-        if w.end == n {
-            break;
-        }
-        if r.y[w].iter().all(|v| (v - p_mean).abs() < 3.0 * sd) {
-            t_noise = Some(r.t[i]);
-            break;
-        }
-    }
+    let t_noise = settled_from(&r, p_mean, 3.0 * sd);
     log(
         &a.out,
         &format!(
@@ -468,4 +429,63 @@ fn run_trial(
         ),
     )?;
     Ok(())
+}
+
+/// The trial's loop: its feedback (if any) and actuator, the run's noise.
+fn trial_loop(a: &Args, tr: &Trial, solver0: &Solver, dt: f64) -> Result<Loop> {
+    let fb = match &tr.feedback {
+        Some(spec) => Some(spec.build(dt, 1, solver0.n_outputs(), Path::new("."))?),
+        None => None,
+    };
+    let act = if tr.actuator {
+        Some(DiscreteActuator::new(ActuatorParams::paper(), dt)?)
+    } else {
+        None
+    };
+    Ok(Loop::new(Forcing::none(1), fb, a.noise, act)?)
+}
+
+/// Replays the baseline: the controller sees what it would have seen; it
+/// must not act before `t_switch`.
+fn replay_baseline(lp: &mut Loop, base: &Rec, t_switch: f64) -> Result<()> {
+    for (t, y) in base.t.iter().zip(&base.y) {
+        let s = lp.compute(*t, vec![*y]);
+        if s.plant_input[0] != 0.0 {
+            bail!("the controller acts before t = {t_switch} (t_on too early)");
+        }
+    }
+    Ok(())
+}
+
+/// The closed loop run on for `duration`, recorded.
+fn record_trial(lp: &mut Loop, solver: &mut Solver, duration: f64) -> Result<Rec> {
+    let mut r = Rec::new();
+    let t_end = solver.time() + duration;
+    while solver.time() < t_end - 1e-9 {
+        let s = lp.step(solver)?;
+        r.t.push(s.t);
+        r.y.push(s.y[0]);
+        r.ym.push(s.y_measured[0]);
+        r.u.push(s.plant_input[0]);
+        if !s.y[0].is_finite() {
+            bail!("sensor not finite at t = {}", s.t);
+        }
+    }
+    Ok(r)
+}
+
+/// The first time from which |y - p_mean| stays below `bound` for 10
+/// time units.
+fn settled_from(r: &Rec, p_mean: f64, bound: f64) -> Option<f64> {
+    let n = r.t.len();
+    for i in 0..n {
+        let w = window(&r.t, r.t[i], r.t[i] + 10.0);
+        if w.end == n {
+            break;
+        }
+        if r.y[w].iter().all(|v| (v - p_mean).abs() < bound) {
+            return Some(r.t[i]);
+        }
+    }
+    None
 }

@@ -362,71 +362,15 @@ impl ControllerFile {
         let r = H5Reader::open(path.as_ref())?;
         r.expect_kind(h5io::kind::CONTROLLER)?;
         let controller = read_state_space(&r)?;
-        let actuator = match (
-            r.opt_f64_attr("actuator_wn"),
-            r.opt_f64_attr("actuator_zeta"),
-            r.opt_f64_attr("actuator_k"),
-        ) {
-            (Some(wn), Some(zeta), Some(k)) => Some(Actuator { wn, zeta, k }),
-            (None, None, None) => None,
-            _ => {
-                return Err(r
-                    .error(
-                        "incomplete actuator attributes: need all of actuator_wn, actuator_zeta, actuator_k",
-                    )
-                    .into());
-            }
-        };
-        if let Some(a) = &actuator {
-            for (name, v) in [
-                ("actuator_wn", a.wn),
-                ("actuator_zeta", a.zeta),
-                ("actuator_k", a.k),
-            ] {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(r
-                        .error(format!(
-                            "attribute {name} = {v}: expected a positive finite number"
-                        ))
-                        .into());
-                }
-            }
-        }
+        let actuator = read_actuator(&r)?;
         let mut attrs = r.str_attrs();
         let method = attrs.remove("method").unwrap_or_else(|| "lqg".into());
         let meta = ControllerMeta::read(&r, controller.n_inputs())?;
-        let nonneg = |name: &str| -> Result<f64> {
-            let v = r.f64_attr(name)?;
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(r
-                    .error(format!(
-                        "attribute {name} = {v}: expected a finite number >= 0"
-                    ))
-                    .into());
-            }
-            Ok(v)
-        };
+        let nonneg = |name: &str| nonneg_attr(&r, name);
         let design = match method.as_str() {
             "lqg" => DesignRecord::Lqg {
                 options: LqgOptions {
-                    qx_output: if r.has("qx_output") {
-                        let w = r.matrix("qx_output")?;
-                        if w.nrows() != 1
-                            || w.ncols() != controller.n_inputs()
-                            || w.iter().any(|v| !(v.is_finite() && *v >= 0.0))
-                        {
-                            return Err(r
-                                .error(format!(
-                                    "dataset qx_output {:?}: expected 1 x {} finite weights >= 0",
-                                    w.dim(),
-                                    controller.n_inputs()
-                                ))
-                                .into());
-                        }
-                        Some(w.row(0).to_vec())
-                    } else {
-                        None
-                    },
+                    qx_output: read_qx_output(&r, controller.n_inputs())?,
                     qu: nonneg("qu")?,
                     noise_var: nonneg("noise_var")?,
                     process_var: nonneg("process_var")?,
@@ -462,6 +406,72 @@ impl ControllerFile {
             meta,
         })
     }
+}
+
+/// The actuator of a controller file: all three attributes, each positive
+/// and finite, or none of them.
+fn read_actuator(r: &H5Reader) -> Result<Option<Actuator>> {
+    let actuator = match (
+        r.opt_f64_attr("actuator_wn"),
+        r.opt_f64_attr("actuator_zeta"),
+        r.opt_f64_attr("actuator_k"),
+    ) {
+        (Some(wn), Some(zeta), Some(k)) => Actuator { wn, zeta, k },
+        (None, None, None) => return Ok(None),
+        _ => {
+            return Err(r
+                .error(
+                    "incomplete actuator attributes: need all of actuator_wn, actuator_zeta, actuator_k",
+                )
+                .into());
+        }
+    };
+    for (name, v) in [
+        ("actuator_wn", actuator.wn),
+        ("actuator_zeta", actuator.zeta),
+        ("actuator_k", actuator.k),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(r
+                .error(format!(
+                    "attribute {name} = {v}: expected a positive finite number"
+                ))
+                .into());
+        }
+    }
+    Ok(Some(actuator))
+}
+
+/// The f64 attribute `name`, which must be finite and >= 0.
+fn nonneg_attr(r: &H5Reader, name: &str) -> Result<f64> {
+    let v = r.f64_attr(name)?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(r
+            .error(format!(
+                "attribute {name} = {v}: expected a finite number >= 0"
+            ))
+            .into());
+    }
+    Ok(v)
+}
+
+/// The LQG's output weights (dataset qx_output, 1 x `n_inputs` finite
+/// weights >= 0), when the file has them.
+fn read_qx_output(r: &H5Reader, n_inputs: usize) -> Result<Option<Vec<f64>>> {
+    if !r.has("qx_output") {
+        return Ok(None);
+    }
+    let w = r.matrix("qx_output")?;
+    if w.nrows() != 1 || w.ncols() != n_inputs || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(r
+            .error(format!(
+                "dataset qx_output {:?}: expected 1 x {} finite weights >= 0",
+                w.dim(),
+                n_inputs
+            ))
+            .into());
+    }
+    Ok(Some(w.row(0).to_vec()))
 }
 
 #[cfg(test)]

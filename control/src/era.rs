@@ -137,15 +137,8 @@ fn era_with(
     opt: &EraOptions,
     symmetric_path: bool,
 ) -> Result<EraResult> {
+    check_markov(markov)?;
     let (k1, q, p) = markov.dim();
-    if k1 < 3 || q == 0 || p == 0 {
-        return Err(ControlError::invalid(format!(
-            "ERA needs at least Y_0, Y_1, Y_2 and one input and output; got {k1} x {q} x {p}"
-        )));
-    }
-    if markov.iter().any(|v| !v.is_finite()) {
-        return Err(ControlError::invalid("Markov parameters hold NaN or Inf"));
-    }
     let k = k1 - 1;
     let a = opt.block_rows.unwrap_or(k / 2).max(1);
     let b = opt.block_cols.unwrap_or(k - a).max(1);
@@ -168,24 +161,7 @@ fn era_with(
     }
     let n = match opt.order {
         Order::Fixed(n) => n,
-        Order::Energy(f) => {
-            if !(f > 0.0 && f <= 1.0) {
-                return Err(ControlError::invalid(format!(
-                    "energy fraction {f}: it must lie in (0, 1]"
-                )));
-            }
-            let total: f64 = sv.iter().sum();
-            let mut acc = 0.0;
-            let mut n = sv.len();
-            for (i, x) in sv.iter().enumerate() {
-                acc += x;
-                if acc >= f * total * (1.0 - 1e-12) {
-                    n = i + 1;
-                    break;
-                }
-            }
-            n.min(rank)
-        }
+        Order::Energy(f) => energy_order(f, &sv)?.min(rank),
     };
     if n == 0 {
         return Err(ControlError::invalid(
@@ -232,6 +208,40 @@ fn era_with(
         hinf_bound,
         rank,
     })
+}
+
+/// Markov parameters ERA can use: Y_0, Y_1, Y_2 at least, one input and
+/// output at least, all finite.
+fn check_markov(markov: &Array3<f64>) -> Result<()> {
+    let (k1, q, p) = markov.dim();
+    if k1 < 3 || q == 0 || p == 0 {
+        return Err(ControlError::invalid(format!(
+            "ERA needs at least Y_0, Y_1, Y_2 and one input and output; got {k1} x {q} x {p}"
+        )));
+    }
+    if markov.iter().any(|v| !v.is_finite()) {
+        return Err(ControlError::invalid("Markov parameters hold NaN or Inf"));
+    }
+    Ok(())
+}
+
+/// The fewest leading singular values `sv` that hold the fraction `f` of
+/// their sum (all of them when rounding keeps the sum short of it).
+fn energy_order(f: f64, sv: &Array1<f64>) -> Result<usize> {
+    if !(f > 0.0 && f <= 1.0) {
+        return Err(ControlError::invalid(format!(
+            "energy fraction {f}: it must lie in (0, 1]"
+        )));
+    }
+    let total: f64 = sv.iter().sum();
+    let mut acc = 0.0;
+    for (i, x) in sv.iter().enumerate() {
+        acc += x;
+        if acc >= f * total * (1.0 - 1e-12) {
+            return Ok(i + 1);
+        }
+    }
+    Ok(sv.len())
 }
 
 #[cfg(test)]

@@ -62,54 +62,13 @@ pub fn tone_growth(
     freq: f64,
     opt: &GrowthOptions,
 ) -> Result<Option<ToneGrowth>> {
-    if !(dt > 0.0 && freq > 0.0 && freq < 0.5 / dt) {
-        return Err(ControlError::invalid(format!(
-            "tone growth: the frequency {freq} must be in (0, Nyquist {}) and dt {dt} > 0",
-            0.5 / dt
-        )));
-    }
-    if !(opt.periods > 0.0
-        && 0.0 < opt.lo
-        && opt.lo < opt.hi
-        && opt.hi < 1.0
-        && (0.0..=1.0).contains(&opt.min_r2))
-    {
-        return Err(ControlError::invalid(format!(
-            "tone growth: need periods > 0, 0 < lo < hi < 1 and 0 <= min_r2 <= 1, got {opt:?}"
-        )));
-    }
+    check_options(dt, freq, opt)?;
     let window = opt.window.unwrap_or(opt.periods / freq);
     let w = ((window / dt).round() as usize).max(2);
     if y.len() < 3 * w {
         return Ok(None);
     }
-    // The mean of the saturated part: the DC level, not the tone's.
-    let tail = &y[2 * y.len() / 3..];
-    let mean = tail.iter().sum::<f64>() / tail.len() as f64;
-    // Complex demodulation, Hann-weighted over w samples: its sidelobes
-    // fall fast, so a neighbouring tone 1.5 / window away barely leaks in
-    // (a boxcar let the stronger tone set the weaker one's envelope).
-    let h: Vec<f64> = (0..w)
-        .map(|j| 0.5 - 0.5 * (2.0 * PI * (j as f64 + 0.5) / w as f64).cos())
-        .collect();
-    let hsum: f64 = h.iter().sum();
-    let z: Vec<(f64, f64)> = y
-        .iter()
-        .enumerate()
-        .map(|(k, v)| {
-            let ph = 2.0 * PI * freq * k as f64 * dt;
-            ((v - mean) * ph.cos(), (v - mean) * ph.sin())
-        })
-        .collect();
-    let amp: Vec<f64> = (0..=y.len() - w)
-        .map(|k| {
-            let (re, im) = h
-                .iter()
-                .zip(&z[k..k + w])
-                .fold((0.0, 0.0), |(a, b), (hj, (c, d))| (a + hj * c, b + hj * d));
-            2.0 * re.hypot(im) / hsum
-        })
-        .collect();
+    let amp = demodulated_amplitude(y, dt, freq, w);
     let sat_part = &amp[2 * amp.len() / 3..];
     let mut sorted = sat_part.to_vec();
     sorted.sort_by(f64::total_cmp);
@@ -151,6 +110,59 @@ pub fn tone_growth(
             saturated_amplitude: None,
         }),
     )
+}
+
+/// The sampling, the frequency (below Nyquist) and the options make sense.
+fn check_options(dt: f64, freq: f64, opt: &GrowthOptions) -> Result<()> {
+    if !(dt > 0.0 && freq > 0.0 && freq < 0.5 / dt) {
+        return Err(ControlError::invalid(format!(
+            "tone growth: the frequency {freq} must be in (0, Nyquist {}) and dt {dt} > 0",
+            0.5 / dt
+        )));
+    }
+    if !(opt.periods > 0.0
+        && 0.0 < opt.lo
+        && opt.lo < opt.hi
+        && opt.hi < 1.0
+        && (0.0..=1.0).contains(&opt.min_r2))
+    {
+        return Err(ControlError::invalid(format!(
+            "tone growth: need periods > 0, 0 < lo < hi < 1 and 0 <= min_r2 <= 1, got {opt:?}"
+        )));
+    }
+    Ok(())
+}
+
+/// The amplitude of the tone at `freq` in `y` (sampled at `dt`), one value
+/// per window of `w` samples starting at each sample.
+fn demodulated_amplitude(y: &[f64], dt: f64, freq: f64, w: usize) -> Vec<f64> {
+    // The mean of the saturated part: the DC level, not the tone's.
+    let tail = &y[2 * y.len() / 3..];
+    let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+    // Complex demodulation, Hann-weighted over w samples: its sidelobes
+    // fall fast, so a neighbouring tone 1.5 / window away barely leaks in
+    // (a boxcar let the stronger tone set the weaker one's envelope).
+    let h: Vec<f64> = (0..w)
+        .map(|j| 0.5 - 0.5 * (2.0 * PI * (j as f64 + 0.5) / w as f64).cos())
+        .collect();
+    let hsum: f64 = h.iter().sum();
+    let z: Vec<(f64, f64)> = y
+        .iter()
+        .enumerate()
+        .map(|(k, v)| {
+            let ph = 2.0 * PI * freq * k as f64 * dt;
+            ((v - mean) * ph.cos(), (v - mean) * ph.sin())
+        })
+        .collect();
+    (0..=y.len() - w)
+        .map(|k| {
+            let (re, im) = h
+                .iter()
+                .zip(&z[k..k + w])
+                .fold((0.0, 0.0), |(a, b), (hj, (c, d))| (a + hj * c, b + hj * d));
+            2.0 * re.hypot(im) / hsum
+        })
+        .collect()
 }
 
 /// Least-squares slope of (t, v) and its coefficient of determination.

@@ -28,7 +28,7 @@
 
 use crate::disk_margin::{DiskMargin, disk_margin};
 use crate::error::{ControlError, Result};
-use crate::lti::StateSpace;
+use crate::lti::{FreqEvaluator, StateSpace};
 use num_complex::Complex64;
 use std::f64::consts::PI;
 
@@ -79,82 +79,11 @@ pub fn loop_margins(l: &StateSpace) -> Result<Margins> {
         )));
     }
     let hz = |w: f64| w / (2.0 * PI * l.dt);
-    let stable_at = |k: f64| -> Result<bool> { Ok(closed_loop_radius(l, k)? < 1.0) };
-    let ev = l.evaluator()?;
-    let eval = |w: f64| ev.eval_siso(Complex64::from_polar(1.0, w));
+    let sweep = Sweep::new(l)?;
+    let pc = sweep.phase_crossovers()?;
+    let gc = sweep.gain_crossovers()?;
 
-    // Grid: uniform, logarithmic near 0, and dense around every pole angle.
-    let mut grid: Vec<f64> = (0..=4000).map(|i| PI * i as f64 / 4000.0).collect();
-    grid.extend((0..100).map(|i| PI * 10f64.powf(-6.0 + 3.5 * i as f64 / 100.0)));
-    for p in l.poles()? {
-        let w0 = p.arg().abs();
-        let width = (1.0 - p.norm()).abs().max(1e-9);
-        for j in -20..=20 {
-            let w = w0 + width * j as f64 / 4.0;
-            if (0.0..=PI).contains(&w) {
-                grid.push(w);
-            }
-        }
-    }
-    grid.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    grid.dedup();
-    let vals: Vec<Complex64> = grid.iter().map(|&w| eval(w)).collect::<Result<_>>()?;
-
-    // Bisection on a sign change of f between grid points.
-    let bisect = |f: &dyn Fn(Complex64) -> f64, mut lo: f64, mut hi: f64| -> Result<f64> {
-        let mut flo = f(eval(lo)?);
-        for _ in 0..100 {
-            let mid = 0.5 * (lo + hi);
-            if mid <= lo || mid >= hi {
-                break;
-            }
-            let fm = f(eval(mid)?);
-            if (fm > 0.0) == (flo > 0.0) {
-                lo = mid;
-                flo = fm;
-            } else {
-                hi = mid;
-            }
-        }
-        Ok(0.5 * (lo + hi))
-    };
-
-    // Phase crossovers: Im L = 0 with Re L < 0 (w = 0 and pi are real).
-    let mut pc: Vec<(f64, f64)> = Vec::new(); // (w, k = 1/|L|)
-    for &w in &[0.0, PI] {
-        let v = eval(w)?;
-        if v.re < 0.0 {
-            pc.push((w, 1.0 / v.norm()));
-        }
-    }
-    let im = |v: Complex64| v.im;
-    for i in 0..grid.len() - 1 {
-        let (a, b) = (vals[i].im, vals[i + 1].im);
-        if a != 0.0 && b != 0.0 && (a > 0.0) != (b > 0.0) {
-            let w = bisect(&im, grid[i], grid[i + 1])?;
-            let v = eval(w)?;
-            // A sign change through a pole (|L| -> inf) is not a crossing.
-            if v.re < 0.0 && v.im.abs() <= 1e-6 * v.norm() && v.norm().is_finite() {
-                pc.push((w, 1.0 / v.norm()));
-            }
-        } else if a == 0.0 && i > 0 && vals[i].re < 0.0 {
-            pc.push((grid[i], 1.0 / vals[i].norm()));
-        }
-    }
-    pc.sort_by(|x, y| x.0.partial_cmp(&y.0).unwrap());
-
-    // Gain crossovers: |L| = 1.
-    let mag = |v: Complex64| v.norm() - 1.0;
-    let mut gc: Vec<(f64, Complex64)> = Vec::new();
-    for i in 0..grid.len() - 1 {
-        let (a, b) = (mag(vals[i]), mag(vals[i + 1]));
-        if (a > 0.0) != (b > 0.0) {
-            let w = bisect(&mag, grid[i], grid[i + 1])?;
-            gc.push((w, eval(w)?));
-        }
-    }
-
-    let nominal = stable_at(1.0)?;
+    let nominal = closed_loop_radius(l, 1.0)? < 1.0;
     let phase_crossover_hz = pc.iter().map(|x| hz(x.0)).collect();
     let gain_crossover_hz = gc.iter().map(|x| hz(x.0)).collect();
     if !nominal {
@@ -171,6 +100,41 @@ pub fn loop_margins(l: &StateSpace) -> Result<Margins> {
         });
     }
 
+    let (k_lo, k_hi) = stable_gain_interval(l, &pc)?;
+    let upper = 20.0 * k_hi.log10();
+    let lower = if k_lo > 0.0 {
+        20.0 * k_lo.log10()
+    } else {
+        f64::NEG_INFINITY
+    };
+
+    let mut pm = f64::INFINITY;
+    let mut pm_w = None;
+    for &(w, v) in &gc {
+        let d = (-v).arg().abs().to_degrees();
+        if d < pm {
+            pm = d;
+            pm_w = Some(hz(w));
+        }
+    }
+    Ok(Margins {
+        closed_loop_stable: true,
+        gain_margin_db: upper.min(-lower),
+        upper_gain_margin_db: upper,
+        lower_gain_margin_db: lower,
+        phase_crossover_hz,
+        phase_margin_deg: pm,
+        gain_crossover_hz,
+        phase_margin_hz: pm_w,
+        disk: Some(disk_margin(l)?),
+    })
+}
+
+/// The interval (k_lo, k_hi) around k = 1 of gains k for which k L stays
+/// stable, from the phase crossovers `pc` (w, k = 1/|L|): k_hi is +inf and
+/// k_lo 0 when no candidate ends the interval.
+fn stable_gain_interval(l: &StateSpace, pc: &[(f64, f64)]) -> Result<(f64, f64)> {
+    let stable_at = |k: f64| -> Result<bool> { Ok(closed_loop_radius(l, k)? < 1.0) };
     // Walk outward from k = 1 over the candidate gains, testing stability
     // inside each interval (a candidate where poles only touch the circle
     // does not end the stable interval).
@@ -199,33 +163,114 @@ pub fn loop_margins(l: &StateSpace) -> Result<Margins> {
             break;
         }
     }
-    let upper = 20.0 * k_hi.log10();
-    let lower = if k_lo > 0.0 {
-        20.0 * k_lo.log10()
-    } else {
-        f64::NEG_INFINITY
-    };
+    Ok((k_lo, k_hi))
+}
 
-    let mut pm = f64::INFINITY;
-    let mut pm_w = None;
-    for &(w, v) in &gc {
-        let d = (-v).arg().abs().to_degrees();
-        if d < pm {
-            pm = d;
-            pm_w = Some(hz(w));
+/// L(e^{iw}) on a grid of w in [0, pi], where crossings are bracketed
+/// before bisection pins them.
+struct Sweep {
+    ev: FreqEvaluator,
+    grid: Vec<f64>,
+    vals: Vec<Complex64>,
+}
+
+impl Sweep {
+    fn new(l: &StateSpace) -> Result<Self> {
+        let ev = l.evaluator()?;
+        // Grid: uniform, logarithmic near 0, and dense around every pole angle.
+        let mut grid: Vec<f64> = (0..=4000).map(|i| PI * i as f64 / 4000.0).collect();
+        grid.extend((0..100).map(|i| PI * 10f64.powf(-6.0 + 3.5 * i as f64 / 100.0)));
+        for p in l.poles()? {
+            let w0 = p.arg().abs();
+            let width = (1.0 - p.norm()).abs().max(1e-9);
+            for j in -20..=20 {
+                let w = w0 + width * j as f64 / 4.0;
+                if (0.0..=PI).contains(&w) {
+                    grid.push(w);
+                }
+            }
         }
+        grid.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        grid.dedup();
+        let mut sweep = Sweep {
+            ev,
+            grid,
+            vals: Vec::new(),
+        };
+        sweep.vals = sweep
+            .grid
+            .iter()
+            .map(|&w| sweep.eval(w))
+            .collect::<Result<_>>()?;
+        Ok(sweep)
     }
-    Ok(Margins {
-        closed_loop_stable: true,
-        gain_margin_db: upper.min(-lower),
-        upper_gain_margin_db: upper,
-        lower_gain_margin_db: lower,
-        phase_crossover_hz,
-        phase_margin_deg: pm,
-        gain_crossover_hz,
-        phase_margin_hz: pm_w,
-        disk: Some(disk_margin(l)?),
-    })
+
+    fn eval(&self, w: f64) -> Result<Complex64> {
+        self.ev.eval_siso(Complex64::from_polar(1.0, w))
+    }
+
+    /// Bisection on a sign change of f between grid points.
+    fn bisect(&self, f: &dyn Fn(Complex64) -> f64, mut lo: f64, mut hi: f64) -> Result<f64> {
+        let mut flo = f(self.eval(lo)?);
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            let fm = f(self.eval(mid)?);
+            if (fm > 0.0) == (flo > 0.0) {
+                lo = mid;
+                flo = fm;
+            } else {
+                hi = mid;
+            }
+        }
+        Ok(0.5 * (lo + hi))
+    }
+
+    /// Phase crossovers: Im L = 0 with Re L < 0 (w = 0 and pi are real), as
+    /// (w, k = 1/|L|) in increasing w.
+    fn phase_crossovers(&self) -> Result<Vec<(f64, f64)>> {
+        let (grid, vals) = (&self.grid, &self.vals);
+        let mut pc: Vec<(f64, f64)> = Vec::new();
+        for &w in &[0.0, PI] {
+            let v = self.eval(w)?;
+            if v.re < 0.0 {
+                pc.push((w, 1.0 / v.norm()));
+            }
+        }
+        let im = |v: Complex64| v.im;
+        for i in 0..grid.len() - 1 {
+            let (a, b) = (vals[i].im, vals[i + 1].im);
+            if a != 0.0 && b != 0.0 && (a > 0.0) != (b > 0.0) {
+                let w = self.bisect(&im, grid[i], grid[i + 1])?;
+                let v = self.eval(w)?;
+                // A sign change through a pole (|L| -> inf) is not a crossing.
+                if v.re < 0.0 && v.im.abs() <= 1e-6 * v.norm() && v.norm().is_finite() {
+                    pc.push((w, 1.0 / v.norm()));
+                }
+            } else if a == 0.0 && i > 0 && vals[i].re < 0.0 {
+                pc.push((grid[i], 1.0 / vals[i].norm()));
+            }
+        }
+        pc.sort_by(|x, y| x.0.partial_cmp(&y.0).unwrap());
+        Ok(pc)
+    }
+
+    /// Gain crossovers, |L| = 1, as (w, L(e^{iw})).
+    fn gain_crossovers(&self) -> Result<Vec<(f64, Complex64)>> {
+        let (grid, vals) = (&self.grid, &self.vals);
+        let mag = |v: Complex64| v.norm() - 1.0;
+        let mut gc: Vec<(f64, Complex64)> = Vec::new();
+        for i in 0..grid.len() - 1 {
+            let (a, b) = (mag(vals[i]), mag(vals[i + 1]));
+            if (a > 0.0) != (b > 0.0) {
+                let w = self.bisect(&mag, grid[i], grid[i + 1])?;
+                gc.push((w, self.eval(w)?));
+            }
+        }
+        Ok(gc)
+    }
 }
 
 #[cfg(test)]

@@ -62,24 +62,8 @@ pub fn dare(
     q: &Array2<f64>,
     r: &Array2<f64>,
 ) -> Result<DareSolution> {
-    let n = a.nrows();
-    let m = b.ncols();
-    if a.ncols() != n || b.nrows() != n || q.dim() != (n, n) || r.dim() != (m, m) {
-        return Err(ControlError::Dimension(format!(
-            "dare: A {:?}, B {:?}, Q {:?}, R {:?} do not fit (A n x n, B n x m, Q n x n, R m x m)",
-            a.dim(),
-            b.dim(),
-            q.dim(),
-            r.dim()
-        )));
-    }
-    for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
-        if mat.iter().any(|v| !v.is_finite()) {
-            return Err(ControlError::invalid(format!(
-                "dare: {name} holds NaN or Inf"
-            )));
-        }
-    }
+    check_inputs(a, b, q, r)?;
+    let (n, m) = (a.nrows(), b.ncols());
     let q = sym(q);
     let r = sym(r);
     let rmin = min_sym_eig(&r)?;
@@ -119,22 +103,10 @@ pub fn dare(
         // solution for a slightly larger Q (detectable, hence stabilizing)
         // and run Hewer's Newton iteration with the true Q: from a
         // stabilizing gain it decreases monotonically to the stabilizing X.
-        let delta = 1e-6 * norm_fro(&q).max(norm_fro(&g0)).max(1.0);
-        let (x0, it0) = sda(a, &g0, &(&q + &(Array2::<f64>::eye(n) * delta)))?;
+        let (x0, it0, hewer_steps) = hewer_from_larger_q(a, b, &q, &r, &g0)?;
         iterations += it0;
-        x = x0;
-        newton_steps = 0;
-        for _ in 0..100 {
-            let xn = hewer_step(a, b, &q, &r, &x)?;
-            let change = norm_fro(&(&xn - &x));
-            x = xn;
-            newton_steps += 1;
-            if change <= 1e-14 * norm_fro(&x).max(1e-300) {
-                break;
-            }
-        }
-        let (xp, rp, steps) = polish(a, b, &q, &r, x)?;
-        (x, res, newton_steps) = (xp, rp, newton_steps + steps);
+        let (xp, rp, steps) = polish(a, b, &q, &r, x0)?;
+        (x, res, newton_steps) = (xp, rp, hewer_steps + steps);
         (k, radius) = gain_and_radius(a, b, &r, &x)?;
     }
     if radius >= 1.0 {
@@ -150,6 +122,56 @@ pub fn dare(
         newton_steps,
         closed_loop_radius: radius,
     })
+}
+
+/// A, B, Q, R fit (A n x n, B n x m, Q n x n, R m x m) and are finite.
+fn check_inputs(a: &Array2<f64>, b: &Array2<f64>, q: &Array2<f64>, r: &Array2<f64>) -> Result<()> {
+    let n = a.nrows();
+    let m = b.ncols();
+    if a.ncols() != n || b.nrows() != n || q.dim() != (n, n) || r.dim() != (m, m) {
+        return Err(ControlError::Dimension(format!(
+            "dare: A {:?}, B {:?}, Q {:?}, R {:?} do not fit (A n x n, B n x m, Q n x n, R m x m)",
+            a.dim(),
+            b.dim(),
+            q.dim(),
+            r.dim()
+        )));
+    }
+    for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
+        if mat.iter().any(|v| !v.is_finite()) {
+            return Err(ControlError::invalid(format!(
+                "dare: {name} holds NaN or Inf"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The stabilizing X when SDA from H0 = Q found a non-stabilizing one:
+/// SDA for a slightly larger Q (detectable, hence stabilizing), then Hewer's
+/// Newton iteration with the true Q. Returns X, the SDA iterations and the
+/// Newton steps.
+fn hewer_from_larger_q(
+    a: &Array2<f64>,
+    b: &Array2<f64>,
+    q: &Array2<f64>,
+    r: &Array2<f64>,
+    g0: &Array2<f64>,
+) -> Result<(Array2<f64>, usize, usize)> {
+    let n = a.nrows();
+    let delta = 1e-6 * norm_fro(q).max(norm_fro(g0)).max(1.0);
+    let (mut x, iterations) = sda(a, g0, &(q + &(Array2::<f64>::eye(n) * delta)))?;
+    let mut newton_steps = 0;
+    for _ in 0..100 {
+        let xn = hewer_step(a, b, q, r, &x)?;
+        let change = norm_fro(&(&xn - &x));
+        x = xn;
+        newton_steps += 1;
+        if change <= 1e-14 * norm_fro(&x).max(1e-300) {
+            break;
+        }
+    }
+    Ok((x, iterations, newton_steps))
 }
 
 /// SDA: A0 = A, G0 = B R^-1 B^T, H0 = Q; H_k -> X quadratically.

@@ -256,36 +256,9 @@ fn predict(
     Ok((e, pred))
 }
 
-/// The model's Kalman-predictor fit to a SISO record (see the module
-/// docs); `horizon` samples ahead for the k-step figure.
-pub fn predictive_fit(
-    sys: &StateSpace,
-    u: &[f64],
-    y: &[f64],
-    horizon: usize,
-) -> Result<PredictiveFit> {
-    if sys.n_inputs() != 1 || sys.n_outputs() != 1 {
-        return Err(ControlError::Dimension(
-            "predictive fit: single-input single-output models only".into(),
-        ));
-    }
-    let n = u.len().min(y.len());
-    if n < 20 || horizon == 0 || horizon >= n / 2 {
-        return Err(ControlError::invalid(format!(
-            "predictive fit: {n} samples and a horizon of {horizon}: expected at least 20 \
-             samples and 1 <= horizon < half the record"
-        )));
-    }
-    let (u, y) = (&u[..n], &y[..n]);
-    // The first samples are the predictor's transient from zero state.
-    let skip = (n / 20).max(horizon);
-    let cost = |lr: f64| -> f64 {
-        match predict(sys, 10f64.powf(lr), u, y, 1) {
-            Ok((e, _)) => e[skip..].iter().map(|v| v * v).sum::<f64>(),
-            Err(_) => f64::INFINITY,
-        }
-    };
-    // Coarse grid over rho = 1e-8 .. 1e8, then golden section around the best.
+/// The log10 noise ratio that minimizes `cost`: a coarse grid over
+/// rho = 1e-8 .. 1e8, then golden section around the best.
+fn best_log_ratio(cost: impl Fn(f64) -> f64) -> Result<f64> {
     let grid: Vec<f64> = (0..=32).map(|i| -8.0 + 0.5 * i as f64).collect();
     let costs: Vec<f64> = grid.iter().map(|&g| cost(g)).collect();
     let (ib, cb) = costs
@@ -320,7 +293,39 @@ pub fn predictive_fit(
             f2 = cost(x2);
         }
     }
-    let ratio = 10f64.powf(0.5 * (lo + hi));
+    Ok(0.5 * (lo + hi))
+}
+
+/// The model's Kalman-predictor fit to a SISO record (see the module
+/// docs); `horizon` samples ahead for the k-step figure.
+pub fn predictive_fit(
+    sys: &StateSpace,
+    u: &[f64],
+    y: &[f64],
+    horizon: usize,
+) -> Result<PredictiveFit> {
+    if sys.n_inputs() != 1 || sys.n_outputs() != 1 {
+        return Err(ControlError::Dimension(
+            "predictive fit: single-input single-output models only".into(),
+        ));
+    }
+    let n = u.len().min(y.len());
+    if n < 20 || horizon == 0 || horizon >= n / 2 {
+        return Err(ControlError::invalid(format!(
+            "predictive fit: {n} samples and a horizon of {horizon}: expected at least 20 \
+             samples and 1 <= horizon < half the record"
+        )));
+    }
+    let (u, y) = (&u[..n], &y[..n]);
+    // The first samples are the predictor's transient from zero state.
+    let skip = (n / 20).max(horizon);
+    let cost = |lr: f64| -> f64 {
+        match predict(sys, 10f64.powf(lr), u, y, 1) {
+            Ok((e, _)) => e[skip..].iter().map(|v| v * v).sum::<f64>(),
+            Err(_) => f64::INFINITY,
+        }
+    };
+    let ratio = 10f64.powf(best_log_ratio(cost)?);
     let (e, one) = predict(sys, ratio, u, y, 1)?;
     let (_, kp) = predict(sys, ratio, u, y, horizon)?;
     let simulation_fit = if sys.is_stable()? {

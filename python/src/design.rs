@@ -135,7 +135,9 @@ fn poles_radius<'py>(
 /// The LQG regulator on a model, as `cavity design --method lqg`.
 #[pyfunction]
 #[pyo3(signature = (model, qu, noise_var, process_var, qx_output, actuator, out))]
-#[allow(clippy::too_many_arguments)] // the Python signature, one argument each
+// long: the Python keyword signature, one Rust argument per keyword (plus the
+// GIL token); a struct would change the Python API
+#[allow(clippy::too_many_arguments)]
 pub fn lqg<'py>(
     py: Python<'py>,
     model: ModelIn<'py>,

@@ -45,7 +45,9 @@ pub fn okid<'py>(
 /// OCID, the direct or the indirect route.
 #[pyfunction]
 #[pyo3(signature = (y, uw, uf, n_markov, observer_order, remove_mean, route))]
-#[allow(clippy::too_many_arguments)] // the Python signature, one argument each
+// long: the Python keyword signature, one Rust argument per keyword (plus the
+// GIL token); a struct would change the Python API
+#[allow(clippy::too_many_arguments)]
 pub fn ocid<'py>(
     py: Python<'py>,
     y: PyReadonlyArray2<'py, f64>,

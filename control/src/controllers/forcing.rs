@@ -226,6 +226,34 @@ fn finite(name: &str, v: f64) -> Result<()> {
     }
 }
 
+/// A noise band [lo, hi]: both frequencies resolvable in `n` samples of
+/// `dt`, lo below hi.
+fn check_band(n: usize, dt: f64, (lo, hi): (f64, f64)) -> Result<()> {
+    signals::check_signal(n, dt, &[lo, hi])?;
+    if lo >= hi {
+        return Err(ControlError::invalid(format!(
+            "band = [{lo}, {hi}]: f_lo must be below f_hi"
+        )));
+    }
+    Ok(())
+}
+
+/// A multisine's frequencies and amplitudes: equally many, at least one,
+/// the amplitudes finite.
+fn check_multisine(freqs: &[f64], amps: &[f64]) -> Result<()> {
+    if freqs.len() != amps.len() || freqs.is_empty() {
+        return Err(ControlError::invalid(format!(
+            "{} freqs and {} amps: they must be equally many, at least one",
+            freqs.len(),
+            amps.len()
+        )));
+    }
+    for a in amps {
+        finite("amps", *a)?;
+    }
+    Ok(())
+}
+
 fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
     use ForcingComponent::*;
     match c {
@@ -243,13 +271,8 @@ fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
         } => {
             check_std(*std)?;
             let (start, n) = window(*t_start, *duration, dt)?;
-            if let Some((lo, hi)) = band {
-                signals::check_signal(n, dt, &[*lo, *hi])?;
-                if lo >= hi {
-                    return Err(ControlError::invalid(format!(
-                        "band = [{lo}, {hi}]: f_lo must be below f_hi"
-                    )));
-                }
+            if let Some(band) = band {
+                check_band(n, dt, *band)?;
             }
             Ok((start, signals::white_noise(n, *std, *band, dt, *seed)))
         }
@@ -296,16 +319,7 @@ fn generate(c: &ForcingComponent, dt: f64) -> Result<(usize, Vec<f64>)> {
             t_start,
             duration,
         } => {
-            if freqs.len() != amps.len() || freqs.is_empty() {
-                return Err(ControlError::invalid(format!(
-                    "{} freqs and {} amps: they must be equally many, at least one",
-                    freqs.len(),
-                    amps.len()
-                )));
-            }
-            for a in amps {
-                finite("amps", *a)?;
-            }
+            check_multisine(freqs, amps)?;
             let (start, n) = window(*t_start, *duration, dt)?;
             signals::check_signal(n, dt, freqs)?;
             Ok((start, signals::multisine(n, dt, freqs, amps, *phases_seed)))

@@ -18,6 +18,7 @@ use super::{
 };
 use crate::controller_io::ControllerFile;
 use crate::error::{ControlError, Result};
+use crate::lti::StateSpace;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -104,43 +105,21 @@ impl FeedbackSpec {
                 "feedback t_on = {t_on}: it must be finite"
             )));
         }
-        let wrap = |c: Box<dyn Controller>| -> Box<dyn Controller> {
-            let mut s = SwitchOn::new(c, t_on);
-            s.warm_start = self.warm_start();
-            Box::new(s)
-        };
-        let siso = |what: &str| -> Result<()> {
-            if n_inputs != 1 || n_outputs < 1 {
-                return Err(ControlError::invalid(format!(
-                    "{what} feedback is single-input single-output, but the plant has \
-                     {n_inputs} input(s) and {n_outputs} output(s)"
-                )));
-            }
-            Ok(())
-        };
-        match self {
+        let inner: Box<dyn Controller> = match self {
             FeedbackSpec::PhaseShift {
                 gain,
                 delay,
                 y_offset,
                 ..
             } => {
-                siso("phase-shift")?;
-                let c = PhaseShift::new(*gain, *delay)?;
-                Ok(wrap(match y_offset {
-                    Some(o) => Box::new(SensorOffset::new(c, o.clone())?),
-                    None => Box::new(c),
-                }))
+                check_siso("phase-shift", n_inputs, n_outputs)?;
+                offset_by(PhaseShift::new(*gain, *delay)?, y_offset)?
             }
             FeedbackSpec::DynamicPhasor {
                 modes, y_offset, ..
             } => {
-                siso("dynamic-phasor")?;
-                let c = DynamicPhasor::new(modes.clone(), dt)?;
-                Ok(wrap(match y_offset {
-                    Some(o) => Box::new(SensorOffset::new(c, o.clone())?),
-                    None => Box::new(c),
-                }))
+                check_siso("dynamic-phasor", n_inputs, n_outputs)?;
+                offset_by(DynamicPhasor::new(modes.clone(), dt)?, y_offset)?
             }
             FeedbackSpec::Lti {
                 file,
@@ -149,47 +128,11 @@ impl FeedbackSpec {
                 u_max,
                 ..
             } => {
-                let path = if file.is_absolute() {
-                    file.clone()
-                } else {
-                    base_dir.join(file)
-                };
-                if let Some(want) = checksum {
-                    let have = file_checksum(&path)?;
-                    if &have != want {
-                        return Err(ControlError::file(
-                            &path,
-                            format!(
-                                "[control.feedback] checksum = {want:?} but the file's is \
-                                 {have:?}: the controller file changed since the case was written"
-                            ),
-                        ));
-                    }
-                }
+                let path = checked_lti_path(file, checksum.as_deref(), base_dir)?;
                 let cf = ControllerFile::read(&path)?;
                 let limit = u_max.or_else(|| cf.u_max());
                 let sys = cf.controller;
-                if (sys.dt - dt).abs() > 1e-9 * dt.abs() {
-                    return Err(ControlError::file(
-                        &path,
-                        format!(
-                            "the controller was designed for sampling interval dt = {} but the \
-                             case samples the plant every {dt}",
-                            sys.dt
-                        ),
-                    ));
-                }
-                if sys.n_outputs() != n_inputs || sys.n_inputs() > n_outputs {
-                    return Err(ControlError::file(
-                        &path,
-                        format!(
-                            "the controller reads {} sensor(s) and drives {} actuator(s), but the \
-                             plant has {n_outputs} output(s) and {n_inputs} input(s)",
-                            sys.n_inputs(),
-                            sys.n_outputs()
-                        ),
-                    ));
-                }
+                check_lti_fits(&path, &sys, dt, n_inputs, n_outputs)?;
                 let offset = match y_offset {
                     Some(v) => v.clone(),
                     // ControllerFile::read checked it: finite, one per sensor.
@@ -203,10 +146,92 @@ impl FeedbackSpec {
                     .with_offset(&offset)
                     .and_then(|c| c.with_limit(limit))
                     .map_err(|e| ControlError::file(&path, e.to_string()))?;
-                Ok(wrap(Box::new(ctrl)))
+                Box::new(ctrl)
             }
+        };
+        let mut s = SwitchOn::new(inner, t_on);
+        s.warm_start = self.warm_start();
+        Ok(Box::new(s))
+    }
+}
+
+/// Phase-shift and dynamic-phasor feedback drive one actuator from the
+/// first sensor.
+fn check_siso(what: &str, n_inputs: usize, n_outputs: usize) -> Result<()> {
+    if n_inputs != 1 || n_outputs < 1 {
+        return Err(ControlError::invalid(format!(
+            "{what} feedback is single-input single-output, but the plant has \
+             {n_inputs} input(s) and {n_outputs} output(s)"
+        )));
+    }
+    Ok(())
+}
+
+/// `c`, reading the sensors less `y_offset` when one is given.
+fn offset_by<C: Controller + 'static>(
+    c: C,
+    y_offset: &Option<Vec<f64>>,
+) -> Result<Box<dyn Controller>> {
+    Ok(match y_offset {
+        Some(o) => Box::new(SensorOffset::new(c, o.clone())?),
+        None => Box::new(c),
+    })
+}
+
+/// The LTI feedback's controller file (a relative `file` taken from
+/// `base_dir`), its bytes checked against the pinned `checksum` if any.
+fn checked_lti_path(file: &Path, checksum: Option<&str>, base_dir: &Path) -> Result<PathBuf> {
+    let path = if file.is_absolute() {
+        file.to_path_buf()
+    } else {
+        base_dir.join(file)
+    };
+    if let Some(want) = checksum {
+        let have = file_checksum(&path)?;
+        if have != want {
+            return Err(ControlError::file(
+                &path,
+                format!(
+                    "[control.feedback] checksum = {want:?} but the file's is \
+                     {have:?}: the controller file changed since the case was written"
+                ),
+            ));
         }
     }
+    Ok(path)
+}
+
+/// A controller read from `path` fits the plant: the same sampling interval
+/// `dt`, one output per plant input, no more inputs than plant outputs.
+fn check_lti_fits(
+    path: &Path,
+    sys: &StateSpace,
+    dt: f64,
+    n_inputs: usize,
+    n_outputs: usize,
+) -> Result<()> {
+    if (sys.dt - dt).abs() > 1e-9 * dt.abs() {
+        return Err(ControlError::file(
+            path,
+            format!(
+                "the controller was designed for sampling interval dt = {} but the \
+                 case samples the plant every {dt}",
+                sys.dt
+            ),
+        ));
+    }
+    if sys.n_outputs() != n_inputs || sys.n_inputs() > n_outputs {
+        return Err(ControlError::file(
+            path,
+            format!(
+                "the controller reads {} sensor(s) and drives {} actuator(s), but the \
+                 plant has {n_outputs} output(s) and {n_inputs} input(s)",
+                sys.n_inputs(),
+                sys.n_outputs()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// "crc32:XXXXXXXX" of a file's bytes (the `checksum` of an LTI feedback).
