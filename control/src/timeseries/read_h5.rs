@@ -12,7 +12,7 @@ use std::path::Path;
 
 /// The datasets `--columns` picked for each of the loop signals, as
 /// (the project's name, the picked columns; None without `--columns`).
-fn picks<'a>(cols: Option<&'a Columns>) -> [(&'static str, Option<&'a [Col]>); 4] {
+fn picks(cols: Option<&Columns>) -> [(&'static str, Option<&[Col]>); 4] {
     [
         ("y", cols.map(|c| c.y.as_slice())),
         ("u", cols.map(|c| c.u.as_slice())),
