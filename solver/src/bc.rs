@@ -144,7 +144,16 @@ pub(crate) fn row_rhs(b: &BcView, gas: &Gas, j: usize, k: [&mut [f64]; 4], uvp: 
             );
         }
     }
-    // Walls (sorted by index) of this row.
+    row_walls(b, gas, o, [k0, k1, k2, k3]);
+}
+
+/// The wall conditions on the row at offset `o` of the right-hand side
+/// (`k`: that row of the four components): the last word on the wall
+/// points' momentum and, isothermal, energy.
+fn row_walls(b: &BcView, gas: &Gas, o: usize, k: [&mut [f64]; 4]) {
+    let nx = b.nx;
+    let [k0, k1, k2, k3] = k;
+    // Walls sorted by index: this row's are one run.
     let e_factor = gas.cv() * gas.t_wall;
     let w0 = b.walls.partition_point(|w| w.idx < o);
     for w in b.walls[w0..].iter().take_while(|w| w.idx < o + nx) {

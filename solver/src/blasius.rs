@@ -171,6 +171,24 @@ pub fn compressible_blasius(
     visc_exponent: f64,
     wall: WallThermal,
 ) -> Result<BlasiusProfile, BlasiusError> {
+    check_inputs(mach_edge, gamma, prandtl, visc_exponent, wall)?;
+    let params = Params {
+        gm1_m2: (gamma - 1.0) * mach_edge * mach_edge,
+        prandtl,
+        visc_exponent,
+    };
+    let (a, b) = shoot(wall, &params, mach_edge)?;
+    Ok(profile(params, wall, a, b))
+}
+
+/// The inputs lie in the ranges the similarity solution is made for.
+fn check_inputs(
+    mach_edge: f64,
+    gamma: f64,
+    prandtl: f64,
+    visc_exponent: f64,
+    wall: WallThermal,
+) -> Result<(), BlasiusError> {
     let bad = |name, value, expected| {
         Err(BlasiusError::BadInput {
             name,
@@ -201,11 +219,13 @@ pub fn compressible_blasius(
             "a number in (0.05, 20]",
         );
     }
-    let params = Params {
-        gm1_m2: (gamma - 1.0) * mach_edge * mach_edge,
-        prandtl,
-        visc_exponent,
-    };
+    Ok(())
+}
+
+/// The starting values (a, b) of the two unknowns at the wall and their
+/// residual: None when even the shrunk guesses leave the physical range.
+fn start(wall: WallThermal, params: &Params) -> (f64, f64, Option<[f64; 2]>) {
+    let prandtl = params.prandtl;
     // Starting guesses: the incompressible f''(0) (this scaling: 0.4696) times
     // the wall Chapman-Rubesin factor, and the recovery temperature.
     let t_rec = 1.0 + prandtl.sqrt() * 0.5 * params.gm1_m2;
@@ -219,9 +239,7 @@ pub fn compressible_blasius(
         }
         WallThermal::Adiabatic => (0.4696 * params.chapman(t_rec).sqrt(), t_rec),
     };
-    let wall_name = format!("{wall:?}");
-    let norm = |r: [f64; 2]| r[0].hypot(r[1]);
-    let mut r = residual(wall, a, b, &params);
+    let mut r = residual(wall, a, b, params);
     // If the guess itself leaves the physical range, shrink the heat flux guess.
     let mut tries = 0;
     while r.is_none() && tries < 20 {
@@ -230,9 +248,18 @@ pub fn compressible_blasius(
             WallThermal::Isothermal { .. } => 0.5 * b,
         };
         a *= 0.9;
-        r = residual(wall, a, b, &params);
+        r = residual(wall, a, b, params);
         tries += 1;
     }
+    (a, b, r)
+}
+
+/// The unknowns at the wall (a, b) that meet the edge conditions: damped
+/// Newton on the shooting residual from the starting guess.
+fn shoot(wall: WallThermal, params: &Params, mach_edge: f64) -> Result<(f64, f64), BlasiusError> {
+    let wall_name = format!("{wall:?}");
+    let norm = |r: [f64; 2]| r[0].hypot(r[1]);
+    let (mut a, mut b, r) = start(wall, params);
     let mut r = r.ok_or_else(|| BlasiusError::NoConvergence {
         iterations: 0,
         residual: f64::INFINITY,
@@ -260,8 +287,8 @@ pub fn compressible_blasius(
             mach: mach_edge,
             wall: wall_name.clone(),
         };
-        let ra = residual(wall, a + da, b, &params).ok_or_else(fail)?;
-        let rb = residual(wall, a, b + db, &params).ok_or_else(fail)?;
+        let ra = residual(wall, a + da, b, params).ok_or_else(fail)?;
+        let rb = residual(wall, a, b + db, params).ok_or_else(fail)?;
         let j = [
             [(ra[0] - r[0]) / da, (rb[0] - r[0]) / db],
             [(ra[1] - r[1]) / da, (rb[1] - r[1]) / db],
@@ -277,7 +304,7 @@ pub fn compressible_blasius(
         loop {
             let (an, bn) = (a + lam * sa, b + lam * sb);
             if an > 0.0
-                && let Some(rn) = residual(wall, an, bn, &params)
+                && let Some(rn) = residual(wall, an, bn, params)
                 && norm(rn) < norm(r)
             {
                 a = an;
@@ -298,6 +325,12 @@ pub fn compressible_blasius(
             break;
         }
     }
+    Ok((a, b))
+}
+
+/// The converged profile on the similarity grid, with its momentum and
+/// displacement thicknesses.
+fn profile(params: Params, wall: WallThermal, a: f64, b: f64) -> BlasiusProfile {
     let (_, states) = integrate(&params, wall_state(wall, a, b, &params), true)
         .expect("the converged shooting trajectory was integrated before");
     let derivs: Vec<State> = states.iter().map(|z| params.rhs(z)).collect();
@@ -313,13 +346,13 @@ pub fn compressible_blasius(
     };
     let theta_ref = std::f64::consts::SQRT_2 * trap(&|z| z[1] * (1.0 - z[1]));
     let delta_star_ref = std::f64::consts::SQRT_2 * trap(&|z| z[3] - z[1]);
-    Ok(BlasiusProfile {
+    BlasiusProfile {
         params,
         states,
         derivs,
         theta_ref,
         delta_star_ref,
-    })
+    }
 }
 
 impl BlasiusProfile {

@@ -76,6 +76,79 @@ pub struct Block {
     pub act_runs: Vec<Vec<(usize, usize)>>,
 }
 
+/// 1 / (dx/dxi) of each column: the x metric the derivatives divide by.
+fn inv_x_metric(x: &[f64]) -> Vec<f64> {
+    let nx = x.len();
+    let ones = vec![1.0; nx];
+    let mut inv_xxi = vec![0.0; nx];
+    ops::dx_row(x, &ones, &mut inv_xxi);
+    for v in inv_xxi.iter_mut() {
+        *v = 1.0 / *v;
+    }
+    inv_xxi
+}
+
+/// 1 / (dy/deta) of each owned row, from the y coordinates `y_ext` of rows
+/// -G..ny+G: with the boundary stencils at both ends, and with the
+/// interface (ghost) stencils where the block has a neighbour (`bot`,
+/// `top`).
+fn inv_y_metrics(y_ext: &[f64], ny: usize, bot: Cols, top: Cols) -> (Vec<f64>, Vec<f64>) {
+    let lo_i = if bot.is_some() {
+        End::Ghost
+    } else {
+        End::Boundary
+    };
+    let hi_i = if top.is_some() {
+        End::Ghost
+    } else {
+        End::Boundary
+    };
+    let yf = |m: isize| y_ext[(m + G as isize) as usize];
+    let inv_yeta_b: Vec<f64> = (0..ny)
+        .map(|j| 1.0 / ops::d1_at(yf, j, ny, End::Boundary, End::Boundary))
+        .collect();
+    let inv_yeta_i: Vec<f64> = (0..ny)
+        .map(|j| 1.0 / ops::d1_at(yf, j, ny, lo_i, hi_i))
+        .collect();
+    (inv_yeta_b, inv_yeta_i)
+}
+
+/// The block's wall points: the rows and columns on wall edges, with the
+/// mouth corners; none on a top row shared with the block above.
+fn wall_points(
+    nx: usize,
+    ny: usize,
+    bot: Cols,
+    top: Cols,
+    edges: Edges,
+    top_row_shared: bool,
+) -> Vec<WallPoint> {
+    let in_range = |r: Cols, i: usize| r.is_some_and(|(a, b)| i >= a && i < b);
+    let mut walls = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            // Interface columns' corner points (first and last column of
+            // a range that meets a wall) stay walls: the mouth corners.
+            let bot_wall = j == 0
+                && edges.bottom == EdgeKind::Wall
+                && (!in_range(bot, i)
+                    || bot.is_some_and(|(a, b)| (i == a && a > 0) || (i + 1 == b && b < nx)));
+            let top_wall = j == ny - 1 && edges.top == EdgeKind::Wall && !in_range(top, i);
+            let horizontal = bot_wall || top_wall;
+            let vertical = (i == 0 && edges.left == EdgeKind::Wall)
+                || (i == nx - 1 && edges.right == EdgeKind::Wall);
+            if (horizontal || vertical) && !(top_row_shared && j == ny - 1) {
+                walls.push(WallPoint {
+                    idx: (j + G) * nx + i,
+                    horizontal,
+                    vertical,
+                });
+            }
+        }
+    }
+    walls
+}
+
 impl Block {
     /// `y_ext` holds the y coordinates of rows -G..ny+G (ghost coordinates
     /// from the neighbour at interfaces; anything monotone elsewhere).
@@ -91,55 +164,12 @@ impl Block {
         let nx = x.len();
         let ny = y_ext.len() - 2 * G;
         let y = y_ext[G..G + ny].to_vec();
-        let ones = vec![1.0; nx];
-        let mut inv_xxi = vec![0.0; nx];
-        ops::dx_row(&x, &ones, &mut inv_xxi);
-        for v in inv_xxi.iter_mut() {
-            *v = 1.0 / *v;
-        }
-        let lo_i = if bot.is_some() {
-            End::Ghost
-        } else {
-            End::Boundary
-        };
-        let hi_i = if top.is_some() {
-            End::Ghost
-        } else {
-            End::Boundary
-        };
-        let yf = |m: isize| y_ext[(m + G as isize) as usize];
-        let inv_yeta_b: Vec<f64> = (0..ny)
-            .map(|j| 1.0 / ops::d1_at(yf, j, ny, End::Boundary, End::Boundary))
-            .collect();
-        let inv_yeta_i: Vec<f64> = (0..ny)
-            .map(|j| 1.0 / ops::d1_at(yf, j, ny, lo_i, hi_i))
-            .collect();
+        let inv_xxi = inv_x_metric(&x);
+        let (inv_yeta_b, inv_yeta_i) = inv_y_metrics(y_ext, ny, bot, top);
         let n = nx * (ny + 2 * G);
         let z = || vec![0.0; n];
         let z4 = || [z(), z(), z(), z()];
-        let in_range = |r: Cols, i: usize| r.is_some_and(|(a, b)| i >= a && i < b);
-        let mut walls = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                // Interface columns' corner points (first and last column of
-                // a range that meets a wall) stay walls: the mouth corners.
-                let bot_wall = j == 0
-                    && edges.bottom == EdgeKind::Wall
-                    && (!in_range(bot, i)
-                        || bot.is_some_and(|(a, b)| (i == a && a > 0) || (i + 1 == b && b < nx)));
-                let top_wall = j == ny - 1 && edges.top == EdgeKind::Wall && !in_range(top, i);
-                let horizontal = bot_wall || top_wall;
-                let vertical = (i == 0 && edges.left == EdgeKind::Wall)
-                    || (i == nx - 1 && edges.right == EdgeKind::Wall);
-                if (horizontal || vertical) && !(top_row_shared && j == ny - 1) {
-                    walls.push(WallPoint {
-                        idx: (j + G) * nx + i,
-                        horizontal,
-                        vertical,
-                    });
-                }
-            }
-        }
+        let walls = wall_points(nx, ny, bot, top, edges, top_row_shared);
         Block {
             name,
             nx,

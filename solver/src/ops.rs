@@ -347,6 +347,9 @@ fn dy_row_neg_sub_imp<const FMA: bool>(f: &YRows<'_>, y: &YGrid<'_>, j: usize, o
     dy_row_gen::<true, FMA>(f, y, j, out)
 }
 
+// long: the y-derivative kernel of every RHS row, inlined into each SIMD
+// instance: the stencil choice per column run and the sums it feeds stay
+// in one body so that the run bounds stay visible to the vectorizer.
 #[inline(always)]
 fn dy_row_gen<const SUB: bool, const FMA: bool>(
     f: &YRows<'_>,

@@ -77,6 +77,9 @@ simd::simd_dispatch! {
     )
 }
 
+// long: the filter kernel, inlined into each SIMD instance of
+// `filter_task`: the arguments are what the dispatch passes through, and
+// the per-row loops over the four components are its hot inner loops.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn filter_task_imp<const FMA: bool>(

@@ -22,8 +22,8 @@ impl Solver {
         for f in self.ifaces.clone() {
             let (lo, up) = pair(&mut self.blocks, f.lower, f.upper);
             for c in 0..4 {
-                copy_rows(&lo.q[c], lo.nx, &mut up.q[c], up.nx, f, lo.ny, true, G);
-                copy_rows(&up.q[c], up.nx, &mut lo.q[c], lo.nx, f, lo.ny, false, G);
+                copy_to_upper(&lo.q[c], lo.nx, &mut up.q[c], up.nx, f, lo.ny, G);
+                copy_to_lower(&up.q[c], up.nx, &mut lo.q[c], lo.nx, f, lo.ny, G);
             }
         }
     }
@@ -33,8 +33,8 @@ impl Solver {
             let (lo, up) = pair(&mut self.blocks, f.lower, f.upper);
             // fy[0] is unused (the divergence reads rho v from q).
             for c in 1..4 {
-                copy_rows(&lo.fy[c], lo.nx, &mut up.fy[c], up.nx, f, lo.ny, true, 3);
-                copy_rows(&up.fy[c], up.nx, &mut lo.fy[c], lo.nx, f, lo.ny, false, 3);
+                copy_to_upper(&lo.fy[c], lo.nx, &mut up.fy[c], up.nx, f, lo.ny, 3);
+                copy_to_lower(&up.fy[c], up.nx, &mut lo.fy[c], lo.nx, f, lo.ny, 3);
             }
         }
     }
@@ -42,7 +42,8 @@ impl Solver {
 
 /// The owned rows of `b` whose y-fluxes `exchange_fy` copies into a
 /// neighbour's ghost rows: rows 0..3 under a bottom interface, ny-4..ny-1
-/// under a top one (`copy_rows`' sources at depth 3).
+/// under a top one (the sources of `copy_to_lower` and `copy_to_upper` at
+/// depth 3).
 pub(super) fn fy_source_rows(b: &Block) -> Vec<usize> {
     let mut rows = Vec::new();
     if b.bot.is_some() {
@@ -64,30 +65,39 @@ fn pair(blocks: &mut [Block], lower: usize, upper: usize) -> (&mut Block, &mut B
     }
 }
 
-/// Copies interface rows. `to_upper`: lower rows ny_l-1-m -> upper rows -m
-/// (m = 1..=depth); else upper rows m -> lower rows ny_l-1+m (m = 0..depth).
-#[allow(clippy::too_many_arguments)]
-fn copy_rows(
+/// Copies interface rows up: lower rows ny_l-1-m -> upper rows -m
+/// (m = 1..=depth), the upper block's ghost rows under the interface.
+fn copy_to_upper(
     src: &[f64],
     snx: usize,
     dst: &mut [f64],
     dnx: usize,
     f: Iface,
     ny_l: usize,
-    to_upper: bool,
     depth: usize,
 ) {
-    if to_upper {
-        for m in 1..=depth {
-            let sr = (G + ny_l - 1 - m) * snx;
-            let dr = (G - m) * dnx + f.col0;
-            dst[dr..dr + f.ncols].copy_from_slice(&src[sr..sr + f.ncols]);
-        }
-    } else {
-        for m in 0..depth {
-            let sr = (G + m) * snx + f.col0;
-            let dr = (G + ny_l - 1 + m) * dnx;
-            dst[dr..dr + f.ncols].copy_from_slice(&src[sr..sr + f.ncols]);
-        }
+    for m in 1..=depth {
+        let sr = (G + ny_l - 1 - m) * snx;
+        let dr = (G - m) * dnx + f.col0;
+        dst[dr..dr + f.ncols].copy_from_slice(&src[sr..sr + f.ncols]);
+    }
+}
+
+/// Copies interface rows down: upper rows m -> lower rows ny_l-1+m
+/// (m = 0..depth), the lower block's shared top row and the ghost rows
+/// above it.
+fn copy_to_lower(
+    src: &[f64],
+    snx: usize,
+    dst: &mut [f64],
+    dnx: usize,
+    f: Iface,
+    ny_l: usize,
+    depth: usize,
+) {
+    for m in 0..depth {
+        let sr = (G + m) * snx + f.col0;
+        let dr = (G + ny_l - 1 + m) * dnx;
+        dst[dr..dr + f.ncols].copy_from_slice(&src[sr..sr + f.ncols]);
     }
 }
