@@ -132,94 +132,139 @@ pub fn drive<P: Plant>(
     held: Vec<f64>,
     observers: &mut [&mut dyn Observer<P>],
 ) -> Result<Summary> {
-    let spp = plant.steps_per_sample();
-    let mut held = held;
-    let mut y_measured = plant.measure();
-    let mut record_len = 0u64;
-    let mut s = start;
+    let y_measured = plant.measure();
+    let mut run = Run {
+        plant,
+        lp,
+        start,
+        end,
+        s: start,
+        held,
+        y_measured,
+        record_len: 0,
+    };
     let started = Instant::now();
-    macro_rules! cx {
-        () => {
-            Ctx {
-                plant: &*plant,
-                lp: &mut *lp,
-                step: s,
-                start,
-                end,
-                y_measured: &y_measured,
-                record_len: &mut record_len,
-            }
-        };
-    }
-    let ended: Result<(), Outcome> = 'run: loop {
-        if s.is_multiple_of(spp) && lp.sample_index() == s / spp {
-            let smp = lp.compute(plant.time(), plant.measure());
-            y_measured.clone_from(&smp.y_measured);
-            held.clone_from(&smp.plant_input);
-            plant.hold(&held);
-        }
-        let mut checkpoint = false;
-        for o in observers.iter_mut() {
-            match o.boundary(&mut cx!())? {
-                Flow::Continue => {}
-                Flow::Checkpoint => checkpoint = true,
-                Flow::Stop(msg) => break 'run Err(Outcome::Interrupted(msg)),
-            }
-        }
-        if checkpoint {
-            if let Err(msg) = verify(observers, &mut cx!()) {
-                break Err(Outcome::Failed(msg));
-            }
-            checkpoint_all(observers, &mut cx!(), &RunStatus::Running)?;
-        }
-        if s == end {
-            break Ok(());
-        }
-        for o in observers.iter_mut() {
-            if let Flow::Stop(msg) = o.before_step(&mut cx!())? {
-                break 'run Err(Outcome::Interrupted(msg));
-            }
-        }
-        if let Err(e) = plant.step(&held) {
-            break Err(Outcome::Failed(format!("failed: {e}")));
-        }
-        s += 1;
-        for o in observers.iter_mut() {
-            o.after_step(&mut cx!())?;
-        }
-    };
+    let ended = run.steps(observers)?;
     let wall_s = started.elapsed().as_secs_f64();
-    for o in observers.iter_mut() {
-        o.end(&mut cx!())?;
-    }
-    let status = match &ended {
-        Ok(()) => Ok(RunStatus::Complete),
-        Err(Outcome::Interrupted(_)) => Ok(RunStatus::Interrupted {
-            step: s,
-            checkpoint: true,
-        }),
-        Err(Outcome::Failed(msg)) => Err(msg.clone()),
-        Err(Outcome::Complete) => unreachable!("a run ends complete only through Ok"),
-    };
-    let status = status.and_then(|st| verify(observers, &mut cx!()).map(|()| st));
-    let outcome = match status {
-        Ok(st) => {
-            checkpoint_all(observers, &mut cx!(), &st)?;
-            ended.err().unwrap_or(Outcome::Complete)
-        }
-        Err(msg) => {
-            let st = RunStatus::failed(&msg);
-            for o in observers.iter_mut() {
-                o.failed(&mut cx!(), &st)?;
-            }
-            Outcome::Failed(msg)
-        }
-    };
+    let outcome = run.finish(observers, ended)?;
     Ok(Summary {
         outcome,
-        steps: s - start,
+        steps: run.s - start,
         wall_s,
     })
+}
+
+/// The driver's state at a step boundary.
+struct Run<'a, P> {
+    plant: &'a mut P,
+    lp: &'a mut Loop,
+    start: u64,
+    end: u64,
+    /// The current step boundary.
+    s: u64,
+    /// The plant input held since the last sample.
+    held: Vec<f64>,
+    /// The sensor readings of the last sample.
+    y_measured: Vec<f64>,
+    /// Rows of the record made durable (set by the record's `sync`).
+    record_len: u64,
+}
+
+impl<P: Plant> Run<'_, P> {
+    fn cx(&mut self) -> Ctx<'_, P> {
+        Ctx {
+            plant: &*self.plant,
+            lp: &mut *self.lp,
+            step: self.s,
+            start: self.start,
+            end: self.end,
+            y_measured: &self.y_measured,
+            record_len: &mut self.record_len,
+        }
+    }
+
+    /// Steps 1-6 of the module's list at each boundary until the last
+    /// one (`Ok(())`), a stop request or a failure (`Err` with how the run
+    /// ended); an observer's error ends the run at once.
+    fn steps(
+        &mut self,
+        observers: &mut [&mut dyn Observer<P>],
+    ) -> Result<std::result::Result<(), Outcome>> {
+        let spp = self.plant.steps_per_sample();
+        Ok('run: loop {
+            if self.s.is_multiple_of(spp) && self.lp.sample_index() == self.s / spp {
+                let smp = self.lp.compute(self.plant.time(), self.plant.measure());
+                self.y_measured.clone_from(&smp.y_measured);
+                self.held.clone_from(&smp.plant_input);
+                self.plant.hold(&self.held);
+            }
+            let mut checkpoint = false;
+            for o in observers.iter_mut() {
+                match o.boundary(&mut self.cx())? {
+                    Flow::Continue => {}
+                    Flow::Checkpoint => checkpoint = true,
+                    Flow::Stop(msg) => break 'run Err(Outcome::Interrupted(msg)),
+                }
+            }
+            if checkpoint {
+                if let Err(msg) = verify(observers, &mut self.cx()) {
+                    break Err(Outcome::Failed(msg));
+                }
+                checkpoint_all(observers, &mut self.cx(), &RunStatus::Running)?;
+            }
+            if self.s == self.end {
+                break Ok(());
+            }
+            for o in observers.iter_mut() {
+                if let Flow::Stop(msg) = o.before_step(&mut self.cx())? {
+                    break 'run Err(Outcome::Interrupted(msg));
+                }
+            }
+            if let Err(e) = self.plant.step(&self.held) {
+                break Err(Outcome::Failed(format!("failed: {e}")));
+            }
+            self.s += 1;
+            for o in observers.iter_mut() {
+                o.after_step(&mut self.cx())?;
+            }
+        })
+    }
+
+    /// Once stepping `ended`: `end` of every observer, then the final
+    /// checkpoint of a complete or interrupted run that `verify` accepts,
+    /// else `failed`.
+    fn finish(
+        &mut self,
+        observers: &mut [&mut dyn Observer<P>],
+        ended: std::result::Result<(), Outcome>,
+    ) -> Result<Outcome> {
+        for o in observers.iter_mut() {
+            o.end(&mut self.cx())?;
+        }
+        let status = match &ended {
+            Ok(()) => Ok(RunStatus::Complete),
+            Err(Outcome::Interrupted(_)) => Ok(RunStatus::Interrupted {
+                step: self.s,
+                checkpoint: true,
+            }),
+            Err(Outcome::Failed(msg)) => Err(msg.clone()),
+            Err(Outcome::Complete) => unreachable!("a run ends complete only through Ok"),
+        };
+        let status = status.and_then(|st| verify(observers, &mut self.cx()).map(|()| st));
+        Ok(match status {
+            Ok(st) => {
+                checkpoint_all(observers, &mut self.cx(), &st)?;
+                ended.err().unwrap_or(Outcome::Complete)
+            }
+            Err(msg) => {
+                let st = RunStatus::failed(&msg);
+                for o in observers.iter_mut() {
+                    o.failed(&mut self.cx(), &st)?;
+                }
+                Outcome::Failed(msg)
+            }
+        })
+    }
 }
 
 /// `sync` of every observer, then `save` of every observer.
