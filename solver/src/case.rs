@@ -254,10 +254,12 @@ pub struct Probe {
 #[serde(deny_unknown_fields)]
 pub struct Output {
     /// Interval between field snapshots (units of D/a_inf; none if absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub snapshot_dt: Option<f64>,
     /// Interval between checkpoints (units of D/a_inf). Default t_end / 20;
     /// a checkpoint is also written at the end of a run and on SIGINT or
     /// SIGTERM.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub checkpoint_dt: Option<f64>,
     /// Solver steps between NaN / negative density or pressure checks.
     #[serde(default = "default_check_every")]
@@ -307,9 +309,10 @@ pub struct Case {
     /// frequencies in cycles per D/a_inf, actuator omega in rad per D/a_inf,
     /// noise variance in (rho_inf a_inf^2)^2 (the probes' pressure units),
     /// u in the body-force amplitude a(t) of `[actuator]`. The schema is
-    /// `cavity_control::controllers::ControlConfig`. Not serialized (the
-    /// effective case text is kept verbatim in every output file instead).
-    #[serde(default, skip_serializing)]
+    /// `cavity_control::controllers::ControlConfig`. Serialized when not
+    /// empty, so that a case built in code (`cavity reproduce`'s runs) is
+    /// written whole.
+    #[serde(default, skip_serializing_if = "ControlConfig::is_empty")]
     pub control: ControlConfig,
     /// `[reproduce]`: the settings of `cavity reproduce` (its stage chain;
     /// see src/workflow/chains/cavity/settings.rs). The solver ignores them.

@@ -196,11 +196,29 @@ impl Checkpoint {
     }
 }
 
+/// A case text as a table with every default written out, so that a key
+/// left at its default and the same key written explicitly compare equal
+/// (a case written by `cavity reproduce` spells out what a hand-written one
+/// leaves implicit). A text that is not a cavity case stays as it parses.
+fn canonical(text: &str) -> Result<toml::Table, String> {
+    let t: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    match toml::from_str::<crate::case::Case>(text) {
+        Ok(case) => toml::Table::try_from(&case).map_err(|e| e.to_string()),
+        Err(_) => Ok(t),
+    }
+}
+
+/// Whether two case texts are the same case, defaults and formatting
+/// aside (see `canonical`).
+pub fn same_case(a: &str, b: &str) -> bool {
+    matches!((canonical(a), canonical(b)), (Ok(x), Ok(y)) if x == y)
+}
+
 /// The parts of a case that decide the solution: everything but `[output]`
 /// and `time.t_end` (a run may be extended or its output cadence changed on
 /// restart). Comments and formatting do not matter.
 fn physics(text: &str) -> Result<toml::Table, String> {
-    let mut t: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    let mut t = canonical(text)?;
     t.remove("output");
     if let Some(toml::Value::Table(time)) = t.get_mut("time") {
         time.remove("t_end");
@@ -213,7 +231,7 @@ fn physics(text: &str) -> Result<toml::Table, String> {
 /// `[control]`, `[time]`, `[output]` and the probes may differ).
 pub fn same_flow(saved: &str, current: &str) -> Result<(), String> {
     let strip = |text: &str| -> Result<toml::Table, String> {
-        let mut t: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        let mut t = canonical(text)?;
         for k in ["control", "time", "output", "probes"] {
             t.remove(k);
         }
@@ -356,6 +374,15 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("[control]"), "{e}");
+        // A default written out is the same case.
+        let explicit = text.replace("[time]", "[numerics]\ncfl = 1.0\n\n[time]");
+        assert_ne!(explicit, text);
+        same_physics(&text, &explicit).unwrap();
+        same_flow(&text, &explicit).unwrap();
+        assert!(same_case(&text, &format!("# a comment\n{explicit}")));
+        assert!(!same_case(&text, &extended));
+        let e = same_physics(&text, &explicit.replace("cfl = 1.0", "cfl = 0.9")).unwrap_err();
+        assert!(e.contains("[numerics]"), "{e}");
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("not.h5");
         hdf5::File::create(&p).unwrap();

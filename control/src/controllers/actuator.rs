@@ -17,11 +17,11 @@ use super::check_state_len;
 use crate::error::{ControlError, Result};
 use crate::lti::StateSpace;
 use ndarray::Array1;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// L(s) parameters (case TOML keys `gain`, `omega`, `zeta`). `omega` is in
 /// radians per plant time unit.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActuatorParams {
     pub gain: f64,

@@ -30,19 +30,23 @@ use super::actuator::ActuatorParams;
 use super::{DiscreteActuator, FeedbackSpec, Forcing, ForcingSpec};
 use crate::closed_loop::{Loop, MeasurementNoise};
 use crate::error::{ControlError, Result};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     /// `[control.noise]` variance, seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub noise: Option<MeasurementNoise>,
     /// `[control.actuator]` gain, omega, zeta.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub actuator: Option<ActuatorParams>,
     /// `[control.forcing]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub forcing: Option<ForcingSpec>,
     /// `[control.feedback]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub feedback: Option<FeedbackSpec>,
 }
 

@@ -10,11 +10,11 @@
 
 use crate::error::{ControlError, Result};
 use crate::signals;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// One forcing component (case TOML: `kind = "white_noise"`, ...). Times are
 /// in plant time units, frequencies in cycles per time unit.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ForcingComponent {
     /// `amplitude` at the sampling instant nearest `t_start`.
@@ -27,7 +27,7 @@ pub enum ForcingComponent {
     /// `band = [f_lo, f_hi]` if given.
     WhiteNoise {
         std: f64,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         band: Option<(f64, f64)>,
         seed: u64,
         #[serde(default)]
@@ -75,7 +75,7 @@ pub enum ForcingComponent {
 }
 
 /// The forcing configuration (case TOML table).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForcingSpec {
     /// Overall scale of the sum (default 1): the knob of the linearity check.

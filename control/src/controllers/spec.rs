@@ -19,12 +19,12 @@ use super::{
 use crate::controller_io::ControllerFile;
 use crate::error::{ControlError, Result};
 use crate::lti::StateSpace;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// A comma-separated list of numbers.
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FeedbackSpec {
     PhaseShift {
@@ -32,7 +32,7 @@ pub enum FeedbackSpec {
         /// Delay in samples (fractional allowed).
         delay: f64,
         /// Operating point subtracted from the sensors (default none).
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         y_offset: Option<Vec<f64>>,
         #[serde(default)]
         t_on: f64,
@@ -42,7 +42,7 @@ pub enum FeedbackSpec {
     DynamicPhasor {
         modes: Vec<PhasorMode>,
         /// Operating point subtracted from the sensors (default none).
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         y_offset: Option<Vec<f64>>,
         #[serde(default)]
         t_on: f64,
@@ -53,16 +53,16 @@ pub enum FeedbackSpec {
         file: PathBuf,
         /// "crc32:XXXXXXXX" of the file's bytes: the run refuses a file
         /// whose content differs (a case pins the regulator it was run with).
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         checksum: Option<String>,
         /// Operating point subtracted from the sensors; default: the
         /// controller file's `y_offset` attribute (the identified model's
         /// mean), else zero.
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         y_offset: Option<Vec<f64>>,
         /// Output limit |uf| <= u_max (units of u); default: the controller
         /// file's `u_max` attribute, else none.
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         u_max: Option<f64>,
         #[serde(default)]
         t_on: f64,

@@ -1,9 +1,14 @@
 //! The case texts of the chain's DNS runs: the base case at a Mach number
-//! and length, with the `[control]` table of each kind of run.
+//! and length, with the `[control]` of each kind of run, built as the
+//! typed `Case` and `ControlConfig` and serialized once.
 
-use super::{Chain, Pass, Stabilizer, num, set};
+use super::{Chain, Pass, Stabilizer};
 use anyhow::Result;
+use cavity_control::closed_loop::MeasurementNoise;
 use cavity_control::controllers::spec::file_checksum;
+use cavity_control::controllers::{
+    ActuatorParams, ControlConfig, FeedbackSpec, ForcingComponent, ForcingSpec,
+};
 use std::path::Path;
 
 /// What a forcing run's uw is made of, besides its (std, seed) pairs.
@@ -18,65 +23,47 @@ pub(super) enum Shape<'a> {
 
 impl Chain {
     /// A run's case text: the base case at Mach `mach`, run to `t_end`, with
-    /// `[control]` and checkpoints every 10 time units at most.
-    pub(super) fn case_for(&self, mach: f64, t_end: f64, control: Option<toml::Table>) -> String {
-        let mut t = self.base.clone();
-        set(&mut t, "flow", "mach", toml::Value::Float(mach));
-        set(&mut t, "time", "t_end", toml::Value::Float(t_end));
-        let ck = num(&t, "output", "checkpoint_dt")
-            .unwrap_or(f64::INFINITY)
-            .min(10.0);
-        set(&mut t, "output", "checkpoint_dt", toml::Value::Float(ck));
-        if let Some(toml::Value::Table(o)) = t.get_mut("output") {
-            o.remove("snapshot_dt");
-        }
-        if let Some(c) = control {
-            t.insert("control".into(), toml::Value::Table(c));
-        }
+    /// `control` (none: the open loop), checkpoints every 10 time units at
+    /// most and no snapshots.
+    pub(super) fn case_for(&self, mach: f64, t_end: f64, control: Option<ControlConfig>) -> String {
+        let mut case = self.base.clone();
+        case.flow.mach = mach;
+        case.time.t_end = t_end;
+        let ck = case.output.checkpoint_dt.unwrap_or(f64::INFINITY).min(10.0);
+        case.output.checkpoint_dt = Some(ck);
+        case.output.snapshot_dt = None;
+        case.control = control.unwrap_or_default();
         format!(
             "# written by cavity reproduce (case {} at M = {mach})\n{}",
             self.base_name(),
-            toml::to_string(&t).expect("a TOML table serializes")
+            toml::to_string(&case).expect("a case serializes")
         )
     }
 
-    pub(super) fn noise_table(&self) -> toml::Table {
-        let mut t = toml::Table::new();
-        t.insert("variance".into(), self.s.noise_var.into());
-        t.insert("seed".into(), (self.s.noise_seed as i64).into());
-        t
+    fn noise(&self) -> MeasurementNoise {
+        MeasurementNoise {
+            variance: self.s.noise_var,
+            seed: self.s.noise_seed,
+        }
     }
 
-    pub(super) fn phasor_table(&self, t_on: f64) -> toml::Table {
-        let mut f = toml::Table::new();
-        f.insert("kind".into(), "dynamic_phasor".into());
-        f.insert("t_on".into(), t_on.into());
-        f.insert("warm_start".into(), true.into());
-        f.insert(
-            "modes".into(),
-            toml::Value::Array(
-                self.s
-                    .phasor_modes
-                    .iter()
-                    .map(|m| toml::Value::try_from(m).expect("a phasor mode serializes"))
-                    .collect(),
-            ),
-        );
-        f
+    fn phasor(&self, t_on: f64) -> FeedbackSpec {
+        FeedbackSpec::DynamicPhasor {
+            modes: self.s.phasor_modes.clone(),
+            y_offset: None,
+            t_on,
+            warm_start: true,
+        }
     }
 
     /// `[control]` of the stabilized loop: noise and the stabilizer (none
     /// for an open-loop stable case).
-    pub(super) fn stabilized_control(&self, t_on: f64) -> toml::Table {
-        let mut c = toml::Table::new();
-        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
-        if self.s.stabilizer == Stabilizer::DynamicPhasor {
-            c.insert(
-                "feedback".into(),
-                toml::Value::Table(self.phasor_table(t_on)),
-            );
+    pub(super) fn stabilized_control(&self, t_on: f64) -> ControlConfig {
+        ControlConfig {
+            noise: Some(self.noise()),
+            feedback: (self.s.stabilizer == Stabilizer::DynamicPhasor).then(|| self.phasor(t_on)),
+            ..ControlConfig::default()
         }
-        c
     }
 
     /// `[control]` of the forcing runs (stages 3 and 4): the stabilized loop
@@ -85,15 +72,15 @@ impl Chain {
     /// demodulates the absolute pressure (0.7) and its filters ring:
     /// measured on the fast default, u std 0.33 over the first 50 time
     /// units of a forcing run against 0.035 after.
-    pub(super) fn forcing_control(&self, dir: &Path) -> Result<toml::Table> {
+    pub(super) fn forcing_control(&self, dir: &Path) -> Result<ControlConfig> {
         let mut c = self.stabilized_control(self.s.forcing_phasor_t_on);
-        if let Some(toml::Value::Table(f)) = c.get_mut("feedback").filter(|_| self.s.phasor_offset)
+        if let Some(FeedbackSpec::DynamicPhasor { y_offset, .. }) = c.feedback.as_mut()
+            && self.s.phasor_offset
         {
             let ts = self.record(dir, "phasor")?;
             let y = crate::workflow::pipelines::record::col(&ts, "y");
             let tail = &y[y.len() / 2..];
-            let mean = tail.iter().sum::<f64>() / tail.len() as f64;
-            f.insert("y_offset".into(), toml::Value::Array(vec![mean.into()]));
+            *y_offset = Some(vec![tail.iter().sum::<f64>() / tail.len() as f64]);
         }
         Ok(c)
     }
@@ -103,15 +90,16 @@ impl Chain {
     /// model, so that the plant identified in it is the flow alone, as in
     /// the phasor loop. (The actuator's phase at the Rossiter frequencies is
     /// under 8 degrees; the loop's phase margin is about 50.)
-    pub(super) fn regulator_control(&self, dir: &Path, file: &str) -> Result<toml::Table> {
-        let mut c = toml::Table::new();
-        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
-        c.insert("feedback".into(), lti_feedback(dir, file, 0.0)?);
-        Ok(c)
+    pub(super) fn regulator_control(&self, dir: &Path, file: &str) -> Result<ControlConfig> {
+        Ok(ControlConfig {
+            noise: Some(self.noise()),
+            feedback: Some(lti_feedback(dir, file, 0.0)?),
+            ..ControlConfig::default()
+        })
     }
 
     /// `[control]` of an LQG run: noise, the actuator, the regulator file.
-    pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<toml::Table> {
+    pub(super) fn lqg_control(&self, dir: &Path, t_on: f64) -> Result<ControlConfig> {
         self.actuated_control(dir, &self.files.lqg(Pass::Final), t_on)
     }
 
@@ -121,17 +109,14 @@ impl Chain {
         dir: &Path,
         file: &str,
         t_on: f64,
-    ) -> Result<toml::Table> {
-        let mut c = toml::Table::new();
-        c.insert("noise".into(), toml::Value::Table(self.noise_table()));
+    ) -> Result<ControlConfig> {
         let [omega, zeta, gain] = self.s.actuator;
-        let mut a = toml::Table::new();
-        a.insert("gain".into(), gain.into());
-        a.insert("omega".into(), omega.into());
-        a.insert("zeta".into(), zeta.into());
-        c.insert("actuator".into(), toml::Value::Table(a));
-        c.insert("feedback".into(), lti_feedback(dir, file, t_on)?);
-        Ok(c)
+        Ok(ControlConfig {
+            noise: Some(self.noise()),
+            actuator: Some(ActuatorParams { gain, omega, zeta }),
+            feedback: Some(lti_feedback(dir, file, t_on)?),
+            forcing: None,
+        })
     }
 
     /// `[control.forcing]` of `comps` (std, seed) over `duration`. With
@@ -142,54 +127,41 @@ impl Chain {
     /// compared and weaker, not absent, elsewhere (OKID/OCID need every
     /// frequency excited). With `Shape::Table`: one `shaped_noise` of that
     /// amplitude spectrum per pair, with the same floor.
-    pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64, shape: Shape) -> toml::Table {
-        let mut f = toml::Table::new();
-        f.insert("amplitude".into(), 1.0.into());
-        let component = |kind: &str, std: f64, seed: u64| {
-            let mut c = toml::Table::new();
-            c.insert("kind".into(), kind.into());
-            c.insert("std".into(), std.into());
-            c.insert("seed".into(), (seed as i64).into());
-            c.insert("t_start".into(), 0.0.into());
-            c.insert("duration".into(), duration.into());
-            c
-        };
-        let white = |std: f64, band: Option<[f64; 2]>, seed: u64| {
-            let mut c = component("white_noise", std, seed);
-            if let Some([lo, hi]) = band {
-                c.insert(
-                    "band".into(),
-                    toml::Value::Array(vec![lo.into(), hi.into()]),
-                );
-            }
-            toml::Value::Table(c)
+    pub(super) fn forcing(&self, comps: &[(f64, u64)], duration: f64, shape: Shape) -> ForcingSpec {
+        let white = |std: f64, band: Option<[f64; 2]>, seed: u64| ForcingComponent::WhiteNoise {
+            std,
+            band: band.map(|[lo, hi]| (lo, hi)),
+            seed,
+            t_start: 0.0,
+            duration,
         };
         let floor = self.s.forcing_band.is_some() && self.s.forcing_floor > 0.0;
-        let mut list = Vec::new();
+        let mut components = Vec::new();
         for &(std, seed) in comps {
-            match shape {
-                Shape::Bands => list.push(white(std, self.s.forcing_band, seed)),
-                Shape::Table(points) => {
-                    let mut c = component("shaped_noise", std, seed);
-                    let pts = points
-                        .iter()
-                        .map(|&(f, a)| toml::Value::Array(vec![f.into(), a.into()]))
-                        .collect();
-                    c.insert("shape".into(), toml::Value::Array(pts));
-                    list.push(toml::Value::Table(c));
-                }
-            }
+            components.push(match shape {
+                Shape::Bands => white(std, self.s.forcing_band, seed),
+                Shape::Table(points) => ForcingComponent::ShapedNoise {
+                    std,
+                    shape: points.to_vec(),
+                    seed,
+                    t_start: 0.0,
+                    duration,
+                },
+            });
             if floor {
-                list.push(white(std * self.s.forcing_floor, None, seed + 1000));
+                components.push(white(std * self.s.forcing_floor, None, seed + 1000));
             }
             if let Shape::Bands = shape {
                 for (i, &[lo, hi, ratio]) in self.s.forcing_extra.iter().enumerate() {
-                    list.push(white(std * ratio, Some([lo, hi]), seed + 2000 + i as u64));
+                    components.push(white(std * ratio, Some([lo, hi]), seed + 2000 + i as u64));
                 }
             }
         }
-        f.insert("components".into(), toml::Value::Array(list));
-        f
+        ForcingSpec {
+            amplitude: 1.0,
+            channel: 0,
+            components,
+        }
     }
 }
 
@@ -198,26 +170,70 @@ impl Chain {
 /// regulator designed again (e.g. `--redo design` after a model file
 /// changed) reruns its branches instead of taking the old records as
 /// complete.
-fn lti_feedback(dir: &Path, file: &str, t_on: f64) -> Result<toml::Value> {
+fn lti_feedback(dir: &Path, file: &str, t_on: f64) -> Result<FeedbackSpec> {
     let file = std::path::absolute(dir.join(file))?;
-    let mut f = toml::Table::new();
-    f.insert("kind".into(), "lti".into());
-    f.insert("file".into(), file.display().to_string().into());
-    f.insert("checksum".into(), file_checksum(&file)?.into());
-    f.insert("t_on".into(), t_on.into());
-    Ok(toml::Value::Table(f))
+    Ok(FeedbackSpec::Lti {
+        checksum: Some(file_checksum(&file)?),
+        file,
+        y_offset: None,
+        u_max: None,
+        t_on,
+        warm_start: false,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cavity_control::controllers::{Forcing, ForcingSpec};
+    use cavity_control::controllers::Forcing;
     use cavity_control::spectral::{WelchOptions, psd};
 
     fn tiny_chain() -> Chain {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/tiny-reproduce.toml");
         let text = std::fs::read_to_string(&path).unwrap();
         Chain::load(&path, &text, &[], false).unwrap()
+    }
+
+    /// A run's case is the typed case written once: it reads back as the
+    /// same case, control included, and a hand-written case that leaves
+    /// the same defaults implicit is the same case to the runs' resume test.
+    #[test]
+    fn a_run_case_reads_back_as_the_case_it_was_built_from() {
+        let ch = tiny_chain();
+        let mut control = ch.stabilized_control(7.0);
+        control.forcing = Some(ch.forcing(&[(0.02, 21), (0.01, 5)], 300.0, Shape::Bands));
+        control.actuator = Some(ActuatorParams::paper());
+        control.feedback = Some(FeedbackSpec::Lti {
+            file: "/k.h5".into(),
+            checksum: Some("crc32:0123abcd".into()),
+            y_offset: Some(vec![0.7]),
+            u_max: None,
+            t_on: 3.0,
+            warm_start: false,
+        });
+        let text = ch.case_for(0.55, 40.0, Some(control.clone()));
+        let case = cavity_solver::case::Case::from_toml_str(&text, "run").unwrap();
+        assert_eq!(case.control, control, "{text}");
+        assert_eq!((case.flow.mach, case.time.t_end), (0.55, 40.0));
+        assert_eq!(
+            case.output.checkpoint_dt,
+            Some(10.0f64.min(ch.base.output.checkpoint_dt.unwrap_or(f64::INFINITY)))
+        );
+        assert_eq!(case.output.snapshot_dt, None);
+        assert_eq!(
+            toml::to_string(&case).unwrap(),
+            text.split_once('\n').unwrap().1
+        );
+        // The open loop writes no [control].
+        let open = ch.case_for(0.55, 40.0, None);
+        assert!(!open.contains("[control"), "{open}");
+        let tiny =
+            std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/tiny.toml"))
+                .unwrap();
+        let case = cavity_solver::case::Case::from_toml_str(&tiny, "tiny").unwrap();
+        let explicit = toml::to_string(&case).unwrap();
+        assert_ne!(explicit, tiny);
+        assert!(cavity_solver::checkpoint::same_case(&tiny, &explicit));
     }
 
     /// The forcing table the chain writes is one the loop reads: a
@@ -229,6 +245,7 @@ mod tests {
         let table = [(0.1, 1.0), (0.3, 1.0), (0.31, 0.25), (0.6, 0.25)];
         let t = ch.forcing(&[(0.02, 21)], 2000.0, Shape::Table(&table));
         let text = toml::to_string(&t).unwrap();
+        assert_eq!(toml::from_str::<ForcingSpec>(&text).unwrap(), t, "{text}");
         assert!(text.contains("kind = \"shaped_noise\""), "{text}");
         let spec: ForcingSpec = toml::from_str(&text).unwrap();
         // The tiny case's floor is off (forcing_floor = 0), so one component.

@@ -60,8 +60,9 @@ use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
 pub struct Chain {
-    /// The case without `[reproduce]` (after --set).
-    base: toml::Table,
+    /// The case without `[reproduce]` (after --set): what every run's case
+    /// is built from.
+    base: cavity_solver::case::Case,
     /// The effective case text (after --set), for input.json.
     pub case_text: String,
     pub s: Settings,
@@ -71,20 +72,6 @@ pub struct Chain {
     design_mach: f64,
     l_over_d: f64,
     sample_dt: f64,
-}
-
-pub(super) fn num(t: &toml::Table, table: &str, key: &str) -> Option<f64> {
-    let v = t.get(table)?.get(key)?;
-    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
-}
-
-pub(super) fn set(t: &mut toml::Table, table: &str, key: &str, v: toml::Value) {
-    let e = t
-        .entry(table.to_string())
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    if let toml::Value::Table(tt) = e {
-        tt.insert(key.to_string(), v);
-    }
 }
 
 impl Chain {
@@ -127,7 +114,7 @@ impl Chain {
         let chain = Chain {
             l_over_d: case.geometry.l_over_d,
             sample_dt: case.time.sample_dt,
-            base: table,
+            base: case,
             case_text,
             files: ChainFiles::new(&s),
             s,

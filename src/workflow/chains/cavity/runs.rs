@@ -127,11 +127,13 @@ impl Chain {
 }
 
 /// Whether run directory `rd` holds `r`'s case text.
+/// Whether run `r`'s directory holds its case: the same case, not the same
+/// text, so that a newer program that writes defaults out or orders keys
+/// otherwise keeps the runs of an older one.
 fn same_case(rd: &Path, r: &Run) -> bool {
     std::fs::read_to_string(rd.join("case.toml"))
         .ok()
-        .as_deref()
-        == Some(r.case.as_str())
+        .is_some_and(|old| cavity_solver::checkpoint::same_case(&old, &r.case))
 }
 
 /// How `n` runs to do go through `jobs` slots: (runs, children at a time)

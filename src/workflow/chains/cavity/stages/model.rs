@@ -18,6 +18,7 @@ use crate::workflow::pipelines::identify::{self, Identified, IdentifySpec, ident
 use crate::workflow::pipelines::record::sensor_rows;
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use anyhow::Result;
+use cavity_control::controllers::ControlConfig;
 use cavity_control::era::{EraResult, Order};
 use cavity_control::h5io::float_text;
 use cavity_control::model_io::ModelFile;
@@ -65,17 +66,16 @@ fn fit_band(ch: &Chain) -> FitBand {
 fn forcing_run(
     ch: &Chain,
     name: &str,
-    control: &toml::Table,
+    control: &ControlConfig,
     (std, seed): (f64, u64),
     t: f64,
     start: Start,
     shape: Shape,
 ) -> Run {
-    let mut control = control.clone();
-    control.insert(
-        "forcing".into(),
-        toml::Value::Table(ch.forcing(&[(std, seed)], t, shape)),
-    );
+    let control = ControlConfig {
+        forcing: Some(ch.forcing(&[(std, seed)], t, shape)),
+        ..control.clone()
+    };
     Run {
         name: name.into(),
         case: ch.case_for(ch.design_mach, t, Some(control)),
@@ -109,7 +109,7 @@ fn labelled(f: &Fit) -> Vec<(String, &StateSpace)> {
 /// A forcing record and its held-out twin: both `t` long in the loop
 /// `control` at forcing std `std`, read from `skip_t` on.
 struct RecordPair<'a> {
-    control: &'a toml::Table,
+    control: &'a ControlConfig,
     std: f64,
     t: f64,
     skip_t: f64,

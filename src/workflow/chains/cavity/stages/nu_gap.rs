@@ -52,10 +52,7 @@ fn forcing_runs(ch: &Chain, dir: &Path, std: f64) -> Result<(Vec<f64>, Vec<f64>)
         .iter()
         .map(|&m| -> Result<Run> {
             let mut c = ch.lqg_control(dir, ch.s.nugap_lqg_t_on)?;
-            c.insert(
-                "forcing".into(),
-                toml::Value::Table(ch.forcing(&[(std, 31)], ch.s.nugap_t, Shape::Bands)),
-            );
+            c.forcing = Some(ch.forcing(&[(std, 31)], ch.s.nugap_t, Shape::Bands));
             Ok(Run {
                 name: run_name(m),
                 case: ch.case_for(m, ch.s.nugap_t, Some(c)),

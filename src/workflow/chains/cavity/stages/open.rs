@@ -11,6 +11,7 @@ use crate::workflow::pipelines::spectra::{self, limit_cycle_time};
 use crate::workflow::pipelines::stats::{moving_std, std_dev};
 use anyhow::{Context, Result, bail};
 use cavity_control::TimeSeries;
+use cavity_control::controllers::ControlConfig;
 use cavity_control::linearity;
 use cavity_control::spectral::{Spectrum, to_db};
 use serde_json::json;
@@ -358,7 +359,7 @@ pub(crate) struct LinForcing<'a> {
 pub(crate) fn linearity_runs(
     ch: &Chain,
     dir: &Path,
-    control: &toml::Table,
+    control: &ControlConfig,
     from: &Path,
     prefix: &str,
     retry: bool,
@@ -378,15 +379,9 @@ pub(crate) fn linearity_runs(
         case: ch.case_for(
             m,
             t_end,
-            Some({
-                let mut c = control.clone();
-                if !comps.is_empty() {
-                    c.insert(
-                        "forcing".into(),
-                        toml::Value::Table(ch.forcing(comps, window, shape)),
-                    );
-                }
-                c
+            Some(ControlConfig {
+                forcing: (!comps.is_empty()).then(|| ch.forcing(comps, window, shape)),
+                ..control.clone()
             }),
         ),
         start: Start::Initial(from.to_path_buf()),

@@ -315,10 +315,7 @@ fn forcing_runs(
             // open stretch first: on the tiny case OCID on a regulator-held
             // loop alone overflowed).
             let mut c = ch.actuated_control(dir, file, ch.s.nugap_lqg_t_on)?;
-            c.insert(
-                "forcing".into(),
-                toml::Value::Table(ch.forcing(&[(std, s)], t, shape)),
-            );
+            c.forcing = Some(ch.forcing(&[(std, s)], t, shape));
             runs.push(Run {
                 name: run_names::envelope_record(m, held_out),
                 case: ch.case_for(m, t, Some(c)),
