@@ -3,15 +3,15 @@
 
 use super::super::runs::{Run, Start};
 use super::super::{Chain, mach_label, run_names};
-use super::open::{open_loop_record, shifted_time};
+use super::open::{OpenLoop, open_loop_record, shifted_time};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::spectra;
 use crate::workflow::pipelines::stats::{max_abs, moving_std, std_dev};
 use anyhow::{Context, Result};
-use cavity_control::h5io;
 use cavity_control::spectral::{Spectrum, psd, psd_interval_db, to_db, welch_dof};
+use cavity_control::{TimeSeries, h5io};
 use serde::Serialize;
 use serde_json::json;
 use std::path::Path;
@@ -107,7 +107,8 @@ pub(crate) fn outcome(ch: &Chain, dir: &Path, m: f64) -> Result<(Outcome, Vec<(S
 }
 
 /// `outcome` of the closed-loop run `run` at Mach number m (switched on at
-/// `lqg_t_on` of its branch from the open-loop limit cycle).
+/// `lqg_t_on` of its branch from the open-loop limit cycle), with its curves:
+/// the trace, and the open- and closed-loop spectra against St.
 pub(crate) fn outcome_of(
     ch: &Chain,
     dir: &Path,
@@ -119,16 +120,7 @@ pub(crate) fn outcome_of(
     let xo = &yo[ol.first..];
     let ts = ch.record(dir, run)?;
     let y = col(&ts, "y");
-    let sigma = ch.noise_std();
-    let w = ch.samples(ch.s.noise_window).min(y.len());
-    let n_on = ch.samples(ch.s.lqg_t_on);
-    let mr = moving_std(&y, w);
-    // mr[k] is the std over samples k .. k + w.
-    let ttn = (n_on..mr.len())
-        .find(|&k| mr[k] <= 1.5 * sigma)
-        .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.lqg_t_on);
-    let fin = std_dev(&y[y.len() - w..]);
-    let stable = fin <= 1.5 * sigma;
+    let (time_to_noise, fin, stable) = settling(ch, &y);
     let settled = &y[ch.samples(ch.s.lqg_t_on + ch.s.settle_t).min(y.len() - 32)..];
     let (segment, po, pc, i) = tone_spectra(xo, settled, ch.s.segment, ch.sample_dt)?;
     let welch = spectra::welch(segment);
@@ -139,10 +131,10 @@ pub(crate) fn outcome_of(
         mach: m,
         stable,
         peak_reduction_db: lo - lc,
-        time_to_noise: ttn,
+        time_to_noise,
         open_loop_rms: std_dev(xo),
         final_rms: fin,
-        final_rms_over_noise_std: fin / sigma,
+        final_rms_over_noise_std: fin / ch.noise_std(),
         peak_st: po.spectrum.freq[i] * ch.st(m),
         segment,
         open_loop_peak_db: lo,
@@ -154,7 +146,43 @@ pub(crate) fn outcome_of(
         nu_gap: None,
     };
     let st = ch.st(m);
-    // The trace: the open loop up to the branch point, then the branch.
+    let curves = vec![
+        ("trace".to_string(), trace(ch, m, &ol, &ts)),
+        (
+            "open".to_string(),
+            psd_curve(format!("open loop M = {m}"), &po.spectrum, st),
+        ),
+        (
+            "closed".to_string(),
+            psd_curve(format!("closed loop M = {m}"), &pc, st),
+        ),
+    ];
+    Ok((out, curves))
+}
+
+/// How the closed loop `y` comes down: the time after switch-on to the
+/// noise level (a moving RMS over `noise_window` at most 1.5 noise std;
+/// none if never), the final RMS over that window, and whether it is at
+/// the noise level.
+fn settling(ch: &Chain, y: &[f64]) -> (Option<f64>, f64, bool) {
+    let sigma = ch.noise_std();
+    let w = ch.samples(ch.s.noise_window).min(y.len());
+    let n_on = ch.samples(ch.s.lqg_t_on);
+    let mr = moving_std(y, w);
+    // mr[k] is the std over samples k .. k + w.
+    let ttn = (n_on..mr.len())
+        .find(|&k| mr[k] <= 1.5 * sigma)
+        .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.lqg_t_on);
+    let fin = std_dev(&y[y.len() - w..]);
+    (ttn, fin, fin <= 1.5 * sigma)
+}
+
+/// The sensor trace: the open loop up to the branch point, then the branch
+/// `ts`, as fluctuations about the open-loop limit cycle's mean (the sensor
+/// reads p).
+fn trace(ch: &Chain, m: f64, ol: &OpenLoop, ts: &TimeSeries) -> Curve {
+    let yo = col(&ol.ts, "y");
+    let xo = &yo[ol.first..];
     let n_branch = ol
         .ts
         .time
@@ -163,34 +191,20 @@ pub(crate) fn outcome_of(
         .count();
     let mut t_all: Vec<f64> = ol.ts.time.iter().take(n_branch).copied().collect();
     let mut y_all = yo[..n_branch].to_vec();
-    t_all.extend(shifted_time(&ts));
-    y_all.extend(&y);
-    // Fluctuations about the open-loop limit cycle's mean (the sensor reads p).
+    t_all.extend(shifted_time(ts));
+    y_all.extend(col(ts, "y"));
     let p_mean = xo.iter().sum::<f64>() / xo.len() as f64;
     let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
-    let curves = vec![
-        (
-            "trace".to_string(),
-            Curve::new(format!("M = {m}"), t_all, y_all),
-        ),
-        (
-            "open".to_string(),
-            Curve::new(
-                format!("open loop M = {m}"),
-                po.spectrum.freq.iter().map(|f| f * st).collect(),
-                po.spectrum.value.iter().map(|v| to_db(*v)).collect(),
-            ),
-        ),
-        (
-            "closed".to_string(),
-            Curve::new(
-                format!("closed loop M = {m}"),
-                pc.freq.iter().map(|f| f * st).collect(),
-                pc.value.iter().map(|v| to_db(*v)).collect(),
-            ),
-        ),
-    ];
-    Ok((out, curves))
+    Curve::new(format!("M = {m}"), t_all, y_all)
+}
+
+/// A PSD in dB against St (`st` per unit frequency).
+fn psd_curve(label: String, s: &Spectrum, st: f64) -> Curve {
+    Curve::new(
+        label,
+        s.freq.iter().map(|f| f * st).collect(),
+        s.value.iter().map(|v| to_db(*v)).collect(),
+    )
 }
 
 /// The measurement noise floor of a PSD: 2 sigma^2 dt, dB re 1.
@@ -304,58 +318,20 @@ pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })
 }
 
+const SPECTRA_HEAD: &str = "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | Welch segment | stable | time to noise |\n|---|---|---|---|---|---|---|---|---|\n";
+
 pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut files = Vec::new();
-    let mut md = String::from(
-        "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | Welch segment | stable | time to noise |\n|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let mut md = String::from(SPECTRA_HEAD);
     let floor = noise_floor_db(ch);
     let mut rows = Vec::new();
     // The spectra as data too: one group per Mach number.
     let h5_path = dir.join("spectra.h5");
     h5io::write_h5_atomic(&h5_path, |h5| {
-        let put = |g: &hdf5::Group, name: &str, v: &[f64]| -> Result<()> {
-            let ds = g
-                .new_dataset_builder()
-                .with_data(v)
-                .create(name)
-                .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
-            let units = if name.starts_with("st_") {
-                "1 (St = f L / U)"
-            } else {
-                "dB re 1 (rho_inf a_inf^2)^2 per unit of f in a_inf/D"
-            };
-            h5io::write_str_attr(&ds, "units", units)?;
-            Ok(())
-        };
         for &m in &ch.s.machs {
             let (o, c) = outcome(ch, dir, m)?;
-            let g = h5.create_group(&mach_label(m))?;
-            put(&g, "st_open", &c[1].1.x)?;
-            put(&g, "psd_open_db", &c[1].1.y)?;
-            put(&g, "st_closed", &c[2].1.x)?;
-            put(&g, "psd_closed_db", &c[2].1.y)?;
-            let name = ch.files.mach_png("spectra", m);
-            let fl = c[1].1.x.clone();
-            let n = fl.len();
-            lines(
-                &dir.join(&name),
-                &format!("Fig. 9: open- and closed-loop sensor spectra, M = {m}"),
-                "St = f L / U",
-                "PSD (dB re 1)",
-                false,
-                false,
-                &[
-                    c[1].1.clone(),
-                    c[2].1.clone(),
-                    Curve::new(
-                        "noise floor 2 sigma^2 dt",
-                        vec![fl[0], fl[n - 1]],
-                        vec![floor, floor],
-                    ),
-                ],
-            )?;
-            files.push(name);
+            put_spectra(&h5.create_group(&mach_label(m))?, &h5_path, &c)?;
+            files.push(spectra_png(ch, dir, m, &c, floor)?);
             md.push_str(&format!(
                 "| {m} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} |\n",
                 o.peak_st,
@@ -395,6 +371,60 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
         markdown: md,
         files,
     })
+}
+
+/// One Mach number's open- and closed-loop spectra (`outcome`'s curves 1
+/// and 2) into its group of spectra.h5, each with its units.
+fn put_spectra(g: &hdf5::Group, h5_path: &Path, c: &[(String, Curve)]) -> Result<()> {
+    let put = |name: &str, v: &[f64]| -> Result<()> {
+        let ds = g
+            .new_dataset_builder()
+            .with_data(v)
+            .create(name)
+            .with_context(|| format!("{}: cannot write {name}", h5_path.display()))?;
+        let units = if name.starts_with("st_") {
+            "1 (St = f L / U)"
+        } else {
+            "dB re 1 (rho_inf a_inf^2)^2 per unit of f in a_inf/D"
+        };
+        h5io::write_str_attr(&ds, "units", units)?;
+        Ok(())
+    };
+    put("st_open", &c[1].1.x)?;
+    put("psd_open_db", &c[1].1.y)?;
+    put("st_closed", &c[2].1.x)?;
+    put("psd_closed_db", &c[2].1.y)
+}
+
+/// Fig. 9 at Mach number m: both spectra and the noise floor; its file name.
+fn spectra_png(
+    ch: &Chain,
+    dir: &Path,
+    m: f64,
+    c: &[(String, Curve)],
+    floor: f64,
+) -> Result<String> {
+    let name = ch.files.mach_png("spectra", m);
+    let fl = &c[1].1.x;
+    let n = fl.len();
+    lines(
+        &dir.join(&name),
+        &format!("Fig. 9: open- and closed-loop sensor spectra, M = {m}"),
+        "St = f L / U",
+        "PSD (dB re 1)",
+        false,
+        false,
+        &[
+            c[1].1.clone(),
+            c[2].1.clone(),
+            Curve::new(
+                "noise floor 2 sigma^2 dt",
+                vec![fl[0], fl[n - 1]],
+                vec![floor, floor],
+            ),
+        ],
+    )?;
+    Ok(name)
 }
 
 #[cfg(test)]

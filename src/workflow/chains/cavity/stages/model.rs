@@ -6,9 +6,9 @@ use super::super::runs::{Run, Start};
 use super::super::{
     Chain, Pass, RefineForcing, SmallModel, forcing_std, lqg_options, run_names, stabilized_start,
 };
-use super::forcing_design::snr_shape;
+use super::forcing_design::{SnrDesign, snr_shape};
 use super::identification_md::identification_md;
-use super::open::{LinForcing, linearity_runs};
+use super::open::{LinForcing, LinearityCheck, linearity_runs};
 use super::results::{BandLimited, FitVsSpectral, Identification, Pole};
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
@@ -321,7 +321,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         std,
         loop_name: "the pilot regulator's",
     };
-    let mut r = identify_records(
+    let r = identify_records(
         ch,
         dir,
         &records,
@@ -329,8 +329,20 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         Pass::Final,
         "identification",
     )?;
+    Ok(refined(ch, r, design.as_ref(), &lc))
+}
+
+/// Stage 5's result: the identification's, with the pilot regulator's
+/// loop, the forcing design and the linearity check added.
+fn refined(
+    ch: &Chain,
+    mut r: StageResult,
+    design: Option<&SnrDesign>,
+    lc: &LinearityCheck,
+) -> StageResult {
+    let std = lc.std;
     r.summary["identification"]["loop"] = json!("pilot regulator");
-    if let Some(d) = &design {
+    if let Some(d) = design {
         r.summary["identification"]["forcing_design"] = d.summary(ch, std);
         r.files.push(ch.files.forcing_design());
     }
@@ -342,9 +354,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
          state): {}linearity over {} time units at forcing std {:e}, additivity error {:.2e}, \
          homogeneity error {:.2e} (tolerance {}).\n\n{}",
         ch.files.lqg(Pass::Pilot),
-        design
-            .as_ref()
-            .map_or(String::new(), |d| format!("{} ", d.markdown(ch, std))),
+        design.map_or(String::new(), |d| format!("{} ", d.markdown(ch, std))),
         ch.s.lin_t,
         std,
         lc.lin.additivity_err,
@@ -352,7 +362,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.lin_tol,
         r.markdown
     );
-    Ok(r)
+    r
 }
 
 /// The records a model is identified from and judged on.
@@ -381,14 +391,105 @@ fn identify_records(
     pass: Pass,
     key: &str,
 ) -> Result<StageResult> {
-    let m = ch.design_mach;
-    let (fit, std) = (rec.fit, rec.std);
     let band = fit_band(ch);
-    let est_id = estimate(fit, &band)?;
+    let est_id = estimate(rec.fit, &band)?;
     let est_val = rec.held.map(|h| estimate(h, &band)).transpose()?;
-    // The observer order: the candidate whose large model best matches the
-    // held-out estimate (the identification record's without one).
+    let (chosen, tried) = choose_order(ch, rec, candidates, est_val.as_ref().unwrap_or(&est_id))?;
     let [big, small] = ch.s.orders;
+    let models = &chosen.models;
+    let band_r = band_model(ch, &models[&big])?;
+    // The design reads model-<small>.h5: ERA's, or with small_model = "band"
+    // the band-limited one.
+    let design_small = if ch.s.small_model == SmallModel::Band {
+        &band_r
+    } else {
+        &models[&small]
+    };
+    let (mut files, hsv) = write_models(ch, dir, pass, &chosen, design_small, &band_r)?;
+    let fitq = fit_vs_spectral(ch, pass, &chosen, &band_r, &est_id, est_val.as_ref())?;
+    let validation = est_val
+        .as_ref()
+        .map(|e| figures(e, &labelled(&chosen)))
+        .transpose()?;
+    files.push(fig5(ch, dir, pass, &est_id, est_val.as_ref(), models)?);
+    files.push(rec.source.into());
+    if rec.held.is_some() {
+        files.push(rec.held_source.into());
+    }
+    let id = &chosen.id;
+    let identification = Identification {
+        orders: [big, small],
+        method: id.route.method().into(),
+        hankel_singular_values: hsv,
+        hinf_bound: [big, small]
+            .iter()
+            .map(|n| (format!("{n}"), models[n].hinf_bound))
+            .collect(),
+        record_t: rec.record_t,
+        skip_t: rec.skip_t,
+        forcing_std: rec.std,
+        forcing_band: ch.s.forcing_band,
+        forcing_floor: ch.s.forcing_floor,
+        observer_order: id.observer_order,
+        observer_orders_tried: tried,
+        n_markov: ch.s.n_markov,
+        relative_residual: id.relative_residual,
+        fit_vs_spectral: fitq,
+        validation,
+        design_model_poles: design_poles(ch, design_small)?,
+        // The operating point the fit removed (the sensor's mean).
+        y_mean: id.meta.y_mean.as_ref().map_or(f64::NAN, |y| y[0]),
+    };
+    let md = format!(
+        "{}\n\nFiles: {}",
+        identification_md(ch, rec, &identification, models),
+        files.join(", ")
+    );
+    Ok(StageResult {
+        summary: json!({ key: identification }),
+        markdown: md,
+        files,
+    })
+}
+
+/// The models against the spectral estimates: ERA's (large and small) and
+/// the band-limited one `band_r`, on the identification record `est_id`
+/// (the band-limited one on the held-out `est_val` too).
+fn fit_vs_spectral(
+    ch: &Chain,
+    pass: Pass,
+    chosen: &Fit,
+    band_r: &EraResult,
+    est_id: &Estimate,
+    est_val: Option<&Estimate>,
+) -> Result<FitVsSpectral> {
+    let [big, small] = ch.s.orders;
+    let models = &chosen.models;
+    let band = fit_band(ch);
+    let band_label = [(format!("{small}-band"), &band_r.sys)];
+    Ok(FitVsSpectral {
+        figures: figures(est_id, &labelled(chosen))?,
+        peaks: peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?,
+        band_limited: BandLimited {
+            figures: figures(est_id, &band_label)?,
+            peaks: peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?,
+            band_st: ch.s.band_st,
+            file: ch.files.band_model(pass),
+            validation: est_val.map(|e| figures(e, &band_label)).transpose()?,
+        },
+    })
+}
+
+/// The observer order: of `candidates`, the one whose large model best
+/// matches the estimate `judge` (the held-out record's, else the
+/// identification record's); with every candidate tried, as reported.
+fn choose_order(
+    ch: &Chain,
+    rec: &Records,
+    candidates: &[usize],
+    judge: &Estimate,
+) -> Result<(Fit, Vec<serde_json::Value>)> {
+    let [big, _] = ch.s.orders;
     let mut tried = Vec::new();
     let mut best: Option<(f64, Fit)> = None;
     for &p in candidates {
@@ -402,7 +503,6 @@ fn identify_records(
             }
             Err(e) => return Err(e),
         };
-        let judge = est_val.as_ref().unwrap_or(&est_id);
         let err = figures(judge, &labelled(&f))?.magnitude_error(&format!("{big}"));
         tried.push(json!({"observer_order": p, "median_magnitude_error": err,
                           "relative_residual": f.id.relative_residual}));
@@ -410,42 +510,50 @@ fn identify_records(
             best = Some((err, f));
         }
     }
-    let Some((_, chosen)) = best else {
-        anyhow::bail!("no observer order gave a model: {tried:?}");
-    };
-    let id = &chosen.id;
-    let (p, rel, method) = (id.observer_order, id.relative_residual, id.route.method());
-    // The operating point the fit removed (the sensor's mean).
-    let y_mean = id.meta.y_mean.as_ref().map_or(f64::NAN, |y| y[0]);
-    let models = &chosen.models;
-    // Beside ERA's small model: the large one reduced to as many states by
-    // balancing on the gramians of the band `band_st` only
-    // (reduce::band_limited_truncation), which keeps the band's modes where
-    // ERA's full-band balancing keeps the strongest anywhere. Reported; the
-    // design uses it with `small_model = "band"`.
-    let st = ch.st(m);
-    let (band_sys, band_sv) = band_limited_truncation(
-        &models[&big].sys,
+    match best {
+        Some((_, chosen)) => Ok((chosen, tried)),
+        None => anyhow::bail!("no observer order gave a model: {tried:?}"),
+    }
+}
+
+/// Beside ERA's small model: the large one `large` reduced to as many
+/// states by balancing on the gramians of the band `band_st` only
+/// (reduce::band_limited_truncation), which keeps the band's modes where
+/// ERA's full-band balancing keeps the strongest anywhere. Reported; the
+/// design uses it with `small_model = "band"`.
+fn band_model(ch: &Chain, large: &EraResult) -> Result<EraResult> {
+    let st = ch.st(ch.design_mach);
+    let [_, small] = ch.s.orders;
+    let (sys, sv) = band_limited_truncation(
+        &large.sys,
         ch.s.band_st[0] / st,
         ch.s.band_st[1] / st,
         small,
     )?;
-    let band_r = EraResult {
-        sys: band_sys,
+    Ok(EraResult {
+        sys,
         hinf_bound: f64::NAN,
-        rank: band_sv.iter().filter(|&&v| v > 1e-14 * band_sv[0]).count(),
-        hankel_singular_values: band_sv,
-    };
+        rank: sv.iter().filter(|&&v| v > 1e-14 * sv[0]).count(),
+        hankel_singular_values: sv,
+    })
+}
+
+/// Writes the pass's model files (the large model, the design's small one
+/// and the band-limited one) and the Hankel singular values' plot; the
+/// files written, and the singular values shown.
+fn write_models(
+    ch: &Chain,
+    dir: &Path,
+    pass: Pass,
+    chosen: &Fit,
+    design_small: &EraResult,
+    band_r: &EraResult,
+) -> Result<(Vec<String>, Vec<f64>)> {
+    let [big, small] = ch.s.orders;
+    let models = &chosen.models;
     let write = |name: &str, r: &EraResult| -> Result<()> {
-        id.file_of(r).write(dir.join(name))?;
+        chosen.id.file_of(r).write(dir.join(name))?;
         Ok(())
-    };
-    // The design reads model-<small>.h5: ERA's, or with small_model = "band"
-    // the band-limited one.
-    let design_small = if ch.s.small_model == SmallModel::Band {
-        &band_r
-    } else {
-        &models[&small]
     };
     let mut files = Vec::new();
     for (n, r) in [(big, &models[&big]), (small, design_small)] {
@@ -467,71 +575,21 @@ fn identify_records(
     )?;
     files.push(hsv_png);
     let band_name = ch.files.band_model(pass);
-    write(&band_name, &band_r)?;
-    files.push(band_name.clone());
-    let band_label = [(format!("{small}-band"), &band_r.sys)];
-    let fitq = FitVsSpectral {
-        figures: figures(&est_id, &labelled(&chosen))?,
-        peaks: peaks_kept(&models[&big].sys, &models[&small].sys, &band, 3)?,
-        band_limited: BandLimited {
-            figures: figures(&est_id, &band_label)?,
-            peaks: peaks_kept(&models[&big].sys, &band_r.sys, &band, 3)?,
-            band_st: ch.s.band_st,
-            file: band_name,
-            validation: est_val
-                .as_ref()
-                .map(|e| figures(e, &band_label))
-                .transpose()?,
-        },
-    };
-    let validation = est_val
-        .as_ref()
-        .map(|e| figures(e, &labelled(&chosen)))
-        .transpose()?;
-    files.push(fig5(ch, dir, pass, &est_id, est_val.as_ref(), models)?);
-    let poles: Vec<Pole> = identify::continuous_poles(&design_small.sys, ch.sample_dt)?
+    write(&band_name, band_r)?;
+    files.push(band_name);
+    Ok((files, hsv[..shown].to_vec()))
+}
+
+/// The design model's poles as St and growth rate.
+fn design_poles(ch: &Chain, design_small: &EraResult) -> Result<Vec<Pole>> {
+    let st = ch.st(ch.design_mach);
+    Ok(identify::continuous_poles(&design_small.sys, ch.sample_dt)?
         .into_iter()
         .map(|(f, g)| Pole {
-            st: f * ch.st(m),
+            st: f * st,
             growth_rate: g,
         })
-        .collect();
-    files.push(rec.source.into());
-    if rec.held.is_some() {
-        files.push(rec.held_source.into());
-    }
-    let id = Identification {
-        orders: [big, small],
-        method: method.into(),
-        hankel_singular_values: hsv[..shown].to_vec(),
-        hinf_bound: [big, small]
-            .iter()
-            .map(|n| (format!("{n}"), models[n].hinf_bound))
-            .collect(),
-        record_t: rec.record_t,
-        skip_t: rec.skip_t,
-        forcing_std: std,
-        forcing_band: ch.s.forcing_band,
-        forcing_floor: ch.s.forcing_floor,
-        observer_order: p,
-        observer_orders_tried: tried,
-        n_markov: ch.s.n_markov,
-        relative_residual: rel,
-        fit_vs_spectral: fitq,
-        validation,
-        design_model_poles: poles,
-        y_mean,
-    };
-    let md = format!(
-        "{}\n\nFiles: {}",
-        identification_md(ch, rec, &id, models),
-        files.join(", ")
-    );
-    Ok(StageResult {
-        summary: json!({ key: id }),
-        markdown: md,
-        files,
-    })
+        .collect())
 }
 
 /// Fig. 5: the models against the spectral estimate of the identification

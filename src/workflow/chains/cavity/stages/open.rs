@@ -264,31 +264,7 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let ttn = (n_on..mr.len())
         .find(|&k| mr[k] <= 1.5 * sigma)
         .map(|k| (k + w) as f64 * ch.sample_dt - ch.s.phasor_t_on);
-    let ol = ch.record(dir, &run_names::open(m))?;
-    let mut t_all = ol.time.to_vec();
-    let mut y_all = col(&ol, "y");
-    t_all.extend(shifted_time(&ts));
-    y_all.extend(&y);
-    // Fluctuations about the limit cycle's mean (the sensor reads p).
-    let p_mean = y_all.iter().sum::<f64>() / y_all.len() as f64;
-    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
-    let t_on_abs = ch.s.open_t + ch.s.phasor_t_on;
-    lines(
-        &dir.join("phasor_trace.png"),
-        &format!("Dynamic phasor switched on at t = {t_on_abs} (M = {m})"),
-        "t (D/a_inf)",
-        "measured p - mean (rho_inf a_inf^2)",
-        false,
-        false,
-        &[
-            Curve::new("sensor", t_all, y_all),
-            Curve::new(
-                "switch-on",
-                vec![t_on_abs, t_on_abs],
-                vec![-3.0 * lc, 3.0 * lc],
-            ),
-        ],
-    )?;
+    phasor_trace(ch, dir, &ts, lc)?;
     let ratio = tail / sigma;
     Ok(StageResult {
         summary: json!({"phasor": {
@@ -312,6 +288,39 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ),
         files: vec!["phasor_trace.png".into()],
     })
+}
+
+/// phasor_trace.png: the open-loop run and the phasor's branch after it,
+/// about their mean, with the switch-on marked (`lc`: the limit cycle's
+/// RMS, for the marker's height).
+fn phasor_trace(ch: &Chain, dir: &Path, ts: &TimeSeries, lc: f64) -> Result<()> {
+    let m = ch.design_mach;
+    let ol = ch.record(dir, &run_names::open(m))?;
+    let mut t_all = ol.time.to_vec();
+    let mut y_all = col(&ol, "y");
+    t_all.extend(shifted_time(ts));
+    y_all.extend(col(ts, "y"));
+    // Fluctuations about the limit cycle's mean (the sensor reads p).
+    let p_mean = y_all.iter().sum::<f64>() / y_all.len() as f64;
+    let y_all: Vec<f64> = y_all.iter().map(|v| v - p_mean).collect();
+    let t_on_abs = ch.s.open_t + ch.s.phasor_t_on;
+    lines(
+        &dir.join("phasor_trace.png"),
+        &format!("Dynamic phasor switched on at t = {t_on_abs} (M = {m})"),
+        "t (D/a_inf)",
+        "measured p - mean (rho_inf a_inf^2)",
+        false,
+        false,
+        &[
+            Curve::new("sensor", t_all, y_all),
+            Curve::new(
+                "switch-on",
+                vec![t_on_abs, t_on_abs],
+                vec![-3.0 * lc, 3.0 * lc],
+            ),
+        ],
+    )?;
+    Ok(())
 }
 
 /// The scale of the homogeneity run (u1 against `SCALE` u1).
@@ -363,63 +372,18 @@ pub(crate) fn linearity_runs(
     from: &Path,
     prefix: &str,
     retry: bool,
-    LinForcing {
-        start_std,
-        shape,
-        window,
-    }: LinForcing,
+    forcing: LinForcing,
 ) -> Result<LinearityCheck> {
-    let m = ch.design_mach;
-    let a = SCALE;
-    let mut std = start_std;
-    let mut tried = Vec::new();
-    let n = ch.samples(ch.s.lin_t);
-    let run = |name: String, comps: &[(f64, u64)], t_end: f64| Run {
-        name,
-        case: ch.case_for(
-            m,
-            t_end,
-            Some(ControlConfig {
-                forcing: (!comps.is_empty()).then(|| ch.forcing(comps, window, shape)),
-                ..control.clone()
-            }),
-        ),
-        start: Start::Initial(from.to_path_buf()),
+    let runs = LinRuns {
+        control,
+        from,
+        prefix,
+        forcing: &forcing,
     };
+    let mut std = forcing.start_std;
+    let mut tried = Vec::new();
     let (lin, std) = loop {
-        let specs: [(&str, Vec<(f64, u64)>); LINEARITY_RUNS] = [
-            ("zero", vec![]),
-            ("u1", vec![(std, 21)]),
-            ("u2", vec![(std, 22)]),
-            ("sum", vec![(std, 21), (std, 22)]),
-            ("scaled", vec![(a * std, 21)]),
-        ];
-        ch.run_all(
-            dir,
-            specs
-                .iter()
-                .map(|(w, c)| run(run_names::linearity(prefix, std, w), c, ch.s.lin_t))
-                .collect(),
-        )?;
-        let y = |w: &str| -> Result<Vec<f64>> {
-            let name = run_names::linearity(prefix, std, w);
-            let v = col(&ch.record(dir, &name)?, "y");
-            if v.len() < n {
-                bail!("{name}: {} samples, expected {n}", v.len());
-            }
-            Ok(v[..n].to_vec())
-        };
-        let y0 = y("zero")?;
-        let forced = |w: &str| -> Result<Vec<f64>> {
-            Ok(y(w)?.iter().zip(&y0).map(|(a, b)| a - b).collect())
-        };
-        let l = linearity::check(
-            &forced("u1")?,
-            &forced("u2")?,
-            &forced("sum")?,
-            &forced("scaled")?,
-            a,
-        )?;
+        let l = runs.check_at(ch, dir, std)?;
         tried.push(json!({"forcing_std": std, "additivity_err": l.additivity_err, "homogeneity_err": l.homogeneity_err}));
         if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol
             || !retry
@@ -437,6 +401,74 @@ pub(crate) fn linearity_runs(
         );
     }
     Ok(LinearityCheck { lin, std, tried })
+}
+
+/// One linearity check's runs: the loop, the state they start from, their
+/// names' prefix and their forcing.
+struct LinRuns<'a> {
+    control: &'a ControlConfig,
+    from: &'a Path,
+    prefix: &'a str,
+    forcing: &'a LinForcing<'a>,
+}
+
+impl LinRuns<'_> {
+    /// Runs the five runs at forcing std `std` and checks their responses
+    /// y(u) - y(0) over `lin_t`.
+    fn check_at(&self, ch: &Chain, dir: &Path, std: f64) -> Result<linearity::Linearity> {
+        let (a, prefix) = (SCALE, self.prefix);
+        let specs: [(&str, Vec<(f64, u64)>); LINEARITY_RUNS] = [
+            ("zero", vec![]),
+            ("u1", vec![(std, 21)]),
+            ("u2", vec![(std, 22)]),
+            ("sum", vec![(std, 21), (std, 22)]),
+            ("scaled", vec![(a * std, 21)]),
+        ];
+        ch.run_all(
+            dir,
+            specs
+                .iter()
+                .map(|(w, c)| self.run(ch, run_names::linearity(prefix, std, w), c))
+                .collect(),
+        )?;
+        let n = ch.samples(ch.s.lin_t);
+        let y = |w: &str| -> Result<Vec<f64>> {
+            let name = run_names::linearity(prefix, std, w);
+            let v = col(&ch.record(dir, &name)?, "y");
+            if v.len() < n {
+                bail!("{name}: {} samples, expected {n}", v.len());
+            }
+            Ok(v[..n].to_vec())
+        };
+        let y0 = y("zero")?;
+        let forced = |w: &str| -> Result<Vec<f64>> {
+            Ok(y(w)?.iter().zip(&y0).map(|(a, b)| a - b).collect())
+        };
+        Ok(linearity::check(
+            &forced("u1")?,
+            &forced("u2")?,
+            &forced("sum")?,
+            &forced("scaled")?,
+            a,
+        )?)
+    }
+
+    /// The run `name` forced by `comps` (none: unforced), `lin_t` long.
+    fn run(&self, ch: &Chain, name: String, comps: &[(f64, u64)]) -> Run {
+        let LinForcing { shape, window, .. } = *self.forcing;
+        Run {
+            name,
+            case: ch.case_for(
+                ch.design_mach,
+                ch.s.lin_t,
+                Some(ControlConfig {
+                    forcing: (!comps.is_empty()).then(|| ch.forcing(comps, window, shape)),
+                    ..self.control.clone()
+                }),
+            ),
+            start: Start::Initial(self.from.to_path_buf()),
+        }
+    }
 }
 
 pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
