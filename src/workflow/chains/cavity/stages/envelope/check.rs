@@ -11,40 +11,25 @@ use super::super::super::Chain;
 use super::super::super::files::run_names;
 use super::super::super::runs::{Run, Start};
 use super::super::closed::outcome_of;
-use super::{FAMILY_JSON, not_run, read_json_file};
+use super::results::{FamilyFile, read_as};
+use super::{FAMILY_JSON, not_run};
 use crate::workflow::chains::StageResult;
-use anyhow::{Context, Result};
-use serde_json::{Value, json};
+use anyhow::Result;
+use serde_json::json;
 use std::path::Path;
 
 /// Every claim of the family: (regulator file, its design Mach, the
 /// claimed Mach, whether it is certified there).
 fn claims(dir: &Path) -> Result<Vec<Claim>> {
-    let fam = read_json_file(dir, FAMILY_JSON)?;
-    let regs = fam["regulators"]
-        .as_array()
-        .context("envelope_family.json: regulators")?;
+    let fam: FamilyFile = read_as(dir, FAMILY_JSON)?;
     let mut todo: Vec<Claim> = Vec::new();
-    for r in regs {
-        let file = r["file"].as_str().context("a regulator without a file")?;
-        let design = r["design_mach"]
-            .as_f64()
-            .context("a regulator without a design_mach")?;
-        let certified: Vec<f64> = r["certified_machs"]
-            .as_array()
-            .map(|v| v.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_default();
-        for m in r["claims"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(Value::as_f64)
-        {
+    for r in &fam.regulators {
+        for &m in &r.claims {
             todo.push((
-                file.to_string(),
-                design,
+                r.file.clone(),
+                r.design_mach,
                 m,
-                certified.iter().any(|c| (c - m).abs() < 1e-9),
+                r.certified_machs.iter().any(|c| (c - m).abs() < 1e-9),
             ));
         }
     }

@@ -31,6 +31,14 @@ use cavity_control::model_io::ModelFile;
 use serde_json::{Value, json};
 use std::path::Path;
 
+/// A grid Mach number no candidate certifies, and why (the evidence as
+/// `evidence` reports it).
+#[derive(Debug, Clone, serde::Serialize)]
+struct Uncertifiable {
+    mach: f64,
+    evidence: Value,
+}
+
 /// One candidate: a design at one point and gain, certified where it is.
 struct Candidate {
     at: usize,
@@ -118,14 +126,15 @@ fn assign(
     cands: &[Candidate],
     gains: &[(f64, StateSpace, Vec<f64>)],
     mut family: Vec<usize>,
-) -> (Vec<usize>, Vec<Vec<f64>>, Vec<Value>) {
+) -> (Vec<usize>, Vec<Vec<f64>>, Vec<Uncertifiable>) {
     let mut pick_of = Vec::new();
     let mut uncertifiable = Vec::new();
     for &m in &grid(ch) {
         let Some(i) = pts.iter().position(|p| (p.mach - m).abs() < 1e-9) else {
-            uncertifiable.push(
-                json!({"mach": m, "evidence": {"why": "no model at this Mach number (stage `envelope_models`)"}}),
-            );
+            uncertifiable.push(Uncertifiable {
+                mach: m,
+                evidence: json!({"why": "no model at this Mach number (stage `envelope_models`)"}),
+            });
             pick_of.push((m, None));
             continue;
         };
@@ -140,7 +149,10 @@ fn assign(
             pick_of.push((m, Some(c)));
             continue;
         }
-        uncertifiable.push(json!({"mach": m, "evidence": evidence(pts, i, cands, gains)}));
+        uncertifiable.push(Uncertifiable {
+            mach: m,
+            evidence: evidence(pts, i, cands, gains),
+        });
         let stable_member = family
             .iter()
             .copied()
@@ -322,7 +334,7 @@ pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !uncertifiable.is_empty() {
         md.push_str("\nUncertifiable:\n\n");
         for u in &uncertifiable {
-            md.push_str(&format!("- M = {}: {}\n", u["mach"], u["evidence"]));
+            md.push_str(&format!("- M = {}: {}\n", u.mach, u.evidence));
         }
     }
     let cand_json: Vec<Value> = cands

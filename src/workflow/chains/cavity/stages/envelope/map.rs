@@ -4,7 +4,8 @@
 
 use super::super::super::Chain;
 use super::super::super::files::Pass;
-use super::{MODELS_JSON, not_run, read_json_file, stage10_weight};
+use super::results::{ChainMargins, MarginAt, ModelsFile, Uncertainty, read_as};
+use super::{MODELS_JSON, not_run, stage10_weight};
 use crate::plot::heat_map;
 use crate::workflow::chains::StageResult;
 use anyhow::{Context, Result};
@@ -14,7 +15,7 @@ use cavity_control::controller_io::ControllerFile;
 use cavity_control::loop_shaping::parse_weight;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap::nu_gap;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::path::Path;
 
 /// One identified point of the grid.
@@ -29,28 +30,18 @@ pub(crate) struct Point {
 
 /// The identified points of stage `envelope_models` (those with a model).
 pub(crate) fn points(dir: &Path) -> Result<Vec<Point>> {
-    let j = read_json_file(dir, MODELS_JSON)?;
+    let j: ModelsFile = read_as(dir, MODELS_JSON)?;
     let mut out = Vec::new();
-    for r in j["models"]
-        .as_array()
-        .context("envelope_models.json: models")?
-    {
-        let (Some(m), Some(f), Some(h), Some(l)) = (
-            r["mach"].as_f64(),
-            r["model_file"].as_str(),
-            r["held_out_model_file"].as_str(),
-            r["large_model_file"].as_str(),
-        ) else {
-            continue;
-        };
-        let model = ModelFile::read(dir.join(f))?.sys;
+    for r in &j.models {
+        let Some(f) = &r.fit else { continue };
+        let model = ModelFile::read(dir.join(&f.model_file))?.sys;
         out.push(Point {
-            mach: m,
+            mach: r.mach,
             unstable: model.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
-            held_out: ModelFile::read(dir.join(h))?.sys,
-            large: ModelFile::read(dir.join(l))?.sys,
+            held_out: ModelFile::read(dir.join(&f.held_out_model_file))?.sys,
+            large: ModelFile::read(dir.join(&f.large_model_file))?.sys,
             model,
-            model_file: f.to_string(),
+            model_file: f.model_file.clone(),
         });
     }
     Ok(out)
@@ -147,47 +138,51 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
 
 /// The measured uncertainty at each point: the nu-gap, plain and weighted,
 /// between its model and its held-out record's.
-fn uncertainty(pts: &[Point], w: &StateSpace) -> Result<Vec<Value>> {
+fn uncertainty(pts: &[Point], w: &StateSpace) -> Result<Vec<Uncertainty>> {
     pts.iter()
-        .map(|p| -> Result<Value> {
+        .map(|p| -> Result<Uncertainty> {
             let g = nu_gap(&p.model, &p.held_out)?;
             let gw = weighted_nu_gap(&p.model, &p.held_out, w)?;
-            Ok(
-                json!({"mach": p.mach, "nu_gap": g.value, "weighted_nu_gap": gw.value,
-                        "winding_condition": g.winding_condition,
-                        "weighted_winding_condition": gw.winding_condition,
-                        "unstable_poles": p.unstable}),
-            )
+            Ok(Uncertainty {
+                mach: p.mach,
+                nu_gap: g.value,
+                weighted_nu_gap: gw.value,
+                winding_condition: g.winding_condition,
+                weighted_winding_condition: gw.winding_condition,
+                unstable_poles: p.unstable,
+            })
         })
         .collect()
 }
 
 /// b(P_i, K) of the chain's regulators (loop shaping, LQG) with every model.
-fn chain_margins(ch: &Chain, dir: &Path, pts: &[Point]) -> Result<Vec<Value>> {
+fn chain_margins(ch: &Chain, dir: &Path, pts: &[Point]) -> Result<Vec<ChainMargins>> {
     let mut margins = Vec::new();
     for file in [ch.files.robust(), ch.files.lqg(Pass::Final)] {
         let k = ControllerFile::read(dir.join(&file))?.controller;
-        let rows: Vec<Value> = pts
+        let by_mach = pts
             .iter()
-            .map(|p| -> Result<Value> {
-                let rho = p.model.feedback(&k, -1.0)?.spectral_radius()?;
-                Ok(json!({"mach": p.mach, "b": margin(&p.model, &k)?,
-                          "closed_loop_spectral_radius": rho}))
+            .map(|p| -> Result<MarginAt> {
+                Ok(MarginAt {
+                    mach: p.mach,
+                    b: margin(&p.model, &k)?,
+                    closed_loop_spectral_radius: p.model.feedback(&k, -1.0)?.spectral_radius()?,
+                })
             })
             .collect::<Result<_>>()?;
-        margins.push(json!({"regulator": file, "by_mach": rows}));
+        margins.push(ChainMargins {
+            regulator: file,
+            by_mach,
+        });
     }
     Ok(margins)
 }
 
 /// The table of unstable poles, uncertainty and margins per point.
-fn margins_md(pts: &[Point], unc: &[Value], margins: &[Value]) -> String {
+fn margins_md(pts: &[Point], unc: &[Uncertainty], margins: &[ChainMargins]) -> String {
     let mut md = String::from("| M | unstable poles | uncertainty nu-gap (plain / weighted) |");
     for m in margins {
-        md.push_str(&format!(
-            " b with {} |",
-            m["regulator"].as_str().unwrap_or("")
-        ));
+        md.push_str(&format!(" b with {} |", m.regulator));
     }
     md.push_str(&format!(
         "\n|---|---|---|{}\n",
@@ -196,16 +191,10 @@ fn margins_md(pts: &[Point], unc: &[Value], margins: &[Value]) -> String {
     for (i, p) in pts.iter().enumerate() {
         md.push_str(&format!(
             "| {} | {} | {:.3} / {:.3} |",
-            p.mach,
-            p.unstable,
-            unc[i]["nu_gap"].as_f64().unwrap_or(f64::NAN),
-            unc[i]["weighted_nu_gap"].as_f64().unwrap_or(f64::NAN)
+            p.mach, p.unstable, unc[i].nu_gap, unc[i].weighted_nu_gap
         ));
         for m in margins {
-            md.push_str(&format!(
-                " {:.3} |",
-                m["by_mach"][i]["b"].as_f64().unwrap_or(f64::NAN)
-            ));
+            md.push_str(&format!(" {:.3} |", m.by_mach[i].b));
         }
         md.push('\n');
     }

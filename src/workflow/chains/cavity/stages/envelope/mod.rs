@@ -13,6 +13,7 @@ mod check;
 mod family;
 mod map;
 mod models;
+mod results;
 
 pub(crate) use check::envelope_dns;
 pub(crate) use family::envelope_family;
@@ -120,13 +121,6 @@ pub(crate) fn order(ch: &Chain) -> usize {
     ch.s.envelope_order.unwrap_or(ch.s.nugap_order)
 }
 
-pub(crate) fn read_json_file(dir: &Path, name: &str) -> Result<Value> {
-    let p = dir.join(name);
-    let text = std::fs::read_to_string(&p)
-        .with_context(|| format!("cannot read {} (run the stage that writes it)", p.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))
-}
-
 pub(crate) fn write_json_file(dir: &Path, name: &str, v: &Value) -> Result<()> {
     cavity_control::h5io::write_text_atomic(&dir.join(name), &serde_json::to_string_pretty(v)?)?;
     Ok(())
@@ -135,11 +129,25 @@ pub(crate) fn write_json_file(dir: &Path, name: &str, v: &Value) -> Result<()> {
 /// The stage `robust` weight at its chosen gain (summary.json's robust.design),
 /// as text and as a system at the chain's dt.
 pub(crate) fn stage10_weight(ch: &Chain, dir: &Path) -> Result<(f64, String)> {
-    let s = read_json_file(dir, "summary.json")?;
-    let gain = s["robust"]["design"]["weight_gain"].as_f64().context(
+    #[derive(serde::Deserialize)]
+    struct Summary {
+        robust: Robust,
+    }
+    #[derive(serde::Deserialize)]
+    struct Robust {
+        design: Design,
+    }
+    #[derive(serde::Deserialize)]
+    struct Design {
+        weight_gain: f64,
+    }
+    let s: Summary = results::read_as(dir, "summary.json").context(
         "summary.json has no robust.design.weight_gain (stage `robust` with robust = true)",
     )?;
-    Ok((gain, ch.s.robust_weight.as_str().to_string()))
+    Ok((
+        s.robust.design.weight_gain,
+        ch.s.robust_weight.as_str().to_string(),
+    ))
 }
 
 /// A short "not run" result when `envelope = false`.

@@ -24,18 +24,22 @@ use super::super::super::{Chain, forcing_std};
 use super::super::closed::{closed_runs, outcome_of};
 use super::super::model::id_spec;
 use super::super::open::{record_end, record_name};
+use super::results::{
+    Fig5, FiguresOr, Held, HoldEvidence, MachFit, Mode, ModelRow, ModelsFile, Rate, ToneGrowth,
+    read_as,
+};
 use super::{MODELS_JSON, grid, not_run, order, record_t, release_t, write_json_file};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::fit::{FitBand, estimate, figures};
 use crate::workflow::pipelines::identify::{self, identify};
 use crate::workflow::pipelines::record::{col, sensor_rows};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use cavity_control::era::Order;
 use cavity_control::growth::{GrowthOptions, tone_growth};
 use cavity_control::nugap::nu_gap;
 use cavity_control::{StateSpace, TimeSeries};
-use serde_json::{Value, json};
+use serde_json::json;
 use std::path::Path;
 
 /// The open-loop runs of the grid, and their continuations for the spectra
@@ -66,7 +70,7 @@ pub(super) fn open_runs(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<()> {
 
 /// The regulator that holds a Mach number (file, holding run) or None,
 /// with the evidence (final RMS over the noise std of each tried).
-type Holder = (Option<(String, String)>, Value);
+type Holder = (Option<(String, String)>, HoldEvidence);
 
 /// Which regulator holds each Mach number.
 fn holders(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<Vec<Holder>> {
@@ -98,15 +102,22 @@ fn holders(ch: &Chain, dir: &Path, machs: &[f64]) -> Result<Vec<Holder>> {
     closed_runs(ch, dir, &lost)?;
     let mut out = Vec::new();
     for (&m, o) in machs.iter().zip(&robust) {
-        let mut ev = json!({"loop_shaping": {"stable": o.stable,
-            "final_rms_over_noise_std": o.final_rms_over_noise_std}});
+        let mut ev = HoldEvidence {
+            loop_shaping: Held {
+                stable: o.stable,
+                final_rms_over_noise_std: o.final_rms_over_noise_std,
+            },
+            lqg: None,
+        };
         if o.stable {
             out.push((Some((ch.files.robust(), run_names::robust(m))), ev));
             continue;
         }
         let l = outcome_of(ch, dir, m, &run_names::closed(m))?.0;
-        ev["lqg"] =
-            json!({"stable": l.stable, "final_rms_over_noise_std": l.final_rms_over_noise_std});
+        ev.lqg = Some(Held {
+            stable: l.stable,
+            final_rms_over_noise_std: l.final_rms_over_noise_std,
+        });
         let h = l
             .stable
             .then(|| (ch.files.lqg(Pass::Final), run_names::closed(m)));
@@ -136,21 +147,27 @@ fn forcing_shape(ch: &Chain, dir: &Path) -> Result<(Vec<(f64, f64)>, f64)> {
     let name = ch.files.forcing_design();
     let p = dir.join(&name);
     if ch.s.refine && ch.s.refine_forcing == RefineForcing::Snr && p.is_file() {
-        let d = super::read_json_file(dir, &name)?;
-        let f = d["f"].as_array().context("refine_forcing.json: f")?;
-        let a = d["amplitude"]
-            .as_array()
-            .context("refine_forcing.json: amplitude")?;
-        let table = f
-            .iter()
-            .zip(a)
-            .map(|(f, a)| (f.as_f64().unwrap_or(0.0), a.as_f64().unwrap_or(0.0)))
-            .collect();
-        let s = super::read_json_file(dir, "summary.json")?;
-        let std = s["identification"]["forcing_design"]["std"]
-            .as_f64()
-            .context("summary.json: identification.forcing_design.std")?;
-        return Ok((table, std));
+        #[derive(serde::Deserialize)]
+        struct Table {
+            f: Vec<f64>,
+            amplitude: Vec<f64>,
+        }
+        #[derive(serde::Deserialize)]
+        struct Summary {
+            identification: Identification,
+        }
+        #[derive(serde::Deserialize)]
+        struct Identification {
+            forcing_design: Design,
+        }
+        #[derive(serde::Deserialize)]
+        struct Design {
+            std: f64,
+        }
+        let d: Table = read_as(dir, &name)?;
+        let table = d.f.into_iter().zip(d.amplitude).collect();
+        let s: Summary = read_as(dir, "summary.json")?;
+        return Ok((table, s.identification.forcing_design.std));
     }
     Ok((Vec::new(), forcing_std(ch, dir)?))
 }
@@ -169,24 +186,34 @@ fn band_at(ch: &Chain, m: f64, record: f64) -> FitBand {
     }
 }
 
-/// The unstable poles of a model as (frequency a_inf/D, St, growth rate).
-fn unstable_modes(sys: &StateSpace, ch: &Chain, m: f64) -> Result<Vec<[f64; 3]>> {
+/// The unstable poles of a model.
+fn unstable_modes(sys: &StateSpace, ch: &Chain, m: f64) -> Result<Vec<Mode>> {
     Ok(identify::continuous_poles(sys, ch.sample_dt)?
         .into_iter()
         .filter(|&(_, g)| g > 0.0)
-        .map(|(f, g)| [f, f * ch.st(m), g])
+        .map(|(freq, growth_rate)| Mode {
+            freq,
+            st: freq * ch.st(m),
+            growth_rate,
+        })
         .collect())
 }
 
-/// The growth of the tone at `f` in `y` (JSON null when the record has no
+/// The growth of the tone at `f` in `y` (none when the record has no
 /// exponential stretch), averaged over a window that keeps the other
 /// unstable tones out (3 / spacing) and over 4 periods at least. After a
 /// release (`skip_window`), the first window is left out: there the held
 /// state's stable parts still decay.
-fn tone_rate(y: &[f64], dt: f64, f: f64, modes: &[[f64; 3]], skip_window: bool) -> Result<Value> {
+fn tone_rate(
+    y: &[f64],
+    dt: f64,
+    f: f64,
+    modes: &[Mode],
+    skip_window: bool,
+) -> Result<Option<Rate>> {
     let spacing = modes
         .iter()
-        .map(|o| (o[0] - f).abs())
+        .map(|o| (o.freq - f).abs())
         .filter(|d| *d > 1e-12)
         .fold(f64::INFINITY, f64::min);
     let window = (4.0 / f).max(3.0 / spacing).min(y.len() as f64 * dt / 4.0);
@@ -199,39 +226,41 @@ fn tone_rate(y: &[f64], dt: f64, f: f64, modes: &[[f64; 3]], skip_window: bool) 
         window: Some(window),
         ..GrowthOptions::default()
     };
-    Ok(match tone_growth(&y[skip..], dt, f, &opt)? {
-        Some(r) => json!({"rate": r.rate, "r2": r.r2,
-                          "span": [r.span[0] + skip as f64 * dt, r.span[1] + skip as f64 * dt],
-                          "saturated_amplitude": r.saturated_amplitude}),
-        None => Value::Null,
-    })
+    Ok(tone_growth(&y[skip..], dt, f, &opt)?.map(|r| Rate {
+        rate: r.rate,
+        r2: r.r2,
+        span: [r.span[0] + skip as f64 * dt, r.span[1] + skip as f64 * dt],
+        saturated_amplitude: r.saturated_amplitude,
+    }))
 }
 
 /// The unstable modes' tones in the DNS at Mach `m`: from rest in the
 /// open-loop run, and after the holding regulator is switched off.
-fn dns_growth(ch: &Chain, dir: &Path, m: f64, modes: &[[f64; 3]]) -> Result<Vec<Value>> {
+fn dns_growth(ch: &Chain, dir: &Path, m: f64, modes: &[Mode]) -> Result<Vec<ToneGrowth>> {
     let open = col(&ch.record(dir, &run_names::open(m))?, "y");
     let released = col(&ch.record(dir, &run_names::envelope_release(m))?, "y");
     modes
         .iter()
-        .map(|&[f, st, g]| -> Result<Value> {
-            let rest = tone_rate(&open, ch.sample_dt, f, modes, false)?;
-            let release = tone_rate(&released, ch.sample_dt, f, modes, true)?;
+        .map(|md| -> Result<ToneGrowth> {
+            let rest = tone_rate(&open, ch.sample_dt, md.freq, modes, false)?;
+            let release = tone_rate(&released, ch.sample_dt, md.freq, modes, true)?;
             // The release starts near the noise level, far below saturation:
             // its exponential stretch is the longer and cleaner one.
-            let best = [&release, &rest]
-                .into_iter()
-                .find_map(|r| r["rate"].as_f64());
-            Ok(
-                json!({"st": st, "freq": f, "model_growth_rate": g, "dns_growth_rate": best,
-                      "after_release": release, "from_rest": rest}),
-            )
+            let best = release.as_ref().or(rest.as_ref()).map(|r| r.rate);
+            Ok(ToneGrowth {
+                st: md.st,
+                freq: md.freq,
+                model_growth_rate: md.growth_rate,
+                dns_growth_rate: best,
+                after_release: release,
+                from_rest: rest,
+            })
         })
         .collect()
 }
 
-/// Identifies one Mach number from its two records; the JSON row.
-fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
+/// Identifies one Mach number from its two records.
+fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<MachFit> {
     let (t, skip) = record_t(ch);
     let [big, _] = ch.s.orders;
     let small = order(ch);
@@ -263,32 +292,38 @@ fn identify_mach(ch: &Chain, dir: &Path, m: f64, std: f64) -> Result<Value> {
         (format!("{big}"), &large.sys),
         (format!("{small}"), &model.sys),
     ];
-    let fig = |ts: &TimeSeries| -> Value {
+    let fig = |ts: &TimeSeries| -> FiguresOr {
         estimate(ts, &band)
             .and_then(|e| figures(&e, &labelled))
-            .and_then(|f| Ok(serde_json::to_value(f)?))
-            .unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
+            .map_or_else(
+                |e| FiguresOr::Error {
+                    error: format!("{e:#}"),
+                },
+                FiguresOr::Figures,
+            )
     };
     let modes = unstable_modes(&model.sys, ch, m)?;
     let dns = dns_growth(ch, dir, m, &modes)?;
     let gap = nu_gap(&model.sys, &held_model.sys)?;
-    Ok(json!({
-        "mach": m,
-        "method": method,
-        "relative_residual": rel,
-        "held_out_relative_residual": hrel,
-        "record_t": t,
-        "skip_t": skip,
-        "forcing_std": std,
-        "model_file": ch.files.envelope_model(m, small, "model"),
-        "large_model_file": ch.files.envelope_model(m, big, "model"),
-        "held_out_model_file": ch.files.envelope_model(m, small, "heldout"),
-        "fig5": {"identification": fig(&fit), "held_out": fig(&held)},
-        "unstable_modes": modes.iter().map(|&[f, st, g]| json!({"freq": f, "st": st, "growth_rate": g})).collect::<Vec<_>>(),
-        "dns_growth": dns,
-        "uncertainty_nu_gap": gap.value,
-        "uncertainty_winding_condition": gap.winding_condition,
-    }))
+    Ok(MachFit {
+        method: method.into(),
+        relative_residual: rel,
+        held_out_relative_residual: hrel,
+        record_t: t,
+        skip_t: skip,
+        forcing_std: std,
+        model_file: ch.files.envelope_model(m, small, "model"),
+        large_model_file: ch.files.envelope_model(m, big, "model"),
+        held_out_model_file: ch.files.envelope_model(m, small, "heldout"),
+        fig5: Fig5 {
+            identification: fig(&fit),
+            held_out: fig(&held),
+        },
+        unstable_modes: modes,
+        dns_growth: dns,
+        uncertainty_nu_gap: gap.value,
+        uncertainty_winding_condition: gap.winding_condition,
+    })
 }
 
 /// The identification and held-out records of every held Mach number, in
@@ -337,30 +372,25 @@ fn held_out_seed(ch: &Chain) -> u64 {
 
 /// The growth rates of every unstable mode of the rows, by Mach number:
 /// (Mach, model, after release, from rest); NaN where the DNS gave none.
-fn growth_points(rows: &[Value]) -> Vec<[f64; 4]> {
-    let rate = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+fn growth_points(rows: &[ModelRow]) -> Vec<[f64; 4]> {
+    let rate = |r: &Option<Rate>| r.as_ref().map_or(f64::NAN, |r| r.rate);
     rows.iter()
-        .flat_map(|r| {
-            let m = rate(&r["mach"]);
-            r["dns_growth"]
-                .as_array()
-                .cloned()
-                .unwrap_or_default()
-                .into_iter()
-                .map(move |d| {
-                    [
-                        m,
-                        rate(&d["model_growth_rate"]),
-                        rate(&d["after_release"]["rate"]),
-                        rate(&d["from_rest"]["rate"]),
-                    ]
-                })
+        .filter_map(|r| r.fit.as_ref().map(|f| (r.mach, f)))
+        .flat_map(|(m, f)| {
+            f.dns_growth.iter().map(move |d| {
+                [
+                    m,
+                    d.model_growth_rate,
+                    rate(&d.after_release),
+                    rate(&d.from_rest),
+                ]
+            })
         })
         .collect()
 }
 
 /// `envelope_growth.png`: the models' unstable poles against the DNS.
-fn growth_figure(dir: &Path, rows: &[Value]) -> Result<bool> {
+fn growth_figure(dir: &Path, rows: &[ModelRow]) -> Result<bool> {
     let g = growth_points(rows);
     if g.is_empty() {
         return Ok(false);
@@ -390,45 +420,57 @@ fn growth_figure(dir: &Path, rows: &[Value]) -> Result<bool> {
 }
 
 /// One Mach number's row of the stage's table.
-fn md_row(ch: &Chain, row: &Value) -> String {
-    let cell = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
-    let rate = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
-    let fig = &row["fig5"];
-    let modes: Vec<String> = row["dns_growth"]
-        .as_array()
+fn md_row(ch: &Chain, row: &ModelRow) -> String {
+    let cell = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
+    let rate = |r: &Option<Rate>| r.as_ref().map_or("-".into(), |r| format!("{:.4}", r.rate));
+    let fit = row.fit.as_ref();
+    let modes: Vec<String> = fit
         .into_iter()
-        .flatten()
+        .flat_map(|f| &f.dns_growth)
         .map(|d| {
             format!(
-                "{} ({} / {}, {})",
-                cell(&d["st"]),
-                rate(&d["model_growth_rate"]),
-                rate(&d["after_release"]["rate"]),
-                rate(&d["from_rest"]["rate"])
+                "{} ({:.4} / {}, {})",
+                cell(Some(d.st)),
+                d.model_growth_rate,
+                rate(&d.after_release),
+                rate(&d.from_rest)
             )
         })
         .collect();
+    let coherent = |f: Option<&FiguresOr>| {
+        cell(
+            f.and_then(FiguresOr::figures)
+                .map(|f| f.estimate.fraction_coherent),
+        )
+    };
+    let held_err = fit
+        .and_then(|f| f.fig5.held_out.figures())
+        .map(|f| f.magnitude_error(&format!("{}", order(ch))))
+        .filter(|e| e.is_finite());
     format!(
         "| {} | {} | {} | {} / {} | {} | {} | {} |\n",
-        row["mach"],
-        row["held_by"].as_str().unwrap_or("none"),
-        row["relative_residual"]
-            .as_f64()
-            .map_or("-".into(), |x| format!("{x:.3}")),
-        cell(&fig["identification"]["estimate"]["fraction_coherent"]),
-        cell(&fig["held_out"]["estimate"]["fraction_coherent"]),
-        cell(&fig["held_out"][format!("{}", order(ch))]["median_magnitude_error"]),
+        row.mach,
+        row.held_by.as_deref().unwrap_or("none"),
+        fit.map_or("-".into(), |f| format!("{:.3}", f.relative_residual)),
+        coherent(fit.map(|f| &f.fig5.identification)),
+        coherent(fit.map(|f| &f.fig5.held_out)),
+        cell(held_err),
         if modes.is_empty() {
             "none".into()
         } else {
             modes.join("; ")
         },
-        cell(&row["uncertainty_nu_gap"]),
+        cell(fit.map(|f| f.uncertainty_nu_gap)),
     )
 }
 
 /// The stage's text: what was done, the table, how the figures are made.
-fn markdown(ch: &Chain, rows: &[Value], forcing: (&[(f64, f64)], f64), files: &[String]) -> String {
+fn markdown(
+    ch: &Chain,
+    rows: &[ModelRow],
+    forcing: (&[(f64, f64)], f64),
+    files: &[String],
+) -> String {
     let (table, std) = forcing;
     let (t, _) = record_t(ch);
     let mut md = format!(
@@ -478,26 +520,42 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut rows = Vec::new();
     let mut files = vec![MODELS_JSON.to_string()];
     for (&m, (h, ev)) in machs.iter().zip(&held) {
-        let mut row = match h {
-            None => json!({"mach": m, "held_by": null,
-                           "error": "no regulator of the chain holds this Mach number; OCID needs a stabilized loop"}),
-            Some(_) => identify_mach(ch, dir, m, std)
-                .unwrap_or_else(|e| json!({"mach": m, "error": format!("{e:#}")})),
+        let (fit, error) = match h {
+            None => (
+                None,
+                Some(
+                    "no regulator of the chain holds this Mach number; OCID needs a stabilized loop"
+                        .to_string(),
+                ),
+            ),
+            Some(_) => match identify_mach(ch, dir, m, std) {
+                Ok(f) => (Some(f), None),
+                Err(e) => (None, Some(format!("{e:#}"))),
+            },
         };
-        row["held_by"] = json!(h.as_ref().map(|(f, _)| f.clone()));
-        row["hold_evidence"] = ev.clone();
-        for k in ["model_file", "large_model_file", "held_out_model_file"] {
-            if let Some(f) = row[k].as_str() {
-                files.push(f.to_string());
-            }
+        if let Some(f) = &fit {
+            files.extend([
+                f.model_file.clone(),
+                f.large_model_file.clone(),
+                f.held_out_model_file.clone(),
+            ]);
         }
-        rows.push(row);
+        rows.push(ModelRow {
+            mach: m,
+            held_by: h.as_ref().map(|(f, _)| f.clone()),
+            hold_evidence: ev.clone(),
+            error,
+            fit,
+        });
     }
     if growth_figure(dir, &rows)? {
         files.push("envelope_growth.png".into());
     }
     let md = markdown(ch, &rows, (&table, std), &files);
-    let out = json!({"machs": machs, "models": rows});
+    let out = serde_json::to_value(ModelsFile {
+        machs,
+        models: rows,
+    })?;
     write_json_file(dir, MODELS_JSON, &out)?;
     Ok(StageResult {
         summary: json!({"envelope": out}),
