@@ -31,6 +31,7 @@ pub mod rijke;
 
 use anyhow::{Context, Result, bail};
 use cavity_control::h5io;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -103,14 +104,34 @@ fn marker_path(dir: &Path, label: &str, name: &str) -> PathBuf {
     dir.join("stages").join(format!("{label:0>2}-{name}.json"))
 }
 
+/// A stage's done marker: what it wrote and found, and how long it took.
+/// Fields in the alphabetical order the markers have always had.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Marker {
+    files: Vec<String>,
+    markdown: String,
+    #[serde(default)]
+    program: String,
+    seconds: f64,
+    #[serde(default)]
+    stage: String,
+    summary: Value,
+    /// "N. title".
+    title: String,
+}
+
+/// A stage's line of `summary.json`'s `stages`.
+#[derive(Debug, Clone, Serialize)]
+struct Timing {
+    name: String,
+    seconds: f64,
+    skipped: bool,
+}
+
 /// Reads a stage's done marker if it is complete (all its files present).
-fn read_marker(path: &Path, dir: &Path) -> Option<Value> {
-    let m: Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
-    let files = m.get("files")?.as_array()?;
-    files
-        .iter()
-        .all(|f| f.as_str().is_some_and(|f| dir.join(f).exists()))
-        .then_some(m)
+fn read_marker(path: &Path, dir: &Path) -> Option<Marker> {
+    let m: Marker = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    m.files.iter().all(|f| dir.join(f).exists()).then_some(m)
 }
 
 /// A JSON file an earlier stage wrote.
@@ -146,20 +167,19 @@ fn check_input(dir: &Path, input: &Value) -> Result<()> {
 }
 
 /// Runs one stage and writes its done marker at `path`.
-fn run_one<C>(ctx: &C, dir: &Path, st: &Stage<C>, label: &str, path: &Path) -> Result<Value> {
+fn run_one<C>(ctx: &C, dir: &Path, st: &Stage<C>, label: &str, path: &Path) -> Result<Marker> {
     let _ = std::fs::remove_file(path);
     let t0 = Instant::now();
     let res = (st.run)(ctx, dir).with_context(|| format!("stage {label} ({})", st.name))?;
-    let secs = t0.elapsed().as_secs_f64();
-    let m = json!({
-        "stage": st.name,
-        "title": format!("{label}. {}", st.title),
-        "seconds": secs,
-        "files": res.files,
-        "summary": res.summary,
-        "markdown": res.markdown,
-        "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
-    });
+    let m = Marker {
+        stage: st.name.to_string(),
+        title: format!("{label}. {}", st.title),
+        seconds: t0.elapsed().as_secs_f64(),
+        files: res.files,
+        summary: res.summary,
+        markdown: res.markdown,
+        program: format!("cavity {}", env!("CARGO_PKG_VERSION")),
+    };
     h5io::write_text_atomic(path, &serde_json::to_string_pretty(&m)?)?;
     Ok(m)
 }
@@ -207,13 +227,13 @@ pub fn run_stages<C>(
         };
         bar.suspend(|| match skipped {
             true => eprintln!("stage {label} {}: done before, skipped", st.name),
-            false => eprintln!(
-                "stage {label} {}: {:.1} s",
-                st.name,
-                m["seconds"].as_f64().unwrap_or(0.0)
-            ),
+            false => eprintln!("stage {label} {}: {:.1} s", st.name, m.seconds),
         });
-        timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": skipped}));
+        timings.push(Timing {
+            name: st.name.to_string(),
+            seconds: m.seconds,
+            skipped,
+        });
         markers.push(m);
         if !skipped {
             write_summary(dir, &markers, &timings)?;
@@ -224,23 +244,23 @@ pub fn run_stages<C>(
     // After --until: the summary still holds the later stages done before.
     for (i, st) in stages.iter().enumerate().skip(last + 1) {
         if let Some(m) = read_marker(&marker_path(dir, &labels[i], st.name), dir) {
-            timings.push(json!({"name": st.name, "seconds": m["seconds"], "skipped": true}));
+            timings.push(Timing {
+                name: st.name.to_string(),
+                seconds: m.seconds,
+                skipped: true,
+            });
             markers.push(m);
         }
     }
     write_summary(dir, &markers, &timings)
 }
 
-fn write_summary(dir: &Path, markers: &[Value], timings: &[Value]) -> Result<Value> {
+fn write_summary(dir: &Path, markers: &[Marker], timings: &[Timing]) -> Result<Value> {
     let mut summary = json!({});
     let mut md = String::from("# Reproduction summary\n\n");
     for m in markers {
-        merge(&mut summary, &m["summary"]);
-        md.push_str(&format!(
-            "## {}\n\n{}\n\n",
-            m["title"].as_str().unwrap_or(""),
-            m["markdown"].as_str().unwrap_or("").trim_end()
-        ));
+        merge(&mut summary, &m.summary);
+        md.push_str(&format!("## {}\n\n{}\n\n", m.title, m.markdown.trim_end()));
     }
     summary["stages"] = json!(timings);
     h5io::write_text_atomic(

@@ -313,9 +313,14 @@ pub(super) fn stabilized_start(ch: &Chain, dir: &Path) -> Result<PathBuf> {
 }
 
 pub(super) fn forcing_std(ch: &Chain, dir: &Path) -> Result<f64> {
-    read_json(&dir.join(ch.files.linearity()))?["forcing_std"]
-        .as_f64()
-        .context("linearity.json has no forcing_std")
+    #[derive(serde::Deserialize)]
+    struct Linearity {
+        forcing_std: f64,
+    }
+    let p = dir.join(ch.files.linearity());
+    let l: Linearity = serde_json::from_value(read_json(&p)?)
+        .with_context(|| format!("{}: no forcing_std", p.display()))?;
+    Ok(l.forcing_std)
 }
 
 pub(super) fn lqg_options(ch: &Chain) -> LqgOptions {

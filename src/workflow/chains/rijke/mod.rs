@@ -284,9 +284,14 @@ pub(super) fn id_spec(ch: &Chain, source: &str, p: usize, order: usize) -> Ident
 }
 
 pub(super) fn forcing_std(dir: &Path) -> Result<f64> {
-    read_json(&dir.join("linearity.json"))?["std_v"]
-        .as_f64()
-        .context("linearity.json has no std_v")
+    #[derive(serde::Deserialize)]
+    struct Linearity {
+        std_v: f64,
+    }
+    let p = dir.join("linearity.json");
+    let l: Linearity = serde_json::from_value(read_json(&p)?)
+        .with_context(|| format!("{}: no std_v", p.display()))?;
+    Ok(l.std_v)
 }
 
 pub(super) fn lqg_options(ch: &Chain) -> LqgOptions {

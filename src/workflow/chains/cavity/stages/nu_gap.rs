@@ -79,8 +79,26 @@ struct OffDesign {
     mach: f64,
     sys: StateSpace,
     file: String,
-    gap: Value,
+    gap: OffDesignGap,
     md: String,
+}
+
+/// How far an off-design model is from the design model (the summary's
+/// `nu_gap.models` entry).
+#[derive(Debug, Clone, serde::Serialize)]
+struct OffDesignGap {
+    mach: f64,
+    nu_gap: f64,
+    max_chordal: f64,
+    at_st: f64,
+    winding_condition: bool,
+    winding_number: i64,
+    /// Unstable poles of (the off-design model, the design model).
+    unstable_poles: [usize; 2],
+    lqg_closed_loop_spectral_radius: f64,
+    /// (St, growth rate) of each unstable pole of the off-design model.
+    unstable_pole_st: Vec<[f64; 2]>,
+    model_file: String,
 }
 
 /// Identifies the off-design model at `m` from its forcing record and
@@ -134,13 +152,18 @@ fn off_design(
         g.unstable_poles_p1,
         g.unstable_poles_p2,
     );
-    let gap = json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
-        "at_st": g.at_hz * ch.st(m), "winding_condition": g.winding_condition,
-        "winding_number": g.winding_number,
-        "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-        "lqg_closed_loop_spectral_radius": rho,
-        "unstable_pole_st": unstable_st(&r.sys, ch.st(m))?,
-        "model_file": file});
+    let gap = OffDesignGap {
+        mach: m,
+        nu_gap: g.value,
+        max_chordal: g.max_chordal,
+        at_st: g.at_hz * ch.st(m),
+        winding_condition: g.winding_condition,
+        winding_number: g.winding_number,
+        unstable_poles: [g.unstable_poles_p1, g.unstable_poles_p2],
+        lqg_closed_loop_spectral_radius: rho,
+        unstable_pole_st: unstable_st(&r.sys, ch.st(m))?,
+        model_file: file.clone(),
+    };
     Ok(Ok(OffDesign {
         mach: m,
         sys: r.sys,
@@ -257,12 +280,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         "Generalized stability margin of the design loop b = {b:.3}: a plant within nu-gap b of \
          the design model is stabilized by the regulator for certain.\n\n"
     ));
-    let gap_at = |m: f64| {
-        models
-            .iter()
-            .find(|o| o.mach == m)
-            .and_then(|o| o.gap["nu_gap"].as_f64())
-    };
+    let gap_at = |m: f64| models.iter().find(|o| o.mach == m).map(|o| o.gap.nu_gap);
     let rows: Vec<Value> =
         ch.s.machs
             .iter()
@@ -275,7 +293,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         table.push_str(&fmt_outcome_row(&o));
     }
     md.push_str(&table);
-    let detail: Vec<&Value> = models.iter().map(|o| &o.gap).collect();
+    let detail: Vec<&OffDesignGap> = models.iter().map(|o| &o.gap).collect();
     Ok(StageResult {
         summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail,
             "pairs": pairs, "not_identified": skipped, "identification_failed": failed}}),

@@ -326,11 +326,19 @@ fn phasor_trace(ch: &Chain, dir: &Path, ts: &TimeSeries, lc: f64) -> Result<()> 
 /// The scale of the homogeneity run (u1 against `SCALE` u1).
 const SCALE: f64 = 2.0;
 
+/// One forcing std tried by the linearity check, and its errors.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub(crate) struct LinearityTry {
+    pub(crate) forcing_std: f64,
+    pub(crate) additivity_err: f64,
+    pub(crate) homogeneity_err: f64,
+}
+
 /// What the linearity runs found at the forcing std they settled on.
 pub(crate) struct LinearityCheck {
     pub(crate) lin: linearity::Linearity,
     pub(crate) std: f64,
-    pub(crate) tried: Vec<serde_json::Value>,
+    pub(crate) tried: Vec<LinearityTry>,
 }
 
 impl LinearityCheck {
@@ -384,7 +392,11 @@ pub(crate) fn linearity_runs(
     let mut tried = Vec::new();
     let (lin, std) = loop {
         let l = runs.check_at(ch, dir, std)?;
-        tried.push(json!({"forcing_std": std, "additivity_err": l.additivity_err, "homogeneity_err": l.homogeneity_err}));
+        tried.push(LinearityTry {
+            forcing_std: std,
+            additivity_err: l.additivity_err,
+            homogeneity_err: l.homogeneity_err,
+        });
         if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol
             || !retry
             || tried.len() > ch.s.lin_tries
@@ -396,7 +408,8 @@ pub(crate) fn linearity_runs(
     if lin.additivity_err.max(lin.homogeneity_err) >= ch.s.lin_tol {
         bail!(
             "the linearity check of {prefix} does not hold at a forcing std of {std:e}: \
-             {tried:?} (tolerance {})",
+             {} (tolerance {})",
+            serde_json::to_string(&tried)?,
             ch.s.lin_tol
         );
     }
@@ -511,9 +524,7 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 .iter()
                 .map(|t| format!(
                     "std {:e}: {:.2e} / {:.2e}",
-                    t["forcing_std"].as_f64().unwrap_or(0.0),
-                    t["additivity_err"].as_f64().unwrap_or(0.0),
-                    t["homogeneity_err"].as_f64().unwrap_or(0.0)
+                    t.forcing_std, t.additivity_err, t.homogeneity_err
                 ))
                 .collect::<Vec<_>>()
                 .join("; ")

@@ -14,7 +14,7 @@ use anyhow::Result;
 use cavity_control::StateSpace;
 use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -95,9 +95,23 @@ fn write_models(
 /// How the two models agree with the closed-loop spectral estimate.
 struct SpectralFit {
     /// Per order: the median relative error and the frequencies it is over.
-    errors: serde_json::Map<String, Value>,
+    errors: BTreeMap<usize, OrderFit>,
     /// Frequencies in the band where the estimate is trusted.
     trusted: usize,
+}
+
+/// A model's agreement with the spectral estimate where it is trusted.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct OrderFit {
+    median_relative_error: f64,
+    n_frequencies: usize,
+}
+
+/// A continuous-time pole: frequency (Hz) and growth rate (1/s).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct Pole {
+    frequency_hz: f64,
+    growth_rate_per_s: f64,
 }
 
 /// Fig. 11: the models of the chain's two orders against the closed-loop
@@ -126,7 +140,7 @@ fn spectral_fit(
         hb.iter().map(|h| 20.0 * h.norm().log10()).collect(),
     )];
     let mut phases = vec![Curve::new("spectral estimate", fb.clone(), unwrap_deg(&hb))];
-    let mut fit = serde_json::Map::new();
+    let mut fit = BTreeMap::new();
     // Agreement where the estimate is trustworthy: coherence above 0.9.
     let trusted: Vec<usize> = band
         .iter()
@@ -142,8 +156,11 @@ fn spectral_fit(
             .collect();
         let med = median(&err);
         fit.insert(
-            format!("{n}"),
-            json!({"median_relative_error": med, "n_frequencies": err.len()}),
+            n,
+            OrderFit {
+                median_relative_error: med,
+                n_frequencies: err.len(),
+            },
         );
         let (mc, pc) = bode_curves(format!("{n}-state model"), &fb, &g);
         mags.push(mc);
@@ -163,10 +180,13 @@ fn spectral_fit(
 }
 
 /// The continuous-time poles of `sys` (frequency in Hz, growth rate in 1/s).
-fn pole_list(ch: &Chain, sys: &StateSpace) -> Result<Vec<Value>> {
+fn pole_list(ch: &Chain, sys: &StateSpace) -> Result<Vec<Pole>> {
     Ok(identify::continuous_poles(sys, ch.dt())?
         .into_iter()
-        .map(|(f, g)| json!({"frequency_hz": f, "growth_rate_per_s": g}))
+        .map(|(frequency_hz, growth_rate_per_s)| Pole {
+            frequency_hz,
+            growth_rate_per_s,
+        })
         .collect())
 }
 
@@ -176,13 +196,13 @@ fn identification_markdown(
     rel: f64,
     models: &BTreeMap<usize, EraResult>,
     fit: &SpectralFit,
-    poles_small: &[Value],
+    poles_small: &[Pole],
 ) -> String {
     let [big, small] = ch.s.orders;
     let median_error = |n: usize| {
-        fit.errors[&format!("{n}")]["median_relative_error"]
-            .as_f64()
-            .unwrap_or(f64::NAN)
+        fit.errors
+            .get(&n)
+            .map_or(f64::NAN, |f| f.median_relative_error)
     };
     format!(
         "{} s of white-noise forcing (std {std} V) with the phase-shift controller on; OCID \
@@ -203,11 +223,7 @@ fn identification_markdown(
         median_error(small),
         poles_small
             .iter()
-            .map(|p| format!(
-                "{:.1} Hz ({:+.1} /s)",
-                p["frequency_hz"].as_f64().unwrap_or(0.0),
-                p["growth_rate_per_s"].as_f64().unwrap_or(0.0)
-            ))
+            .map(|p| format!("{:.1} Hz ({:+.1} /s)", p.frequency_hz, p.growth_rate_per_s))
             .collect::<Vec<_>>()
             .join(", "),
         ch.s.small_order,
@@ -231,6 +247,7 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .write(dir.join(&name))?;
         files.push(name.clone());
         let fin = finite;
+        let b = stability_margin(&d.plant, &d.controller)?;
         let entry = json!({
             "gain_margin_db": fin(m.gain_margin_db),
             "upper_gain_margin_db": fin(m.upper_gain_margin_db),
@@ -238,7 +255,7 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "phase_margin_deg": fin(m.phase_margin_deg),
             "phase_margin_hz": m.phase_margin_hz,
             "closed_loop_spectral_radius": radius,
-            "stability_margin_b": stability_margin(&d.plant, &d.controller)?,
+            "stability_margin_b": b,
             "controller_file": name,
         });
         md.push_str(&format!(
@@ -254,7 +271,7 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             m.upper_gain_margin_db,
             m.phase_margin_deg,
             m.phase_margin_hz.map_or("-".into(), |f| format!("{f:.1}")),
-            entry["stability_margin_b"].as_f64().unwrap_or(f64::NAN),
+            b,
         ));
         if n == ch.s.orders[1] {
             for (k, v) in entry.as_object().expect("object") {

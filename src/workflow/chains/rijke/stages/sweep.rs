@@ -259,7 +259,20 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
 /// Per length (key `{l:.0}`): the nu-gap of its model to `reference`, and
 /// its detail: also the nu-gap to the design model, and where the chordal
 /// distance peaks.
-type GapDetail = (BTreeMap<String, f64>, BTreeMap<String, Value>);
+type GapDetail = (BTreeMap<String, f64>, BTreeMap<String, LengthGap>);
+
+/// One length's model against the reference and the design model.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct LengthGap {
+    nu_gap: f64,
+    max_chordal: f64,
+    at_hz: f64,
+    winding_condition: bool,
+    unstable_poles: usize,
+    nu_gap_to_design_model: f64,
+    max_chordal_in_band: f64,
+    max_chordal_to_design_model: f64,
+}
 
 fn gap_detail(
     ch: &Chain,
@@ -277,12 +290,16 @@ fn gap_detail(
         gaps.insert(format!("{l:.0}"), g.value);
         detail.insert(
             format!("{l:.0}"),
-            json!({"nu_gap": g.value, "max_chordal": g.max_chordal, "at_hz": g.at_hz,
-                   "winding_condition": g.winding_condition,
-                   "unstable_poles": g.unstable_poles_p1,
-                   "nu_gap_to_design_model": gd.value,
-                   "max_chordal_in_band": inband,
-                   "max_chordal_to_design_model": gd.max_chordal}),
+            LengthGap {
+                nu_gap: g.value,
+                max_chordal: g.max_chordal,
+                at_hz: g.at_hz,
+                winding_condition: g.winding_condition,
+                unstable_poles: g.unstable_poles_p1,
+                nu_gap_to_design_model: gd.value,
+                max_chordal_in_band: inband,
+                max_chordal_to_design_model: gd.max_chordal,
+            },
         );
     }
     Ok((gaps, detail))
@@ -296,7 +313,7 @@ fn nugap_markdown(
     same_way: bool,
     b: Option<f64>,
     gaps: &BTreeMap<String, f64>,
-    detail: &BTreeMap<String, Value>,
+    detail: &BTreeMap<String, LengthGap>,
 ) -> String {
     let n = ch.s.orders[1];
     let mut md = format!(
@@ -321,12 +338,12 @@ fn nugap_markdown(
         let d = &detail[&format!("{l:.0}")];
         md.push_str(&format!(
             "| {l:.0} | {g:.3} | {:.3} ({:.0}) | {} | {} | {:.3} | {:.3} |\n",
-            d["max_chordal"].as_f64().unwrap_or(f64::NAN),
-            d["at_hz"].as_f64().unwrap_or(f64::NAN),
-            d["winding_condition"],
-            d["unstable_poles"],
-            d["nu_gap_to_design_model"].as_f64().unwrap_or(f64::NAN),
-            d["max_chordal_in_band"].as_f64().unwrap_or(f64::NAN)
+            d.max_chordal,
+            d.at_hz,
+            d.winding_condition,
+            d.unstable_poles,
+            d.nu_gap_to_design_model,
+            d.max_chordal_in_band
         ));
     }
     md.push_str("\nFiles: nu_gap.png");
