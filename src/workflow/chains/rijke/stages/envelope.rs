@@ -24,6 +24,7 @@ use cavity_control::controllers::LtiController;
 use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, parse_weight};
 use cavity_control::nugap::nu_gap;
 use rayon::prelude::*;
+use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -171,17 +172,94 @@ fn claims(pts: &[Point], cands: &[Candidate], family: &[usize]) -> Vec<Option<us
         .collect()
 }
 
+/// A length's simulated check: the regulator that claims it (none: no
+/// family member does), certified there or not, and how its loop did.
+#[derive(Debug, Clone, Serialize)]
+struct SimRow {
+    length_mm: f64,
+    regulator: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    certified: Option<bool>,
+    #[serde(flatten)]
+    check: Option<SimCheck>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+struct SimCheck {
+    stable: bool,
+    rms_reduction_db: f64,
+    time_to_noise: Option<f64>,
+    max_voltage: f64,
+}
+
+/// A family member's row: its design, where it is certified and what it
+/// claims, and its certificate at every length.
+#[derive(Debug, Clone, Serialize)]
+struct Member {
+    file: String,
+    design_mm: f64,
+    weight_gain: f64,
+    b: f64,
+    gamma_min: f64,
+    certified_mm: Vec<f64>,
+    claims_mm: Vec<f64>,
+    by_length: Vec<CertAt>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+struct CertAt {
+    length_mm: f64,
+    stable: bool,
+    b: f64,
+    b_unshaped: f64,
+    uncertainty: f64,
+    certified: bool,
+}
+
+/// The measured uncertainty at a length, plain and weighted with the first
+/// family member's weight (none without a family).
+#[derive(Debug, Clone, Copy, Serialize)]
+struct LengthUncertainty {
+    length_mm: f64,
+    nu_gap: f64,
+    weighted_nu_gap: Option<f64>,
+    weight_gain: Option<f64>,
+}
+
+/// A length no family member certifies, and why.
+#[derive(Debug, Clone, Serialize)]
+struct Uncertifiable {
+    length_mm: f64,
+    evidence: Evidence,
+}
+
+/// Fields in alphabetical order, as the summary's text shows them.
+#[derive(Debug, Clone, Serialize)]
+struct Evidence {
+    largest_margin_of_any_candidate: f64,
+    least_uncertainty_over_gains: f64,
+    why: &'static str,
+}
+
+/// A value as the summary's JSON writes it (890.0, [750.0], null), for the
+/// tables.
+fn js<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).expect("a summary value serializes")
+}
+
 /// The family member `c` switched on from the limit cycle at length `l`.
-fn check(ch: &Chain, c: &Candidate, l: f64) -> Result<Value> {
+fn check(ch: &Chain, c: &Candidate, l: f64) -> Result<SimCheck> {
     let mut p = ch.settled(l)?;
     let o = outcome(
         ch,
         &ch.switch_on(&mut p, LtiController::new(c.ls.controller.clone()))?,
     );
-    Ok(
-        json!({"stable": o.stable, "rms_reduction_db": o.rms_reduction_db,
-              "time_to_noise": o.time_to_noise, "max_voltage": o.max_voltage}),
-    )
+    Ok(SimCheck {
+        stable: o.stable,
+        rms_reduction_db: o.rms_reduction_db,
+        time_to_noise: o.time_to_noise,
+        max_voltage: o.max_voltage,
+    })
 }
 
 fn regulator_file(l: f64) -> String {
@@ -214,31 +292,34 @@ pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
         family.push(best);
     }
     let pick = claims(&pts, &cands, &family);
-    let sim: Vec<Value> = (0..pts.len())
+    let sim: Vec<SimRow> = (0..pts.len())
         .into_par_iter()
-        .map(|i| -> Result<Value> {
+        .map(|i| -> Result<SimRow> {
             let l = pts[i].length_mm;
             let Some(c) = pick[i] else {
-                return Ok(json!({"length_mm": l, "regulator": null}));
+                return Ok(SimRow {
+                    length_mm: l,
+                    regulator: None,
+                    certified: None,
+                    check: None,
+                });
             };
-            let mut row = check(ch, &cands[c], l)?;
-            row["length_mm"] = json!(l);
-            row["regulator"] = json!(regulator_file(pts[cands[c].at].length_mm));
-            row["certified"] = json!(cands[c].certs[i].certified);
-            Ok(row)
+            Ok(SimRow {
+                length_mm: l,
+                regulator: Some(regulator_file(pts[cands[c].at].length_mm)),
+                certified: Some(cands[c].certs[i].certified),
+                check: Some(check(ch, &cands[c], l)?),
+            })
         })
         .collect::<Result<_>>()?;
     let regs = write_family(dir, &pts, &cands, &family, &pick)?;
     let unc = uncertainty(&pts, &ws, &cands, &family)?;
-    let uncertifiable: Vec<Value> = (0..pts.len())
+    let uncertifiable: Vec<Uncertifiable> = (0..pts.len())
         .filter(|&i| !family.iter().any(|&c| cands[c].certs[i].certified))
         .map(|i| evidence(&pts, i, &cands, &ws))
         .collect();
     let mut md = markdown(&pts, &regs, &unc, &uncertifiable, &sim, fam.exact);
-    let mut files: Vec<String> = regs
-        .iter()
-        .filter_map(|r| r["file"].as_str().map(String::from))
-        .collect();
+    let mut files: Vec<String> = regs.iter().map(|r| r.file.clone()).collect();
     let gain = family.first().map_or(1.0, |&c| cands[c].gain);
     let map = nu_gap_map(dir, &pts, &ws, gain)?;
     files.extend([
@@ -324,7 +405,7 @@ fn write_family(
     cands: &[Candidate],
     family: &[usize],
     pick: &[Option<usize>],
-) -> Result<Vec<Value>> {
+) -> Result<Vec<Member>> {
     let mut regs = Vec::new();
     for &c in family {
         let cand = &cands[c];
@@ -345,16 +426,27 @@ fn write_family(
                 .map(|i| pts[i].length_mm)
                 .collect()
         };
-        regs.push(
-            json!({"file": file, "design_mm": l, "weight_gain": cand.gain,
-            "b": cand.ls.b, "gamma_min": cand.ls.gamma_min,
-            "certified_mm": at(&|i| cand.certs[i].certified),
-            "claims_mm": at(&|i| pick[i] == Some(c)),
-            "by_length": pts.iter().zip(&cand.certs).map(|(p, x)| json!({
-                "length_mm": p.length_mm, "stable": x.stable, "b": x.margin,
-                "b_unshaped": x.margin_unshaped, "uncertainty": x.uncertainty,
-                "certified": x.certified})).collect::<Vec<_>>()}),
-        );
+        regs.push(Member {
+            file,
+            design_mm: l,
+            weight_gain: cand.gain,
+            b: cand.ls.b,
+            gamma_min: cand.ls.gamma_min,
+            certified_mm: at(&|i| cand.certs[i].certified),
+            claims_mm: at(&|i| pick[i] == Some(c)),
+            by_length: pts
+                .iter()
+                .zip(&cand.certs)
+                .map(|(p, x)| CertAt {
+                    length_mm: p.length_mm,
+                    stable: x.stable,
+                    b: x.margin,
+                    b_unshaped: x.margin_unshaped,
+                    uncertainty: x.uncertainty,
+                    certified: x.certified,
+                })
+                .collect(),
+        });
     }
     Ok(regs)
 }
@@ -366,15 +458,18 @@ fn uncertainty(
     ws: &[(f64, StateSpace, Vec<f64>)],
     cands: &[Candidate],
     family: &[usize],
-) -> Result<Vec<Value>> {
+) -> Result<Vec<LengthUncertainty>> {
     let g = family.first().map(|&c| cands[c].gain);
     let w = g.and_then(|g| ws.iter().find(|x| x.0 == g));
     pts.iter()
         .enumerate()
-        .map(|(i, p)| -> Result<Value> {
-            let plain = nu_gap(&p.model, &p.held_out)?;
-            Ok(json!({"length_mm": p.length_mm, "nu_gap": plain.value,
-                      "weighted_nu_gap": w.map(|w| w.2[i]), "weight_gain": g}))
+        .map(|(i, p)| -> Result<LengthUncertainty> {
+            Ok(LengthUncertainty {
+                length_mm: p.length_mm,
+                nu_gap: nu_gap(&p.model, &p.held_out)?.value,
+                weighted_nu_gap: w.map(|w| w.2[i]),
+                weight_gain: g,
+            })
         })
         .collect()
 }
@@ -385,25 +480,34 @@ fn evidence(
     i: usize,
     cands: &[Candidate],
     ws: &[(f64, StateSpace, Vec<f64>)],
-) -> Value {
+) -> Uncertifiable {
     let best_b = cands.iter().map(|c| c.certs[i].margin).fold(0.0, f64::max);
-    json!({"length_mm": pts[i].length_mm, "evidence": {
-        "least_uncertainty_over_gains": ws.iter().map(|g| g.2[i]).fold(1.0, f64::min),
-        "largest_margin_of_any_candidate": best_b,
-        "why": if best_b <= 0.0 { "no candidate's loop with this model is stable" }
-               else { "the margin b(P W, Ks) of every candidate is at most the measured uncertainty" },
-    }})
+    Uncertifiable {
+        length_mm: pts[i].length_mm,
+        evidence: Evidence {
+            largest_margin_of_any_candidate: best_b,
+            least_uncertainty_over_gains: ws.iter().map(|g| g.2[i]).fold(1.0, f64::min),
+            why: if best_b <= 0.0 {
+                "no candidate's loop with this model is stable"
+            } else {
+                "the margin b(P W, Ks) of every candidate is at most the measured uncertainty"
+            },
+        },
+    }
 }
 
 fn markdown(
     pts: &[Point],
-    regs: &[Value],
-    unc: &[Value],
-    uncertifiable: &[Value],
-    sim: &[Value],
+    regs: &[Member],
+    unc: &[LengthUncertainty],
+    uncertifiable: &[Uncertifiable],
+    sim: &[SimRow],
     exact: bool,
 ) -> String {
-    let cell = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.3}"));
+    let cell = |v: Option<f64>| {
+        v.filter(|x| x.is_finite())
+            .map_or("-".into(), |x| format!("{x:.3}"))
+    };
     let mut md = format!(
         "Two models at each length, identified in the design LQG's loop from independent \
          forcing records (seeds 31 and {HELD_OUT_SEED}); a loop-shaping regulator on each \
@@ -416,12 +520,12 @@ fn markdown(
     for r in regs {
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
-            r["file"].as_str().unwrap_or(""),
-            r["design_mm"],
-            cell(&r["weight_gain"]),
-            cell(&r["b"]),
-            r["certified_mm"],
-            r["claims_mm"]
+            r.file,
+            js(&r.design_mm),
+            cell(Some(r.weight_gain)),
+            cell(Some(r.b)),
+            js(&r.certified_mm),
+            js(&r.claims_mm)
         ));
     }
     md.push_str(
@@ -431,21 +535,67 @@ fn markdown(
         md.push_str(&format!(
             "| {:.0} | {} / {} | {} | {} | {} | {} |\n",
             p.length_mm,
-            cell(&u["nu_gap"]),
-            cell(&u["weighted_nu_gap"]),
-            s["regulator"].as_str().unwrap_or("none"),
-            s["certified"],
-            s["stable"],
-            s["rms_reduction_db"]
-                .as_f64()
+            cell(Some(u.nu_gap)),
+            cell(u.weighted_nu_gap),
+            s.regulator.as_deref().unwrap_or("none"),
+            js(&s.certified),
+            js(&s.check.map(|c| c.stable)),
+            s.check
+                .map(|c| c.rms_reduction_db)
+                .filter(|x| x.is_finite())
                 .map_or("-".into(), |x| format!("{x:.1}"))
         ));
     }
     if !uncertifiable.is_empty() {
         md.push_str("\nUncertifiable:\n\n");
         for u in uncertifiable {
-            md.push_str(&format!("- {} mm: {}\n", u["length_mm"], u["evidence"]));
+            md.push_str(&format!("- {} mm: {}\n", js(&u.length_mm), js(&u.evidence)));
         }
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A length no member claims is its length and a null regulator only;
+    /// a claimed one carries its certificate and the simulation's figures
+    /// flat beside them, as the summary's readers expect.
+    #[test]
+    fn simulation_rows_serialize_flat() {
+        let none = SimRow {
+            length_mm: 750.0,
+            regulator: None,
+            certified: None,
+            check: None,
+        };
+        assert_eq!(js(&none), r#"{"length_mm":750.0,"regulator":null}"#);
+        let some = SimRow {
+            length_mm: 890.0,
+            regulator: Some("r.h5".into()),
+            certified: Some(true),
+            check: Some(SimCheck {
+                stable: true,
+                rms_reduction_db: 55.0,
+                time_to_noise: None,
+                max_voltage: 0.5,
+            }),
+        };
+        let v: Value = serde_json::to_value(&some).unwrap();
+        assert_eq!(v["stable"], json!(true), "{v}");
+        assert_eq!(v["certified"], json!(true), "{v}");
+        assert_eq!(v["time_to_noise"], Value::Null, "{v}");
+        let e = Evidence {
+            largest_margin_of_any_candidate: 0.1,
+            least_uncertainty_over_gains: 0.2,
+            why: "w",
+        };
+        // The text of the summary's list: keys in the order JSON sorts them.
+        assert_eq!(
+            js(&e),
+            serde_json::to_value(&e).unwrap().to_string(),
+            "alphabetical fields"
+        );
+    }
 }
