@@ -266,6 +266,35 @@ fn regulator_file(l: f64) -> String {
     format!("envelope-regulator-{l:.0}mm.h5")
 }
 
+/// Each length's claiming member switched on in the simulation.
+fn simulate(
+    ch: &Chain,
+    pts: &[Point],
+    cands: &[Candidate],
+    pick: &[Option<usize>],
+) -> Result<Vec<SimRow>> {
+    (0..pts.len())
+        .into_par_iter()
+        .map(|i| -> Result<SimRow> {
+            let l = pts[i].length_mm;
+            let Some(c) = pick[i] else {
+                return Ok(SimRow {
+                    length_mm: l,
+                    regulator: None,
+                    certified: None,
+                    check: None,
+                });
+            };
+            Ok(SimRow {
+                length_mm: l,
+                regulator: Some(regulator_file(pts[cands[c].at].length_mm)),
+                certified: Some(cands[c].certs[i].certified),
+                check: Some(check(ch, &cands[c], l)?),
+            })
+        })
+        .collect()
+}
+
 pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let pts = points(ch, dir)?;
     let ws = weights(ch, &pts)?;
@@ -292,26 +321,7 @@ pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
         family.push(best);
     }
     let pick = claims(&pts, &cands, &family);
-    let sim: Vec<SimRow> = (0..pts.len())
-        .into_par_iter()
-        .map(|i| -> Result<SimRow> {
-            let l = pts[i].length_mm;
-            let Some(c) = pick[i] else {
-                return Ok(SimRow {
-                    length_mm: l,
-                    regulator: None,
-                    certified: None,
-                    check: None,
-                });
-            };
-            Ok(SimRow {
-                length_mm: l,
-                regulator: Some(regulator_file(pts[cands[c].at].length_mm)),
-                certified: Some(cands[c].certs[i].certified),
-                check: Some(check(ch, &cands[c], l)?),
-            })
-        })
-        .collect::<Result<_>>()?;
+    let sim = simulate(ch, &pts, &cands, &pick)?;
     let regs = write_family(dir, &pts, &cands, &family, &pick)?;
     let unc = uncertainty(&pts, &ws, &cands, &family)?;
     let uncertifiable: Vec<Uncertifiable> = (0..pts.len())
