@@ -459,7 +459,11 @@ def margins(controller, plant):
     """Gain and phase margins of the SISO loop of `plant` and the regulator
     `controller` (y -> uf, u = uw - uf): a dict with gain_margin_db,
     upper/lower_gain_margin_db, phase_margin_deg, phase_margin_hz, the
-    crossover frequencies and closed_loop_stable."""
+    crossover frequencies, closed_loop_stable and `disk`, the balanced disk
+    margin (Seiler, Packard & Gahinet 2020): a dict with alpha (the largest
+    disk radius), lower_gain_db / upper_gain_db and phase_deg (the gain and
+    phase changes it tolerates at once) and critical_hz, or None when the
+    loop is unstable."""
     return _cavity.margins(as_ss(controller, "controller"), as_ss(plant, "plant"))
 
 

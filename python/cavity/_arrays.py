@@ -49,7 +49,11 @@ def _matrix(x, name):
 
 def as_ss(sys, name="sys", dt=None):
     """(A, B, C, D, dt) from a cavity StateSpace, a python-control
-    StateSpace, an (A, B, C, D) tuple with `dt`, or (A, B, C, D, dt)."""
+    StateSpace, an (A, B, C, D) tuple with `dt`, or (A, B, C, D, dt); a
+    Model or Controller (anything with a StateSpace `.sys`) gives its system."""
+    inner = getattr(sys, "sys", None)
+    if inner is not None and not hasattr(sys, "A"):
+        sys = inner
     if hasattr(sys, "A") and hasattr(sys, "B") and hasattr(sys, "C") and hasattr(sys, "D"):
         mats = (sys.A, sys.B, sys.C, sys.D)
         sdt = getattr(sys, "dt", None)

@@ -196,7 +196,8 @@ class Identified:
 class LqgDesign:
     """An LQG regulator: the controller (y -> uf), the design plant (the
     model with the actuator, if any), gains K, L, Riccati solutions X, Y
-    and residuals, the closed-loop poles, spectral radius and margins."""
+    and residuals, the closed-loop poles, spectral radius and margins
+    (classic and disk: see `cavity.margins`)."""
 
     controller: Controller
     plant: StateSpace
@@ -218,7 +219,8 @@ class LqgDesign:
 class LoopShapingDesign:
     """A Glover-McFarlane loop-shaping regulator and its report: gamma_min
     (1/b_max), gamma, the margin b = b(Gs, Ks) of the shaped loop and
-    b_unshaped of the loop itself, the closed loop and the margins."""
+    b_unshaped of the loop itself, the closed loop and the margins
+    (classic and disk: see `cavity.margins`)."""
 
     controller: Controller
     plant: StateSpace

@@ -6,6 +6,7 @@ use crate::files::controller_dict;
 use cavity::workflow::pipelines::design as pdesign;
 use cavity_control::StateSpace;
 use cavity_control::controller_io::ControllerFile;
+use cavity_control::disk_margin::DiskMargin;
 use cavity_control::loop_shaping::{LoopShapingOptions, parse_weight};
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::margins::Margins;
@@ -49,6 +50,21 @@ fn margins_dict<'py>(py: Python<'py>, m: Option<&Margins>) -> PyResult<Option<Bo
         d.set_item("phase_margin_hz", m.phase_margin_hz)?;
         d.set_item("gain_crossover_hz", m.gain_crossover_hz.clone())?;
         d.set_item("phase_crossover_hz", m.phase_crossover_hz.clone())?;
+        d.set_item("disk", disk_dict(py, m.disk.as_ref())?)?;
+        Ok(d)
+    })
+    .transpose()
+}
+
+/// The balanced disk margin (None when the nominal loop is unstable).
+fn disk_dict<'py>(py: Python<'py>, m: Option<&DiskMargin>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    m.map(|m| {
+        let d = dict(py);
+        d.set_item("alpha", m.alpha)?;
+        d.set_item("lower_gain_db", m.lower_gain_db)?;
+        d.set_item("upper_gain_db", m.upper_gain_db)?;
+        d.set_item("phase_deg", m.phase_deg)?;
+        d.set_item("critical_hz", m.critical_hz)?;
         Ok(d)
     })
     .transpose()

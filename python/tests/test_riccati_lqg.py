@@ -100,3 +100,43 @@ def test_margins_match_python_control(stable4):
     assert np.angle(L(np.exp(1j * at)), deg=True) == pytest.approx(m["phase_margin_deg"] - 180,
                                                                      abs=1e-6)
     assert m["closed_loop_stable"]
+
+
+@pytest.mark.parametrize("method", ["lqg", "loop_shaping"])
+def test_disk_margin_matches_python_control(stable4, method):
+    A, B, C, D = stable4
+    A = A.copy()
+    A[:2, :2] *= 1.06  # an unstable mode, so the loop matters
+    plant = ct.ss(A, B, C, D, 0.01)
+    if method == "lqg":
+        d = cavity.lqg(plant, qu=0.1, noise_var=1e-2, process_var=2.0)
+    else:
+        d = cavity.loop_shaping(plant)
+    disk = d.margins["disk"]
+    dm = cavity.margins(d.controller, plant)["disk"]
+    assert dm == d.margins["disk"]
+    L = plant * d.controller.to_control()
+    # python-control's balanced (skew 0) disk margin on a dense grid that
+    # holds the crate's critical frequency: its worst case over the grid is
+    # the crate's alpha where the crate found the true peak.
+    at = 2 * np.pi * disk["critical_hz"]
+    omega = np.sort(np.concatenate([np.linspace(1e-3, np.pi / 0.01, 20001), [at]]))
+    DM, DGM, DPM = ct.disk_margins(L, omega, skew=0.0)
+    # Agreement to ~1e-12 seen; 1e-9 leaves room for the frequency response.
+    assert disk["alpha"] == pytest.approx(DM, rel=1e-9)
+    # python-control's DGM is in dB already; a balanced disk is symmetric.
+    assert disk["upper_gain_db"] == pytest.approx(DGM, rel=1e-9)
+    assert disk["lower_gain_db"] == pytest.approx(-DGM, rel=1e-9)
+    assert disk["phase_deg"] == pytest.approx(DPM, rel=1e-9)
+    # The disk's guarantees are within the classic margins.
+    assert disk["upper_gain_db"] <= d.margins["upper_gain_margin_db"] + 1e-9
+    assert disk["phase_deg"] <= d.margins["phase_margin_deg"] + 1e-9
+
+
+def test_disk_margin_is_none_for_an_unstable_loop(stable4):
+    A, B, C, D = stable4
+    plant = ct.ss(A, B, C, D, 1.0)
+    # A gain of -50 in the loop (uf = -50 y, u = uw + 50 y) destabilizes it.
+    m = cavity.margins(ct.ss([], [], [], [[-50.0]], 1.0), plant)
+    assert not m["closed_loop_stable"]
+    assert m["disk"] is None
