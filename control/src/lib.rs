@@ -16,6 +16,7 @@ pub mod era;
 pub mod error;
 pub mod export;
 pub mod filters;
+pub mod frf;
 pub mod growth;
 pub mod h5io;
 pub mod input_design;
