@@ -56,7 +56,7 @@ use super::{Selection, Stage, in_process, read_json, run_stages};
 use anyhow::{Context, Result, anyhow, bail};
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::spectral::WelchOptions;
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 pub struct Chain {
@@ -184,9 +184,20 @@ impl Chain {
         if let Some(o) = settings.as_object_mut() {
             o.remove("jobs");
         }
-        let input = json!({ "case": self.case_text, "settings": settings });
+        let input = serde_json::to_value(Input {
+            case: &self.case_text,
+            settings,
+        })?;
         run_stages(self, dir, &input, &stages(), sel)
     }
+}
+
+/// input.json: what a chain directory was made from (a rerun with another
+/// input is refused).
+#[derive(serde::Serialize)]
+struct Input<'a> {
+    case: &'a str,
+    settings: Value,
 }
 
 // long: the stage list, one entry per stage in run order; a table reads best whole.

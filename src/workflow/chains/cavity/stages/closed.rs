@@ -4,6 +4,7 @@
 use super::super::runs::{Run, Start};
 use super::super::{Chain, mach_label, run_names};
 use super::open::{OpenLoop, open_loop_record, shifted_time};
+use super::results::keyed;
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
@@ -13,7 +14,6 @@ use anyhow::{Context, Result};
 use cavity_control::spectral::{Spectrum, psd, psd_interval_db, to_db, welch_dof};
 use cavity_control::{TimeSeries, h5io};
 use serde::Serialize;
-use serde_json::json;
 use std::path::Path;
 
 /// What an LQG branch did at one Mach number.
@@ -244,7 +244,7 @@ pub(crate) fn closed_design(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &[trace],
     )?;
     Ok(StageResult {
-        summary: json!({"closed_loop": [o]}),
+        summary: keyed("closed_loop", [&o])?,
         markdown: format!(
             "{TABLE_HEAD}{}\nThe regulator switched on at t = {t_on} on the limit cycle \
              (branch time {}); noise level = moving RMS over {} at most 1.5 noise std ({:.3e}); \
@@ -312,10 +312,28 @@ pub(crate) fn closed_mach(ch: &Chain, dir: &Path) -> Result<StageResult> {
         files.join(", ")
     ));
     Ok(StageResult {
-        summary: json!({"closed_loop": rows}),
+        summary: keyed("closed_loop", &rows)?,
         markdown: md,
         files,
     })
+}
+
+/// Stage `spectra`'s columns of summary.json's `closed_loop` rows.
+#[derive(Debug, Clone, Serialize)]
+struct SpectraRow {
+    mach: f64,
+    open_loop_peak_db: f64,
+    closed_loop_db: f64,
+    peak_st: f64,
+    noise_floor_bound_db: f64,
+    segment: usize,
+}
+
+/// Stage `spectra`'s summary fragment.
+#[derive(Debug, Clone, Serialize)]
+struct SpectraSummary {
+    closed_loop: Vec<SpectraRow>,
+    noise_floor_db: f64,
 }
 
 const SPECTRA_HEAD: &str = "| M | strongest open-loop peak St | open loop (dB) | closed loop there (dB) | reduction (dB) | bound (dB) | Welch segment | stable | time to noise |\n|---|---|---|---|---|---|---|---|---|\n";
@@ -343,7 +361,14 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 if o.stable { "yes" } else { "no" },
                 o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             ));
-            rows.push(json!({"mach": m, "open_loop_peak_db": o.open_loop_peak_db, "closed_loop_db": o.closed_loop_db, "peak_st": o.peak_st, "noise_floor_bound_db": o.noise_floor_bound_db, "segment": o.segment}));
+            rows.push(SpectraRow {
+                mach: m,
+                open_loop_peak_db: o.open_loop_peak_db,
+                closed_loop_db: o.closed_loop_db,
+                peak_st: o.peak_st,
+                noise_floor_bound_db: o.noise_floor_bound_db,
+                segment: o.segment,
+            });
         }
         h5io::write_str_attr(
             h5,
@@ -367,7 +392,10 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
         files.join(", ")
     ));
     Ok(StageResult {
-        summary: json!({"closed_loop": rows, "noise_floor_db": floor}),
+        summary: serde_json::to_value(SpectraSummary {
+            closed_loop: rows,
+            noise_floor_db: floor,
+        })?,
         markdown: md,
         files,
     })

@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 use cavity_control::controller_io::ControllerFile;
 use cavity_control::input_design::{predicted_coherence, snr_psd_shape};
 use cavity_control::model_io::ModelFile;
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::path::Path;
 
 /// The designed forcing: its amplitude table and what it predicts.
@@ -89,6 +89,41 @@ fn in_st_band(f: f64, scale: f64, [lo, hi]: [f64; 2]) -> bool {
     (lo..=hi).contains(&(f * scale))
 }
 
+/// refine_forcing.json (`refine_forcing = "snr"`).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct ForcingFile {
+    rule: &'static str,
+    model: String,
+    regulator: String,
+    range_db: f64,
+    in_fit_band: bool,
+    units: &'static str,
+    f: Vec<f64>,
+    amplitude: Vec<f64>,
+    g_db: Vec<f64>,
+    k_db: Vec<f64>,
+    predicted: Predicted,
+}
+
+/// summary.json's `identification.forcing_design`.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct ForcingSummary {
+    method: &'static str,
+    range_db: f64,
+    std: f64,
+    points: usize,
+    predicted: Predicted,
+}
+
+/// The coherences the design predicts against the sensor noise alone.
+#[derive(Debug, Clone, Serialize)]
+struct Predicted {
+    note: &'static str,
+    well_measured_fraction: f64,
+    median_coherence_uw_y: f64,
+    median_coherence_uw_u: f64,
+}
+
 impl SnrDesign {
     /// The forcing PSD (one-sided, per a_inf/D) of the shaped component at
     /// std `std` plus the white floor, at the design's frequencies.
@@ -133,38 +168,43 @@ impl SnrDesign {
     }
 
     /// refine_forcing.json: the table, |G|, |K| and the prediction at `std`.
-    pub(crate) fn json(&self, ch: &Chain, std: f64) -> Value {
+    pub(crate) fn file(&self, ch: &Chain, std: f64) -> ForcingFile {
         let db = |v: &[f64]| v.iter().map(|x| 20.0 * x.log10()).collect::<Vec<_>>();
-        json!({
-            "rule": "forcing PSD proportional to max(1/|G|^2, |K|^2), clipped range_db above its least value",
-            "model": self.model,
-            "regulator": self.regulator,
-            "range_db": ch.s.refine_shape_range_db,
-            "in_fit_band": ch.s.refine_shape_in_fit_band,
-            "units": "f in a_inf/D; amplitude relative (the PSD is its square); gains in dB",
-            "f": self.shape.iter().map(|p| p.0).collect::<Vec<_>>(),
-            "amplitude": self.shape.iter().map(|p| p.1).collect::<Vec<_>>(),
-            "g_db": db(&self.g_mag),
-            "k_db": db(&self.k_mag),
-            "predicted": self.summary(ch, std)["predicted"],
-        })
+        ForcingFile {
+            rule: "forcing PSD proportional to max(1/|G|^2, |K|^2), clipped range_db above its least value",
+            model: self.model.clone(),
+            regulator: self.regulator.clone(),
+            range_db: ch.s.refine_shape_range_db,
+            in_fit_band: ch.s.refine_shape_in_fit_band,
+            units: "f in a_inf/D; amplitude relative (the PSD is its square); gains in dB",
+            f: self.shape.iter().map(|p| p.0).collect(),
+            amplitude: self.shape.iter().map(|p| p.1).collect(),
+            g_db: db(&self.g_mag),
+            k_db: db(&self.k_mag),
+            predicted: self.prediction(ch, std),
+        }
     }
 
     /// The summary's `identification.forcing_design`.
-    pub(crate) fn summary(&self, ch: &Chain, std: f64) -> Value {
+    pub(crate) fn summary(&self, ch: &Chain, std: f64) -> ForcingSummary {
+        ForcingSummary {
+            method: "snr",
+            range_db: ch.s.refine_shape_range_db,
+            std,
+            points: self.shape.len(),
+            predicted: self.prediction(ch, std),
+        }
+    }
+
+    /// What the design predicts at `std`, as both JSON outputs give it.
+    fn prediction(&self, ch: &Chain, std: f64) -> Predicted {
         let (frac, cy, cu) = self.predicted(ch, std);
-        json!({
-            "method": "snr",
-            "range_db": ch.s.refine_shape_range_db,
-            "std": std,
-            "points": self.shape.len(),
-            "predicted": {
-                "note": "against the sensor noise alone: an upper bound where the flow's own disturbances add",
-                "well_measured_fraction": frac,
-                "median_coherence_uw_y": cy,
-                "median_coherence_uw_u": cu,
-            },
-        })
+        Predicted {
+            note: "against the sensor noise alone: an upper bound where the flow's own disturbances add",
+            well_measured_fraction: frac,
+            median_coherence_uw_y: cy,
+            median_coherence_uw_u: cu,
+        }
     }
 
     pub(crate) fn markdown(&self, ch: &Chain, std: f64) -> String {

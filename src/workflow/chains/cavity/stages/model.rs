@@ -9,10 +9,14 @@ use super::super::{
 use super::forcing_design::{SnrDesign, snr_shape};
 use super::identification_md::identification_md;
 use super::open::{LinForcing, LinearityCheck, linearity_runs};
-use super::results::{BandLimited, FitVsSpectral, Identification, Pole};
+use super::open::LinearitySummary;
+use super::results::{
+    BandLimited, FitVsSpectral, Identification, IdentificationEntry, OrderTried, PilotRegulator,
+    Pole, keyed, nothing, sorted_pretty,
+};
 use crate::plot::{Curve, bars_log, bode};
 use crate::workflow::chains::StageResult;
-use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
+use crate::workflow::pipelines::design::{self as pdesign, bode_data, stability_margin};
 use crate::workflow::pipelines::fit::{Estimate, FitBand, estimate, figures, peaks_kept};
 use crate::workflow::pipelines::identify::{self, Identified, IdentifySpec, identify};
 use crate::workflow::pipelines::record::sensor_rows;
@@ -24,7 +28,7 @@ use cavity_control::h5io::float_text;
 use cavity_control::model_io::ModelFile;
 use cavity_control::reduce::band_limited_truncation;
 use cavity_control::{StateSpace, TimeSeries};
-use serde_json::json;
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -212,29 +216,16 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         loop_name: "the stabilizer's",
     };
     if !ch.s.refine {
-        return identify_records(
-            ch,
-            dir,
-            &records,
-            &observer_orders(ch),
-            Pass::Final,
-            "identification",
-        );
+        return identify_records(ch, dir, &records, &observer_orders(ch), Pass::Final)?
+            .into_result("identification");
     }
-    let mut r = identify_records(
-        ch,
-        dir,
-        &records,
-        &[ch.s.observer_order],
-        Pass::Pilot,
-        "pilot_identification",
-    )?;
+    let mut r = identify_records(ch, dir, &records, &[ch.s.observer_order], Pass::Pilot)?;
     // The pilot regulator, designed as stage 5 designs the final one.
     let pilot_model = ch.files.design_model(Pass::Pilot);
     let (_, designed) = design_file(ch, dir, &pilot_model, &ch.files.lqg(Pass::Pilot))?;
-    r.summary["pilot_identification"]["pilot_regulator"] = json!({
-        "file": ch.files.lqg(Pass::Pilot),
-        "closed_loop_spectral_radius": designed.radius,
+    r.entry.pilot_regulator = Some(PilotRegulator {
+        file: ch.files.lqg(Pass::Pilot),
+        closed_loop_spectral_radius: designed.radius,
     });
     r.markdown.push_str(&format!(
         "\n\nThe pilot regulator {} (LQG on {pilot_model}, the options of stage \
@@ -243,7 +234,7 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         designed.radius
     ));
     r.files.push(ch.files.lqg(Pass::Pilot));
-    Ok(r)
+    r.into_result("pilot_identification")
 }
 
 /// The observer orders to try.
@@ -261,7 +252,7 @@ fn observer_orders(ch: &Chain) -> Vec<usize> {
 pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.refine {
         return Ok(StageResult {
-            summary: json!({}),
+            summary: nothing(),
             markdown: "Not asked for (refine = false): the models of stage `identification` are the final ones."
                 .into(),
             files: Vec::new(),
@@ -296,7 +287,7 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if let Some(d) = &design {
         std::fs::write(
             dir.join(ch.files.forcing_design()),
-            serde_json::to_string_pretty(&d.json(ch, std))?,
+            sorted_pretty(&d.file(ch, std))?,
         )?;
     }
     let (record, fit, held) = RecordPair {
@@ -321,34 +312,29 @@ pub(crate) fn reidentification(ch: &Chain, dir: &Path) -> Result<StageResult> {
         std,
         loop_name: "the pilot regulator's",
     };
-    let r = identify_records(
-        ch,
-        dir,
-        &records,
-        &observer_orders(ch),
-        Pass::Final,
-        "identification",
-    )?;
-    Ok(refined(ch, r, design.as_ref(), &lc))
+    let r = identify_records(ch, dir, &records, &observer_orders(ch), Pass::Final)?;
+    refined(ch, r, design.as_ref(), &lc).into_result("identification")
 }
 
 /// Stage 5's result: the identification's, with the pilot regulator's
 /// loop, the forcing design and the linearity check added.
 fn refined(
     ch: &Chain,
-    mut r: StageResult,
+    mut r: IdentifiedRecords,
     design: Option<&SnrDesign>,
     lc: &LinearityCheck,
-) -> StageResult {
+) -> IdentifiedRecords {
     let std = lc.std;
-    r.summary["identification"]["loop"] = json!("pilot regulator");
+    let pilot = Some("pilot regulator");
+    r.entry.loop_name = pilot;
     if let Some(d) = design {
-        r.summary["identification"]["forcing_design"] = d.summary(ch, std);
+        r.entry.forcing_design = Some(d.summary(ch, std));
         r.files.push(ch.files.forcing_design());
     }
-    let mut lin = lc.summary(ch);
-    lin["loop"] = json!("pilot regulator");
-    r.summary["identification"]["linearity"] = lin;
+    r.entry.linearity = Some(LinearitySummary {
+        loop_name: pilot,
+        ..lc.summary(ch)
+    });
     r.markdown = format!(
         "In the loop of the pilot regulator {} (no actuator model, on from the stabilized \
          state): {}linearity over {} time units at forcing std {:e}, additivity error {:.2e}, \
@@ -380,17 +366,35 @@ pub(super) struct Records<'a> {
     pub(super) loop_name: &'a str,
 }
 
+/// An identification's summary entry, markdown and files: a stage result
+/// once it has its key.
+struct IdentifiedRecords {
+    entry: IdentificationEntry,
+    markdown: String,
+    files: Vec<String>,
+}
+
+impl IdentifiedRecords {
+    /// The stage result with the entry under `key`.
+    fn into_result(self, key: &str) -> Result<StageResult> {
+        Ok(StageResult {
+            summary: keyed(key, self.entry)?,
+            markdown: self.markdown,
+            files: self.files,
+        })
+    }
+}
+
 /// OCID/OKID + ERA on `rec.fit` at each observer order (the one whose
 /// large model best matches the held-out estimate kept), the model files
-/// of the pass, Fig. 5 and the figures, under `key`.
+/// of the pass, Fig. 5 and the figures.
 fn identify_records(
     ch: &Chain,
     dir: &Path,
     rec: &Records,
     candidates: &[usize],
     pass: Pass,
-    key: &str,
-) -> Result<StageResult> {
+) -> Result<IdentifiedRecords> {
     let band = fit_band(ch);
     let est_id = estimate(rec.fit, &band)?;
     let est_val = rec.held.map(|h| estimate(h, &band)).transpose()?;
@@ -445,8 +449,8 @@ fn identify_records(
         identification_md(ch, rec, &identification, models),
         files.join(", ")
     );
-    Ok(StageResult {
-        summary: json!({ key: identification }),
+    Ok(IdentifiedRecords {
+        entry: identification.into(),
         markdown: md,
         files,
     })
@@ -488,7 +492,7 @@ fn choose_order(
     rec: &Records,
     candidates: &[usize],
     judge: &Estimate,
-) -> Result<(Fit, Vec<serde_json::Value>)> {
+) -> Result<(Fit, Vec<OrderTried>)> {
     let [big, _] = ch.s.orders;
     let mut tried = Vec::new();
     let mut best: Option<(f64, Fit)> = None;
@@ -498,21 +502,30 @@ fn choose_order(
         let f = match fit_order(ch, rec, p) {
             Ok(f) => f,
             Err(e) if candidates.len() > 1 => {
-                tried.push(json!({"observer_order": p, "error": format!("{e:#}")}));
+                tried.push(OrderTried::Failed {
+                    observer_order: p,
+                    error: format!("{e:#}"),
+                });
                 continue;
             }
             Err(e) => return Err(e),
         };
         let err = figures(judge, &labelled(&f))?.magnitude_error(&format!("{big}"));
-        tried.push(json!({"observer_order": p, "median_magnitude_error": err,
-                          "relative_residual": f.id.relative_residual}));
+        tried.push(OrderTried::Fitted {
+            observer_order: p,
+            median_magnitude_error: err,
+            relative_residual: f.id.relative_residual,
+        });
         if best.as_ref().is_none_or(|(e, _)| err < *e) {
             best = Some((err, f));
         }
     }
     match best {
         Some((_, chosen)) => Ok((chosen, tried)),
-        None => anyhow::bail!("no observer order gave a model: {tried:?}"),
+        None => anyhow::bail!(
+            "no observer order gave a model: {}",
+            serde_json::to_string(&tried)?
+        ),
     }
 }
 
@@ -671,6 +684,38 @@ fn operating_point_text(y_mean: Option<&[f64]>) -> String {
     })
 }
 
+/// summary.json's `design`: the LQG's margins, options and file. A margin
+/// is null where it is infinite (nothing to cross): JSON has no infinity.
+#[derive(Debug, Clone, Serialize)]
+struct DesignSummary {
+    gain_margin_db: Option<f64>,
+    upper_gain_margin_db: Option<f64>,
+    lower_gain_margin_db: Option<f64>,
+    phase_margin_deg: Option<f64>,
+    phase_margin_st: Option<f64>,
+    closed_loop_spectral_radius: f64,
+    stability_margin_b: f64,
+    qu: f64,
+    noise_var: f64,
+    process_var: f64,
+    actuator: ActuatorSummary,
+    controller_states: usize,
+    controller_file: String,
+}
+
+/// The actuator L(s) of the design plant.
+#[derive(Debug, Clone, Serialize)]
+struct ActuatorSummary {
+    omega: f64,
+    zeta: f64,
+    gain: f64,
+}
+
+/// `x` where it is finite (a margin with nothing to cross is infinite).
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
     let opt = lqg_options(ch);
@@ -708,24 +753,28 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &mags,
         &phases,
     )?;
-    let fin = finite;
     let [wn, zeta, k] = ch.s.actuator;
+    let summary = DesignSummary {
+        gain_margin_db: finite(mg.gain_margin_db),
+        upper_gain_margin_db: finite(mg.upper_gain_margin_db),
+        lower_gain_margin_db: finite(mg.lower_gain_margin_db),
+        phase_margin_deg: finite(mg.phase_margin_deg),
+        phase_margin_st: mg.phase_margin_hz.map(|f| f * st),
+        closed_loop_spectral_radius: radius,
+        stability_margin_b: b,
+        qu: opt.qu,
+        noise_var: opt.noise_var,
+        process_var: opt.process_var,
+        actuator: ActuatorSummary {
+            omega: wn,
+            zeta,
+            gain: k,
+        },
+        controller_states: d.controller.n_states(),
+        controller_file: ch.files.lqg(Pass::Final),
+    };
     Ok(StageResult {
-        summary: json!({"design": {
-            "gain_margin_db": fin(mg.gain_margin_db),
-            "upper_gain_margin_db": fin(mg.upper_gain_margin_db),
-            "lower_gain_margin_db": fin(mg.lower_gain_margin_db),
-            "phase_margin_deg": fin(mg.phase_margin_deg),
-            "phase_margin_st": mg.phase_margin_hz.map(|f| f * st),
-            "closed_loop_spectral_radius": radius,
-            "stability_margin_b": b,
-            "qu": opt.qu,
-            "noise_var": opt.noise_var,
-            "process_var": opt.process_var,
-            "actuator": {"omega": wn, "zeta": zeta, "gain": k},
-            "controller_states": d.controller.n_states(),
-            "controller_file": ch.files.lqg(Pass::Final),
-        }}),
+        summary: keyed("design", summary)?,
         markdown: format!(
             "{n}-state model with the actuator L(s) (omega {wn}, zeta {zeta}, gain {k}): LQG \
              with Qx = C^T C, qu = {:e}, sensor noise variance {:e}, input process noise \

@@ -15,7 +15,7 @@ use cavity_control::StateSpace;
 use cavity_control::lqg;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::path::Path;
 
 /// The Strouhal numbers and growth rates (per D/a_inf) of a model's poles
@@ -85,7 +85,7 @@ struct OffDesign {
 
 /// How far an off-design model is from the design model (the summary's
 /// `nu_gap.models` entry).
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, Serialize)]
 struct OffDesignGap {
     mach: f64,
     nu_gap: f64,
@@ -99,6 +99,45 @@ struct OffDesignGap {
     /// (St, growth rate) of each unstable pole of the off-design model.
     unstable_pole_st: Vec<[f64; 2]>,
     model_file: String,
+}
+
+/// The nu-gap between two of the models (the summary's `nu_gap.pairs`).
+#[derive(Debug, Clone, Serialize)]
+struct Pair {
+    machs: [f64; 2],
+    nu_gap: f64,
+    max_chordal: f64,
+    winding_condition: bool,
+}
+
+/// A Mach number whose record did not identify, and why.
+#[derive(Debug, Clone, Serialize)]
+struct Failed {
+    mach: f64,
+    error: String,
+}
+
+/// Stage `nu_gap`'s column of summary.json's `closed_loop` rows.
+#[derive(Debug, Clone, Serialize)]
+struct GapRow {
+    nu_gap: Option<f64>,
+}
+
+/// summary.json's `nu_gap`.
+#[derive(Debug, Clone, Serialize)]
+struct NuGapSummary<'a> {
+    stability_margin_b: f64,
+    models: Vec<&'a OffDesignGap>,
+    pairs: Vec<Pair>,
+    not_identified: Vec<f64>,
+    identification_failed: Vec<Failed>,
+}
+
+/// Stage `nu_gap`'s summary fragment.
+#[derive(Debug, Clone, Serialize)]
+struct Summary<'a> {
+    closed_loop: Vec<GapRow>,
+    nu_gap: NuGapSummary<'a>,
 }
 
 /// Identifies the off-design model at `m` from its forcing record and
@@ -174,14 +213,18 @@ fn off_design(
 }
 
 /// The nu-gap of every pair of models (the design model with the actuator
-/// first), as JSON rows and markdown lines.
-fn pairs(all: &[(f64, StateSpace)], md: &mut String) -> Result<Vec<Value>> {
+/// first), as summary rows and markdown lines.
+fn pairs(all: &[(f64, StateSpace)], md: &mut String) -> Result<Vec<Pair>> {
     let mut pairs = Vec::new();
     for i in 0..all.len() {
         for j in i + 1..all.len() {
             let g = nugap::nu_gap(&all[i].1, &all[j].1)?;
-            pairs.push(json!({"machs": [all[i].0, all[j].0], "nu_gap": g.value,
-                "max_chordal": g.max_chordal, "winding_condition": g.winding_condition}));
+            pairs.push(Pair {
+                machs: [all[i].0, all[j].0],
+                nu_gap: g.value,
+                max_chordal: g.max_chordal,
+                winding_condition: g.winding_condition,
+            });
             md.push_str(&format!(
                 "- nu-gap between the M = {} and M = {} models: {:.3} (largest chordal distance \
                  {:.3}, winding condition {})\n",
@@ -246,7 +289,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let (ok, skipped) = forcing_runs(ch, dir, std)?;
     let mut md = String::new();
     let mut models: Vec<OffDesign> = Vec::new();
-    let mut failed: Vec<Value> = Vec::new();
+    let mut failed: Vec<Failed> = Vec::new();
     for &m in &ok {
         match off_design(ch, dir, m, std, &dl)? {
             Ok(o) => {
@@ -259,7 +302,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
                      ({e}).\n\n",
                     ch.s.nugap_t
                 ));
-                failed.push(json!({"mach": m, "error": e}));
+                failed.push(Failed { mach: m, error: e });
             }
         }
     }
@@ -281,10 +324,10 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
          the design model is stabilized by the regulator for certain.\n\n"
     ));
     let gap_at = |m: f64| models.iter().find(|o| o.mach == m).map(|o| o.gap.nu_gap);
-    let rows: Vec<Value> =
+    let rows: Vec<GapRow> =
         ch.s.machs
             .iter()
-            .map(|&m| json!({"nu_gap": gap_at(m)}))
+            .map(|&m| GapRow { nu_gap: gap_at(m) })
             .collect();
     let mut table = String::from(TABLE_HEAD);
     for &m in &ch.s.machs {
@@ -293,10 +336,18 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         table.push_str(&fmt_outcome_row(&o));
     }
     md.push_str(&table);
-    let detail: Vec<&OffDesignGap> = models.iter().map(|o| &o.gap).collect();
+    let summary = Summary {
+        closed_loop: rows,
+        nu_gap: NuGapSummary {
+            stability_margin_b: b,
+            models: models.iter().map(|o| &o.gap).collect(),
+            pairs,
+            not_identified: skipped,
+            identification_failed: failed,
+        },
+    };
     Ok(StageResult {
-        summary: json!({"closed_loop": rows, "nu_gap": {"stability_margin_b": b, "models": detail,
-            "pairs": pairs, "not_identified": skipped, "identification_failed": failed}}),
+        summary: serde_json::to_value(summary)?,
         markdown: md,
         files,
     })

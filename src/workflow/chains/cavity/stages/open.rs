@@ -4,6 +4,7 @@
 use super::super::cases::Shape;
 use super::super::runs::{Run, Start};
 use super::super::{Chain, Stabilizer, run_names, stabilized_start};
+use super::results::{keyed, sorted_pretty};
 use crate::plot::{Curve, lines};
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::record::col;
@@ -14,7 +15,7 @@ use cavity_control::TimeSeries;
 use cavity_control::controllers::ControlConfig;
 use cavity_control::linearity;
 use cavity_control::spectral::{Spectrum, to_db};
-use serde_json::json;
+use serde::Serialize;
 use std::path::Path;
 
 pub(crate) struct Peaks {
@@ -108,7 +109,7 @@ fn open_runs(ch: &Chain, dir: &Path) -> Result<()> {
 }
 
 /// One Mach number's open loop (summary.json's `open_loop.by_mach` rows).
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub(crate) struct OpenRow {
     pub(crate) mach: f64,
     pub(crate) limit_cycle_time: Option<f64>,
@@ -118,6 +119,34 @@ pub(crate) struct OpenRow {
     pub(crate) st_peaks: Vec<f64>,
     pub(crate) freq_peaks: Vec<f64>,
     pub(crate) levels_db: Vec<f64>,
+}
+
+/// summary.json's `open_loop`: the design point's peaks and every row.
+#[derive(Debug, Clone, Serialize)]
+struct OpenLoopSummary<'a> {
+    mach: f64,
+    st_peaks: &'a [f64],
+    levels_db: &'a [f64],
+    rms: f64,
+    limit_cycle_time: Option<f64>,
+    by_mach: &'a [OpenRow],
+}
+
+/// summary.json's `phasor`: whether a stabilizer is used and what it did.
+#[derive(Debug, Clone, Serialize)]
+struct PhasorSummary {
+    used: bool,
+    #[serde(flatten)]
+    measured: Option<PhasorMeasured>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct PhasorMeasured {
+    limit_cycle_rms: f64,
+    final_rms: f64,
+    noise_std: f64,
+    final_rms_over_noise_std: f64,
+    time_to_noise: Option<f64>,
 }
 
 /// The open loop at Mach `m`: its row, its table line and its spectrum;
@@ -210,15 +239,16 @@ pub(crate) fn open_loop(ch: &Chain, dir: &Path) -> Result<StageResult> {
         .iter()
         .find(|r| r.mach == ch.design_mach)
         .context("the design Mach number is one of the open-loop runs")?;
+    let summary = OpenLoopSummary {
+        mach: ch.design_mach,
+        st_peaks: &design.st_peaks,
+        levels_db: &design.levels_db,
+        rms: design.rms,
+        limit_cycle_time: design.limit_cycle_time,
+        by_mach: &rows,
+    };
     Ok(StageResult {
-        summary: json!({"open_loop": {
-            "mach": ch.design_mach,
-            "st_peaks": design.st_peaks,
-            "levels_db": design.levels_db,
-            "rms": design.rms,
-            "limit_cycle_time": design.limit_cycle_time,
-            "by_mach": rows,
-        }}),
+        summary: keyed("open_loop", summary)?,
         markdown: md,
         files: vec!["open_loop_trace.png".into(), "open_loop_spectra.png".into()],
     })
@@ -233,7 +263,13 @@ pub(crate) fn shifted_time(ts: &TimeSeries) -> Vec<f64> {
 pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if ch.s.stabilizer == Stabilizer::None {
         return Ok(StageResult {
-            summary: json!({"phasor": {"used": false}}),
+            summary: keyed(
+                "phasor",
+                PhasorSummary {
+                    used: false,
+                    measured: None,
+                },
+            )?,
             markdown: "No stabilizer: the case is open-loop stable (`stabilizer = \"none\"`)."
                 .into(),
             files: vec![],
@@ -267,14 +303,19 @@ pub(crate) fn phasor(ch: &Chain, dir: &Path) -> Result<StageResult> {
     phasor_trace(ch, dir, &ts, lc)?;
     let ratio = tail / sigma;
     Ok(StageResult {
-        summary: json!({"phasor": {
-            "used": true,
-            "limit_cycle_rms": lc,
-            "final_rms": tail,
-            "noise_std": sigma,
-            "final_rms_over_noise_std": ratio,
-            "time_to_noise": ttn,
-        }}),
+        summary: keyed(
+            "phasor",
+            PhasorSummary {
+                used: true,
+                measured: Some(PhasorMeasured {
+                    limit_cycle_rms: lc,
+                    final_rms: tail,
+                    noise_std: sigma,
+                    final_rms_over_noise_std: ratio,
+                    time_to_noise: ttn,
+                }),
+            },
+        )?,
         markdown: format!(
             "The dynamic phasor ({} modes) switched on at t = {} of its branch from the limit \
              cycle: the measured sensor RMS goes from {lc:.3e} to {tail:.3e} over the last {} \
@@ -327,7 +368,7 @@ fn phasor_trace(ch: &Chain, dir: &Path, ts: &TimeSeries, lc: f64) -> Result<()> 
 const SCALE: f64 = 2.0;
 
 /// One forcing std tried by the linearity check, and its errors.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Serialize)]
 pub(crate) struct LinearityTry {
     pub(crate) forcing_std: f64,
     pub(crate) additivity_err: f64,
@@ -341,18 +382,42 @@ pub(crate) struct LinearityCheck {
     pub(crate) tried: Vec<LinearityTry>,
 }
 
+/// summary.json's `identification.linearity`.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct LinearitySummary {
+    pub(crate) additivity_err: f64,
+    pub(crate) homogeneity_err: f64,
+    pub(crate) forcing_std: f64,
+    pub(crate) scale: f64,
+    pub(crate) tolerance: f64,
+    pub(crate) record_t: f64,
+    pub(crate) tried: Vec<LinearityTry>,
+    /// "pilot regulator" for stage 5's check (none: the stabilizer's loop).
+    #[serde(rename = "loop", skip_serializing_if = "Option::is_none")]
+    pub(crate) loop_name: Option<&'static str>,
+}
+
+/// The linearity stage's file: the forcing std it settled on (what the
+/// later stages read) and every std tried.
+#[derive(Debug, Clone, Serialize)]
+struct LinearityFile<'a> {
+    forcing_std: f64,
+    tried: &'a [LinearityTry],
+}
+
 impl LinearityCheck {
     /// The `identification.linearity` summary entry.
-    pub(crate) fn summary(&self, ch: &Chain) -> serde_json::Value {
-        json!({
-            "additivity_err": self.lin.additivity_err,
-            "homogeneity_err": self.lin.homogeneity_err,
-            "forcing_std": self.std,
-            "scale": SCALE,
-            "tolerance": ch.s.lin_tol,
-            "record_t": ch.s.lin_t,
-            "tried": self.tried,
-        })
+    pub(crate) fn summary(&self, ch: &Chain) -> LinearitySummary {
+        LinearitySummary {
+            additivity_err: self.lin.additivity_err,
+            homogeneity_err: self.lin.homogeneity_err,
+            forcing_std: self.std,
+            scale: SCALE,
+            tolerance: ch.s.lin_tol,
+            record_t: ch.s.lin_t,
+            tried: self.tried.clone(),
+            loop_name: None,
+        }
     }
 }
 
@@ -504,10 +569,13 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let LinearityCheck { lin, std, tried } = &check;
     std::fs::write(
         dir.join(ch.files.linearity()),
-        serde_json::to_string_pretty(&json!({"forcing_std": std, "tried": tried}))?,
+        sorted_pretty(&LinearityFile {
+            forcing_std: *std,
+            tried,
+        })?,
     )?;
     Ok(StageResult {
-        summary: json!({"identification": {"linearity": check.summary(ch)}}),
+        summary: keyed("identification", keyed("linearity", check.summary(ch))?)?,
         markdown: format!(
             "White-noise forcing uw (std {std:e}, band {} a_inf/D) of the \
              stabilized loop at M = {m}, every run from the same stabilized state with the same \

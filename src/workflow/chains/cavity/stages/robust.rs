@@ -6,6 +6,7 @@
 use super::super::runs::{Run, Start};
 use super::super::{Chain, Pass, run_names};
 use super::closed::{Outcome, outcome_of};
+use super::results::{keyed, nothing};
 use crate::plot::grid;
 use crate::workflow::chains::StageResult;
 use crate::workflow::pipelines::design::{Robust, loop_shaping, robust_controller_file};
@@ -16,7 +17,7 @@ use cavity_control::era::Order;
 use cavity_control::loop_shaping::LoopShapingOptions;
 use cavity_control::lqg::Actuator;
 use cavity_control::model_io::ModelFile;
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::path::Path;
 
 /// The design models tried: the chain's design model (order `n`) and, for
@@ -63,11 +64,31 @@ struct Chosen {
     /// "k x (W)".
     weight_text: String,
     /// Each (order, gain) tried, with its b or error.
-    scan: Vec<Value>,
+    scan: Vec<ScanRow>,
     /// The orders tried.
     orders: Vec<usize>,
     /// The Mach numbers of the off-design models compared (r.others' order).
     machs: Vec<f64>,
+}
+
+/// One (order, gain) of the scan: its margins, or why it gave no design.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+enum ScanRow {
+    Designed {
+        order: usize,
+        gain: f64,
+        b: f64,
+        b_max: f64,
+        largest_nu_gap: f64,
+        /// Of the large model's loop with the regulator: < 1 holds it.
+        large_model_spectral_radius: f64,
+    },
+    Failed {
+        order: usize,
+        gain: f64,
+        error: String,
+    },
 }
 
 /// Labelled plants ("M = 0.5", its model).
@@ -108,16 +129,23 @@ fn choose(ch: &Chain, dir: &Path, model: &ModelFile, weight: &StateSpace) -> Res
             match loop_shaping(sys, &options(ch, weight, g), &others) {
                 Ok(r) => {
                     let held = large.feedback(&r.ls.controller, -1.0)?.spectral_radius()?;
-                    scan.push(
-                        json!({"order": order, "gain": g, "b": r.ls.b, "b_max": r.ls.b_max(),
-                                     "largest_nu_gap": r.largest_gap(),
-                                     "large_model_spectral_radius": held}),
-                    );
+                    scan.push(ScanRow::Designed {
+                        order: *order,
+                        gain: g,
+                        b: r.ls.b,
+                        b_max: r.ls.b_max(),
+                        largest_nu_gap: r.largest_gap(),
+                        large_model_spectral_radius: held,
+                    });
                     if held < 1.0 && best.as_ref().is_none_or(|(_, _, b)| r.ls.b > b.ls.b) {
                         best = Some((*order, g, r));
                     }
                 }
-                Err(e) => scan.push(json!({"order": order, "gain": g, "error": format!("{e:#}")})),
+                Err(e) => scan.push(ScanRow::Failed {
+                    order: *order,
+                    gain: g,
+                    error: format!("{e:#}"),
+                }),
             }
         }
     }
@@ -245,40 +273,107 @@ fn compare_md(ch: &Chain, dir: &Path, md: &mut String) -> Result<Vec<Outcome>> {
     Ok(rows)
 }
 
+/// summary.json's `robust`: the design and the regulator at every Mach number.
+#[derive(Debug, Clone, Serialize)]
+struct RobustSummary<'a> {
+    design: DesignSummary<'a>,
+    closed_loop: Vec<ClosedRow>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct DesignSummary<'a> {
+    b_max: f64,
+    b: f64,
+    b_unshaped: f64,
+    gamma: f64,
+    gamma_min: f64,
+    weight_gain: f64,
+    design_order: usize,
+    weight: &'a str,
+    nu_gaps: Vec<GapTo>,
+    gain_scan: &'a [ScanRow],
+    controller_states: usize,
+}
+
+/// The nu-gap of an off-design model to the shaped design plant.
+#[derive(Debug, Clone, Serialize)]
+struct GapTo {
+    mach: f64,
+    nu_gap: f64,
+    max_chordal: f64,
+    closed_loop_spectral_radius: f64,
+    at_st: f64,
+    winding_condition: bool,
+    /// Unstable poles of (the design plant, the off-design model).
+    unstable_poles: [usize; 2],
+}
+
+/// The robust regulator's run at one Mach number.
+#[derive(Debug, Clone, Serialize)]
+struct ClosedRow {
+    mach: f64,
+    stable: bool,
+    peak_reduction_db: f64,
+    time_to_noise: Option<f64>,
+    final_rms: f64,
+    noise_floor_bound_db: f64,
+    peak_reduction_ci95_db: [f64; 2],
+    closed_loop_dof: f64,
+    segment: usize,
+    max_abs_u: f64,
+}
+
 /// summary.json's `robust` object.
-fn summary(ch: &Chain, c: &Chosen, rows: &[Outcome]) -> Value {
+fn summary<'a>(ch: &'a Chain, c: &'a Chosen, rows: &[Outcome]) -> RobustSummary<'a> {
     let ls = &c.r.ls;
-    let gaps: Vec<Value> = c
+    let nu_gaps = c
         .machs
         .iter()
         .zip(&c.r.others)
-        .map(|(m, o)| {
+        .map(|(&m, o)| {
             let g = &o.gap;
-            json!({"mach": m, "nu_gap": g.value, "max_chordal": g.max_chordal,
-                   "closed_loop_spectral_radius": o.radius,
-                   "at_st": g.at_hz * ch.st(*m), "winding_condition": g.winding_condition,
-                   "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2]})
+            GapTo {
+                mach: m,
+                nu_gap: g.value,
+                max_chordal: g.max_chordal,
+                closed_loop_spectral_radius: o.radius,
+                at_st: g.at_hz * ch.st(m),
+                winding_condition: g.winding_condition,
+                unstable_poles: [g.unstable_poles_p1, g.unstable_poles_p2],
+            }
         })
         .collect();
-    let closed: Vec<Value> = rows
+    let closed_loop = rows
         .iter()
-        .map(|o| {
-            json!({"mach": o.mach, "stable": o.stable, "peak_reduction_db": o.peak_reduction_db,
-                   "time_to_noise": o.time_to_noise, "final_rms": o.final_rms,
-                   "noise_floor_bound_db": o.noise_floor_bound_db,
-                   "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
-                   "closed_loop_dof": o.closed_loop_dof, "segment": o.segment,
-                   "max_abs_u": o.max_abs_u})
+        .map(|o| ClosedRow {
+            mach: o.mach,
+            stable: o.stable,
+            peak_reduction_db: o.peak_reduction_db,
+            time_to_noise: o.time_to_noise,
+            final_rms: o.final_rms,
+            noise_floor_bound_db: o.noise_floor_bound_db,
+            peak_reduction_ci95_db: o.peak_reduction_ci95_db,
+            closed_loop_dof: o.closed_loop_dof,
+            segment: o.segment,
+            max_abs_u: o.max_abs_u,
         })
         .collect();
-    json!({"robust": {
-        "design": {"b_max": ls.b_max(), "b": ls.b, "b_unshaped": ls.b_unshaped,
-                   "gamma": ls.gamma, "gamma_min": ls.gamma_min, "weight_gain": c.gain,
-                   "design_order": c.order,
-                   "weight": ch.s.robust_weight.as_str(), "nu_gaps": gaps, "gain_scan": c.scan,
-                   "controller_states": ls.controller.n_states()},
-        "closed_loop": closed,
-    }})
+    RobustSummary {
+        design: DesignSummary {
+            b_max: ls.b_max(),
+            b: ls.b,
+            b_unshaped: ls.b_unshaped,
+            gamma: ls.gamma,
+            gamma_min: ls.gamma_min,
+            weight_gain: c.gain,
+            design_order: c.order,
+            weight: ch.s.robust_weight.as_str(),
+            nu_gaps,
+            gain_scan: &c.scan,
+            controller_states: ls.controller.n_states(),
+        },
+        closed_loop,
+    }
 }
 
 /// Stage `robust`: the loop-shaping regulator designed on the design model
@@ -286,7 +381,7 @@ fn summary(ch: &Chain, c: &Chosen, rows: &[Outcome]) -> Value {
 pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !ch.s.robust {
         return Ok(StageResult {
-            summary: json!({}),
+            summary: nothing(),
             markdown: "Not run: `robust = false` in `[reproduce]`.".into(),
             files: Vec::new(),
         });
@@ -316,7 +411,7 @@ pub(crate) fn robust(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.files.robust()
     ));
     Ok(StageResult {
-        summary: summary(ch, &c, &rows),
+        summary: keyed("robust", summary(ch, &c, &rows))?,
         markdown: md,
         files: vec![ch.files.robust(), "robust_vs_lqg.png".into()],
     })

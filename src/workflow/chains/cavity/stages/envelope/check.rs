@@ -11,11 +11,12 @@ use super::super::super::Chain;
 use super::super::super::files::run_names;
 use super::super::super::runs::{Run, Start};
 use super::super::closed::outcome_of;
+use super::super::results::keyed;
 use super::results::{FamilyFile, read_as};
 use super::{FAMILY_JSON, not_run};
 use crate::workflow::chains::StageResult;
 use anyhow::Result;
-use serde_json::json;
+use serde::Serialize;
 use std::path::Path;
 
 /// Every claim of the family: (regulator file, its design Mach, the
@@ -37,6 +38,27 @@ fn claims(dir: &Path) -> Result<Vec<Claim>> {
 }
 
 type Claim = (String, f64, f64, bool);
+
+/// One regulator's DNS run at one Mach number (summary.json's `envelope.dns`).
+#[derive(Debug, Clone, Serialize)]
+struct DnsRow {
+    mach: f64,
+    regulator: String,
+    certified: bool,
+    stable: bool,
+    peak_reduction_db: f64,
+    peak_reduction_ci95_db: [f64; 2],
+    time_to_noise: Option<f64>,
+    final_rms_over_noise_std: f64,
+    between_grid_points: bool,
+    run: String,
+}
+
+/// summary.json's `envelope` of this stage.
+#[derive(Debug, Clone, Serialize)]
+struct DnsSummary {
+    dns: Vec<DnsRow>,
+}
 
 /// The Mach number halfway between each two neighbouring claims, with the
 /// lower one's regulator (not certified: there is no model there).
@@ -105,15 +127,18 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
             o.time_to_noise.map_or("-".into(), |t| format!("{t:.1}")),
             o.final_rms_over_noise_std
         ));
-        rows.push(
-            json!({"mach": m, "regulator": file, "certified": cert, "stable": o.stable,
-            "peak_reduction_db": o.peak_reduction_db,
-            "peak_reduction_ci95_db": o.peak_reduction_ci95_db,
-            "time_to_noise": o.time_to_noise,
-            "final_rms_over_noise_std": o.final_rms_over_noise_std,
-            "between_grid_points": mid,
-            "run": ch.files.record_name(&run)}),
-        );
+        rows.push(DnsRow {
+            mach: *m,
+            regulator: file.clone(),
+            certified: *cert,
+            stable: o.stable,
+            peak_reduction_db: o.peak_reduction_db,
+            peak_reduction_ci95_db: o.peak_reduction_ci95_db,
+            time_to_noise: o.time_to_noise,
+            final_rms_over_noise_std: o.final_rms_over_noise_std,
+            between_grid_points: mid,
+            run: ch.files.record_name(&run),
+        });
     }
     md.push_str(&format!(
         "\nEach on at t = {} of a branch from the open-loop limit cycle, {} long; the measures \
@@ -122,7 +147,7 @@ pub(crate) fn envelope_dns(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.lqg_t_on, ch.s.closed_t
     ));
     Ok(StageResult {
-        summary: json!({"envelope": {"dns": rows}}),
+        summary: keyed("envelope", DnsSummary { dns: rows })?,
         markdown: md,
         files: Vec::new(),
     })

@@ -17,6 +17,7 @@
 //!   model) the one designed nearest.
 
 use super::super::super::Chain;
+use super::super::results::keyed;
 use super::map::{Point, points};
 use super::{FAMILY_JSON, grid, not_run, stage10_weight, write_json_file};
 use crate::workflow::chains::StageResult;
@@ -28,15 +29,75 @@ use cavity_control::certificate::{
 };
 use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, parse_weight};
 use cavity_control::model_io::ModelFile;
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::path::Path;
 
-/// A grid Mach number no candidate certifies, and why (the evidence as
-/// `evidence` reports it).
-#[derive(Debug, Clone, serde::Serialize)]
+/// envelope_family.json (stage `envelope_dns` reads its regulators back as
+/// `results::FamilyFile`).
+#[derive(Debug, Clone, Serialize)]
+struct FamilyOut {
+    regulators: Vec<MemberRow>,
+    uncertifiable_machs: Vec<Uncertifiable>,
+    candidates: Vec<CandidateRow>,
+    cover_exact: bool,
+    max_regulators: usize,
+}
+
+/// A family member: its file, design, certificates and DNS claims.
+#[derive(Debug, Clone, Serialize)]
+struct MemberRow {
+    file: String,
+    design_mach: f64,
+    weight_gain: f64,
+    b: f64,
+    b_max: f64,
+    gamma_min: f64,
+    controller_states: usize,
+    certified_machs: Vec<f64>,
+    claims: Vec<f64>,
+    by_mach: Vec<CertRow>,
+}
+
+/// A member's certificate at one point.
+#[derive(Debug, Clone, Serialize)]
+struct CertRow {
+    mach: f64,
+    stable: bool,
+    closed_loop_spectral_radius: f64,
+    b: f64,
+    b_unshaped: f64,
+    uncertainty: f64,
+    certified: bool,
+}
+
+/// A candidate and the points it certifies.
+#[derive(Debug, Clone, Serialize)]
+struct CandidateRow {
+    design_mach: f64,
+    weight_gain: f64,
+    b: f64,
+    certified_machs: Vec<f64>,
+}
+
+/// A grid Mach number no candidate certifies, and why.
+#[derive(Debug, Clone, Serialize)]
 struct Uncertifiable {
     mach: f64,
-    evidence: Value,
+    evidence: Evidence,
+}
+
+/// Why no candidate certifies a point: with a model, its unstable poles,
+/// the least uncertainty any gain measures and the largest margin of any
+/// candidate; without one, only the reason.
+#[derive(Debug, Clone, Serialize)]
+struct Evidence {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unstable_poles: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    least_uncertainty_over_gains: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    largest_margin_of_any_candidate: Option<f64>,
+    why: &'static str,
 }
 
 /// One candidate: a design at one point and gain, certified where it is.
@@ -133,7 +194,12 @@ fn assign(
         let Some(i) = pts.iter().position(|p| (p.mach - m).abs() < 1e-9) else {
             uncertifiable.push(Uncertifiable {
                 mach: m,
-                evidence: json!({"why": "no model at this Mach number (stage `envelope_models`)"}),
+                evidence: Evidence {
+                    unstable_poles: None,
+                    least_uncertainty_over_gains: None,
+                    largest_margin_of_any_candidate: None,
+                    why: "no model at this Mach number (stage `envelope_models`)",
+                },
             });
             pick_of.push((m, None));
             continue;
@@ -191,15 +257,18 @@ fn evidence(
     i: usize,
     cands: &[Candidate],
     gains: &[(f64, StateSpace, Vec<f64>)],
-) -> Value {
+) -> Evidence {
     let best_b = cands.iter().map(|c| c.certs[i].margin).fold(0.0, f64::max);
-    json!({
-        "unstable_poles": pts[i].unstable,
-        "least_uncertainty_over_gains": gains.iter().map(|g| g.2[i]).fold(1.0, f64::min),
-        "largest_margin_of_any_candidate": best_b,
-        "why": if best_b <= 0.0 { "no candidate's loop with this model is stable" }
-               else { "the margin b(P W, Ks) of every candidate is at most the measured uncertainty" },
-    })
+    Evidence {
+        unstable_poles: Some(pts[i].unstable),
+        least_uncertainty_over_gains: Some(gains.iter().map(|g| g.2[i]).fold(1.0, f64::min)),
+        largest_margin_of_any_candidate: Some(best_b),
+        why: if best_b <= 0.0 {
+            "no candidate's loop with this model is stable"
+        } else {
+            "the margin b(P W, Ks) of every candidate is at most the measured uncertainty"
+        },
+    }
 }
 
 /// Points with no model, or no stable loop anywhere, get the member
@@ -256,7 +325,7 @@ fn write_member(
     c: &Candidate,
     claims: &[f64],
     (base, wtext): (&StateSpace, &str),
-) -> Result<(Value, String, String)> {
+) -> Result<(MemberRow, String, String)> {
     let p = &pts[c.at];
     let file = ch.files.envelope_regulator(p.mach);
     let model = ModelFile::read(dir.join(&p.model_file))?;
@@ -279,18 +348,35 @@ fn write_member(
         "| {} | {:.3} | {:.3} | {:?} | {:?} |\n",
         p.mach, c.gain, c.ls.b, certified, claims
     );
-    let row = json!({"file": file, "design_mach": p.mach, "weight_gain": c.gain,
-        "b": c.ls.b, "b_max": c.ls.b_max(), "gamma_min": c.ls.gamma_min,
-        "controller_states": c.ls.controller.n_states(),
-        "certified_machs": certified, "claims": claims,
-        "by_mach": pts.iter().zip(&c.certs).map(|(p, x)| cert_json(p, x)).collect::<Vec<_>>()});
+    let row = MemberRow {
+        file: file.clone(),
+        design_mach: p.mach,
+        weight_gain: c.gain,
+        b: c.ls.b,
+        b_max: c.ls.b_max(),
+        gamma_min: c.ls.gamma_min,
+        controller_states: c.ls.controller.n_states(),
+        certified_machs: certified,
+        claims: claims.to_vec(),
+        by_mach: pts
+            .iter()
+            .zip(&c.certs)
+            .map(|(p, x)| cert_row(p, x))
+            .collect(),
+    };
     Ok((row, md, file))
 }
 
-fn cert_json(p: &Point, c: &Certificate) -> Value {
-    json!({"mach": p.mach, "stable": c.stable, "closed_loop_spectral_radius": c.spectral_radius,
-           "b": c.margin, "b_unshaped": c.margin_unshaped, "uncertainty": c.uncertainty,
-           "certified": c.certified})
+fn cert_row(p: &Point, c: &Certificate) -> CertRow {
+    CertRow {
+        mach: p.mach,
+        stable: c.stable,
+        closed_loop_spectral_radius: c.spectral_radius,
+        b: c.margin,
+        b_unshaped: c.margin_unshaped,
+        uncertainty: c.uncertainty,
+        certified: c.certified,
+    }
 }
 
 pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
@@ -334,21 +420,36 @@ pub(crate) fn envelope_family(ch: &Chain, dir: &Path) -> Result<StageResult> {
     if !uncertifiable.is_empty() {
         md.push_str("\nUncertifiable:\n\n");
         for u in &uncertifiable {
-            md.push_str(&format!("- M = {}: {}\n", u.mach, u.evidence));
+            // As JSON with sorted keys, as the file has it.
+            let evidence = serde_json::to_value(&u.evidence)?;
+            md.push_str(&format!("- M = {}: {evidence}\n", u.mach));
         }
     }
-    let cand_json: Vec<Value> = cands
+    let candidates = cands
         .iter()
-        .map(|c| json!({"design_mach": pts[c.at].mach, "weight_gain": c.gain, "b": c.ls.b,
-            "certified_machs": pts.iter().zip(&c.certs).filter(|(_, x)| x.certified).map(|(p, _)| p.mach).collect::<Vec<_>>()}))
+        .map(|c| CandidateRow {
+            design_mach: pts[c.at].mach,
+            weight_gain: c.gain,
+            b: c.ls.b,
+            certified_machs: pts
+                .iter()
+                .zip(&c.certs)
+                .filter(|(_, x)| x.certified)
+                .map(|(p, _)| p.mach)
+                .collect(),
+        })
         .collect();
-    let out = json!({"regulators": regs, "uncertifiable_machs": uncertifiable,
-                     "candidates": cand_json, "cover_exact": fam.exact,
-                     "max_regulators": ch.s.envelope_max_regulators});
+    let out = serde_json::to_value(FamilyOut {
+        regulators: regs,
+        uncertifiable_machs: uncertifiable,
+        candidates,
+        cover_exact: fam.exact,
+        max_regulators: ch.s.envelope_max_regulators,
+    })?;
     write_json_file(dir, FAMILY_JSON, &out)?;
     md.push_str(&format!("\nFiles: {}", files.join(", ")));
     Ok(StageResult {
-        summary: json!({"envelope": out}),
+        summary: keyed("envelope", &out)?,
         markdown: md,
         files,
     })

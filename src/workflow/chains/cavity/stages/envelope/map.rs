@@ -4,6 +4,7 @@
 
 use super::super::super::Chain;
 use super::super::super::files::Pass;
+use super::super::results::keyed;
 use super::results::{ChainMargins, MarginAt, ModelsFile, Uncertainty, read_as};
 use super::{MODELS_JSON, not_run, stage10_weight};
 use crate::plot::heat_map;
@@ -15,8 +16,26 @@ use cavity_control::controller_io::ControllerFile;
 use cavity_control::loop_shaping::parse_weight;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap::nu_gap;
-use serde_json::json;
+use serde::Serialize;
 use std::path::Path;
+
+/// summary.json's `envelope` of this stage.
+#[derive(Debug, Clone, Serialize)]
+struct MapSummary<'a> {
+    nu_gap: NuGapMap<'a>,
+    uncertainty: Vec<Uncertainty>,
+    chain_regulators: Vec<ChainMargins>,
+}
+
+/// The nu-gap of every pair of the models, plain and weighted.
+#[derive(Debug, Clone, Serialize)]
+struct NuGapMap<'a> {
+    machs: Vec<f64>,
+    plain: Vec<Vec<f64>>,
+    weighted: Vec<Vec<f64>>,
+    weight: &'a str,
+    unstable_poles: Vec<usize>,
+}
 
 /// One identified point of the grid.
 pub(crate) struct Point {
@@ -124,13 +143,20 @@ pub(crate) fn envelope_map(ch: &Chain, dir: &Path) -> Result<StageResult> {
     md.push_str(&margins_md(&pts, &unc, &margins));
     md.push_str(&format!("\nFiles: {}", files.join(", ")));
     Ok(StageResult {
-        summary: json!({"envelope": {
-            "nu_gap": {"machs": pts.iter().map(|p| p.mach).collect::<Vec<_>>(),
-                       "plain": plain, "weighted": weighted, "weight": wtext,
-                       "unstable_poles": pts.iter().map(|p| p.unstable).collect::<Vec<_>>()},
-            "uncertainty": unc,
-            "chain_regulators": margins,
-        }}),
+        summary: keyed(
+            "envelope",
+            MapSummary {
+                nu_gap: NuGapMap {
+                    machs: pts.iter().map(|p| p.mach).collect(),
+                    plain,
+                    weighted,
+                    weight: &wtext,
+                    unstable_poles: pts.iter().map(|p| p.unstable).collect(),
+                },
+                uncertainty: unc,
+                chain_regulators: margins,
+            },
+        )?,
         markdown: md,
         files,
     })

@@ -153,7 +153,7 @@ pub(crate) fn stage10_weight(ch: &Chain, dir: &Path) -> Result<(f64, String)> {
 /// A short "not run" result when `envelope = false`.
 pub(crate) fn not_run() -> crate::workflow::chains::StageResult {
     crate::workflow::chains::StageResult {
-        summary: serde_json::json!({}),
+        summary: super::results::nothing(),
         markdown: "Not run: `envelope = false` in `[reproduce]`.".into(),
         files: Vec::new(),
     }

@@ -39,7 +39,6 @@ use cavity_control::era::Order;
 use cavity_control::growth::{GrowthOptions, tone_growth};
 use cavity_control::nugap::nu_gap;
 use cavity_control::{StateSpace, TimeSeries};
-use serde_json::json;
 use std::path::Path;
 
 /// The open-loop runs of the grid, and their continuations for the spectra
@@ -558,7 +557,7 @@ pub(crate) fn envelope_models(ch: &Chain, dir: &Path) -> Result<StageResult> {
     })?;
     write_json_file(dir, MODELS_JSON, &out)?;
     Ok(StageResult {
-        summary: json!({"envelope": out}),
+        summary: super::super::results::keyed("envelope", &out)?,
         markdown: md,
         files,
     })
