@@ -32,14 +32,16 @@ pub mod rijke;
 use anyhow::{Context, Result, bail};
 use cavity_control::h5io;
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// What a stage hands back to the runner.
 #[derive(Debug, Clone, Default)]
 pub struct StageResult {
-    /// JSON object deep-merged into summary.json.
+    /// JSON object deep-merged into summary.json: the stage's summary
+    /// struct through `serde_json::to_value`, so its keys are sorted
+    /// (serde_json without `preserve_order`), whatever the field order.
     pub summary: Value,
     /// Markdown for summary.md (a few lines or a table).
     pub markdown: String,
@@ -256,13 +258,14 @@ pub fn run_stages<C>(
 }
 
 fn write_summary(dir: &Path, markers: &[Marker], timings: &[Timing]) -> Result<Value> {
-    let mut summary = json!({});
+    // Value, not a struct: the fragments' keys are the stages' own.
+    let mut summary = Value::Object(serde_json::Map::new());
     let mut md = String::from("# Reproduction summary\n\n");
     for m in markers {
         merge(&mut summary, &m.summary);
         md.push_str(&format!("## {}\n\n{}\n\n", m.title, m.markdown.trim_end()));
     }
-    summary["stages"] = json!(timings);
+    summary["stages"] = serde_json::to_value(timings)?;
     h5io::write_text_atomic(
         &dir.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
@@ -300,6 +303,7 @@ pub fn merge(a: &mut Value, b: &Value) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
     use std::cell::Cell;
 
     #[test]

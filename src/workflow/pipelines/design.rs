@@ -14,7 +14,6 @@ use cavity_control::margins::{self, Margins};
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap::{self, NuGap};
 use num_complex::Complex64;
-use serde_json::{Value, json};
 
 /// An LQG design and what is known of its loop.
 pub struct Designed {
@@ -185,7 +184,8 @@ pub fn stability_margin(p: &StateSpace, c: &StateSpace) -> Result<f64> {
     Ok(loop_shaping::stability_margin(p, &c.scaled(-1.0))?)
 }
 
-/// JSON has no infinity: an infinite margin (nothing to cross) becomes null.
-pub fn finite(x: f64) -> Value {
-    if x.is_finite() { json!(x) } else { Value::Null }
+/// JSON has no infinity: an infinite margin (nothing to cross) becomes
+/// None, which serializes as null.
+pub fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
 }

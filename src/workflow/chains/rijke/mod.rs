@@ -36,7 +36,8 @@ use cavity_control::lqg::LqgOptions;
 use cavity_control::spectral::WelchOptions;
 use cavity_control::{StateSpace, TimeSeries};
 use cavity_solver::rijke::{RijkeCase, RijkePlant};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 
 pub struct Chain {
@@ -172,10 +173,20 @@ impl Chain {
     }
 }
 
+/// `input.json`: what identifies a reproduction.
+#[derive(Serialize)]
+struct Input<'a> {
+    case: &'a str,
+    settings: &'a Settings,
+}
+
 impl Chain {
     /// Runs the chain's stages into `dir` (see [`run_stages`]).
     pub fn run(&self, dir: &Path, sel: &Selection) -> Result<Value> {
-        let input = json!({ "case": self.case_text, "settings": self.settings_json() });
+        let input = serde_json::to_value(Input {
+            case: &self.case_text,
+            settings: &self.s,
+        })?;
         run_stages(self, dir, &input, &stages(), sel)
     }
 }

@@ -11,8 +11,37 @@ use cavity_control::TimeSeries;
 use cavity_control::controllers::{Forcing, LtiController};
 use cavity_control::spectral::{self, WelchOptions};
 use rayon::prelude::*;
-use serde_json::json;
+use serde::Serialize;
 use std::path::Path;
+
+/// Stages 6 and 7's summary: one row per length of `closed_loop` each
+/// (the runner merges their columns).
+#[derive(Serialize)]
+struct ClosedLoopSummary<R> {
+    closed_loop: Vec<R>,
+}
+
+/// The LQG regulator switched on at one length (stage 6).
+#[derive(Serialize)]
+struct SwitchOnRow {
+    length_mm: f64,
+    stable: bool,
+    time_to_noise: Option<f64>,
+    limit_cycle_rms_pa: f64,
+    controlled_rms_pa: f64,
+    rms_reduction_db: f64,
+    max_voltage: f64,
+}
+
+/// The spectral peak at one length, open and closed loop (stage 7).
+#[derive(Serialize)]
+struct SpectraRow {
+    length_mm: f64,
+    peak_reduction_db: f64,
+    peak_hz: f64,
+    open_db: f64,
+    closed_db: f64,
+}
 
 /// Stage 6.
 pub(crate) fn switch_on(ch: &Chain, dir: &Path) -> Result<StageResult> {
@@ -57,15 +86,15 @@ pub(crate) fn switch_on(ch: &Chain, dir: &Path) -> Result<StageResult> {
                 .map_or("never".into(), |t| format!("{t:.3}")),
             o.max_voltage
         ));
-        rows.push(json!({
-            "length_mm": l,
-            "stable": o.stable,
-            "time_to_noise": o.time_to_noise,
-            "limit_cycle_rms_pa": o.limit_cycle_rms,
-            "controlled_rms_pa": o.tail_rms,
-            "rms_reduction_db": o.rms_reduction_db,
-            "max_voltage": o.max_voltage,
-        }));
+        rows.push(SwitchOnRow {
+            length_mm: l,
+            stable: o.stable,
+            time_to_noise: o.time_to_noise,
+            limit_cycle_rms_pa: o.limit_cycle_rms,
+            controlled_rms_pa: o.tail_rms,
+            rms_reduction_db: o.rms_reduction_db,
+            max_voltage: o.max_voltage,
+        });
     }
     md.push_str(&format!(
         "\nTime to noise: first time after switch-on at which the 10 ms running rms is within 2x \
@@ -73,7 +102,7 @@ pub(crate) fn switch_on(ch: &Chain, dir: &Path) -> Result<StageResult> {
         files.join(", ")
     ));
     Ok(StageResult {
-        summary: json!({"closed_loop": rows}),
+        summary: serde_json::to_value(ClosedLoopSummary { closed_loop: rows })?,
         markdown: md,
         files,
     })
@@ -119,10 +148,13 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
             "| {l:.0} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
             pr.freq, pr.open_db, pr.closed_db, pr.reduction_db
         ));
-        rows.push(
-            json!({"length_mm": l, "peak_reduction_db": pr.reduction_db, "peak_hz": pr.freq,
-                         "open_db": pr.open_db, "closed_db": pr.closed_db}),
-        );
+        rows.push(SpectraRow {
+            length_mm: l,
+            peak_reduction_db: pr.reduction_db,
+            peak_hz: pr.freq,
+            open_db: pr.open_db,
+            closed_db: pr.closed_db,
+        });
     }
     lines(
         &dir.join("spectra.png"),
@@ -140,7 +172,7 @@ pub(crate) fn spectra(ch: &Chain, dir: &Path) -> Result<StageResult> {
         ch.s.segment, ch.s.open_s
     ));
     Ok(StageResult {
-        summary: json!({"closed_loop": rows}),
+        summary: serde_json::to_value(ClosedLoopSummary { closed_loop: rows })?,
         markdown: md,
         files,
     })

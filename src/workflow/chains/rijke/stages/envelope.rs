@@ -25,7 +25,6 @@ use cavity_control::loop_shaping::{LoopShaping, LoopShapingOptions, design, pars
 use cavity_control::nugap::nu_gap;
 use rayon::prelude::*;
 use serde::Serialize;
-use serde_json::{Value, json};
 use std::path::Path;
 
 /// The held-out record's forcing seed (the identification's is 31).
@@ -343,29 +342,62 @@ pub(crate) fn envelope(ch: &Chain, dir: &Path) -> Result<StageResult> {
         files.join(", ")
     ));
     Ok(StageResult {
-        summary: json!({"envelope": {
-            "lengths_mm": pts.iter().map(|p| p.length_mm).collect::<Vec<_>>(),
-            "uncertainty": unc,
-            "regulators": regs,
-            "uncertifiable_mm": uncertifiable,
-            "candidates": cands.len(),
-            "cover_exact": fam.exact,
-            "simulation": sim,
-            "nu_gap": map,
-        }}),
+        summary: serde_json::to_value(EnvelopeSummary {
+            envelope: Envelope {
+                lengths_mm: pts.iter().map(|p| p.length_mm).collect(),
+                uncertainty: unc,
+                regulators: regs,
+                uncertifiable_mm: uncertifiable,
+                candidates: cands.len(),
+                cover_exact: fam.exact,
+                simulation: sim,
+                nu_gap: map,
+            },
+        })?,
         markdown: md,
         files,
     })
 }
 
+/// The stage's summary: `envelope`.
+#[derive(Serialize)]
+struct EnvelopeSummary {
+    envelope: Envelope,
+}
+
+/// The measured uncertainty, the family and its simulated check.
+#[derive(Serialize)]
+struct Envelope {
+    lengths_mm: Vec<f64>,
+    uncertainty: Vec<LengthUncertainty>,
+    regulators: Vec<Member>,
+    uncertifiable_mm: Vec<Uncertifiable>,
+    /// Regulators designed and certified.
+    candidates: usize,
+    /// The cover is the exhaustive search's (not the greedy one's).
+    cover_exact: bool,
+    simulation: Vec<SimRow>,
+    nu_gap: NuGapMap,
+}
+
+/// The nu-gap of every pair of lengths' models (symmetric, zero diagonal),
+/// plain and of the shaped models P W with the weight's gain.
+#[derive(Serialize)]
+struct NuGapMap {
+    lengths_mm: Vec<f64>,
+    plain: Vec<Vec<f64>>,
+    weighted: Vec<Vec<f64>>,
+    weight_gain: f64,
+}
+
 /// The nu-gap of every pair of lengths' models, plain and weighted with
-/// the gain `gain`, as JSON and as heat maps.
+/// the gain `gain`, as a table and as heat maps.
 fn nu_gap_map(
     dir: &Path,
     pts: &[Point],
     ws: &[(f64, StateSpace, Vec<f64>)],
     gain: f64,
-) -> Result<Value> {
+) -> Result<NuGapMap> {
     let w = &ws
         .iter()
         .find(|x| x.0 == gain)
@@ -399,10 +431,12 @@ fn nu_gap_map(
         &labels,
         &weighted,
     )?;
-    Ok(
-        json!({"lengths_mm": pts.iter().map(|p| p.length_mm).collect::<Vec<_>>(),
-              "plain": plain, "weighted": weighted, "weight_gain": gain}),
-    )
+    Ok(NuGapMap {
+        lengths_mm: pts.iter().map(|p| p.length_mm).collect(),
+        plain,
+        weighted,
+        weight_gain: gain,
+    })
 }
 
 /// The most regulators the cover searches exhaustively (greedy beyond).
@@ -568,6 +602,7 @@ fn markdown(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::{Value, json};
 
     /// A length no member claims is its length and a null regulator only;
     /// a claimed one carries its certificate and the simulation's figures

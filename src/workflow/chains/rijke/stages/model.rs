@@ -10,11 +10,12 @@ use crate::workflow::pipelines::record::col;
 use crate::workflow::pipelines::response::{bode_curves, log_freqs, siso, unwrap_deg};
 use crate::workflow::pipelines::spectra::tf_estimate;
 use crate::workflow::pipelines::stats::median;
+use anyhow::Context;
 use anyhow::Result;
 use cavity_control::StateSpace;
 use cavity_control::era::{EraResult, Order};
 use cavity_control::model_io::ModelFile;
-use serde_json::json;
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -38,26 +39,56 @@ pub(crate) fn identification(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let poles_small = pole_list(ch, &models[&ch.s.orders[1]].sys)?;
     let [big, small] = ch.s.orders;
     let rel = id.relative_residual;
-    let summary = json!({"identification": {
-        "orders": [big, small],
-        "small_order": ch.s.small_order,
-        "hankel_singular_values": &hsv[..hsv.len().min(200)],
-        "hinf_bound": {format!("{big}"): models[&big].hinf_bound, format!("{small}"): models[&small].hinf_bound,
-                        format!("{}", ch.s.small_order): models[&ch.s.small_order].hinf_bound},
-        "record_s": ch.s.id_s,
-        "forcing_std_v": std,
-        "observer_order": ch.s.observer_order,
-        "n_markov": ch.s.n_markov,
-        "relative_residual": rel,
-        "fit_vs_spectral": fit.errors,
-        "poles_8": poles_small,
-    }});
+    let summary = serde_json::to_value(IdentificationSummary {
+        identification: Identification {
+            orders: ch.s.orders,
+            small_order: ch.s.small_order,
+            hankel_singular_values: &hsv[..hsv.len().min(200)],
+            hinf_bound: [big, small, ch.s.small_order]
+                .into_iter()
+                .map(|n| (n.to_string(), models[&n].hinf_bound))
+                .collect(),
+            record_s: ch.s.id_s,
+            forcing_std_v: std,
+            observer_order: ch.s.observer_order,
+            n_markov: ch.s.n_markov,
+            relative_residual: rel,
+            fit_vs_spectral: &fit.errors,
+            poles_8: &poles_small,
+        },
+    })?;
     let md = identification_markdown(ch, std, rel, &models, &fit, &poles_small);
     Ok(StageResult {
         summary,
         markdown: md,
         files,
     })
+}
+
+/// Stage 4's summary: `identification` (stage 3 adds its `linearity`).
+#[derive(Serialize)]
+struct IdentificationSummary<'a> {
+    identification: Identification<'a>,
+}
+
+/// The OCID + ERA fit and how its models agree with the spectral estimate.
+#[derive(Serialize)]
+struct Identification<'a> {
+    /// The validation and the design order.
+    orders: [usize; 2],
+    small_order: usize,
+    /// The first 200 at most.
+    hankel_singular_values: &'a [f64],
+    /// By order (as text, a JSON key).
+    hinf_bound: BTreeMap<String, f64>,
+    record_s: f64,
+    forcing_std_v: f64,
+    observer_order: usize,
+    n_markov: usize,
+    relative_residual: f64,
+    fit_vs_spectral: &'a BTreeMap<usize, OrderFit>,
+    /// The design model's poles.
+    poles_8: &'a [Pole],
 }
 
 /// ERA's models at the chain's two orders and the small one, each written
@@ -230,9 +261,42 @@ fn identification_markdown(
     )
 }
 
+/// Stage 5's summary: `design`.
+#[derive(Serialize)]
+struct DesignSummary {
+    design: Design,
+}
+
+/// The LQG design on the design-order model, the one on the small model,
+/// and the weights both use.
+#[derive(Serialize)]
+struct Design {
+    #[serde(flatten)]
+    design_order: DesignEntry,
+    /// Absent when the small order is the design order.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    small_order: Option<DesignEntry>,
+    qu: f64,
+    noise_var: f64,
+    process_var: f64,
+}
+
+/// One LQG regulator's margins (null: infinite, nothing to cross) and file.
+#[derive(Clone, Serialize)]
+struct DesignEntry {
+    gain_margin_db: Option<f64>,
+    upper_gain_margin_db: Option<f64>,
+    lower_gain_margin_db: Option<f64>,
+    phase_margin_deg: Option<f64>,
+    phase_margin_hz: Option<f64>,
+    closed_loop_spectral_radius: f64,
+    stability_margin_b: f64,
+    controller_file: String,
+}
+
 /// Stage 5.
 pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
-    let mut out = serde_json::Map::new();
+    let (mut design_order, mut small_order) = (None, None);
     let mut md = String::new();
     let mut files = Vec::new();
     let opt = lqg_options(ch);
@@ -246,18 +310,17 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
         pdesign::controller_file(d, &opt, format!("model-{n}.h5"), &model)
             .write(dir.join(&name))?;
         files.push(name.clone());
-        let fin = finite;
         let b = stability_margin(&d.plant, &d.controller)?;
-        let entry = json!({
-            "gain_margin_db": fin(m.gain_margin_db),
-            "upper_gain_margin_db": fin(m.upper_gain_margin_db),
-            "lower_gain_margin_db": fin(m.lower_gain_margin_db),
-            "phase_margin_deg": fin(m.phase_margin_deg),
-            "phase_margin_hz": m.phase_margin_hz,
-            "closed_loop_spectral_radius": radius,
-            "stability_margin_b": b,
-            "controller_file": name,
-        });
+        let entry = DesignEntry {
+            gain_margin_db: finite(m.gain_margin_db),
+            upper_gain_margin_db: finite(m.upper_gain_margin_db),
+            lower_gain_margin_db: finite(m.lower_gain_margin_db),
+            phase_margin_deg: finite(m.phase_margin_deg),
+            phase_margin_hz: m.phase_margin_hz,
+            closed_loop_spectral_radius: radius,
+            stability_margin_b: b,
+            controller_file: name,
+        };
         md.push_str(&format!(
             "{n}-state model: LQG with Qx = C^T C, qu = {:e}, sensor noise variance {:e} Pa^2, \
              input process noise variance {:e} V^2 -> closed-loop spectral radius {radius:.6}, \
@@ -274,39 +337,50 @@ pub(crate) fn design(ch: &Chain, dir: &Path) -> Result<StageResult> {
             b,
         ));
         if n == ch.s.orders[1] {
-            for (k, v) in entry.as_object().expect("object") {
-                out.insert(k.clone(), v.clone());
-            }
-            let f = log_freqs(5.0, 0.5 * ch.fs() * 0.999, 600);
-            let mut mags = Vec::new();
-            let mut phases = Vec::new();
-            for (label, g) in ["C (regulator)", "P (plant model)", "CP (loop gain)"]
-                .into_iter()
-                .zip(bode_data(d, &f)?)
-            {
-                let (m, p) = bode_curves(label, &f, &g);
-                mags.push(m);
-                phases.push(p);
-            }
-            bode(
-                &dir.join("lqg_bode.png"),
-                &format!("Fig. 12: LQG regulator C, plant P and loop gain CP ({n} states)"),
-                "f (Hz)",
-                &mags,
-                &phases,
-            )?;
+            design_order = Some(entry);
+            lqg_bode_png(ch, dir, n, d)?;
             files.push("lqg_bode.png".into());
         } else {
-            out.insert("small_order".into(), entry);
+            small_order = Some(entry);
         }
     }
-    out.insert("qu".into(), json!(opt.qu));
-    out.insert("noise_var".into(), json!(opt.noise_var));
-    out.insert("process_var".into(), json!(opt.process_var));
+    let summary = serde_json::to_value(DesignSummary {
+        design: Design {
+            design_order: design_order.context("no design at the design order")?,
+            small_order,
+            qu: opt.qu,
+            noise_var: opt.noise_var,
+            process_var: opt.process_var,
+        },
+    })?;
     md.push_str(&format!("Files: {}", files.join(", ")));
     Ok(StageResult {
-        summary: json!({"design": out}),
+        summary,
         markdown: md,
         files,
     })
+}
+
+/// Fig. 12: the `n`-state design's regulator, plant and loop gain, to
+/// `lqg_bode.png`.
+fn lqg_bode_png(ch: &Chain, dir: &Path, n: usize, d: &cavity_control::lqg::Lqg) -> Result<()> {
+    let f = log_freqs(5.0, 0.5 * ch.fs() * 0.999, 600);
+    let mut mags = Vec::new();
+    let mut phases = Vec::new();
+    for (label, g) in ["C (regulator)", "P (plant model)", "CP (loop gain)"]
+        .into_iter()
+        .zip(bode_data(d, &f)?)
+    {
+        let (m, p) = bode_curves(label, &f, &g);
+        mags.push(m);
+        phases.push(p);
+    }
+    bode(
+        &dir.join("lqg_bode.png"),
+        &format!("Fig. 12: LQG regulator C, plant P and loop gain CP ({n} states)"),
+        "f (Hz)",
+        &mags,
+        &phases,
+    )?;
+    Ok(())
 }

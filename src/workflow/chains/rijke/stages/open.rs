@@ -12,8 +12,27 @@ use cavity_control::controllers::{Forcing, ForcingSpec};
 use cavity_control::linearity;
 use cavity_control::spectral;
 use cavity_solver::rijke::{RijkePlant, linear_modes};
-use serde_json::json;
+use serde::Serialize;
 use std::path::Path;
+
+/// Stage 1's summary: `open_loop`.
+#[derive(Serialize)]
+struct OpenLoopSummary {
+    open_loop: OpenLoop,
+}
+
+/// The limit cycle at the design length and the linearization's first mode.
+#[derive(Serialize)]
+struct OpenLoop {
+    length_mm: f64,
+    /// From the zero crossings.
+    frequency_hz: f64,
+    peak_frequencies_hz: Vec<f64>,
+    levels_db: Vec<f64>,
+    rms_pa: f64,
+    linear_frequency_hz: f64,
+    linear_growth_rate_per_s: f64,
+}
 
 /// Stage 1.
 pub(crate) fn limit_cycle(ch: &Chain, dir: &Path) -> Result<StageResult> {
@@ -35,15 +54,17 @@ pub(crate) fn limit_cycle(ch: &Chain, dir: &Path) -> Result<StageResult> {
     limit_cycle_plots(ch, dir, &whole, &sp)?;
     let f_zc = zero_crossing_hz(lc, ch.dt());
     let rms_lc = rms(lc);
-    let summary = json!({"open_loop": {
-        "length_mm": ch.design_mm(),
-        "frequency_hz": f_zc,
-        "peak_frequencies_hz": peaks.iter().map(|p| p.freq).collect::<Vec<_>>(),
-        "levels_db": peaks.iter().map(|p| spectral::to_db(p.value)).collect::<Vec<_>>(),
-        "rms_pa": rms_lc,
-        "linear_frequency_hz": m1.frequency_hz(),
-        "linear_growth_rate_per_s": m1.growth_rate(),
-    }});
+    let summary = serde_json::to_value(OpenLoopSummary {
+        open_loop: OpenLoop {
+            length_mm: ch.design_mm(),
+            frequency_hz: f_zc,
+            peak_frequencies_hz: peaks.iter().map(|p| p.freq).collect(),
+            levels_db: peaks.iter().map(|p| spectral::to_db(p.value)).collect(),
+            rms_pa: rms_lc,
+            linear_frequency_hz: m1.frequency_hz(),
+            linear_growth_rate_per_s: m1.growth_rate(),
+        },
+    })?;
     let md = format!(
         "At {} mm the tube grows from {} Pa at {:.2} /s (linearization: {:.2} Hz) to a limit \
          cycle of {rms_lc:.1} Pa rms at {f_zc:.2} Hz (zero crossings over {} s after {} s). \
@@ -118,6 +139,25 @@ fn zero_crossing_hz(lc: &[f64], dt: f64) -> f64 {
     }
 }
 
+/// Stage 2's summary: `stabilization`.
+#[derive(Serialize)]
+struct StabilizationSummary {
+    stabilization: Stabilization,
+}
+
+/// The phase-shift controller and how its switch-on ended.
+#[derive(Serialize)]
+struct Stabilization {
+    controller: &'static str,
+    gain_v_per_pa: f64,
+    delay_samples: f64,
+    delay_ms: f64,
+    stable: bool,
+    rms_reduction_db: f64,
+    time_to_noise: Option<f64>,
+    max_voltage: f64,
+}
+
 /// Stage 2.
 pub(crate) fn phase_shift(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let mut p = ch.settled(ch.design_mm())?;
@@ -146,16 +186,18 @@ pub(crate) fn phase_shift(ch: &Chain, dir: &Path) -> Result<StageResult> {
             ch.design_mm()
         );
     }
-    let summary = json!({"stabilization": {
-        "controller": "phase shift: uf = gain y(t - delay), u = -uf",
-        "gain_v_per_pa": ch.s.ps_gain_v_per_pa,
-        "delay_samples": ch.s.ps_delay_samples,
-        "delay_ms": ch.s.ps_delay_samples * ch.dt() * 1e3,
-        "stable": o.stable,
-        "rms_reduction_db": o.rms_reduction_db,
-        "time_to_noise": o.time_to_noise,
-        "max_voltage": o.max_voltage,
-    }});
+    let summary = serde_json::to_value(StabilizationSummary {
+        stabilization: Stabilization {
+            controller: "phase shift: uf = gain y(t - delay), u = -uf",
+            gain_v_per_pa: ch.s.ps_gain_v_per_pa,
+            delay_samples: ch.s.ps_delay_samples,
+            delay_ms: ch.s.ps_delay_samples * ch.dt() * 1e3,
+            stable: o.stable,
+            rms_reduction_db: o.rms_reduction_db,
+            time_to_noise: o.time_to_noise,
+            max_voltage: o.max_voltage,
+        },
+    })?;
     let md = format!(
         "uf = {} V/Pa x y(t - {} samples = {:.2} ms), switched on at {} s: {:.1} Pa rms -> {:.3} \
          Pa rms ({:.1} dB), noise level after {}, peak demanded voltage {:.2} V.\n\nFiles: phase_shift.h5, \
@@ -175,6 +217,44 @@ pub(crate) fn phase_shift(ch: &Chain, dir: &Path) -> Result<StageResult> {
         markdown: md,
         files: vec!["phase_shift.h5".into(), "phase_shift.png".into()],
     })
+}
+
+/// One forcing std tried by the linearity check, and its errors.
+#[derive(Debug, Serialize)]
+struct LinearityTry {
+    additivity_err: f64,
+    homogeneity_err: f64,
+    std_v: f64,
+}
+
+/// `linearity.json`: the forcing std the check settled on and every try.
+/// Fields in the alphabetical order the file has always had.
+#[derive(Serialize)]
+struct LinearityFile<'a> {
+    std_v: f64,
+    tried: &'a [LinearityTry],
+}
+
+/// Stage 3's summary: `identification.linearity`.
+#[derive(Serialize)]
+struct LinearitySummary<'a> {
+    identification: LinearityEntry<'a>,
+}
+
+#[derive(Serialize)]
+struct LinearityEntry<'a> {
+    linearity: Linearity<'a>,
+}
+
+/// The check at the forcing std it settled on.
+#[derive(Serialize)]
+struct Linearity<'a> {
+    additivity_err: f64,
+    homogeneity_err: f64,
+    forcing_std_v: f64,
+    scale: f64,
+    tolerance: f64,
+    tried: &'a [LinearityTry],
 }
 
 /// Stage 3.
@@ -212,7 +292,11 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
         let scaled = ch.white(a * std, 11, ch.s.lin_s)?;
         let (y1, y2, y12, ya) = (forced(w1)?, forced(w2)?, forced(sum)?, forced(scaled)?);
         let l = linearity::check(&y1, &y2, &y12, &ya, a)?;
-        tried.push(json!({"std_v": std, "additivity_err": l.additivity_err, "homogeneity_err": l.homogeneity_err}));
+        tried.push(LinearityTry {
+            std_v: std,
+            additivity_err: l.additivity_err,
+            homogeneity_err: l.homogeneity_err,
+        });
         if l.additivity_err.max(l.homogeneity_err) < ch.s.lin_tol || tried.len() >= 6 {
             break (l, std);
         }
@@ -224,16 +308,23 @@ pub(crate) fn linearity(ch: &Chain, dir: &Path) -> Result<StageResult> {
     }
     std::fs::write(
         dir.join("linearity.json"),
-        serde_json::to_string_pretty(&json!({"std_v": std, "tried": tried}))?,
+        serde_json::to_string_pretty(&LinearityFile {
+            std_v: std,
+            tried: &tried,
+        })?,
     )?;
-    let summary = json!({"identification": {"linearity": {
-        "additivity_err": lin.additivity_err,
-        "homogeneity_err": lin.homogeneity_err,
-        "forcing_std_v": std,
-        "scale": a,
-        "tolerance": ch.s.lin_tol,
-        "tried": tried,
-    }}});
+    let summary = serde_json::to_value(LinearitySummary {
+        identification: LinearityEntry {
+            linearity: Linearity {
+                additivity_err: lin.additivity_err,
+                homogeneity_err: lin.homogeneity_err,
+                forcing_std_v: std,
+                scale: a,
+                tolerance: ch.s.lin_tol,
+                tried: &tried,
+            },
+        },
+    })?;
     let md = format!(
         "White-noise forcing uw (std {std} V) of the phase-shift-stabilized tube, from one \
          stabilized state with the same noise seeds, responses y(u) - y(0) over {} s: \

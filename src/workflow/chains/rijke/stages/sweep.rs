@@ -14,7 +14,7 @@ use cavity_control::controllers::{Forcing, LtiController, PhaseShift};
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
 use rayon::prelude::*;
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -32,11 +32,11 @@ pub(crate) fn length_sweep(ch: &Chain, dir: &Path) -> Result<StageResult> {
             .collect::<Vec<Result<SweepPoint>>>()
             .into_iter()
             .collect::<Result<_>>()?;
-    let rows: Vec<Value> = points.iter().map(sweep_row).collect();
+    let rows: Vec<SweepRow> = points.iter().map(sweep_row).collect();
     let md = sweep_markdown(ch, &points);
     sweep_plot(ch, dir, &points)?;
     Ok(StageResult {
-        summary: json!({"length_sweep": rows}),
+        summary: serde_json::to_value(SweepSummary { length_sweep: rows })?,
         markdown: md,
         files: vec!["length_sweep.png".into()],
     })
@@ -59,19 +59,40 @@ fn sweep_point(ch: &Chain, k8: &StateSpace, k2: &StateSpace, l: f64) -> Result<S
     Ok((l, o8, o2, ops, olong))
 }
 
-fn sweep_row((l, o8, o2, ops, olong): &SweepPoint) -> Value {
-    json!({
-        "length_mm": l,
-        "lqg_stable": o8.stable,
-        "phase_shift_stable": ops.stable,
-        "lqg_small_order_stable": o2.stable,
-        "lqg_rms_reduction_db": o8.rms_reduction_db,
-        "lqg_small_order_rms_reduction_db": o2.rms_reduction_db,
-        "phase_shift_rms_reduction_db": ops.rms_reduction_db,
-        "phase_shift_long_delay_stable": olong.stable,
-        "phase_shift_long_delay_rms_reduction_db": olong.rms_reduction_db,
-        "lqg_time_to_noise": o8.time_to_noise,
-    })
+/// Stage 8's summary (stage 9 adds a `nu_gap` column to `length_sweep`).
+#[derive(Serialize)]
+struct SweepSummary {
+    length_sweep: Vec<SweepRow>,
+}
+
+/// The four regulators at one sweep length.
+#[derive(Serialize)]
+struct SweepRow {
+    length_mm: f64,
+    lqg_stable: bool,
+    phase_shift_stable: bool,
+    lqg_small_order_stable: bool,
+    lqg_rms_reduction_db: f64,
+    lqg_small_order_rms_reduction_db: f64,
+    phase_shift_rms_reduction_db: f64,
+    phase_shift_long_delay_stable: bool,
+    phase_shift_long_delay_rms_reduction_db: f64,
+    lqg_time_to_noise: Option<f64>,
+}
+
+fn sweep_row((l, o8, o2, ops, olong): &SweepPoint) -> SweepRow {
+    SweepRow {
+        length_mm: *l,
+        lqg_stable: o8.stable,
+        phase_shift_stable: ops.stable,
+        lqg_small_order_stable: o2.stable,
+        lqg_rms_reduction_db: o8.rms_reduction_db,
+        lqg_small_order_rms_reduction_db: o2.rms_reduction_db,
+        phase_shift_rms_reduction_db: ops.rms_reduction_db,
+        phase_shift_long_delay_stable: olong.stable,
+        phase_shift_long_delay_rms_reduction_db: olong.rms_reduction_db,
+        lqg_time_to_noise: o8.time_to_noise,
+    }
 }
 
 /// The sweep's table and, per regulator, the lengths it stabilizes.
@@ -193,6 +214,28 @@ pub(crate) fn identify_at(
     Ok(model)
 }
 
+/// Stage 9's summary: a `nu_gap` column for the tables of stages 6-8, and
+/// the per-length detail.
+#[derive(Serialize)]
+struct NuGapSummary {
+    closed_loop: Vec<GapCell>,
+    length_sweep: Vec<GapCell>,
+    nu_gap: NuGapEntry,
+}
+
+/// A length's nu-gap to the reference (None: not identified).
+#[derive(Serialize)]
+struct GapCell {
+    length_mm: f64,
+    nu_gap: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct NuGapEntry {
+    stability_margin_b: Option<f64>,
+    by_length_mm: BTreeMap<String, LengthGap>,
+}
+
 /// Stage 9.
 pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let n = ch.s.orders[1];
@@ -220,15 +263,15 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
     let reference = same_way.clone().unwrap_or_else(|| design_model.clone());
     let (gaps, detail) = gap_detail(ch, &models, &reference, &design_model)?;
     let gap_at = |l: f64| gaps.get(&format!("{l:.0}")).copied();
-    let closed: Vec<Value> = three_lengths(ch)
-        .iter()
-        .map(|&l| json!({"length_mm": l, "nu_gap": gap_at(l)}))
-        .collect();
-    let sweep: Vec<Value> =
-        ch.s.sweep_mm
-            .iter()
-            .map(|&l| json!({"length_mm": l, "nu_gap": gap_at(l)}))
-            .collect();
+    let column = |ls: &[f64]| -> Vec<GapCell> {
+        ls.iter()
+            .map(|&l| GapCell {
+                length_mm: l,
+                nu_gap: gap_at(l),
+            })
+            .collect()
+    };
+    let (closed, sweep) = (column(&three_lengths(ch)), column(&ch.s.sweep_mm));
     let md = nugap_markdown(ch, std, same_way.is_some(), b, &gaps, &detail);
     let xs: Vec<f64> = ch.s.nugap_mm.clone();
     let ys: Vec<f64> = xs.iter().map(|&l| gap_at(l).unwrap_or(f64::NAN)).collect();
@@ -250,7 +293,14 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
         &curves,
     )?;
     Ok(StageResult {
-        summary: json!({"closed_loop": closed, "length_sweep": sweep, "nu_gap": {"stability_margin_b": b, "by_length_mm": detail}}),
+        summary: serde_json::to_value(NuGapSummary {
+            closed_loop: closed,
+            length_sweep: sweep,
+            nu_gap: NuGapEntry {
+                stability_margin_b: b,
+                by_length_mm: detail,
+            },
+        })?,
         markdown: md,
         files: vec!["nu_gap.png".into()],
     })
@@ -262,7 +312,7 @@ pub(crate) fn nu_gap(ch: &Chain, dir: &Path) -> Result<StageResult> {
 type GapDetail = (BTreeMap<String, f64>, BTreeMap<String, LengthGap>);
 
 /// One length's model against the reference and the design model.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Serialize)]
 struct LengthGap {
     nu_gap: f64,
     max_chordal: f64,
