@@ -18,6 +18,7 @@ use crate::sampling::{self, AxisCheck, Sampling};
 use ndarray::{Array1, Array2};
 use std::path::Path;
 
+mod assemble;
 mod read_csv;
 mod read_h5;
 

@@ -6,7 +6,7 @@ use crate::daq;
 use crate::error::{ControlError, Result};
 use crate::record_meta::RecordMeta;
 use crate::sampling::{self, Sampling};
-use ndarray::{Array1, Array2};
+use ndarray::Array2;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -72,22 +72,7 @@ impl TimeSeries {
         });
         let axis = sampling::resolve_axis(time, None, n, smp, resolution, None)
             .map_err(|e| ControlError::file(path, e))?;
-        let mut meta = RecordMeta::default();
-        if axis.unit.is_some() {
-            meta.dataset_units.insert("time".into(), "s".into());
-        }
-        let ts = TimeSeries {
-            dt: axis.dt,
-            time: Array1::from(axis.time),
-            y,
-            u,
-            uw,
-            uf,
-            meta,
-        };
-        ts.validate_with(&axis.check)
-            .map_err(|e| ControlError::file(path, e.to_string()))?;
-        Ok(ts)
+        TimeSeries::on_axis(path, axis, y, u, uw, uf, RecordMeta::default())
     }
 }
 

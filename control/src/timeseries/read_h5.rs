@@ -7,7 +7,7 @@ use crate::error::{ControlError, Result};
 use crate::h5io::{self, H5Reader};
 use crate::record_meta::RecordMeta;
 use crate::sampling::{self, ResolvedAxis, Sampling};
-use ndarray::{Array1, Array2, ArrayD, Axis, Ix1, Ix2};
+use ndarray::{Array2, ArrayD, Axis, Ix1, Ix2};
 use std::path::Path;
 
 /// The datasets `--columns` picked for each of the loop signals, as
@@ -44,21 +44,7 @@ impl TimeSeries {
         let u = loop_input(path, &r, cols, u, &uw, &uf)?;
         let mut meta = RecordMeta::read(&r)?;
         signal_units(&r, cols, time_name, &mut meta);
-        if axis.unit.is_some() {
-            meta.dataset_units.insert("time".into(), "s".into());
-        }
-        let ts = TimeSeries {
-            dt: axis.dt,
-            time: Array1::from(axis.time.clone()),
-            y,
-            u,
-            uw,
-            uf,
-            meta,
-        };
-        ts.validate_with(&axis.check)
-            .map_err(|e| ControlError::file(path, e.to_string()))?;
-        Ok(ts)
+        TimeSeries::on_axis(path, axis, y, u, uw, uf, meta)
     }
 }
 
