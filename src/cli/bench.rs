@@ -110,9 +110,10 @@ fn solver(args: &Args) -> Result<()> {
         .ok()
         .and_then(|l| l.split_whitespace().next().map(str::to_string))
         .unwrap_or_default();
-    let mut triads = serde_json::Map::new();
+    // By thread count as text (a JSON key).
+    let mut triads = std::collections::BTreeMap::new();
     for &t in &threads {
-        triads.insert(t.to_string(), serde_json::json!(triad_gb_s(t)?));
+        triads.insert(t.to_string(), triad_gb_s(t)?);
     }
     if !args.json {
         println!("CPU {cpu}; kernels: {isa}; load average {load} at the start");
@@ -131,26 +132,24 @@ fn solver(args: &Args) -> Result<()> {
     let mut runs = Vec::new();
     for g in &grids {
         for t in &threads {
-            let triad = triads[&t.to_string()].as_f64().unwrap_or(f64::NAN);
+            let triad = triads[&t.to_string()];
             runs.push(solver_configuration(args, &exe, g, *t, triad)?);
         }
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "cpu": cpu,
-                "isa": isa,
-                "load_average_1min": load,
-                "repeats": args.repeats,
-                "triad_gb_s": triads,
-                "traffic_model": format!(
-                    "{} doubles per point streamed per RK stage",
-                    cavity_solver::solver::STREAMED_PER_POINT_STAGE
-                ),
-                "runs": runs,
-            })
-        );
+        let report = SolverJson {
+            cpu,
+            isa,
+            load_average_1min: load,
+            repeats: args.repeats,
+            runs,
+            traffic_model: format!(
+                "{} doubles per point streamed per RK stage",
+                cavity_solver::solver::STREAMED_PER_POINT_STAGE
+            ),
+            triad_gb_s: triads,
+        };
+        println!("{}", crate::cli::report_json(&report)?);
     } else {
         println!(
             "ns/pt/stage: min and median of {} runs; fraction: the kernel's streamed bandwidth \
@@ -162,6 +161,59 @@ fn solver(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// `cavity bench solver --json`.
+#[derive(serde::Serialize)]
+struct SolverJson {
+    cpu: String,
+    isa: &'static str,
+    load_average_1min: String,
+    repeats: usize,
+    runs: Vec<SolverRun>,
+    traffic_model: String,
+    /// By thread count.
+    triad_gb_s: std::collections::BTreeMap<String, f64>,
+}
+
+/// One grid on one thread count, over the repeats.
+#[derive(serde::Serialize)]
+struct SolverRun {
+    fraction_of_triad: f64,
+    grid: String,
+    /// The least of the repeats.
+    ns_per_point_stage: f64,
+    ns_per_point_stage_all: Vec<f64>,
+    ns_per_point_stage_median: f64,
+    peak_rss_mib: f64,
+    /// As the child printed it.
+    points: serde_json::Value,
+    streamed_gb_s: f64,
+    threads: usize,
+    triad_gb_s: f64,
+}
+
+/// What a `--child` measures, read back by the parent.
+#[derive(serde::Serialize)]
+struct ChildJson<'a> {
+    grid: &'a str,
+    ns_per_point_stage: f64,
+    peak_rss_mib: f64,
+    points: usize,
+    threads: usize,
+}
+
+/// `cavity bench control --json`.
+#[derive(serde::Serialize)]
+struct ControlJson {
+    runs: Vec<ControlTiming>,
+}
+
+/// A control kernel's name and wall time.
+#[derive(serde::Serialize)]
+struct ControlTiming {
+    name: String,
+    seconds: f64,
+}
+
 /// `--child`: one configuration measured in this process, its JSON printed.
 fn solver_child(args: &Args, grids: &[String], threads: &[usize]) -> Result<()> {
     let [grid] = grids else {
@@ -171,13 +223,13 @@ fn solver_child(args: &Args, grids: &[String], threads: &[usize]) -> Result<()> 
         bail!("--child takes one thread count");
     };
     let r = cavity_solver::solver::bench(&grid_case(grid)?, *t, 2, args.seconds)?;
-    let v = serde_json::json!({
-        "grid": grid,
-        "points": r.points,
-        "threads": t,
-        "ns_per_point_stage": r.ns_per_point_stage,
-        "peak_rss_mib": peak_rss_mib()?,
-    });
+    let v = crate::cli::report_json(&ChildJson {
+        grid,
+        ns_per_point_stage: r.ns_per_point_stage,
+        peak_rss_mib: peak_rss_mib()?,
+        points: r.points,
+        threads: *t,
+    })?;
     println!("{v}");
     Ok(())
 }
@@ -190,7 +242,7 @@ fn solver_configuration(
     g: &str,
     t: usize,
     triad: f64,
-) -> Result<serde_json::Value> {
+) -> Result<SolverRun> {
     let mut ns = Vec::new();
     let mut rss: f64 = 0.0;
     let mut points = serde_json::Value::Null;
@@ -235,18 +287,18 @@ fn solver_configuration(
             rss
         );
     }
-    Ok(serde_json::json!({
-        "grid": g,
-        "points": points,
-        "threads": t,
-        "ns_per_point_stage": min,
-        "ns_per_point_stage_median": median,
-        "ns_per_point_stage_all": ns,
-        "streamed_gb_s": streamed,
-        "triad_gb_s": triad,
-        "fraction_of_triad": streamed / triad,
-        "peak_rss_mib": rss,
-    }))
+    Ok(SolverRun {
+        fraction_of_triad: streamed / triad,
+        grid: g.to_string(),
+        ns_per_point_stage: min,
+        ns_per_point_stage_all: ns,
+        ns_per_point_stage_median: median,
+        peak_rss_mib: rss,
+        points,
+        streamed_gb_s: streamed,
+        threads: t,
+        triad_gb_s: triad,
+    })
 }
 
 /// The CPU's model name (/proc/cpuinfo), or "unknown".
@@ -376,11 +428,14 @@ fn control(json: bool) -> Result<()> {
     runs.push(ocid_run()?);
     runs.push(dare_run()?);
     if json {
-        let v: Vec<_> = runs
+        let runs = runs
             .iter()
-            .map(|(n, s, _)| serde_json::json!({"name": n, "seconds": s}))
+            .map(|(name, seconds, _)| ControlTiming {
+                name: name.clone(),
+                seconds: *seconds,
+            })
             .collect();
-        println!("{}", serde_json::json!({ "runs": v }));
+        println!("{}", crate::cli::report_json(&ControlJson { runs })?);
     } else {
         for (n, s, note) in &runs {
             println!("{n:<28} {s:>9.4} s   ({note})");

@@ -115,16 +115,38 @@ fn cavity_facts(args: &Args, cf: &CaseFile, case: &Case) -> Result<CavityFacts> 
     })
 }
 
+/// `cavity check --json` on a cavity case.
+#[derive(serde::Serialize)]
+struct CavityJson<'a> {
+    case: String,
+    derived: &'a cavity_solver::derived::Derived,
+    grid: GridJson,
+    leading_edge_distance: f64,
+    memory_estimate_mib: f64,
+    plate_length_at_inflow: f64,
+    samples: u64,
+}
+
+/// The blocks' points: the upper block's (nx, ny) and the cavity's, if any.
+#[derive(serde::Serialize)]
+struct GridJson {
+    cavity: Option<(usize, usize)>,
+    upper: [usize; 2],
+}
+
 fn print_cavity_json(args: &Args, case: &Case, f: &CavityFacts) -> Result<()> {
-    let v = serde_json::json!({
-        "case": args.case.display().to_string(),
-        "derived": f.d,
-        "grid": {"upper": [f.nx, case.grid.ny_upper], "cavity": f.cavity_block},
-        "leading_edge_distance": f.x_le,
-        "plate_length_at_inflow": f.plate_at_inflow,
-        "samples": f.samples,
-        "memory_estimate_mib": f.memory_mib,
-    });
+    let v = crate::cli::report_json(&CavityJson {
+        case: args.case.display().to_string(),
+        derived: &f.d,
+        grid: GridJson {
+            cavity: f.cavity_block,
+            upper: [f.nx, case.grid.ny_upper],
+        },
+        leading_edge_distance: f.x_le,
+        memory_estimate_mib: f.memory_mib,
+        plate_length_at_inflow: f.plate_at_inflow,
+        samples: f.samples,
+    })?;
     println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(())
 }
@@ -198,6 +220,30 @@ fn print_cavity_table(args: &Args, case: &Case, f: &CavityFacts) {
     }
 }
 
+/// `cavity check --json` on a Rijke-tube case.
+#[derive(serde::Serialize)]
+struct RijkeJson {
+    case: String,
+    derived: RijkeDerived,
+    plant: &'static str,
+}
+
+#[derive(serde::Serialize)]
+struct RijkeDerived {
+    closed_loop: bool,
+    /// The strongest growth first.
+    modes: Vec<ModeJson>,
+    sample_dt_s: f64,
+    samples: usize,
+}
+
+/// A linear mode of the tube.
+#[derive(serde::Serialize)]
+struct ModeJson {
+    freq_hz: f64,
+    growth_per_s: f64,
+}
+
 /// A Rijke-tube case: the case and its `[control]` loop as `cavity run`
 /// builds them (controller files opened and checked against the tube).
 fn check_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
@@ -216,16 +262,22 @@ fn check_rijke(args: &Args, cf: &CaseFile, case: &RijkeCase) -> Result<()> {
     // The strongest growth first: the modes that make the tube sing.
     modes.sort_by(|a, b| b.s.re.total_cmp(&a.s.re));
     if args.json {
-        let v = serde_json::json!({
-            "case": args.case.display().to_string(),
-            "plant": "rijke",
-            "derived": {
-                "sample_dt_s": plant.sample_dt(),
-                "samples": samples,
-                "closed_loop": !case.control.is_empty(),
-                "modes": modes.iter().map(|m| serde_json::json!({"freq_hz": m.frequency_hz(), "growth_per_s": m.s.re})).collect::<Vec<_>>(),
+        let v = crate::cli::report_json(&RijkeJson {
+            case: args.case.display().to_string(),
+            derived: RijkeDerived {
+                closed_loop: !case.control.is_empty(),
+                modes: modes
+                    .iter()
+                    .map(|m| ModeJson {
+                        freq_hz: m.frequency_hz(),
+                        growth_per_s: m.s.re,
+                    })
+                    .collect(),
+                sample_dt_s: plant.sample_dt(),
+                samples,
             },
-        });
+            plant: "rijke",
+        })?;
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let line = |k: &str, v: String| println!("  {k:<34} {v}");

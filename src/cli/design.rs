@@ -6,13 +6,14 @@
 //! H-infinity loop-shaping regulator, with the nu-gap to further models.
 
 use anyhow::{Context, Result, bail};
-use cavity::workflow::pipelines::design::{self as pdesign, finite};
+use cavity::workflow::pipelines::design as pdesign;
 use cavity_control::StateSpace;
 use cavity_control::controller_io::{self, ControllerFile};
 use cavity_control::lqg::{Actuator, LqgOptions};
 use cavity_control::model_io::ModelFile;
-use serde_json::json;
 use std::path::{Path, PathBuf};
+
+mod report;
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug, clap::ValueEnum)]
 pub enum Method {
@@ -232,36 +233,8 @@ fn lqg_options(args: &Args) -> Result<LqgOptions> {
 }
 
 fn print_lqg_json(args: &Args, opt: &LqgOptions, d: &pdesign::Designed, out: &Path) -> Result<()> {
-    let (lqg, pm, radius) = (&d.lqg, d.margins.as_ref(), d.radius);
-    let residual = lqg.control_residual.max(lqg.filter_residual);
-    let obj = json!({
-        "model": args.model.display().to_string(),
-        "dt": lqg.plant.dt,
-        "plant_states": lqg.plant.n_states(),
-        "controller_states": lqg.controller.n_states(),
-        "qu": opt.qu,
-        "noise_var": opt.noise_var,
-        "process_var": opt.process_var,
-        "qx_output": opt.qx_output,
-        "actuator": opt.actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
-        "closed_loop_poles": d.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
-        "closed_loop_spectral_radius": radius,
-        "closed_loop_stable": radius < 1.0,
-        "open_loop_unstable_poles": lqg.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
-        "gain_margin_db": pm.map(|m| finite(m.gain_margin_db)),
-        "upper_gain_margin_db": pm.map(|m| finite(m.upper_gain_margin_db)),
-        "lower_gain_margin_db": pm.map(|m| finite(m.lower_gain_margin_db)),
-        "phase_margin_deg": pm.map(|m| finite(m.phase_margin_deg)),
-        "phase_margin_freq": pm.and_then(|m| m.phase_margin_hz),
-        "gain_crossover_freqs": pm.map(|m| m.gain_crossover_hz.clone()),
-        "phase_crossover_freqs": pm.map(|m| m.phase_crossover_hz.clone()),
-        "riccati_residual": residual,
-        "control_riccati_residual": lqg.control_residual,
-        "filter_riccati_residual": lqg.filter_residual,
-        "out": out.display().to_string(),
-        "wrote": crate::cli::written(out, args.png.as_ref()),
-    });
-    println!("{}", serde_json::to_string_pretty(&obj)?);
+    let report = crate::cli::report_json(&report::LqgJson::new(args, opt, d, out)?)?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }
 
@@ -441,59 +414,6 @@ struct LoopShapingReport<'a> {
 }
 
 impl LoopShapingReport<'_> {
-    fn json(&self) -> Result<serde_json::Value> {
-        let (r, ls) = (self.r, &self.r.ls);
-        let m = r.margins.as_ref();
-        let gaps: Vec<_> = r
-            .others
-            .iter()
-            .map(|o| {
-                let g = &o.gap;
-                json!({
-                    "closed_loop_spectral_radius": o.radius,
-                    "model": o.name,
-                    "nu_gap": g.value,
-                    "max_chordal": g.max_chordal,
-                    "at_freq": g.at_hz,
-                    "winding_condition": g.winding_condition,
-                    "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-                    "within_margin": g.value < ls.b,
-                })
-            })
-            .collect();
-        Ok(json!({
-            "model": self.args.model.display().to_string(),
-            "method": "loop_shaping",
-            "dt": ls.plant.dt,
-            "plant_states": ls.plant.n_states(),
-            "controller_states": ls.controller.n_states(),
-            "weight": self.weight_text,
-            "weight_states": ls.weight.n_states(),
-            "gamma_factor": self.gamma_factor,
-            "gamma_min": ls.gamma_min,
-            "gamma": ls.gamma,
-            "b_max": ls.b_max(),
-            "b": ls.b,
-            "b_unshaped": ls.b_unshaped,
-            "actuator": self.actuator.map(|a| json!({"wn": a.wn, "zeta": a.zeta, "k": a.k})),
-            "closed_loop_poles": r.closed_loop_poles.iter().map(|p| [p.re, p.im]).collect::<Vec<_>>(),
-            "closed_loop_spectral_radius": r.radius,
-            "closed_loop_stable": r.radius < 1.0,
-            "open_loop_unstable_poles": ls.plant.poles()?.iter().filter(|p| p.norm() > 1.0).count(),
-            "gain_margin_db": m.map(|m| finite(m.gain_margin_db)),
-            "upper_gain_margin_db": m.map(|m| finite(m.upper_gain_margin_db)),
-            "lower_gain_margin_db": m.map(|m| finite(m.lower_gain_margin_db)),
-            "phase_margin_deg": m.map(|m| finite(m.phase_margin_deg)),
-            "phase_margin_freq": m.and_then(|m| m.phase_margin_hz),
-            "nu_gaps": gaps,
-            "largest_nu_gap": if r.others.is_empty() { serde_json::Value::Null } else { json!(r.largest_gap()) },
-            "forced": self.forced,
-            "riccati_residual": ls.riccati_residual,
-            "out": self.out.display().to_string(),
-            "wrote": crate::cli::written(self.out, self.args.png.as_ref()),
-        }))
-    }
-
     fn print(&self) {
         let (r, ls) = (self.r, &self.r.ls);
         println!(
@@ -619,7 +539,8 @@ fn run_loop_shaping(args: Args) -> Result<()> {
         out,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report.json()?)?);
+        let v = crate::cli::report_json(&report.json()?)?;
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         report.print();
     }

@@ -102,7 +102,7 @@ pub fn run(args: Args) -> Result<()> {
     id.write(out)?;
     let wrote = crate::cli::written(out, args.png.as_ref());
     if args.json {
-        println!("{}", report_json(&id, &poles, out, &wrote));
+        println!("{}", report_json(&id, &poles, out, &wrote)?);
     } else {
         print_report(&id, &poles, &wrote);
     }
@@ -110,28 +110,50 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The `--json` report.
+#[derive(serde::Serialize)]
+struct IdentifyJson<'a> {
+    controller_markov: Option<Vec<f64>>,
+    dt: f64,
+    hankel_singular_values: Vec<f64>,
+    hinf_bound: f64,
+    method: &'static str,
+    n_markov: usize,
+    observer_order: usize,
+    order: usize,
+    out: String,
+    /// Discrete-time, (re, im).
+    poles: Vec<[f64; 2]>,
+    relative_residual: f64,
+    route: &'static str,
+    y_mean: Option<&'a [f64]>,
+    wrote: &'a [String],
+}
+
 fn report_json(
     id: &Identified,
     poles: &[num_complex::Complex64],
     out: &std::path::Path,
     wrote: &[String],
-) -> serde_json::Value {
+) -> Result<serde_json::Value> {
     let res = &id.model;
-    serde_json::json!({
-        "method": id.route.method(),
-        "route": id.route.name(),
-        "order": res.sys.n_states(),
-        "dt": id.dt,
-        "n_markov": id.n_markov,
-        "observer_order": id.observer_order,
-        "hankel_singular_values": res.hankel_singular_values.to_vec(),
-        "poles": poles.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>(),
-        "hinf_bound": res.hinf_bound,
-        "relative_residual": id.relative_residual,
-        "controller_markov": id.controller_markov.as_ref().map(|c| c.iter().copied().collect::<Vec<f64>>()),
-        "y_mean": id.meta.y_mean,
-        "out": out.display().to_string(),
-        "wrote": wrote,
+    crate::cli::report_json(&IdentifyJson {
+        controller_markov: id
+            .controller_markov
+            .as_ref()
+            .map(|c| c.iter().copied().collect()),
+        dt: id.dt,
+        hankel_singular_values: res.hankel_singular_values.to_vec(),
+        hinf_bound: res.hinf_bound,
+        method: id.route.method(),
+        n_markov: id.n_markov,
+        observer_order: id.observer_order,
+        order: res.sys.n_states(),
+        out: out.display().to_string(),
+        poles: poles.iter().map(|z| [z.re, z.im]).collect(),
+        relative_residual: id.relative_residual,
+        route: id.route.name(),
+        y_mean: id.meta.y_mean.as_deref(),
+        wrote,
     })
 }
 

@@ -27,6 +27,14 @@ pub fn default_out(input: &std::path::Path, what: &str) -> std::path::PathBuf {
     std::path::PathBuf::from(format!("{}-{what}.h5", stem(input, "out")))
 }
 
+/// A report as JSON, through `serde_json::Value`: its keys are sorted
+/// (serde_json without `preserve_order`), so they stay in the alphabetical
+/// order the reports have always had, whatever the field order of the
+/// report's types and of the library types it holds.
+pub fn report_json(report: &impl serde::Serialize) -> anyhow::Result<serde_json::Value> {
+    Ok(serde_json::to_value(report)?)
+}
+
 /// The files a subcommand wrote, for `wrote PATH` lines and `--json`'s
 /// `wrote`: its output and its plot, if any.
 pub fn written(out: &std::path::Path, png: Option<&std::path::PathBuf>) -> Vec<String> {

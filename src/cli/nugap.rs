@@ -8,7 +8,6 @@ use anyhow::{Context, Result};
 use cavity_control::StateSpace;
 use cavity_control::model_io::ModelFile;
 use cavity_control::nugap;
-use serde_json::json;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -121,22 +120,36 @@ fn write_curve(
     Ok(wrote)
 }
 
+/// `cavity nugap --json`.
+#[derive(serde::Serialize)]
+struct NuGapJson<'a> {
+    a: String,
+    at_freq: f64,
+    b: String,
+    max_chordal: f64,
+    nu_gap: f64,
+    /// Of A and of B.
+    poles_on_circle: [usize; 2],
+    unstable_poles: [usize; 2],
+    winding_condition: bool,
+    winding_number: i64,
+    wrote: &'a [String],
+}
+
 fn print_json(args: &Args, g: &nugap::NuGap, wrote: &[String]) -> Result<()> {
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&json!({
-            "a": args.a.display().to_string(),
-            "b": args.b.display().to_string(),
-            "nu_gap": g.value,
-            "max_chordal": g.max_chordal,
-            "at_freq": g.at_hz,
-            "winding_condition": g.winding_condition,
-            "winding_number": g.winding_number,
-            "unstable_poles": [g.unstable_poles_p1, g.unstable_poles_p2],
-            "poles_on_circle": [g.circle_poles_p1, g.circle_poles_p2],
-            "wrote": wrote,
-        }))?
-    );
+    let v = crate::cli::report_json(&NuGapJson {
+        a: args.a.display().to_string(),
+        at_freq: g.at_hz,
+        b: args.b.display().to_string(),
+        max_chordal: g.max_chordal,
+        nu_gap: g.value,
+        poles_on_circle: [g.circle_poles_p1, g.circle_poles_p2],
+        unstable_poles: [g.unstable_poles_p1, g.unstable_poles_p2],
+        winding_condition: g.winding_condition,
+        winding_number: g.winding_number,
+        wrote,
+    })?;
+    println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(())
 }
 

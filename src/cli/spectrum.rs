@@ -234,6 +234,37 @@ fn analyse(args: &Args, sig: &Analysed, dt: f64, name: &str) -> Result<Analysis>
     })
 }
 
+/// `cavity spectrum --json`.
+#[derive(serde::Serialize)]
+struct SpectrumJson<'a> {
+    dt: f64,
+    file: &'a str,
+    freq_resolution: f64,
+    freq_unit: &'static str,
+    l_over_d: Option<f64>,
+    mach: Option<f64>,
+    mean: f64,
+    peaks: Vec<PeakJson>,
+    record_end: f64,
+    rms: f64,
+    samples: usize,
+    segment_len: usize,
+    segments: usize,
+    skip: f64,
+    strouhal_resolution: Option<f64>,
+    t_limit_cycle: Option<f64>,
+}
+
+/// A spectral peak: its interpolated frequency and its bin's.
+#[derive(serde::Serialize)]
+struct PeakJson {
+    freq: f64,
+    freq_bin: f64,
+    level_db: f64,
+    psd: f64,
+    strouhal: Option<f64>,
+}
+
 fn print_json(
     ts: &TimeSeries,
     name: &str,
@@ -242,30 +273,35 @@ fn print_json(
     a: &Analysis,
     st: &dyn Fn(f64) -> Option<f64>,
 ) -> Result<()> {
-    let v = serde_json::json!({
-        "file": name,
-        "mach": scale.map(|s| s.0),
-        "l_over_d": scale.map(|s| s.1),
-        "dt": ts.dt,
-        "skip": sig.skip,
-        "t_limit_cycle": sig.t_lc,
-        "record_end": sig.end,
-        "samples": sig.x.len(),
-        "segment_len": a.segment_len,
-        "segments": a.segments,
-        "freq_unit": if scale.is_some() { "a_inf/D" } else { "Hz" },
-        "freq_resolution": a.df,
-        "strouhal_resolution": st(a.df),
-        "mean": a.mean,
-        "rms": a.rms,
-        "peaks": a.peaks.iter().zip(&a.fpk).map(|(p, f)| serde_json::json!({
-            "freq": f,
-            "freq_bin": p.freq,
-            "strouhal": st(*f),
-            "psd": p.value,
-            "level_db": to_db(p.value),
-        })).collect::<Vec<_>>(),
-    });
+    let v = crate::cli::report_json(&SpectrumJson {
+        dt: ts.dt,
+        file: name,
+        freq_resolution: a.df,
+        freq_unit: if scale.is_some() { "a_inf/D" } else { "Hz" },
+        l_over_d: scale.map(|s| s.1),
+        mach: scale.map(|s| s.0),
+        mean: a.mean,
+        peaks: a
+            .peaks
+            .iter()
+            .zip(&a.fpk)
+            .map(|(p, &f)| PeakJson {
+                freq: f,
+                freq_bin: p.freq,
+                level_db: to_db(p.value),
+                psd: p.value,
+                strouhal: st(f),
+            })
+            .collect(),
+        record_end: sig.end,
+        rms: a.rms,
+        samples: sig.x.len(),
+        segment_len: a.segment_len,
+        segments: a.segments,
+        skip: sig.skip,
+        strouhal_resolution: st(a.df),
+        t_limit_cycle: sig.t_lc,
+    })?;
     println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(())
 }

@@ -70,14 +70,18 @@ pub fn run(args: Args) -> Result<()> {
         r.bode(p)?;
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "estimator": r.kind, "frequencies": r.f, "model_mag_db": r.mm,
-                "model_phase_deg": r.mp, "estimate_mag_db": r.em, "estimate_phase_deg": r.ep,
-                "coherence": r.coh, "figures": fig, "time_domain": td,
-            })
-        );
+        let report = ValidateJson {
+            coherence: &r.coh,
+            estimate_mag_db: &r.em,
+            estimate_phase_deg: &r.ep,
+            estimator: r.kind,
+            figures: fig.as_ref(),
+            frequencies: &r.f,
+            model_mag_db: &r.mm,
+            model_phase_deg: &r.mp,
+            time_domain: &td,
+        };
+        println!("{}", crate::cli::report_json(&report)?);
     } else {
         let good: Vec<usize> = (0..r.f.len()).filter(|&i| r.coh[i] > 0.5).collect();
         let rms = (good
@@ -237,6 +241,63 @@ impl Response {
     }
 }
 
+/// `cavity validate --json`.
+#[derive(serde::Serialize)]
+struct ValidateJson<'a> {
+    coherence: &'a [f64],
+    estimate_mag_db: &'a [f64],
+    estimate_phase_deg: &'a [f64],
+    estimator: &'static str,
+    /// The Fig. 5 figures, with `--resolution`.
+    figures: Option<&'a serde_json::Value>,
+    frequencies: &'a [f64],
+    model_mag_db: &'a [f64],
+    model_phase_deg: &'a [f64],
+    time_domain: &'a TimeDomain,
+}
+
+/// The time-domain figures (fits in percent, NRMSE).
+#[derive(serde::Serialize)]
+struct TimeDomain {
+    /// The scale of the poles' frequencies.
+    freq_scale: f64,
+    horizon: usize,
+    horizon_fit_pct: f64,
+    noise_ratio: f64,
+    one_step_fit_pct: f64,
+    poles: Vec<PoleJson>,
+    /// None: the model is unstable.
+    simulation_fit_pct: Option<f64>,
+    whiteness: WhitenessJson,
+}
+
+/// The residuals' correlation tests.
+#[derive(serde::Serialize)]
+struct WhitenessJson {
+    auto_outside: usize,
+    autocorrelation: Vec<f64>,
+    bound_99: f64,
+    cross_correlation: Vec<f64>,
+    cross_outside: usize,
+    cross_q: f64,
+    cross_q_limit_99: f64,
+    lags: usize,
+    ljung_box_q: f64,
+    ljung_box_q_limit_99: f64,
+    white: bool,
+    white_and_uncorrelated_with_u: bool,
+}
+
+/// A pole of the pair table: z as (re, im).
+#[derive(serde::Serialize)]
+struct PoleJson {
+    damping: f64,
+    freq: f64,
+    growth_rate: f64,
+    magnitude: f64,
+    z: [f64; 2],
+}
+
 /// The time-domain figures of `validation`: NRMSE fits of the model's
 /// Kalman predictor (one step, `--horizon` steps, and the simulation when
 /// the model is stable), the residual correlation test and the pole table.
@@ -244,7 +305,7 @@ fn time_domain(
     sys: &cavity_control::StateSpace,
     ts: &cavity_control::TimeSeries,
     args: &Args,
-) -> Result<serde_json::Value> {
+) -> Result<TimeDomain> {
     use cavity_control::validation::{pole_table, predictive_fit, whiteness};
     let u = ts.u.column(0).to_vec();
     let y = ts.y.column(0).to_vec();
@@ -255,74 +316,84 @@ fn time_domain(
     let y: Vec<f64> = y.iter().map(|v| v - ym).collect();
     let f = predictive_fit(sys, &u, &y, args.horizon).context("time-domain fit")?;
     let w = whiteness(&f.residuals, &u[u.len() - f.residuals.len()..], args.lags)?;
-    let poles: Vec<_> = pole_table(sys)?
+    let poles = pole_table(sys)?
         .iter()
-        .map(|p| {
-            serde_json::json!({"z": [p.z.re, p.z.im], "magnitude": p.magnitude,
-                "freq": p.freq * args.scale, "damping": p.damping, "growth_rate": p.growth_rate})
+        .map(|p| PoleJson {
+            damping: p.damping,
+            freq: p.freq * args.scale,
+            growth_rate: p.growth_rate,
+            magnitude: p.magnitude,
+            z: [p.z.re, p.z.im],
         })
         .collect();
-    Ok(serde_json::json!({
-        "noise_ratio": f.ratio,
-        "one_step_fit_pct": f.one_step_fit,
-        "horizon": f.horizon_fit.0,
-        "horizon_fit_pct": f.horizon_fit.1,
-        "simulation_fit_pct": f.simulation_fit,
-        "whiteness": {
-            "lags": w.lags, "bound_99": w.bound,
-            "autocorrelation": w.autocorrelation, "cross_correlation": w.cross_correlation,
-            "auto_outside": w.auto_outside, "cross_outside": w.cross_outside,
-            "ljung_box_q": w.auto_q, "ljung_box_q_limit_99": w.auto_q_limit,
-            "cross_q": w.cross_q, "cross_q_limit_99": w.cross_q_limit,
-            "white": w.auto_white(), "white_and_uncorrelated_with_u": w.passes(),
+    let (white, passes) = (w.auto_white(), w.passes());
+    Ok(TimeDomain {
+        freq_scale: args.scale,
+        horizon: f.horizon_fit.0,
+        horizon_fit_pct: f.horizon_fit.1,
+        noise_ratio: f.ratio,
+        one_step_fit_pct: f.one_step_fit,
+        poles,
+        simulation_fit_pct: f.simulation_fit,
+        whiteness: WhitenessJson {
+            auto_outside: w.auto_outside,
+            autocorrelation: w.autocorrelation,
+            bound_99: w.bound,
+            cross_correlation: w.cross_correlation,
+            cross_outside: w.cross_outside,
+            cross_q: w.cross_q,
+            cross_q_limit_99: w.cross_q_limit,
+            lags: w.lags,
+            ljung_box_q: w.auto_q,
+            ljung_box_q_limit_99: w.auto_q_limit,
+            white,
+            white_and_uncorrelated_with_u: passes,
         },
-        "poles": poles,
-        "freq_scale": args.scale,
-    }))
+    })
 }
 
-fn print_time_domain(td: &serde_json::Value, scale: f64) {
-    let pct = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.1}%"));
+fn print_time_domain(td: &TimeDomain, scale: f64) {
+    // As the JSON has them: a non-finite figure is null there, "-" here.
+    let pct = |x: f64| match x.is_finite() {
+        true => format!("{x:.1}%"),
+        false => "-".into(),
+    };
+    let num = |x: f64| if x.is_finite() { x } else { f64::NAN };
     println!(
         "time-domain fit (NRMSE, Kalman predictor of noise ratio {:.3e}): one step {}, {} steps \
          ahead {}, simulation {}",
-        td["noise_ratio"].as_f64().unwrap_or(f64::NAN),
-        pct(&td["one_step_fit_pct"]),
-        td["horizon"],
-        pct(&td["horizon_fit_pct"]),
-        if td["simulation_fit_pct"].is_null() {
-            "- (the model is unstable)".to_string()
-        } else {
-            pct(&td["simulation_fit_pct"])
+        num(td.noise_ratio),
+        pct(td.one_step_fit_pct),
+        td.horizon,
+        pct(td.horizon_fit_pct),
+        match td.simulation_fit_pct.filter(|x| x.is_finite()) {
+            None => "- (the model is unstable)".to_string(),
+            Some(x) => pct(x),
         }
     );
-    let w = &td["whiteness"];
+    let w = &td.whiteness;
     println!(
         "residuals: Ljung-Box Q = {:.1} (99% limit {:.1}, {}), {} of {} lags outside +-{:.4}; \
          cross-correlation with u: {:.1} (limit {:.1}), {} lags outside",
-        w["ljung_box_q"].as_f64().unwrap_or(f64::NAN),
-        w["ljung_box_q_limit_99"].as_f64().unwrap_or(f64::NAN),
-        if w["white"] == true {
-            "white"
-        } else {
-            "not white"
-        },
-        w["auto_outside"],
-        w["lags"],
-        w["bound_99"].as_f64().unwrap_or(f64::NAN),
-        w["cross_q"].as_f64().unwrap_or(f64::NAN),
-        w["cross_q_limit_99"].as_f64().unwrap_or(f64::NAN),
-        w["cross_outside"],
+        num(w.ljung_box_q),
+        num(w.ljung_box_q_limit_99),
+        if w.white { "white" } else { "not white" },
+        w.auto_outside,
+        w.lags,
+        num(w.bound_99),
+        num(w.cross_q),
+        num(w.cross_q_limit_99),
+        w.cross_outside,
     );
     let axis = if scale == 1.0 { "freq" } else { "freq x scale" };
     println!("poles (one per pair): |z|, {axis}, damping ratio, growth rate per time unit");
-    for p in td["poles"].as_array().into_iter().flatten() {
+    for p in &td.poles {
         println!(
             "  {:.6}  {:.4}  {:+.4}  {:+.4e}",
-            p["magnitude"].as_f64().unwrap_or(f64::NAN),
-            p["freq"].as_f64().unwrap_or(f64::NAN),
-            p["damping"].as_f64().unwrap_or(f64::NAN),
-            p["growth_rate"].as_f64().unwrap_or(f64::NAN)
+            num(p.magnitude),
+            num(p.freq),
+            num(p.damping),
+            num(p.growth_rate)
         );
     }
 }

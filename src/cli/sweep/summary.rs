@@ -252,16 +252,28 @@ impl Row {
     }
 }
 
+/// DIR/summary.json.
+#[derive(serde::Serialize)]
+struct SummaryJson<'a> {
+    case: String,
+    /// The swept case key.
+    key: &'a str,
+    points: &'a [Row],
+    program: String,
+    sensor: &'static str,
+    steps: Option<u64>,
+}
+
 /// Rewrites DIR/summary.json and DIR/summary.md, each atomically.
 pub fn write(plan: &Plan, rows: &[Row], steps: Option<u64>) -> Result<()> {
-    let v = serde_json::json!({
-        "case": plan.base.display().to_string(),
-        "key": plan.key,
-        "steps": steps,
-        "program": format!("cavity {}", env!("CARGO_PKG_VERSION")),
-        "sensor": "probe 0",
-        "points": rows,
-    });
+    let v = crate::cli::report_json(&SummaryJson {
+        case: plan.base.display().to_string(),
+        key: &plan.key,
+        points: rows,
+        program: format!("cavity {}", env!("CARGO_PKG_VERSION")),
+        sensor: "probe 0",
+        steps,
+    })?;
     h5io::write_bytes_atomic(
         &plan.out.join("summary.json"),
         serde_json::to_string_pretty(&v)?.as_bytes(),
