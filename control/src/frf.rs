@@ -381,6 +381,14 @@ mod tests {
         }
     }
 
+    fn fit6(data: &FrfData) -> FrfFit {
+        let opt = FrfOptions {
+            order: Order::Fixed(6),
+            block_rows: None,
+        };
+        fit(data, &opt).unwrap()
+    }
+
     fn sorted_poles(sys: &StateSpace) -> Vec<Complex64> {
         let mut p = sys.poles().unwrap();
         p.sort_by(|x, y| (x.im, x.re).partial_cmp(&(y.im, y.re)).unwrap());
@@ -404,14 +412,7 @@ mod tests {
             .map(|i| 0.1 * (500f64).powf(i as f64 / 199.0))
             .collect();
         let data = frf_of(&truth, &freqs);
-        let fit = fit(
-            &data,
-            &FrfOptions {
-                order: Order::Fixed(6),
-                block_rows: None,
-            },
-        )
-        .unwrap();
+        let fit = fit6(&data);
         let err = max_pole_error(&fit.sys, &truth);
         // Measured: 2.2e-15 (fit error 2.2e-13, seventh singular value
         // 1.5e-13 of the sixth); the target is 1e-6.
@@ -454,14 +455,7 @@ mod tests {
             .map(|i| 50.0 * ((i * 37) % 151) as f64 / 151.0)
             .collect();
         let data = frf_of(&truth, &freqs);
-        let fit = fit(
-            &data,
-            &FrfOptions {
-                order: Order::Fixed(6),
-                block_rows: None,
-            },
-        )
-        .unwrap();
+        let fit = fit6(&data);
         assert!(max_pole_error(&fit.sys, &truth) < 1e-6);
         assert_eq!(fit.sys.n_outputs(), 2);
     }
@@ -478,14 +472,7 @@ mod tests {
             }
         }
         let freqs: Vec<f64> = (1..=300).map(|i| 50.0 * i as f64 / 300.0).collect();
-        let fit = fit(
-            &frf_of(&truth, &freqs),
-            &FrfOptions {
-                order: Order::Fixed(6),
-                block_rows: None,
-            },
-        )
-        .unwrap();
+        let fit = fit6(&frf_of(&truth, &freqs));
         assert!(max_pole_error(&fit.sys, &truth) < 1e-6);
         assert!(fit.sys.spectral_radius().unwrap() > 1.0);
     }
@@ -507,14 +494,7 @@ mod tests {
                 *v *= Complex64::new(1.0, 0.0) + e;
             }
         }
-        let f = fit(
-            &data,
-            &FrfOptions {
-                order: Order::Fixed(6),
-                block_rows: None,
-            },
-        )
-        .unwrap();
+        let f = fit6(&data);
         let band: Vec<f64> = (1..=100).map(|i| 20.0 * i as f64 / 100.0).collect();
         let (mag, phase) = fig5(&f.sys, &truth, &band);
         let n = 8000;

@@ -15,7 +15,7 @@ use super::open::{LinForcing, LinearityCheck, linearity_runs};
 use super::results::{PilotRegulator, keyed, nothing, sorted_pretty};
 use crate::plot::bode;
 use crate::workflow::chains::StageResult;
-use crate::workflow::pipelines::design::{self as pdesign, bode_data, stability_margin};
+use crate::workflow::pipelines::design::{self as pdesign, bode_data, finite, stability_margin};
 use crate::workflow::pipelines::response::{bode_curves, log_freqs};
 use anyhow::Result;
 use cavity_control::h5io::float_text;
@@ -246,11 +246,6 @@ struct ActuatorSummary {
     omega: f64,
     zeta: f64,
     gain: f64,
-}
-
-/// `x` where it is finite (a margin with nothing to cross is infinite).
-fn finite(x: f64) -> Option<f64> {
-    x.is_finite().then_some(x)
 }
 
 /// Fig. 6 (lqg_bode.png): the regulator C, the plant LP and the loop gain.
