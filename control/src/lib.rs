@@ -17,6 +17,7 @@ pub mod error;
 pub mod export;
 pub mod filters;
 pub mod frf;
+pub mod frf_io;
 pub mod growth;
 pub mod h5io;
 pub mod input_design;
