@@ -11,7 +11,11 @@ use std::path::PathBuf;
 pub struct Args {
     /// Input-output record (.h5 or .csv). OCID (closed loop) when it has a
     /// uf that is not all zero (a feedback acted); OKID of y on u otherwise.
-    pub data: PathBuf,
+    /// Not with --frf.
+    #[arg(required_unless_present = "frf")]
+    pub data: Option<PathBuf>,
+    #[command(flatten)]
+    pub frf: crate::cli::identify_frf::FrfArgs,
     #[command(flatten)]
     pub columns: crate::cli::ColumnsArg,
     /// Model order n.
@@ -56,6 +60,13 @@ pub struct Args {
     pub memory: crate::cli::MemoryArg,
 }
 
+impl Args {
+    /// DATA (given unless --frf is: clap requires it then).
+    fn record(&self) -> &std::path::Path {
+        self.data.as_deref().unwrap_or(std::path::Path::new(""))
+    }
+}
+
 /// The identification the arguments ask for.
 fn spec(args: &Args) -> Result<IdentifySpec> {
     let order = match (args.order, args.energy) {
@@ -71,16 +82,27 @@ fn spec(args: &Args) -> Result<IdentifySpec> {
         skip: args.skip.unwrap_or(0.0),
         outputs: (!args.outputs.is_empty()).then(|| args.outputs.clone()),
         budget: Some(args.memory.budget()),
-        ..IdentifySpec::new(order, args.data.display().to_string())
+        ..IdentifySpec::new(order, args.record().display().to_string())
     })
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if let Some(file) = &args.frf.frf {
+        return crate::cli::identify_frf::run(crate::cli::identify_frf::FrfRequest {
+            file,
+            frf: &args.frf,
+            order: args.order,
+            energy: args.energy,
+            out: args.out.clone(),
+            png: args.png.clone(),
+            json: args.json,
+        });
+    }
     let spec = spec(&args)?;
     let ts = args
         .columns
-        .read(&args.data)
-        .with_context(|| format!("cannot read the record {}", args.data.display()))?;
+        .read(args.record())
+        .with_context(|| format!("cannot read the record {}", args.record().display()))?;
     let id = identify(&ts, &spec)?;
     let res = &id.model;
     let poles = res.sys.poles().context("model poles")?;
@@ -98,7 +120,7 @@ pub fn run(args: Args) -> Result<()> {
     let out = &args
         .out
         .clone()
-        .unwrap_or_else(|| crate::cli::default_out(&args.data, "model"));
+        .unwrap_or_else(|| crate::cli::default_out(args.record(), "model"));
     id.write(out)?;
     let wrote = crate::cli::written(out, args.png.as_ref());
     if args.json {

@@ -5,6 +5,7 @@ pub mod check;
 pub mod design;
 pub mod export;
 pub mod identify;
+pub mod identify_frf;
 pub mod nugap;
 pub mod reproduce;
 pub mod run;
