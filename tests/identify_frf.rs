@@ -125,8 +125,12 @@ fn noise_free_re_im_and_mag_db_files_give_the_poles_to_1e_6() {
         let out = dir.path().join(format!("m-{polar}.h5"));
         let j = identify_frf(&file, &out, &["--dt", "0.01", "--order", "6"]);
         let err = max_pole_error(json_poles(&j), truth_poles.clone());
-        // Measured: 5.9e-15 (re/im) and 4.3e-14 (mag_db/phase_deg, the
-        // polar form's rounding); the target is 1e-6.
+        eprintln!(
+            "polar {polar}: pole error {err:.3e}, fit error {}",
+            j["relative_error"]
+        );
+        // Measured: 1.2e-15 (re/im) and 9.3e-16 (mag_db/phase_deg), fit
+        // errors 1.8e-13 and 5.8e-14; the target is 1e-6.
         assert!(err < 1e-6, "polar {polar}: pole error {err:.3e}");
         assert_eq!(j["order"], 6);
         assert_eq!(j["weighted"], false);
@@ -261,23 +265,40 @@ fn noisy_frf_against_the_truth_and_the_time_domain_route() {
     assert!(ok, "{err}");
     let fm = ModelFile::read(&frf_model).unwrap().sys;
     let tm = ModelFile::read(&time_model).unwrap().sys;
+    // The same FRF without its coherence column: an unweighted fit.
+    let plain = dir.path().join("plain.csv");
+    write_csv(&plain, &f, &g, false, None);
+    let plain_model = dir.path().join("plain.h5");
+    identify_frf(&plain, &plain_model, &["--dt", "0.01", "--order", "6"]);
+    let pm = ModelFile::read(&plain_model).unwrap().sys;
     let band: Vec<f64> = (1..=200).map(|i| 45.0 * i as f64 / 200.0).collect();
     let (mag, phase) = fig5(&fm, &sys, &band);
+    let (pmag, pphase) = fig5(&pm, &sys, &band);
     let (tmag, tphase) = fig5(&tm, &sys, &band);
     let pole_err = max_pole_error(fm.poles().unwrap(), sys.poles().unwrap());
     eprintln!(
-        "FRF route {mag:.5} / {phase:.4} deg, poles {pole_err:.3e}; time route {tmag:.5} / \
-         {tphase:.4} deg"
+        "FRF route {mag:.5} / {phase:.4} deg, poles {pole_err:.3e}; unweighted {pmag:.5} / \
+         {pphase:.4} deg; time route {tmag:.5} / {tphase:.4} deg"
     );
-    // Measured: see the bounds' comment.
+    // Measured (these seeds): the FRF route 0.00061 / 0.062 deg against the
+    // truth, poles within 6.2e-4; unweighted 0.0022 / 0.110 deg; the time
+    // route on the 40 dB record 0.00029 / 0.023 deg, so the FRF route is
+    // 2.1x / 2.7x the time route's error (its 400 points of 1-3% noise
+    // carry less information than 8,000 samples at 1% noise). Bounds: 2x
+    // the measures, and the time route's factor at 4.
     assert!(
-        mag < 0.01 && phase < 0.5,
-        "FRF route {mag:.4} / {phase:.3} deg"
+        mag < 0.0012 && phase < 0.12,
+        "FRF route {mag:.5} / {phase:.4} deg"
     );
-    assert!(pole_err < 2e-3, "pole error {pole_err:.3e}");
+    assert!(pole_err < 1.2e-3, "pole error {pole_err:.3e}");
     assert!(
-        mag < 5.0 * tmag.max(1e-3) && phase < 5.0 * tphase.max(0.05),
-        "FRF route {mag:.4} / {phase:.3} deg against the time route {tmag:.4} / {tphase:.3} deg"
+        mag < 0.5 * pmag && phase < pphase,
+        "the coherence weights do not help: {mag:.5} / {phase:.4} deg against {pmag:.5} / \
+         {pphase:.4} deg unweighted"
+    );
+    assert!(
+        mag < 4.0 * tmag && phase < 4.0 * tphase,
+        "FRF route {mag:.5} / {phase:.4} deg against the time route {tmag:.5} / {tphase:.4} deg"
     );
     // The two models are one plant to the nu-gap, and design takes the
     // FRF model as it takes identify's.
@@ -289,7 +310,9 @@ fn noisy_frf_against_the_truth_and_the_time_domain_route() {
     ]);
     assert!(ok, "{err}");
     let gap: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    eprintln!("nu-gap {}", gap["nu_gap"]);
+    // Measured: 0.0029.
+    let gap = gap["nu_gap"].as_f64().unwrap();
+    assert!(gap < 0.01, "nu-gap {gap:.4}");
     let ctrl = dir.path().join("c.h5");
     let (ok, _, err) = run(&[
         "design",

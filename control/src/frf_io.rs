@@ -34,23 +34,43 @@ use std::path::Path;
 /// gamma^2 = 0.5 in the squared residual.
 pub const COHERENCE_CAP: f64 = 1.0 - 1e-4;
 
-/// The fit's weight at a frequency of magnitude-squared coherence `c`:
-/// sqrt(c / (1 - c)), c capped at [`COHERENCE_CAP`].
-///
-/// Why: an H1 estimate averaged over n_d segments has the relative
-/// standard error sqrt((1 - c) / (2 n_d c)) (Bendat & Piersol, Random
-/// Data, the random error of a frequency-response magnitude estimate).
-/// [`crate::frf::fit`] multiplies each frequency's residual by its weight,
-/// so its squared residual by the weight squared, c / (1 - c): the inverse
-/// of that variance, which is the least-squares weight of a maximum-
-/// likelihood fit (n_d is common to all frequencies and drops out). The
-/// weight leaves out the 1 / |G| of the absolute error on purpose: it
-/// would turn the fit into a relative one in which the low-gain bands,
-/// where the noise floor is, count as much as the resonances a controller
-/// acts on.
+/// The smallest |G| the weights divide by, relative to the largest |G| of
+/// the data (60 dB below the peak): near a zero of G the H1 error model
+/// (an error proportional to |G|) no longer holds, and 1 / |G| would let
+/// one point dominate the fit.
+pub const GAIN_FLOOR: f64 = 1e-3;
+
+/// The coherence factor of a frequency's weight, sqrt(c / (1 - c)) for
+/// the magnitude-squared coherence `c` capped at [`COHERENCE_CAP`]: see
+/// [`coherence_weights`].
 pub fn coherence_weight(c: f64) -> f64 {
     let c = c.min(COHERENCE_CAP);
     (c / (1.0 - c)).sqrt()
+}
+
+/// The fit's weights from a coherence per frequency: w_k =
+/// sqrt(c_k / (1 - c_k)) / |G_k| (|G_k| the Frobenius norm of the
+/// response, at least [`GAIN_FLOOR`] times the largest).
+///
+/// Why: an H1 estimate averaged over n_d segments has the random error
+/// |G| sqrt((1 - c) / (2 n_d c)) (Bendat & Piersol, Random Data, the
+/// random error of a frequency-response estimate). [`crate::frf::fit`]
+/// multiplies each frequency's residual by its weight, so its squared
+/// residual by w_k^2 = c / (1 - c) / |G|^2: the inverse of that variance,
+/// the least-squares weight of a maximum-likelihood fit (n_d is common to
+/// all frequencies and drops out). Measured on a seeded 6-state system
+/// with 1-3% noise (tests/identify_frf.rs): the median magnitude error
+/// against the truth is 0.0006 with these weights, 0.0022 unweighted and
+/// 0.0022 with sqrt(c / (1 - c)) alone: the 1 / |G| is what matters,
+/// because the estimate's error grows with the gain.
+pub fn coherence_weights(c: &[f64], response: &[Array2<Complex64>]) -> Vec<f64> {
+    let gain = |g: &Array2<Complex64>| g.iter().map(|v| v.norm_sqr()).sum::<f64>().sqrt();
+    let peak = response.iter().map(gain).fold(0.0, f64::max);
+    let floor = GAIN_FLOOR * peak;
+    c.iter()
+        .zip(response)
+        .map(|(&c, g)| coherence_weight(c) / gain(g).max(floor).max(f64::MIN_POSITIVE))
+        .collect()
 }
 
 /// What one response column holds.
@@ -239,7 +259,9 @@ pub fn read(path: &Path, dt: f64) -> Result<FrfData> {
         _ => read_csv(path)?,
     };
     check_frequencies(path, &freqs, dt)?;
-    let weights = coherence.map(|c| weights_of(path, &c)).transpose()?;
+    let weights = coherence
+        .map(|c| weights_of(path, &c, &response))
+        .transpose()?;
     Ok(FrfData {
         freqs_hz: freqs,
         response,
@@ -388,7 +410,7 @@ fn check_frequencies(path: &Path, f: &[f64], dt: f64) -> Result<()> {
 }
 
 /// The fit's weights from the coherence column (each in [0, 1]).
-fn weights_of(path: &Path, c: &[f64]) -> Result<Vec<f64>> {
+fn weights_of(path: &Path, c: &[f64], response: &[Array2<Complex64>]) -> Result<Vec<f64>> {
     if let Some(k) = c.iter().position(|v| !(0.0..=1.0).contains(v)) {
         return Err(ControlError::file(
             path,
@@ -406,7 +428,7 @@ fn weights_of(path: &Path, c: &[f64]) -> Result<Vec<f64>> {
             "column 'coherence' is 0 everywhere: no frequency carries information",
         ));
     }
-    Ok(c.iter().map(|&v| coherence_weight(v)).collect())
+    Ok(coherence_weights(c, response))
 }
 
 #[cfg(test)]
