@@ -18,8 +18,9 @@ pub struct FrfArgs {
     /// CSV with a header `freq` (Hz), then `re,im` or `mag`|`mag_db` with
     /// `phase_deg`|`phase_rad` (channels `_<i>_<j>` for several), optional
     /// `coherence`; or HDF5 with datasets freq, re, im [coherence]. Needs
-    /// --dt or --fs and --order or --energy. See docs/identification-frf.md.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["data", "markov", "observer_order", "skip", "outputs", "columns"])]
+    /// --dt or --fs and --order or --energy (the fraction of the subspace
+    /// singular values then). See docs/identification-frf.md.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["data", "markov", "observer_order", "skip", "outputs", "columns", "max_memory"])]
     pub frf: Option<PathBuf>,
     /// With --frf: the sampling interval (s) of the discrete model to fit,
     /// i.e. the step of the controller that will run on it; the FRF's
