@@ -268,3 +268,35 @@ impl Report {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    #[derive(clap::Parser)]
+    struct Identify {
+        #[command(flatten)]
+        args: crate::cli::identify::Args,
+    }
+
+    /// clap checks duplicate flags only in debug builds, and the suite runs
+    /// optimized: two `--dt` in `identify` (this route's and a record
+    /// option's) would silently feed one of them. Fails when a flag is
+    /// defined twice (checked by defining `--order` twice).
+    #[test]
+    fn the_flags_of_identify_are_unique() {
+        let cmd = Identify::command();
+        let mut longs: Vec<&str> = cmd.get_arguments().filter_map(|a| a.get_long()).collect();
+        longs.sort_unstable();
+        let twice: Vec<&&str> = longs
+            .windows(2)
+            .filter(|w| w[0] == w[1])
+            .map(|w| &w[0])
+            .collect();
+        assert!(
+            twice.is_empty(),
+            "identify defines {twice:?} twice: if the record options gained --dt/--fs, the FRF \
+             route reads those and FrfArgs drops its own"
+        );
+    }
+}
