@@ -480,12 +480,11 @@ mod tests {
         }
         assert_eq!(a.response[0][[0, 0]], g);
         assert!(a.weights.is_none());
-        // coherence 0.5 weighs 1; coherence 1 is capped at 1e4 times that.
+        // Coherence 0.5 weighs 1 / |G|; coherence 1 is capped at 1e4 times
+        // that in the squared residual (|G| = 1 there).
         let w = c.weights.unwrap();
-        assert!(
-            (w[0] - 1.0).abs() < 1e-12 && (w[1] - 99.995).abs() < 1e-2,
-            "{w:?}"
-        );
+        assert!((w[0] - 1.0 / g.norm()).abs() < 1e-12, "{w:?}");
+        assert!((w[1] - 99.995).abs() < 1e-2, "{w:?}");
     }
 
     #[test]
