@@ -483,3 +483,88 @@ fn u_max_is_stored_for_both_methods_and_bad_limits_are_refused() {
         assert!(!ctrl.exists());
     }
 }
+
+/// The disk margin in `design`'s output against a brute-force evaluation
+/// of its definition on the written regulator: alpha = 2 / max over the
+/// unit circle of |(1 - L) / (1 + L)| with L = K P, on 200,001 frequencies;
+/// the gain and phase ranges (2 -+ alpha) / (2 +- alpha) and 2 atan(alpha /
+/// 2) in closed form, inside the classic margins; the text has the line.
+#[test]
+fn design_reports_the_disk_margin_of_its_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.h5");
+    let ctrl = dir.path().join("ctrl.h5");
+    write_model(&model, unstable_plant());
+    let args = [
+        "design",
+        model.to_str().unwrap(),
+        "--qu",
+        "0.1",
+        "--noise-var",
+        "0.01",
+        "--out",
+        ctrl.to_str().unwrap(),
+    ];
+    let out = cavity(&[&args[..], &["--json"]].concat());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = &j["disk_margin"];
+    let num = |k: &str| d[k].as_f64().unwrap_or_else(|| panic!("{k}: {d}"));
+    let alpha = num("alpha");
+    let plant = unstable_plant();
+    let k = ControllerFile::read(&ctrl).unwrap().controller;
+    let n = 200_001;
+    let f: Vec<f64> = (0..n)
+        .map(|i| 0.5 / plant.dt * i as f64 / (n - 1) as f64)
+        .collect();
+    let (gp, gk) = (plant.freqresp(&f).unwrap(), k.freqresp(&f).unwrap());
+    let (mut peak, mut at) = (0.0f64, 0.0);
+    for i in 0..n {
+        let l = gk[i][[0, 0]] * gp[i][[0, 0]];
+        let v = ((1.0 - l) / (1.0 + l)).norm();
+        if v > peak {
+            (peak, at) = (v, f[i]);
+        }
+    }
+    let brute = 2.0 / peak;
+    // The grid can only miss the peak, so brute >= alpha; 1e-4 of it is
+    // far inside a 200,001-point grid's step on this loop's peak.
+    assert!(
+        (alpha - brute).abs() < 1e-4 * brute,
+        "alpha {alpha} vs brute force {brute}"
+    );
+    assert!(
+        (num("critical_freq") - at).abs() < 1e-3 / plant.dt,
+        "{d} vs {at}"
+    );
+    let db = |x: f64| 20.0 * x.log10();
+    assert!((num("upper_gain_db") - db((2.0 + alpha) / (2.0 - alpha))).abs() < 1e-9);
+    assert!((num("lower_gain_db") - db((2.0 - alpha) / (2.0 + alpha))).abs() < 1e-9);
+    assert!((num("phase_deg") - 2.0 * (alpha / 2.0).atan().to_degrees()).abs() < 1e-9);
+    // The disk's ranges lie inside the classic margins.
+    let classic = |k: &str| j[k].as_f64().unwrap();
+    assert!(
+        num("upper_gain_db") <= classic("upper_gain_margin_db") + 1e-9,
+        "{j}"
+    );
+    assert!(
+        num("lower_gain_db") >= classic("lower_gain_margin_db") - 1e-9,
+        "{j}"
+    );
+    assert!(
+        num("phase_deg") <= classic("phase_margin_deg") + 1e-9,
+        "{j}"
+    );
+
+    let out = cavity(&args);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains(&format!("disk margin alpha = {alpha:.3} (balanced)")),
+        "{text}"
+    );
+}

@@ -121,6 +121,18 @@ fn tiny_chain_ocid_era_lqg_stabilizes_the_dns_and_resumes() {
     let fit = &id["fit_vs_spectral"];
     assert_eq!(fit["estimate"]["resolution"], 0.02, "{fit}");
     assert!(fit["estimate"]["segments"].as_u64().unwrap() >= 1, "{fit}");
+    // A coherence from fewer than 4 segments is biased to 1: the summary
+    // carries the caveat and summary.md prints no coherence figure.
+    let segments = fit["estimate"]["segments"].as_u64().unwrap();
+    assert_eq!(
+        fit["estimate"]["coherence_caveat"].is_string(),
+        segments < 4,
+        "{fit}"
+    );
+    if segments < 4 {
+        let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+        assert!(md.contains("n/a (< 4 segments)"), "{md}");
+    }
     for n in ["20", "12"] {
         assert!(fit[n]["median_magnitude_error"].is_number(), "{n}: {fit}");
         assert!(fit[n]["median_phase_error_deg"].is_number(), "{n}: {fit}");

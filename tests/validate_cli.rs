@@ -377,3 +377,99 @@ fn time_domain_fit_residual_test_and_pole_table() {
         "{mags:?}"
     );
 }
+
+/// A record of about one segment (1,001 samples, the default segment
+/// 1,024): its coherence is 1 by construction, so validate warns, prints
+/// no count of coherent bins, and its JSON (and the `--resolution`
+/// figures') carries the caveat; 4 or more segments carry none.
+#[test]
+fn coherence_from_fewer_than_four_segments_carries_a_caveat() {
+    let dir = tempfile::tempdir().unwrap();
+    let sys = plant(0.97);
+    let (short, long) = (dir.path().join("short.h5"), dir.path().join("long.h5"));
+    closed_loop_record(&sys, 1001).write_h5(&short).unwrap();
+    closed_loop_record(&sys, 20_000).write_h5(&long).unwrap();
+    let model = dir.path().join("m.h5");
+    write_model(&sys, &model);
+    let (m, s) = (model.to_str().unwrap(), short.to_str().unwrap());
+    let (ok, out, err) = cavity(&["validate", m, s]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning") && err.contains("1 Welch segment(s)"),
+        "{err}"
+    );
+    assert!(out.contains("too few for a coherence"), "{out}");
+    assert!(!out.contains("with coherence > 0.5"), "{out}");
+    let (ok, out, err) = cavity(&[
+        "validate",
+        m,
+        s,
+        "--json",
+        "--resolution",
+        "0.5",
+        "--band",
+        "2,25",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["segments"], 1, "{v}");
+    assert_eq!(v["segment_samples"], 1001, "{v}");
+    assert!(
+        v["coherence_caveat"]
+            .as_str()
+            .unwrap()
+            .contains("fewer than 4")
+    );
+    // 1,001 samples make 9 segments of 200 at this resolution: no caveat.
+    assert_eq!(v["figures"]["estimate"]["segments"], 9, "{v}");
+    assert!(
+        v["figures"]["estimate"].get("coherence_caveat").is_none(),
+        "{v}"
+    );
+    let (ok, out, err) = cavity(&[
+        "validate",
+        m,
+        s,
+        "--json",
+        "--resolution",
+        "0.1",
+        "--band",
+        "2,25",
+    ]);
+    assert!(ok, "{err}");
+    // Segments of 1,000 samples: one.
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["figures"]["estimate"]["segments"], 1, "{v}");
+    assert!(
+        v["figures"]["estimate"]["coherence_caveat"].is_string(),
+        "{v}"
+    );
+    let (ok, out, err) = cavity(&["validate", m, long.to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(v["segments"].as_u64().unwrap() >= 4, "{v}");
+    assert!(v["coherence_caveat"].is_null(), "{v}");
+    // Text figures rounded to 3 significant digits.
+    let (ok, out, err) = cavity(&[
+        "validate",
+        m,
+        long.to_str().unwrap(),
+        "--resolution",
+        "0.5",
+        "--band",
+        "2,25",
+    ]);
+    assert!(ok, "{err}");
+    let line = out
+        .lines()
+        .find(|l| l.contains("median coherence"))
+        .unwrap();
+    let coh: &str = line
+        .split("uw-y ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap();
+    assert!(coh.len() <= 5, "{line}");
+}

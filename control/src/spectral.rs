@@ -87,6 +87,23 @@ pub struct PeakReduction {
     pub reduction_db: f64,
 }
 
+/// Fewer Welch segments than this make a coherence that is no measure of
+/// quality: its bias for uncorrelated signals is about 1 / segments (one
+/// segment gives exactly 1; four, 0.25), so a figure from fewer is reported
+/// with a caveat, never alone.
+pub const MIN_COHERENCE_SEGMENTS: usize = 4;
+
+/// The caveat a coherence from `segments` Welch segments needs, if any.
+pub fn coherence_caveat(segments: usize) -> Option<String> {
+    (segments < MIN_COHERENCE_SEGMENTS).then(|| {
+        format!(
+            "the coherence is averaged over {segments} Welch segment(s), fewer than \
+             {MIN_COHERENCE_SEGMENTS}: it is biased towards 1 (one segment gives exactly 1) and \
+             says nothing of the model's quality; give a longer record or a shorter segment"
+        )
+    })
+}
+
 /// 10 log10(power): dB relative to unity (the paper's Figs. 9 and 15).
 pub fn to_db(power: f64) -> f64 {
     10.0 * power.log10()
@@ -186,6 +203,66 @@ pub fn find_peaks(freq: &[f64], value: &[f64], max_peaks: usize) -> Vec<Peak> {
     peaks.sort_by(|a, b| b.value.total_cmp(&a.value));
     peaks.truncate(max_peaks);
     peaks
+}
+
+/// The dip, in dB, that noise alone can put between two bins of one smooth
+/// lobe of a Welch PSD with `dof` degrees of freedom: the top bin at the
+/// upper end and the dip bin at the lower end of their 99% intervals
+/// (chi-square quantiles 0.995 and 0.005, [`chi2_quantile`]). 6.6 dB at 25
+/// degrees of freedom (13 half-overlapping segments), 15 dB at 5.8 (3
+/// segments), over 30 dB at 2 (one segment): the fewer the averages, the
+/// deeper a dip must be to part two resonances.
+pub fn noise_dip_db(dof: f64) -> f64 {
+    let lo = chi2_quantile(dof, 0.005).max(1e-300);
+    to_db(chi2_quantile(dof, 0.995) / lo).min(60.0)
+}
+
+/// One peak per resonance: the local maxima of `value` whose prominence,
+/// their level above the higher of the two lowest levels between them and
+/// a stronger maximum on either side (or the end of the spectrum), is at
+/// least `dip_db`, and that stand at least `min_height_db` above the
+/// background, the running median of the spectrum over +-1/16 of its bins
+/// (at least 16). A noisy Welch estimate puts several maxima on one
+/// resonance's lobe, separated by dips of its own scatter ([`noise_dip_db`]
+/// of the estimate's [`welch_dof`] is the dip to ask for), and scatters
+/// maxima over its skirts and floor; a resonance is separated from a
+/// stronger one by a deeper dip and stands above the floor. Strongest first,
+/// at most `max_peaks`.
+pub fn prominent_peaks(
+    freq: &[f64],
+    value: &[f64],
+    dip_db: f64,
+    min_height_db: f64,
+    max_peaks: usize,
+) -> Vec<Peak> {
+    let n = freq.len().min(value.len());
+    let db: Vec<f64> = value[..n].iter().map(|&v| to_db(v.max(1e-300))).collect();
+    let w = (n / 16).max(16);
+    let mut peaks: Vec<Peak> = find_peaks(freq, value, usize::MAX)
+        .into_iter()
+        .filter(|p| {
+            let i = p.index;
+            let base = lobe_base(&db, i, true).max(lobe_base(&db, i, false));
+            let mut near = db[i.saturating_sub(w)..(i + w + 1).min(n)].to_vec();
+            near.sort_by(f64::total_cmp);
+            db[i] - base >= dip_db && db[i] - near[near.len() / 2] >= min_height_db
+        })
+        .collect();
+    peaks.truncate(max_peaks);
+    peaks
+}
+
+/// The lowest level of `db` from bin `i` towards lower (`left`) or higher
+/// bins, up to the first bin above `db[i]` or the end: the floor of the
+/// lobe that `i` tops on that side.
+fn lobe_base(db: &[f64], i: usize, left: bool) -> f64 {
+    let side: Box<dyn Iterator<Item = &f64>> = if left {
+        Box::new(db[..i].iter().rev())
+    } else {
+        Box::new(db[i + 1..].iter())
+    };
+    side.take_while(|&&v| v <= db[i])
+        .fold(db[i], |lo, &v| lo.min(v))
 }
 
 /// Peak reduction in dB: the open-loop PSD at its strongest peak against the
@@ -469,6 +546,84 @@ pub fn psd_interval_db(dof: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three resonances (46, 126, 269 Hz, zeta 0.01 / 0.02 / 0.02, as a
+    /// lab cavity's) in seeded noise at 3 kHz: a Welch estimate of 13
+    /// segments of 8,192 has many local maxima on each lobe and its skirts;
+    /// the prominent ones are the three modes, on each of four seeds.
+    #[test]
+    fn one_peak_per_resonance() {
+        for seed in [7, 8, 9, 10] {
+            three_resonances(seed);
+        }
+    }
+
+    fn three_resonances(seed: u64) {
+        let (fs, n) = (3000.0, 60_000);
+        let dt = 1.0 / fs;
+        let e = crate::signals::white_noise(n, 1.0, None, dt, seed);
+        let mut x = vec![0.0; n];
+        for (f, zeta, amp) in [(46.0, 0.01, 1.0), (126.0, 0.02, 0.5), (269.0, 0.02, 0.4)] {
+            let w = std::f64::consts::TAU * f;
+            let r = (-zeta * w * dt).exp();
+            let th = w * (1.0f64 - zeta * zeta).sqrt() * dt;
+            let (mut y1, mut y2) = (0.0, 0.0);
+            for k in 0..n {
+                let y = 2.0 * r * th.cos() * y1 - r * r * y2 + amp * e[k];
+                x[k] += y;
+                (y2, y1) = (y1, y);
+            }
+        }
+        let opt = WelchOptions {
+            segment_len: 8192,
+            ..WelchOptions::default()
+        };
+        let s = psd(&x, dt, &opt).unwrap();
+        let raw = find_peaks(&s.freq, &s.value, usize::MAX);
+        assert!(raw.len() > 100, "{} local maxima", raw.len());
+        let dip = noise_dip_db(welch_dof(n, &opt).unwrap());
+        let p = prominent_peaks(&s.freq, &s.value, dip, 10.0, 10);
+        let mut f: Vec<f64> = p.iter().map(|p| p.freq).collect();
+        f.sort_by(f64::total_cmp);
+        eprintln!(
+            "seed {seed}: peaks {f:?} Hz, dip {dip:.2} dB, {} local maxima",
+            raw.len()
+        );
+        assert_eq!(f.len(), 3, "{f:?} (dip {dip} dB)");
+        // Each within its mode's half-power half-width zeta f (0.46, 2.5
+        // and 5.4 Hz): a noisy estimate's top bin may sit anywhere on the
+        // lobe's flat top.
+        for (got, (want, zeta)) in f.iter().zip([(46.0, 0.01), (126.0, 0.02), (269.0, 0.02)]) {
+            assert!((got - want).abs() < zeta * want, "{got} vs {want}");
+        }
+    }
+
+    /// Prominence on a hand-made spectrum: a lobe with a 2 dB notch on its
+    /// top is one peak; a second lobe behind an 8 dB dip is a peak of its
+    /// own at a 6 dB threshold, and not at 10 dB.
+    #[test]
+    fn prominence_is_against_the_lobes_surrounding_minima() {
+        let db = [
+            0.0, 0.0, 0.0, 20.0, 30.0, 28.0, 29.0, 20.0, 14.0, 22.0, 15.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0,
+        ];
+        let v: Vec<f64> = db.iter().map(|d: &f64| 10f64.powf(d / 10.0)).collect();
+        let f: Vec<f64> = (0..v.len()).map(|k| k as f64).collect();
+        let at = |dip: f64| -> Vec<usize> {
+            let mut i: Vec<usize> = prominent_peaks(&f, &v, dip, 10.0, 10)
+                .iter()
+                .map(|p| p.index)
+                .collect();
+            i.sort();
+            i
+        };
+        assert_eq!(at(6.0), vec![4, 9]);
+        assert_eq!(at(10.0), vec![4]);
+        // Every local maximum at no dip at all.
+        assert_eq!(at(0.0), vec![4, 6, 9]);
+        assert!((noise_dip_db(1.9 * 13.0) - 6.6).abs() < 0.3);
+    }
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};

@@ -257,7 +257,7 @@ fn print_lqg_table(
         } else {
             ""
         },
-        lqg.plant.dt
+        cavity_control::sampling::round_sig(lqg.plant.dt, 9)
     );
     println!("closed-loop spectral radius {:.6} (stable)", d.radius);
     println!(
@@ -298,6 +298,9 @@ fn print_lqg_margins(m: &cavity_control::margins::Margins) {
         freqs(&m.gain_crossover_hz),
         freqs(&m.phase_crossover_hz)
     );
+    if let Some(line) = disk_line(m) {
+        println!("{line}");
+    }
 }
 
 /// Bode magnitudes and phases of C, P (with actuator) and CP on a log grid
@@ -426,7 +429,7 @@ impl LoopShapingReport<'_> {
                 ""
             },
             ls.weight.n_states(),
-            ls.plant.dt
+            cavity_control::sampling::round_sig(ls.plant.dt, 9)
         );
         println!(
             "gamma_min {:.4} (b_max {:.4}), gamma {:.4} = {} gamma_min; achieved b = {:.4} \
@@ -450,6 +453,9 @@ impl LoopShapingReport<'_> {
                     .map(|f| format!(" at f = {f:.4e} (cycles per time unit of dt)"))
                     .unwrap_or_default()
             );
+            if let Some(line) = disk_line(m) {
+                println!("{line}");
+            }
         }
         for o in &r.others {
             let (n, g, rho) = (&o.name, &o.gap, o.radius);
@@ -545,4 +551,16 @@ fn run_loop_shaping(args: Args) -> Result<()> {
         report.print();
     }
     Ok(())
+}
+
+/// The disk margin's line in the text output: the gain and phase changes
+/// the loop tolerates together, beside the classic margins (one at a time).
+fn disk_line(m: &cavity_control::margins::Margins) -> Option<String> {
+    m.disk.as_ref().map(|d| {
+        format!(
+            "disk margin alpha = {:.3} (balanced): gain {:+.2} / {:+.2} dB and phase +-{:.2} deg \
+             together, critical f = {:.4e} (cycles per time unit of dt)",
+            d.alpha, d.lower_gain_db, d.upper_gain_db, d.phase_deg, d.critical_hz
+        )
+    })
 }

@@ -45,19 +45,41 @@ pub fn written(out: &std::path::Path, png: Option<&std::path::PathBuf>) -> Vec<S
         .collect()
 }
 
-/// `--columns` of `identify`, `spectrum` and `validate`.
+/// `--columns` and the sampling options of `identify`, `spectrum` and
+/// `validate`: how a lab file is read.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ColumnsArg {
     /// Which columns are which signal, for a lab file with its own names:
     /// `time=NAME,y=NAME[,NAME...],u=NAME[,...][,uw=...,uf=...]` (CSV header
     /// names or 0-based indices; HDF5 dataset names); other columns are
-    /// left out.
+    /// left out, and a column may serve one signal only.
     #[arg(long, value_name = "SPEC")]
     pub columns: Option<String>,
+    /// Sampling interval, in the record's time unit: overrides the time
+    /// column's steps (its first value stays the start) and the file's dt,
+    /// or replaces a missing time column (default: the file's dt, else the
+    /// time column's mean step).
+    #[arg(long, value_name = "DT", conflicts_with = "fs")]
+    pub dt: Option<f64>,
+    /// Sampling rate, samples per time unit (1 / --dt; default: as --dt).
+    #[arg(long, value_name = "RATE")]
+    pub fs: Option<f64>,
+    /// Unit of the record's time column and dt: s, ms or us; the record is
+    /// converted to seconds, so frequencies are in Hz (default: the time
+    /// dataset's `units` attribute if it names one of these, else the
+    /// record's own unit, taken as is).
+    #[arg(long, value_name = "UNIT", value_parser = ["s", "ms", "us"])]
+    pub time_unit: Option<String>,
+    /// Tolerance of the uniform-sampling check, as a fraction of a step:
+    /// each timestamp must lie within it of the uniform grid, plus the
+    /// rounding of its printed digits (CSV) or of float32.
+    #[arg(long, value_name = "FRACTION", default_value_t = cavity_control::sampling::DEFAULT_TOLERANCE)]
+    pub sampling_tolerance: f64,
 }
 
 impl ColumnsArg {
-    /// The record at `path`, its signals taken from `--columns` if given.
+    /// The record at `path`, its signals taken from `--columns` if given
+    /// and its time axis as the sampling options say.
     pub fn read(&self, path: &std::path::Path) -> anyhow::Result<cavity_control::TimeSeries> {
         let cols = self
             .columns
@@ -65,7 +87,36 @@ impl ColumnsArg {
             .map(cavity_control::columns::Columns::parse)
             .transpose()
             .map_err(anyhow::Error::msg)?;
-        Ok(cavity_control::TimeSeries::read_with(path, cols.as_ref())?)
+        Ok(cavity_control::TimeSeries::read_opts(
+            path,
+            cols.as_ref(),
+            &self.sampling()?,
+        )?)
+    }
+
+    /// The sampling options, checked.
+    fn sampling(&self) -> anyhow::Result<cavity_control::sampling::Sampling> {
+        use cavity_control::sampling::{Sampling, TimeUnit};
+        let dt = match (self.dt, self.fs) {
+            (Some(dt), _) if !(dt > 0.0 && dt.is_finite()) => {
+                anyhow::bail!("--dt {dt}: expected a positive sampling interval")
+            }
+            (_, Some(fs)) if !(fs > 0.0 && fs.is_finite()) => {
+                anyhow::bail!("--fs {fs}: expected a positive sampling rate")
+            }
+            (dt, fs) => dt.or(fs.map(|f| 1.0 / f)),
+        };
+        if !(self.sampling_tolerance >= 0.0 && self.sampling_tolerance < 0.5) {
+            anyhow::bail!(
+                "--sampling-tolerance {}: expected a fraction of a step in [0, 0.5)",
+                self.sampling_tolerance
+            );
+        }
+        Ok(Sampling {
+            dt,
+            time_unit: self.time_unit.as_deref().and_then(TimeUnit::parse),
+            tolerance: self.sampling_tolerance,
+        })
     }
 }
 

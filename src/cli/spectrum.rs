@@ -7,10 +7,11 @@ use cavity::workflow::case::PlantKind;
 use cavity::workflow::pipelines::record::case_number;
 pub use cavity::workflow::pipelines::spectra::Skip;
 use cavity::workflow::pipelines::spectra::{
-    self, default_segment, from_time, limit_cycle_time, welch,
+    self, default_segment, from_time, lab_segment, limit_cycle_time, welch,
 };
 use cavity::workflow::pipelines::stats::mean_rms;
 use cavity_control::TimeSeries;
+use cavity_control::sampling::round_sig;
 use cavity_control::spectral::to_db;
 use std::path::PathBuf;
 
@@ -43,13 +44,26 @@ pub struct Args {
     /// Cavity length over depth; default: from the record's case attribute.
     #[arg(long)]
     pub l_over_d: Option<f64>,
-    /// Welch segment length in samples (default: the largest power of two
-    /// giving at least 3 half-overlapping segments, at most 8192).
+    /// Welch segment length in samples (default: for a cavity or Rijke
+    /// record, the largest power of two giving at least 3 half-overlapping
+    /// segments, at most 8192 (a limit cycle is nearly periodic); for a lab
+    /// record, the largest giving at least 8, 64 to 16,384 (broadband-driven
+    /// modes need averages)).
     #[arg(long)]
     pub segment: Option<usize>,
-    /// Number of peaks to report.
+    /// Number of peaks to report (one per resonance).
     #[arg(long, default_value_t = 4)]
     pub peaks: usize,
+    /// A peak is a resonance if it stands this many dB above the background
+    /// (the spectrum's running median over +-1/16 of its bins) and is
+    /// parted from any stronger peak by a dip deeper than the estimate's
+    /// noise makes (the 99% scatter of two bins at its degrees of freedom);
+    /// lesser maxima are a lobe's or the floor's noise.
+    #[arg(long, value_name = "DB", default_value_t = 10.0)]
+    pub prominence: f64,
+    /// Logarithmic frequency axis in the --png figure.
+    #[arg(long)]
+    pub log_freq: bool,
 }
 
 pub(crate) fn parse_skip(s: &str) -> std::result::Result<Skip, String> {
@@ -72,9 +86,21 @@ pub fn run(args: Args) -> Result<()> {
             ts.n_outputs()
         );
     }
+    if !(args.prominence >= 0.0 && args.prominence.is_finite()) {
+        bail!(
+            "--prominence {}: expected a non-negative level in dB",
+            args.prominence
+        );
+    }
     let scale = strouhal_scale(&args, &ts, &name)?;
     let sig = analysed_part(&args, &ts, &name)?;
-    let a = analyse(&args, &sig, ts.dt, &name)?;
+    let a = analyse(
+        &args,
+        &sig,
+        ts.dt,
+        ts.meta.case.is_none() && scale.is_none(),
+        &name,
+    )?;
     // St = f L / U with f in a_inf/D, L in D and U = M a_inf.
     let st_per_f = scale.map(|(m, l)| l / m);
     let st = |f: f64| st_per_f.map(|k| f * k);
@@ -85,18 +111,27 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(png) = &args.png {
         let spec = &a.found.spectrum;
-        let xs: Vec<f64> = spec.freq.iter().map(|&f| st(f).unwrap_or(f)).collect();
-        let db: Vec<f64> = spec.value.iter().map(|&v| to_db(v.max(1e-300))).collect();
+        // A log axis has no room for f = 0.
+        let from = usize::from(args.log_freq);
+        let xs: Vec<f64> = spec.freq[from..]
+            .iter()
+            .map(|&f| st(f).unwrap_or(f))
+            .collect();
+        let db: Vec<f64> = spec.value[from..]
+            .iter()
+            .map(|&v| to_db(v.max(1e-300)))
+            .collect();
+        let freq_label = format!("f ({})", freq_unit(&ts));
         plot::lines(
             png,
             &format!("{} channel {}", name, args.channel),
             if scale.is_some() {
                 "St = f L / U"
             } else {
-                "f (Hz)"
+                &freq_label
             },
             "PSD (dB re 1)",
-            false,
+            args.log_freq,
             false,
             &[plot::Curve::new("Welch PSD", xs, db)],
         )?;
@@ -165,8 +200,10 @@ fn analysed_part(args: &Args, ts: &TimeSeries, name: &str) -> Result<Analysed> {
     let end = ts.time[ts.len() - 1];
     if x.len() < 32 {
         bail!(
-            "{name}: {} samples after --skip {skip}: expected at least 32 (the record ends at t = {end})",
+            "{name}: {} samples after --skip {}: expected at least 32 (the record ends at t = {})",
             x.len(),
+            round_sig(skip, 9),
+            round_sig(end, 9)
         );
     }
     Ok(Analysed {
@@ -192,21 +229,30 @@ struct Analysis {
     df: f64,
 }
 
-fn analyse(args: &Args, sig: &Analysed, dt: f64, name: &str) -> Result<Analysis> {
+/// `lab`: a record without a case or a Strouhal scale (its default segment
+/// is [`lab_segment`]).
+fn analyse(args: &Args, sig: &Analysed, dt: f64, lab: bool, name: &str) -> Result<Analysis> {
     let (x, skip) = (&sig.x, sig.skip);
     let (mean, rms) = mean_rms(x);
     if let Some(seg) = args.segment
         && seg > x.len()
     {
         bail!(
-            "{name}: --segment {seg}: only {} samples after --skip {skip}; expected a segment \
+            "{name}: --segment {seg}: only {} samples after --skip {}; expected a segment \
              no longer than the record",
-            x.len()
+            x.len(),
+            round_sig(skip, 9)
         );
     }
-    let opt = welch(args.segment.unwrap_or_else(|| default_segment(x.len())));
-    let found = spectra::peaks(x, dt, &opt, args.peaks.saturating_mul(4))?;
-    let (peaks, fpk) = merged_peaks(&found, args.peaks);
+    let opt = welch(args.segment.unwrap_or_else(|| {
+        if lab {
+            lab_segment(x.len())
+        } else {
+            default_segment(x.len())
+        }
+    }));
+    let found = spectra::resonances(x, dt, &opt, args.peaks, args.prominence)?;
+    let (peaks, fpk) = (found.peaks.clone(), found.freq.clone());
     let spec = &found.spectrum;
     let segments = welch_segments(x.len(), opt.segment_len);
     // Fewer than 3 segments is a noisy estimate; under 64 samples a segment
@@ -240,7 +286,7 @@ struct SpectrumJson<'a> {
     dt: f64,
     file: &'a str,
     freq_resolution: f64,
-    freq_unit: &'static str,
+    freq_unit: String,
     l_over_d: Option<f64>,
     mach: Option<f64>,
     mean: f64,
@@ -277,7 +323,11 @@ fn print_json(
         dt: ts.dt,
         file: name,
         freq_resolution: a.df,
-        freq_unit: if scale.is_some() { "a_inf/D" } else { "Hz" },
+        freq_unit: if scale.is_some() {
+            "a_inf/D".to_string()
+        } else {
+            freq_unit(ts)
+        },
         l_over_d: scale.map(|s| s.1),
         mach: scale.map(|s| s.0),
         mean: a.mean,
@@ -318,14 +368,14 @@ fn print_table(
     let flow = match scale {
         Some((m, l)) => format!("M = {m}, L/D = {l}"),
         None if ts.meta.case.is_some() => "Rijke tube (SI: f in Hz)".into(),
-        None => "no case: f in Hz, the record's time taken in seconds".into(),
+        None => format!("no case: f in {}", freq_unit(ts)),
     };
     println!(
         "{name}: channel {}, {} samples after t = {}, dt = {}, {flow}",
         args.channel,
         sig.x.len(),
-        sig.t0,
-        ts.dt
+        round_sig(sig.t0, 9),
+        round_sig(ts.dt, 9)
     );
     match sig.t_lc {
         Some(t) => {
@@ -341,7 +391,11 @@ fn print_table(
         a.segment_len,
         st(df).map_or(String::new(), |r| format!(", St {r:.4}"))
     );
-    let funit = if scale.is_some() { "f (a/D)" } else { "f (Hz)" };
+    let funit = if scale.is_some() {
+        "f (a/D)".to_string()
+    } else {
+        format!("f ({})", freq_unit(ts))
+    };
     println!(
         "  {:>4} {:>10} {:>10} {:>14}",
         "peak", funit, "St = fL/U", "PSD (dB re 1)"
@@ -358,35 +412,20 @@ fn print_table(
     }
 }
 
+/// The unit of a record's frequencies when it has no Strouhal scale: Hz
+/// when its time is in seconds (or states no unit, and is taken as
+/// seconds), else cycles per its time unit.
+fn freq_unit(ts: &TimeSeries) -> String {
+    match ts.units_of("time").as_str() {
+        "s" | "not given" => "Hz".to_string(),
+        u => format!("1/{u}"),
+    }
+}
+
 /// Half-overlapping Welch segments of `seg` samples in `n`.
 fn welch_segments(n: usize, seg: usize) -> usize {
     if n < seg || seg < 2 {
         return usize::from(n >= seg);
     }
     (n - seg) / (seg / 2) + 1
-}
-
-/// The `n` strongest peaks, a peak within 3 bins of a stronger one dropped:
-/// the Hann window's main lobe is 4 bins wide, so one tone's leakage and
-/// noise made several local maxima (a 300 Hz mode listed three times).
-fn merged_peaks(
-    found: &spectra::Peaks,
-    n: usize,
-) -> (Vec<cavity_control::spectral::Peak>, Vec<f64>) {
-    let mut kept: Vec<usize> = Vec::new();
-    for (k, p) in found.peaks.iter().enumerate() {
-        if kept.len() == n {
-            break;
-        }
-        if kept
-            .iter()
-            .all(|&j| found.peaks[j].index.abs_diff(p.index) > 3)
-        {
-            kept.push(k);
-        }
-    }
-    (
-        kept.iter().map(|&k| found.peaks[k]).collect(),
-        kept.iter().map(|&k| found.freq[k]).collect(),
-    )
 }

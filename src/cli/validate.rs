@@ -8,6 +8,8 @@ use cavity::workflow::pipelines::fit::{FitBand, estimate, figures};
 use cavity::workflow::pipelines::record;
 use cavity::workflow::pipelines::spectra::{tf_estimate, welch};
 use cavity_control::model_io::ModelFile;
+use cavity_control::sampling::round_sig;
+use cavity_control::spectral::coherence_caveat;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -24,7 +26,8 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Welch segment length (samples).
+    /// Welch segment length (samples). A coherence from fewer than 4
+    /// segments is reported with a warning, never alone.
     #[arg(long, default_value_t = 1024)]
     pub segment: usize,
     /// Sensor column of `y` (0-based; a cavity record's sensor is column 0).
@@ -63,6 +66,9 @@ pub fn run(args: Args) -> Result<()> {
     let fig = band_figures(&args, &ts, &m.sys)?;
     if let (Some(v), false) = (&fig, args.json) {
         print_figures(v, args.min_coherence);
+        if let Some(c) = v["estimate"]["coherence_caveat"].as_str() {
+            eprintln!("warning: {}: --resolution: {c}", args.data.display());
+        }
     }
     let td = time_domain(&m.sys, &ts, &args)?;
     let r = Response::of(&m.sys, &ts, args.segment)?;
@@ -80,6 +86,9 @@ pub fn run(args: Args) -> Result<()> {
             model_mag_db: &r.mm,
             model_phase_deg: &r.mp,
             time_domain: &td,
+            segments: r.segments,
+            segment_samples: r.segment_samples,
+            coherence_caveat: coherence_caveat(r.segments),
         };
         println!("{}", crate::cli::report_json(&report)?);
     } else {
@@ -90,12 +99,29 @@ pub fn run(args: Args) -> Result<()> {
             .sum::<f64>()
             / good.len().max(1) as f64)
             .sqrt();
-        println!(
-            "{}: {} frequencies, {} with coherence > 0.5; RMS magnitude difference there {rms:.2} dB",
-            r.kind,
-            r.f.len(),
-            good.len()
-        );
+        match coherence_caveat(r.segments) {
+            None => println!(
+                "{}: {} frequencies, {} with coherence > 0.5 ({} Welch segments); RMS magnitude \
+                 difference there {rms:.2} dB",
+                r.kind,
+                r.f.len(),
+                good.len(),
+                r.segments
+            ),
+            Some(c) => {
+                eprintln!("warning: {}: {c}", args.data.display());
+                let all = (r.mm.iter().zip(&r.em).map(|(a, b)| (a - b).powi(2))).sum::<f64>()
+                    / r.f.len().max(1) as f64;
+                println!(
+                    "{}: {} frequencies from {} Welch segment(s): too few for a coherence (see \
+                     the warning); RMS magnitude difference over all of them {:.2} dB",
+                    r.kind,
+                    r.f.len(),
+                    r.segments,
+                    all.sqrt()
+                );
+            }
+        }
         print_time_domain(&td, args.scale);
     }
     Ok(())
@@ -129,8 +155,8 @@ fn read_inputs(args: &Args) -> Result<(ModelFile, cavity_control::TimeSeries)> {
     if (m.sys.dt - ts.dt).abs() > 1e-9 * ts.dt {
         bail!(
             "the model's dt = {} differs from the record's dt = {}",
-            m.sys.dt,
-            ts.dt
+            round_sig(m.sys.dt, 9),
+            round_sig(ts.dt, 9)
         );
     }
     Ok((m, ts))
@@ -167,6 +193,11 @@ fn band_figures(
 
 fn print_figures(v: &serde_json::Value, min_coherence: f64) {
     let e = &v["estimate"];
+    // Three significant digits in the text (the JSON keeps every digit).
+    let r3 = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or("-".to_string(), |x| format!("{}", round_sig(x, 3)))
+    };
     println!(
         "{} segments of {} samples, {} frequencies in {}: median coherence uw-y {}, uw-u {}, \
          {:.0}% at {} or more; model: median magnitude error {}, phase error {} deg",
@@ -174,12 +205,12 @@ fn print_figures(v: &serde_json::Value, min_coherence: f64) {
         e["segment_samples"],
         e["n_frequencies"],
         e["band"],
-        e["median_coherence_y"],
-        e["median_coherence_u"],
+        r3(&e["median_coherence_y"]),
+        r3(&e["median_coherence_u"]),
         100.0 * e["fraction_coherent"].as_f64().unwrap_or(0.0),
         min_coherence,
-        v["model"]["median_magnitude_error"],
-        v["model"]["median_phase_error_deg"],
+        r3(&v["model"]["median_magnitude_error"]),
+        r3(&v["model"]["median_phase_error_deg"]),
     );
 }
 
@@ -193,6 +224,9 @@ struct Response {
     em: Vec<f64>,
     ep: Vec<f64>,
     coh: Vec<f64>,
+    /// Welch segments averaged, and their length.
+    segments: usize,
+    segment_samples: usize,
 }
 
 impl Response {
@@ -217,6 +251,8 @@ impl Response {
             em: est.h[1..].iter().map(|&c| db(c)).collect(),
             ep: est.h[1..].iter().map(|&c| deg(c)).collect(),
             coh: est.coherence[1..].to_vec(),
+            segments: est.segments,
+            segment_samples: opt.segment_len.min(y.len()),
             f,
         })
     }
@@ -254,6 +290,11 @@ struct ValidateJson<'a> {
     model_mag_db: &'a [f64],
     model_phase_deg: &'a [f64],
     time_domain: &'a TimeDomain,
+    /// Welch segments of the estimate, and their length.
+    segments: usize,
+    segment_samples: usize,
+    /// Why the coherence means little (fewer than 4 segments), if it does.
+    coherence_caveat: Option<String>,
 }
 
 /// The time-domain figures (fits in percent, NRMSE).

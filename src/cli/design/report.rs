@@ -24,6 +24,29 @@ fn actuator(a: Option<Actuator>) -> Option<ActuatorJson> {
     })
 }
 
+/// The balanced disk margin (null for a MIMO loop): alpha, and the gain
+/// (dB) and phase (deg) changes it tolerates together, at its critical
+/// frequency (cycles per time unit of dt).
+#[derive(Serialize)]
+struct DiskJson {
+    alpha: f64,
+    critical_freq: f64,
+    /// Null when unbounded (alpha >= 2).
+    lower_gain_db: Option<f64>,
+    phase_deg: f64,
+    upper_gain_db: Option<f64>,
+}
+
+fn disk(m: Option<&cavity_control::margins::Margins>) -> Option<DiskJson> {
+    m.and_then(|m| m.disk.as_ref()).map(|d| DiskJson {
+        alpha: d.alpha,
+        critical_freq: d.critical_hz,
+        lower_gain_db: finite(d.lower_gain_db),
+        phase_deg: d.phase_deg,
+        upper_gain_db: finite(d.upper_gain_db),
+    })
+}
+
 /// An LQG design (margins null for a loop that is not SISO, or infinite).
 #[derive(Serialize)]
 pub(super) struct LqgJson<'a> {
@@ -33,6 +56,7 @@ pub(super) struct LqgJson<'a> {
     closed_loop_stable: bool,
     control_riccati_residual: f64,
     controller_states: usize,
+    disk_margin: Option<DiskJson>,
     dt: f64,
     filter_riccati_residual: f64,
     gain_crossover_freqs: Option<&'a [f64]>,
@@ -70,6 +94,7 @@ impl<'a> LqgJson<'a> {
             closed_loop_stable: d.radius < 1.0,
             control_riccati_residual: lqg.control_residual,
             controller_states: lqg.controller.n_states(),
+            disk_margin: disk(pm),
             dt: lqg.plant.dt,
             filter_riccati_residual: lqg.filter_residual,
             gain_crossover_freqs: pm.map(|m| m.gain_crossover_hz.as_slice()),
@@ -123,6 +148,7 @@ pub(super) struct LoopShapingJson<'a> {
     closed_loop_spectral_radius: f64,
     closed_loop_stable: bool,
     controller_states: usize,
+    disk_margin: Option<DiskJson>,
     dt: f64,
     forced: bool,
     gain_margin_db: Option<f64>,
@@ -174,6 +200,7 @@ impl<'a> LoopShapingReport<'a> {
             closed_loop_spectral_radius: r.radius,
             closed_loop_stable: r.radius < 1.0,
             controller_states: ls.controller.n_states(),
+            disk_margin: disk(m),
             dt: ls.plant.dt,
             forced: self.forced,
             gain_margin_db: m.and_then(|m| finite(m.gain_margin_db)),

@@ -133,6 +133,10 @@ pub struct EstimateFigures {
     pub min_coherence: f64,
     /// The fraction of bins at `min_coherence` or more.
     pub fraction_coherent: f64,
+    /// Why the coherences mean little: fewer than 4 Welch segments
+    /// ([`cavity_control::spectral::coherence_caveat`]); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coherence_caveat: Option<String>,
 }
 
 /// Medians of a model's errors against the estimate over a set of bins
@@ -196,6 +200,7 @@ pub fn figures(est: &Estimate, models: &[(String, &StateSpace)]) -> Result<Figur
         median_coherence_u: cu.as_deref().map(median),
         min_coherence: est.fit.min_coherence,
         fraction_coherent: good.len() as f64 / f.len() as f64,
+        coherence_caveat: cavity_control::spectral::coherence_caveat(est.tf.segments),
     };
     let all: Vec<usize> = (0..f.len()).collect();
     let mut out = BTreeMap::new();

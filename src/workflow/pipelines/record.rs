@@ -23,9 +23,10 @@ pub fn first_row(skip: Option<f64>, dt: f64, n: usize) -> Result<usize> {
             let k = (t / dt - 1e-6).ceil().max(0.0);
             if k >= n as f64 {
                 bail!(
-                    "--skip {t}: the record is {} long ({n} samples at dt = {dt:e}); nothing \
+                    "--skip {t}: the record is {} long ({n} samples at dt = {}); nothing \
                      would be left",
-                    n as f64 * dt
+                    cavity_control::sampling::round_sig(n as f64 * dt, 9),
+                    cavity_control::sampling::round_sig(dt, 9)
                 );
             }
             k as usize
@@ -118,7 +119,7 @@ mod tests {
         let e = first_row(Some(5.0), 0.1, 10).unwrap_err().to_string();
         assert_eq!(
             e,
-            "--skip 5: the record is 1 long (10 samples at dt = 1e-1); nothing would be left"
+            "--skip 5: the record is 1 long (10 samples at dt = 0.1); nothing would be left"
         );
         assert!(first_row(Some(-1.0), 0.1, 10).is_err());
     }

@@ -4,7 +4,8 @@
 
 use anyhow::Result;
 use cavity_control::spectral::{
-    Peak, Spectrum, TfEstimate, WelchOptions, find_peaks, psd, tf_closed_loop, tf_h1, to_db,
+    Peak, Spectrum, TfEstimate, WelchOptions, find_peaks, noise_dip_db, prominent_peaks, psd,
+    tf_closed_loop, tf_h1, to_db, welch_dof,
 };
 
 /// Where a spectrum's analysed part of a record starts.
@@ -62,6 +63,45 @@ pub fn default_segment(n: usize) -> usize {
         seg /= 2;
     }
     seg
+}
+
+/// Largest power of two (64 to 16,384) with at least 8 half-overlapping
+/// segments (n >= 4.5 seg): a lab record's resonances are driven by
+/// broadband noise, and with 3 segments each bin scatters by several dB,
+/// enough to split one resonance into several maxima; 8 or more segments,
+/// with each resonance's lobe merged ([`resonances`]), keep one peak per
+/// mode.
+pub fn lab_segment(n: usize) -> usize {
+    let mut seg = 16384usize;
+    while seg > 64 && 9 * seg > 2 * n {
+        seg /= 2;
+    }
+    seg
+}
+
+/// Welch PSD of `x` and its `n` strongest resonances: peaks separated from
+/// any stronger one by more than the estimate's own scatter can dip
+/// ([`noise_dip_db`] of its degrees of freedom), and `height_db` above
+/// the background ([`prominent_peaks`]).
+pub fn resonances(
+    x: &[f64],
+    dt: f64,
+    opt: &WelchOptions,
+    n: usize,
+    height_db: f64,
+) -> Result<Peaks> {
+    let spectrum = psd(x, dt, opt)?;
+    let dip = welch_dof(x.len(), opt).map_or(0.0, noise_dip_db);
+    let peaks = prominent_peaks(&spectrum.freq, &spectrum.value, dip, height_db, n);
+    let freq = peaks
+        .iter()
+        .map(|p| refined_freq(&spectrum.freq, &spectrum.value, p.index))
+        .collect();
+    Ok(Peaks {
+        spectrum,
+        peaks,
+        freq,
+    })
 }
 
 /// The samples of `x` at times from `t0` on (a tolerance of 1e-9 dt).

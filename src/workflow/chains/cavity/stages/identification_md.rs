@@ -48,12 +48,18 @@ fn figures_table(ch: &Chain, id: &Identification) -> String {
         let e = &q.estimate;
         let [bm, bp] = errors_of(q, &format!("{big}"));
         let [sm, sp] = errors_of(q, &format!("{small}"));
+        // A coherence from fewer than 4 segments is no figure of quality
+        // (one segment gives exactly 1): its cells say so instead.
+        let coh = |v: Option<f64>| match e.coherence_caveat {
+            Some(_) => "n/a (< 4 segments)".to_string(),
+            None => f(v),
+        };
         format!(
             "| {name} | {} | {} | {} | {} | {bm} / {bp} | {sm} / {sp} |\n",
             e.segments,
-            f(Some(e.median_coherence_y)),
-            f(e.median_coherence_u),
-            f(Some(e.fraction_coherent)),
+            coh(Some(e.median_coherence_y)),
+            coh(e.median_coherence_u),
+            coh(Some(e.fraction_coherent)),
         )
     };
     let mut table = format!(
@@ -67,6 +73,12 @@ fn figures_table(ch: &Chain, id: &Identification) -> String {
             &format!("held-out (seed {})", ch.s.validation_seed),
             v,
         ));
+    }
+    let caveat = std::iter::once(&id.fit_vs_spectral.figures)
+        .chain(id.validation.as_ref())
+        .find_map(|q| q.estimate.coherence_caveat.clone());
+    if let Some(c) = caveat {
+        table.push_str(&format!("\nCoherence: {c}.\n"));
     }
     table
 }

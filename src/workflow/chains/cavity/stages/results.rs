@@ -156,6 +156,7 @@ mod tests {
                 median_coherence_u: None,
                 min_coherence: 0.5,
                 fraction_coherent: 0.6,
+                coherence_caveat: None,
             },
             models: BTreeMap::new(),
         }
