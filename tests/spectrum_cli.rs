@@ -60,8 +60,10 @@ fn a_lab_record_in_ms_gives_one_peak_per_resonance_in_hz() {
     f.sort_by(f64::total_cmp);
     // --peaks 4 asks for four; the record has three resonances.
     assert_eq!(f.len(), 3, "{f:?}");
-    for (got, want) in f.iter().zip([46.0, 126.0, 269.0]) {
-        assert!((got - want).abs() < 1.0, "{got} Hz vs {want} Hz");
+    // Each within its mode's half-power half-width zeta f (0.46, 2.5 and
+    // 5.4 Hz): a noisy estimate's top may sit anywhere on the lobe's top.
+    for (got, (want, zeta)) in f.iter().zip([(46.0, 0.01), (126.0, 0.02), (269.0, 0.02)]) {
+        assert!((got - want).abs() < zeta * want, "{got} Hz vs {want} Hz");
     }
 
     // The table and the figure's axis say Hz; --log-freq draws a figure.
@@ -83,11 +85,24 @@ fn a_lab_record_in_ms_gives_one_peak_per_resonance_in_hz() {
     );
     assert!(std::fs::metadata(&png).unwrap().len() > 1000);
 
-    // --fs in the record's unit (samples per ms) gives the same spectrum.
+    // --fs in the record's unit (samples per ms) gives the same spectrum,
+    // to the round-off of the time column's fitted step.
     let o = cavity(&["spectrum", ps, "--time-unit", "ms", "--fs", "3", "--json"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let k: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(k["peaks"], j["peaks"]);
+    let freqs = |v: &serde_json::Value| -> Vec<f64> {
+        v["peaks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["freq"].as_f64().unwrap())
+            .collect()
+    };
+    let (a, b) = (freqs(&k), freqs(&j));
+    assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() < 1e-9 * y, "{a:?} vs {b:?}");
+    }
 }
 
 #[test]

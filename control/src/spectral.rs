@@ -221,8 +221,8 @@ pub fn noise_dip_db(dof: f64) -> f64 {
 /// their level above the higher of the two lowest levels between them and
 /// a stronger maximum on either side (or the end of the spectrum), is at
 /// least `dip_db`, and that stand at least `min_height_db` above the
-/// background, the running median of the spectrum over +-1/16 of its bins
-/// (at least 16). A noisy Welch estimate puts several maxima on one
+/// background, the median of the spectrum over +-1/16 of its bins (at
+/// least 16) outside the peak's own lobe. A noisy Welch estimate puts several maxima on one
 /// resonance's lobe, separated by dips of its own scatter ([`noise_dip_db`]
 /// of the estimate's [`welch_dof`] is the dip to ask for), and scatters
 /// maxima over its skirts and floor; a resonance is separated from a
@@ -243,13 +243,33 @@ pub fn prominent_peaks(
         .filter(|p| {
             let i = p.index;
             let base = lobe_base(&db, i, true).max(lobe_base(&db, i, false));
-            let mut near = db[i.saturating_sub(w)..(i + w + 1).min(n)].to_vec();
-            near.sort_by(f64::total_cmp);
-            db[i] - base >= dip_db && db[i] - near[near.len() / 2] >= min_height_db
+            db[i] - base >= dip_db && db[i] - background(&db, i, w) >= min_height_db
         })
         .collect();
     peaks.truncate(max_peaks);
     peaks
+}
+
+/// The median of `db` over bins `i - w ..= i + w` outside the lobe that
+/// `i` tops (down to the first rise on either side), so that a short
+/// spectrum's own lobe is not its background; -inf when nothing is left.
+fn background(db: &[f64], i: usize, w: usize) -> f64 {
+    let (mut lo, mut hi) = (i, i);
+    while lo > 0 && db[lo - 1] < db[lo] {
+        lo -= 1;
+    }
+    while hi + 1 < db.len() && db[hi + 1] < db[hi] {
+        hi += 1;
+    }
+    let mut near: Vec<f64> = (i.saturating_sub(w)..(i + w + 1).min(db.len()))
+        .filter(|j| !(lo..=hi).contains(j))
+        .map(|j| db[j])
+        .collect();
+    if near.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    near.sort_by(f64::total_cmp);
+    near[near.len() / 2]
 }
 
 /// The lowest level of `db` from bin `i` towards lower (`left`) or higher

@@ -55,11 +55,12 @@ pub struct Args {
     #[arg(long, default_value_t = 4)]
     pub peaks: usize,
     /// A peak is a resonance if it stands this many dB above the background
-    /// (the spectrum's running median over +-1/16 of its bins) and is
+    /// (the spectrum's median over +-1/16 of its bins outside the peak's
+    /// lobe) and is
     /// parted from any stronger peak by a dip deeper than the estimate's
     /// noise makes (the 99% scatter of two bins at its degrees of freedom);
     /// lesser maxima are a lobe's or the floor's noise.
-    #[arg(long, value_name = "DB", default_value_t = 10.0)]
+    #[arg(long, value_name = "DB", default_value_t = spectra::PROMINENCE_DB)]
     pub prominence: f64,
     /// Logarithmic frequency axis in the --png figure.
     #[arg(long)]

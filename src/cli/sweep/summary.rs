@@ -1,4 +1,5 @@
-//! The sweep's summary: per point, the two strongest Strouhal peaks of the
+//! The sweep's summary: per point, the two strongest Strouhal peaks (one
+//! per resonance, as `cavity spectrum`'s) of the
 //! sensor (probe 0) and their levels, and the sensor RMS, after the initial
 //! transient; written as DIR/summary.json and DIR/summary.md.
 
@@ -84,7 +85,9 @@ pub fn analyze(path: &Path, skip: Skip, window: f64) -> Result<Analysis> {
         );
     }
     let (mean, rms) = mean_rms(&x);
-    let found = spectra::peaks(&x, ts.dt, &welch(default_segment(x.len())), PEAKS)?;
+    // One peak per resonance, as `cavity spectrum` with its defaults.
+    let opt = welch(default_segment(x.len()));
+    let found = spectra::resonances(&x, ts.dt, &opt, PEAKS, spectra::PROMINENCE_DB)?;
     let spec = &found.spectrum;
     let peaks = found
         .peaks

@@ -79,6 +79,12 @@ pub fn lab_segment(n: usize) -> usize {
     seg
 }
 
+/// How far above the background a resonance stands by default (dB):
+/// `cavity spectrum --prominence` and the sweep's summary. The scatter of
+/// a noise bin over its mean is under +4 dB at 99.9% from 24 degrees of
+/// freedom; a resonance stands far above both.
+pub const PROMINENCE_DB: f64 = 10.0;
+
 /// Welch PSD of `x` and its `n` strongest resonances: peaks separated from
 /// any stronger one by more than the estimate's own scatter can dip
 /// ([`noise_dip_db`] of its degrees of freedom), and `height_db` above
