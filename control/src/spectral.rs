@@ -218,9 +218,9 @@ pub fn noise_dip_db(dof: f64) -> f64 {
 }
 
 /// One peak per resonance: the local maxima of `value` whose prominence,
-/// their level above the higher of the two lowest levels between them and
-/// a stronger maximum on either side (or the end of the spectrum), is at
-/// least `dip_db`, and that stand at least `min_height_db` above the
+/// their level above the higher of the lowest levels between them and a
+/// stronger maximum on either side (a side without one does not count; the
+/// strongest maximum has none), is at least `dip_db`, and that stand at least `min_height_db` above the
 /// background, the median of the spectrum over +-1/16 of its bins (at
 /// least 16) outside the peak's own lobe. A noisy Welch estimate puts several maxima on one
 /// resonance's lobe, separated by dips of its own scatter ([`noise_dip_db`]
@@ -242,7 +242,11 @@ pub fn prominent_peaks(
         .into_iter()
         .filter(|p| {
             let i = p.index;
-            let base = lobe_base(&db, i, true).max(lobe_base(&db, i, false));
+            // Only a side with a stronger maximum parts this one from it.
+            let base = [lobe_base(&db, i, true), lobe_base(&db, i, false)]
+                .into_iter()
+                .flatten()
+                .fold(f64::NEG_INFINITY, f64::max);
             db[i] - base >= dip_db && db[i] - background(&db, i, w) >= min_height_db
         })
         .collect();
@@ -273,16 +277,23 @@ fn background(db: &[f64], i: usize, w: usize) -> f64 {
 }
 
 /// The lowest level of `db` from bin `i` towards lower (`left`) or higher
-/// bins, up to the first bin above `db[i]` or the end: the floor of the
-/// lobe that `i` tops on that side.
-fn lobe_base(db: &[f64], i: usize, left: bool) -> f64 {
+/// bins, up to the first bin above `db[i]`: the dip between `i` and the
+/// next stronger maximum on that side; None when there is none (the end
+/// comes first).
+fn lobe_base(db: &[f64], i: usize, left: bool) -> Option<f64> {
     let side: Box<dyn Iterator<Item = &f64>> = if left {
         Box::new(db[..i].iter().rev())
     } else {
         Box::new(db[i + 1..].iter())
     };
-    side.take_while(|&&v| v <= db[i])
-        .fold(db[i], |lo, &v| lo.min(v))
+    let mut lo = db[i];
+    for &v in side {
+        if v > db[i] {
+            return Some(lo);
+        }
+        lo = lo.min(v);
+    }
+    None
 }
 
 /// Peak reduction in dB: the open-loop PSD at its strongest peak against the
