@@ -258,7 +258,7 @@ fn analyse(args: &Args, sig: &Analysed, dt: f64, lab: bool, name: &str) -> Resul
     let segments = welch_segments(x.len(), opt.segment_len);
     // Fewer than 3 segments is a noisy estimate; under 64 samples a segment
     // resolves so few bins that neighbouring modes merge.
-    if segments < 3 || opt.segment_len < 64 {
+    if segments < 3 || opt.segment_len < spectra::MIN_RESOLVING_SEGMENT {
         eprintln!(
             "warning: {name}: {} samples make {segments} Welch segment(s) of {} (resolution {:.4e}): \
              too short to resolve and average, so the peaks are uncertain; give a longer record \

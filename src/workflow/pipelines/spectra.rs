@@ -85,10 +85,15 @@ pub fn lab_segment(n: usize) -> usize {
 /// freedom; a resonance stands far above both.
 pub const PROMINENCE_DB: f64 = 10.0;
 
+/// Segments shorter than this resolve so few bins that neighbouring modes
+/// merge and a lobe fills the spectrum.
+pub const MIN_RESOLVING_SEGMENT: usize = 64;
+
 /// Welch PSD of `x` and its `n` strongest resonances: peaks separated from
 /// any stronger one by more than the estimate's own scatter can dip
 /// ([`noise_dip_db`] of its degrees of freedom), and `height_db` above
-/// the background ([`prominent_peaks`]).
+/// the background ([`prominent_peaks`]); the local maxima of a spectrum
+/// of segments under [`MIN_RESOLVING_SEGMENT`] samples.
 pub fn resonances(
     x: &[f64],
     dt: f64,
@@ -97,8 +102,15 @@ pub fn resonances(
     height_db: f64,
 ) -> Result<Peaks> {
     let spectrum = psd(x, dt, opt)?;
-    let dip = welch_dof(x.len(), opt).map_or(0.0, noise_dip_db);
-    let peaks = prominent_peaks(&spectrum.freq, &spectrum.value, dip, height_db, n);
+    // Under 64 samples a segment has too few bins to tell a lobe from its
+    // floor: its local maxima are the peaks (`spectrum` warns of such a
+    // record).
+    let peaks = if opt.segment_len.min(x.len()) < MIN_RESOLVING_SEGMENT {
+        find_peaks(&spectrum.freq, &spectrum.value, n)
+    } else {
+        let dip = welch_dof(x.len(), opt).map_or(0.0, noise_dip_db);
+        prominent_peaks(&spectrum.freq, &spectrum.value, dip, height_db, n)
+    };
     let freq = peaks
         .iter()
         .map(|p| refined_freq(&spectrum.freq, &spectrum.value, p.index))
