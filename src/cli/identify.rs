@@ -91,6 +91,8 @@ pub fn run(args: Args) -> Result<()> {
         return crate::cli::identify_frf::run(crate::cli::identify_frf::FrfRequest {
             file,
             frf: &args.frf,
+            dt: args.columns.dt,
+            fs: args.columns.fs,
             order: args.order,
             energy: args.energy,
             out: args.out.clone(),

@@ -22,20 +22,6 @@ pub struct FrfArgs {
     /// singular values then). See docs/identification-frf.md.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["data", "markov", "observer_order", "skip", "outputs", "columns", "max_memory"])]
     pub frf: Option<PathBuf>,
-    /// With --frf: the sampling interval (s) of the discrete model to fit,
-    /// i.e. the step of the controller that will run on it; the FRF's
-    /// frequencies must lie below its Nyquist frequency 1 / (2 dt). No
-    /// default: a measured FRF carries no dt.
-    #[arg(
-        long = "dt",
-        value_name = "DT",
-        requires = "frf",
-        conflicts_with = "frf_fs"
-    )]
-    pub frf_dt: Option<f64>,
-    /// With --frf: the model's sampling rate in Hz (1 / --dt).
-    #[arg(long = "fs", value_name = "RATE", requires = "frf")]
-    pub frf_fs: Option<f64>,
     /// With --frf: block rows r of the subspace step [default: 2 n + 2
     /// for --order n, 30 with --energy; at most 2 M m / (m + q) - 1 for M
     /// frequencies of a q x m system].
@@ -44,9 +30,11 @@ pub struct FrfArgs {
 }
 
 impl FrfArgs {
-    /// The model's sampling interval from --dt or --fs; refused without.
-    fn dt(&self) -> Result<f64> {
-        let dt = match (self.frf_dt, self.frf_fs) {
+    /// The model's sampling interval from --dt or --fs (the record options'
+    /// flags, which mean the model's sampling interval (s) with --frf: the
+    /// step of the controller that will run on it); refused without.
+    fn dt(dt: Option<f64>, fs: Option<f64>) -> Result<f64> {
+        let dt = match (dt, fs) {
             (Some(dt), _) => dt,
             (None, Some(fs)) if fs > 0.0 && fs.is_finite() => 1.0 / fs,
             (None, Some(fs)) => bail!("--fs {fs}: expected a positive sampling rate (Hz)"),
@@ -66,6 +54,9 @@ impl FrfArgs {
 pub struct FrfRequest<'a> {
     pub file: &'a Path,
     pub frf: &'a FrfArgs,
+    /// --dt and --fs (of [`crate::cli::ColumnsArg`]).
+    pub dt: Option<f64>,
+    pub fs: Option<f64>,
     pub order: Option<usize>,
     pub energy: Option<f64>,
     pub out: Option<PathBuf>,
@@ -80,7 +71,7 @@ pub fn run(req: FrfRequest) -> Result<()> {
         (Some(_), Some(_)) => bail!("give either --order or --energy, not both"),
         (None, None) => bail!("the model order is missing: give --order N (or --energy FRACTION)"),
     };
-    let dt = req.frf.dt()?;
+    let dt = FrfArgs::dt(req.dt, req.fs)?;
     let data = frf_io::read(req.file, dt)
         .with_context(|| format!("cannot read the FRF {}", req.file.display()))?;
     let opt = FrfOptions {
