@@ -367,3 +367,67 @@ fn a_diverged_record_is_refused_with_its_row() {
     );
     assert!(!out.exists());
 }
+
+/// With no --observer-order the record chooses it (held-out prediction),
+/// and the report says so: the horizons tried, the held-out figures. A
+/// short observer given on a noisy record gets a warning.
+#[test]
+fn the_record_chooses_the_observer_order_and_the_report_validates() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("cl.h5");
+    closed_loop_record(6000).write_h5(&data).unwrap();
+    let model = dir.path().join("m.h5");
+    let (ok, out, err) = cavity(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--order",
+        "2",
+        "--markov",
+        "60",
+        "--json",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(j["observer_order_rule"], "held-out prediction", "{out}");
+    let tried: Vec<u64> = j["observer_order_candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["observer_order"].as_u64().unwrap())
+        .collect();
+    // From the deadbeat minimum 2 up to K = 60, K itself among them.
+    assert_eq!(tried.first(), Some(&2), "{tried:?}");
+    assert_eq!(tried.last(), Some(&60), "{tried:?}");
+    assert!(tried.contains(&j["observer_order"].as_u64().unwrap()));
+    let v = &j["validation"];
+    assert_eq!(v["held_out_samples"], 1500, "{v}");
+    // Sensor noise 0.01 on a closed loop whose y has std ~0.1-0.3: the
+    // held-out one-step fits are high but not exact (measured 9x%).
+    let fit = v["observer_one_step_fit_percent"].as_f64().unwrap();
+    assert!(fit > 80.0 && fit < 99.9, "{v}");
+    assert!(
+        v["model_one_step_fit_percent"].as_f64().unwrap() > 80.0,
+        "{v}"
+    );
+    assert!(j["warnings"].as_array().unwrap().is_empty(), "{out}");
+
+    let (ok, _, err) = cavity(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--order",
+        "2",
+        "--markov",
+        "60",
+        "--observer-order",
+        "5",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning: observer order 5 is short against K = 60 on a noisy record"),
+        "{err}"
+    );
+}

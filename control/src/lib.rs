@@ -31,6 +31,7 @@ pub mod margins;
 pub mod markov;
 pub mod model_io;
 pub mod nugap;
+pub mod observer_order;
 pub mod okid;
 pub mod plant;
 pub mod record_meta;

@@ -72,16 +72,7 @@ fn observer_fit(
             cols + big_p
         )));
     }
-    let mut phi = Array2::zeros((rows, cols));
-    for (r, k) in (big_p..n).enumerate() {
-        let mut row = phi.row_mut(r);
-        row.slice_mut(s![..p]).assign(&u.row(k));
-        for i in 1..=big_p {
-            let o = p + (i - 1) * m;
-            row.slice_mut(s![o..o + p]).assign(&u.row(k - i));
-            row.slice_mut(s![o + p..o + m]).assign(&y.row(k - i));
-        }
-    }
+    let phi = regressors(u, y, big_p, big_p..n);
     let rhs = y.slice(s![big_p.., ..]).to_owned();
     let theta = linalg::lstsq(&phi, &rhs)?; // cols x q
     let res = &rhs - &phi.dot(&theta);
@@ -99,6 +90,28 @@ fn observer_fit(
         rb.push(t.slice(s![.., o + p..o + m]).to_owned());
     }
     Ok((d, ub, rb, rel))
+}
+
+/// The observer regression's rows for samples `rows` (each k >= `big_p`):
+/// [u(k), u(k-1), y(k-1), ..., u(k-P), y(k-P)].
+pub(crate) fn regressors(
+    u: &Array2<f64>,
+    y: &Array2<f64>,
+    big_p: usize,
+    rows: std::ops::Range<usize>,
+) -> Array2<f64> {
+    let (p, m) = (u.ncols(), u.ncols() + y.ncols());
+    let mut phi = Array2::zeros((rows.len(), p + big_p * m));
+    for (r, k) in rows.enumerate() {
+        let mut row = phi.row_mut(r);
+        row.slice_mut(s![..p]).assign(&u.row(k));
+        for i in 1..=big_p {
+            let o = p + (i - 1) * m;
+            row.slice_mut(s![o..o + p]).assign(&u.row(k - i));
+            row.slice_mut(s![o + p..o + m]).assign(&y.row(k - i));
+        }
+    }
+    phi
 }
 
 /// OKID: plant Markov parameters from one input-output record (u: N x p,

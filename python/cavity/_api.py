@@ -220,7 +220,11 @@ def identify(record, order=None, *, energy=None, markov=None, observer_order=Non
         Markov parameters K; default ``max(4 n, 2 P, 20)`` (n = 10 with
         `energy`).
     observer_order : int, optional
-        Observer horizon P; default ``max(4 n, 10)``.
+        Observer horizon P; default: chosen by the record, the longest
+        horizon that predicts its last quarter (held out) one step ahead as
+        well as the best, within half a standard error, among horizons up
+        to `markov` (or ``4 max(4 n, 10)``); ``observer_order_candidates``
+        lists them.
     outputs : sequence of int, optional
         Output columns of y to fit (default all).
     ocid : {"indirect", "direct"}, default "indirect"
@@ -262,7 +266,9 @@ def identify(record, order=None, *, energy=None, markov=None, observer_order=Non
         relative_residual=d["relative_residual"], method=d["method"], route=d["route"],
         controller_markov=d["controller_markov"], observer_order=d["observer_order"],
         n_markov=d["n_markov"], poles=d["poles"], y_mean=d["y_mean"], attrs=d["attrs"],
-        out=d["out"],
+        out=d["out"], observer_order_rule=d["observer_order_rule"],
+        observer_order_candidates=d["observer_order_candidates"],
+        validation=d["validation"], warnings=d["warnings"],
     )
 
 

@@ -2,7 +2,7 @@
 numbers, each convertible to python-control where that applies."""
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 
@@ -187,6 +187,16 @@ class Identified:
     y_mean: np.ndarray
     attrs: Dict[str, Any]
     out: Optional[str]
+    #: "given" or "held-out prediction" (the record chose P).
+    observer_order_rule: str = "given"
+    #: The horizons tried, each a dict (observer_order, fit_percent,
+    #: scaled_sse); None when P was given.
+    observer_order_candidates: Optional[List[Dict[str, Any]]] = None
+    #: The fit on the record's last quarter, held out (see the CLI's
+    #: report): held_out_samples, observer_one_step_fit_percent,
+    #: model_one_step_fit_percent, model_simulation_fit_percent.
+    validation: Optional[Dict[str, Any]] = None
+    warnings: List[str] = field(default_factory=list)
 
     def to_control(self):
         return self.sys.to_control()

@@ -172,6 +172,7 @@ impl Spec {
             closed_loop,
             skip: self.skip.unwrap_or(defaults.skip),
             outputs: (!self.outputs.is_empty()).then(|| self.outputs.clone()),
+            validate: true,
             ..defaults
         })
     }
@@ -214,6 +215,50 @@ pub fn identify<'py>(
     d.set_item("y_mean", id.meta.y_mean.clone().map(|y| y.into_pyarray(py)))?;
     d.set_item("attrs", attrs_out(py, id.meta.to_attrs())?)?;
     d.set_item("out", spec.out.map(|p| p.display().to_string()))?;
+    d.set_item(
+        "observer_order_rule",
+        if id.observer_choice.is_some() {
+            "held-out prediction"
+        } else {
+            "given"
+        },
+    )?;
+    let cands = match &id.observer_choice {
+        Some(c) => Some(
+            c.candidates
+                .iter()
+                .map(|k| {
+                    let e = dict(py);
+                    e.set_item("observer_order", k.observer_order)?;
+                    e.set_item("fit_percent", k.fit_percent)?;
+                    e.set_item("scaled_sse", k.scaled_sse)?;
+                    Ok(e)
+                })
+                .collect::<PyResult<Vec<_>>>()?,
+        ),
+        None => None,
+    };
+    d.set_item("observer_order_candidates", cands)?;
+    let val = match &id.validation {
+        Some(v) => {
+            let e = dict(py);
+            e.set_item("held_out_fraction", v.held_out_fraction)?;
+            e.set_item("held_out_samples", v.held_out_samples)?;
+            e.set_item(
+                "observer_one_step_fit_percent",
+                v.observer_one_step_fit_percent,
+            )?;
+            e.set_item("model_one_step_fit_percent", v.model_one_step_fit_percent)?;
+            e.set_item(
+                "model_simulation_fit_percent",
+                v.model_simulation_fit_percent,
+            )?;
+            Some(e)
+        }
+        None => None,
+    };
+    d.set_item("validation", val)?;
+    d.set_item("warnings", id.warnings.clone())?;
     Ok(d)
 }
 

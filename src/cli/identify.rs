@@ -3,8 +3,11 @@
 //! record, the model file, and a report.
 
 use anyhow::{Context, Result, bail};
-use cavity::workflow::pipelines::identify::{ClosedLoop, Identified, IdentifySpec, identify};
+use cavity::workflow::pipelines::identify::{
+    ClosedLoop, Identified, IdentifySpec, Validation, identify,
+};
 use cavity_control::era::Order;
+use cavity_control::observer_order::Candidate;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -22,11 +25,15 @@ pub struct Args {
     #[arg(long)]
     pub order: Option<usize>,
     /// Number of Markov parameters K to compute [default: max(4 n, 2 p,
-    /// 20), n the order (10 with --energy), p the observer order].
+    /// 20), n the order (10 with --energy), p the observer order used].
     #[arg(long)]
     pub markov: Option<usize>,
     /// Observer order p (horizon of the observer Markov parameters)
-    /// [default: max(4 n, 10), n the order (10 with --energy)].
+    /// [default: chosen by the record: the longest horizon that predicts
+    /// the record's last quarter, held out, one step ahead as well as the
+    /// best (within half a standard error), among horizons from ceil(n / q)
+    /// up to K (with --markov) or 4 max(4 n, 10); n the order (10 with
+    /// --energy), q the outputs]. The report lists the horizons tried.
     #[arg(long)]
     pub observer_order: Option<usize>,
     /// Where to write the model HDF5 file (default: `<DATA stem>-model.h5`
@@ -82,6 +89,7 @@ fn spec(args: &Args) -> Result<IdentifySpec> {
         skip: args.skip.unwrap_or(0.0),
         outputs: (!args.outputs.is_empty()).then(|| args.outputs.clone()),
         budget: Some(args.memory.budget()),
+        validate: true,
         ..IdentifySpec::new(order, args.record().display().to_string())
     })
 }
@@ -139,10 +147,20 @@ struct IdentifyJson<'a> {
     controller_markov: Option<Vec<f64>>,
     dt: f64,
     hankel_singular_values: Vec<f64>,
+    /// 2 x the sum of the Hankel singular values ERA discarded: how far the
+    /// model is from the Markov parameters' full realization, not an error
+    /// against the data.
     hinf_bound: f64,
     method: &'static str,
     n_markov: usize,
     observer_order: usize,
+    /// "given" or "held-out prediction".
+    observer_order_rule: &'static str,
+    /// The horizons the record's choice tried (None: given).
+    observer_order_candidates: Option<&'a [Candidate]>,
+    /// The model on data it did not fit.
+    validation: Option<&'a Validation>,
+    warnings: &'a [String],
     order: usize,
     out: String,
     /// Discrete-time, (re, im).
@@ -171,6 +189,14 @@ fn report_json(
         method: id.route.method(),
         n_markov: id.n_markov,
         observer_order: id.observer_order,
+        observer_order_rule: if id.observer_choice.is_some() {
+            "held-out prediction"
+        } else {
+            "given"
+        },
+        observer_order_candidates: id.observer_choice.as_ref().map(|c| c.candidates.as_slice()),
+        validation: id.validation.as_ref(),
+        warnings: &id.warnings,
         order: res.sys.n_states(),
         out: out.display().to_string(),
         poles: poles.iter().map(|z| [z.re, z.im]).collect(),
@@ -185,19 +211,45 @@ fn report_json(
 fn print_report(id: &Identified, poles: &[num_complex::Complex64], wrote: &[String]) {
     let res = &id.model;
     let n = res.sys.n_states();
+    let rule = match &id.observer_choice {
+        Some(c) => format!(
+            " (chosen by held-out prediction among {})",
+            c.candidates
+                .iter()
+                .map(|k| k.observer_order.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => " (given)".to_string(),
+    };
     println!(
-        "{}: {} samples, dt = {}, K = {}, observer order {}, relative residual {:.3e}",
+        "{}: {} samples, dt = {}, K = {}, observer order {}{rule}, relative residual {:.3e}",
         id.route.method(),
         id.n_samples,
-        id.dt,
+        cavity_control::sampling::round_sig(id.dt, 12),
         id.n_markov,
         id.observer_order,
         id.relative_residual
     );
     println!(
-        "order {n}, H-infinity error bound 2 x tail = {:.4e}",
+        "order {n}, ERA truncation bound 2 x (discarded Hankel singular values) = {:.4e} \
+         (the distance to the Markov parameters' full realization, not an error against the data)",
         res.hinf_bound
     );
+    if let Some(v) = &id.validation {
+        let pct = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:.1}%"));
+        println!(
+            "held out (last {} samples, not fitted): observer one-step fit {}, model one-step \
+             fit {}, model simulation fit {}",
+            v.held_out_samples,
+            pct(v.observer_one_step_fit_percent),
+            pct(v.model_one_step_fit_percent),
+            pct(v.model_simulation_fit_percent)
+        );
+    }
+    for w in &id.warnings {
+        eprintln!("warning: {w}");
+    }
     let hsv: Vec<String> = res
         .hankel_singular_values
         .iter()

@@ -6,14 +6,18 @@
 //! the plant's Markov parameters, then ERA for a balanced model with its
 //! Hankel singular values and H-infinity error bound.
 
+mod held_out;
+
 use super::record::{first_row, has_feedback};
 use crate::workflow::budget::{self, Budget, IdentifySizes};
 use anyhow::{Context, Result, bail};
 use cavity_control::era::{EraOptions, EraResult, Order, era};
 use cavity_control::model_io::{ModelFile, ModelMeta};
+use cavity_control::observer_order::{self, ObserverChoice};
 use cavity_control::okid::{OkidOptions, ocid, ocid_indirect, okid};
 use cavity_control::{StateSpace, TimeSeries};
-use ndarray::Array3;
+pub use held_out::Validation;
+use ndarray::{Array2, Array3};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -84,6 +88,18 @@ impl Route {
     }
 
     /// "okid", "ocid indirect" or "ocid direct" (the model file's `route`).
+    /// The observer regression this route fits on `ts`, as (input,
+    /// output): y on u (OKID, direct OCID: u = uw - uf), or [y; u] on the
+    /// forcing uw (indirect OCID).
+    pub fn regression(self, ts: &TimeSeries) -> Result<(Array2<f64>, Array2<f64>)> {
+        if self != Route::OcidIndirect {
+            return Ok((ts.u.clone(), ts.y.clone()));
+        }
+        let uw = ts.uw.as_ref().context("closed-loop record without uw")?;
+        let y = ndarray::concatenate(ndarray::Axis(1), &[ts.y.view(), ts.u.view()])?;
+        Ok((uw.clone(), y))
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Route::Okid => "okid",
@@ -101,10 +117,13 @@ pub struct IdentifySpec {
     /// the sum of the Hankel singular values.
     pub order: Order,
     /// Observer order p (the horizon of the observer Markov parameters).
-    /// None: [`IdentifySpec::observer_order`]'s default, max(4 n, 10).
+    /// None: chosen by the record ([`observer_order::choose`]: the longest
+    /// horizon that predicts the record's last quarter, held out, as well as
+    /// the best, within half a standard error), among horizons from the
+    /// deadbeat minimum up to K (when K is given) or 4 max(4 n, 10).
     pub observer_order: Option<usize>,
-    /// Number K of Markov parameters. None: max(4 n, 2 p, 20), room for a
-    /// square Hankel matrix holding the order.
+    /// Number K of Markov parameters. None: max(4 n, 2 p, 20) with the p
+    /// used, room for a square Hankel matrix holding the order.
     pub n_markov: Option<usize>,
     /// The OCID route for a record with feedback (default: indirect).
     pub closed_loop: ClosedLoop,
@@ -124,6 +143,11 @@ pub struct IdentifySpec {
     /// anything is allocated ([`budget::check_identify`]); None (the
     /// default) checks nothing.
     pub budget: Option<Budget>,
+    /// Whether [`identify`] also reports the fit on the record's last
+    /// quarter ([`Identified::validation`]; one more fit on three quarters
+    /// of the record). `cavity identify` and the Python package do; the
+    /// chains, which validate their own way, do not (the default).
+    pub validate: bool,
 }
 
 /// The order assumed for the defaults when ERA picks it by energy.
@@ -142,6 +166,7 @@ impl IdentifySpec {
             dt: None,
             source: source.into(),
             budget: None,
+            validate: false,
         }
     }
 
@@ -153,21 +178,27 @@ impl IdentifySpec {
         }
     }
 
-    /// The observer order used: as given, or a few times the order.
-    pub fn observer_order(&self) -> usize {
-        self.observer_order
-            .unwrap_or((4 * self.order_hint()).max(10))
+    /// The longest observer order the record's choice tries: K when K is
+    /// given, else four times the former fixed default max(4 n, 10).
+    pub fn longest_observer_order(&self) -> usize {
+        self.n_markov
+            .unwrap_or(4 * (4 * self.order_hint()).max(10))
+            .max(1)
     }
 
     /// The sizes of the fit of `part` (the record's part [`fit_part`]
-    /// gives), as the memory budget checks them.
+    /// gives), as the memory budget checks them: the longest horizon the
+    /// fit may use.
     pub fn sizes(&self, part: &TimeSeries) -> IdentifySizes {
+        let p = self
+            .observer_order
+            .unwrap_or_else(|| self.longest_observer_order());
         IdentifySizes {
             samples: part.len(),
             inputs: part.u.ncols(),
             outputs: part.n_outputs(),
-            observer_order: self.observer_order(),
-            markov: self.n_markov(),
+            observer_order: p,
+            markov: self.n_markov_for(p),
             order: match self.order {
                 Order::Fixed(n) => Some(n),
                 Order::Energy(_) => None,
@@ -175,14 +206,37 @@ impl IdentifySpec {
         }
     }
 
-    /// The number of Markov parameters used: as given, or enough for a
-    /// square Hankel matrix with room for the order.
-    pub fn n_markov(&self) -> usize {
-        self.n_markov.unwrap_or(
-            (4 * self.order_hint())
-                .max(2 * self.observer_order())
-                .max(20),
-        )
+    /// The number of Markov parameters used with observer order `p`: as
+    /// given, or enough for a square Hankel matrix with room for the order.
+    pub fn n_markov_for(&self, p: usize) -> usize {
+        self.n_markov
+            .unwrap_or((4 * self.order_hint()).max(2 * p).max(20))
+    }
+
+    /// The observer order of `part` ([`fit_part`]'s) by `route`: as given,
+    /// or chosen on the record, with the choice's figures.
+    pub fn choose_observer_order(
+        &self,
+        part: &TimeSeries,
+        route: Route,
+    ) -> Result<(usize, Option<ObserverChoice>)> {
+        if let Some(p) = self.observer_order {
+            return Ok((p, None));
+        }
+        let (u, y) = route.regression(part)?;
+        let cap = observer_order::largest(u.nrows(), u.ncols(), y.ncols())
+            .min(self.longest_observer_order());
+        if cap == 0 {
+            bail!(
+                "{}: {} samples are too few to choose an observer order (give --observer-order)",
+                self.source,
+                part.len()
+            );
+        }
+        let ladder = observer_order::ladder(self.order_hint(), y.ncols(), cap, self.n_markov);
+        let c = observer_order::choose(&u, &y, &ladder)
+            .with_context(|| format!("choosing the observer order on {}", self.source))?;
+        Ok((c.observer_order, Some(c)))
     }
 }
 
@@ -199,6 +253,8 @@ pub struct Identified {
     pub route: Route,
     /// The observer order used.
     pub observer_order: usize,
+    /// How the record chose it (None: given).
+    pub observer_choice: Option<ObserverChoice>,
     /// The number of Markov parameters used.
     pub n_markov: usize,
     /// The regression's relative residual.
@@ -211,6 +267,11 @@ pub struct Identified {
     pub n_samples: usize,
     /// The model file's attributes (`hinf_bound` that of `model`).
     pub meta: ModelMeta,
+    /// The fit on data it did not fit (when the spec asks).
+    pub validation: Option<held_out::Validation>,
+    /// What the user should know about this fit (a short observer on a
+    /// noisy record).
+    pub warnings: Vec<String>,
 }
 
 /// Identifies the plant in `record` as `spec` says: the rows from
@@ -220,27 +281,37 @@ pub struct Identified {
 pub fn identify(record: &TimeSeries, spec: &IdentifySpec) -> Result<Identified> {
     let ts = fit_part(record, spec)?;
     let route = Route::for_record(&ts, spec.closed_loop);
-    let (p, k) = (spec.observer_order(), spec.n_markov());
     if let Some(budget) = &spec.budget {
         budget::check_identify(&spec.sizes(&ts), budget)?;
     }
+    check_bounded(&ts)?;
+    let (p, choice) = spec.choose_observer_order(&ts, route)?;
+    let k = spec.n_markov_for(p);
     let m = markov(&ts, p, k, route)
         .with_context(|| format!("{} on {}", route.method().to_uppercase(), spec.source))?;
     let dt = spec.dt.unwrap_or(ts.dt);
     let model = self::model(&m.markov, dt, spec.order).context("ERA")?;
     let meta = provenance(record, &ts, spec, route, (p, k), &model);
-    Ok(Identified {
+    let mut id = Identified {
         model,
         markov: m.markov,
         route,
         observer_order: p,
+        observer_choice: choice,
         n_markov: k,
         relative_residual: m.relative_residual,
         controller_markov: m.controller_markov,
         dt,
         n_samples: ts.len(),
         meta,
-    })
+        validation: None,
+        warnings: Vec::new(),
+    };
+    id.warnings = held_out::warnings(spec, &id);
+    if spec.validate {
+        id.validation = Some(held_out::validation(&ts, spec, &id)?);
+    }
+    Ok(id)
 }
 
 /// The model file's attributes of a fit.
@@ -354,9 +425,8 @@ pub struct Markov {
 /// OCID failed with "SVD did not converge").
 const LARGEST_SAMPLE: f64 = 1e150;
 
-/// OKID or OCID on the record (the mean removed), by `route`, with
-/// observer order `p` and `k` Markov parameters.
-fn markov(ts: &TimeSeries, p: usize, k: usize, route: Route) -> Result<Markov> {
+/// Refuses a record whose values the regressions cannot square.
+fn check_bounded(ts: &TimeSeries) -> Result<()> {
     let mut chans = vec![("y", &ts.y), ("u", &ts.u)];
     chans.extend(ts.uw.as_ref().map(|a| ("uw", a)));
     chans.extend(ts.uf.as_ref().map(|a| ("uf", a)));
@@ -373,6 +443,13 @@ fn markov(ts: &TimeSeries, p: usize, k: usize, route: Route) -> Result<Markov> {
             );
         }
     }
+    Ok(())
+}
+
+/// OKID or OCID on the record (the mean removed), by `route`, with
+/// observer order `p` and `k` Markov parameters.
+fn markov(ts: &TimeSeries, p: usize, k: usize, route: Route) -> Result<Markov> {
+    check_bounded(ts)?;
     let o = OkidOptions {
         observer_order: p,
         n_markov: k,
@@ -452,17 +529,24 @@ mod tests {
 
     #[test]
     fn the_defaults_scale_with_the_order() {
+        // K follows the observer order used; the record's choice tries
+        // horizons up to K when K is given, else up to 4 max(4 n, 10).
         let s = IdentifySpec::new(Order::Fixed(8), "r.h5");
-        assert_eq!((s.observer_order(), s.n_markov()), (32, 64));
+        assert_eq!((s.n_markov_for(16), s.longest_observer_order()), (32, 128));
         let s = IdentifySpec::new(Order::Fixed(2), "r.h5");
-        assert_eq!((s.observer_order(), s.n_markov()), (10, 20));
+        assert_eq!((s.n_markov_for(5), s.longest_observer_order()), (20, 40));
         let s = IdentifySpec::new(Order::Energy(0.99), "r.h5");
-        assert_eq!((s.observer_order(), s.n_markov()), (40, 80));
+        assert_eq!((s.n_markov_for(40), s.longest_observer_order()), (80, 160));
+        let s = IdentifySpec {
+            n_markov: Some(50),
+            ..IdentifySpec::new(Order::Fixed(8), "r.h5")
+        };
+        assert_eq!((s.n_markov_for(7), s.longest_observer_order()), (50, 50));
         let s = IdentifySpec {
             observer_order: Some(5),
             ..IdentifySpec::new(Order::Fixed(8), "r.h5")
         };
-        assert_eq!(s.n_markov(), 32);
+        assert_eq!(s.n_markov_for(5), 32);
         assert_eq!(s.closed_loop, ClosedLoop::Indirect);
         assert_eq!(
             ClosedLoop::from_name(ClosedLoop::Direct.name()),
