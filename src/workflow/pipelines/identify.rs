@@ -569,9 +569,13 @@ mod tests {
         // The operating point removed, and the defaults used, are recorded.
         let mean = y.column(0).iter().sum::<f64>() / y.nrows() as f64;
         assert_eq!(b.meta.y_mean, Some(vec![mean]));
+        // A noise-free 2-state record: the record's choice is a short
+        // horizon (measured 4), and K = 20 follows from it.
+        assert!(b.observer_choice.is_some());
+        assert!((2..=10).contains(&b.observer_order), "{}", b.observer_order);
         assert_eq!(
             (b.meta.observer_order, b.meta.n_markov),
-            (Some(10), Some(20))
+            (Some(b.observer_order), Some(20))
         );
         assert_eq!(b.meta.outputs, Some(vec![0]));
         // A feedback that acted: OCID, by the route asked for.
