@@ -18,7 +18,7 @@
 
 use crate::error::{ControlError, Result};
 use crate::linalg;
-use crate::okid::regressors;
+use crate::okid::{demean, regressors};
 use ndarray::{Array2, Axis, s};
 
 /// The part of the record held out for the choice: the last quarter. A
@@ -91,7 +91,8 @@ fn fit_rows(samples: usize) -> usize {
     samples - held_out_rows(samples)
 }
 
-fn held_out_rows(samples: usize) -> usize {
+/// The rows of a record of `samples` held out for the choice.
+pub fn held_out_rows(samples: usize) -> usize {
     (samples as f64 * HELD_OUT_FRACTION).round() as usize
 }
 
@@ -160,10 +161,6 @@ pub fn choose(u: &Array2<f64>, y: &Array2<f64>, candidates: &[usize]) -> Result<
             "no observer order fits this record: it is too short for the regression".to_string(),
         ));
     }
-    let demean = |a: &Array2<f64>| {
-        let m = a.mean_axis(Axis(0)).expect("non-empty");
-        a - &m
-    };
     let (u, y) = (demean(u), demean(y));
     let tried = candidates
         .iter()

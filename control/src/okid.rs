@@ -44,7 +44,8 @@ pub struct OcidResult {
     pub controller_markov: Array3<f64>,
 }
 
-fn demean(a: &Array2<f64>) -> Array2<f64> {
+/// `a` with each column's mean removed (OKID's operating point).
+pub fn demean(a: &Array2<f64>) -> Array2<f64> {
     let m = a.mean_axis(Axis(0)).expect("non-empty");
     a - &m
 }

@@ -6,7 +6,7 @@ use anyhow::Result;
 use cavity_control::TimeSeries;
 use cavity_control::observer_order::{self, HELD_OUT_FRACTION};
 use cavity_control::validation::predictive_fit;
-use ndarray::{Array2, Axis, s};
+use ndarray::{Array2, s};
 use serde::Serialize;
 
 /// How the identification does on the record's last quarter, held out.
@@ -36,7 +36,7 @@ const NOISY_RESIDUAL: f64 = 1e-3;
 /// The held-out figures of `id`, the fit of `part` by `spec`.
 pub fn validation(part: &TimeSeries, spec: &IdentifySpec, id: &Identified) -> Result<Validation> {
     let n = part.len();
-    let held = (n as f64 * HELD_OUT_FRACTION).round() as usize;
+    let held = observer_order::held_out_rows(n);
     let observer = match &id.observer_choice {
         Some(c) => c
             .candidates
@@ -45,9 +45,9 @@ pub fn validation(part: &TimeSeries, spec: &IdentifySpec, id: &Identified) -> Re
             .map(|k| k.fit_percent),
         None => {
             let (u, y) = id.route.regression(part)?;
-            observer_order::held_out(&demean(&u), &demean(&y), id.observer_order)
+            observer_order::choose(&u, &y, &[id.observer_order])
                 .ok()
-                .map(|c| c.fit_percent)
+                .map(|c| c.candidates[0].fit_percent)
         }
     };
     let (one, sim) = model_fits(part, spec, id, n - held).unwrap_or((None, None));
@@ -132,11 +132,6 @@ pub fn warnings(spec: &IdentifySpec, id: &Identified) -> Vec<String> {
         ));
     }
     w
-}
-
-fn demean(a: &Array2<f64>) -> Array2<f64> {
-    let m = a.mean_axis(Axis(0)).expect("non-empty");
-    a - &m
 }
 
 fn mean(a: &Array2<f64>) -> f64 {
